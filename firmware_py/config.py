@@ -1,0 +1,461 @@
+"""Configuration: YAML → validated, fully resolved settings, or one clear error line.
+
+Every key is declared in :data:`SCHEMA` with its type, range and default; unknown keys, wrong
+types and out-of-range values raise :class:`ConfigError` whose message names the file and the dotted
+key.  A file may start with ``extends: other.yaml`` (relative to itself) and override only what
+differs.  Nothing here opens a bus or reads a clock.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CONFIG_DIR = REPO_ROOT / "config"
+DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
+
+
+class ConfigError(ValueError):
+    """Invalid configuration; the message is one line naming the key and the value."""
+
+
+Check = Callable[[Any], str | None]
+
+
+def positive(value: Any) -> str | None:
+    return None if value > 0 else f"must be > 0, got {value!r}"
+
+
+def non_negative(value: Any) -> str | None:
+    return None if value >= 0 else f"must be >= 0, got {value!r}"
+
+
+def in_range(low: float, high: float) -> Check:
+    def check(value: Any) -> str | None:
+        return None if low <= value <= high else f"must be in [{low}, {high}], got {value!r}"
+
+    return check
+
+
+@dataclass(frozen=True)
+class Field:
+    """One leaf key: ``kind`` is float, int, bool, str, 'floats' (a list) or 'any-scalar'."""
+
+    kind: Any
+    default: Any
+    check: Check | None = None
+    nullable: bool = False
+    length: int | None = None  # for 'floats'
+    choices: tuple[str, ...] | None = None  # for str
+    doc: str = ""
+
+
+Schema = Mapping[str, "Field | Schema"]
+
+GROUND_SCHEMA: dict[str, Field] = {
+    "lateral_friction_coefficient": Field(
+        float, 0.5, non_negative, doc="μ of the smoothed Coulomb lateral friction"
+    ),
+    "lateral_viscous": Field(float, 20.0, non_negative, doc="N·s/m per contact"),
+    "smoothing_velocity": Field(
+        float, 0.05, positive, doc="m/s, tanh smoothing of Coulomb friction"
+    ),
+    "rolling_resistance": Field(
+        float, 0.0, non_negative, doc="dimensionless rolling resistance coefficient"
+    ),
+}
+
+SCHEMA: dict[str, Any] = {
+    "platform": {
+        "chassis_mass": Field(float, 30.0, positive, doc="kg, wheel masses lumped in"),
+        "wheel_mass": Field(float, 3.0, positive, doc="kg"),
+        "axle_distance": Field(float, 0.8, positive, doc="a, m"),
+        "half_width": Field(float, 0.3, positive, doc="b, m"),
+        "wheel_radius": Field(float, 0.254, positive, doc="r, m"),
+        "wheel_inertia": Field(float, None, positive, nullable=True, doc="Iw kg·m²; null: ½·mw·r²"),
+        "yaw_inertia": Field(
+            float,
+            None,
+            positive,
+            nullable=True,
+            doc="Icw kg·m² about (x, y); null: 2·mw·a² + mw·r² + mc·(a² + b²)/3",
+        ),
+        "com_offset": Field(
+            "floats", None, nullable=True, length=2, doc="m body frame; null: (a/4, −b/4)"
+        ),
+        "wheel_x": Field(
+            "floats",
+            None,
+            nullable=True,
+            length=4,
+            doc="m body frame; null: (a/2, −a/2, −a/2, a/2)",
+        ),
+        "torque_limit": Field(float, 40.0, positive, doc="N·m per driven wheel"),
+        "gravity": Field(float, 9.81, positive, doc="m/s²"),
+        "ground": GROUND_SCHEMA,
+    },
+    "controller": {
+        "constraint_set": Field("constraint-set", "1234", doc="wheels without longitudinal slip"),
+        "k1": Field(float, 1.0, positive, doc="1/s"),
+        "k2": Field(float, 1.0, positive, doc="1/s"),
+        "k3": Field(float, 2.0, positive, doc="1/m², Samson's lateral-error gain"),
+        "kd": Field("floats", [20.0, 20.0], length=2, doc="N·m·s/rad for η1, η2"),
+        "k_factitious": Field(float, 20.0, positive, doc="N·m·s/rad for η3 and free-wheel slips"),
+        "rate_hz": Field(float, 500.0, positive, doc="control rate"),
+        "slip_compensation": Field(
+            bool, False, doc="feed the slip estimate η3r into the kinematic law"
+        ),
+    },
+    "estimator": {
+        "counts_per_rev": Field(int, 4096, positive, doc="quadrature edges per wheel revolution"),
+        "timer_hz": Field(float, 1.0e6, positive, doc="encoder node timer"),
+        "max_edge_age_s": Field(float, 0.5, positive, doc="no edge for this long → velocity 0"),
+        "stale_after_s": Field(float, 0.02, positive, doc="no frame for this long → invalid"),
+    },
+    "trajectory": {
+        "kind": Field(str, "circle", choices=("circle", "square", "figure8", "file")),
+        "circle": Field("mapping", {}),
+        "square": Field("mapping", {}),
+        "figure8": Field("mapping", {}),
+        "file": Field(str, None, nullable=True, doc="CSV path with t,x,y"),
+    },
+    "bus": {
+        "interface": Field(str, "virtual", doc="python-can interface"),
+        "channel": Field(str, "ssmp", doc="python-can channel"),
+        "bitrate": Field(int, 1_000_000, positive, doc="bit/s"),
+        "fd": Field(bool, False),
+        "receive_own_messages": Field(bool, False),
+    },
+    "drivers": {
+        "protocol": Field(str, "native", choices=("native", "cia402")),
+        "left_node_id": Field(int, 1, in_range(1, 127), doc="CANopen node id of the wheel-1 drive"),
+        "right_node_id": Field(
+            int, 2, in_range(1, 127), doc="CANopen node id of the wheel-4 drive"
+        ),
+        "status_timeout_s": Field(float, 0.05, positive),
+        "rated_torque_nm": Field(float, 40.0, positive, doc="CiA 402 0x6076 fallback"),
+    },
+    "runtime": {},
+    "sim": {
+        "plant": Field(
+            str, "ideal", choices=("ideal",), doc="ideal: constrained model of the same S"
+        ),
+        "duration_s": Field(float, 100.0, positive),
+        "max_step_s": Field(float, 0.001, positive, doc="plant integration step"),
+        "surface": Field(
+            "mapping", None, nullable=True, doc="plant surface; null: platform.ground"
+        ),
+        "initial_offset": Field(
+            "floats",
+            [0.0, 0.5, 0.2],
+            length=3,
+            doc="forward m, lateral m, heading rad from the path at t=0",
+        ),
+        "seed": Field(int, 0, non_negative),
+    },
+}
+
+
+def _type_name(kind: Any) -> str:
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string"}.get(
+        kind, str(kind)
+    )
+
+
+def _validate_leaf(key: str, field: Field, value: Any) -> Any:
+    if value is None:
+        if field.nullable:
+            return None
+        raise ConfigError(f"{key}: must be set, got null")
+    kind = field.kind
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{key}: must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: must be an integer, got {value!r}")
+    elif kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: must be true or false, got {value!r}")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: must be a string, got {value!r}")
+        if field.choices is not None and value not in field.choices:
+            raise ConfigError(f"{key}: must be one of {', '.join(field.choices)}; got {value!r}")
+    elif kind == "floats":
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key}: must be a list of {field.length} numbers, got {value!r}")
+        if field.length is not None and len(value) != field.length:
+            raise ConfigError(f"{key}: must have {field.length} numbers, got {len(value)}")
+        items = []
+        for index, item in enumerate(value):
+            items.append(_validate_leaf(f"{key}[{index}]", Field(float, None), item))
+        value = items
+    elif kind == "mapping":
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{key}: must be a mapping, got {value!r}")
+        value = dict(value)
+    elif kind == "constraint-set":
+        if isinstance(value, bool) or not isinstance(value, str | int):
+            raise ConfigError(f"{key}: must be a string of wheel numbers like '124', got {value!r}")
+        value = str(value)
+    if field.check is not None:
+        problem = field.check(value)
+        if problem is not None:
+            raise ConfigError(f"{key}: {problem}")
+    return value
+
+
+def _validate_section(prefix: str, schema: Mapping[str, Any], data: Any) -> dict[str, Any]:
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{prefix}: must be a mapping, got {data!r}")
+    unknown = [k for k in data if k not in schema]
+    if unknown:
+        known = ", ".join(schema) or "none"
+        raise ConfigError(f"{prefix}.{unknown[0]}: unknown key (known keys: {known})")
+    out: dict[str, Any] = {}
+    for name, spec in schema.items():
+        key = f"{prefix}.{name}"
+        if isinstance(spec, Field):
+            value = data.get(name, copy.deepcopy(spec.default))
+            out[name] = _validate_leaf(key, spec, value)
+        else:
+            out[name] = _validate_section(key, spec, data.get(name))
+    return out
+
+
+def _deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    merged = copy.deepcopy(base)
+    for key, value in override.items():
+        if isinstance(value, Mapping) and isinstance(merged.get(key), Mapping):
+            merged[key] = _deep_merge(dict(merged[key]), value)
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
+    path = path.resolve()
+    if path in seen:
+        raise ConfigError(f"{path}: 'extends' loops back to itself")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        raise ConfigError(f"{path}:{where}: {problem}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{path}: the top level must be a mapping of sections")
+    data = dict(data)
+    parent = data.pop("extends", None)
+    if parent is not None:
+        if not isinstance(parent, str):
+            raise ConfigError(f"{path}: extends: must be a file name, got {parent!r}")
+        base = _read_yaml(path.parent / parent, (*seen, path))
+        data = _deep_merge(base, data)
+    return data
+
+
+def validate(
+    data: Mapping[str, Any], source: str = "config", base_dir: Path | None = None
+) -> dict[str, Any]:
+    """Check a raw config tree and fill every default; raises ConfigError.
+
+    ``base_dir`` resolves a relative ``trajectory.file`` (normally the config file's folder).
+    """
+    unknown = [k for k in data if k not in SCHEMA]
+    if unknown:
+        raise ConfigError(
+            f"{source}: {unknown[0]}: unknown section (sections: {', '.join(SCHEMA)})"
+        )
+    try:
+        resolved = _validate_section("", SCHEMA, data)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {str(exc).lstrip('.')}") from None
+    _resolve_platform(resolved["platform"])
+    _check_semantics(resolved, source)
+    _check_trajectory(resolved, source, base_dir)
+    return resolved
+
+
+def trajectory_section(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``trajectory`` section as :func:`firmware_py.trajectory.make_trajectory` takes it."""
+    return {k: v for k, v in cfg["trajectory"].items() if v is not None}
+
+
+def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -> None:
+    from firmware_py.trajectory import TrajectoryError, make_trajectory
+
+    section = cfg["trajectory"]
+    if section["file"] is not None and base_dir is not None:
+        path = Path(section["file"])
+        section["file"] = str(path if path.is_absolute() else (base_dir / path).resolve())
+    try:
+        make_trajectory(trajectory_section(cfg))
+    except TrajectoryError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def _resolve_platform(platform: dict[str, Any]) -> None:
+    mc, mw = platform["chassis_mass"], platform["wheel_mass"]
+    a, b, r = platform["axle_distance"], platform["half_width"], platform["wheel_radius"]
+    if platform["wheel_inertia"] is None:
+        platform["wheel_inertia"] = 0.5 * mw * r**2
+    if platform["yaw_inertia"] is None:
+        platform["yaw_inertia"] = 2 * mw * a**2 + mw * r**2 + mc * (a**2 + b**2) / 3.0
+    if platform["com_offset"] is None:
+        platform["com_offset"] = [a / 4.0, -b / 4.0]
+    if platform["wheel_x"] is None:
+        platform["wheel_x"] = [a / 2.0, -a / 2.0, -a / 2.0, a / 2.0]
+
+
+def _check_semantics(cfg: dict[str, Any], source: str) -> None:
+    # Imported here: the model imports nothing from config, config builds model objects.
+    from firmware_py.model.constraint_set import ConstraintSet, ConstraintSetError
+    from firmware_py.model.feasibility import InfeasibleConstraintSet, require_feasible
+
+    platform = cfg["platform"]
+    wx = platform["wheel_x"]
+    if not (wx[0] == wx[3] and wx[1] == wx[2] and wx[0] > wx[1]):
+        raise ConfigError(
+            f"{source}: platform.wheel_x: wheels 1 and 4 form the front axle and 2 and 3 the rear "
+            f"one (x1 = x4 > x2 = x3), got {wx!r}"
+        )
+    cx, cy = platform["com_offset"]
+    if not (wx[1] <= cx <= wx[0] and -platform["half_width"] <= cy <= platform["half_width"]):
+        raise ConfigError(
+            f"{source}: platform.com_offset: the centre of mass must lie over the wheel base, "
+            f"got {platform['com_offset']!r}"
+        )
+    m, icw = platform["chassis_mass"], platform["yaw_inertia"]
+    if icw <= m * (cx**2 + cy**2):
+        raise ConfigError(
+            f"{source}: platform.yaw_inertia: {icw!r} kg·m² about (x, y) is not more than "
+            f"mc·|d|² = {m * (cx**2 + cy**2):.4g}: the inertia about the centre of mass "
+            "would be ≤ 0"
+        )
+    kd = cfg["controller"]["kd"]
+    if any(k <= 0 for k in kd):
+        raise ConfigError(f"{source}: controller.kd: gains must be > 0, got {kd!r}")
+    for section in ("sim",):
+        surface = cfg[section]["surface"]
+        if surface is not None:
+            cfg[section]["surface"] = _validate_section(
+                f"{section}.surface", GROUND_SCHEMA, surface
+            )
+    try:
+        constraint_set = ConstraintSet.parse(cfg["controller"]["constraint_set"])
+    except ConstraintSetError as exc:
+        raise ConfigError(f"{source}: controller.constraint_set: {exc}") from None
+    cfg["controller"]["constraint_set"] = constraint_set.label
+    try:
+        require_feasible(platform_parameters(cfg), constraint_set)
+    except InfeasibleConstraintSet as exc:
+        raise ConfigError(f"{source}: controller.constraint_set: {exc}") from None
+    rate = cfg["controller"]["rate_hz"]
+    if cfg["sim"]["max_step_s"] > 1.0 / rate:
+        raise ConfigError(
+            f"{source}: sim.max_step_s: {cfg['sim']['max_step_s']!r} s is longer than the control "
+            f"period 1/{rate:g} s"
+        )
+
+
+def load_config(
+    path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
+    """Read, merge ``overrides`` (a nested mapping) over the file, validate and resolve."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    data = _read_yaml(path)
+    if overrides:
+        data = _deep_merge(data, overrides)
+    return validate(data, source=str(path), base_dir=path.resolve().parent)
+
+
+# --- typed views ---------------------------------------------------------------------------------
+
+
+def ground_model(section: Mapping[str, Any]):  # -> GroundModel (imported lazily)
+    from firmware_py.model.parameters import GroundModel
+
+    return GroundModel(
+        lateral_friction_coefficient=section["lateral_friction_coefficient"],
+        lateral_viscous=section["lateral_viscous"],
+        smoothing_velocity=section["smoothing_velocity"],
+        rolling_resistance=section["rolling_resistance"],
+    )
+
+
+def platform_parameters(cfg: Mapping[str, Any]):  # -> PlatformParameters
+    from firmware_py.model.parameters import PlatformParameters
+
+    p = cfg["platform"]
+    return PlatformParameters(
+        chassis_mass=p["chassis_mass"],
+        wheel_mass=p["wheel_mass"],
+        axle_distance=p["axle_distance"],
+        half_width=p["half_width"],
+        wheel_radius=p["wheel_radius"],
+        wheel_inertia=p["wheel_inertia"],
+        yaw_inertia=p["yaw_inertia"],
+        com_offset=(p["com_offset"][0], p["com_offset"][1]),
+        wheel_x=(p["wheel_x"][0], p["wheel_x"][1], p["wheel_x"][2], p["wheel_x"][3]),
+        torque_limit=p["torque_limit"],
+        gravity=p["gravity"],
+        ground=ground_model(p["ground"]),
+    )
+
+
+def controller_settings(cfg: Mapping[str, Any]):  # -> ControllerSettings
+    from firmware_py.control.factitious import DynamicGains
+    from firmware_py.control.samson import SamsonGains
+    from firmware_py.control.tracking import ControllerSettings
+    from firmware_py.model.constraint_set import ConstraintSet
+
+    c = cfg["controller"]
+    return ControllerSettings(
+        constraint_set=ConstraintSet.parse(c["constraint_set"]),
+        samson=SamsonGains(c["k1"], c["k2"], c["k3"]),
+        dynamic=DynamicGains((c["kd"][0], c["kd"][1]), c["k_factitious"]),
+        rate_hz=c["rate_hz"],
+        slip_compensation=c["slip_compensation"],
+    )
+
+
+def plant_surface(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """The surface the simulated plant uses: ``sim.surface`` or, when null, ``platform.ground``."""
+    surface = cfg["sim"]["surface"]
+    return dict(surface if surface is not None else cfg["platform"]["ground"])
+
+
+def dump(cfg: Mapping[str, Any]) -> str:
+    """The resolved configuration as YAML."""
+    return yaml.safe_dump(_plain(cfg), sort_keys=False, default_flow_style=None)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
