@@ -1,0 +1,597 @@
+"""A motor driver behind CANopen CiA 402 (cyclic synchronous torque) through ``canopen``.
+
+The adapter uses canopen's SDO client, PDO maps, NMT master and heartbeat consumer, and runs
+the CiA 402 power state machine itself (not ``canopen.BaseNode402``, whose state changes poll
+the wall clock with their own fixed timeouts): every wait here is a bounded number of SDO
+round trips, each bounded by ``sdo_timeout_s``.
+
+Cycle (mode 10, CST): the runtime sends SYNC at the start of each control cycle; the drive
+applies the target torque received by RPDO 1 before that SYNC and answers with TPDO 1
+(statusword, torque actual, error code). State changes (enable, disable, fault reset) are
+written by SDO, so they act at once and are confirmed, and also put in RPDO 1 so that no older
+cyclic data waiting for the next SYNC undoes them.
+
+Time: methods take ``now`` (host seconds, the runtime's clock). The adapter never reads a
+clock; a TPDO or heartbeat counts as received at the ``now`` of the first call that sees it,
+so freshness is exact to one call period (call ``status``/``is_fresh`` every cycle).
+
+Units: torque in N·m at the wheel shaft (``gear_ratio`` = wheel torque / motor torque);
+on the bus ‰ of the motor rated torque.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import can
+import canopen
+from canopen.nmt import NmtError
+from canopen.objectdictionary import ObjectDictionary, ObjectDictionaryError, ODVariable
+from canopen.pdo import PdoMap, PdoVariable
+from canopen.sdo.exceptions import SdoAbortedError, SdoError
+
+from hal.drivers import cia402_od as p
+from hal.drivers.base import (
+    DriverError,
+    DriverFault,
+    DriverSide,
+    DriverState,
+    DriverStatus,
+    MotorDriver,
+)
+from hal.drivers.cia402_od import Cia402State, Controlword
+
+_NMT_OPERATIONAL = 5
+#: Relative difference allowed between the configured rated torque and 0x6076 × gear ratio.
+RATED_TORQUE_TOLERANCE = 0.01
+#: SDO abort codes meaning "this drive has no such object" (0x6076 is optional).
+_ABORT_NO_OBJECT = (0x06020000, 0x06090011, 0x060A0023)
+
+#: Enable path: state -> (command, state it leads to).
+_ENABLE_STEPS: dict[Cia402State, tuple[Controlword, Cia402State]] = {
+    Cia402State.SWITCH_ON_DISABLED: (Controlword.SHUTDOWN, Cia402State.READY_TO_SWITCH_ON),
+    Cia402State.READY_TO_SWITCH_ON: (Controlword.SWITCH_ON, Cia402State.SWITCHED_ON),
+    Cia402State.SWITCHED_ON: (Controlword.ENABLE_OPERATION, Cia402State.OPERATION_ENABLED),
+    Cia402State.QUICK_STOP_ACTIVE: (Controlword.DISABLE_VOLTAGE, Cia402State.SWITCH_ON_DISABLED),
+}
+_FAULT_STATES = (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE)
+
+_BUS_ERRORS = (SdoError, can.CanError, ObjectDictionaryError, RuntimeError)
+
+
+class Cia402ConfigError(DriverError, ValueError):
+    """The adapter's settings are invalid or contradict what the drive reports."""
+
+
+def _positive(name: str, value: float, *, low: float = 0.0, high: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise Cia402ConfigError(f"{name} must be a number, got {value!r}")
+    if not (math.isfinite(value) and value > low and value <= high):
+        raise Cia402ConfigError(f"{name} must be in ({low}, {high}], got {value!r}")
+    return float(value)
+
+
+def _load_dictionary(
+    source: str | Path | ObjectDictionary | None, node_id: int
+) -> ObjectDictionary:
+    if source is None:
+        dictionary = p.build_host_object_dictionary()
+    elif isinstance(source, ObjectDictionary):
+        dictionary = source
+    else:
+        try:
+            dictionary = canopen.import_od(str(source), node_id)
+        except (OSError, ValueError, ObjectDictionaryError) as exc:
+            raise Cia402ConfigError(f"object_dictionary {str(source)!r}: {exc}") from exc
+    try:
+        p.check_required_objects(dictionary)
+    except p.ObjectDictionaryMismatchError as exc:
+        raise Cia402ConfigError(f"object_dictionary: {exc}") from exc
+    return dictionary
+
+
+class Cia402Driver(MotorDriver):
+    """One CiA 402 drive on a caller-owned, connected ``canopen.Network``.
+
+    Construction runs the start-up (NMT pre-operational, mode 10, PDO mapping, heartbeat
+    producer, NMT start) and raises :class:`DriverError` (the drive is absent, refuses, or
+    reports otherwise than configured) within a bounded time.
+
+    ``rated_torque_nm``: wheel-shaft torque at 1000 ‰ (0x6076 × ``gear_ratio`` when the drive
+    reports 0x6076; it must agree within 1 %). ``torque_limit_nm``: largest |torque| accepted
+    by :meth:`set_torque` (default: the rated torque). ``status_timeout_s``: TPDO age after
+    which the status is stale. ``heartbeat_timeout_s``: heartbeat silence after which the
+    drive counts as lost; 0x1017 is set to a third of it unless already at most half of it.
+    ``sdo_timeout_s``: one SDO round trip. ``state_change_polls``: statusword reads allowed for
+    one state change. ``reverse_direction``: the motor turns backwards for positive torque.
+    ``object_dictionary``: the vendor's EDS/DCF path or an ObjectDictionary (default: the
+    built-in one of :mod:`hal.drivers.cia402_od`).
+    """
+
+    def __init__(
+        self,
+        side: DriverSide,
+        network: canopen.Network,
+        node_id: int,
+        *,
+        rated_torque_nm: float,
+        status_timeout_s: float,
+        heartbeat_timeout_s: float,
+        sdo_timeout_s: float,
+        torque_limit_nm: float | None = None,
+        gear_ratio: float = 1.0,
+        reverse_direction: bool = False,
+        state_change_polls: int = 20,
+        object_dictionary: str | Path | ObjectDictionary | None = None,
+    ) -> None:
+        if not isinstance(side, DriverSide):
+            raise Cia402ConfigError(f"side must be a DriverSide, got {side!r}")
+        if isinstance(node_id, bool) or not isinstance(node_id, int) or not 1 <= node_id <= 127:
+            raise Cia402ConfigError(f"node_id must be an integer 1..127, got {node_id!r}")
+        if (
+            isinstance(state_change_polls, bool)
+            or not isinstance(state_change_polls, int)
+            or (not 1 <= state_change_polls <= 1000)
+        ):
+            raise Cia402ConfigError(
+                f"state_change_polls must be an integer 1..1000, got {state_change_polls!r}"
+            )
+        self.side = side
+        self._name = f"CiA 402 drive node {node_id} ({side.value})"
+        self._configured_rated_nm = _positive("rated_torque_nm", rated_torque_nm)
+        self._status_timeout_s = _positive("status_timeout_s", status_timeout_s)
+        self._heartbeat_timeout_s = _positive(
+            "heartbeat_timeout_s", heartbeat_timeout_s, low=0.003, high=196.0
+        )
+        self._sdo_timeout_s = _positive("sdo_timeout_s", sdo_timeout_s, high=10.0)
+        self._gear_ratio = _positive("gear_ratio", gear_ratio)
+        self._limit_request = (
+            None if torque_limit_nm is None else _positive("torque_limit_nm", torque_limit_nm)
+        )
+        self._sign = -1.0 if reverse_direction else 1.0
+        self._polls = state_change_polls
+        self._network = network
+        if node_id in network:
+            raise Cia402ConfigError(f"node_id {node_id} is already a node of this network")
+        self._dictionary = _load_dictionary(object_dictionary, node_id)
+
+        self._rated_nm = self._configured_rated_nm
+        self._torque_limit_nm = self._limit_request or self._rated_nm
+        self._commanded: int = Controlword.DISABLE_VOLTAGE
+        self._closed = False
+        # Written by the notifier thread (one writer), replaced whole so readers see a
+        # consistent tuple: (sequence, statusword, torque actual ‰, error code).
+        self._tpdo_sample: tuple[int, int, int, int] | None = None
+        self.malformed_status_count = 0
+        # (heartbeats received, last NMT state code)
+        self._heartbeat_sample: tuple[int, int] = (0, 0)
+        # Host-time stamps, touched only by the caller's thread.
+        self._seen_tpdo_sequence = 0
+        self._tpdo_stamp: float | None = None
+        self._seen_heartbeats = 0
+        self._heartbeat_stamp: float | None = None
+
+        self._node = canopen.RemoteNode(node_id, self._dictionary)
+        self._node.sdo.RESPONSE_TIMEOUT = self._sdo_timeout_s
+        self._node.sdo.MAX_RETRIES = 1
+        network.add_node(self._node)
+        self._node.nmt.add_heartbeat_callback(self._on_heartbeat)
+        self._rpdo_controlword: PdoVariable | None = None
+        self._rpdo_torque: PdoVariable | None = None
+        try:
+            self._start_up()
+        except BaseException:
+            self.close()
+            raise
+
+    # --- read-only views --------------------------------------------------------------------
+
+    @property
+    def node_id(self) -> int:
+        return self._node.id
+
+    @property
+    def rated_torque_nm(self) -> float:
+        """Wheel-shaft torque at 1000 ‰ in use (from 0x6076 when the drive reports it)."""
+        return self._rated_nm
+
+    @property
+    def torque_limit_nm(self) -> float:
+        return self._torque_limit_nm
+
+    @property
+    def received_status_count(self) -> int:
+        """TPDO 1 frames received and decoded since start-up (diagnostics, test sync)."""
+        sample = self._tpdo_sample
+        return 0 if sample is None else sample[0]
+
+    @property
+    def node(self) -> canopen.RemoteNode:
+        """The canopen RemoteNode (for diagnostics; do not reconfigure its PDOs)."""
+        return self._node
+
+    def heartbeat_lost(self, now: float) -> bool:
+        """True when no heartbeat came for ``heartbeat_timeout_s`` or the last one reports an
+        NMT state other than OPERATIONAL (the drive rebooted or was stopped)."""
+        self._observe(now)
+        return self._heartbeat_lost(now)
+
+    # --- MotorDriver ------------------------------------------------------------------------
+
+    def enable(self, now: float) -> None:
+        """Walk SWITCH ON DISABLED -> READY TO SWITCH ON -> SWITCHED ON -> OPERATION ENABLED,
+        confirming each step on the statusword. Raises DriverError in FAULT, without a
+        heartbeat, or when a step is not confirmed within ``state_change_polls`` reads."""
+        self._observe(now)
+        if self._heartbeat_lost(now):
+            raise DriverError(f"{self._name}: cannot enable, heartbeat lost")
+        self._set_rpdo(self._commanded, 0)
+        for _ in range(len(_ENABLE_STEPS) + 2):
+            state = self._read_state()
+            if state is Cia402State.OPERATION_ENABLED:
+                return
+            if state in _FAULT_STATES:
+                code = self._sdo_read(p.ERROR_CODE)
+                raise DriverError(
+                    f"{self._name}: cannot enable in {state.value.upper()} "
+                    f"(error code 0x{code:04X}); call reset_fault first"
+                )
+            if state is Cia402State.NOT_READY_TO_SWITCH_ON:
+                self._await_state((Cia402State.SWITCH_ON_DISABLED,), "self-test")
+                continue
+            command, target = _ENABLE_STEPS[state]
+            self._command(command)
+            self._await_state((target,), f"{command.name.lower()} from {state.value}")
+        raise DriverError(f"{self._name}: OPERATION ENABLED not reached")
+
+    def disable(self, now: float) -> None:
+        """Zero torque (RPDO and SDO), then disable voltage; confirm the power stage is off."""
+        self._observe(now)
+        self._set_rpdo(self._commanded, 0)
+        self._sdo_write(p.TARGET_TORQUE, 0)
+        self._command(Controlword.DISABLE_VOLTAGE)
+        self._await_state((Cia402State.SWITCH_ON_DISABLED, *_FAULT_STATES), "disable voltage")
+
+    def set_torque(self, torque_nm: float, now: float) -> None:
+        """Send ``torque_nm`` (wheel shaft, N·m) by RPDO 1; it acts at the next SYNC.
+
+        Raises DriverError for a non-finite value or |torque| above ``torque_limit_nm``.
+        """
+        self._observe(now)
+        if (
+            isinstance(torque_nm, bool)
+            or not isinstance(torque_nm, int | float)
+            or (not math.isfinite(torque_nm))
+        ):
+            raise DriverError(f"{self._name}: torque {torque_nm!r} N·m is not a finite number")
+        if abs(torque_nm) > self._torque_limit_nm:
+            raise DriverError(
+                f"{self._name}: torque {torque_nm:.4g} N·m exceeds torque_limit_nm "
+                f"{self._torque_limit_nm:.4g} N·m"
+            )
+        self._set_rpdo(self._commanded, self.torque_to_permille(torque_nm))
+
+    def reset_fault(self, now: float) -> None:
+        """Fault reset (controlword bit 7 rising edge), confirm SWITCH ON DISABLED, then clear
+        bit 7. Raises DriverError when the drive stays in FAULT (cause still present)."""
+        self._observe(now)
+        self._command(Controlword.DISABLE_VOLTAGE)
+        self._command(Controlword.FAULT_RESET)
+        try:
+            self._await_state((Cia402State.SWITCH_ON_DISABLED,), "fault reset")
+        except DriverError:
+            code = self._sdo_read(p.ERROR_CODE)
+            raise DriverError(
+                f"{self._name}: fault reset refused, still faulted (error code 0x{code:04X})"
+            ) from None
+        finally:
+            self._command(Controlword.DISABLE_VOLTAGE)
+
+    def status(self, now: float) -> DriverStatus | None:
+        """The latest TPDO decoded, or None when none arrived within ``status_timeout_s``.
+
+        ``faults`` holds the error-code mapping, INTERNAL for a FAULT without a known code or
+        an undecodable statusword, and HEARTBEAT_LOST while the heartbeat is lost.
+        """
+        self._observe(now)
+        sample = self._tpdo_sample
+        if sample is None or not self._status_fresh(now):
+            return None
+        _, statusword, torque_permille, error_code = sample
+        try:
+            state = p.driver_state_of(p.decode_statusword(statusword))
+            faults = p.fault_of_error_code(error_code)
+        except ValueError:
+            state, faults = DriverState.UNKNOWN, DriverFault.INTERNAL
+        if state is DriverState.FAULT and faults == DriverFault.NONE:
+            faults = DriverFault.INTERNAL
+        if self._heartbeat_lost(now):
+            faults |= DriverFault.HEARTBEAT_LOST
+        assert self._tpdo_stamp is not None
+        return DriverStatus(
+            side=self.side,
+            state=state,
+            faults=faults,
+            measured_torque_nm=self.permille_to_torque(torque_permille),
+            timestamp=self._tpdo_stamp,
+            error_code=error_code,
+        )
+
+    def is_fresh(self, now: float) -> bool:
+        """TPDO younger than ``status_timeout_s`` and heartbeat alive in OPERATIONAL."""
+        self._observe(now)
+        return self._status_fresh(now) and not self._heartbeat_lost(now)
+
+    def close(self) -> None:
+        """Leave the network (SDO, heartbeat, EMCY and PDO subscriptions). Idempotent; sends
+        nothing (call :meth:`disable` first to stop the drive)."""
+        if self._closed:
+            return
+        self._closed = True
+        subscribers = self._network.subscribers
+        for pdo_map in (self._node.rpdo[1], self._node.tpdo[1]):
+            for can_id, callbacks in list(subscribers.items()):
+                if pdo_map.on_message in callbacks:
+                    self._network.unsubscribe(can_id, pdo_map.on_message)
+        if self._network.nodes.get(self._node.id) is self._node:
+            del self._network[self._node.id]
+
+    # --- scaling ----------------------------------------------------------------------------
+
+    def torque_to_permille(self, torque_nm: float) -> int:
+        """Wheel torque (N·m) -> target torque 0x6071 (‰ of rated, INTEGER16, rounded)."""
+        permille = round(self._sign * torque_nm / self._rated_nm * p.PERMILLE_PER_UNIT)
+        if not p.INT16_MIN <= permille <= p.INT16_MAX:
+            raise DriverError(
+                f"{self._name}: torque {torque_nm} N·m is {permille} ‰, outside INTEGER16"
+            )
+        return permille
+
+    def permille_to_torque(self, permille: int) -> float:
+        """Torque actual 0x6077 (‰ of rated) -> wheel torque (N·m)."""
+        return self._sign * permille * self._rated_nm / p.PERMILLE_PER_UNIT
+
+    # --- start-up ---------------------------------------------------------------------------
+
+    def _start_up(self) -> None:
+        self._nmt("PRE-OPERATIONAL")
+        device_type = self._sdo_read(p.DEVICE_TYPE)
+        if device_type & 0xFFFF != p.DEVICE_PROFILE_CIA402:
+            raise DriverError(
+                f"{self._name}: device type 0x1000 = 0x{device_type:08X}, "
+                f"not a CiA {p.DEVICE_PROFILE_CIA402} drive"
+            )
+        self._sdo_write(p.TARGET_TORQUE, 0)
+        self._sdo_write(p.CONTROLWORD, Controlword.DISABLE_VOLTAGE)
+        self._sdo_write(p.MODES_OF_OPERATION, p.MODE_CYCLIC_SYNC_TORQUE)
+        self._confirm_mode()
+        self._rated_nm = self._resolve_rated_torque()
+        self._torque_limit_nm = self._resolve_torque_limit()
+        self._configure_heartbeat_producer()
+        rpdo = self._configure_pdo(self._node.rpdo[1], p.RPDO1_LAYOUT, 0x200 + self.node_id)
+        tpdo = self._configure_pdo(self._node.tpdo[1], p.TPDO1_LAYOUT, 0x180 + self.node_id)
+        self._rpdo_controlword = rpdo[p.CONTROLWORD]
+        self._rpdo_torque = rpdo[p.TARGET_TORQUE]
+        tpdo.add_callback(self._on_tpdo)
+        self._set_rpdo_data(Controlword.DISABLE_VOLTAGE, 0)
+        self._nmt("OPERATIONAL")
+        self._await_operational_heartbeat()
+
+    def _confirm_mode(self) -> None:
+        for _ in range(self._polls):
+            display = self._sdo_read(p.MODES_OF_OPERATION_DISPLAY)
+            if display == p.MODE_CYCLIC_SYNC_TORQUE:
+                return
+        raise DriverError(
+            f"{self._name}: modes of operation display 0x6061 = {display} after writing "
+            f"0x6060 = {p.MODE_CYCLIC_SYNC_TORQUE} (cyclic synchronous torque)"
+        )
+
+    def _resolve_rated_torque(self) -> float:
+        reported_mnm = self._sdo_read_optional(p.MOTOR_RATED_TORQUE)
+        if not reported_mnm:
+            return self._configured_rated_nm
+        drive_nm = reported_mnm / 1000.0 * self._gear_ratio
+        if abs(drive_nm - self._configured_rated_nm) > (
+            RATED_TORQUE_TOLERANCE * self._configured_rated_nm
+        ):
+            raise Cia402ConfigError(
+                f"{self._name}: rated_torque_nm = {self._configured_rated_nm:.4g} N·m but the "
+                f"drive reports 0x6076 = {reported_mnm} mN·m × gear_ratio {self._gear_ratio:g}"
+                f" = {drive_nm:.4g} N·m"
+            )
+        return drive_nm
+
+    def _resolve_torque_limit(self) -> float:
+        limit = self._limit_request if self._limit_request is not None else self._rated_nm
+        full_scale = self._rated_nm * p.INT16_MAX / p.PERMILLE_PER_UNIT
+        if limit > full_scale:
+            raise Cia402ConfigError(
+                f"{self._name}: torque_limit_nm {limit:.4g} N·m is above the INTEGER16 "
+                f"full scale {full_scale:.4g} N·m of 0x6071"
+            )
+        return limit
+
+    def _configure_heartbeat_producer(self) -> None:
+        period_ms = self._sdo_read(p.PRODUCER_HEARTBEAT_TIME)
+        timeout_ms = self._heartbeat_timeout_s * 1000.0
+        if period_ms == 0 or period_ms > timeout_ms / 2.0:
+            self._sdo_write(p.PRODUCER_HEARTBEAT_TIME, max(1, int(timeout_ms / 3.0)))
+
+    def _configure_pdo(
+        self, pdo_map: PdoMap, layout: tuple[tuple[int, int], ...], cob_id: int
+    ) -> PdoMap:
+        """Read the PDO by SDO; if it is not ``layout`` at ``cob_id`` synchronous every SYNC,
+        write it and read it back."""
+        what = f"PDO 0x{pdo_map.com_record.od.index:04X}"
+        try:
+            pdo_map.read()
+            if self._pdo_matches(pdo_map, layout, cob_id):
+                return pdo_map
+            pdo_map.clear()
+            for index, bits in layout:
+                if pdo_map.add_variable(index, 0, bits) is None:
+                    raise DriverError(f"{self._name}: {what}: 0x{index:04X} not in the OD")
+            pdo_map.cob_id = cob_id
+            pdo_map.trans_type = p.TRANSMISSION_SYNC_EVERY_CYCLE
+            pdo_map.enabled = True
+            pdo_map.save()
+            pdo_map.read()
+        except DriverError:
+            raise
+        except _BUS_ERRORS as exc:
+            raise DriverError(f"{self._name}: {what} configuration failed: {exc}") from exc
+        if not self._pdo_matches(pdo_map, layout, cob_id):
+            mapped = ", ".join(f"0x{v.index:04X}/{v.length}" for v in pdo_map.map)
+            raise DriverError(
+                f"{self._name}: {what} reads back as COB-ID 0x{pdo_map.cob_id or 0:X}, "
+                f"type {pdo_map.trans_type}, enabled {pdo_map.enabled}, map [{mapped}]"
+            )
+        return pdo_map
+
+    @staticmethod
+    def _pdo_matches(pdo_map: PdoMap, layout: tuple[tuple[int, int], ...], cob_id: int) -> bool:
+        mapped = [(var.index, var.subindex, var.length) for var in pdo_map.map]
+        return (
+            pdo_map.enabled
+            and pdo_map.cob_id == cob_id
+            and pdo_map.trans_type == p.TRANSMISSION_SYNC_EVERY_CYCLE
+            and mapped == [(index, 0, bits) for index, bits in layout]
+        )
+
+    def _await_operational_heartbeat(self) -> None:
+        for _ in range(3):
+            try:
+                self._node.nmt.wait_for_heartbeat(timeout=self._heartbeat_timeout_s)
+            except NmtError as exc:
+                raise DriverError(
+                    f"{self._name}: no heartbeat within heartbeat_timeout_s "
+                    f"{self._heartbeat_timeout_s:g} s after NMT start"
+                ) from exc
+            if self._heartbeat_sample[1] == _NMT_OPERATIONAL:
+                return
+        raise DriverError(
+            f"{self._name}: heartbeat reports NMT state {self._heartbeat_sample[1]}, "
+            "not OPERATIONAL (5), after NMT start"
+        )
+
+    # --- bus primitives ---------------------------------------------------------------------
+
+    def _nmt(self, state: str) -> None:
+        try:
+            self._node.nmt.state = state
+        except _BUS_ERRORS as exc:
+            raise DriverError(f"{self._name}: NMT {state} not sent: {exc}") from exc
+
+    def _object(self, index: int, subindex: int = 0) -> ODVariable:
+        var = self._dictionary.get_variable(index, subindex)
+        if var is None:
+            raise DriverError(f"{self._name}: object 0x{index:04X}:{subindex:02X} not in OD")
+        return var
+
+    def _sdo_read(self, index: int, subindex: int = 0) -> int:
+        var = self._object(index, subindex)
+        try:
+            return var.decode_raw(self._node.sdo.upload(index, subindex))
+        except _BUS_ERRORS as exc:
+            raise DriverError(
+                f"{self._name}: SDO read 0x{index:04X}:{subindex:02X} ({var.name}) failed: {exc}"
+            ) from exc
+
+    def _sdo_read_optional(self, index: int) -> int | None:
+        """Like _sdo_read, but None when the drive (or the OD) has no such object."""
+        if self._dictionary.get_variable(index, 0) is None:
+            return None
+        try:
+            return self._sdo_read(index)
+        except DriverError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, SdoAbortedError) and cause.code in _ABORT_NO_OBJECT:
+                return None
+            raise
+
+    def _sdo_write(self, index: int, value: int, subindex: int = 0) -> None:
+        var = self._object(index, subindex)
+        try:
+            self._node.sdo.download(index, subindex, var.encode_raw(int(value)))
+        except _BUS_ERRORS as exc:
+            raise DriverError(
+                f"{self._name}: SDO write 0x{index:04X}:{subindex:02X} ({var.name}) = "
+                f"{int(value)} failed: {exc}"
+            ) from exc
+
+    def _set_rpdo_data(self, controlword: int, torque_permille: int) -> None:
+        assert self._rpdo_controlword is not None and self._rpdo_torque is not None
+        self._rpdo_controlword.raw = controlword
+        self._rpdo_torque.raw = torque_permille
+
+    def _set_rpdo(self, controlword: int, torque_permille: int) -> None:
+        self._set_rpdo_data(controlword, torque_permille)
+        try:
+            self._node.rpdo[1].transmit()
+        except _BUS_ERRORS as exc:
+            raise DriverError(f"{self._name}: RPDO 1 not sent: {exc}") from exc
+
+    def _command(self, controlword: Controlword) -> None:
+        """Controlword by RPDO 1 (replacing cyclic data that waits for SYNC, torque 0) and by
+        SDO (acts at once, confirmed)."""
+        self._commanded = controlword
+        self._set_rpdo(controlword, 0)
+        self._sdo_write(p.CONTROLWORD, controlword)
+
+    def _read_state(self) -> Cia402State:
+        statusword = self._sdo_read(p.STATUSWORD)
+        try:
+            return p.decode_statusword(statusword)
+        except p.InvalidStatuswordError as exc:
+            raise DriverError(f"{self._name}: {exc}") from exc
+
+    def _await_state(self, targets: tuple[Cia402State, ...], what: str) -> Cia402State:
+        state = Cia402State.NOT_READY_TO_SWITCH_ON
+        for _ in range(self._polls):
+            state = self._read_state()
+            if state in targets:
+                return state
+        wanted = " or ".join(t.value.upper() for t in targets)
+        raise DriverError(
+            f"{self._name}: {what}: still {state.value.upper()} after {self._polls} "
+            f"statusword reads, expected {wanted}"
+        )
+
+    # --- reception (notifier thread) and freshness (caller's thread) ------------------------
+
+    def _on_tpdo(self, pdo_map: PdoMap) -> None:
+        try:
+            statusword = pdo_map[p.STATUSWORD].raw
+            torque = pdo_map[p.TORQUE_ACTUAL].raw
+            error_code = pdo_map[p.ERROR_CODE].raw
+        except (ObjectDictionaryError, KeyError, IndexError, ValueError):
+            self.malformed_status_count += 1
+            return
+        previous = self._tpdo_sample[0] if self._tpdo_sample is not None else 0
+        self._tpdo_sample = (previous + 1, statusword, torque, error_code)
+
+    def _on_heartbeat(self, nmt_state: int) -> None:
+        self._heartbeat_sample = (self._heartbeat_sample[0] + 1, nmt_state)
+
+    def _observe(self, now: float) -> None:
+        if isinstance(now, bool) or not isinstance(now, int | float) or not math.isfinite(now):
+            raise DriverError(f"{self._name}: now must be a finite number of seconds, got {now!r}")
+        sample = self._tpdo_sample
+        if sample is not None and sample[0] != self._seen_tpdo_sequence:
+            self._seen_tpdo_sequence = sample[0]
+            self._tpdo_stamp = now
+        heartbeats = self._heartbeat_sample[0]
+        if heartbeats != self._seen_heartbeats or self._heartbeat_stamp is None:
+            self._seen_heartbeats = heartbeats
+            self._heartbeat_stamp = now
+
+    def _status_fresh(self, now: float) -> bool:
+        return self._tpdo_stamp is not None and now - self._tpdo_stamp <= self._status_timeout_s
+
+    def _heartbeat_lost(self, now: float) -> bool:
+        assert self._heartbeat_stamp is not None
+        if self._heartbeat_sample[1] != _NMT_OPERATIONAL:
+            return True
+        return now - self._heartbeat_stamp > self._heartbeat_timeout_s
