@@ -1,0 +1,224 @@
+"""The encoder port: decoded WheelEncoder1..4 frames -> per-wheel angle, velocity, validity, age.
+
+Each wheel has its own :class:`~firmware_py.estimation.MTEstimator` (mixed frequency/period
+velocity, see ``docs/velocity-estimation.md``). The port maps frame names to wheels, turns the
+raw signals into :class:`~firmware_py.estimation.EncoderSample` and adds the host-side freshness
+check. It never reads a clock: frames carry their receive time and callers pass ``now`` (both on
+the runtime's clock). Units: rad, rad/s, s; angles and velocities of the wheel about its axle,
+positive when it drives the platform forward (per-wheel ``wheel_signs`` fix mirrored mounting).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from firmware_py.estimation import (
+    AnomalyCounters,
+    EncoderSample,
+    EncoderSampleError,
+    MTEstimator,
+    MTParameters,
+    VelocityEstimate,
+)
+from firmware_py.estimation.params import EstimatorParameterError
+from hal.errors import HalError
+
+WHEEL_COUNT = 4
+_FRAME_NAME = re.compile(r"WheelEncoder([1-4])")
+_SIGNALS = (
+    "AliveCounter",
+    "NodeReset",
+    "EdgeDirection",
+    "SensorFault",
+    "EdgeCount",
+    "EdgeTime",
+    "SinceEdge",
+)
+_FLAGS = ("NodeReset", "EdgeDirection", "SensorFault")
+
+
+class EncoderPortError(HalError, ValueError):
+    """Bad use of the encoder port: wheel index, ``now``, or configuration."""
+
+
+class EncoderFrameError(HalError, ValueError):
+    """A WheelEncoder frame lacks a signal or carries a value its signal cannot hold."""
+
+
+class EncoderFrame(Protocol):
+    """What the port needs of a decoded frame (``hal.codec.DecodedFrame`` fits)."""
+
+    @property
+    def name(self) -> str:
+        """Frame name from the DBC, e.g. ``"WheelEncoder3"``."""
+        ...
+
+    @property
+    def signals(self) -> Mapping[str, Any]:
+        """Raw integer signal values by signal name."""
+        ...
+
+    @property
+    def timestamp(self) -> float:
+        """Host receive time (s) on the runtime's clock."""
+        ...
+
+
+@dataclass(frozen=True)
+class EncoderPortConfig:
+    """Estimator parameters shared by the four wheels, plus each wheel's mounting sign (+1/-1)."""
+
+    estimator: MTParameters
+    wheel_signs: tuple[int, int, int, int] = (1, 1, 1, 1)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.estimator, MTParameters):
+            raise EncoderPortError(
+                f"estimator must be MTParameters, got {type(self.estimator).__name__}"
+            )
+        signs = tuple(self.wheel_signs)
+        if len(signs) != WHEEL_COUNT or any(isinstance(s, bool) or s not in (1, -1) for s in signs):
+            raise EncoderPortError(
+                f"estimator.wheel_signs must be four values of +1 or -1, got {self.wheel_signs!r}"
+            )
+
+    @classmethod
+    def from_mapping(cls, section: Mapping[str, Any]) -> EncoderPortConfig:
+        """From the ``estimator`` config section (MTParameters keys plus optional wheel_signs)."""
+        if not isinstance(section, Mapping):
+            raise EncoderPortError(f"estimator must be a mapping, got {type(section).__name__}")
+        rest = dict(section)
+        signs = rest.pop("wheel_signs", (1, 1, 1, 1))
+        if isinstance(signs, str) or not hasattr(signs, "__len__"):
+            raise EncoderPortError(f"estimator.wheel_signs must be a list of 4, got {signs!r}")
+        try:
+            params = MTParameters.from_mapping(rest)
+        except EstimatorParameterError as exc:
+            raise EncoderPortError(str(exc)) from exc
+        return cls(estimator=params, wheel_signs=tuple(signs))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, slots=True)
+class WheelReading:
+    """One wheel as the controller sees it at ``now``.
+
+    ``angle_rad``: accumulated angle (rad, continuous across node resets); ``velocity_rad_s``:
+    angular velocity (rad/s), 0.0 when not ``valid``; ``valid``: fresh, no fault, initialised;
+    ``bounded``: the velocity is an upper-bound estimate (no edge recently), not an exact mean;
+    ``age_s``: time since the frame behind the estimate was received (s, inf if none);
+    ``reset_count``: node resets seen on this wheel (flagged or inferred).
+    """
+
+    angle_rad: float
+    velocity_rad_s: float
+    valid: bool
+    bounded: bool
+    age_s: float
+    reset_count: int
+
+
+def _int_signal(frame_name: str, signals: Mapping[str, Any], signal: str) -> int:
+    try:
+        value = signals[signal]
+    except KeyError:
+        raise EncoderFrameError(f"{frame_name}: signal {signal} missing") from None
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    raise EncoderFrameError(f"{frame_name}: signal {signal}={value!r} is not an integer")
+
+
+def sample_from_frame(frame: EncoderFrame) -> EncoderSample:
+    """Raw signals of a WheelEncoder frame as an estimator sample (checks flags are 0/1)."""
+    name = frame.name
+    raw = {s: _int_signal(name, frame.signals, s) for s in _SIGNALS}
+    for flag in _FLAGS:
+        if raw[flag] not in (0, 1):
+            raise EncoderFrameError(f"{name}: signal {flag}={raw[flag]!r} is not 0 or 1")
+    timestamp = frame.timestamp
+    if isinstance(timestamp, bool) or not isinstance(timestamp, int | float):
+        raise EncoderFrameError(f"{name}: timestamp {timestamp!r} is not a number")
+    return EncoderSample(
+        host_time_s=float(timestamp),
+        alive_counter=raw["AliveCounter"],
+        edge_count=raw["EdgeCount"],
+        edge_time=raw["EdgeTime"],
+        since_edge_ms=raw["SinceEdge"],
+        forward=raw["EdgeDirection"] == 1,
+        node_reset=raw["NodeReset"] == 1,
+        sensor_fault=raw["SensorFault"] == 1,
+    )
+
+
+class EncoderPort:
+    """Four wheel estimators fed from decoded WheelEncoder1..4 frames (wheels numbered 1..4)."""
+
+    def __init__(self, config: EncoderPortConfig) -> None:
+        if not isinstance(config, EncoderPortConfig):
+            raise EncoderPortError(f"config must be EncoderPortConfig, got {type(config).__name__}")
+        self._config = config
+        self._estimators = tuple(MTEstimator(config.estimator) for _ in range(WHEEL_COUNT))
+
+    @property
+    def config(self) -> EncoderPortConfig:
+        """The configuration the port was built with."""
+        return self._config
+
+    def update(self, frame: EncoderFrame) -> None:
+        """Feed one decoded frame; frames not named WheelEncoder1..4 are ignored."""
+        match = _FRAME_NAME.fullmatch(frame.name)
+        if match is None:
+            return
+        sample = sample_from_frame(frame)
+        try:
+            self._estimators[int(match.group(1)) - 1].update(sample)
+        except EncoderSampleError as exc:
+            raise EncoderFrameError(f"{frame.name}: {exc}") from exc
+
+    def _index(self, wheel: int) -> int:
+        if isinstance(wheel, bool) or not isinstance(wheel, int) or not 1 <= wheel <= WHEEL_COUNT:
+            raise EncoderPortError(f"wheel must be an integer 1..{WHEEL_COUNT}, got {wheel!r}")
+        return wheel - 1
+
+    def estimate(self, wheel: int) -> VelocityEstimate:
+        """The estimator's own latest estimate of ``wheel`` (no freshness check, no sign)."""
+        return self._estimators[self._index(wheel)].estimate
+
+    def anomalies(self, wheel: int) -> AnomalyCounters:
+        """Anomaly counters of ``wheel``: missing, repeated, late, faults, resets, gaps."""
+        return self._estimators[self._index(wheel)].counters
+
+    def reading(self, wheel: int, now: float) -> WheelReading:
+        """Angle, velocity, validity and age of ``wheel`` (1..4) at host time ``now`` (s)."""
+        index = self._index(wheel)
+        if isinstance(now, bool) or not isinstance(now, int | float) or not math.isfinite(now):
+            raise EncoderPortError(f"now must be a finite time in s, got {now!r}")
+        estimator = self._estimators[index]
+        est = estimator.estimate
+        sign = self._config.wheel_signs[index]
+        age = max(0.0, now - est.host_time_s) if math.isfinite(est.host_time_s) else math.inf
+        valid = est.valid and age <= self._config.estimator.stale_after_s
+        return WheelReading(
+            angle_rad=sign * est.angle_rad,
+            velocity_rad_s=sign * est.velocity_rad_s if valid else 0.0,
+            valid=valid,
+            bounded=valid and est.bounded,
+            age_s=age,
+            reset_count=estimator.counters.reset_count,
+        )
+
+    def readings(self, now: float) -> tuple[WheelReading, WheelReading, WheelReading, WheelReading]:
+        """Readings of wheels 1, 2, 3, 4 at host time ``now`` (s)."""
+        return (
+            self.reading(1, now),
+            self.reading(2, now),
+            self.reading(3, now),
+            self.reading(4, now),
+        )
