@@ -361,9 +361,12 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
     for section in ("sim",):
         surface = cfg[section]["surface"]
         if surface is not None:
-            cfg[section]["surface"] = _validate_section(
-                f"{section}.surface", GROUND_SCHEMA, surface
-            )
+            try:
+                cfg[section]["surface"] = _validate_section(
+                    f"{section}.surface", GROUND_SCHEMA, surface
+                )
+            except ConfigError as exc:
+                raise ConfigError(f"{source}: {exc}") from None
     try:
         constraint_set = ConstraintSet.parse(cfg["controller"]["constraint_set"])
     except ConstraintSetError as exc:
@@ -459,3 +462,33 @@ def _plain(value: Any) -> Any:
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     return value
+
+
+def reference_markdown() -> str:
+    """The key reference of docs/configuration.md, generated from :data:`SCHEMA`."""
+    lines = ["| key | type | default | meaning |", "|---|---|---|---|"]
+
+    def walk(prefix: str, schema: Mapping[str, Any]) -> None:
+        for name, spec in schema.items():
+            key = f"{prefix}.{name}" if prefix else name
+            if isinstance(spec, Field):
+                kind = spec.kind if isinstance(spec.kind, str) else _type_name(spec.kind)
+                if spec.choices:
+                    kind = " \\| ".join(spec.choices)
+                default = "null" if spec.default is None else json_scalar(spec.default)
+                lines.append(f"| `{key}` | {kind} | `{default}` | {spec.doc} |")
+            elif spec:
+                walk(key, spec)
+            else:
+                lines.append(f"| `{key}` | mapping | `{{}}` | no keys yet |")
+
+    walk("", SCHEMA)
+    return "\n".join(lines) + "\n"
+
+
+def json_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    return str(value)

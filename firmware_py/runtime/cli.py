@@ -1,0 +1,203 @@
+"""The ``ssmp`` command line.  Bad input → one line on stderr and exit code 2; nothing runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from firmware_py.config import ConfigError, dump, load_config
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+TRAJECTORY_KINDS = ("circle", "square", "figure8")
+
+
+class UsageError(Exception):
+    """Bad command-line input."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--config", type=Path, default=None, help="YAML file (default config/default.yaml)"
+    )
+    p.add_argument("--constraint-set", dest="constraint_set", help="e.g. 1234, 124, 134, 14")
+    p.add_argument("--trajectory", help="circle | square | figure8 | a CSV file with columns t,x,y")
+    p.add_argument("--plant", choices=("ideal",), help="plant model (physical: issue 4)")
+    p.add_argument("--duration", type=_positive_float, help="simulated seconds")
+    p.add_argument("--rate", type=_positive_float, help="control rate in Hz")
+    p.add_argument(
+        "--slip-compensation",
+        dest="slip_compensation",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="feed the lateral-slip estimate into the kinematic law",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ssmp", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("sim", help="closed-loop simulation: firmware and plant")
+    _add_config_args(sim)
+    sim.add_argument("--report", type=Path, help="write the report JSON here")
+    sim.add_argument("--plot", type=Path, help="write a PNG figure here (needs matplotlib)")
+
+    check = sub.add_parser("check-config", help="validate a config file and print it resolved")
+    check.add_argument("file", type=Path)
+
+    paper = sub.add_parser("reproduce-paper", help="the paper's section-6 study")
+    paper.add_argument("--config", type=Path, default=None)
+    paper.add_argument("--out", type=Path, default=Path("out/paper"))
+    paper.add_argument("--duration", type=_positive_float, default=None)
+    paper.add_argument("--no-plots", dest="plots", action="store_false")
+
+    feas = sub.add_parser("feasibility", help="verdict of the method for all 15 constraint sets")
+    feas.add_argument("--config", type=Path, default=None)
+    feas.add_argument("--markdown", action="store_true", help="print a Markdown table")
+
+    bench = sub.add_parser("bench", help="benchmarks")
+    bench.add_argument("name", nargs="?", choices=("estimator", "codec", "all"), default="all")
+    bench.add_argument("--out", type=Path, default=None, help="write results JSON here")
+    return parser
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, dict[str, Any]] = {}
+    if getattr(args, "constraint_set", None) is not None:
+        out.setdefault("controller", {})["constraint_set"] = args.constraint_set
+    if getattr(args, "rate", None) is not None:
+        out.setdefault("controller", {})["rate_hz"] = args.rate
+    if getattr(args, "slip_compensation", None) is not None:
+        out.setdefault("controller", {})["slip_compensation"] = args.slip_compensation
+    if getattr(args, "trajectory", None) is not None:
+        text = args.trajectory
+        if text in TRAJECTORY_KINDS:
+            out["trajectory"] = {"kind": text}
+        else:
+            path = Path(text)
+            if not path.is_file():
+                raise UsageError(
+                    f"ssmp: --trajectory: {text!r} is neither circle, square, figure8 nor a file"
+                )
+            out["trajectory"] = {"kind": "file", "file": str(path.resolve())}
+    if getattr(args, "plant", None) is not None:
+        out.setdefault("sim", {})["plant"] = args.plant
+    if getattr(args, "duration", None) is not None:
+        out.setdefault("sim", {})["duration_s"] = args.duration
+    return out
+
+
+def _cmd_sim(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config, _overrides(args))
+    from firmware_py.config import trajectory_section
+    from firmware_py.runtime.console import ProgressBar, format_summary
+    from firmware_py.runtime.simulation import run_simulation
+    from firmware_py.trajectory import make_trajectory
+
+    trajectory = make_trajectory(trajectory_section(cfg))
+    if args.plot is not None:
+        from firmware_py.runtime.plotting import _pyplot
+
+        _pyplot()  # fail before the run, not after it
+    outcome = run_simulation(cfg, trajectory=trajectory, progress=ProgressBar("sim"))
+    print(format_summary(outcome.report))
+    if args.report is not None:
+        args.report.parent.mkdir(parents=True, exist_ok=True)
+        args.report.write_text(json.dumps(outcome.report, indent=2) + "\n", encoding="utf-8")
+    if args.plot is not None:
+        from firmware_py.runtime.plotting import plot_run
+
+        title = f"set {outcome.report['constraint_set']}, {outcome.report['trajectory']}"
+        plot_run(outcome.record, args.plot, title)
+    return EXIT_FAILURE if outcome.report["faults"] else EXIT_OK
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    cfg = load_config(args.file)
+    sys.stdout.write(dump(cfg))
+    return EXIT_OK
+
+
+def _cmd_feasibility(args: argparse.Namespace) -> int:
+    from firmware_py.config import platform_parameters
+    from firmware_py.model.feasibility import feasibility_table
+
+    cfg = load_config(args.config)
+    rows = feasibility_table(platform_parameters(cfg))
+    if args.markdown:
+        print("| set | m | factitious inputs | rank of ∂u_v/∂η̇x,r | chassis actuated | verdict |")
+        print("|---|---|---|---|---|---|")
+        for v in rows:
+            print(
+                f"| {v.label} | {v.m} | {v.factitious_count} ({', '.join(v.factitious_inputs)}) "
+                f"| {v.equation_rank} of {v.factitious_count} "
+                f"| {'yes' if v.chassis_actuated else 'no'} "
+                f"| {v.reason} |"
+            )
+    else:
+        for v in rows:
+            print(f"{v.label:>5}  m={v.m}  rank {v.equation_rank}/{v.factitious_count}  {v.reason}")
+    return EXIT_OK
+
+
+def _cmd_paper(args: argparse.Namespace) -> int:
+    from firmware_py.runtime.paper import reproduce_paper
+
+    cfg_path = args.config
+    load_config(cfg_path)  # validate before any work
+    table = reproduce_paper(cfg_path, args.out, duration=args.duration, plots=args.plots)
+    print(table)
+    print(f"wrote {args.out / 'results.md'}")
+    return EXIT_OK
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from benchmarks.runner import run_benchmarks
+
+    return run_benchmarks(args.name, args.out)
+
+
+COMMANDS = {
+    "sim": _cmd_sim,
+    "check-config": _cmd_check,
+    "reproduce-paper": _cmd_paper,
+    "feasibility": _cmd_feasibility,
+    "bench": _cmd_bench,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except (UsageError, ConfigError) as exc:
+        print(f"ssmp: error: {exc}" if isinstance(exc, ConfigError) else str(exc), file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("ssmp: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

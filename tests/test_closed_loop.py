@@ -1,0 +1,89 @@
+"""Closed loop on the sim_bus ideal plant (an independent derivation of the same physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from firmware_py.config import load_config
+from firmware_py.runtime.simulation import run_simulation
+
+pytestmark = pytest.mark.slow
+
+
+def _run(label: str = "1234", trajectory: str = "circle", duration: float = 40.0, **extra):
+    overrides = {
+        "controller": {"constraint_set": label, **extra.pop("controller", {})},
+        "trajectory": {"kind": trajectory},
+        "sim": {"duration_s": duration},
+    }
+    overrides.update(extra)
+    return run_simulation(load_config(None, overrides))
+
+
+@pytest.fixture(scope="module")
+def circle_runs():
+    return {label: _run(label) for label in ("1234", "124", "134", "14")}
+
+
+@pytest.mark.parametrize("label", ["1234", "124", "134", "14"])
+def test_circle_is_tracked_by_every_solvable_paper_set(circle_runs, label):
+    """Start 0.5 m / 0.2 rad off the R = 10 m, 0.1 rad/s circle: < 5 cm after 30 s, e_η → 0."""
+    report = circle_runs[label].report
+    assert report["constraint_set"] == label
+    assert report["max_position_error_after_30s_m"] < 0.05
+    assert report["final_eta_error"] < 1e-3
+    assert report["max_abs_factitious_input"] < 1e-9
+    assert report["faults"] == []
+    record = circle_runs[label].record
+    assert record.position_error[0] == pytest.approx(0.5, abs=1e-9)  # it did start off the path
+
+
+def test_slip_estimate_follows_the_plant(circle_runs):
+    """η3r (through the model's ground resistance) estimates the plant's true lateral velocity."""
+    record = circle_runs["1234"].record
+    late = record.time > 30.0
+    true_vy = record.lateral_slip_true[late]
+    assert np.abs(true_vy).mean() > 5e-3  # the platform really slips sideways on the circle
+    assert np.abs(record.lateral_slip_estimate[late] - true_vy).max() < 1e-3
+
+
+def test_slip_compensation_removes_most_of_the_steady_error(circle_runs):
+    plain = circle_runs["14"].report
+    compensated = _run("14", controller={"slip_compensation": True}).report
+    assert compensated["slip_compensation"] is True
+    assert compensated["final_position_error_m"] < 0.1 * plain["final_position_error_m"]
+    assert compensated["max_position_error_after_30s_m"] < 0.05
+
+
+def test_square_error_is_bounded_between_corners():
+    """The inadmissible square: a transient at each heading jump, then settling before the next."""
+    outcome = _run("124", "square", duration=40.0)
+    record = outcome.record
+    side = 10.0  # s per side at the default 10 m, 1 m/s
+    for k in range(1, 4):
+        window = (record.time >= k * side) & (record.time < (k + 1) * side)
+        errors = record.position_error[window]
+        assert errors.max() < 2.0
+        assert errors[-1] < 0.1
+    assert outcome.report["max_abs_factitious_input"] < 1e-9
+
+
+def test_frictionless_model_cannot_track_the_circle():
+    """DESIGN §2: with D* = 0 the circle is no motion of the model; e_η → 0 but the pose diverges."""
+    outcome = _run(
+        duration=20.0,
+        platform={"ground": {"lateral_friction_coefficient": 0.0, "lateral_viscous": 0.0}},
+    )
+    record = outcome.record
+    assert outcome.report["max_abs_factitious_input"] < 1e-9
+    at = {t: record.position_error[record.time <= t][-1] for t in (5.0, 10.0, 19.9)}
+    assert at[10.0] > 1.0
+    assert at[19.9] > 5.0 * at[10.0] > 0.0  # growing, not settling
+
+
+def test_lockstep_runs_are_repeatable():
+    a = _run("134", duration=3.0)
+    b = _run("134", duration=3.0)
+    assert np.array_equal(a.record.pose, b.record.pose)
+    assert np.array_equal(a.record.torque, b.record.torque)
