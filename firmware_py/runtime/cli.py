@@ -78,7 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench.add_argument("name", nargs="?", choices=("estimator", "codec", "all"), default="all")
-    bench.add_argument("--out", type=Path, default=None, help="write results JSON here")
+    bench.add_argument("--config", type=Path, default=None)
+    bench.add_argument("--out", type=Path, default=None, help="write DIR/benchmarks.json and plots")
     return parser
 
 
@@ -175,7 +176,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from benchmarks.runner import run_benchmarks
 
-    return run_benchmarks(args.name, args.out)
+    return run_benchmarks(args.name, args.out, load_config(args.config))
 
 
 COMMANDS = {

@@ -1,0 +1,83 @@
+"""``ssmp bench [NAME]``: run the benchmarks, print their tables, optionally save them.
+
+Each benchmark is a module with ``run(...) -> dict`` and ``format_table(dict) -> str``; the
+parameters that describe the vehicle (encoder CPR, node timer, control rate) come from the config.
+With ``--out DIR`` the results go to ``DIR/benchmarks.json`` (one key per benchmark, with the
+machine it ran on) and plots, where a benchmark has one, next to it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+Runner = Callable[[Mapping[str, Any]], dict[str, Any]]
+
+
+def _estimator(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from benchmarks import bench_estimator
+
+    return bench_estimator.run(
+        counts_per_rev=cfg["estimator"]["counts_per_rev"],
+        timer_hz=cfg["estimator"]["timer_hz"],
+        sample_hz=cfg["controller"]["rate_hz"],
+    )
+
+
+def _codec(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from benchmarks import bench_codec
+
+    del cfg  # the codec benchmark depends only on the DBC
+    return bench_codec.run()
+
+
+BENCHMARKS: dict[str, tuple[str, Runner]] = {
+    "estimator": ("benchmarks.bench_estimator", _estimator),
+    "codec": ("benchmarks.bench_codec", _codec),
+}
+
+
+def machine() -> dict[str, Any]:
+    """What the numbers were measured on."""
+    return {
+        "python": sys.version.split()[0],
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+
+
+def run_benchmarks(name: str, out_dir: Path | None, cfg: Mapping[str, Any]) -> int:
+    import importlib
+
+    selected = list(BENCHMARKS) if name == "all" else [name]
+    results: dict[str, Any] = {"machine": machine()}
+    for key in selected:
+        module_name, runner = BENCHMARKS[key]
+        module = importlib.import_module(module_name)
+        started = time.perf_counter()
+        result = runner(cfg)
+        result["wall_time_s"] = time.perf_counter() - started
+        results[key] = result
+        print(f"== {key} ==")
+        print(module.format_table(result))
+        print()
+        if out_dir is not None and hasattr(module, "plot"):
+            out_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                module.plot(result, out_dir / f"{key}.png")
+            except ImportError:
+                print(f"({key}: plot skipped, matplotlib is not installed)")
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        path = out_dir / "benchmarks.json"
+        path.write_text(json.dumps(results, indent=2, default=str) + "\n", encoding="utf-8")
+        print(f"wrote {path}")
+    return 0
