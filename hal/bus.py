@@ -1,0 +1,176 @@
+"""The CAN bus factory and a bounded, typed ``send``.
+
+:func:`open_bus` turns the ``bus`` config section into an open python-can bus (any python-can
+interface: ``socketcan``, ``virtual``, ``pcan``, ``slcan``, ...) with the DBC's receive filters
+applied (kernel filters on SocketCAN, so the host never wakes for foreign frames). The returned
+bus is a context manager (``with open_bus(cfg) as bus: ...`` shuts it down).
+
+:func:`send` hands one frame to the bus with a finite timeout and maps python-can's errors onto
+:mod:`hal.errors` (``SendBufferFull``, ``BusOff``, ``BusSendError``), so nothing in the control
+loop can hang on a full transmit queue or die of an untyped exception.
+"""
+
+from __future__ import annotations
+
+import errno
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import can
+
+from hal.errors import BusConfigError, BusOff, BusSendError, BusUnavailable, SendBufferFull
+
+if TYPE_CHECKING:
+    from hal.codec import Codec
+
+DEFAULT_SEND_TIMEOUT_S = 0.005  # s; a 1 Mbit/s bus moves ~37 frames in that time
+MAX_SEND_TIMEOUT_S = 1.0  # s; anything longer would stall a control loop
+CAN_ERR_BUSOFF = 0x40  # SocketCAN error class bit (linux/can/error.h) in an error frame's id
+
+_REQUIRED_KEYS = ("interface", "channel")
+_OPTIONAL_KEYS = ("bitrate", "fd", "receive_own_messages", "data_bitrate")
+DEFAULT_BITRATE = 1_000_000
+
+
+def _config_value(bus_config: Mapping[str, Any], key: str, kinds: tuple[type, ...]) -> Any:
+    value = bus_config[key]
+    if isinstance(value, bool) and bool not in kinds:
+        raise BusConfigError(f"bus.{key} must be {kinds[0].__name__}, got {value!r}")
+    if not isinstance(value, kinds):
+        names = " or ".join(k.__name__ for k in kinds)
+        raise BusConfigError(f"bus.{key} must be {names}, got {value!r}")
+    return value
+
+
+def bus_kwargs(bus_config: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate the ``bus`` section; python-can keyword arguments (without filters).
+
+    Keys: ``interface`` (str), ``channel`` (str or int), optional ``bitrate`` (int bit/s,
+    default 1 Mbit/s; ignored by SocketCAN, where ``ip link`` sets it), ``fd`` (bool, default
+    False), ``receive_own_messages`` (bool, default False), ``data_bitrate`` (int bit/s, CAN FD
+    data phase, only with ``fd``). Unknown or ill-typed keys raise :class:`BusConfigError`.
+    """
+    if not isinstance(bus_config, Mapping):
+        raise BusConfigError(f"bus config must be a mapping, got {type(bus_config).__name__}")
+    unknown = sorted(set(bus_config) - set(_REQUIRED_KEYS) - set(_OPTIONAL_KEYS))
+    if unknown:
+        raise BusConfigError(
+            f"unknown bus key(s) {', '.join(map(str, unknown))} "
+            f"(known: {', '.join(_REQUIRED_KEYS + _OPTIONAL_KEYS)})"
+        )
+    missing = [key for key in _REQUIRED_KEYS if key not in bus_config]
+    if missing:
+        raise BusConfigError(f"bus config is missing {', '.join(missing)}")
+    interface = _config_value(bus_config, "interface", (str,))
+    if not interface:
+        raise BusConfigError("bus.interface must not be empty")
+    channel = _config_value(bus_config, "channel", (str, int))
+    kwargs: dict[str, Any] = {
+        "interface": interface,
+        "channel": channel,
+        "bitrate": DEFAULT_BITRATE,
+        "fd": False,
+        "receive_own_messages": False,
+    }
+    if "bitrate" in bus_config:
+        kwargs["bitrate"] = _config_value(bus_config, "bitrate", (int,))
+        if kwargs["bitrate"] <= 0:
+            raise BusConfigError(f"bus.bitrate must be positive (bit/s), got {kwargs['bitrate']}")
+    for flag in ("fd", "receive_own_messages"):
+        if flag in bus_config:
+            kwargs[flag] = _config_value(bus_config, flag, (bool,))
+    if "data_bitrate" in bus_config:
+        if not kwargs["fd"]:
+            raise BusConfigError("bus.data_bitrate needs bus.fd: true")
+        kwargs["data_bitrate"] = _config_value(bus_config, "data_bitrate", (int,))
+        if kwargs["data_bitrate"] <= 0:
+            raise BusConfigError(
+                f"bus.data_bitrate must be positive (bit/s), got {kwargs['data_bitrate']}"
+            )
+    return kwargs
+
+
+def _unavailable_hint(exc: BaseException) -> str:
+    code = getattr(exc, "errno", None) or getattr(exc, "error_code", None)
+    if code == errno.EAFNOSUPPORT:
+        return " (this kernel has no SocketCAN/PF_CAN support)"
+    if code == errno.ENODEV:
+        return " (no such CAN network device; for a virtual one: ip link add NAME type vcan)"
+    if code in (errno.EPERM, errno.EACCES):
+        return " (permission denied)"
+    return ""
+
+
+def open_bus(
+    bus_config: Mapping[str, Any],
+    *,
+    codec: Codec | None = None,
+    apply_filters: bool = True,
+) -> can.BusABC:
+    """Open the bus described by ``bus_config`` (see :func:`bus_kwargs`).
+
+    Receive filters pass exactly the DBC ids (``codec.can_filters()``, the default codec if none
+    is given); ``apply_filters=False`` receives everything (bus monitors, loggers). Raises
+    :class:`BusConfigError` for a malformed section and :class:`BusUnavailable`, naming
+    interface and channel, when the bus cannot be opened.
+    """
+    kwargs = bus_kwargs(bus_config)
+    if apply_filters:
+        if codec is None:
+            from hal.codec import Codec
+
+            codec = Codec.default()
+        kwargs["can_filters"] = codec.can_filters()
+    where = f"interface {kwargs['interface']!r} channel {kwargs['channel']!r}"
+    try:
+        return can.Bus(**kwargs)
+    except (can.CanInterfaceNotImplementedError, ImportError) as exc:
+        raise BusUnavailable(f"CAN bus unavailable: {where}: {exc}") from exc
+    except (can.CanInitializationError, can.CanError, OSError) as exc:
+        hint = _unavailable_hint(exc)
+        raise BusUnavailable(f"CAN bus unavailable: {where}: {exc}{hint}") from exc
+    except (TypeError, ValueError) as exc:
+        raise BusConfigError(f"CAN bus {where} rejected its settings: {exc}") from exc
+
+
+def _send_error(exc: BaseException, bus: can.BusABC, msg: can.Message) -> BusSendError:
+    code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
+    where = f"send 0x{msg.arbitration_id:03X} on {getattr(bus, 'channel_info', 'bus')}"
+    text = str(exc) or type(exc).__name__
+    if code == errno.ENETDOWN or "bus-off" in text.lower() or "bus off" in text.lower():
+        return BusOff(f"{where}: controller bus-off or interface down: {text}")
+    if code in (errno.ENOBUFS, errno.EAGAIN) or "buffer full" in text.lower():
+        return SendBufferFull(f"{where}: transmit queue full: {text}")
+    return BusSendError(f"{where} failed: {text}")
+
+
+def send(bus: can.BusABC, msg: can.Message, timeout: float = DEFAULT_SEND_TIMEOUT_S) -> None:
+    """Send ``msg``, waiting at most ``timeout`` s (0 < timeout <= 1 s) for queue space.
+
+    Raises :class:`SendBufferFull` when the queue stays full, :class:`BusOff` when the
+    controller is bus-off / the interface is down, :class:`BusSendError` for any other failure.
+    """
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout)) or not (
+        0 < timeout <= MAX_SEND_TIMEOUT_S
+    ):
+        raise ValueError(f"send timeout must be in (0, {MAX_SEND_TIMEOUT_S}] s, got {timeout!r}")
+    try:
+        bus.send(msg, timeout=timeout)
+    except (can.CanError, OSError) as exc:
+        raise _send_error(exc, bus, msg) from exc
+
+
+def is_bus_off_frame(msg: can.Message) -> bool:
+    """True for a SocketCAN error frame that reports bus-off (CAN_ERR_BUSOFF)."""
+    return bool(msg.is_error_frame and msg.arbitration_id & CAN_ERR_BUSOFF)
+
+
+def check_bus_state(bus: can.BusABC) -> None:
+    """Raise :class:`BusOff` if the interface reports the ERROR (bus-off) state."""
+    try:
+        state = bus.state
+    except (NotImplementedError, can.CanError, OSError):
+        return  # interfaces that cannot tell their state
+    if state == can.BusState.ERROR:
+        raise BusOff(f"{getattr(bus, 'channel_info', 'bus')}: controller is bus-off")

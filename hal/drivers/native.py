@@ -1,0 +1,269 @@
+"""Motor-driver adapter for the native SSMP protocol (``TorqueCommandL/R``, ``DriverStatusL/R``).
+
+The adapter is fire-and-forget on the command side: every call encodes one E2E-protected
+``TorqueCommand`` frame through the shared :class:`~hal.codec.Codec` and sends it with a bounded
+timeout; the drive's reaction shows up in its next ``DriverStatus`` frame, which the runtime's
+receive dispatcher hands to :meth:`NativeDriver.handle_frame`.
+
+Command semantics (the drive side is specified in docs/can-protocol.md):
+
+- ``Enable = 1``: power stage on, torque follows ``TorqueSetpoint``; ``Enable = 0``: off, zero
+  torque. The adapter keeps sending the enable state it was last told (:meth:`enable` /
+  :meth:`disable`), and drops it by itself when the drive reports FAULT, so a drive is never
+  re-enabled without an explicit :meth:`enable`.
+- ``FaultReset = 1`` (sent by :meth:`reset_fault`, with Enable = 0 and zero torque) asks a
+  faulted drive to return to DISABLED.
+- ``CommandTimeout``: the timeout the drive applies, from ``command_timeout_s`` (0 = the drive's
+  own setting). The drive zeroes its torque when commands stop for longer.
+
+Times: ``now`` and frame timestamps are host seconds on the runtime's clock; decode frames with
+``codec.decode(msg, received_at=now)`` (or pass ``now`` to :meth:`handle_frame`) so ages compare
+times of one clock. A status stamped more than 10 ms in the future counts as not fresh.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
+from hal.drivers.base import (
+    DriverError,
+    DriverFault,
+    DriverSide,
+    DriverState,
+    DriverStatus,
+    MotorDriver,
+)
+from hal.errors import BusError, EncodeError
+
+if TYPE_CHECKING:
+    import can
+
+    from hal.codec import Codec, DecodedFrame
+
+COMMAND_FRAMES = {DriverSide.LEFT: "TorqueCommandL", DriverSide.RIGHT: "TorqueCommandR"}
+STATUS_FRAMES = {DriverSide.LEFT: "DriverStatusL", DriverSide.RIGHT: "DriverStatusR"}
+STATE_BY_CODE = {0: DriverState.DISABLED, 1: DriverState.ENABLED, 2: DriverState.FAULT}
+FAULT_SIGNALS = (
+    ("FaultCommandTimeout", DriverFault.COMMAND_TIMEOUT),
+    ("FaultOverTemperature", DriverFault.OVER_TEMPERATURE),
+    ("FaultOverCurrent", DriverFault.OVER_CURRENT),
+    ("FaultUnderVoltage", DriverFault.UNDER_VOLTAGE),
+    ("FaultOverVoltage", DriverFault.OVER_VOLTAGE),
+    ("FaultCommandRejected", DriverFault.COMMAND_REJECTED),
+    ("FaultInternal", DriverFault.INTERNAL),
+)
+FUTURE_TOLERANCE_S = 0.01  # a status stamped later than now + this is on another clock
+
+
+def _finite_positive(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise DriverError(f"{name} must be a finite number, got {value!r}")
+    if value <= 0:
+        raise DriverError(f"{name} must be positive, got {value!r}")
+    return float(value)
+
+
+def status_from_frame(side: DriverSide, frame: DecodedFrame, timestamp: float) -> DriverStatus:
+    """The :class:`DriverStatus` a ``DriverStatusL/R`` frame reports (FAULT without a bit:
+    INTERNAL)."""
+    signals = frame.signals
+    state = STATE_BY_CODE.get(int(signals["State"]), DriverState.UNKNOWN)
+    faults = DriverFault.NONE
+    for signal, flag in FAULT_SIGNALS:
+        if signals[signal]:
+            faults |= flag
+    if state is DriverState.FAULT and faults == DriverFault.NONE:
+        faults = DriverFault.INTERNAL
+    return DriverStatus(
+        side=side,
+        state=state,
+        faults=faults,
+        measured_torque_nm=float(signals["MeasuredTorque"]),
+        timestamp=timestamp,
+        temperature_c=float(signals["Temperature"]),
+        bus_voltage_v=float(signals["BusVoltage"]),
+    )
+
+
+class NativeDriver(MotorDriver):
+    """One native-protocol drive (wheel 1 for LEFT, wheel 4 for RIGHT) on ``bus``.
+
+    ``torque_limit_nm``: largest |torque| (N·m, wheel shaft) :meth:`set_torque` accepts; it
+    must fit the DBC's TorqueSetpoint range. ``status_timeout_s``: status age (s) after which
+    the drive counts as silent. ``command_timeout_s``: the drive's command timeout (s, sent in
+    every command, 1 ms resolution, at most 0.255 s; None = the drive's own setting).
+    ``send_timeout_s``: longest wait for transmit-queue space per command.
+    """
+
+    def __init__(
+        self,
+        side: DriverSide,
+        bus: can.BusABC,
+        codec: Codec,
+        *,
+        torque_limit_nm: float,
+        status_timeout_s: float = 0.05,
+        command_timeout_s: float | None = None,
+        send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
+    ) -> None:
+        if not isinstance(side, DriverSide):
+            raise DriverError(f"side must be a DriverSide, got {side!r}")
+        self.side = side
+        self._name = f"native drive {side.value}"
+        self._bus = bus
+        self._codec = codec
+        self._command_frame = COMMAND_FRAMES[side]
+        self._status_frame = STATUS_FRAMES[side]
+        try:
+            setpoint = codec.signal(self._command_frame, "TorqueSetpoint")
+            timeout_signal = codec.signal(self._command_frame, "CommandTimeout")
+            codec.signal(self._status_frame, "State")
+        except EncodeError as exc:
+            raise DriverError(f"{self._name}: the DBC lacks the native frames: {exc}") from exc
+        self._torque_limit_nm = _finite_positive("torque_limit_nm", torque_limit_nm)
+        if self._torque_limit_nm > min(setpoint.maximum, -setpoint.minimum):
+            raise DriverError(
+                f"{self._name}: torque_limit_nm {torque_limit_nm} N·m exceeds the DBC "
+                f"TorqueSetpoint range [{setpoint.minimum}, {setpoint.maximum}] N·m"
+            )
+        self._status_timeout_s = _finite_positive("status_timeout_s", status_timeout_s)
+        self._send_timeout_s = _finite_positive("send_timeout_s", send_timeout_s)
+        if command_timeout_s is None:
+            self._command_timeout_ms = 0
+        else:
+            milliseconds = round(_finite_positive("command_timeout_s", command_timeout_s) * 1e3)
+            if not 1 <= milliseconds <= timeout_signal.maximum:
+                raise DriverError(
+                    f"{self._name}: command_timeout_s {command_timeout_s} s is outside "
+                    f"0.001..{timeout_signal.maximum / 1e3} s"
+                )
+            self._command_timeout_ms = milliseconds
+        self._enabled = False
+        self._latest: DriverStatus | None = None
+        self._closed = False
+        self.sent_commands = 0
+
+    # --- read-only views --------------------------------------------------------------------
+    @property
+    def torque_limit_nm(self) -> float:
+        """Largest |torque| (N·m) :meth:`set_torque` accepts."""
+        return self._torque_limit_nm
+
+    @property
+    def commanded_enable(self) -> bool:
+        """The Enable flag the adapter currently sends."""
+        return self._enabled
+
+    @property
+    def command_frame(self) -> str:
+        """Name of the DBC frame this adapter sends."""
+        return self._command_frame
+
+    @property
+    def status_frame(self) -> str:
+        """Name of the DBC frame this adapter consumes."""
+        return self._status_frame
+
+    # --- MotorDriver ------------------------------------------------------------------------
+    def enable(self, now: float) -> None:
+        """Send Enable = 1 with zero torque. DriverError if the drive is silent or FAULT."""
+        latest = self.status(now)
+        if latest is None:
+            raise DriverError(f"{self._name}: cannot enable, no fresh status from the drive")
+        if latest.state is DriverState.FAULT:
+            raise DriverError(
+                f"{self._name}: cannot enable in FAULT ({_fault_names(latest.faults)}); "
+                "call reset_fault first"
+            )
+        self._send(enable=True, torque_nm=0.0, fault_reset=False)
+        self._enabled = True
+
+    def disable(self, now: float) -> None:
+        """Send Enable = 0 with zero torque."""
+        self._enabled = False
+        self._send(enable=False, torque_nm=0.0, fault_reset=False)
+
+    def set_torque(self, torque_nm: float, now: float) -> None:
+        """Send ``torque_nm`` (N·m, wheel shaft, positive forward) with the current Enable flag.
+
+        DriverError for a non-finite value, |torque| above ``torque_limit_nm``, or a non-zero
+        torque while the adapter is not enabled (zero keeps the command stream alive).
+        """
+        if (
+            isinstance(torque_nm, bool)
+            or not isinstance(torque_nm, int | float)
+            or not math.isfinite(torque_nm)
+        ):
+            raise DriverError(f"{self._name}: torque {torque_nm!r} N·m is not a finite number")
+        if abs(torque_nm) > self._torque_limit_nm:
+            raise DriverError(
+                f"{self._name}: torque {torque_nm:.4g} N·m exceeds torque_limit_nm "
+                f"{self._torque_limit_nm:.4g} N·m"
+            )
+        if torque_nm != 0 and not self._enabled:
+            raise DriverError(
+                f"{self._name}: torque {torque_nm:.4g} N·m commanded while not enabled"
+            )
+        self._send(enable=self._enabled, torque_nm=float(torque_nm), fault_reset=False)
+
+    def reset_fault(self, now: float) -> None:
+        """Send FaultReset = 1 with Enable = 0 and zero torque; the drive reports DISABLED if
+        the cause is gone (seen in a later status)."""
+        self._enabled = False
+        self._send(enable=False, torque_nm=0.0, fault_reset=True)
+
+    def status(self, now: float) -> DriverStatus | None:
+        """The latest status, or None when it is older than ``status_timeout_s`` (or none)."""
+        return self._latest if self.is_fresh(now) else None
+
+    def is_fresh(self, now: float) -> bool:
+        """True while the latest status is younger than ``status_timeout_s``."""
+        latest = self._latest
+        if latest is None:
+            return False
+        age = now - latest.timestamp
+        return -FUTURE_TOLERANCE_S <= age <= self._status_timeout_s
+
+    def close(self) -> None:
+        """Stop accepting calls (the adapter owns no bus resources). Idempotent."""
+        self._closed = True
+
+    # --- receive ----------------------------------------------------------------------------
+    def handle_frame(self, frame: DecodedFrame, now: float | None = None) -> bool:
+        """Consume this drive's ``DriverStatus`` frame; True if consumed, False if not ours.
+
+        The status is stamped with ``now`` if given, else with ``frame.timestamp``.
+        """
+        if frame.name != self._status_frame:
+            return False
+        latest = status_from_frame(self.side, frame, frame.timestamp if now is None else now)
+        self._latest = latest
+        if latest.state is DriverState.FAULT:
+            self._enabled = False  # a faulted drive is re-enabled only by an explicit enable()
+        return True
+
+    # --- internals --------------------------------------------------------------------------
+    def _send(self, *, enable: bool, torque_nm: float, fault_reset: bool) -> None:
+        if self._closed:
+            raise DriverError(f"{self._name}: adapter is closed")
+        try:
+            msg = self._codec.encode(
+                self._command_frame,
+                {
+                    "Enable": int(enable),
+                    "FaultReset": int(fault_reset),
+                    "TorqueSetpoint": torque_nm,
+                    "CommandTimeout": self._command_timeout_ms,
+                },
+            )
+            send(self._bus, msg, self._send_timeout_s)
+        except (BusError, EncodeError) as exc:
+            raise DriverError(f"{self._name}: command not sent: {exc}") from exc
+        self.sent_commands += 1
+
+
+def _fault_names(faults: DriverFault) -> str:
+    names = [flag.name.lower() for flag in DriverFault if flag and flag in faults and flag.name]
+    return ", ".join(names) or "no fault bits"
