@@ -142,7 +142,36 @@ SCHEMA: dict[str, Any] = {
         "status_timeout_s": Field(float, 0.05, positive),
         "rated_torque_nm": Field(float, 40.0, positive, doc="CiA 402 0x6076 fallback"),
     },
-    "runtime": {},
+    "runtime": {
+        "encoder_timeout_s": Field(float, 0.02, positive, doc="an encoder silent this long → FAULT"),
+        "localization_timeout_s": Field(
+            float, 0.02, positive, doc="no pose/twist frame this long → FAULT"
+        ),
+        "driver_timeout_s": Field(float, 0.05, positive, doc="no driver status this long → FAULT"),
+        "collect_timeout_s": Field(
+            float, 0.0005, non_negative, doc="bounded wait for this cycle's frames after SYNC"
+        ),
+        "max_consecutive_misses": Field(int, 5, positive, doc="deadline misses in a row → FAULT"),
+        "e2e_reject_limit": Field(
+            int, 20, positive, doc="rejected frames within e2e_reject_window_s → FAULT"
+        ),
+        "e2e_reject_window_s": Field(float, 1.0, positive),
+        "heartbeat_period_s": Field(float, 0.01, positive, doc="ControllerHeartbeat period"),
+        "startup_timeout_s": Field(float, 2.0, positive, doc="READY needs fresh inputs within this"),
+        "tick_history": Field(int, 4096, positive, doc="ring buffer of per-tick figures"),
+        "realtime": {
+            "sched_fifo_priority": Field(
+                int, None, in_range(1, 99), nullable=True, doc="SCHED_FIFO priority; null: off"
+            ),
+            "mlockall": Field(bool, False, doc="lock the process memory"),
+            "cpu_affinity": Field("ints", None, nullable=True, doc="CPUs to pin the loop to"),
+            "gc_freeze": Field(bool, True, doc="freeze the GC after start-up, none in the loop"),
+        },
+        "telemetry": {
+            "path": Field(str, None, nullable=True, doc="telemetry file per run; null: none"),
+            "decimation": Field(int, 1, positive, doc="write every N-th tick"),
+        },
+    },
     "sim": {
         "plant": Field(
             str, "ideal", choices=("ideal",), doc="ideal: constrained model of the same S"
@@ -201,6 +230,13 @@ def _validate_leaf(key: str, field: Field, value: Any) -> Any:
         for index, item in enumerate(value):
             items.append(_validate_leaf(f"{key}[{index}]", Field(float, None), item))
         value = items
+    elif kind == "ints":
+        if not isinstance(value, list | tuple) or not value:
+            raise ConfigError(f"{key}: must be a non-empty list of integers, got {value!r}")
+        for index, item in enumerate(value):
+            if isinstance(item, bool) or not isinstance(item, int) or item < 0:
+                raise ConfigError(f"{key}[{index}]: must be a CPU number >= 0, got {item!r}")
+        value = list(value)
     elif kind == "mapping":
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: must be a mapping, got {value!r}")
