@@ -218,6 +218,11 @@ class NativeDriver(MotorDriver):
         """The latest status, or None when it is older than ``status_timeout_s`` (or none)."""
         return self._latest if self.is_fresh(now) else None
 
+    @property
+    def latest_status(self) -> DriverStatus | None:
+        """The latest status however old it is (None before the first one)."""
+        return self._latest
+
     def is_fresh(self, now: float) -> bool:
         """True while the latest status is younger than ``status_timeout_s``."""
         latest = self._latest
