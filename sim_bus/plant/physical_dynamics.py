@@ -20,7 +20,7 @@ d - h*(afx, afy)/g (d itself when h = 0), clamped to the wheel support.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +28,7 @@ import numpy as np
 from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.integrate import rk4_stable_step
-from sim_bus.plant.tyre import SERIES_LIMIT
+from sim_bus.plant.tyre import SERIES_LIMIT, spin_resistance_torque, tyre_force
 
 BASE_STATE_SIZE = 14
 LOAD_TRANSFER_STATE_SIZE = 16
@@ -54,6 +54,12 @@ class ContactState:
     lateral_force: tuple[float, float, float, float]
     normal_load: tuple[float, float, float, float]
     resistance_torque: tuple[float, float, float, float]
+
+
+def _four(values: Iterable[float]) -> tuple[float, float, float, float]:
+    """Exactly four floats as a tuple (one per wheel)."""
+    first, second, third, fourth = values
+    return (float(first), float(second), float(third), float(fourth))
 
 
 def bilinear_loads(
@@ -96,17 +102,27 @@ class PhysicalDynamics:
         self._kx, self._ky = surface.longitudinal_stiffness, surface.lateral_stiffness
         self._cx2 = (self._kx / surface.mu) ** 2
         self._cy2 = (self._ky / surface.mu) ** 2
-        self._mu = surface.mu
-        self._wheel_x = tuple(params.wheel_x)
-        self._b = params.half_width
         self._rolling_per_load = surface.rolling_resistance * r
         self._static_spin_coulomb = tuple(
             self._rolling_per_load * n + physical.bearing_coulomb for n in self.static_loads
         )
         self._r_over_vs = r / physical.smoothing_velocity
-        self._rear, self._front = min(params.wheel_x), max(params.wheel_x)
         self._shift_per_acceleration = physical.com_height / params.gravity
         self._inv_tau_n = 1.0 / physical.load_transfer_time_constant_s
+        self._geometry = tuple(zip(params.wheel_y, params.wheel_x, strict=True))
+        self._hot_constants = (
+            mc,
+            r,
+            1.0 / params.wheel_inertia,
+            dx,
+            dy,
+            self._kx,
+            self._ky,
+            self._cx2,
+            self._cy2,
+            physical.bearing_viscous,
+            self._r_over_vs,
+        )
 
     # -- loads -----------------------------------------------------------------------------
 
@@ -129,47 +145,36 @@ class PhysicalDynamics:
 
         Plain float arithmetic (the integrator calls this four times per substep).
         """
-        p = self.params
-        mc, r, Iw = p.chassis_mass, p.wheel_radius, p.wheel_inertia
-        dx, dy = p.com_offset
-        b, kx, ky, cx2, cy2 = self._b, self._kx, self._ky, self._cx2, self._cy2
+        (mc, r, inv_iw, dx, dy, kx, ky, cx2, cy2, viscous, r_over_vs) = self._hot_constants
         tanh, sqrt = math.tanh, math.sqrt
         phi, vx, vy, om = state[2], state[7], state[8], state[9]
         rates = state[WHEEL_RATE:BASE_STATE_SIZE]
         if self.load_transfer:
             loads = self.normal_loads(state)
-            base = self._rolling_per_load
-            coulombs = [base * n + self.physical.bearing_coulomb for n in loads]
+            base, bearing = self._rolling_per_load, self.physical.bearing_coulomb
+            coulombs: Sequence[float] = [base * n + bearing for n in loads]
         else:
             loads = self.static_loads
             coulombs = self._static_spin_coulomb
-        left, right = vx - om * b, vx + om * b
-        rolling_speeds = (left, left, right, right)
-        viscous = self.physical.bearing_viscous
-        r_over_vs = self._r_over_vs
         fx_total = fy_total = moment = 0.0
-        wheel_acc = [0.0, 0.0, 0.0, 0.0]
-        for i in range(4):
-            w = rates[i]
-            sx = rolling_speeds[i] - r * w
-            xi = self._wheel_x[i]
+        wheel_acc = []
+        for (yi, xi), n, coulomb, w in zip(self._geometry, loads, coulombs, rates, strict=True):
+            sx = vx - om * yi - r * w
             sy = vy + om * xi
             m2 = cx2 * sx * sx + cy2 * sy * sy
             if m2 < _SERIES_LIMIT_SQUARED:
-                sat = 1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0))
+                gain = n * (1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0)))
             else:
                 u = sqrt(m2)
-                sat = tanh(u) / u
-            gain = loads[i] * sat
+                gain = n * tanh(u) / u
             fx = -gain * kx * sx
             fy = -gain * ky * sy
             fx_total += fx
             fy_total += fy
-            moment += xi * fy - (b if i < 2 else -b) * fx
-            spin = -r * fx - coulombs[i] * tanh(w * r_over_vs) - viscous * w
-            wheel_acc[i] = spin / Iw
-        wheel_acc[0] += tau1 / Iw
-        wheel_acc[3] += tau4 / Iw
+            moment += xi * fy - yi * fx
+            wheel_acc.append((-r * fx - coulomb * tanh(w * r_over_vs) - viscous * w) * inv_iw)
+        wheel_acc[0] += tau1 * inv_iw
+        wheel_acc[3] += tau4 * inv_iw
         mc_om = mc * om
         rx = fx_total + mc_om * (vy + om * dx)
         ry = fy_total - mc_om * (vx - om * dy)
@@ -200,31 +205,28 @@ class PhysicalDynamics:
         Uses ``tyre.tyre_force`` and ``tyre.spin_resistance_torque`` (the reference law), so
         the tests can check the hot path against it.
         """
-        from sim_bus.plant.tyre import spin_resistance_torque, tyre_force
-
         p = self.params
         vx, vy, om = state[TWIST], state[TWIST + 1], state[TWIST + 2]
-        rates = tuple(state[WHEEL_RATE:BASE_STATE_SIZE])
+        rates = _four(state[WHEEL_RATE:BASE_STATE_SIZE])
         loads = self.normal_loads(state)
-        slip_x = tuple(
+        slip_x = _four(
             vx - om * wy - p.wheel_radius * w for wy, w in zip(p.wheel_y, rates, strict=True)
         )
-        slip_y = tuple(vy + om * wx for wx in p.wheel_x)
+        slip_y = _four(vy + om * wx for wx in p.wheel_x)
         forces = [
             tyre_force(sx, sy, n, self.physical.surface)
             for sx, sy, n in zip(slip_x, slip_y, loads, strict=True)
         ]
-        resistance = tuple(
-            spin_resistance_torque(w, n, p.wheel_radius, self.physical)
-            for w, n in zip(rates, loads, strict=True)
-        )
         return ContactState(
-            longitudinal_slip=slip_x,  # type: ignore[arg-type]
-            lateral_velocity=slip_y,  # type: ignore[arg-type]
-            longitudinal_force=tuple(f[0] for f in forces),  # type: ignore[arg-type]
-            lateral_force=tuple(f[1] for f in forces),  # type: ignore[arg-type]
+            longitudinal_slip=slip_x,
+            lateral_velocity=slip_y,
+            longitudinal_force=_four(f[0] for f in forces),
+            lateral_force=_four(f[1] for f in forces),
             normal_load=loads,
-            resistance_torque=resistance,  # type: ignore[arg-type]
+            resistance_torque=_four(
+                spin_resistance_torque(w, n, p.wheel_radius, self.physical)
+                for w, n in zip(rates, loads, strict=True)
+            ),
         )
 
     # -- stability ---------------------------------------------------------------------------
