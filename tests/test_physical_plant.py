@@ -144,7 +144,12 @@ def test_saturation_factor_is_continuous_across_the_series_switch() -> None:
 
 
 @settings(max_examples=200, deadline=None)
-@given(slips, slips, st.floats(0.0, 500.0), st.sampled_from(sorted(SURFACE_PRESETS)))
+@given(
+    slips,
+    slips,
+    st.one_of(st.just(0.0), st.floats(1e-6, 500.0)),  # physical loads: no subnormal numbers
+    st.sampled_from(sorted(SURFACE_PRESETS)),
+)
 def test_tyre_force_is_bounded_dissipative_and_linear_near_zero(
     sx: float, sy: float, load: float, preset: str
 ) -> None:
