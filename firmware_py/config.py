@@ -141,6 +141,13 @@ SCHEMA: dict[str, Any] = {
         ),
         "status_timeout_s": Field(float, 0.05, positive),
         "rated_torque_nm": Field(float, 40.0, positive, doc="CiA 402 0x6076 fallback"),
+        "heartbeat_timeout_s": Field(
+            float, 0.15, positive, doc="CiA 402: drive heartbeat lost after this"
+        ),
+        "sdo_timeout_s": Field(float, 0.1, positive, doc="CiA 402: one SDO request"),
+        "command_timeout_s": Field(
+            float, 0.02, positive, doc="native: timeout the drive applies to torque commands"
+        ),
     },
     "runtime": {
         "encoder_timeout_s": Field(float, 0.02, positive, doc="an encoder silent this long → FAULT"),
@@ -174,7 +181,13 @@ SCHEMA: dict[str, Any] = {
     },
     "sim": {
         "plant": Field(
-            str, "ideal", choices=("ideal",), doc="ideal: constrained model of the same S"
+            str,
+            "ideal",
+            choices=("ideal", "physical"),
+            doc="ideal: constrained model of the same S; physical: tyre friction, no constraints",
+        ),
+        "physical": Field(
+            "mapping", {}, doc="physical plant: surface preset/mapping, motor, bearings"
         ),
         "duration_s": Field(float, 100.0, positive),
         "max_step_s": Field(float, 0.001, positive, doc="plant integration step"),
@@ -403,6 +416,12 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
                 )
             except ConfigError as exc:
                 raise ConfigError(f"{source}: {exc}") from None
+    from sim_bus.physical_parameters import PhysicalParameters
+
+    try:
+        PhysicalParameters.from_config(cfg["sim"]["physical"])
+    except ValueError as exc:
+        raise ConfigError(f"{source}: sim.physical.{str(exc).removeprefix('physical.')}") from None
     try:
         constraint_set = ConstraintSet.parse(cfg["controller"]["constraint_set"])
     except ConstraintSetError as exc:

@@ -42,7 +42,7 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--constraint-set", dest="constraint_set", help="e.g. 1234, 124, 134, 14")
     p.add_argument("--trajectory", help="circle | square | figure8 | a CSV file with columns t,x,y")
-    p.add_argument("--plant", choices=("ideal",), help="plant model (physical: issue 4)")
+    p.add_argument("--plant", choices=("ideal", "physical"), help="plant model")
     p.add_argument("--duration", type=_positive_float, help="simulated seconds")
     p.add_argument("--rate", type=_positive_float, help="control rate in Hz")
     p.add_argument(

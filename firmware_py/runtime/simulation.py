@@ -26,7 +26,11 @@ from firmware_py.control.tracking import ControllerState, Measurement, TrackingC
 from firmware_py.runtime.metrics import RunRecord, summarize
 from firmware_py.trajectory import Trajectory, make_trajectory
 from sim_bus.parameters import PlantParameters
+from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
+from sim_bus.plant.physical import PhysicalPlant
+
+Plant = IdealPlant | PhysicalPlant
 
 Progress = Callable[[float], None]
 
@@ -47,8 +51,12 @@ def initial_pose(
     return d.x + c * fwd - s * lat, d.y + s * fwd + c * lat, d.phi + dphi
 
 
-def build_plant(cfg: Mapping[str, Any]) -> IdealPlant:
+def build_plant(cfg: Mapping[str, Any]) -> Plant:
+    """The plant ``sim.plant`` names, on the platform of the config."""
     params = PlantParameters.from_config(cfg["platform"], plant_surface(cfg))
+    if cfg["sim"]["plant"] == "physical":
+        physical = PhysicalParameters.from_config(cfg["sim"]["physical"])
+        return PhysicalPlant(params, physical, max_step_s=cfg["sim"]["max_step_s"])
     return IdealPlant(
         params, cfg["controller"]["constraint_set"], max_step_s=cfg["sim"]["max_step_s"]
     )
@@ -58,7 +66,7 @@ def run_simulation(
     cfg: Mapping[str, Any],
     *,
     trajectory: Trajectory | None = None,
-    plant: IdealPlant | None = None,
+    plant: Plant | None = None,
     progress: Progress | None = None,
 ) -> SimulationOutcome:
     """Run ``sim.duration_s`` seconds in lockstep and return the per-tick record and the report."""
