@@ -125,6 +125,9 @@ SCHEMA: dict[str, Any] = {
         "square": Field("mapping", {}),
         "figure8": Field("mapping", {}),
         "file": Field(str, None, nullable=True, doc="CSV path with t,x,y"),
+        "start_ramp_s": Field(
+            float, 0.0, non_negative, doc="ramp up from standstill over this time; 0: none"
+        ),
     },
     "bus": {
         "interface": Field(str, "virtual", doc="python-can interface"),

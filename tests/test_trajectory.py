@@ -517,3 +517,41 @@ def test_factory_errors_name_the_key(
 ) -> None:
     with pytest.raises(TrajectoryError, match=pattern):
         make_trajectory(section, override)
+
+
+# -- ramped start -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("t", [0.3, 1.7, 2.9, 4.5])
+def test_ramped_start_derivatives_match_finite_differences(t):
+    from firmware_py.trajectory import Circle, RampedStart
+
+    ramped = RampedStart(Circle(), 3.0)
+    h = 1e-5
+    a, b, c = ramped.sample(t - h), ramped.sample(t), ramped.sample(t + h)
+    assert b.v_dot == pytest.approx((c.v - a.v) / (2 * h), rel=1e-5, abs=1e-8)
+    assert b.omega_dot == pytest.approx((c.omega - a.omega) / (2 * h), rel=1e-5, abs=1e-8)
+    speed = math.hypot(c.x - a.x, c.y - a.y) / (2 * h)
+    assert speed == pytest.approx(b.v, rel=1e-5, abs=1e-8)
+
+
+def test_ramped_start_is_at_rest_then_at_full_speed():
+    from firmware_py.trajectory import Circle, RampedStart
+
+    circle = Circle()
+    ramped = RampedStart(circle, 4.0)
+    start = ramped.sample(0.0)
+    assert (start.v, start.omega, start.v_dot) == (0.0, 0.0, 0.0)
+    assert (start.x, start.y) == pytest.approx((circle.sample(0).x, circle.sample(0).y))
+    late = ramped.sample(10.0)
+    assert late.v == pytest.approx(circle.sample(8.0).v)
+    assert late.x == pytest.approx(circle.sample(8.0).x)  # half the ramp behind
+
+
+def test_factory_wraps_with_start_ramp_and_rejects_negative():
+    from firmware_py.trajectory import RampedStart, TrajectoryError, make_trajectory
+
+    assert isinstance(make_trajectory({"kind": "circle", "start_ramp_s": 2.0}), RampedStart)
+    assert not isinstance(make_trajectory({"kind": "circle", "start_ramp_s": 0.0}), RampedStart)
+    with pytest.raises(TrajectoryError, match="start_ramp_s"):
+        make_trajectory({"kind": "circle", "start_ramp_s": -1})

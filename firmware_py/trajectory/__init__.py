@@ -14,6 +14,7 @@ from firmware_py.trajectory.base import (
 from firmware_py.trajectory.circle import Circle
 from firmware_py.trajectory.factory import KINDS, make_trajectory
 from firmware_py.trajectory.figure8 import Figure8
+from firmware_py.trajectory.ramp import RampedStart
 from firmware_py.trajectory.square import CORNER_MODES, Square
 from firmware_py.trajectory.waypoints import WaypointTrajectory, natural_cubic_coefficients
 
@@ -22,6 +23,7 @@ __all__ = [
     "KINDS",
     "Circle",
     "Figure8",
+    "RampedStart",
     "Square",
     "Trajectory",
     "TrajectoryError",

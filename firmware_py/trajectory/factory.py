@@ -23,6 +23,7 @@ from pathlib import Path
 from firmware_py.trajectory.base import Trajectory, TrajectoryError, TrajectoryParameterError
 from firmware_py.trajectory.circle import Circle
 from firmware_py.trajectory.figure8 import Figure8
+from firmware_py.trajectory.ramp import RampedStart
 from firmware_py.trajectory.square import Square
 from firmware_py.trajectory.waypoints import WaypointTrajectory
 
@@ -32,7 +33,7 @@ PARAMETRIC_KINDS: dict[str, type[Circle] | type[Square] | type[Figure8]] = {
     "figure8": Figure8,
 }
 KINDS: tuple[str, ...] = (*PARAMETRIC_KINDS, "file")
-SECTION_KEYS: tuple[str, ...] = ("kind", *KINDS)
+SECTION_KEYS: tuple[str, ...] = ("kind", *KINDS, "start_ramp_s")
 
 
 def make_trajectory(
@@ -62,12 +63,26 @@ def make_trajectory(
     }
     configured_file = _configured_file(section, base_dir)
     kind, override_path = _selected_kind(section, override)
+    ramp = _start_ramp(section)
+    trajectory: Trajectory
     if kind in PARAMETRIC_KINDS:
-        return built[kind] if kind in built else PARAMETRIC_KINDS[kind]()
-    path = override_path if override_path is not None else configured_file
-    if path is None:
-        raise TrajectoryError("trajectory.file is missing: kind 'file' needs a waypoint CSV path")
-    return WaypointTrajectory.from_csv(path)
+        trajectory = built[kind] if kind in built else PARAMETRIC_KINDS[kind]()
+    else:
+        path = override_path if override_path is not None else configured_file
+        if path is None:
+            raise TrajectoryError(
+                "trajectory.file is missing: kind 'file' needs a waypoint CSV path"
+            )
+        trajectory = WaypointTrajectory.from_csv(path)
+    return RampedStart(trajectory, ramp) if ramp > 0.0 else trajectory
+
+
+def _start_ramp(section: Mapping[str, object]) -> float:
+    """``trajectory.start_ramp_s``: seconds to ramp up from standstill (0: start at speed)."""
+    value = section.get("start_ramp_s", 0.0)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0.0:
+        raise TrajectoryError(f"trajectory.start_ramp_s must be a number >= 0 s, got {value!r}")
+    return float(value)
 
 
 def _selected_kind(section: Mapping[str, object], override: str | None) -> tuple[str, Path | None]:
