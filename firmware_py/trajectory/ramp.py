@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 from firmware_py.trajectory.base import (
     Trajectory,
-    TrajectorySample,
     TrajectoryParameterError,
+    TrajectorySample,
     check_sample_time,
     real_parameter,
 )
