@@ -112,6 +112,19 @@ SCHEMA: dict[str, Any] = {
         "slip_compensation": Field(
             bool, False, doc="feed the slip estimate η3r into the kinematic law"
         ),
+        "kind": Field(
+            str,
+            "factitious",
+            choices=("factitious", "baseline"),
+            doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
+        ),
+        "baseline": {
+            "kp": Field(float, 10.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
+            "ki": Field(float, 40.0, non_negative, doc="N·m/rad, wheel-speed loop I gain"),
+            "integral_limit": Field(
+                float, None, positive, nullable=True, doc="N·m; null: platform.torque_limit"
+            ),
+        },
     },
     "estimator": {
         "counts_per_rev": Field(int, 4096, positive, doc="quadrature edges per wheel revolution"),
@@ -153,7 +166,9 @@ SCHEMA: dict[str, Any] = {
         ),
     },
     "runtime": {
-        "encoder_timeout_s": Field(float, 0.02, positive, doc="an encoder silent this long → FAULT"),
+        "encoder_timeout_s": Field(
+            float, 0.02, positive, doc="an encoder silent (or invalid) this long → FAULT"
+        ),
         "localization_timeout_s": Field(
             float, 0.02, positive, doc="no pose/twist frame this long → FAULT"
         ),
@@ -167,7 +182,9 @@ SCHEMA: dict[str, Any] = {
         ),
         "e2e_reject_window_s": Field(float, 1.0, positive),
         "heartbeat_period_s": Field(float, 0.01, positive, doc="ControllerHeartbeat period"),
-        "startup_timeout_s": Field(float, 2.0, positive, doc="READY needs fresh inputs within this"),
+        "startup_timeout_s": Field(
+            float, 2.0, positive, doc="READY needs fresh inputs within this"
+        ),
         "tick_history": Field(int, 4096, positive, doc="ring buffer of per-tick figures"),
         "realtime": {
             "sched_fifo_priority": Field(
@@ -192,6 +209,12 @@ SCHEMA: dict[str, Any] = {
         "physical": Field(
             "mapping", {}, doc="physical plant: surface preset/mapping, motor, bearings"
         ),
+        "link": Field(
+            str,
+            "bus",
+            choices=("bus", "direct"),
+            doc="bus: CAN frames on the in-process virtual bus; direct: control core only",
+        ),
         "duration_s": Field(float, 100.0, positive),
         "max_step_s": Field(float, 0.001, positive, doc="plant integration step"),
         "surface": Field(
@@ -204,6 +227,11 @@ SCHEMA: dict[str, Any] = {
             doc="forward m, lateral m, heading rad from the path at t=0",
         ),
         "seed": Field(int, 0, non_negative),
+        "encoder": Field("mapping", {}, doc="encoder nodes: counts_per_rev, timer_hz, mode, …"),
+        "driver": Field("mapping", {}, doc="emulated drivers: command_timeout_s, status_period_s"),
+        "localization": Field("mapping", {}, doc="localisation node noise"),
+        "faults": Field("list", [], doc="fault injections (docs/simulator.md)"),
+        "truth_log": Field(str, None, nullable=True, doc="CSV of the plant's truth per SYNC"),
     },
 }
 
@@ -252,6 +280,10 @@ def _validate_leaf(key: str, field: Field, value: Any) -> Any:
         for index, item in enumerate(value):
             if isinstance(item, bool) or not isinstance(item, int) or item < 0:
                 raise ConfigError(f"{key}[{index}]: must be a CPU number >= 0, got {item!r}")
+        value = list(value)
+    elif kind == "list":
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{key}: must be a list, got {value!r}")
         value = list(value)
     elif kind == "mapping":
         if not isinstance(value, Mapping):
@@ -420,6 +452,12 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
             except ConfigError as exc:
                 raise ConfigError(f"{source}: {exc}") from None
     from sim_bus.physical_parameters import PhysicalParameters
+    from sim_bus.settings import SimSettings, SimSettingsError
+
+    try:
+        SimSettings.from_mapping(cfg["sim"])
+    except SimSettingsError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
 
     try:
         PhysicalParameters.from_config(cfg["sim"]["physical"])

@@ -1,4 +1,5 @@
-"""Closed loop on the sim_bus ideal plant (an independent derivation of the same physics)."""
+"""The control core in closed loop with the sim_bus ideal plant (an independent derivation of
+the same physics), linked directly: the method itself, without CAN or estimation."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ def _run(label: str = "1234", trajectory: str = "circle", duration: float = 40.0
         "sim": {"duration_s": duration},
     }
     overrides.update(extra)
-    return run_simulation(load_config(None, overrides))
+    return run_simulation(load_config(None, overrides), link="direct")
 
 
 @pytest.fixture(scope="module")

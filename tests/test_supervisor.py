@@ -41,6 +41,7 @@ def running() -> Supervisor:
 def test_init_ready_running_only_with_enabled_drivers():
     sup = Supervisor(SupervisorLimits())
     assert sup.update(healthy(0.0, localization_age=None)) is State.INIT
+    assert sup.update(healthy(0.001, encoder_valid=(True, False, True, True))) is State.INIT
     assert sup.update(healthy(0.002, driver_enabled=(False, False))) is State.READY
     assert sup.update(healthy(0.004)) is State.READY  # start() not asked yet
     sup.start()
@@ -53,7 +54,6 @@ def test_init_ready_running_only_with_enabled_drivers():
     ("changes", "reason"),
     [
         ({"encoder_age": (0.001, 0.5, 0.001, 0.001)}, FaultReason.ENCODER_SILENT),
-        ({"encoder_valid": (True, True, False, True)}, FaultReason.ENCODER_FAULT),
         ({"localization_age": 0.3}, FaultReason.LOCALIZATION_SILENT),
         ({"driver_age": (0.002, 0.2)}, FaultReason.DRIVER_SILENT),
         ({"driver_fault": (True, False)}, FaultReason.DRIVER_FAULT),
@@ -104,3 +104,15 @@ def test_startup_timeout_when_an_input_never_arrives():
         state = sup.update(healthy(0.002 * k, driver_age=(0.002, None)))
     assert state is State.FAULT
     assert sup.reason is FaultReason.STARTUP_TIMEOUT
+
+
+def test_an_encoder_invalid_for_longer_than_its_timeout_is_a_fault():
+    sup = running()
+    invalid = (True, True, False, True)
+    assert sup.update(healthy(0.004, encoder_valid=invalid)) is State.RUNNING  # one frame: fine
+    assert sup.update(healthy(0.006)) is State.RUNNING
+    for k in range(12):
+        state = sup.update(healthy(0.008 + 0.002 * k, encoder_valid=invalid))
+    assert state is State.FAULT
+    assert sup.reason is FaultReason.ENCODER_FAULT
+    assert "encoder 3" in sup.detail

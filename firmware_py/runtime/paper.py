@@ -31,7 +31,7 @@ def _run_one(job: tuple[str | None, str, str, float | None, str | None]) -> dict
     if duration is not None:
         overrides["sim"] = {"duration_s": duration}
     cfg = load_config(cfg_path, overrides)
-    outcome = run_simulation(cfg)
+    outcome = run_simulation(cfg, link="direct")
     if plot_path is not None:
         from firmware_py.runtime.plotting import plot_run
 
@@ -79,6 +79,7 @@ def reproduce_paper(
     header = (
         "# The paper's section-6 study, reproduced\n\n"
         f"Ideal plant (constrained model of the same set, same wheel–ground resistance), "
+        f"direct link (the control core alone, as in the paper), "
         f"{reports[0]['duration_s']:.0f} s per run at {reports[0]['control_rate_hz']:g} Hz, start "
         f"offset {cfg['sim']['initial_offset']} (forward m, lateral m, heading rad).\n"
         "Reproduce: `ssmp reproduce-paper --out DIR`.\n\n"

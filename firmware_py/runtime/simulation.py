@@ -1,18 +1,29 @@
-"""The closed loop on the embedded plant: firmware controller and ``sim_bus`` ideal plant.
+"""``ssmp sim``: the firmware and the simulated platform in closed loop.
 
-Until the CAN stack carries it, the link is direct and in-process: the controller is told the
-plant's pose and body velocity each tick (what the localisation and encoder frames will carry)
-and its torques are held for one control period (zero-order hold, as a motor driver does).
-Time advances in lockstep: tick k is at t = k / rate_hz, deterministic and as fast as the CPU.
+Two links:
+
+* ``bus`` (default): the firmware loop (:class:`~firmware_py.runtime.loop.FirmwareLoop`) and the
+  ``sim_bus`` simulator node talk CAN frames of ``config/ssmp.dbc`` on python-can's in-process
+  ``virtual`` bus, encoded and E2E-checked for real, in lockstep: each SYNC the loop sends lets
+  the node advance the plant one control period and answer with encoder, localisation and
+  driver frames.  Deterministic, as fast as the CPU.
+* ``direct``: the controller is handed the plant's true pose and body velocity and its torques
+  are held for one period — the control core alone, no CAN, no estimation.
+
+Errors in the report are always the plant's TRUE pose against the desired one.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import can
 import numpy as np
 
 from firmware_py.config import (
@@ -21,24 +32,37 @@ from firmware_py.config import (
     platform_parameters,
     trajectory_section,
 )
+from firmware_py.control.factory import build_controller
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import ControllerState, Measurement, TrackingController
-from firmware_py.runtime.metrics import RunRecord, summarize
+from firmware_py.runtime.clock import SimClock
+from firmware_py.runtime.io import FirmwareIO
+from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
+from firmware_py.runtime.metrics import summarize
+from firmware_py.runtime.recorder import RunRecorder
+from firmware_py.runtime.supervisor import State, Supervisor, SupervisorLimits
 from firmware_py.trajectory import Trajectory, make_trajectory
+from hal.bus import open_bus
+from hal.codec import Codec
+from hal.drivers.factory import make_drivers
+from sim_bus.node import SimulatorNode
 from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
 from sim_bus.plant.physical import PhysicalPlant
+from sim_bus.settings import SimSettings
 
 Plant = IdealPlant | PhysicalPlant
-
 Progress = Callable[[float], None]
+_CHANNELS = itertools.count()
 
 
 @dataclass
 class SimulationOutcome:
-    record: RunRecord
+    record: Any  # RunRecord
     report: dict[str, Any]
+    loop: FirmwareLoop | None = None
+    node: SimulatorNode | None = None
 
 
 def initial_pose(
@@ -62,86 +86,184 @@ def build_plant(cfg: Mapping[str, Any]) -> Plant:
     )
 
 
+def supervisor_limits(runtime: Mapping[str, Any]) -> SupervisorLimits:
+    return SupervisorLimits(
+        encoder_timeout_s=runtime["encoder_timeout_s"],
+        localization_timeout_s=runtime["localization_timeout_s"],
+        driver_timeout_s=runtime["driver_timeout_s"],
+        e2e_reject_limit=runtime["e2e_reject_limit"],
+        e2e_reject_window_s=runtime["e2e_reject_window_s"],
+        max_consecutive_misses=runtime["max_consecutive_misses"],
+        startup_timeout_s=runtime["startup_timeout_s"],
+    )
+
+
+def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
+    rt = cfg["runtime"]
+    return LoopSettings(
+        rate_hz=cfg["controller"]["rate_hz"],
+        collect_timeout_s=rt["collect_timeout_s"],
+        heartbeat_period_s=rt["heartbeat_period_s"],
+        tick_history=rt["tick_history"],
+    )
+
+
 def run_simulation(
     cfg: Mapping[str, Any],
     *,
     trajectory: Trajectory | None = None,
     plant: Plant | None = None,
     progress: Progress | None = None,
+    link: str | None = None,
+    can_log: Path | None = None,
+    node_hook: Callable[[SimulatorNode], None] | None = None,
 ) -> SimulationOutcome:
-    """Run ``sim.duration_s`` seconds in lockstep and return the per-tick record and the report."""
+    """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report."""
+    link = link if link is not None else cfg["sim"]["link"]
     params = platform_parameters(cfg)
     settings = controller_settings(cfg)
-    controller = TrackingController(params, settings)
+    controller = build_controller(cfg, params, settings)
     trajectory = trajectory if trajectory is not None else make_trajectory(trajectory_section(cfg))
     plant = plant if plant is not None else build_plant(cfg)
     offset = cfg["sim"]["initial_offset"]
-    x0, y0, phi0 = initial_pose(trajectory, (offset[0], offset[1], offset[2]))
-    plant.reset(x0, y0, phi0)
+    plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
+    meta = {
+        "constraint_set": settings.constraint_set.label,
+        "trajectory": trajectory.name,
+        "plant": cfg["sim"]["plant"],
+        "control_rate_hz": settings.rate_hz,
+        "slip_compensation": settings.slip_compensation,
+        "link": link,
+    }
+    if link == "direct":
+        record, misses, extra = _run_direct(cfg, controller, trajectory, plant, progress)
+        loop = node = None
+    else:
+        record, misses, loop, node = _run_over_bus(
+            cfg, controller, trajectory, plant, progress, can_log, node_hook
+        )
+        extra = {
+            "supervisor": loop.fault_summary(),
+            "rejected_frames": dict(loop.io.codec.rejections),
+        }
+    meta["duration_s"] = float(len(record.time) / settings.rate_hz)
+    meta["deadline_misses"] = misses
+    report = summarize(record, meta) if len(record.time) else {**meta, "faults": record.faults}
+    report.update(extra)
+    return SimulationOutcome(record, report, loop, node)
 
+
+def _run_direct(
+    cfg: Mapping[str, Any],
+    controller: TrackingController,
+    trajectory: Trajectory,
+    plant: Plant,
+    progress: Progress | None,
+) -> tuple[Any, int, dict[str, Any]]:
     dt = controller.dt
-    ticks = round(cfg["sim"]["duration_s"] * settings.rate_hz)
-    m = controller.model.m
-    time = np.arange(ticks) * dt
-    pose = np.empty((ticks, 3))
-    desired = np.empty((ticks, 3))
-    errors = np.empty((ticks, 3))
-    torque = np.empty((ticks, 2))
-    factitious = np.empty((ticks, m - 2))
-    eta_error = np.empty((ticks, m))
-    saturated = np.zeros(ticks, dtype=bool)
-    slip_est = np.empty(ticks)
-    slip_true = np.empty(ticks)
+    ticks = round(cfg["sim"]["duration_s"] * controller.settings.rate_hz)
+    recorder = RunRecorder()
     faults: list[str] = []
     state = ControllerState()
     report_every = max(1, ticks // 200)
-    executed = ticks
     for k in range(ticks):
+        t = k * dt
         truth = plant.truth()
-        sample = trajectory.sample(float(time[k]))
+        sample = trajectory.sample(t)
         nu = np.array([truth.vx, truth.vy, truth.omega, *truth.wheel_rate])
-        measurement = Measurement(Pose(truth.x, truth.y, truth.phi), nu)
-        state, out = controller.step(state, measurement, sample)
+        state, out = controller.step(
+            state, Measurement(Pose(truth.x, truth.y, truth.phi), nu), sample
+        )
         if not (np.all(np.isfinite(out.torque)) and np.all(np.isfinite(out.factitious))):
-            faults.append(f"non-finite controller output at t = {time[k]:.3f} s: zero torque")
-            executed = k
+            faults.append(f"non-finite controller output at t = {t:.3f} s: zero torque")
             break
-        pose[k] = (truth.x, truth.y, truth.phi)
-        desired[k] = (sample.x, sample.y, sample.phi)
-        errors[k] = (out.kinematic.ex, out.kinematic.ey, out.kinematic.ephi)
-        torque[k] = out.torque
-        factitious[k] = out.factitious
-        eta_error[k] = out.eta_error
-        saturated[k] = out.saturated
-        slip_est[k] = out.lateral_slip_estimate
-        slip_true[k] = truth.vy
+        recorder.add(t, truth, sample, out)
         plant.step(float(out.torque[0]), float(out.torque[1]), dt)
         if progress is not None and k % report_every == 0:
             progress(k / ticks)
     if progress is not None:
         progress(1.0)
-    n = max(executed, 1)
-    record = RunRecord(
-        time=time[:n],
-        pose=pose[:n],
-        desired=desired[:n],
-        errors=errors[:n],
-        torque=torque[:n],
-        factitious=factitious[:n],
-        eta_error=eta_error[:n],
-        saturated=saturated[:n],
-        lateral_slip_estimate=slip_est[:n],
-        lateral_slip_true=slip_true[:n],
-        faults=faults,
-    )
-    meta = {
-        "constraint_set": settings.constraint_set.label,
-        "trajectory": trajectory.name,
-        "plant": cfg["sim"]["plant"],
-        "duration_s": float(n * dt),
-        "control_rate_hz": settings.rate_hz,
-        "slip_compensation": settings.slip_compensation,
-        "link": "direct",
-        "deadline_misses": 0,
-    }
-    return SimulationOutcome(record, summarize(record, meta))
+    return recorder.record(faults, controller.model.m - 2), 0, {}
+
+
+def _run_over_bus(
+    cfg: Mapping[str, Any],
+    controller: TrackingController,
+    trajectory: Trajectory,
+    plant: Plant,
+    progress: Progress | None,
+    can_log: Path | None,
+    node_hook: Callable[[SimulatorNode], None] | None,
+) -> tuple[Any, int, FirmwareLoop, SimulatorNode]:
+    duration = cfg["sim"]["duration_s"]
+    channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
+    bus_cfg = {**cfg["bus"], "interface": "virtual", "channel": channel}
+    firmware_codec = Codec.default()
+    recorder = RunRecorder()
+    clock = SimClock()
+    with (
+        open_bus(bus_cfg, codec=firmware_codec) as firmware_bus,
+        can.Bus(interface="virtual", channel=channel) as sim_can,
+    ):
+        tap = can.Bus(interface="virtual", channel=channel) if can_log is not None else None
+        writer = can.Logger(str(can_log)) if can_log is not None else None
+        node = SimulatorNode(
+            plant,
+            sim_can,
+            Codec.default(),
+            SimSettings.from_mapping(cfg["sim"]),
+            torque_limit_nm=cfg["platform"]["torque_limit"],
+            wheel_radius_m=cfg["platform"]["wheel_radius"],
+        )
+        if node_hook is not None:
+            node_hook(node)
+        drivers = make_drivers(
+            cfg["drivers"],
+            firmware_bus,
+            firmware_codec,
+            torque_limit_nm=cfg["platform"]["torque_limit"],
+            command_timeout_s=cfg["drivers"]["command_timeout_s"],
+        )
+        io = FirmwareIO(firmware_bus, firmware_codec, cfg["estimator"], drivers)
+        sup = Supervisor(supervisor_limits(cfg["runtime"]))
+
+        def observe(result: TickResult) -> None:
+            if result.state is State.RUNNING and result.output is not None:
+                recorder.add(clock.now(), plant.truth(), result.desired, result.output)
+                if progress is not None and len(recorder) % 250 == 0:
+                    progress(min(1.0, len(recorder) / (duration * controller.settings.rate_hz)))
+            if tap is not None and writer is not None:
+                while (msg := tap.recv(timeout=0)) is not None:
+                    msg.timestamp = clock.now()
+                    writer.on_message_received(msg)
+
+        loop = FirmwareLoop(
+            loop_settings(cfg),
+            io,
+            clock,
+            controller,
+            trajectory,
+            sup,
+            lockstep=node.poll,
+            observer=observe,
+        )
+        give_up = duration + cfg["runtime"]["startup_timeout_s"] + 1.0
+        try:
+            loop.run(
+                duration_s=duration,
+                stop=lambda: sup.state in (State.FAULT, State.ESTOP) or clock.now() > give_up,
+            )
+        finally:
+            io.close()
+            if writer is not None:
+                writer.stop()
+            if tap is not None:
+                tap.shutdown()
+    if progress is not None:
+        progress(1.0)
+    faults = [
+        f"{t.target.name} at t = {t.time:.3f} s: {t.reason.name.lower()} ({t.detail})"
+        for t in sup.transitions
+        if t.target in (State.FAULT, State.ESTOP)
+    ]
+    return recorder.record(faults, controller.model.m - 2), loop.stats.misses, loop, node

@@ -6,8 +6,10 @@
     any state ──E-stop frame──▶ ESTOP ──released + reset()──▶ INIT
     any state ──stop request (SIGTERM/SIGINT)──▶ SAFE (terminal)
 
-Torque is allowed in RUNNING only; in every other state the loop sends zero torque and keeps the
-drivers disabled. Leaving FAULT or ESTOP needs an explicit :meth:`Supervisor.reset`.
+An encoder reading may be invalid for a frame or two (the M/T estimator re-anchors after a boot
+pseudo-edge or a node reset rather than output a spike); it is a fault once it stays invalid for
+longer than ``encoder_timeout_s``.  Torque is allowed in RUNNING only; in every other state the
+loop sends zero torque and keeps the drivers disabled. Leaving FAULT or ESTOP needs an explicit :meth:`Supervisor.reset`.
 """
 
 from __future__ import annotations
@@ -94,6 +96,7 @@ class Supervisor:
     _init_since: float | None = None
     _start_requested: bool = False
     _rejections: deque[tuple[float, int]] = field(default_factory=deque)
+    _invalid_since: dict[int, float] = field(default_factory=dict)
 
     @property
     def torque_allowed(self) -> bool:
@@ -145,6 +148,7 @@ class Supervisor:
     def _inputs_present(self, h: Health) -> bool:
         return (
             all(a is not None for a in h.encoder_age)
+            and all(h.encoder_valid)
             and h.localization_age is not None
             and all(a is not None for a in h.driver_age)
         )
@@ -159,9 +163,16 @@ class Supervisor:
             if age is not None and age > lim.encoder_timeout_s:
                 return FaultReason.ENCODER_SILENT, f"encoder {wheel} silent for {age * 1e3:.1f} ms"
         for wheel, valid in enumerate(h.encoder_valid, start=1):
-            age = h.encoder_age[wheel - 1]
-            if age is not None and not valid and self.state is State.RUNNING:
-                return FaultReason.ENCODER_FAULT, f"encoder {wheel} invalid (fault or reset)"
+            since = self._invalid_since
+            if valid:
+                since.pop(wheel, None)
+                continue
+            start = since.setdefault(wheel, h.now)
+            if self.state is State.RUNNING and h.now - start > lim.encoder_timeout_s:
+                return (
+                    FaultReason.ENCODER_FAULT,
+                    f"encoder {wheel} invalid for {(h.now - start) * 1e3:.1f} ms (fault or reset)",
+                )
         if h.localization_age is not None and h.localization_age > lim.localization_timeout_s:
             return (
                 FaultReason.LOCALIZATION_SILENT,

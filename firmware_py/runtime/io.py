@@ -1,0 +1,200 @@
+"""The firmware's side of the bus: frames in → measurements and health; commands → frames out.
+
+Everything CAN-specific the loop needs sits here, on top of the HAL: the codec (E2E checks), the
+encoder port (M/T velocities), the localisation frames (pose in the world frame, twist in the
+body frame) and the motor-driver adapters.  Frames are stamped with the injected clock's ``now``
+so every age compares times of one clock.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+
+from firmware_py.control.samson import Pose
+from firmware_py.control.tracking import Measurement
+from firmware_py.runtime.supervisor import Health
+from hal.bus import send
+from hal.codec import Codec, DecodedFrame
+from hal.drivers.base import DriverSide, DriverState, MotorDriver
+from hal.drivers.factory import DriverSet
+from hal.drivers.native import NativeDriver
+from hal.encoders import EncoderPort, EncoderPortConfig
+from hal.errors import BusError
+
+ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))
+CYCLE_FRAMES = frozenset((*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist"))
+
+
+@dataclass
+class Localization:
+    """Latest pose (world frame) and twist (body frame) with their receive times (s)."""
+
+    x: float = math.nan
+    y: float = math.nan
+    phi: float = math.nan
+    vx: float = math.nan
+    vy: float = math.nan
+    omega: float = math.nan
+    pose_valid: bool = False
+    pose_time: float | None = None
+    twist_time: float | None = None
+
+    def age(self, now: float) -> float | None:
+        if self.pose_time is None or self.twist_time is None:
+            return None
+        return now - min(self.pose_time, self.twist_time)
+
+
+class FirmwareIO:
+    """Owns nothing but the objects it is given; :meth:`close` releases the drivers."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        codec: Codec,
+        estimator_section: Mapping[str, Any],
+        drivers: DriverSet,
+    ) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.encoders = EncoderPort(EncoderPortConfig.from_mapping(estimator_section))
+        self.driver_set = drivers
+        self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
+        self._frames = drivers.frames
+        self.localization = Localization()
+        self.estop_active = False
+        self.frames_in = 0
+        self.frames_out = 0
+        self.last_encoder_time: float | None = None
+        self.bus_error: str | None = None
+        self._cycle_seen: set[str] = set()
+
+    # -- receive ------------------------------------------------------------------------------
+    def begin_cycle(self) -> None:
+        self._cycle_seen.clear()
+
+    @property
+    def cycle_complete(self) -> bool:
+        """Every encoder and localisation frame of this cycle has arrived."""
+        return self._cycle_seen >= CYCLE_FRAMES
+
+    def receive(self, now: float, timeout: float = 0.0) -> int:
+        """Read and dispatch frames until the bus is empty (or ``timeout`` s without one)."""
+        count = 0
+        while True:
+            try:
+                msg = self._frames.recv(timeout=timeout)
+            except can.CanError as exc:
+                self.bus_error = f"receive failed: {exc}"
+                return count
+            if msg is None:
+                return count
+            count += 1
+            frame = self.codec.decode(msg, received_at=now)
+            if frame is not None:
+                self._dispatch(frame, now)
+            if timeout and self.cycle_complete:
+                timeout = 0.0
+
+    def _dispatch(self, frame: DecodedFrame, now: float) -> None:
+        self.frames_in += 1
+        name = frame.name
+        if name in CYCLE_FRAMES:
+            self._cycle_seen.add(name)
+        if name.startswith("WheelEncoder"):
+            self.encoders.update(frame)
+            self.last_encoder_time = now
+        elif name == "LocalizationPose":
+            s = frame.signals
+            loc = self.localization
+            loc.x, loc.y = float(s["PositionX"]), float(s["PositionY"])
+            loc.pose_valid = bool(s["PoseValid"])
+            loc.pose_time = now
+        elif name == "LocalizationTwist":
+            s = frame.signals
+            loc = self.localization
+            loc.phi = float(s["Heading"])
+            loc.vx, loc.vy, loc.omega = (
+                float(s["VelocityX"]),
+                float(s["VelocityY"]),
+                float(s["YawRate"]),
+            )
+            loc.twist_time = now
+        elif name == "EStop":
+            self.estop_active = bool(frame.signals["Active"])
+        elif name.startswith("DriverStatus"):
+            for driver in self.drivers.values():
+                if isinstance(driver, NativeDriver) and driver.handle_frame(frame, now):
+                    break
+
+    # -- views --------------------------------------------------------------------------------
+    def measurement(self, now: float) -> Measurement:
+        """Pose and ν = (vx, vy, ω, θ̇1..θ̇4) from localisation and the encoder port."""
+        loc = self.localization
+        rates = [r.velocity_rad_s for r in self.encoders.readings(now)]
+        nu = np.array([loc.vx, loc.vy, loc.omega, *rates])
+        return Measurement(Pose(loc.x, loc.y, loc.phi), nu)
+
+    def health(self, now: float, misses: int, non_finite: bool) -> Health:
+        readings = self.encoders.readings(now)
+        driver_age: list[float | None] = []
+        driver_fault: list[bool] = []
+        driver_enabled: list[bool] = []
+        for side in (DriverSide.LEFT, DriverSide.RIGHT):
+            status = self.drivers[side].status(now)
+            driver = self.drivers[side]
+            last = driver.latest_status if isinstance(driver, NativeDriver) else status
+            driver_age.append(None if last is None else now - last.timestamp)
+            driver_fault.append(status is not None and status.state is DriverState.FAULT)
+            driver_enabled.append(status is not None and status.state is DriverState.ENABLED)
+        return Health(
+            now=now,
+            encoder_age=tuple(
+                None if r.age_s is None or math.isinf(r.age_s) else r.age_s for r in readings
+            ),
+            encoder_valid=tuple(r.valid for r in readings),
+            localization_age=self.localization.age(now),
+            driver_age=(driver_age[0], driver_age[1]),
+            driver_fault=(driver_fault[0], driver_fault[1]),
+            driver_enabled=(driver_enabled[0], driver_enabled[1]),
+            rejected_frames=sum(self.codec.rejections.values()),
+            consecutive_misses=misses,
+            non_finite=non_finite,
+            bus_error=self.bus_error,
+            estop_active=self.estop_active,
+        )
+
+    # -- send ---------------------------------------------------------------------------------
+    def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
+        try:
+            send(self.bus, self.codec.encode(name, signals))
+            self.frames_out += 1
+        except BusError as exc:
+            self.bus_error = str(exc)
+
+    def command(self, torques: tuple[float, float] | None, now: float, enable: bool) -> None:
+        """Torques (τ1, τ4) N·m when allowed; otherwise zero torque with the drivers disabled."""
+        for index, side in enumerate((DriverSide.LEFT, DriverSide.RIGHT)):
+            driver = self.drivers[side]
+            try:
+                if torques is not None:
+                    driver.set_torque(torques[index], now)
+                elif enable:
+                    driver.enable(now)
+                else:
+                    driver.disable(now)
+                self.frames_out += 1
+            except Exception as exc:  # any driver failure must end in zero torque
+                self.bus_error = f"{side.value} driver: {exc}"
+                with contextlib.suppress(Exception):  # already faulting: nothing more to do
+                    driver.disable(now)
+
+    def close(self) -> None:
+        self.driver_set.close()

@@ -1,0 +1,232 @@
+"""The fixed-rate firmware loop: SYNC → collect → estimate → control → command → heartbeat.
+
+One loop for the vehicle (``RealClock``, real bus), for real-time simulation and for lockstep
+(``SimClock`` with a ``lockstep`` hook that lets the in-process simulator answer the SYNC).  Ticks
+are scheduled at absolute deadlines t0 + k·T; a tick that overruns its period is counted as a miss
+and the schedule skips to the next future deadline — never "catching up" by bursting.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from firmware_py.control.tracking import ControllerState, ControlOutput, TrackingController
+from firmware_py.runtime.clock import Clock
+from firmware_py.runtime.io import FirmwareIO
+from firmware_py.runtime.supervisor import FaultReason, State, Supervisor
+from firmware_py.trajectory import Trajectory, TrajectorySample
+
+SYNC_COUNTER_MODULUS = 256
+CONTROLLER_TIME_MODULUS = 1 << 28  # µs, the DBC's ControllerTime width
+
+
+class TickStats:
+    """Per-tick figures in a fixed ring buffer plus running counters (no allocation per tick)."""
+
+    FIELDS = ("time", "lateness", "compute", "frames_in", "frames_out", "io_latency", "state")
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.data = np.full((capacity, len(self.FIELDS)), np.nan)
+        self.count = 0
+        self.misses = 0
+        self.consecutive_misses = 0
+        self.max_lateness = 0.0
+
+    def record(self, row: tuple[float, ...]) -> None:
+        self.data[self.count % self.capacity] = row
+        self.count += 1
+
+    def recent(self) -> np.ndarray:
+        """The rows still held, oldest first."""
+        if self.count <= self.capacity:
+            return self.data[: self.count].copy()
+        start = self.count % self.capacity
+        return np.concatenate([self.data[start:], self.data[:start]])
+
+    def column(self, name: str) -> np.ndarray:
+        return self.recent()[:, self.FIELDS.index(name)]
+
+
+@dataclass
+class TickResult:
+    """What one tick did (for simulation records and tests)."""
+
+    time: float
+    state: State
+    torque: tuple[float, float]
+    output: ControlOutput | None
+    desired: TrajectorySample | None
+
+
+TickObserver = Callable[[TickResult], None]
+
+
+@dataclass
+class LoopSettings:
+    rate_hz: float
+    collect_timeout_s: float = 0.0005
+    heartbeat_period_s: float = 0.01
+    tick_history: int = 4096
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+
+@dataclass
+class FirmwareLoop:
+    settings: LoopSettings
+    io: FirmwareIO
+    clock: Clock
+    controller: TrackingController
+    trajectory: Trajectory
+    supervisor: Supervisor
+    lockstep: Callable[[], None] | None = None
+    observer: TickObserver | None = None
+    auto_start: bool = True
+    stats: TickStats = field(init=False)
+    tick_index: int = 0
+    run_started_at: float | None = None
+    _controller_state: ControllerState = field(default_factory=ControllerState)
+    _next_deadline: float | None = None
+    _last_heartbeat: float = -math.inf
+
+    def __post_init__(self) -> None:
+        self.stats = TickStats(self.settings.tick_history)
+        if self.auto_start:
+            self.supervisor.start()
+
+    # -- scheduling ---------------------------------------------------------------------------
+    def run(
+        self, *, duration_s: float | None = None, stop: Callable[[], bool] | None = None
+    ) -> None:
+        """Tick until ``duration_s`` of RUNNING have passed, ``stop()`` says so, or SAFE."""
+        period = self.settings.period
+        self._next_deadline = self.clock.now()
+        while True:
+            deadline = self._next_deadline
+            self.clock.sleep_until(deadline)
+            start = self.clock.now()
+            if (
+                duration_s is not None
+                and self.run_started_at is not None
+                and start - self.run_started_at >= duration_s - 0.5 * period
+            ):
+                return
+            if stop is not None and stop():
+                self.supervisor.request_stop(start, "stop requested")
+            self.tick(start, lateness=start - deadline)
+            end = self.clock.now()
+            nxt = deadline + period
+            if end > nxt:
+                self.stats.misses += 1
+                self.stats.consecutive_misses += 1
+                skipped = math.floor((end - deadline) / period)
+                nxt = deadline + (skipped + 1) * period
+            else:
+                self.stats.consecutive_misses = 0
+            self._next_deadline = nxt
+            if self.supervisor.state is State.SAFE:
+                return
+
+    # -- one tick -----------------------------------------------------------------------------
+    def tick(self, now: float, lateness: float = 0.0) -> TickResult:
+        io = self.io
+        frames_in0, frames_out0 = io.frames_in, io.frames_out
+        k = self.tick_index
+        self.tick_index += 1
+        io.begin_cycle()
+        io.send_frame(
+            "Sync",
+            {
+                "SyncCounter": k % SYNC_COUNTER_MODULUS,
+                "ControllerTime": int(now * 1e6) % CONTROLLER_TIME_MODULUS,
+                "CyclePeriod": round(self.settings.period * 1e6),
+            },
+        )
+        if self.lockstep is not None:
+            self.lockstep()
+        io.receive(
+            now, timeout=0.0 if self.lockstep is not None else self.settings.collect_timeout_s
+        )
+        measurement = io.measurement(now)
+        measured_finite = bool(np.all(np.isfinite(measurement.body_velocity))) and all(
+            math.isfinite(v) for v in (measurement.pose.x, measurement.pose.y, measurement.pose.phi)
+        )
+        sup = self.supervisor
+        misses = self.stats.consecutive_misses
+        non_finite = sup.state is State.RUNNING and not measured_finite
+        state = sup.update(io.health(now, misses, non_finite=non_finite))
+        output: ControlOutput | None = None
+        desired: TrajectorySample | None = None
+        torque = (0.0, 0.0)
+        if state is State.RUNNING:
+            if self.run_started_at is None:
+                self.run_started_at = now
+            desired = self.trajectory.sample(now - self.run_started_at)
+            new_state, output = self.controller.step(self._controller_state, measurement, desired)
+            command = (float(output.torque[0]), float(output.torque[1]))
+            if all(math.isfinite(v) for v in command) and bool(
+                np.all(np.isfinite(output.factitious))
+            ):
+                self._controller_state = new_state
+                torque = command
+                io.command(torque, now, enable=True)
+            else:
+                sup.update(io.health(now, misses, non_finite=True))
+                io.command(None, now, enable=False)
+                state = sup.state
+        else:
+            io.command(None, now, enable=state is State.READY)
+        if now - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
+            self._last_heartbeat = now
+            io.send_frame(
+                "ControllerHeartbeat",
+                {
+                    "State": int(sup.state),
+                    "FaultReason": int(sup.reason),
+                    "TickCounter": k % (1 << 32),
+                },
+            )
+        end = self.clock.now()
+        latency = end - io.last_encoder_time if io.last_encoder_time is not None else math.nan
+        self.stats.max_lateness = max(self.stats.max_lateness, lateness)
+        self.stats.record(
+            (
+                now,
+                lateness,
+                end - now,
+                io.frames_in - frames_in0,
+                io.frames_out - frames_out0,
+                latency,
+                float(sup.state),
+            )
+        )
+        result = TickResult(now, sup.state, torque, output, desired)
+        if self.observer is not None:
+            self.observer(result)
+        return result
+
+    def fault_summary(self) -> dict[str, Any]:
+        sup = self.supervisor
+        return {
+            "state": sup.state.name,
+            "reason": FaultReason(sup.reason).name,
+            "detail": sup.detail,
+            "transitions": [
+                {
+                    "t": t.time,
+                    "from": t.source.name,
+                    "to": t.target.name,
+                    "reason": t.reason.name,
+                    "detail": t.detail,
+                }
+                for t in sup.transitions
+            ],
+        }

@@ -1,0 +1,70 @@
+"""Per-tick record of a simulated run: the firmware's outputs beside the plant's truth."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from firmware_py.control.samson import Pose, tracking_errors
+from firmware_py.control.tracking import ControlOutput
+from firmware_py.runtime.metrics import RunRecord
+from firmware_py.trajectory import TrajectorySample
+
+
+class RunRecorder:
+    """Collects one row per controlled tick; errors are the TRUE pose against the desired one."""
+
+    def __init__(self) -> None:
+        self._rows: dict[str, list[Any]] = {
+            k: []
+            for k in (
+                "time",
+                "pose",
+                "desired",
+                "errors",
+                "torque",
+                "factitious",
+                "eta_error",
+                "saturated",
+                "slip_est",
+                "slip_true",
+            )
+        }
+
+    def add(self, t: float, truth: Any, desired: TrajectorySample, out: ControlOutput) -> None:
+        rows = self._rows
+        rows["time"].append(t)
+        rows["pose"].append((truth.x, truth.y, truth.phi))
+        rows["desired"].append((desired.x, desired.y, desired.phi))
+        rows["errors"].append(tracking_errors(Pose(truth.x, truth.y, truth.phi), desired))
+        rows["torque"].append(tuple(out.torque))
+        rows["factitious"].append(tuple(out.factitious))
+        rows["eta_error"].append(tuple(out.eta_error))
+        rows["saturated"].append(out.saturated)
+        rows["slip_est"].append(out.lateral_slip_estimate)
+        rows["slip_true"].append(truth.vy)
+
+    def __len__(self) -> int:
+        return len(self._rows["time"])
+
+    def record(self, faults: list[str], extra_dim: int) -> RunRecord:
+        r = self._rows
+        n = len(self)
+
+        def arr(key: str, width: int) -> np.ndarray:
+            return np.asarray(r[key], dtype=float).reshape(n, width)
+
+        return RunRecord(
+            time=np.asarray(r["time"], dtype=float),
+            pose=arr("pose", 3),
+            desired=arr("desired", 3),
+            errors=arr("errors", 3),
+            torque=arr("torque", 2),
+            factitious=arr("factitious", extra_dim),
+            eta_error=arr("eta_error", extra_dim + 2),
+            saturated=np.asarray(r["saturated"], dtype=bool),
+            lateral_slip_estimate=np.asarray(r["slip_est"], dtype=float),
+            lateral_slip_true=np.asarray(r["slip_true"], dtype=float),
+            faults=list(faults),
+        )
