@@ -56,9 +56,15 @@ class Measurement:
 
 @dataclass(frozen=True, slots=True)
 class ControllerState:
-    """Integrated extra reference velocities ηx,r (rad/s); None before the first tick."""
+    """Controller memory between ticks; every field is None before the first tick.
+
+    ``extra_ref``: integrated extra reference velocities ηx,r (rad/s) of the factitious law;
+    ``wheel_integral``: the integral torques (τ1, τ4) N·m of the baseline's wheel-speed PI loops
+    (``firmware_py.control.baseline``).
+    """
 
     extra_ref: Vector | None = None
+    wheel_integral: Vector | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +78,7 @@ class ControlOutput:
     kinematic: UnicycleReference
     lateral_slip_estimate: float  # m/s, body-frame vy implied by η3r (= −r·η3r)
     sideslip: float  # rad, the β fed forward (0 without slip compensation)
-    dynamic: DynamicCommand
+    dynamic: DynamicCommand | None = None  # the factitious law's full command; None: baseline
 
 
 class TrackingController:

@@ -9,7 +9,8 @@
 An encoder reading may be invalid for a frame or two (the M/T estimator re-anchors after a boot
 pseudo-edge or a node reset rather than output a spike); it is a fault once it stays invalid for
 longer than ``encoder_timeout_s``.  Torque is allowed in RUNNING only; in every other state the
-loop sends zero torque and keeps the drivers disabled. Leaving FAULT or ESTOP needs an explicit :meth:`Supervisor.reset`.
+loop sends zero torque and keeps the drivers disabled. Leaving FAULT or ESTOP needs an explicit
+:meth:`Supervisor.reset`.
 """
 
 from __future__ import annotations
