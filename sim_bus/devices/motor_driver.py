@@ -1,0 +1,273 @@
+"""An emulated motor driver speaking the native protocol (TorqueCommandL/R -> DriverStatusL/R).
+
+DriverL turns wheel 1, DriverR wheel 4. Behaviour (docs/can-protocol.md, "The native drive
+protocol"; times are integer µs on the clock the node gives: simulated time in lockstep, wall
+time in real time):
+
+- States DISABLED / ENABLED / FAULT. In DISABLED or ENABLED a valid command's ``Enable`` sets
+  the state (1: ENABLED, 0: DISABLED). A FAULT is latched: ``Enable`` is ignored until a command
+  with ``FaultReset = 1`` returns the drive to DISABLED, which works only once the cause is
+  gone (an injected over-temperature lasts its duration); ``Enable`` of that same frame is
+  ignored.
+- Torque: ``TorqueSetpoint`` clipped to ±``torque_limit_nm`` while ENABLED, otherwise 0.
+- Command timeout: while ENABLED, more than the timeout (the command's ``CommandTimeout`` ms
+  if non-zero, else ``command_timeout_s``) without a valid command latches FAULT with
+  ``FaultCommandTimeout``; if the frames of that interval failed the E2E check (the codec
+  refused them) ``FaultCommandRejected`` is latched with it. A refused frame counts as missing.
+- ``EStop`` with ``Active = 1``, or no EStop frame for 3 of its cycles once one was heard:
+  zero torque and DISABLED; ``Enable`` is ignored while the stop lasts and takes effect again
+  with the next command after it. The same holds for a lost ``ControllerHeartbeat`` (3 of its
+  cycles, or the command timeout if longer, once one was heard).
+- :meth:`inject_fault` (``over_temperature`` / ``over_current``) latches FAULT with its bit;
+  during an over-temperature cause the reported temperature is :data:`OVER_TEMPERATURE_C`.
+- Status: State, fault bits, MeasuredTorque (the applied torque, N·m), Temperature (°C:
+  :data:`AMBIENT_TEMPERATURE_C`, or the over-temperature value), BusVoltage (48 V).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Mapping
+
+DEFAULT_HEARTBEAT_TIMEOUT_S = 0.03  # 3 x the 10 ms ControllerHeartbeat cycle of the DBC
+DEFAULT_ESTOP_TIMEOUT_S = 0.3  # 3 x the 100 ms EStop cycle of the DBC
+AMBIENT_TEMPERATURE_C = 35.0
+OVER_TEMPERATURE_C = 110.0
+NOMINAL_BUS_VOLTAGE_V = 48.0
+
+
+class DriverEmulationError(ValueError):
+    """An emulated driver was built or driven with an unusable value."""
+
+
+class DriveState(enum.IntEnum):
+    """Power-stage state; the values are the DBC's ``State`` codes."""
+
+    DISABLED = 0
+    ENABLED = 1
+    FAULT = 2
+
+
+class DriveFault(enum.Flag):
+    """Latched fault bits of the DriverStatus frame."""
+
+    NONE = 0
+    COMMAND_TIMEOUT = enum.auto()
+    OVER_TEMPERATURE = enum.auto()
+    OVER_CURRENT = enum.auto()
+    UNDER_VOLTAGE = enum.auto()
+    OVER_VOLTAGE = enum.auto()
+    COMMAND_REJECTED = enum.auto()
+    INTERNAL = enum.auto()
+
+
+FAULT_SIGNALS: tuple[tuple[str, DriveFault], ...] = (
+    ("FaultCommandTimeout", DriveFault.COMMAND_TIMEOUT),
+    ("FaultOverTemperature", DriveFault.OVER_TEMPERATURE),
+    ("FaultOverCurrent", DriveFault.OVER_CURRENT),
+    ("FaultUnderVoltage", DriveFault.UNDER_VOLTAGE),
+    ("FaultOverVoltage", DriveFault.OVER_VOLTAGE),
+    ("FaultCommandRejected", DriveFault.COMMAND_REJECTED),
+    ("FaultInternal", DriveFault.INTERNAL),
+)
+INJECTABLE_FAULTS: dict[str, DriveFault] = {
+    "over_temperature": DriveFault.OVER_TEMPERATURE,
+    "over_current": DriveFault.OVER_CURRENT,
+}
+SIDES = {"L": 1, "R": 4}
+
+
+def _seconds_to_us(name: str, value: float) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise DriverEmulationError(f"{name}: must be a finite number of seconds, got {value!r}")
+    if value <= 0:
+        raise DriverEmulationError(f"{name}: must be > 0 s, got {value!r}")
+    return round(value * 1e6)
+
+
+class EmulatedDriver:
+    """The drive of side ``"L"`` (wheel 1) or ``"R"`` (wheel 4); see the module doc.
+
+    ``torque_limit_nm`` (N·m) clips the applied torque; ``command_timeout_s`` (s) is the
+    drive's own command timeout; the heartbeat and EStop timeouts (s) apply once such a
+    frame has been heard.
+    """
+
+    def __init__(
+        self,
+        side: str,
+        *,
+        torque_limit_nm: float,
+        command_timeout_s: float,
+        heartbeat_timeout_s: float = DEFAULT_HEARTBEAT_TIMEOUT_S,
+        estop_timeout_s: float = DEFAULT_ESTOP_TIMEOUT_S,
+    ) -> None:
+        if side not in SIDES:
+            raise DriverEmulationError(f"side: must be 'L' or 'R', got {side!r}")
+        limit = torque_limit_nm
+        if isinstance(limit, bool) or not isinstance(limit, int | float):
+            raise DriverEmulationError(f"torque_limit_nm: must be a number, got {limit!r}")
+        if not (math.isfinite(limit) and limit > 0):
+            raise DriverEmulationError(f"torque_limit_nm: must be > 0 N·m, got {limit!r}")
+        self.side = side
+        self.wheel = SIDES[side]
+        self.torque_limit_nm = float(limit)
+        self._own_timeout_us = _seconds_to_us("command_timeout_s", command_timeout_s)
+        self._heartbeat_timeout_us = _seconds_to_us("heartbeat_timeout_s", heartbeat_timeout_s)
+        self._estop_timeout_us = _seconds_to_us("estop_timeout_s", estop_timeout_s)
+        self.state = DriveState.DISABLED
+        self.faults = DriveFault.NONE
+        self.setpoint_nm = 0.0
+        self.applied_torque_nm = 0.0
+        self.commands_accepted = 0
+        self.commands_rejected = 0
+        self._now_us = 0
+        self._timeout_us = self._own_timeout_us
+        self._last_command_us: int | None = None
+        self._rejected_since_valid = False
+        self._estop_active = False
+        self._last_estop_us: int | None = None
+        self._last_heartbeat_us: int | None = None
+        self._causes: dict[DriveFault, int] = {}  # fault cause -> active until (µs)
+
+    # ---------------------------------------------------------------- views
+    @property
+    def name(self) -> str:
+        """Device node name (``driverL`` / ``driverR``)."""
+        return f"driver{self.side}"
+
+    @property
+    def command_frame(self) -> str:
+        """The DBC command frame this drive obeys."""
+        return f"TorqueCommand{self.side}"
+
+    @property
+    def status_frame(self) -> str:
+        """The DBC status frame this drive sends."""
+        return f"DriverStatus{self.side}"
+
+    @property
+    def command_timeout_s(self) -> float:
+        """The command timeout in force (s)."""
+        return self._timeout_us / 1e6
+
+    @property
+    def stopped(self) -> bool:
+        """True while an EStop or a lost heartbeat holds the drive disabled."""
+        return self._estop_active or self._estop_lost() or self._heartbeat_lost()
+
+    @property
+    def temperature_c(self) -> float:
+        """Reported power-stage temperature (°C)."""
+        if self._cause_active(DriveFault.OVER_TEMPERATURE):
+            return OVER_TEMPERATURE_C
+        return AMBIENT_TEMPERATURE_C
+
+    # ---------------------------------------------------------------- inputs
+    def on_command(self, signals: Mapping[str, int | float], now_us: int) -> None:
+        """A valid TorqueCommand (decoded signals) received at ``now_us``."""
+        self._now_us = now_us
+        self.commands_accepted += 1
+        self._last_command_us = now_us
+        self._rejected_since_valid = False
+        frame_timeout_ms = int(signals["CommandTimeout"])
+        self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
+        self.setpoint_nm = float(signals["TorqueSetpoint"])
+        if self.state is DriveState.FAULT:
+            if int(signals["FaultReset"]) and not self._any_cause_active():
+                self.state = DriveState.DISABLED
+                self.faults = DriveFault.NONE
+        elif self.stopped:
+            self.state = DriveState.DISABLED
+        else:
+            self.state = DriveState.ENABLED if int(signals["Enable"]) else DriveState.DISABLED
+        self._apply()
+
+    def on_rejected_command(self, now_us: int) -> None:
+        """A command frame of this drive that failed the E2E check, at ``now_us``."""
+        self._now_us = now_us
+        self.commands_rejected += 1
+        self._rejected_since_valid = True
+
+    def on_estop(self, active: bool, now_us: int) -> None:
+        """A valid EStop frame (``Active``) at ``now_us``."""
+        self._now_us = now_us
+        self._last_estop_us = now_us
+        self._estop_active = bool(active)
+        self.update(now_us)
+
+    def on_heartbeat(self, now_us: int) -> None:
+        """A valid ControllerHeartbeat at ``now_us``."""
+        self._now_us = now_us
+        self._last_heartbeat_us = now_us
+
+    def inject_fault(self, kind: str, duration_s: float = 0.0) -> None:
+        """Latch ``over_temperature`` or ``over_current`` now; its cause lasts ``duration_s``
+        (s, 0: gone at once, so a FaultReset clears the fault)."""
+        flag = INJECTABLE_FAULTS.get(kind)
+        if flag is None:
+            known = ", ".join(INJECTABLE_FAULTS)
+            raise DriverEmulationError(f"{self.name}: fault must be one of {known}; got {kind!r}")
+        duration = duration_s
+        if isinstance(duration, bool) or not isinstance(duration, int | float):
+            raise DriverEmulationError(f"{self.name}: duration_s must be a number, got {duration}")
+        if not (math.isfinite(duration) and duration >= 0):
+            raise DriverEmulationError(f"{self.name}: duration_s must be >= 0, got {duration!r}")
+        self._causes[flag] = self._now_us + round(duration * 1e6)
+        self._latch(flag)
+
+    def update(self, now_us: int) -> None:
+        """Supervise timeouts at ``now_us`` and recompute the applied torque."""
+        self._now_us = now_us
+        if self.state is DriveState.ENABLED:
+            last = self._last_command_us
+            if last is not None and now_us - last > self._timeout_us:
+                flags = DriveFault.COMMAND_TIMEOUT
+                if self._rejected_since_valid:
+                    flags |= DriveFault.COMMAND_REJECTED
+                self._latch(flags)
+            elif self.stopped:
+                self.state = DriveState.DISABLED
+        self._apply()
+
+    # ---------------------------------------------------------------- outputs
+    def status_signals(self) -> dict[str, int | float]:
+        """Payload signals of this drive's DriverStatus frame."""
+        signals: dict[str, int | float] = {
+            name: int(flag in self.faults) for name, flag in FAULT_SIGNALS
+        }
+        signals["State"] = int(self.state)
+        signals["MeasuredTorque"] = self.applied_torque_nm
+        signals["Temperature"] = self.temperature_c
+        signals["BusVoltage"] = NOMINAL_BUS_VOLTAGE_V
+        return signals
+
+    # ---------------------------------------------------------------- internals
+    def _latch(self, flags: DriveFault) -> None:
+        self.faults |= flags
+        self.state = DriveState.FAULT
+        self._apply()
+
+    def _apply(self) -> None:
+        if self.state is DriveState.ENABLED and not self.stopped:
+            limit = self.torque_limit_nm
+            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
+        else:
+            self.applied_torque_nm = 0.0
+
+    def _cause_active(self, flag: DriveFault) -> bool:
+        until = self._causes.get(flag)
+        return until is not None and self._now_us < until
+
+    def _any_cause_active(self) -> bool:
+        return any(self._cause_active(flag) for flag in self._causes)
+
+    def _estop_lost(self) -> bool:
+        last = self._last_estop_us
+        return last is not None and self._now_us - last > self._estop_timeout_us
+
+    def _heartbeat_lost(self) -> bool:
+        last = self._last_heartbeat_us
+        limit = max(self._heartbeat_timeout_us, self._timeout_us)
+        return last is not None and self._now_us - last > limit

@@ -1,0 +1,403 @@
+"""The simulator node: the plant's CAN face (encoders, drivers, localization, fault injector).
+
+Lockstep (:meth:`SimulatorNode.poll`, called by the firmware right after it sent a Sync): every
+frame waiting on the bus is drained in order (``recv(timeout=0)`` until None) and handled:
+
+1. A Sync that passes its CRC check advances the simulated time — unless it is the first —
+   by the ``CyclePeriod`` of the *previous* Sync (the period that Sync started), stepping the
+   plant with the torques the drivers apply; the encoder counters follow the wheel angles
+   (linear between Syncs), the drivers supervise their timeouts, a truth-log row is written,
+   and delayed frames that are due and babble frames go out. The physics does not depend on
+   the fault injector: a dropped or bus-off Sync still advances time.
+2. The frame then passes the fault injector's receive path; what comes out reaches the
+   devices: torque commands, EStop and heartbeat go to the drivers; a Sync makes the devices
+   sample and send WheelEncoder1..4 (on_sync mode), LocalizationPose, LocalizationTwist,
+   DriverStatusL, DriverStatusR, in that order, each through the injector's send path.
+
+python-can's ``virtual`` bus delivers within ``send()``, so one thread is fully deterministic.
+
+Real time (:meth:`SimulatorNode.run_realtime`): the same handling on frames from a blocking
+``recv``; a Sync advances the plant by the wall time since the previous Sync, clamped to
+[0, 5 · CyclePeriod]; driver timeouts run on wall time; driver status also goes out every
+``sim.driver.status_period_s`` of wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from typing import NamedTuple, Protocol
+
+import can
+import numpy as np
+
+from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
+from hal.codec import Codec
+from hal.errors import BusError, EncodeError
+from sim_bus.devices.encoder_node import (
+    COUNT_MODULUS,
+    TIMER_MODULUS,
+    EncoderBoot,
+    EncoderNode,
+)
+from sim_bus.devices.localization import POSE_FRAME, TWIST_FRAME, LocalizationNode
+from sim_bus.devices.motor_driver import (
+    DEFAULT_ESTOP_TIMEOUT_S,
+    DEFAULT_HEARTBEAT_TIMEOUT_S,
+    EmulatedDriver,
+)
+from sim_bus.faults import FaultInjector
+from sim_bus.plant.ideal import PlantTruth
+from sim_bus.settings import SimSettings
+from sim_bus.truth_log import TruthLog
+
+REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many CyclePeriods
+REALTIME_POLL_S = 0.001  # longest blocking recv in real time (driver supervision granularity)
+MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
+ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
+LOCALIZATION_STREAM = 2
+SYNC_FRAME = "Sync"
+ESTOP_FRAME = "EStop"
+HEARTBEAT_FRAME = "ControllerHeartbeat"
+
+
+class Plant(Protocol):
+    """The plant API the node needs (``IdealPlant`` and ``PhysicalPlant`` both provide it)."""
+
+    def step(self, tau1: float, tau4: float, dt: float) -> None:
+        """Advance ``dt`` s holding the wheel-1 and wheel-4 torques (N·m)."""
+
+    def truth(self) -> PlantTruth:
+        """Ground truth at the current state."""
+        ...
+
+
+class DriverPair(NamedTuple):
+    """The two emulated drives: ``left`` (wheel 1) and ``right`` (wheel 4)."""
+
+    left: EmulatedDriver
+    right: EmulatedDriver
+
+
+def _timeout_from_dbc(codec: Codec, frame: str, fallback_s: float) -> float:
+    cycle_ms = codec.frame(frame).cycle_time_ms
+    return MISSED_CYCLES_FOR_TIMEOUT * cycle_ms / 1e3 if cycle_ms else fallback_s
+
+
+class SimulatorNode:
+    """Encoders 1..4, drivers L/R and the localization node on ``bus`` for ``plant``.
+
+    ``codec`` encodes everything the node sends and checks everything it receives (a second,
+    private codec of the same catalogue checks the Sync frames that drive the clock).
+    ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used by the truth
+    log. ``encoder_boot`` fixes the raw counters of the four nodes at boot (default: drawn from
+    ``settings.seed``). The plant is used as it is: reset it before the first Sync.
+    """
+
+    def __init__(
+        self,
+        plant: Plant,
+        bus: can.BusABC,
+        codec: Codec,
+        settings: SimSettings,
+        *,
+        torque_limit_nm: float,
+        wheel_radius_m: float,
+        encoder_boot: Sequence[EncoderBoot] | None = None,
+        send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
+    ) -> None:
+        if not isinstance(settings, SimSettings):
+            raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
+        if not isinstance(codec, Codec):
+            raise ValueError(f"codec: expected hal.codec.Codec, got {type(codec).__name__}")
+        self.settings = settings
+        self._plant = plant
+        self._bus = bus
+        self._codec = codec
+        self._clock_codec = Codec(codec.catalog, precompiled=codec.precompiled)
+        self._send_timeout_s = send_timeout_s
+        self._sync_id = codec.frame(SYNC_FRAME).frame_id
+        seed = settings.seed
+        boots = self._encoder_boots(encoder_boot, seed)
+        self.encoders: tuple[EncoderNode, ...] = tuple(
+            EncoderNode(
+                wheel,
+                settings.encoder,
+                np.random.default_rng([seed, ENCODER_STREAM + wheel]),
+                boots[wheel - 1],
+            )
+            for wheel in (1, 2, 3, 4)
+        )
+        driver_args = {
+            "torque_limit_nm": torque_limit_nm,
+            "command_timeout_s": settings.driver.command_timeout_s,
+            "heartbeat_timeout_s": _timeout_from_dbc(
+                codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S
+            ),
+            "estop_timeout_s": _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
+        }
+        self.drivers = DriverPair(
+            EmulatedDriver("L", **driver_args), EmulatedDriver("R", **driver_args)
+        )
+        self._driver_by_name = {d.name: d for d in self.drivers}
+        self._driver_by_command_id = {
+            codec.frame(d.command_frame).frame_id: d for d in self.drivers
+        }
+        ranges = {
+            (frame, signal.name): signal
+            for frame in (POSE_FRAME, TWIST_FRAME)
+            for signal in codec.frame(frame).signals
+        }
+        self.localization = LocalizationNode(
+            settings.localization, np.random.default_rng([seed, LOCALIZATION_STREAM]), ranges
+        )
+        self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
+        self.truth_log = TruthLog(wheel_radius_m)
+        self.syncs_seen = 0
+        self.rejected_syncs = 0
+        self.frames_received = 0
+        self.sent: Counter[str] = Counter()
+        self.send_errors = 0
+        self.encode_errors = 0
+        self.last_error = ""
+        self._time_us = 0
+        self._period_us = 0
+        self._applied = (0.0, 0.0)
+        self._truth: PlantTruth | None = None
+        self._realtime = False
+        self._wall_start = 0.0
+        self._last_sync_wall = 0.0
+
+    @staticmethod
+    def _encoder_boots(given: Sequence[EncoderBoot] | None, seed: int) -> list[EncoderBoot]:
+        if given is not None:
+            boots = list(given)
+            if len(boots) != 4 or not all(isinstance(b, EncoderBoot) for b in boots):
+                raise ValueError(f"encoder_boot: expected four EncoderBoot, got {given!r}")
+            return boots
+        rng = np.random.default_rng([seed, ENCODER_STREAM])
+        return [
+            EncoderBoot(int(rng.integers(0, TIMER_MODULUS)), int(rng.integers(0, COUNT_MODULUS)))
+            for _ in range(4)
+        ]
+
+    # ------------------------------------------------------------------ views
+    @property
+    def time(self) -> float:
+        """Simulated time (s) since the first Sync."""
+        return self._time_us / 1e6
+
+    @property
+    def time_us(self) -> int:
+        """Simulated time (µs) since the first Sync."""
+        return self._time_us
+
+    @property
+    def truth(self) -> PlantTruth | None:
+        """Plant truth at the latest Sync (None before the first)."""
+        return self._truth
+
+    @property
+    def applied_torques(self) -> tuple[float, float]:
+        """Torques (N·m, wheel 1, wheel 4) the drivers apply now."""
+        return (self.drivers.left.applied_torque_nm, self.drivers.right.applied_torque_nm)
+
+    # ------------------------------------------------------------------ run modes
+    def poll(self) -> int:
+        """Lockstep: handle every frame waiting on the bus, in order; returns how many."""
+        handled = 0
+        while True:
+            msg = self._bus.recv(timeout=0)
+            if msg is None:
+                return handled
+            self._handle(msg)
+            handled += 1
+
+    def run_realtime(
+        self,
+        stop: threading.Event,
+        ready: Callable[[], None],
+        *,
+        poll_s: float = REALTIME_POLL_S,
+    ) -> None:
+        """Real time: serve the bus until ``stop`` is set; ``ready()`` is called once, when the
+        node is listening. Blocks in ``recv`` for at most ``poll_s`` s at a time."""
+        if not (math.isfinite(poll_s) and poll_s > 0):
+            raise ValueError(f"poll_s: must be > 0 s, got {poll_s!r}")
+        period_s = self.settings.driver.status_period_s
+        self._realtime = True
+        self._wall_start = time.monotonic()
+        self._last_sync_wall = self._wall_start
+        next_status = period_s
+        try:
+            ready()
+            while not stop.is_set():
+                wait = min(poll_s, max(0.0, next_status - self._wall_s()))
+                msg = self._bus.recv(timeout=wait)
+                if msg is not None:
+                    self._handle(msg)
+                now_us = self._device_now_us()
+                for driver in self.drivers:
+                    driver.update(now_us)
+                wall = self._wall_s()
+                if wall >= next_status:
+                    self._send_statuses()
+                    next_status = max(next_status + period_s, wall)
+        finally:
+            self._realtime = False
+
+    def close(self) -> None:
+        """Write the truth log to ``sim.truth_log`` if one is configured (the bus is the
+        caller's to shut down)."""
+        if self.settings.truth_log is not None:
+            self.truth_log.write_csv(self.settings.truth_log)
+
+    # ------------------------------------------------------------------ clocks
+    def _wall_s(self) -> float:
+        return time.monotonic() - self._wall_start
+
+    def _device_now_us(self) -> int:
+        """The drivers' clock: simulated µs in lockstep, wall µs since start in real time."""
+        if self._realtime:
+            return round(self._wall_s() * 1e6)
+        return self._time_us
+
+    # ------------------------------------------------------------------ receive
+    def _handle(self, msg: can.Message) -> None:
+        self.frames_received += 1
+        if (
+            msg.arbitration_id == self._sync_id
+            and not msg.is_extended_id
+            and not (msg.is_error_frame or msg.is_remote_frame)
+        ):
+            self._clock_codec.reset_receive_counters(SYNC_FRAME)  # the clock checks CRC only
+            sync = self._clock_codec.decode(msg)
+            if sync is None:
+                self.rejected_syncs += 1
+            else:
+                signals = sync.signals
+                self._on_clock_sync(int(signals["CyclePeriod"]), int(signals["SyncCounter"]))
+        for delivered in self.injector.incoming(msg):
+            self._deliver(delivered)
+
+    def _deliver(self, msg: can.Message) -> None:
+        """Hand one frame (after the injector) to the devices that consume it."""
+        now_us = self._device_now_us()
+        key = None if msg.is_extended_id else msg.arbitration_id
+        driver = self._driver_by_command_id.get(key) if key is not None else None
+        if driver is not None:
+            if not self.injector.hears(driver.name, msg):
+                return
+            frame = self._codec.decode(msg)
+            if frame is None:
+                driver.on_rejected_command(now_us)
+            else:
+                driver.on_command(frame.signals, now_us)
+            return
+        frame = self._codec.decode(msg)
+        if frame is None:
+            return
+        if frame.name == SYNC_FRAME:
+            self._on_delivered_sync(msg)
+        elif frame.name == ESTOP_FRAME:
+            for drive in self.drivers:
+                if self.injector.hears(drive.name, msg):
+                    drive.on_estop(bool(frame.signals["Active"]), now_us)
+        elif frame.name == HEARTBEAT_FRAME:
+            for drive in self.drivers:
+                if self.injector.hears(drive.name, msg):
+                    drive.on_heartbeat(now_us)
+
+    def _on_clock_sync(self, cycle_period_us: int, sync_counter: int) -> None:
+        """Advance the simulated world to this Sync (see the module doc, step 1)."""
+        if self.syncs_seen == 0:
+            at_boot = self._plant.truth()
+            for encoder, angle in zip(self.encoders, at_boot.wheel_angle, strict=True):
+                encoder.boot(0.0, angle)
+            self._applied = (0.0, 0.0)
+        else:
+            step_us = self._period_us
+            if self._realtime:
+                wall = time.monotonic()
+                elapsed_us = round((wall - self._last_sync_wall) * 1e6)
+                step_us = min(max(elapsed_us, 0), REALTIME_MAX_PERIODS * self._period_us)
+            self._applied = self.applied_torques
+            if step_us > 0:
+                self._plant.step(self._applied[0], self._applied[1], step_us / 1e6)
+                self._time_us += step_us
+        self._last_sync_wall = time.monotonic()
+        self._period_us = cycle_period_us
+        self.syncs_seen += 1
+        truth = self._plant.truth()
+        self._truth = truth
+        now_s = self.time
+        cyclic = []
+        for encoder, angle in zip(self.encoders, truth.wheel_angle, strict=True):
+            cyclic.extend(encoder.advance(now_s, angle))
+        events = self.injector.on_sync(self._time_us)
+        now_us = self._device_now_us()
+        for driver in self.drivers:
+            driver.update(now_us)
+        for event in events:
+            self._driver_by_name[event.node].inject_fault(event.fault, event.duration_s)
+        left, right = self.drivers
+        self.truth_log.record(
+            now_s,
+            sync_counter,
+            truth,
+            self._applied,
+            (int(left.state), int(right.state)),
+            (left.faults.value, right.faults.value),
+        )
+        for released in self.injector.due("rx"):
+            if self.injector.released(released, "rx", None):
+                self._deliver(released)
+        for released in self.injector.due("tx"):
+            if self.injector.released(released, "tx", self.injector.sender_of(released)):
+                self._send(released)
+        for babble in self.injector.babble():
+            self._send(babble)
+        for reading in cyclic:
+            self._transmit(reading.frame_name, reading.signals(), f"encoder{reading.wheel}")
+
+    def _on_delivered_sync(self, msg: can.Message) -> None:
+        """The devices that hear this Sync sample and answer (module doc, step 2)."""
+        if self.settings.encoder.mode == "on_sync":
+            for encoder in self.encoders:
+                if self.injector.hears(encoder.name, msg):
+                    self._transmit(encoder.frame_name, encoder.sample().signals(), encoder.name)
+        truth = self._truth
+        if truth is not None and self.injector.hears(self.localization.name, msg):
+            sample = self.localization.sample(truth)
+            self._transmit(POSE_FRAME, sample.pose, self.localization.name)
+            self._transmit(TWIST_FRAME, sample.twist, self.localization.name)
+        for driver in self.drivers:
+            if self.injector.hears(driver.name, msg):
+                self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+
+    # ------------------------------------------------------------------ send
+    def _send_statuses(self) -> None:
+        for driver in self.drivers:
+            self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+
+    def _transmit(self, frame: str, signals: dict[str, int | float], sender: str) -> None:
+        try:
+            msg = self._codec.encode(frame, signals)
+        except EncodeError as exc:
+            self.encode_errors += 1
+            self.last_error = str(exc)
+            return
+        for out in self.injector.outgoing(msg, sender):
+            self._send(out)
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            send(self._bus, msg, self._send_timeout_s)
+        except BusError as exc:
+            self.send_errors += 1
+            self.last_error = str(exc)
+            return
+        self.sent[self.injector.frame_name(msg)] += 1

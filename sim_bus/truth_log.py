@@ -1,0 +1,163 @@
+"""The simulator's ground-truth log: one row per Sync, kept in memory, writable to CSV.
+
+Columns (SI; world frame for the pose, body frame for velocities and forces; wheels 1..4 =
+front-left, rear-left, rear-right, front-right)::
+
+    time_s                      simulated time of the Sync (s)
+    sync_counter                SyncCounter of that Sync (0..255)
+    x_m, y_m, phi_rad           world pose of the reference point (phi unwrapped)
+    vx_m_s, vy_m_s, omega_rad_s body twist (vy: lateral slip of the reference point)
+    theta{i}_rad                wheel angles
+    w{i}_rad_s                  wheel rates
+    slip{i}_m_s                 longitudinal slip velocity: contact speed − r·w (m/s)
+    slip_ratio{i}               −slip / max(|r·w|, |contact speed|, 0.05 m/s)
+    lateral_velocity{i}_m_s     lateral velocity of the contact point
+    lateral_force{i}_n          lateral ground force on the wheel (N)
+    tau1_nm, tau4_nm            torques the drivers applied over the step ending at time_s
+    driver_l_state, driver_r_state   0 disabled, 1 enabled, 2 fault (after the Sync)
+    driver_l_faults, driver_r_faults bit mask, bit 0 = FaultCommandTimeout ... bit 6 =
+                                FaultInternal (the DriverStatus order)
+
+The CSV has one header line with these names and writes every number with 17 significant
+digits, so a re-read reproduces the floats exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+SLIP_RATIO_FLOOR_M_S = 0.05
+_WHEELS = (1, 2, 3, 4)
+COLUMNS: tuple[str, ...] = (
+    "time_s",
+    "sync_counter",
+    "x_m",
+    "y_m",
+    "phi_rad",
+    "vx_m_s",
+    "vy_m_s",
+    "omega_rad_s",
+    *(f"theta{i}_rad" for i in _WHEELS),
+    *(f"w{i}_rad_s" for i in _WHEELS),
+    *(f"slip{i}_m_s" for i in _WHEELS),
+    *(f"slip_ratio{i}" for i in _WHEELS),
+    *(f"lateral_velocity{i}_m_s" for i in _WHEELS),
+    *(f"lateral_force{i}_n" for i in _WHEELS),
+    "tau1_nm",
+    "tau4_nm",
+    "driver_l_state",
+    "driver_r_state",
+    "driver_l_faults",
+    "driver_r_faults",
+)
+_INDEX = {name: index for index, name in enumerate(COLUMNS)}
+_INITIAL_ROWS = 1024
+
+
+class TruthSample(Protocol):
+    """What the log reads from a plant's truth (``PlantTruth`` of either plant)."""
+
+    x: float
+    y: float
+    phi: float
+    vx: float
+    vy: float
+    omega: float
+    wheel_angle: tuple[float, float, float, float]
+    wheel_rate: tuple[float, float, float, float]
+    longitudinal_slip: tuple[float, float, float, float]
+    lateral_velocity: tuple[float, float, float, float]
+    lateral_force: tuple[float, float, float, float]
+
+
+def slip_ratio(slip_m_s: float, wheel_rate_rad_s: float, wheel_radius_m: float) -> float:
+    """Longitudinal slip ratio (r·w − v)/max(|r·w|, |v|, 0.05 m/s), v the contact speed."""
+    surface = wheel_radius_m * wheel_rate_rad_s
+    contact = slip_m_s + surface
+    return -slip_m_s / max(abs(surface), abs(contact), SLIP_RATIO_FLOOR_M_S)
+
+
+class TruthLog:
+    """Rows of :data:`COLUMNS`, one per Sync. ``wheel_radius_m`` (m) is used for slip ratios."""
+
+    columns = COLUMNS
+
+    def __init__(self, wheel_radius_m: float) -> None:
+        if not (isinstance(wheel_radius_m, int | float) and math.isfinite(wheel_radius_m)):
+            raise ValueError(f"wheel_radius_m: must be a finite number, got {wheel_radius_m!r}")
+        if wheel_radius_m <= 0:
+            raise ValueError(f"wheel_radius_m: must be > 0 m, got {wheel_radius_m!r}")
+        self.wheel_radius_m = float(wheel_radius_m)
+        self._rows = np.empty((_INITIAL_ROWS, len(COLUMNS)))
+        self._count = 0
+
+    def __len__(self) -> int:
+        return self._count
+
+    def record(
+        self,
+        time_s: float,
+        sync_counter: int,
+        truth: TruthSample,
+        torques_nm: tuple[float, float],
+        driver_states: tuple[int, int],
+        driver_faults: tuple[int, int],
+    ) -> None:
+        """Append the row of one Sync."""
+        if self._count == self._rows.shape[0]:
+            self._rows = np.concatenate((self._rows, np.empty_like(self._rows)))
+        radius = self.wheel_radius_m
+        ratios = [
+            slip_ratio(s, w, radius)
+            for s, w in zip(truth.longitudinal_slip, truth.wheel_rate, strict=True)
+        ]
+        self._rows[self._count] = (
+            time_s,
+            sync_counter,
+            truth.x,
+            truth.y,
+            truth.phi,
+            truth.vx,
+            truth.vy,
+            truth.omega,
+            *truth.wheel_angle,
+            *truth.wheel_rate,
+            *truth.longitudinal_slip,
+            *ratios,
+            *truth.lateral_velocity,
+            *truth.lateral_force,
+            *torques_nm,
+            *driver_states,
+            *driver_faults,
+        )
+        self._count += 1
+
+    def as_array(self) -> NDArray[np.float64]:
+        """All rows, shape (len, len(COLUMNS)), a copy."""
+        return self._rows[: self._count].copy()
+
+    def column(self, name: str) -> NDArray[np.float64]:
+        """One column by name (see :data:`COLUMNS`), a copy."""
+        index = _INDEX.get(name)
+        if index is None:
+            raise KeyError(f"truth log has no column {name!r} (columns: {', '.join(COLUMNS)})")
+        return self._rows[: self._count, index].copy()
+
+    def write_csv(self, path: str | Path) -> Path:
+        """Write the header and every row to ``path`` (parents created); returns the path."""
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        np.savetxt(
+            target,
+            self._rows[: self._count],
+            delimiter=",",
+            header=",".join(COLUMNS),
+            comments="",
+            fmt="%.17g",
+        )
+        return target
