@@ -116,3 +116,16 @@ def test_an_encoder_invalid_for_longer_than_its_timeout_is_a_fault():
     assert state is State.FAULT
     assert sup.reason is FaultReason.ENCODER_FAULT
     assert "encoder 3" in sup.detail
+
+
+def test_states_and_fault_reasons_match_the_dbc_value_tables():
+    from firmware_py.runtime.supervisor import DBC_NAMES
+    from hal.codec import Codec
+
+    codec = Codec.default()
+    for reason in FaultReason:
+        assert codec.choice_value("ControllerHeartbeat", "FaultReason", DBC_NAMES[reason]) == reason
+    names = {State.ESTOP: "EStop"}
+    for state in State:
+        name = names.get(state, state.name.capitalize())
+        assert codec.choice_value("ControllerHeartbeat", "State", name) == state

@@ -62,6 +62,26 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(sim)
     sim.add_argument("--report", type=Path, help="write the report JSON here")
     sim.add_argument("--plot", type=Path, help="write a PNG figure here (needs matplotlib)")
+    sim.add_argument(
+        "--bus",
+        help="virtual (default, in process) or INTERFACE:CHANNEL, e.g. socketcan:vcan0: "
+        "the plant runs as a separate ssmp plant process, in real time",
+    )
+    sim.add_argument("--realtime", action="store_true", help="pace by the wall clock")
+    sim.add_argument(
+        "--link", choices=("bus", "direct"), help="bus: CAN frames (default); direct: core only"
+    )
+    sim.add_argument("--can-log", dest="can_log", type=Path, help="log frames (.asc, .blf, .log)")
+
+    plant = sub.add_parser("plant", help="the simulator alone on a bus, in real time (HIL peer)")
+    plant.add_argument("--config", type=Path, default=None)
+    plant.add_argument("--bus", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 (default: config)")
+
+    run = sub.add_parser("run", help="the deployment daemon on a real bus")
+    run.add_argument("--config", type=Path, default=None)
+    run.add_argument("--bus", help="INTERFACE:CHANNEL override of the config's bus section")
+    run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    run.add_argument("--log-json", action="store_true", help="JSON log lines")
 
     check = sub.add_parser("check-config", help="validate a config file and print it resolved")
     check.add_argument("file", type=Path)
@@ -109,7 +129,24 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def _check_bus_spec(spec: str | None) -> None:
+    from firmware_py.runtime.buses import BusSpecError, parse_bus_spec
+
+    if spec is not None:
+        try:
+            parse_bus_spec(spec)
+        except BusSpecError as exc:
+            raise UsageError(f"ssmp: {exc}") from None
+
+
+def _check_can_log(path: Path | None) -> None:
+    if path is not None and path.suffix.lower() not in (".asc", ".blf", ".log", ".csv"):
+        raise UsageError(f"ssmp: --can-log: {str(path)!r} must end in .asc, .blf, .log or .csv")
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
+    _check_bus_spec(args.bus)
+    _check_can_log(args.can_log)
     cfg = load_config(args.config, _overrides(args))
     from firmware_py.config import trajectory_section
     from firmware_py.runtime.console import ProgressBar, format_summary
@@ -121,7 +158,21 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         from firmware_py.runtime.plotting import _pyplot
 
         _pyplot()  # fail before the run, not after it
-    outcome = run_simulation(cfg, trajectory=trajectory, progress=ProgressBar("sim"))
+    realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
+    if realtime:
+        from firmware_py.runtime.simulation import run_realtime_simulation
+
+        outcome = run_realtime_simulation(
+            cfg, bus_spec=args.bus, progress=ProgressBar("sim"), can_log=args.can_log
+        )
+    else:
+        outcome = run_simulation(
+            cfg,
+            trajectory=trajectory,
+            progress=ProgressBar("sim"),
+            link=args.link,
+            can_log=args.can_log,
+        )
     print(format_summary(outcome.report))
     if args.report is not None:
         args.report.parent.mkdir(parents=True, exist_ok=True)
@@ -132,6 +183,24 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         title = f"set {outcome.report['constraint_set']}, {outcome.report['trajectory']}"
         plot_run(outcome.record, args.plot, title)
     return EXIT_FAILURE if outcome.report["faults"] else EXIT_OK
+
+
+def _cmd_plant(args: argparse.Namespace) -> int:
+    _check_bus_spec(args.bus)
+    cfg = load_config(args.config)
+    from firmware_py.runtime.plant_process import run_plant
+
+    return run_plant(cfg, args.bus)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    _check_bus_spec(args.bus)
+    cfg = load_config(args.config)  # before anything touches the bus
+    from firmware_py.runtime.daemon import run_daemon
+    from firmware_py.runtime.logs import configure_logging
+
+    configure_logging(args.log_level, json=args.log_json)
+    return run_daemon(cfg, args.config, args.bus)
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
@@ -181,6 +250,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 COMMANDS = {
     "sim": _cmd_sim,
+    "plant": _cmd_plant,
+    "run": _cmd_run,
     "check-config": _cmd_check,
     "reproduce-paper": _cmd_paper,
     "feasibility": _cmd_feasibility,

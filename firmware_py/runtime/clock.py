@@ -39,7 +39,7 @@ class RealClock:
         if remaining > self.spin_s:
             time.sleep(remaining - self.spin_s)
         while time.monotonic() < deadline:
-            pass
+            time.sleep(0)  # spin, but let other threads (an in-process plant) take the GIL
 
 
 class SimClock:

@@ -144,13 +144,33 @@ def run_simulation(
         )
         extra = {
             "supervisor": loop.fault_summary(),
-            "rejected_frames": dict(loop.io.codec.rejections),
+            "rejected_frames": rejection_counts(loop.io.codec),
         }
     meta["duration_s"] = float(len(record.time) / settings.rate_hz)
     meta["deadline_misses"] = misses
     report = summarize(record, meta) if len(record.time) else {**meta, "faults": record.faults}
     report.update(extra)
     return SimulationOutcome(record, report, loop, node)
+
+
+def rejection_counts(codec: Codec) -> dict[str, int]:
+    """Frames the codec rejected, per reason (lower-case names), for reports."""
+    return {str(reason.value).lower(): int(n) for reason, n in codec.rejections.items() if n}
+
+
+FAULT_LINGER_S = 0.1  # keep simulating this long after a FAULT/ESTOP: the drives' reaction
+
+
+def _stopper(sup: Supervisor, clock: Any, give_up: float) -> Callable[[], bool]:
+    """End a simulated run shortly after a FAULT/ESTOP, or when it never got going."""
+
+    def stop() -> bool:
+        now = clock.now()
+        if sup.state in (State.FAULT, State.ESTOP) and sup.transitions:
+            return now - sup.transitions[-1].time >= FAULT_LINGER_S
+        return now > give_up
+
+    return stop
 
 
 def _run_direct(
@@ -249,10 +269,8 @@ def _run_over_bus(
         )
         give_up = duration + cfg["runtime"]["startup_timeout_s"] + 1.0
         try:
-            loop.run(
-                duration_s=duration,
-                stop=lambda: sup.state in (State.FAULT, State.ESTOP) or clock.now() > give_up,
-            )
+            loop.run(duration_s=duration, stop=_stopper(sup, clock, give_up))
+            node.poll()  # deliver the last tick's commands (no SYNC: the plant does not move)
         finally:
             io.close()
             if writer is not None:
@@ -267,3 +285,174 @@ def _run_over_bus(
         if t.target in (State.FAULT, State.ESTOP)
     ]
     return recorder.record(faults, controller.model.m - 2), loop.stats.misses, loop, node
+
+
+def run_realtime_simulation(
+    cfg: Mapping[str, Any],
+    *,
+    bus_spec: str | None = None,
+    progress: Progress | None = None,
+    can_log: Path | None = None,
+) -> SimulationOutcome:
+    """Wall-clock pacing: the plant serves the bus on its own (a thread on the in-process virtual
+    bus, or an ``ssmp plant`` process on ``bus_spec``) and the firmware loop runs on RealClock.
+
+    With a separate plant process the firmware cannot see the plant's truth; the record then uses
+    the localisation frames (the truth quantised by the DBC) as the pose.
+    """
+    import subprocess
+    import sys
+    import tempfile
+    import threading
+
+    from firmware_py.config import dump
+    from firmware_py.runtime.buses import bus_section
+    from firmware_py.runtime.clock import RealClock
+
+    params = platform_parameters(cfg)
+    settings = controller_settings(cfg)
+    controller = TrackingController(params, settings)
+    trajectory = make_trajectory(trajectory_section(cfg))
+    duration = cfg["sim"]["duration_s"]
+    separate = bus_spec is not None and not bus_spec.startswith("virtual")
+    section = bus_section(cfg, bus_spec)
+    if not separate:
+        section = {**section, "interface": "virtual", "channel": f"ssmp-rt-{os.getpid()}"}
+    firmware_codec = Codec.default()
+    recorder = RunRecorder()
+    clock = RealClock()
+    stop_plant = threading.Event()
+    plant_thread: threading.Thread | None = None
+    plant_proc: subprocess.Popen[str] | None = None
+    plant: Plant | None = None
+    node: SimulatorNode | None = None
+    sim_can: can.BusABC | None = None
+    config_file = None
+    try:
+        if separate:
+            with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as config_file:
+                config_file.write(dump(cfg))
+            plant_proc = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "firmware_py",
+                    "plant",
+                    "--config",
+                    config_file.name,
+                    "--bus",
+                    bus_spec or "",
+                ],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            assert plant_proc.stdout is not None
+            line = plant_proc.stdout.readline()
+            if not line.startswith("READY plant"):
+                raise RuntimeError(f"ssmp plant did not start (said {line.strip()!r})")
+        else:
+            plant = build_plant(cfg)
+            offset = cfg["sim"]["initial_offset"]
+            plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
+            sim_can = can.Bus(interface="virtual", channel=section["channel"])
+            node = SimulatorNode(
+                plant,
+                sim_can,
+                Codec.default(),
+                SimSettings.from_mapping(cfg["sim"]),
+                torque_limit_nm=cfg["platform"]["torque_limit"],
+                wheel_radius_m=cfg["platform"]["wheel_radius"],
+            )
+            ready = threading.Event()
+            plant_thread = threading.Thread(
+                target=node.run_realtime, args=(stop_plant, ready.set), daemon=True
+            )
+            plant_thread.start()
+            ready.wait(5.0)
+        with open_bus(section, codec=firmware_codec) as firmware_bus:
+            drivers = make_drivers(
+                cfg["drivers"],
+                firmware_bus,
+                firmware_codec,
+                torque_limit_nm=cfg["platform"]["torque_limit"],
+                command_timeout_s=cfg["drivers"]["command_timeout_s"],
+            )
+            io = FirmwareIO(firmware_bus, firmware_codec, cfg["estimator"], drivers)
+            sup = Supervisor(supervisor_limits(cfg["runtime"]))
+            writer = can.Logger(str(can_log)) if can_log is not None else None
+
+            def observe(result: TickResult) -> None:
+                if result.state is State.RUNNING and result.output is not None:
+                    truth = plant.truth() if plant is not None else _truth_from(io, result.time)
+                    recorder.add(result.time, truth, result.desired, result.output)
+                    if progress is not None and len(recorder) % 50 == 0:
+                        progress(min(1.0, len(recorder) / (duration * settings.rate_hz)))
+
+            tap = open_bus(section, apply_filters=False) if writer is not None else None
+            tap_notifier = can.Notifier(tap, [writer], timeout=0.05) if tap is not None else None
+            loop = FirmwareLoop(
+                loop_settings(cfg), io, clock, controller, trajectory, sup, observer=observe
+            )
+            give_up = clock.now() + duration + cfg["runtime"]["startup_timeout_s"] + 1.0
+            try:
+                loop.run(duration_s=duration, stop=_stopper(sup, clock, give_up))
+            finally:
+                for _ in range(3):
+                    io.command(None, clock.now(), enable=False)
+                io.close()
+                if tap_notifier is not None:
+                    tap_notifier.stop()
+                if tap is not None:
+                    tap.shutdown()
+                if writer is not None:
+                    writer.stop()
+    finally:
+        stop_plant.set()
+        if plant_thread is not None:
+            plant_thread.join(2.0)
+        if sim_can is not None:
+            sim_can.shutdown()
+        if plant_proc is not None:
+            plant_proc.terminate()
+            try:
+                plant_proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                plant_proc.kill()
+        if config_file is not None:
+            os.unlink(config_file.name)
+    if progress is not None:
+        progress(1.0)
+    faults = [
+        f"{t.target.name} at t = {t.time:.3f} s: {t.reason.name.lower()} ({t.detail})"
+        for t in sup.transitions
+        if t.target in (State.FAULT, State.ESTOP)
+    ]
+    record = recorder.record(faults, controller.model.m - 2)
+    meta = {
+        "constraint_set": settings.constraint_set.label,
+        "trajectory": trajectory.name,
+        "plant": cfg["sim"]["plant"],
+        "control_rate_hz": settings.rate_hz,
+        "slip_compensation": settings.slip_compensation,
+        "link": f"realtime {section['interface']}:{section['channel']}",
+        "pose_source": "localization frames" if plant is None else "plant truth",
+        "duration_s": float(len(record.time) / settings.rate_hz),
+        "deadline_misses": loop.stats.misses,
+        "max_lateness_s": loop.stats.max_lateness,
+    }
+    report = summarize(record, meta) if len(record.time) else {**meta, "faults": faults}
+    report["supervisor"] = loop.fault_summary()
+    return SimulationOutcome(record, report, loop, node)
+
+
+@dataclass
+class _MeasuredTruth:
+    x: float
+    y: float
+    phi: float
+    vy: float
+
+
+def _truth_from(io: FirmwareIO, now: float) -> _MeasuredTruth:
+    pose = io.measurement(now).pose
+    return _MeasuredTruth(pose.x, pose.y, pose.phi, io.localization.vy)

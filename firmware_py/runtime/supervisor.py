@@ -32,21 +32,39 @@ class State(enum.IntEnum):
 
 
 class FaultReason(enum.IntEnum):
-    """Why the supervisor left RUNNING (ControllerHeartbeat.FaultReason)."""
+    """Why the supervisor left RUNNING; the values are ControllerHeartbeat.FaultReason's table
+    in config/ssmp.dbc (``DBC_NAMES`` gives the DBC's name of each)."""
 
     NONE = 0
-    ENCODER_SILENT = 1
-    LOCALIZATION_SILENT = 2
-    DRIVER_SILENT = 3
-    DRIVER_FAULT = 4
-    E2E_REJECTIONS = 5
-    NON_FINITE = 6
+    ESTOP = 1
+    ENCODER_SILENT = 2
+    ENCODER_FAULT = 3
+    DRIVER_SILENT = 4
+    DRIVER_FAULT = 5
+    LOCALIZATION_SILENT = 6
     DEADLINE_MISSES = 7
     BUS_ERROR = 8
-    STARTUP_TIMEOUT = 9
-    ENCODER_FAULT = 10
-    ESTOP = 11
     STOP_REQUESTED = 12
+    E2E_REJECTIONS = 13
+    NON_FINITE = 14
+    STARTUP_TIMEOUT = 15
+
+
+DBC_NAMES: dict[FaultReason, str] = {
+    FaultReason.NONE: "None",
+    FaultReason.ESTOP: "EStop",
+    FaultReason.ENCODER_SILENT: "EncoderTimeout",
+    FaultReason.ENCODER_FAULT: "EncoderFault",
+    FaultReason.DRIVER_SILENT: "DriverTimeout",
+    FaultReason.DRIVER_FAULT: "DriverFault",
+    FaultReason.LOCALIZATION_SILENT: "LocalizationTimeout",
+    FaultReason.DEADLINE_MISSES: "DeadlineMiss",
+    FaultReason.BUS_ERROR: "BusError",
+    FaultReason.STOP_REQUESTED: "Shutdown",
+    FaultReason.E2E_REJECTIONS: "E2ERejections",
+    FaultReason.NON_FINITE: "NonFinite",
+    FaultReason.STARTUP_TIMEOUT: "StartupTimeout",
+}
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,321 @@
+"""``ssmp run``: the deployment daemon on a real bus.
+
+Start-up: the config was validated before this runs (the bus is never opened on a bad config);
+real-time settings are applied and reported; the bus and the drivers are opened; the loop runs on
+:class:`RealClock` until SIGTERM/SIGINT, which end in zero torque, disabled drivers and exit 0.
+SIGHUP reloads the gains if the file still validates (the constraint set and rate cannot change at
+run time); SIGUSR1 is the explicit reset that leaves FAULT/ESTOP.  Structured log lines on stderr
+(`LEVEL event=NAME key=value …`), sd_notify READY/WATCHDOG/STOPPING when run by systemd, and a
+telemetry file per run written off the hot path.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_py.config import (
+    ConfigError,
+    controller_settings,
+    load_config,
+    platform_parameters,
+    trajectory_section,
+)
+from firmware_py.control.samson import tracking_errors
+from firmware_py.control.tracking import TrackingController
+from firmware_py.runtime.buses import bus_section
+from firmware_py.runtime.clock import RealClock
+from firmware_py.runtime.io import FirmwareIO
+from firmware_py.runtime.logs import log_event
+from firmware_py.runtime.loop import FirmwareLoop, TickResult
+from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
+from firmware_py.runtime.simulation import loop_settings, supervisor_limits
+from firmware_py.runtime.supervisor import State, Supervisor
+from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
+from firmware_py.runtime.telemetry import TelemetryWriter, config_digest
+from firmware_py.trajectory import make_trajectory
+from hal.bus import open_bus
+from hal.codec import Codec
+from hal.drivers.factory import make_drivers
+from hal.errors import HalError
+
+LOG = logging.getLogger("ssmp.run")
+STATS_PERIOD_S = 1.0
+
+
+def event(level: int, name: str, **fields: Any) -> None:
+    log_event(LOG, level, f"event={name}", **fields)
+
+
+@dataclass
+class Signals:
+    """Flags set by signal handlers, read by the loop between ticks."""
+
+    stop: str | None = None
+    reload: bool = False
+    reset: bool = False
+    previous: dict[int, Any] = field(default_factory=dict)
+
+    def install(self) -> None:
+        handlers = {
+            signal.SIGTERM: self._on_stop,
+            signal.SIGINT: self._on_stop,
+            signal.SIGHUP: self._on_reload,
+            signal.SIGUSR1: self._on_reset,
+        }
+        for sig, handler in handlers.items():
+            self.previous[sig] = signal.signal(sig, handler)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+    def _on_stop(self, signum: int, frame: object) -> None:
+        self.stop = signal.Signals(signum).name
+
+    def _on_reload(self, signum: int, frame: object) -> None:
+        self.reload = True
+
+    def _on_reset(self, signum: int, frame: object) -> None:
+        self.reset = True
+
+
+def run_daemon(
+    cfg: Mapping[str, Any], config_path: Path | None, bus_spec: str | None = None
+) -> int:
+    """Run until a stop signal; 0 after a clean stop, 1 if the bus or the drivers failed."""
+    notifier = Notifier.from_environment()
+    for result in apply_realtime(cfg["runtime"]["realtime"]):
+        event(
+            logging.INFO if result.applied else logging.WARNING,
+            "realtime",
+            setting=result.name,
+            applied=result.applied,
+            detail=result.message,
+        )
+    section = bus_section(cfg, bus_spec)
+    codec = Codec.default()
+    params = platform_parameters(cfg)
+    controller = TrackingController(params, controller_settings(cfg))
+    trajectory = make_trajectory(trajectory_section(cfg))
+    signals = Signals()
+    signals.install()
+    try:
+        with open_bus(
+            section, codec=codec, apply_filters=cfg["drivers"]["protocol"] == "native"
+        ) as bus:
+            drivers = make_drivers(
+                cfg["drivers"],
+                bus,
+                codec,
+                torque_limit_nm=params.torque_limit,
+                command_timeout_s=cfg["drivers"]["command_timeout_s"],
+            )
+            io = FirmwareIO(bus, codec, cfg["estimator"], drivers)
+            try:
+                return _serve(
+                    cfg, config_path, io, controller, trajectory, signals, notifier, section
+                )
+            finally:
+                io.close()
+    except (HalError, OSError) as exc:
+        event(
+            logging.ERROR,
+            "bus_error",
+            interface=section["interface"],
+            channel=section.get("channel"),
+            detail=str(exc),
+        )
+        notifier.stopping(f"bus error: {exc}")
+        return 1
+    finally:
+        signals.restore()
+        notifier.close()
+
+
+def _serve(
+    cfg: Mapping[str, Any],
+    config_path: Path | None,
+    io: FirmwareIO,
+    controller: TrackingController,
+    trajectory: Any,
+    signals: Signals,
+    notifier: Notifier,
+    section: Mapping[str, Any],
+) -> int:
+    clock = RealClock()
+    sup = Supervisor(supervisor_limits(cfg["runtime"]))
+    telemetry_path = cfg["runtime"]["telemetry"]["path"]
+    telemetry = (
+        TelemetryWriter(
+            telemetry_path,
+            decimation=cfg["runtime"]["telemetry"]["decimation"],
+            metadata={"config_sha256": config_digest(cfg), "bus": section.get("channel")},
+        )
+        if telemetry_path
+        else None
+    )
+    interval = watchdog_interval_s()
+    watchdog = WatchdogSchedule(interval) if interval else None
+    seen_transitions = 0
+    last_stats = -math.inf
+    last_rejected = 0
+
+    def observe(result: TickResult) -> None:
+        nonlocal seen_transitions, last_stats, last_rejected
+        for t in sup.transitions[seen_transitions:]:
+            event(
+                logging.WARNING if t.target in (State.FAULT, State.ESTOP) else logging.INFO,
+                "state",
+                **{"from": t.source.name, "to": t.target.name},
+                reason=t.reason.name.lower(),
+                detail=t.detail,
+            )
+            notifier.status(f"{t.target.name}: {t.detail}")
+        seen_transitions = len(sup.transitions)
+        now = result.time
+        rejected = sum(io.codec.rejections.values())
+        if telemetry is not None:
+            telemetry.record(_telemetry_row(result, loop, rejected - last_rejected))
+        if now - last_stats >= STATS_PERIOD_S:
+            last_stats = now
+            event(
+                logging.INFO,
+                "stats",
+                state=sup.state.name,
+                ticks=loop.stats.count,
+                misses=loop.stats.misses,
+                rejected=rejected,
+                max_lateness_ms=round(loop.stats.max_lateness * 1e3, 3),
+            )
+        last_rejected = rejected
+        if watchdog is not None and watchdog.due(now) and sup.state is not State.FAULT:
+            notifier.watchdog()
+
+    loop = FirmwareLoop(
+        loop_settings(cfg), io, clock, controller, trajectory, sup, observer=observe
+    )
+
+    def between_ticks() -> bool:
+        if signals.reset:
+            signals.reset = False
+            if sup.reset(clock.now()):
+                event(logging.INFO, "reset", detail="explicit reset (SIGUSR1)")
+        if signals.reload:
+            signals.reload = False
+            _reload(loop, config_path, cfg)
+        return signals.stop is not None
+
+    event(
+        logging.INFO,
+        "ready",
+        interface=section["interface"],
+        channel=section.get("channel"),
+        rate_hz=cfg["controller"]["rate_hz"],
+        constraint_set=cfg["controller"]["constraint_set"],
+    )
+    notifier.ready("control loop running")
+    gc_guard = NoGcInLoop() if cfg["runtime"]["realtime"]["gc_freeze"] else None
+    try:
+        if gc_guard is not None:
+            gc_guard.start()
+        loop.run(stop=between_ticks)
+    finally:
+        if gc_guard is not None:
+            gc_guard.stop()
+        notifier.stopping(f"stopping: {signals.stop or sup.detail}")
+        # The SAFE tick already sent zero torque with the drivers disabled; repeat it so a
+        # single lost frame cannot leave a drive enabled.
+        for _ in range(3):
+            io.command(None, clock.now(), enable=False)
+            time.sleep(loop.settings.period)
+        observe(TickResult(clock.now(), sup.state, (0.0, 0.0), None, None))
+        if telemetry is not None:
+            stats = telemetry.close()
+            event(
+                logging.INFO,
+                "telemetry",
+                path=telemetry_path,
+                rows=stats.rows_written,
+                dropped=stats.dropped,
+            )
+    event(
+        logging.INFO,
+        "stopped",
+        signal=signals.stop,
+        ticks=loop.stats.count,
+        misses=loop.stats.misses,
+        gc_collections=gc_guard.collections if gc_guard else None,
+    )
+    return 0
+
+
+def _telemetry_row(result: TickResult, loop: FirmwareLoop, rejected: int) -> list[float]:
+    nan = math.nan
+    out, desired = result.output, result.desired
+    meas = loop.io.measurement(result.time)
+    pose = meas.pose
+    if desired is not None:
+        ex, ey, ephi = tracking_errors(pose, desired)
+        xd, yd, phid = desired.x, desired.y, desired.phi
+    else:
+        ex = ey = ephi = xd = yd = phid = nan
+    eta = out.eta if out is not None else [nan, nan, nan]
+    stats = loop.stats.data[(loop.stats.count - 1) % loop.stats.capacity]
+    return [
+        result.time,
+        float(result.state),
+        pose.x,
+        pose.y,
+        pose.phi,
+        xd,
+        yd,
+        phid,
+        ex,
+        ey,
+        ephi,
+        result.torque[0],
+        result.torque[1],
+        float(out.saturated) if out is not None else 0.0,
+        float(eta[0]),
+        float(eta[1]),
+        float(eta[2]),
+        float(max(abs(e) for e in out.eta_error)) if out is not None else nan,
+        out.lateral_slip_estimate if out is not None else nan,
+        float(stats[1]),
+        float(stats[2]),
+        float(stats[3]),
+        float(stats[4]),
+        float(rejected),
+    ]
+
+
+def _reload(loop: FirmwareLoop, config_path: Path | None, current: Mapping[str, Any]) -> None:
+    """SIGHUP: new gains if the file validates and the structure (set, rate) is unchanged."""
+    try:
+        cfg = load_config(config_path)
+    except ConfigError as exc:
+        event(logging.WARNING, "reload_refused", detail=str(exc))
+        return
+    for key in ("constraint_set", "rate_hz"):
+        if cfg["controller"][key] != current["controller"][key]:
+            event(
+                logging.WARNING,
+                "reload_refused",
+                detail=f"controller.{key} cannot change at run time",
+            )
+            return
+    loop.controller = TrackingController(platform_parameters(cfg), controller_settings(cfg))
+    event(
+        logging.INFO,
+        "reloaded",
+        k1=cfg["controller"]["k1"],
+        k2=cfg["controller"]["k2"],
+        kd=cfg["controller"]["kd"],
+    )

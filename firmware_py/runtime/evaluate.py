@@ -1,0 +1,617 @@
+"""``ssmp evaluate``: every controller configuration × trajectory × surface on the physical plant.
+
+Configurations: every solvable paper constraint set with the factitious-force law, the
+slip-compensated law on the best of those sets, and the baseline (Samson + per-wheel PI,
+:mod:`firmware_py.control.baseline`).  Trajectories: circle, square, figure-eight.  Surfaces:
+``high`` = asphalt, ``medium`` = grass, ``low`` = ice (presets of
+:mod:`sim_bus.physical_parameters`) on ``sim.plant: physical``.
+
+Every run starts on the path at rest (``sim.initial_offset: [0, 0, 0]``) with a
+:data:`START_RAMP_S` start ramp, and the controller's ground model is matched to the surface
+(:func:`matched_ground`).  The link is a parameter: ``bus`` (default) sends every measurement and
+command through the DBC frames, so the encoder counts and the localisation frames are quantised
+as on the vehicle; ``direct`` hands the controller the plant's truth.  Runs go to a process pool;
+results are in job order and the same for the same seed, whatever the number of workers.
+
+Writes ``DIR/evaluation.md`` (tables), ``DIR/evaluation.json`` (every report),
+``DIR/rms_position_error.png`` (bar chart) and, optionally, ``DIR/runs/<run>.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from firmware_py.config import load_config, platform_parameters
+from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet, ConstraintSetError
+from firmware_py.model.feasibility import analyse
+from firmware_py.runtime.console import ProgressBar
+from sim_bus.physical_parameters import SURFACE_PRESETS, TyreSurface
+
+SURFACE_LEVELS: dict[str, str] = {"high": "asphalt", "medium": "grass", "low": "ice"}
+TRAJECTORIES: tuple[str, ...] = ("circle", "square", "figure8")
+LINKS: tuple[str, ...] = ("bus", "direct")
+START_RAMP_S = 5.0  # s, quintic ramp from standstill (firmware_py.trajectory.ramp)
+START_OFFSET: tuple[float, float, float] = (0.0, 0.0, 0.0)  # forward m, lateral m, heading rad
+QUICK_DURATION_S = 8.0  # s per run in --quick mode
+QUICK_SURFACES: tuple[str, ...] = ("medium",)
+
+
+class EvaluationError(ValueError):
+    """A bad argument of the evaluation; the message names it and the value."""
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """One controller configuration of the study."""
+
+    kind: str  # factitious | baseline
+    constraint_set: str  # the set of the factitious law; the config's set for the baseline
+    slip_compensation: bool = False
+
+    @property
+    def name(self) -> str:
+        if self.kind == "baseline":
+            return "baseline (PI)"
+        return f"set {self.constraint_set}" + (" + slip comp." if self.slip_compensation else "")
+
+    @property
+    def slug(self) -> str:
+        if self.kind == "baseline":
+            return "baseline"
+        return f"set{self.constraint_set}" + ("-slipcomp" if self.slip_compensation else "")
+
+    def controller_overrides(self) -> dict[str, Any]:
+        section: dict[str, Any] = {"kind": self.kind, "slip_compensation": self.slip_compensation}
+        if self.kind == "factitious":
+            section["constraint_set"] = self.constraint_set
+        return section
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a worker needs for one run (picklable)."""
+
+    configuration: Configuration
+    trajectory: str
+    surface_level: str
+    cfg_path: str | None
+    duration_s: float | None
+    link: str
+    seed: int
+    plot_path: str | None = None
+
+    @property
+    def run_id(self) -> str:
+        return f"{self.configuration.slug}-{self.trajectory}-{self.surface_level}"
+
+
+@dataclass
+class EvaluationTable:
+    """The result: one row per run (in job order), its Markdown, and the wall time (s)."""
+
+    runs: list[dict[str, Any]]
+    markdown: str
+    wall_time_s: float
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        return self.markdown
+
+
+def matched_ground(surface: TyreSurface) -> dict[str, float]:
+    """The controller's ground model for ``surface``: the plant's lateral law, same slope.
+
+    μ_model = μ, v_s = μ/κy (so μN·tanh(v/v_s) has the tyre's small-slip slope κy·N and the same
+    saturation), no viscous term; rolling resistance stays out of the model (0).
+    """
+    return {
+        "lateral_friction_coefficient": surface.mu,
+        "smoothing_velocity": surface.mu / surface.lateral_stiffness,
+        "lateral_viscous": 0.0,
+        "rolling_resistance": 0.0,
+    }
+
+
+def run_overrides(spec: RunSpec) -> dict[str, Any]:
+    """The config overrides of one run (merged over the file at ``spec.cfg_path``)."""
+    preset = SURFACE_LEVELS[spec.surface_level]
+    sim: dict[str, Any] = {
+        "plant": "physical",
+        "physical": {"surface": preset},
+        "initial_offset": list(START_OFFSET),
+        "seed": spec.seed,
+        "link": spec.link,
+    }
+    if spec.duration_s is not None:
+        sim["duration_s"] = spec.duration_s
+    return {
+        "controller": spec.configuration.controller_overrides(),
+        "trajectory": {"kind": spec.trajectory, "start_ramp_s": START_RAMP_S},
+        "platform": {"ground": matched_ground(SURFACE_PRESETS[preset])},
+        "sim": sim,
+    }
+
+
+def run_one(spec: RunSpec) -> dict[str, Any]:
+    """Run one configuration × trajectory × surface; its report with the study's labels."""
+    from firmware_py.runtime.simulation import run_simulation
+
+    cfg = load_config(spec.cfg_path, run_overrides(spec))
+    started = time.perf_counter()
+    outcome = run_simulation(cfg, link=spec.link)
+    wall = time.perf_counter() - started
+    report = _finite(outcome.report)
+    requested = cfg["sim"]["duration_s"]
+    period = 1.0 / cfg["controller"]["rate_hz"]
+    figure = None
+    if spec.plot_path is not None and len(outcome.record.time):
+        from firmware_py.runtime.plotting import plot_run
+
+        preset = SURFACE_LEVELS[spec.surface_level]
+        title = f"{spec.configuration.name}, {spec.trajectory}, {preset}"
+        figure = plot_run(outcome.record, spec.plot_path, title).name
+    row = {
+        "run": spec.run_id,
+        "configuration": spec.configuration.name,
+        "controller_kind": spec.configuration.kind,
+        "slip_compensation": spec.configuration.slip_compensation,
+        "trajectory": spec.trajectory,
+        "surface_level": spec.surface_level,
+        "surface": SURFACE_LEVELS[spec.surface_level],
+        "requested_duration_s": requested,
+        "faulted": bool(report.get("faults")),
+        "completed": bool(report.get("duration_s", 0.0) >= requested - period),
+        "figure": figure,
+        "report": report,
+    }
+    return {"row": row, "wall_s": wall}
+
+
+def solvable_paper_sets(cfg_path: str | Path | None) -> tuple[str, ...]:
+    """The paper's constraint sets that the model accepts for the config's platform."""
+    params = platform_parameters(load_config(cfg_path))
+    return tuple(
+        label for label in PAPER_SETS if analyse(params, ConstraintSet.parse(label)).solvable
+    )
+
+
+def evaluate(
+    cfg_path: str | Path | None,
+    out_dir: str | Path,
+    *,
+    sets: Sequence[str] | None = None,
+    trajectories: Sequence[str] = TRAJECTORIES,
+    surfaces: Sequence[str] | None = None,
+    duration: float | None = None,
+    workers: int | None = None,
+    link: str = "bus",
+    seed: int = 0,
+    slip_compensation: bool = True,
+    baseline: bool = True,
+    run_plots: bool = False,
+    quick: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> EvaluationTable:
+    """Run the study and write ``out_dir/evaluation.md``, ``evaluation.json`` and the figures.
+
+    ``sets``: constraint sets of the factitious law (default: every solvable paper set);
+    ``surfaces``: levels among ``high``, ``medium``, ``low`` (default: all three);
+    ``duration``: s per run (default: the config's ``sim.duration_s``); ``workers``: processes
+    (default ``os.cpu_count()``); ``quick``: defaults of :data:`QUICK_DURATION_S` and
+    :data:`QUICK_SURFACES` instead (a smoke test); ``progress``: called with the fraction done
+    (default: a progress bar on a terminal).
+    The slip-compensated variant runs on the set with the fewest faulted runs and then the
+    lowest mean RMS position error.
+    """
+    cfg_text = None if cfg_path is None else str(cfg_path)
+    if surfaces is None:
+        surfaces = QUICK_SURFACES if quick else tuple(SURFACE_LEVELS)
+    if duration is None and quick:
+        duration = QUICK_DURATION_S
+    load_config(cfg_text)  # a bad file fails here, once, with the config's own message
+    set_labels = _check_sets(cfg_text, sets)
+    _check_choice("trajectories", trajectories, TRAJECTORIES)
+    _check_choice("surfaces", surfaces, tuple(SURFACE_LEVELS))
+    _check_choice("link", (link,), LINKS)
+    if duration is not None and not (math.isfinite(duration) and duration > 0.0):
+        raise EvaluationError(f"duration: must be a number of seconds > 0, got {duration!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise EvaluationError(f"seed: must be an integer >= 0, got {seed!r}")
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise EvaluationError(f"workers: must be >= 1, got {workers!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def specs(configurations: Sequence[Configuration]) -> list[RunSpec]:
+        return [
+            RunSpec(
+                c,
+                trajectory,
+                level,
+                cfg_text,
+                duration,
+                link,
+                seed,
+                str(out / "runs" / f"{c.slug}-{trajectory}-{level}.png") if run_plots else None,
+            )
+            for c in configurations
+            for trajectory in trajectories
+            for level in surfaces
+        ]
+
+    default_set = load_config(cfg_text)["controller"]["constraint_set"]
+    first = [Configuration("factitious", label) for label in set_labels]
+    if baseline:
+        first.append(Configuration("baseline", default_set))
+    phase1 = specs(first)
+    total = len(phase1) + (len(trajectories) * len(surfaces) if slip_compensation else 0)
+    bar = progress if progress is not None else ProgressBar("ssmp evaluate")
+    started = time.perf_counter()
+    results: list[dict[str, Any]] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        results += _run_all(pool, phase1, bar, 0, total)
+        best = None
+        if slip_compensation:
+            best = best_set([r["row"] for r in results], set_labels)
+            phase2 = specs([Configuration("factitious", best, slip_compensation=True)])
+            results += _run_all(pool, phase2, bar, len(phase1), total)
+    wall = time.perf_counter() - started
+    bar(1.0)
+    runs = [r["row"] for r in results]
+    settings = {
+        "config": cfg_text or "config/default.yaml",
+        "link": link,
+        "seed": seed,
+        "duration_s": runs[0]["requested_duration_s"] if runs else duration,
+        "start_ramp_s": START_RAMP_S,
+        "initial_offset": list(START_OFFSET),
+        "plant": "physical",
+        "surfaces": {level: SURFACE_LEVELS[level] for level in surfaces},
+        "controller_ground": {
+            SURFACE_LEVELS[level]: matched_ground(SURFACE_PRESETS[SURFACE_LEVELS[level]])
+            for level in surfaces
+        },
+        "sets": list(set_labels),
+        "slip_compensated_set": best,
+        "trajectories": list(trajectories),
+    }
+    timing = {
+        "wall_time_s": wall,
+        "workers": workers,
+        "run_wall_s": {r["row"]["run"]: r["wall_s"] for r in results},
+    }
+    figure = _bar_chart(runs, out / "rms_position_error.png", trajectories, surfaces)
+    markdown = render_markdown(runs, settings, timing, figure)
+    (out / "evaluation.md").write_text(markdown, encoding="utf-8")
+    payload = {"settings": settings, "runs": runs, "answer": answer(runs), "timing": timing}
+    (out / "evaluation.json").write_text(
+        json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8"
+    )
+    return EvaluationTable(runs, markdown, wall, settings)
+
+
+def _run_all(
+    pool: ProcessPoolExecutor,
+    specs: Sequence[RunSpec],
+    bar: Callable[[float], None],
+    done_before: int,
+    total: int,
+) -> list[dict[str, Any]]:
+    futures = {pool.submit(run_one, spec): index for index, spec in enumerate(specs)}
+    ordered: list[dict[str, Any] | None] = [None] * len(specs)
+    for done, future in enumerate(as_completed(futures), start=1):
+        ordered[futures[future]] = future.result()
+        bar((done_before + done) / total)
+    return [r for r in ordered if r is not None]
+
+
+def best_set(rows: Sequence[dict[str, Any]], set_labels: Sequence[str]) -> str:
+    """The set with the fewest faulted runs, then the lowest mean RMS position error."""
+    if not set_labels:
+        raise EvaluationError("sets: the slip-compensated variant needs at least one set")
+
+    def score(label: str) -> tuple[int, float]:
+        mine = [
+            r
+            for r in rows
+            if r["controller_kind"] == "factitious"
+            and not r["slip_compensation"]
+            and r["report"].get("constraint_set") == label
+        ]
+        errors = [_rms(r) for r in mine]
+        finite = [e for e in errors if e is not None]
+        mean = sum(finite) / len(finite) if finite else math.inf
+        return sum(bool(r["faulted"]) for r in mine), mean
+
+    return min(set_labels, key=score)
+
+
+def answer(runs: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
+    """Medium friction, circle: does the best factitious configuration beat the baseline?"""
+    cases = [r for r in runs if r["surface_level"] == "medium" and r["trajectory"] == "circle"]
+    base = [r for r in cases if r["controller_kind"] == "baseline"]
+    ours = [r for r in cases if r["controller_kind"] == "factitious" and _rms(r) is not None]
+    if not base or not ours or _rms(base[0]) is None:
+        return None
+    best = min(ours, key=lambda r: (r["faulted"], _rms(r)))
+    best_rms, base_rms = _rms(best), _rms(base[0])
+    assert best_rms is not None and base_rms is not None
+    return {
+        "best_factitious": best["configuration"],
+        "best_factitious_rms_position_error_m": best_rms,
+        "best_factitious_faulted": best["faulted"],
+        "baseline_rms_position_error_m": base_rms,
+        "baseline_faulted": base[0]["faulted"],
+        "factitious_lower": bool(best_rms < base_rms and not best["faulted"]),
+    }
+
+
+# --- output ----------------------------------------------------------------------------------
+
+_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("rms_position_error_m", "RMS pos. [m]", ".4f"),
+    ("max_position_error_m", "max pos. [m]", ".4f"),
+    ("rms_heading_error_rad", "RMS heading [rad]", ".4f"),
+    ("rms_torque_nm", "torque RMS [N·m]", ".2f"),
+    ("max_abs_torque_nm", "torque peak [N·m]", ".2f"),
+    ("rms_slip_estimate_error_m_s", "slip est. RMS err. [m/s]", ".4f"),
+    ("saturated_ticks", "saturated ticks", "d"),
+)
+
+
+def render_markdown(
+    runs: Sequence[dict[str, Any]],
+    settings: dict[str, Any],
+    timing: dict[str, Any],
+    figure: str | None,
+) -> str:
+    """The whole ``evaluation.md``."""
+    s = settings
+    lines = [
+        "# ssmp evaluate: factitious-force law vs baseline on the physical plant",
+        "",
+        f"Physical plant, link `{s['link']}`, {s['duration_s']:g} s per run, seed {s['seed']}; "
+        f"start on the path at rest (offset {s['initial_offset']}) with a {s['start_ramp_s']:g} s "
+        "start ramp; the controller's ground model matched to each surface "
+        "(μ = surface μ, v_s = μ/κy, no viscous term, no rolling resistance).",
+        f"Configuration file: `{s['config']}`. Slip compensation on set "
+        f"{s['slip_compensated_set'] or '-'}. Wall time {timing['wall_time_s']:.1f} s with "
+        f"{timing['workers']} worker(s).",
+        "",
+        "The baseline makes no lateral-slip estimate; 0 m/s is assumed (†), so its slip-estimate "
+        "error is the RMS of the true lateral velocity.",
+        "",
+    ]
+    verdict = answer(runs)
+    if verdict is not None:
+        lower = "lower" if verdict["factitious_lower"] else "NOT lower"
+        ours = verdict["best_factitious_rms_position_error_m"]
+        theirs = verdict["baseline_rms_position_error_m"]
+        lines += [
+            "**Medium friction, circle:** the best factitious-force configuration "
+            f"({verdict['best_factitious']}, RMS {ours:.4f} m"
+            f"{', faulted' if verdict['best_factitious_faulted'] else ''}) has a {lower} RMS "
+            f"position error than the baseline ({theirs:.4f} m"
+            f"{', faulted' if verdict['baseline_faulted'] else ''}).",
+            "",
+        ]
+    lines += _summary_matrix(runs)
+    for level, preset in s["surfaces"].items():
+        surface = SURFACE_PRESETS[preset]
+        lines += [
+            "",
+            f"## {level.capitalize()} friction: {preset} (μ {surface.mu:g}, "
+            f"κx {surface.longitudinal_stiffness:g} s/m, κy {surface.lateral_stiffness:g} s/m)",
+            "",
+            "| configuration | trajectory | "
+            + " | ".join(label for _, label, _ in _COLUMNS)
+            + " | faulted |",
+            "|---|---|" + "---|" * len(_COLUMNS) + "---|",
+        ]
+        for r in runs:
+            if r["surface_level"] != level:
+                continue
+            cells = [_cell(r, key, fmt) for key, _, fmt in _COLUMNS]
+            fault = "; ".join(r["report"].get("faults") or [])
+            faulted = f"yes: {fault}" if fault else "no"
+            lines.append(
+                f"| {r['configuration']} | {r['trajectory']} | {' | '.join(cells)} | {faulted} |"
+            )
+    if figure is not None:
+        lines += ["", f"![RMS position error per configuration and surface]({figure})"]
+    return "\n".join(lines) + "\n"
+
+
+def _summary_matrix(runs: Sequence[dict[str, Any]]) -> list[str]:
+    columns = list(dict.fromkeys((r["trajectory"], r["surface_level"]) for r in runs))
+    names = list(dict.fromkeys(r["configuration"] for r in runs))
+    index = {(r["configuration"], r["trajectory"], r["surface_level"]): r for r in runs}
+    lines = [
+        "## RMS position error [m] (* = faulted)",
+        "",
+        "| configuration | " + " | ".join(f"{t}, {lvl}" for t, lvl in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for name in names:
+        cells = []
+        for t, lvl in columns:
+            r = index.get((name, t, lvl))
+            value = None if r is None else _rms(r)
+            text = "-" if value is None else f"{value:.4f}"
+            cells.append(text + ("*" if r is not None and r["faulted"] else ""))
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _cell(row: dict[str, Any], key: str, fmt: str) -> str:
+    value = row["report"].get(key)
+    if value is None:
+        return "-"
+    text = format(value, fmt)
+    if key == "rms_slip_estimate_error_m_s" and row["controller_kind"] == "baseline":
+        text += " †"
+    return text
+
+
+def _bar_chart(
+    runs: Sequence[dict[str, Any]],
+    path: Path,
+    trajectories: Sequence[str],
+    surfaces: Sequence[str],
+) -> str | None:
+    """Grouped bars: RMS position error per configuration and surface, one panel per path."""
+    if not runs:
+        return None
+    from firmware_py.runtime.plotting import _pyplot
+
+    plt = _pyplot()
+    names = list(dict.fromkeys(r["configuration"] for r in runs))
+    index = {(r["configuration"], r["trajectory"], r["surface_level"]): r for r in runs}
+    fig, axes = plt.subplots(
+        1,
+        len(trajectories),
+        figsize=(4.5 * len(trajectories), 4.8),
+        squeeze=False,
+        constrained_layout=True,
+    )
+    width = 0.8 / max(1, len(surfaces))
+    for ax, trajectory in zip(axes[0], trajectories, strict=True):
+        for j, level in enumerate(surfaces):
+            xs, heights, hatches = [], [], []
+            for i, name in enumerate(names):
+                r = index.get((name, trajectory, level))
+                value = None if r is None else _rms(r)
+                if value is None:
+                    continue
+                xs.append(i + (j - (len(surfaces) - 1) / 2) * width)
+                heights.append(max(value, 1e-4))
+                hatches.append("//" if r is not None and r["faulted"] else "")
+            bars = ax.bar(xs, heights, width, label=f"{level} ({SURFACE_LEVELS[level]})")
+            for patch, hatch in zip(bars, hatches, strict=True):
+                patch.set_hatch(hatch)
+        ax.set_yscale("log")
+        ax.set_xticks(range(len(names)))
+        ax.set_xticklabels(names, rotation=35, ha="right", fontsize=8)
+        ax.set_title(trajectory)
+        ax.set_ylabel("RMS position error [m]")
+        ax.grid(axis="y", alpha=0.3, which="both")
+    axes[0][0].legend(fontsize=8, title="surface (hatched: faulted)", title_fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path.name
+
+
+# --- helpers ---------------------------------------------------------------------------------
+
+
+def _rms(row: dict[str, Any]) -> float | None:
+    value = row["report"].get("rms_position_error_m")
+    return None if value is None else float(value)
+
+
+def _finite(value: Any) -> Any:
+    """The report with non-finite floats as None (strict JSON) and tuples as lists."""
+    if isinstance(value, dict):
+        return {str(k): _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if hasattr(value, "item") and callable(value.item):  # numpy scalar
+        return _finite(value.item())
+    return value
+
+
+def _check_choice(name: str, values: Sequence[str], allowed: Sequence[str]) -> None:
+    if isinstance(values, str) or not values:
+        raise EvaluationError(f"{name}: must be a non-empty list of {', '.join(allowed)}")
+    for value in values:
+        if value not in allowed:
+            raise EvaluationError(
+                f"{name}: unknown value {value!r}; expected one of {', '.join(allowed)}"
+            )
+
+
+def _check_sets(cfg_path: str | None, sets: Sequence[str] | None) -> tuple[str, ...]:
+    if sets is None:
+        return solvable_paper_sets(cfg_path)
+    if isinstance(sets, str):
+        raise EvaluationError(f"sets: must be a list of constraint sets, got the string {sets!r}")
+    params = platform_parameters(load_config(cfg_path))
+    labels = []
+    for value in sets:
+        try:
+            constraint_set = ConstraintSet.parse(value)
+        except ConstraintSetError as exc:
+            raise EvaluationError(f"sets: {value!r}: {exc}") from None
+        verdict = analyse(params, constraint_set)
+        if not verdict.solvable:
+            raise EvaluationError(
+                f"sets: constraint set {constraint_set.label} is not usable: {verdict.reason}"
+            )
+        labels.append(constraint_set.label)
+    return tuple(labels)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ssmp evaluate",
+        description="Factitious-force law vs baseline on the physical plant (docs/evaluation.md).",
+    )
+    parser.add_argument("--config", default=None, help="config file (default config/default.yaml)")
+    parser.add_argument("--out", required=True, type=Path, help="output directory")
+    parser.add_argument(
+        "--sets", nargs="+", default=None, help="constraint sets (default: every solvable one)"
+    )
+    parser.add_argument("--trajectories", nargs="+", default=list(TRAJECTORIES))
+    parser.add_argument("--surfaces", nargs="+", default=None, help="high medium low")
+    parser.add_argument("--duration", type=float, default=None, help="s per run")
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--link", choices=LINKS, default="bus")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--run-plots", action="store_true", help="a figure per run in DIR/runs")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"{QUICK_DURATION_S:g} s per run, medium friction only (a smoke test)",
+    )
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ssmp evaluate``; exit status 0, or 2 with one error line on bad arguments."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from firmware_py.config import ConfigError
+
+    try:
+        table = evaluate(
+            args.config,
+            args.out,
+            sets=args.sets,
+            trajectories=args.trajectories,
+            surfaces=args.surfaces,
+            duration=args.duration,
+            workers=args.workers,
+            link=args.link,
+            seed=args.seed,
+            run_plots=args.run_plots,
+            quick=args.quick,
+        )
+    except (EvaluationError, ConfigError) as exc:
+        print(f"ssmp evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"ssmp evaluate: {len(table.runs)} runs in {table.wall_time_s:.1f} s -> {args.out}")
+    return 0

@@ -1,0 +1,60 @@
+"""``ssmp plant``: the simulator alone on a bus, in real time (the HIL peer of ``ssmp run``).
+
+Prints ``READY plant CHANNEL`` on stdout once it listens (the ready handshake: callers wait for
+the line, never sleep-and-hope); SIGTERM/SIGINT end it cleanly with exit code 0 after writing the
+truth log (``sim.truth_log``) if one is configured.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from collections.abc import Mapping
+from typing import Any
+
+from firmware_py.config import trajectory_section
+from firmware_py.runtime.buses import bus_section
+from firmware_py.runtime.simulation import build_plant, initial_pose
+from firmware_py.trajectory import make_trajectory
+from hal.bus import open_bus
+from hal.codec import Codec
+from sim_bus.node import SimulatorNode
+from sim_bus.settings import SimSettings
+
+
+def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
+    plant = build_plant(cfg)
+    trajectory = make_trajectory(trajectory_section(cfg))
+    offset = cfg["sim"]["initial_offset"]
+    plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
+    section = bus_section(cfg, bus_spec)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with open_bus(section, apply_filters=False) as bus:
+            node = SimulatorNode(
+                plant,
+                bus,
+                Codec.default(),
+                SimSettings.from_mapping(cfg["sim"]),
+                torque_limit_nm=cfg["platform"]["torque_limit"],
+                wheel_radius_m=cfg["platform"]["wheel_radius"],
+            )
+
+            def ready() -> None:
+                print(f"READY plant {section['channel']}", flush=True)
+
+            try:
+                node.run_realtime(stop, ready)
+            finally:
+                node.close()
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    print(f"ssmp plant: stopped after {node.time:.3f} s simulated", file=sys.stderr)
+    return 0
