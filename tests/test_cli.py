@@ -34,7 +34,7 @@ def test_sim_writes_report_and_plot(tmp_path, capsys):
                "--plot", str(plot)])
     assert rc == 0
     data = json.loads(report.read_text())
-    assert REPORT_KEYS <= data.keys()
+    assert data.keys() >= REPORT_KEYS
     assert data["constraint_set"] == "14"
     assert data["duration_s"] == pytest.approx(2.0)
     assert data["control_rate_hz"] == 500.0

@@ -50,7 +50,10 @@ def test_default_config_resolves_to_the_paper_platform():
         ({"controller": {"rate_hz": -500}}, r"controller\.rate_hz: must be > 0"),
         ({"controller": {"kd": [20]}}, r"controller\.kd: must have 2 numbers"),
         ({"controller": {"kd": [20, -1]}}, r"controller\.kd: gains must be > 0"),
-        ({"controller": {"slip_compensation": "yes"}}, r"controller\.slip_compensation: must be true"),
+        (
+            {"controller": {"slip_compensation": "yes"}},
+            r"controller\.slip_compensation: must be true",
+        ),
         ({"controller": {"k1": True}}, r"controller\.k1: must be a number"),
         ({"platform": {"com_offset": [5.0, 0.0]}}, r"platform\.com_offset: .*over the wheel base"),
         ({"platform": {"yaw_inertia": 0.1}}, r"platform\.yaw_inertia: .*centre of mass"),

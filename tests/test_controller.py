@@ -1,4 +1,5 @@
-"""The kinematic and dynamic laws, checked against the errata's closed forms and by differentiation."""
+"""The kinematic and dynamic laws, checked against the errata's closed forms and by
+differentiation."""
 
 from __future__ import annotations
 
