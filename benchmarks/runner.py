@@ -37,9 +37,23 @@ def _codec(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return bench_codec.run()
 
 
+def _plant(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from benchmarks import bench_plant
+
+    return bench_plant.run(cfg["sim"]["duration_s"])
+
+
+def _loop(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from benchmarks import bench_loop
+
+    return bench_loop.run(60.0)
+
+
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "estimator": ("benchmarks.bench_estimator", _estimator),
     "codec": ("benchmarks.bench_codec", _codec),
+    "plant": ("benchmarks.bench_plant", _plant),
+    "loop": ("benchmarks.bench_loop", _loop),
 }
 
 

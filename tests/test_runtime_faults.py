@@ -115,7 +115,7 @@ def test_estop_frame_ends_in_estop_and_zero_torque():
 
     def estop_hook(node):
         poll = node.poll
-        bus = can.Bus(interface="virtual", channel=node._bus.channel_id)
+        bus = can.Bus(interface="lockstep", channel=node._bus.channel_id)
 
         def poll_with_button():
             if node.time >= FAULT_AT and not sent:

@@ -97,7 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument("--markdown", action="store_true", help="print a Markdown table")
 
     bench = sub.add_parser("bench", help="benchmarks")
-    bench.add_argument("name", nargs="?", choices=("estimator", "codec", "all"), default="all")
+    bench.add_argument(
+        "name", nargs="?", choices=("estimator", "codec", "plant", "loop", "all"), default="all"
+    )
     bench.add_argument("--config", type=Path, default=None)
     bench.add_argument("--out", type=Path, default=None, help="write DIR/benchmarks.json and plots")
     return parser

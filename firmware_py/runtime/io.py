@@ -75,6 +75,8 @@ class FirmwareIO:
         self.last_encoder_time: float | None = None
         self.bus_error: str | None = None
         self._cycle_seen: set[str] = set()
+        self._readings: tuple[Any, ...] = ()
+        self._readings_at = math.nan
 
     # -- receive ------------------------------------------------------------------------------
     def begin_cycle(self) -> None:
@@ -110,6 +112,7 @@ class FirmwareIO:
             self._cycle_seen.add(name)
         if name.startswith("WheelEncoder"):
             self.encoders.update(frame)
+            self._readings_at = math.nan
             self.last_encoder_time = now
         elif name == "LocalizationPose":
             s = frame.signals
@@ -135,15 +138,22 @@ class FirmwareIO:
                     break
 
     # -- views --------------------------------------------------------------------------------
+    def wheel_readings(self, now: float) -> tuple[Any, ...]:
+        """The four encoder readings at ``now``, computed once per tick."""
+        if self._readings_at != now:
+            self._readings = self.encoders.readings(now)
+            self._readings_at = now
+        return self._readings
+
     def measurement(self, now: float) -> Measurement:
         """Pose and ν = (vx, vy, ω, θ̇1..θ̇4) from localisation and the encoder port."""
         loc = self.localization
-        rates = [r.velocity_rad_s for r in self.encoders.readings(now)]
+        rates = [r.velocity_rad_s for r in self.wheel_readings(now)]
         nu = np.array([loc.vx, loc.vy, loc.omega, *rates])
         return Measurement(Pose(loc.x, loc.y, loc.phi), nu)
 
     def health(self, now: float, misses: int, non_finite: bool) -> Health:
-        readings = self.encoders.readings(now)
+        readings = self.wheel_readings(now)
         driver_age: list[float | None] = []
         driver_fault: list[bool] = []
         driver_enabled: list[bool] = []

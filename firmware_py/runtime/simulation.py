@@ -3,10 +3,11 @@
 Two links:
 
 * ``bus`` (default): the firmware loop (:class:`~firmware_py.runtime.loop.FirmwareLoop`) and the
-  ``sim_bus`` simulator node talk CAN frames of ``config/ssmp.dbc`` on python-can's in-process
-  ``virtual`` bus, encoded and E2E-checked for real, in lockstep: each SYNC the loop sends lets
-  the node advance the plant one control period and answer with encoder, localisation and
-  driver frames.  Deterministic, as fast as the CPU.
+  ``sim_bus`` simulator node talk CAN frames of ``config/ssmp.dbc`` on an in-process python-can
+  bus (the ``lockstep`` interface of :mod:`hal.lockstep_bus`: the ``virtual`` interface's
+  semantics without its per-frame deep copy), encoded and E2E-checked for real, in lockstep:
+  each SYNC the loop sends lets the node advance the plant one control period and answer with
+  encoder, localisation and driver frames.  Deterministic, as fast as the CPU.
 * ``direct``: the controller is handed the plant's true pose and body velocity and its torques
   are held for one period — the control core alone, no CAN, no estimation.
 
@@ -15,6 +16,7 @@ Errors in the report are always the plant's TRUE pose against the desired one.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 import os
@@ -217,15 +219,15 @@ def _run_over_bus(
 ) -> tuple[Any, int, FirmwareLoop, SimulatorNode]:
     duration = cfg["sim"]["duration_s"]
     channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
-    bus_cfg = {**cfg["bus"], "interface": "virtual", "channel": channel}
+    bus_cfg = {**cfg["bus"], "interface": "lockstep", "channel": channel}
     firmware_codec = Codec.default()
     recorder = RunRecorder()
     clock = SimClock()
     with (
         open_bus(bus_cfg, codec=firmware_codec) as firmware_bus,
-        can.Bus(interface="virtual", channel=channel) as sim_can,
+        can.Bus(interface="lockstep", channel=channel) as sim_can,
     ):
-        tap = can.Bus(interface="virtual", channel=channel) if can_log is not None else None
+        tap = can.Bus(interface="lockstep", channel=channel) if can_log is not None else None
         writer = can.Logger(str(can_log)) if can_log is not None else None
         node = SimulatorNode(
             plant,
@@ -249,13 +251,15 @@ def _run_over_bus(
 
         def observe(result: TickResult) -> None:
             if result.state is State.RUNNING and result.output is not None:
-                recorder.add(clock.now(), plant.truth(), result.desired, result.output)
+                truth = node.truth if node.truth is not None else plant.truth()
+                recorder.add(clock.now(), truth, result.desired, result.output)
                 if progress is not None and len(recorder) % 250 == 0:
                     progress(min(1.0, len(recorder) / (duration * controller.settings.rate_hz)))
             if tap is not None and writer is not None:
                 while (msg := tap.recv(timeout=0)) is not None:
-                    msg.timestamp = clock.now()
-                    writer.on_message_received(msg)
+                    logged = copy.copy(msg)  # lockstep frames are shared: never mutate one
+                    logged.timestamp = clock.now()
+                    writer.on_message_received(logged)
 
         loop = FirmwareLoop(
             loop_settings(cfg),

@@ -1,0 +1,168 @@
+"""Benchmark: the real-time firmware loop on this machine.
+
+The firmware loop runs on :class:`RealClock` in the main thread; the simulator node serves the
+bus from its own thread (python-can ``virtual`` interface, in process), answering every SYNC
+with the encoder, localisation and driver frames.  For each control rate and each variant
+(plain; GC frozen and no collection in the loop; SCHED_FIFO where permitted) it reports tick
+lateness p50/p99/p99.9/max, compute time p50/p99, deadline misses, and the latency from the
+encoder frames' arrival to the torque commands' send (p50/p99).
+
+Run: ``ssmp bench loop`` (or ``python -m benchmarks.bench_loop --duration 60``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from firmware_py.config import load_config
+from firmware_py.runtime.realtime import NoGcInLoop, freeze_gc, set_sched_fifo, thaw_gc
+
+TARGETS = {
+    1000.0: {"p99_lateness_us": 100.0, "p999_lateness_us": 300.0, "misses": 0},
+    500.0: {"misses": 0},
+}
+FIFO_PRIORITY = 50
+
+
+def _percentiles(values: np.ndarray) -> dict[str, float]:
+    values = values[np.isfinite(values)]
+    if values.size == 0:
+        return {
+            "p50_us": float("nan"),
+            "p99_us": float("nan"),
+            "p999_us": float("nan"),
+            "max_us": float("nan"),
+        }
+    p50, p99, p999 = np.percentile(values, [50, 99, 99.9])
+    return {
+        "p50_us": p50 * 1e6,
+        "p99_us": p99 * 1e6,
+        "p999_us": p999 * 1e6,
+        "max_us": float(values.max()) * 1e6,
+    }
+
+
+def loop_run(rate_hz: float, duration_s: float, *, gc_control: bool, fifo: bool) -> dict[str, Any]:
+    from firmware_py.runtime.simulation import run_realtime_simulation
+
+    ticks = int(rate_hz * (duration_s + 5.0))
+    cfg = load_config(
+        None,
+        {
+            "controller": {"rate_hz": rate_hz},
+            "sim": {"duration_s": duration_s},
+            # The benchmark measures misses; it must not stop at the first burst of them.
+            "runtime": {"tick_history": ticks, "max_consecutive_misses": 1_000_000},
+        },
+    )
+    notes: list[str] = []
+    previous_policy = os.sched_getscheduler(0)
+    previous_param = os.sched_getparam(0)
+    if fifo:
+        result = set_sched_fifo(FIFO_PRIORITY)
+        notes.append(result.message)
+        if not result.applied:
+            return {
+                "rate_hz": rate_hz,
+                "gc_control": gc_control,
+                "sched_fifo": False,
+                "skipped": True,
+                "notes": notes,
+            }
+    guard = NoGcInLoop() if gc_control else None
+    if gc_control:
+        notes.append(freeze_gc().message)
+        guard.start()  # type: ignore[union-attr]
+    try:
+        outcome = run_realtime_simulation(cfg)
+    finally:
+        if guard is not None:
+            guard.stop()
+            thaw_gc()
+        if fifo:
+            os.sched_setscheduler(0, previous_policy, previous_param)
+        gc.collect()
+    stats = outcome.loop.stats  # type: ignore[union-attr]
+    data = stats.recent()
+    running = data[:, stats.FIELDS.index("state")] == 2.0  # RUNNING ticks only
+    lateness = data[running, stats.FIELDS.index("lateness")]
+    compute = data[running, stats.FIELDS.index("compute")]
+    latency = data[running, stats.FIELDS.index("io_latency")]
+    return {
+        "rate_hz": rate_hz,
+        "gc_control": gc_control,
+        "sched_fifo": fifo,
+        "ticks": int(running.sum()),
+        "deadline_misses": stats.misses,
+        "lateness": _percentiles(lateness),
+        "compute": _percentiles(compute),
+        "encoder_to_torque": _percentiles(latency),
+        "gc_collections_in_loop": guard.collections if guard is not None else None,
+        "faults": outcome.report["faults"],
+        "notes": notes,
+    }
+
+
+def run(duration_s: float = 60.0, rates: Sequence[float] = (500.0, 1000.0)) -> dict[str, Any]:
+    runs = []
+    for rate in rates:
+        for gc_control, fifo in ((False, False), (True, False), (True, True)):
+            runs.append(loop_run(rate, duration_s, gc_control=gc_control, fifo=fifo))
+    return {
+        "duration_s": duration_s,
+        "runs": runs,
+        "targets": {str(k): v for k, v in TARGETS.items()},
+    }
+
+
+def format_table(result: dict[str, Any]) -> str:
+    lines = [
+        f"real-time loop, {result['duration_s']:g} s per run, plant thread, virtual bus",
+        "| rate Hz | GC control | SCHED_FIFO | lateness p50/p99/p99.9/max µs | compute p50/p99 µs "
+        "| misses | enc→torque p50/p99 µs |",
+        "|---:|---|---|---|---|---:|---|",
+    ]
+    for r in result["runs"]:
+        if r.get("skipped"):
+            lines.append(
+                f"| {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
+                f"not permitted | - | - | - | - |"
+            )
+            continue
+        lat, cmp, enc = r["lateness"], r["compute"], r["encoder_to_torque"]
+        lines.append(
+            f"| {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
+            f"{'yes' if r['sched_fifo'] else 'no'} | {lat['p50_us']:.0f}/{lat['p99_us']:.0f}/"
+            f"{lat['p999_us']:.0f}/{lat['max_us']:.0f} | {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} "
+            f"| {r['deadline_misses']} | {enc['p50_us']:.0f}/{enc['p99_us']:.0f} |"
+        )
+    lines.append(
+        "targets: 1000 Hz p99 lateness <= 100 µs, p99.9 <= 300 µs, 0 misses; 500 Hz 0 misses"
+    )
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench_loop", description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--rate", type=float, action="append", default=None)
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    result = run(args.duration, tuple(args.rate) if args.rate else (500.0, 1000.0))
+    print(format_table(result))
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

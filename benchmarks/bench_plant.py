@@ -1,0 +1,179 @@
+"""Benchmark: plant step cost and the lockstep real-time factor with the firmware in the loop.
+
+* µs per plant step (one control period of the ideal and of the physical plant, RK4 substeps
+  included, median of repeated runs);
+* the lockstep real-time factor of a circle at the control rate with the firmware in the loop
+  over the in-process bus, every frame encoded, E2E-protected and decoded for real (the
+  ``lockstep`` python-can interface; also measured on python-can's ``virtual`` interface);
+* where the time goes: a profile of the same run, grouped by component.
+
+Run: ``ssmp bench plant`` (or ``python -m benchmarks.bench_plant``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import pstats
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from firmware_py.config import load_config
+
+TARGET_RTF = 20.0
+COMPONENTS: tuple[tuple[str, str], ...] = (
+    ("plant physics", "sim_bus/plant/"),
+    ("simulator devices + node", "sim_bus/"),
+    ("codec + E2E", "hal/codec.py|hal/e2e.py|hal/frames.py"),
+    ("python-can bus", "site-packages/can/|hal/lockstep_bus.py|hal/bus.py"),
+    ("encoder port + M/T", "hal/encoders.py|firmware_py/estimation/"),
+    ("controller", "firmware_py/control/|firmware_py/model/|firmware_py/trajectory/"),
+    ("loop, supervisor, IO", "firmware_py/runtime/"),
+    ("drivers", "hal/drivers/"),
+    ("numpy", "numpy"),
+)
+
+
+def plant_step_us(kind: str, repeats: int = 5, steps: int = 2000) -> float:
+    """Median µs of one ``step(τ1, τ4, 2 ms)`` (+ ``truth()``) of the ``kind`` plant."""
+    from firmware_py.runtime.simulation import build_plant
+
+    cfg = load_config(None, {"sim": {"plant": kind}})
+    samples = []
+    for _ in range(repeats):
+        plant = build_plant(cfg)
+        plant.reset(0.0, 0.0, 0.0, vx=1.0, omega=0.1)
+        start = time.perf_counter()
+        for _ in range(steps):
+            plant.step(3.0, 4.0, 0.002)
+            plant.truth()
+        samples.append((time.perf_counter() - start) / steps * 1e6)
+    return statistics.median(samples)
+
+
+def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, Any]:
+    """Wall and CPU time of a lockstep circle with the firmware in the loop."""
+    from firmware_py.runtime import simulation
+
+    cfg = load_config(None, {"sim": {"duration_s": duration_s}})
+    original = simulation._run_over_bus
+    if interface != "lockstep":
+
+        def patched(*args: Any, **kwargs: Any) -> Any:
+            import can
+
+            real_bus = can.Bus
+
+            def bus(*a: Any, **k: Any) -> Any:
+                if k.get("interface") == "lockstep":
+                    k["interface"] = interface
+                return real_bus(*a, **k)
+
+            can.Bus = bus  # type: ignore[misc]
+            try:
+                return original(*args, **kwargs)
+            finally:
+                can.Bus = real_bus  # type: ignore[misc]
+
+        simulation._run_over_bus = patched
+    try:
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        outcome = simulation.run_simulation(cfg)
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    finally:
+        simulation._run_over_bus = original
+    ticks = duration_s * cfg["controller"]["rate_hz"]
+    return {
+        "interface": interface,
+        "simulated_s": duration_s,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "real_time_factor": duration_s / wall,
+        "us_per_tick_wall": wall / ticks * 1e6,
+        "final_position_error_m": outcome.report["final_position_error_m"],
+        "faults": outcome.report["faults"],
+    }
+
+
+def profile_breakdown(duration_s: float) -> dict[str, float]:
+    """Share of the profiled run's own time per component (profiling slows every call)."""
+    from firmware_py.runtime.simulation import run_simulation
+
+    cfg = load_config(None, {"sim": {"duration_s": duration_s}})
+    profiler = cProfile.Profile()
+    profiler.enable()
+    run_simulation(cfg)
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    totals = dict.fromkeys([name for name, _ in COMPONENTS] + ["other"], 0.0)
+    for (filename, _, _), (_, _, tottime, _, _) in stats.stats.items():  # type: ignore[attr-defined]
+        for name, patterns in COMPONENTS:
+            if any(p in filename for p in patterns.split("|")):
+                totals[name] += tottime
+                break
+        else:
+            totals["other"] += tottime
+    whole = sum(totals.values()) or 1.0
+    return {name: value / whole for name, value in totals.items()}
+
+
+def run(duration_s: float = 100.0, profile_s: float = 5.0) -> dict[str, Any]:
+    ideal = plant_step_us("ideal")
+    physical = plant_step_us("physical")
+    lockstep = lockstep_run(duration_s)
+    virtual = lockstep_run(min(duration_s, 10.0), "virtual")
+    return {
+        "plant_step_us": {"ideal": ideal, "physical": physical},
+        "lockstep": lockstep,
+        "virtual": virtual,
+        "virtual_over_lockstep_cost": virtual["us_per_tick_wall"] / lockstep["us_per_tick_wall"],
+        "profile_share": profile_breakdown(profile_s),
+        "target_real_time_factor": TARGET_RTF,
+        "meets_target": lockstep["real_time_factor"] >= TARGET_RTF,
+    }
+
+
+def format_table(result: dict[str, Any]) -> str:
+    ls, vb = result["lockstep"], result["virtual"]
+    lines = [
+        "plant step (one 2 ms control period incl. RK4 substeps and truth), median:",
+        f"  ideal    {result['plant_step_us']['ideal']:8.1f} µs",
+        f"  physical {result['plant_step_us']['physical']:8.1f} µs",
+        "",
+        "lockstep circle at 500 Hz, firmware in the loop, frames encoded/decoded for real:",
+        f"  {'bus':<10} {'simulated':>9} {'wall':>8} {'µs/tick':>8} {'RTF':>6}",
+    ]
+    for row in (ls, vb):
+        lines.append(
+            f"  {row['interface']:<10} {row['simulated_s']:8.0f}s {row['wall_s']:7.2f}s "
+            f"{row['us_per_tick_wall']:8.0f} {row['real_time_factor']:6.1f}"
+        )
+    lines.append(
+        f"  target RTF >= {result['target_real_time_factor']:g}: "
+        f"{'met' if result['meets_target'] else 'NOT met'}"
+    )
+    lines += ["", "where the time goes (share of profiled self time):"]
+    for name, share in sorted(result["profile_share"].items(), key=lambda kv: -kv[1]):
+        lines.append(f"  {name:<28} {share * 100:5.1f} %")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="bench_plant", description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=100.0, help="simulated seconds")
+    parser.add_argument("--json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    result = run(args.duration)
+    print(format_table(result))
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
