@@ -14,17 +14,17 @@ platform:                 # the paper's platform (section 6)
   wheel_x: null           # wheel contact x in the body frame; null: (a/2, −a/2, −a/2, a/2)
   torque_limit: 40.0      # N·m per driven wheel
   gravity: 9.81
-  ground:                 # the controller's model of the wheel–ground contact
-    lateral_friction_coefficient: 0.5
-    lateral_viscous: 20.0       # N·s/m per contact
-    smoothing_velocity: 0.05    # m/s
+  ground:                 # the controller's model of the wheel–ground contact (here: grass,
+    lateral_friction_coefficient: 0.45   # matched to sim.physical's preset: μ, and the tanh
+    lateral_viscous: 0.0                 # slope μ/v_s equal to the preset's lateral stiffness)
+    smoothing_velocity: 0.09    # m/s
     rolling_resistance: 0.0
 
 controller:
   constraint_set: "1234"  # wheels assumed not to slip longitudinally: 1234, 124, 134, 14
   k1: 1.0
-  k2: 1.0
-  k3: 2.0
+  k2: 0.5
+  k3: 0.5
   kd: [20.0, 20.0]        # N·m·s/rad for η1, η2
   k_factitious: 20.0      # N·m·s/rad for η3 and free-wheel slips (= their Kd entries)
   rate_hz: 500.0
@@ -32,12 +32,14 @@ controller:
 
 trajectory:
   kind: circle
+  start_ramp_s: 5.0       # from standstill to the path's speed in 5 s (0: start at full speed)
   circle: {radius: 10.0, angular_rate: 0.1}
   square: {side: 10.0, speed: 1.0, corner: jump}
   figure8: {}
 
 sim:
-  plant: ideal
+  plant: ideal            # ideal: constrained model of the same set; physical: tyre friction
+  physical: {surface: grass}
   duration_s: 100.0
   max_step_s: 0.001
   surface: null           # null: the plant has the same ground as the controller's model

@@ -61,11 +61,11 @@ Schema = Mapping[str, "Field | Schema"]
 
 GROUND_SCHEMA: dict[str, Field] = {
     "lateral_friction_coefficient": Field(
-        float, 0.5, non_negative, doc="μ of the smoothed Coulomb lateral friction"
+        float, 0.45, non_negative, doc="μ of the smoothed Coulomb lateral friction"
     ),
-    "lateral_viscous": Field(float, 20.0, non_negative, doc="N·s/m per contact"),
+    "lateral_viscous": Field(float, 0.0, non_negative, doc="N·s/m per contact"),
     "smoothing_velocity": Field(
-        float, 0.05, positive, doc="m/s, tanh smoothing of Coulomb friction"
+        float, 0.09, positive, doc="m/s, tanh smoothing of Coulomb friction"
     ),
     "rolling_resistance": Field(
         float, 0.0, non_negative, doc="dimensionless rolling resistance coefficient"
@@ -104,8 +104,8 @@ SCHEMA: dict[str, Any] = {
     "controller": {
         "constraint_set": Field("constraint-set", "1234", doc="wheels without longitudinal slip"),
         "k1": Field(float, 1.0, positive, doc="1/s"),
-        "k2": Field(float, 1.0, positive, doc="1/s"),
-        "k3": Field(float, 2.0, positive, doc="1/m², Samson's lateral-error gain"),
+        "k2": Field(float, 0.5, positive, doc="1/s"),
+        "k3": Field(float, 0.5, positive, doc="1/m², Samson's lateral-error gain"),
         "kd": Field("floats", [20.0, 20.0], length=2, doc="N·m·s/rad for η1, η2"),
         "k_factitious": Field(float, 20.0, positive, doc="N·m·s/rad for η3 and free-wheel slips"),
         "rate_hz": Field(float, 500.0, positive, doc="control rate"),
@@ -119,8 +119,8 @@ SCHEMA: dict[str, Any] = {
             doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
         ),
         "baseline": {
-            "kp": Field(float, 10.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
-            "ki": Field(float, 40.0, non_negative, doc="N·m/rad, wheel-speed loop I gain"),
+            "kp": Field(float, 80.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
+            "ki": Field(float, 1376.0, non_negative, doc="N·m/rad, wheel-speed loop I gain"),
             "integral_limit": Field(
                 float, None, positive, nullable=True, doc="N·m; null: platform.torque_limit"
             ),
@@ -139,7 +139,7 @@ SCHEMA: dict[str, Any] = {
         "figure8": Field("mapping", {}),
         "file": Field(str, None, nullable=True, doc="CSV path with t,x,y"),
         "start_ramp_s": Field(
-            float, 0.0, non_negative, doc="ramp up from standstill over this time; 0: none"
+            float, 5.0, non_negative, doc="ramp up from standstill over this time; 0: none"
         ),
     },
     "bus": {

@@ -59,11 +59,12 @@ def test_slip_compensation_removes_most_of_the_steady_error(circle_runs):
 
 def test_square_error_is_bounded_between_corners():
     """The inadmissible square: a transient at each heading jump, then settling before the next."""
-    outcome = _run("124", "square", duration=40.0)
+    outcome = _run("124", "square", duration=43.0)
     record = outcome.record
     side = 10.0  # s per side at the default 10 m, 1 m/s
+    lag = 0.5 * load_config(None)["trajectory"]["start_ramp_s"]  # the start ramp's delay
     for k in range(1, 4):
-        window = (record.time >= k * side) & (record.time < (k + 1) * side)
+        window = (record.time >= k * side + lag) & (record.time < (k + 1) * side + lag)
         errors = record.position_error[window]
         assert errors.max() < 2.0
         assert errors[-1] < 0.1

@@ -112,10 +112,12 @@ def test_non_finite_value_ends_in_fault_and_zero_torque():
 def test_estop_frame_ends_in_estop_and_zero_torque():
     codec = Codec.default()
     sent: list[float] = []
+    buses: list[can.BusABC] = []
 
     def estop_hook(node):
         poll = node.poll
         bus = can.Bus(interface="lockstep", channel=node._bus.channel_id)
+        buses.append(bus)
 
         def poll_with_button():
             if node.time >= FAULT_AT and not sent:
@@ -126,6 +128,8 @@ def test_estop_frame_ends_in_estop_and_zero_torque():
         node.poll = poll_with_button
 
     outcome, torques = _run(node_hook=estop_hook)
+    for bus in buses:
+        bus.shutdown()
     transition = _fault_transition(outcome)
     assert transition.target is State.ESTOP
     assert transition.reason is FaultReason.ESTOP

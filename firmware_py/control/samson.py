@@ -26,8 +26,8 @@ class GainError(ValueError):
 @dataclass(frozen=True, slots=True)
 class SamsonGains:
     k1: float = 1.0  # 1/s, longitudinal error gain
-    k2: float = 1.0  # 1/s, heading error gain
-    k3: float = 2.0  # 1/m², lateral error gain
+    k2: float = 0.5  # 1/s, heading error gain
+    k3: float = 0.5  # 1/m², lateral error gain
 
     def __post_init__(self) -> None:
         for name in ("k1", "k2", "k3"):
