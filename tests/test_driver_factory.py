@@ -1,0 +1,80 @@
+"""``drivers.protocol`` picks the adapter: native frames, or CiA 402 drives through canopen."""
+
+from __future__ import annotations
+
+import time
+import uuid
+
+import can
+import canopen
+
+from hal.codec import Codec
+from hal.drivers.base import DriverSide, DriverState
+from hal.drivers.cia402 import Cia402Driver
+from hal.drivers.factory import make_drivers
+from hal.drivers.native import NativeDriver
+from sim_bus.cia402_drive import EmulatedCia402Drive
+
+SECTION = {
+    "protocol": "cia402",
+    "left_node_id": 11,
+    "right_node_id": 12,
+    "status_timeout_s": 0.2,
+    "rated_torque_nm": 10.0,
+    "heartbeat_timeout_s": 0.5,
+    "sdo_timeout_s": 0.3,
+    "command_timeout_s": 0.02,
+}
+
+
+def test_native_protocol_reads_frames_from_the_bus_itself():
+    with can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus:
+        drivers = make_drivers({**SECTION, "protocol": "native"}, bus, Codec.default(),
+                               torque_limit_nm=40.0)
+        assert all(isinstance(d, NativeDriver) for d in drivers.drivers.values())
+        assert drivers.frames is bus
+        drivers.close()
+
+
+def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
+    channel = f"f-{uuid.uuid4().hex}"
+    plant = canopen.Network()
+    plant.NOTIFIER_CYCLE = 0.02
+    plant.connect(interface="virtual", channel=channel)
+    drives = [EmulatedCia402Drive(plant, node, rated_torque_nm=10.0, heartbeat_period_ms=50)
+              for node in (11, 12)]
+    bus = can.Bus(interface="virtual", channel=channel)
+    other = can.Bus(interface="virtual", channel=channel)
+    drivers = make_drivers(SECTION, bus, Codec.default(), torque_limit_nm=8.0)
+    try:
+        assert drivers.protocol == "cia402"
+        assert set(drivers.drivers) == {DriverSide.LEFT, DriverSide.RIGHT}
+        assert all(isinstance(d, Cia402Driver) for d in drivers.drivers.values())
+        left = drivers.drivers[DriverSide.LEFT]
+        left.enable(time.monotonic())
+        assert drives[0].power_state.name == "OPERATION_ENABLED"
+        # A native frame from another node reaches the runtime through the buffered source,
+        # although canopen's notifier is now the bus's only reader.
+        codec = Codec.default()
+        other.send(codec.encode("EStop", {"Active": 0, "Source": 0}))
+        deadline = time.monotonic() + 2.0
+        seen = None
+        while time.monotonic() < deadline and seen is None:
+            msg = drivers.frames.recv(timeout=0.05)
+            if msg is not None and msg.arbitration_id == 0x010:
+                seen = msg
+        assert seen is not None
+        drivers._network.sync.transmit()  # the drives answer SYNC with their status TPDO
+        deadline = time.monotonic() + 2.0
+        status = None
+        while time.monotonic() < deadline and status is None:
+            time.sleep(0.005)
+            status = left.status(time.monotonic())
+        assert status is not None and status.state is DriverState.ENABLED
+    finally:
+        drivers.close()
+        for drive in drives:
+            drive.close()
+        plant.disconnect()
+        other.shutdown()
+        bus.shutdown()
