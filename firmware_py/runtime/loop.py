@@ -184,8 +184,9 @@ class FirmwareLoop:
                 state = sup.state
         else:
             io.command(None, now, enable=state is State.READY)
-        if now - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
-            self._last_heartbeat = now
+        scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
+        if scheduled - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
+            self._last_heartbeat = scheduled
             io.send_frame(
                 "ControllerHeartbeat",
                 {

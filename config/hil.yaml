@@ -1,0 +1,48 @@
+# Hardware-in-the-loop (HIL) configuration: `ssmp plant` and `ssmp run` as two processes on
+# real SocketCAN (vcan0), also inside the user-mode-Linux guest of tools/vcan-run, which is not
+# real-time quality (DESIGN section 8: round trips up to several ms). Hence a slow loop and
+# runtime timeouts far looser than on the vehicle. Used by tests/hil (pytest -m vcan), which read
+# every rate and threshold from here; see docs/hil.md.
+# Only what differs from default.yaml is written here. SI units: m, kg, s, rad, N, N·m.
+extends: default.yaml
+
+platform:
+  ground:                       # the controller's model, matched to the grass preset below
+    lateral_friction_coefficient: 0.45   # = grass mu
+    smoothing_velocity: 0.09             # m/s, = grass mu / lateral_stiffness (0.45 / 5)
+    lateral_viscous: 0.0                 # N·s/m; the tyre law has no viscous term
+
+controller:
+  rate_hz: 100.0                # Hz. 200 Hz did not fit one guest CPU for both processes
+                                # (every CAN syscall costs 0.1-0.3 ms there; docs/hil.md)
+
+trajectory:
+  kind: circle                  # R = 10 m, 0.1 rad/s (default.yaml)
+  start_ramp_s: 5.0             # from standstill: no torque step at the start
+
+bus:
+  interface: socketcan
+  channel: vcan0
+
+drivers:
+  status_timeout_s: 0.2         # a DriverStatus older than this is stale (enable refused)
+  command_timeout_s: 0.1        # sent as CommandTimeout: the drives zero torque after this
+
+runtime:
+  encoder_timeout_s: 0.1        # an encoder silent this long -> FAULT encoder_silent
+  localization_timeout_s: 0.1
+  driver_timeout_s: 0.2         # no DriverStatus this long -> FAULT driver_silent
+  collect_timeout_s: 0.002      # wait up to 2 ms of the 10 ms period for this cycle's frames
+  max_consecutive_misses: 20    # 100 ms of overruns in a row before FAULT deadline_misses
+  startup_timeout_s: 5.0        # Python start-up in the guest is slow
+
+estimator:
+  stale_after_s: 0.1            # an encoder reading older than this is invalid
+
+sim:
+  plant: physical
+  physical: {surface: grass}
+  max_step_s: 0.001             # s, plant integration step (<= the control period)
+  initial_offset: [0.0, 0.0, 0.0]   # start on the path
+  driver:
+    command_timeout_s: 0.1      # the emulated drives' own timeout (CommandTimeout 0 only)
