@@ -14,7 +14,8 @@ as on the vehicle; ``direct`` hands the controller the plant's truth.  Runs go t
 results are in job order and the same for the same seed, whatever the number of workers.
 
 Writes ``DIR/evaluation.md`` (tables), ``DIR/evaluation.json`` (every report),
-``DIR/rms_position_error.png`` (bar chart) and, optionally, ``DIR/runs/<run>.png``.
+``DIR/rms_position_error.png`` (bar chart), ``DIR/config.resolved.yaml`` (the resolved config
+all runs read) and, optionally, ``DIR/runs/<run>.png``.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import json
 import math
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -31,7 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import load_config, platform_parameters
+from firmware_py.config import dump, load_config, platform_parameters
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet, ConstraintSetError
 from firmware_py.model.feasibility import analyse
 from firmware_py.runtime.console import ProgressBar
@@ -44,6 +46,7 @@ START_RAMP_S = 5.0  # s, quintic ramp from standstill (firmware_py.trajectory.ra
 START_OFFSET: tuple[float, float, float] = (0.0, 0.0, 0.0)  # forward m, lateral m, heading rad
 QUICK_DURATION_S = 8.0  # s per run in --quick mode
 QUICK_SURFACES: tuple[str, ...] = ("medium",)
+CONFIG_SNAPSHOT = "config.resolved.yaml"  # the resolved config every run of a study reads
 
 
 class EvaluationError(ValueError):
@@ -177,6 +180,88 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     return {"row": row, "wall_s": wall}
 
 
+@dataclass(frozen=True)
+class GridPoint:
+    """One run of the baseline's tuning grid (picklable)."""
+
+    kp: float  # N·m·s/rad
+    ki: float  # N·m/rad
+    cfg_path: str | None
+    duration_s: float
+    link: str
+    surface: str  # the ideal plant's ground is this preset's matched lateral law
+
+
+def tuning_run(point: GridPoint) -> dict[str, Any]:
+    """The baseline with (kp, ki) on the IDEAL plant, circle, the evaluation's start."""
+    from firmware_py.runtime.simulation import run_simulation
+
+    overrides = {
+        "controller": {"kind": "baseline", "baseline": {"kp": point.kp, "ki": point.ki}},
+        "trajectory": {"kind": "circle", "start_ramp_s": START_RAMP_S},
+        "platform": {"ground": matched_ground(SURFACE_PRESETS[point.surface])},
+        "sim": {
+            "plant": "ideal",
+            "surface": None,
+            "duration_s": point.duration_s,
+            "initial_offset": list(START_OFFSET),
+            "link": point.link,
+        },
+    }
+    report = run_simulation(load_config(point.cfg_path, overrides), link=point.link).report
+    return {
+        "kp": point.kp,
+        "ki": point.ki,
+        "rms_position_error_m": report.get("rms_position_error_m"),
+        "max_position_error_m": report.get("max_position_error_m"),
+        "saturated_ticks": report.get("saturated_ticks"),
+        "rms_torque_nm": report.get("rms_torque_nm"),
+        "faults": report.get("faults", []),
+    }
+
+
+def baseline_grid(
+    cfg_path: str | Path | None,
+    kp_values: Sequence[float],
+    ki_values: Sequence[float],
+    *,
+    duration: float = 100.0,
+    link: str = "bus",
+    surface: str = "grass",
+    workers: int | None = None,
+) -> list[dict[str, Any]]:
+    """The tuning grid of docs/evaluation.md: every (kp, ki) on the ideal plant, in order."""
+    _check_choice("link", (link,), LINKS)
+    _check_choice("surface", (surface,), tuple(SURFACE_PRESETS))
+    resolved = load_config(None if cfg_path is None else str(cfg_path))
+    with tempfile.TemporaryDirectory(prefix="ssmp-tune-") as folder:
+        snapshot = Path(folder) / CONFIG_SNAPSHOT
+        snapshot.write_text(dump(resolved), encoding="utf-8")
+        points = [
+            GridPoint(kp, ki, str(snapshot), duration, link, surface)
+            for kp in kp_values
+            for ki in ki_values
+        ]
+        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+            return list(pool.map(tuning_run, points))
+
+
+def choose_gains(rows: Sequence[dict[str, Any]], tolerance: float = 0.02) -> dict[str, Any]:
+    """The tuning rule: among the runs without a fault or a saturated tick, those within
+    ``tolerance`` (relative) of the lowest RMS position error; of these the one with the
+    lowest RMS torque (the same tracking for less effort)."""
+    clean = [
+        r
+        for r in rows
+        if not r["faults"] and r["saturated_ticks"] == 0 and r["rms_position_error_m"] is not None
+    ]
+    if not clean:
+        raise EvaluationError("baseline grid: every point faulted or saturated the torque")
+    best = min(r["rms_position_error_m"] for r in clean)
+    near = [r for r in clean if r["rms_position_error_m"] <= best * (1.0 + tolerance)]
+    return min(near, key=lambda r: r["rms_torque_nm"])
+
+
 def solvable_paper_sets(cfg_path: str | Path | None) -> tuple[str, ...]:
     """The paper's constraint sets that the model accepts for the config's platform."""
     params = platform_parameters(load_config(cfg_path))
@@ -218,7 +303,7 @@ def evaluate(
         surfaces = QUICK_SURFACES if quick else tuple(SURFACE_LEVELS)
     if duration is None and quick:
         duration = QUICK_DURATION_S
-    load_config(cfg_text)  # a bad file fails here, once, with the config's own message
+    resolved = load_config(cfg_text)  # a bad file fails here, once, with its own message
     set_labels = _check_sets(cfg_text, sets)
     _check_choice("trajectories", trajectories, TRAJECTORIES)
     _check_choice("surfaces", surfaces, tuple(SURFACE_LEVELS))
@@ -232,6 +317,10 @@ def evaluate(
         raise EvaluationError(f"workers: must be >= 1, got {workers!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    # Every run reads this snapshot: an edit of the file during the study cannot mix settings,
+    # and the output records exactly what ran.
+    snapshot = out / CONFIG_SNAPSHOT
+    snapshot.write_text(dump(resolved), encoding="utf-8")
 
     def specs(configurations: Sequence[Configuration]) -> list[RunSpec]:
         return [
@@ -239,7 +328,7 @@ def evaluate(
                 c,
                 trajectory,
                 level,
-                cfg_text,
+                str(snapshot),
                 duration,
                 link,
                 seed,
@@ -250,7 +339,7 @@ def evaluate(
             for level in surfaces
         ]
 
-    default_set = load_config(cfg_text)["controller"]["constraint_set"]
+    default_set = resolved["controller"]["constraint_set"]
     first = [Configuration("factitious", label) for label in set_labels]
     if baseline:
         first.append(Configuration("baseline", default_set))
@@ -271,6 +360,7 @@ def evaluate(
     runs = [r["row"] for r in results]
     settings = {
         "config": cfg_text or "config/default.yaml",
+        "config_snapshot": CONFIG_SNAPSHOT,
         "link": link,
         "seed": seed,
         "duration_s": runs[0]["requested_duration_s"] if runs else duration,
