@@ -35,14 +35,13 @@ from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
-from firmware_py.runtime.simulation import loop_settings, supervisor_limits
+from firmware_py.runtime.simulation import firmware_io, loop_settings, supervisor_limits
 from firmware_py.runtime.supervisor import State, Supervisor
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
 from firmware_py.runtime.telemetry import TelemetryWriter, config_digest
 from firmware_py.trajectory import make_trajectory
 from hal.bus import open_bus
 from hal.codec import Codec
-from hal.drivers.factory import make_drivers
 from hal.errors import HalError
 
 LOG = logging.getLogger("ssmp.run")
@@ -110,14 +109,7 @@ def run_daemon(
         with open_bus(
             section, codec=codec, apply_filters=cfg["drivers"]["protocol"] == "native"
         ) as bus:
-            drivers = make_drivers(
-                cfg["drivers"],
-                bus,
-                codec,
-                torque_limit_nm=params.torque_limit,
-                command_timeout_s=cfg["drivers"]["command_timeout_s"],
-            )
-            io = FirmwareIO(bus, codec, cfg["estimator"], drivers)
+            io = firmware_io(cfg, bus, codec)
             try:
                 return _serve(
                     cfg, config_path, io, controller, trajectory, signals, notifier, section

@@ -15,12 +15,9 @@ from typing import Any
 
 from firmware_py.config import trajectory_section
 from firmware_py.runtime.buses import bus_section
-from firmware_py.runtime.simulation import build_plant, initial_pose
+from firmware_py.runtime.simulation import build_plant, initial_pose, simulator_node
 from firmware_py.trajectory import make_trajectory
 from hal.bus import open_bus
-from hal.codec import Codec
-from sim_bus.node import SimulatorNode
-from sim_bus.settings import SimSettings
 
 
 def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
@@ -37,14 +34,7 @@ def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         with open_bus(section, apply_filters=False) as bus:
-            node = SimulatorNode(
-                plant,
-                bus,
-                Codec.default(),
-                SimSettings.from_mapping(cfg["sim"]),
-                torque_limit_nm=cfg["platform"]["torque_limit"],
-                wheel_radius_m=cfg["platform"]["wheel_radius"],
-            )
+            node = simulator_node(cfg, plant, bus)
 
             def ready() -> None:
                 print(f"READY plant {section['channel']}", flush=True)

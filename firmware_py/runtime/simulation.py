@@ -110,6 +110,39 @@ def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
     )
 
 
+def simulator_node(cfg: Mapping[str, Any], plant: Plant, bus: can.BusABC) -> SimulatorNode:
+    """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says."""
+    return SimulatorNode(
+        plant,
+        bus,
+        Codec.default(),
+        SimSettings.from_mapping(cfg["sim"]),
+        torque_limit_nm=cfg["platform"]["torque_limit"],
+        wheel_radius_m=cfg["platform"]["wheel_radius"],
+    )
+
+
+def firmware_io(cfg: Mapping[str, Any], bus: can.BusABC, codec: Codec) -> FirmwareIO:
+    """The firmware's CAN side: encoder port and the drivers ``drivers.protocol`` names."""
+    drivers = make_drivers(
+        cfg["drivers"],
+        bus,
+        codec,
+        torque_limit_nm=cfg["platform"]["torque_limit"],
+        command_timeout_s=cfg["drivers"]["command_timeout_s"],
+    )
+    return FirmwareIO(bus, codec, cfg["estimator"], drivers)
+
+
+def fault_lines(sup: Supervisor) -> list[str]:
+    """One line per transition into FAULT or ESTOP, for reports."""
+    return [
+        f"{t.target.name} at t = {t.time:.3f} s: {t.reason.name.lower()} ({t.detail})"
+        for t in sup.transitions
+        if t.target in (State.FAULT, State.ESTOP)
+    ]
+
+
 def run_simulation(
     cfg: Mapping[str, Any],
     *,
@@ -229,24 +262,10 @@ def _run_over_bus(
     ):
         tap = can.Bus(interface="lockstep", channel=channel) if can_log is not None else None
         writer = can.Logger(str(can_log)) if can_log is not None else None
-        node = SimulatorNode(
-            plant,
-            sim_can,
-            Codec.default(),
-            SimSettings.from_mapping(cfg["sim"]),
-            torque_limit_nm=cfg["platform"]["torque_limit"],
-            wheel_radius_m=cfg["platform"]["wheel_radius"],
-        )
+        node = simulator_node(cfg, plant, sim_can)
         if node_hook is not None:
             node_hook(node)
-        drivers = make_drivers(
-            cfg["drivers"],
-            firmware_bus,
-            firmware_codec,
-            torque_limit_nm=cfg["platform"]["torque_limit"],
-            command_timeout_s=cfg["drivers"]["command_timeout_s"],
-        )
-        io = FirmwareIO(firmware_bus, firmware_codec, cfg["estimator"], drivers)
+        io = firmware_io(cfg, firmware_bus, firmware_codec)
         sup = Supervisor(supervisor_limits(cfg["runtime"]))
 
         def observe(result: TickResult) -> None:
@@ -283,11 +302,7 @@ def _run_over_bus(
                 tap.shutdown()
     if progress is not None:
         progress(1.0)
-    faults = [
-        f"{t.target.name} at t = {t.time:.3f} s: {t.reason.name.lower()} ({t.detail})"
-        for t in sup.transitions
-        if t.target in (State.FAULT, State.ESTOP)
-    ]
+    faults = fault_lines(sup)
     return recorder.record(faults, controller.model.m - 2), loop.stats.misses, loop, node
 
 
@@ -359,14 +374,7 @@ def run_realtime_simulation(
             offset = cfg["sim"]["initial_offset"]
             plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
             sim_can = can.Bus(interface="virtual", channel=section["channel"])
-            node = SimulatorNode(
-                plant,
-                sim_can,
-                Codec.default(),
-                SimSettings.from_mapping(cfg["sim"]),
-                torque_limit_nm=cfg["platform"]["torque_limit"],
-                wheel_radius_m=cfg["platform"]["wheel_radius"],
-            )
+            node = simulator_node(cfg, plant, sim_can)
             ready = threading.Event()
             plant_thread = threading.Thread(
                 target=node.run_realtime, args=(stop_plant, ready.set), daemon=True
@@ -374,14 +382,7 @@ def run_realtime_simulation(
             plant_thread.start()
             ready.wait(5.0)
         with open_bus(section, codec=firmware_codec) as firmware_bus:
-            drivers = make_drivers(
-                cfg["drivers"],
-                firmware_bus,
-                firmware_codec,
-                torque_limit_nm=cfg["platform"]["torque_limit"],
-                command_timeout_s=cfg["drivers"]["command_timeout_s"],
-            )
-            io = FirmwareIO(firmware_bus, firmware_codec, cfg["estimator"], drivers)
+            io = firmware_io(cfg, firmware_bus, firmware_codec)
             sup = Supervisor(supervisor_limits(cfg["runtime"]))
             writer = can.Logger(str(can_log)) if can_log is not None else None
 
@@ -426,11 +427,7 @@ def run_realtime_simulation(
             os.unlink(config_file.name)
     if progress is not None:
         progress(1.0)
-    faults = [
-        f"{t.target.name} at t = {t.time:.3f} s: {t.reason.name.lower()} ({t.detail})"
-        for t in sup.transitions
-        if t.target in (State.FAULT, State.ESTOP)
-    ]
+    faults = fault_lines(sup)
     record = recorder.record(faults, controller.model.m - 2)
     meta = {
         "constraint_set": settings.constraint_set.label,
