@@ -1,0 +1,78 @@
+"""Build the tracking controller the config selects (``controller.kind``).
+
+* ``factitious`` (default): :class:`~firmware_py.control.tracking.TrackingController`, Samson's
+  law cascaded with the model-based factitious-force law.
+* ``baseline``: :class:`~firmware_py.control.baseline.BaselineController`, Samson's law over
+  per-wheel PI velocity loops (``controller.baseline``: kp, ki, integral_limit).
+
+Both satisfy :class:`Controller`: the runtime loop and the simulation use only that.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Protocol
+
+from firmware_py.control.baseline import BaselineController, BaselineGains
+from firmware_py.control.tracking import (
+    ControllerSettings,
+    ControllerState,
+    ControlOutput,
+    Measurement,
+    TrackingController,
+)
+from firmware_py.model.parameters import PlatformParameters
+from firmware_py.trajectory.base import TrajectorySample
+
+CONTROLLER_KINDS: tuple[str, ...] = ("factitious", "baseline")
+
+
+class ControllerKindError(ValueError):
+    """``controller.kind`` names no known controller."""
+
+
+class VelocityCoordinates(Protocol):
+    @property
+    def m(self) -> int: ...
+
+
+class Controller(Protocol):
+    """What the runtime needs of a controller: a pure step at the fixed rate ``1/dt``."""
+
+    settings: ControllerSettings
+    dt: float  # s
+
+    @property
+    def model(self) -> VelocityCoordinates: ...
+
+    def step(
+        self, state: ControllerState, measurement: Measurement, desired: TrajectorySample
+    ) -> tuple[ControllerState, ControlOutput]: ...
+
+
+def baseline_gains(cfg: Mapping[str, Any]) -> BaselineGains:
+    """The baseline's wheel-loop gains from ``controller.baseline``.
+
+    ``integral_limit`` null means ``platform.torque_limit``.
+    """
+    section = cfg["controller"]["baseline"]
+    limit = section["integral_limit"]
+    return BaselineGains(
+        kp=float(section["kp"]),
+        ki=float(section["ki"]),
+        integral_limit=float(cfg["platform"]["torque_limit"] if limit is None else limit),
+    )
+
+
+def build_controller(
+    cfg: Mapping[str, Any], params: PlatformParameters, settings: ControllerSettings
+) -> TrackingController | BaselineController:
+    """The controller ``cfg['controller']['kind']`` selects, on ``params`` with ``settings``."""
+    kind = cfg["controller"]["kind"]
+    if kind == "factitious":
+        return TrackingController(params, settings)
+    if kind == "baseline":
+        return BaselineController(params, settings, baseline_gains(cfg))
+    raise ControllerKindError(
+        f"controller.kind: must be one of {', '.join(CONTROLLER_KINDS)}; got {kind!r}"
+    )
