@@ -27,6 +27,7 @@ from firmware_py.config import (
     platform_parameters,
     trajectory_section,
 )
+from firmware_py.control.factory import build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.control.tracking import TrackingController
 from firmware_py.runtime.buses import bus_section
@@ -101,7 +102,7 @@ def run_daemon(
     section = bus_section(cfg, bus_spec)
     codec = Codec.default()
     params = platform_parameters(cfg)
-    controller = TrackingController(params, controller_settings(cfg))
+    controller = build_controller(cfg, params, controller_settings(cfg))
     trajectory = make_trajectory(trajectory_section(cfg))
     signals = Signals()
     signals.install()
@@ -295,7 +296,7 @@ def _reload(loop: FirmwareLoop, config_path: Path | None, current: Mapping[str, 
     except ConfigError as exc:
         event(logging.WARNING, "reload_refused", detail=str(exc))
         return
-    for key in ("constraint_set", "rate_hz"):
+    for key in ("constraint_set", "rate_hz", "kind"):
         if cfg["controller"][key] != current["controller"][key]:
             event(
                 logging.WARNING,
@@ -303,7 +304,7 @@ def _reload(loop: FirmwareLoop, config_path: Path | None, current: Mapping[str, 
                 detail=f"controller.{key} cannot change at run time",
             )
             return
-    loop.controller = TrackingController(platform_parameters(cfg), controller_settings(cfg))
+    loop.controller = build_controller(cfg, platform_parameters(cfg), controller_settings(cfg))
     event(
         logging.INFO,
         "reloaded",

@@ -330,7 +330,7 @@ def run_realtime_simulation(
 
     params = platform_parameters(cfg)
     settings = controller_settings(cfg)
-    controller = TrackingController(params, settings)
+    controller = build_controller(cfg, params, settings)
     trajectory = make_trajectory(trajectory_section(cfg))
     duration = cfg["sim"]["duration_s"]
     separate = bus_spec is not None and not bus_spec.startswith("virtual")
