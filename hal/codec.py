@@ -23,7 +23,7 @@ from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NamedTuple, NoReturn
 
 import can
 
@@ -76,9 +76,9 @@ class RejectReason(enum.StrEnum):
     MALFORMED = "MALFORMED"  # not a readable can.Message at all
 
 
-@dataclass(frozen=True, slots=True)
-class DecodedFrame:
-    """One accepted frame.
+class DecodedFrame(NamedTuple):
+    """One accepted frame (immutable; a NamedTuple because decode builds one per frame on the
+    hot path and it costs a third of a frozen dataclass).
 
     ``signals`` holds every DBC signal of the frame (``CRC`` and ``AliveCounter`` included) in
     physical units; signals with scale 1 and offset 0 are ``int``. ``timestamp`` is the host time

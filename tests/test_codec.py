@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import can
@@ -285,7 +284,7 @@ def test_decoded_frame_is_frozen_and_carries_timestamps() -> None:
     msg.timestamp = 123.25
     decoded = rx.decode(msg)
     assert isinstance(decoded, DecodedFrame) and decoded.timestamp == 123.25
-    with pytest.raises(dataclasses.FrozenInstanceError):
+    with pytest.raises(AttributeError):  # immutable
         decoded.name = "x"  # type: ignore[misc]
     again = rx.decode(tx.encode("TorqueCommandL", TORQUE_CMD), received_at=7.5)
     assert again is not None and again.timestamp == 7.5
