@@ -119,10 +119,13 @@ SCHEMA: dict[str, Any] = {
             doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
         ),
         "baseline": {
-            "kp": Field(float, 20.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
+            "kp": Field(float, 40.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
             "ki": Field(float, 1376.0, non_negative, doc="N·m/rad, wheel-speed loop I gain"),
             "integral_limit": Field(
                 float, None, positive, nullable=True, doc="N·m; null: platform.torque_limit"
+            ),
+            "track_scale": Field(
+                float, 1.0, positive, doc="effective half track / b (skid-steer calibration)"
             ),
         },
     },

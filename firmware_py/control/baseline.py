@@ -10,6 +10,8 @@ law is compared against (``controller.kind: baseline``, docs/evaluation.md):
        θ̇1r = (vr − b·ωr)/r     (wheel 1, front left,  s = −1)
        θ̇4r = (vr + b·ωr)/r     (wheel 4, front right, s = +1)
 
+   with b the geometric half track, or ``track_scale·b`` when calibrated for skid steering.
+
 3. One PI loop per driven wheel on its measured spin rate (ν[3] for wheel 1, ν[6] for wheel 4)
    gives the torque, clipped at ``platform.torque_limit``.  Anti-windup by conditional
    integration: the integrator does not move while the torque is clipped and the error pushes
@@ -121,10 +123,23 @@ class WheelSpeedPI:
 
 @dataclass(frozen=True, slots=True)
 class DifferentialDriveModel:
-    """All the baseline knows of the platform: wheel radius r (m) and half track b (m)."""
+    """All the baseline knows of the platform: wheel radius r (m), half track b (m).
+
+    ``track_scale`` is the skid-steer calibration of differential-drive practice (a "wheel
+    separation multiplier"): the kinematics use the effective half track ``track_scale·b``.
+    1.0 (the default) is the geometry.
+    """
 
     wheel_radius: float
     half_width: float
+    track_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.track_scale) and self.track_scale > 0.0):
+            raise BaselineGainError(
+                f"controller.baseline.track_scale must be a finite number > 0, "
+                f"got {self.track_scale!r}"
+            )
 
     @property
     def m(self) -> int:
@@ -133,7 +148,7 @@ class DifferentialDriveModel:
 
     def wheel_rates(self, v: float, omega: float) -> Vector:
         """Spin rates (θ̇1, θ̇4) in rad/s of the driven wheels for body speed v (m/s), yaw ω."""
-        r, b = self.wheel_radius, self.half_width
+        r, b = self.wheel_radius, self.half_width * self.track_scale
         return np.array(((v - b * omega) / r, (v + b * omega) / r))
 
 
@@ -141,17 +156,22 @@ class BaselineController:
     """Samson's law → wheel-rate set-points → per-wheel PI; same step interface as the main law.
 
     ``settings`` is the main controller's (Samson gains, rate; the constraint set and dynamic
-    gains are unused); ``gains`` are the wheel-speed loops'.
+    gains are unused); ``gains`` are the wheel-speed loops'; ``track_scale`` see
+    :class:`DifferentialDriveModel`.
     """
 
     def __init__(
-        self, params: PlatformParameters, settings: ControllerSettings, gains: BaselineGains
+        self,
+        params: PlatformParameters,
+        settings: ControllerSettings,
+        gains: BaselineGains,
+        track_scale: float = 1.0,
     ) -> None:
         self.params = params
         self.settings = settings
         self.gains = gains
         self.dt = 1.0 / settings.rate_hz
-        self.model = DifferentialDriveModel(params.wheel_radius, params.half_width)
+        self.model = DifferentialDriveModel(params.wheel_radius, params.half_width, track_scale)
         self.wheel_loops = WheelSpeedPI(gains, params.torque_limit, self.dt)
 
     def step(

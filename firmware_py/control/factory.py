@@ -3,7 +3,8 @@
 * ``factitious`` (default): :class:`~firmware_py.control.tracking.TrackingController`, Samson's
   law cascaded with the model-based factitious-force law.
 * ``baseline``: :class:`~firmware_py.control.baseline.BaselineController`, Samson's law over
-  per-wheel PI velocity loops (``controller.baseline``: kp, ki, integral_limit).
+  per-wheel PI velocity loops (``controller.baseline``: kp, ki, integral_limit,
+  track_scale).
 
 Both satisfy :class:`Controller`: the runtime loop and the simulation use only that.
 """
@@ -72,7 +73,8 @@ def build_controller(
     if kind == "factitious":
         return TrackingController(params, settings)
     if kind == "baseline":
-        return BaselineController(params, settings, baseline_gains(cfg))
+        scale = cfg["controller"]["baseline"]["track_scale"]
+        return BaselineController(params, settings, baseline_gains(cfg), track_scale=scale)
     raise ControllerKindError(
         f"controller.kind: must be one of {', '.join(CONTROLLER_KINDS)}; got {kind!r}"
     )

@@ -98,6 +98,12 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument("--config", type=Path, default=None)
     feas.add_argument("--markdown", action="store_true", help="print a Markdown table")
 
+    sub.add_parser(
+        "evaluate",
+        help="the method vs a baseline on the physical plant (ssmp evaluate --help)",
+        add_help=False,
+    )
+
     bench = sub.add_parser("bench", help="benchmarks")
     bench.add_argument(
         "name", nargs="?", choices=("estimator", "codec", "plant", "loop", "all"), default="all"
@@ -264,6 +270,11 @@ COMMANDS = {
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["evaluate"]:  # its own parser: firmware_py.runtime.evaluate
+        from firmware_py.runtime.evaluate import main as evaluate_main
+
+        return evaluate_main(argv[1:])
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)

@@ -1,8 +1,11 @@
 """``ssmp evaluate``: every controller configuration × trajectory × surface on the physical plant.
 
 Configurations: every solvable paper constraint set with the factitious-force law, the
-slip-compensated law on the best of those sets, and the baseline (Samson + per-wheel PI,
-:mod:`firmware_py.control.baseline`).  Trajectories: circle, square, figure-eight.  Surfaces:
+slip-compensated law on the best of those sets, the baseline (Samson + per-wheel PI,
+:mod:`firmware_py.control.baseline`) with the geometric track, and the same baseline with its
+track calibrated on each surface (:func:`calibrate_track_scale`, the usual skid-steer practice).
+The baseline's tuning grid (:func:`baseline_grid`, :func:`choose_gains`) lives here too.
+Trajectories: circle, square, figure-eight.  Surfaces:
 ``high`` = asphalt, ``medium`` = grass, ``low`` = ice (presets of
 :mod:`sim_bus.physical_parameters`) on ``sim.plant: physical``.
 
@@ -31,9 +34,11 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-from firmware_py.config import dump, load_config, platform_parameters
+import numpy as np
+
+from firmware_py.config import ConfigError, dump, load_config, platform_parameters
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet, ConstraintSetError
 from firmware_py.model.feasibility import analyse
 from firmware_py.runtime.console import ProgressBar
@@ -60,23 +65,26 @@ class Configuration:
     kind: str  # factitious | baseline
     constraint_set: str  # the set of the factitious law; the config's set for the baseline
     slip_compensation: bool = False
+    calibrated_track: bool = False  # baseline only: track_scale from calibrate_track_scale
 
     @property
     def name(self) -> str:
         if self.kind == "baseline":
-            return "baseline (PI)"
+            return "baseline (PI, calibrated track)" if self.calibrated_track else "baseline (PI)"
         return f"set {self.constraint_set}" + (" + slip comp." if self.slip_compensation else "")
 
     @property
     def slug(self) -> str:
         if self.kind == "baseline":
-            return "baseline"
+            return "baseline-cal" if self.calibrated_track else "baseline"
         return f"set{self.constraint_set}" + ("-slipcomp" if self.slip_compensation else "")
 
-    def controller_overrides(self) -> dict[str, Any]:
+    def controller_overrides(self, track_scale: float = 1.0) -> dict[str, Any]:
         section: dict[str, Any] = {"kind": self.kind, "slip_compensation": self.slip_compensation}
         if self.kind == "factitious":
             section["constraint_set"] = self.constraint_set
+        else:
+            section["baseline"] = {"track_scale": track_scale if self.calibrated_track else 1.0}
         return section
 
 
@@ -92,6 +100,7 @@ class RunSpec:
     link: str
     seed: int
     plot_path: str | None = None
+    track_scale: float = 1.0  # the calibrated baseline's, on this surface
 
     @property
     def run_id(self) -> str:
@@ -112,16 +121,17 @@ class EvaluationTable:
 
 
 def matched_ground(surface: TyreSurface) -> dict[str, float]:
-    """The controller's ground model for ``surface``: the plant's lateral law, same slope.
+    """The controller's ground model for ``surface``: everything of it the model can express.
 
     μ_model = μ, v_s = μ/κy (so μN·tanh(v/v_s) has the tyre's small-slip slope κy·N and the same
-    saturation), no viscous term; rolling resistance stays out of the model (0).
+    saturation), no viscous term, and the surface's rolling-resistance coefficient c_rr.  The
+    plant's bearing friction and motor lag are not in the model.
     """
     return {
         "lateral_friction_coefficient": surface.mu,
         "smoothing_velocity": surface.mu / surface.lateral_stiffness,
         "lateral_viscous": 0.0,
-        "rolling_resistance": 0.0,
+        "rolling_resistance": surface.rolling_resistance,
     }
 
 
@@ -138,7 +148,7 @@ def run_overrides(spec: RunSpec) -> dict[str, Any]:
     if spec.duration_s is not None:
         sim["duration_s"] = spec.duration_s
     return {
-        "controller": spec.configuration.controller_overrides(),
+        "controller": spec.configuration.controller_overrides(spec.track_scale),
         "trajectory": {"kind": spec.trajectory, "start_ramp_s": START_RAMP_S},
         "platform": {"ground": matched_ground(SURFACE_PRESETS[preset])},
         "sim": sim,
@@ -168,6 +178,10 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         "configuration": spec.configuration.name,
         "controller_kind": spec.configuration.kind,
         "slip_compensation": spec.configuration.slip_compensation,
+        "calibrated_track": spec.configuration.calibrated_track,
+        "track_scale": cfg["controller"]["baseline"]["track_scale"]
+        if spec.configuration.kind == "baseline"
+        else None,
         "trajectory": spec.trajectory,
         "surface_level": spec.surface_level,
         "surface": SURFACE_LEVELS[spec.surface_level],
@@ -262,6 +276,69 @@ def choose_gains(rows: Sequence[dict[str, Any]], tolerance: float = 0.02) -> dic
     return min(near, key=lambda r: r["rms_torque_nm"])
 
 
+@dataclass(frozen=True)
+class TrackCalibration:
+    """The baseline's skid-steer calibration on one surface (picklable); times in s."""
+
+    cfg_path: str | None
+    surface_level: str
+    ramp_s: float = START_RAMP_S  # linear ramp of the set-points from rest
+    settle_s: float = 30.0  # then held this long before averaging
+    average_s: float = 10.0  # the yaw rate is averaged over this window
+
+
+def calibrate_track_scale(job: TrackCalibration) -> float:
+    """track_scale = ω_cmd/ω_measured in a steady turn at the circle's (v, ω) on the surface.
+
+    The experiment a differential-drive integrator runs on the vehicle: the baseline's own
+    wheel-speed loops hold the geometric set-points θ̇1,4 = (v ∓ b·ω)/r of the configured circle
+    (after its start ramp) on the physical plant, and the measured yaw rate is averaged once it
+    settled.  A skid-steer platform turns slower than the geometry says; the ratio is the
+    multiplier of b that makes the kinematics match.  Measured on the plant's true wheel rates
+    and yaw rate (what a calibration drive with a good reference system gives).
+    """
+    from firmware_py.control.baseline import WheelSpeedPI
+    from firmware_py.control.factory import baseline_gains
+    from firmware_py.runtime.simulation import build_plant
+    from firmware_py.trajectory import make_trajectory
+
+    preset = SURFACE_LEVELS[job.surface_level]
+    cfg = load_config(
+        job.cfg_path,
+        {"sim": {"plant": "physical", "physical": {"surface": preset}}},
+    )
+    circle = make_trajectory({"kind": "circle", "circle": cfg["trajectory"]["circle"]})
+    nominal = circle.sample(job.ramp_s + job.settle_s)
+    v, omega = nominal.v, nominal.omega
+    platform = cfg["platform"]
+    r, b = platform["wheel_radius"], platform["half_width"]
+    dt = 1.0 / cfg["controller"]["rate_hz"]
+    loops = WheelSpeedPI(baseline_gains(cfg), platform["torque_limit"], dt)
+    plant = build_plant(cfg)
+    plant.reset(0.0, 0.0, 0.0)
+    target = np.array(((v - b * omega) / r, (v + b * omega) / r))
+    integral = np.zeros(2)
+    ticks = round((job.ramp_s + job.settle_s + job.average_s) / dt)
+    first_averaged = round((job.ramp_s + job.settle_s) / dt)
+    yaw_rates = []
+    for k in range(ticks):
+        truth = plant.truth()
+        if k >= first_averaged:
+            yaw_rates.append(truth.omega)
+        setpoint = target * min(1.0, k * dt / job.ramp_s)
+        measured = np.array((truth.wheel_rate[0], truth.wheel_rate[3]))
+        out = loops.step(setpoint, measured, integral)
+        integral = out.next_integral
+        plant.step(float(out.torque[0]), float(out.torque[1]), dt)
+    measured_yaw = float(np.mean(yaw_rates))
+    if not (math.isfinite(measured_yaw) and measured_yaw * omega > 0.0):
+        raise EvaluationError(
+            f"track calibration on {preset}: the platform did not turn (yaw rate "
+            f"{measured_yaw!r} rad/s for {omega!r} rad/s commanded)"
+        )
+    return omega / measured_yaw
+
+
 def solvable_paper_sets(cfg_path: str | Path | None) -> tuple[str, ...]:
     """The paper's constraint sets that the model accepts for the config's platform."""
     params = platform_parameters(load_config(cfg_path))
@@ -283,6 +360,7 @@ def evaluate(
     seed: int = 0,
     slip_compensation: bool = True,
     baseline: bool = True,
+    calibrated_baseline: bool = True,
     run_plots: bool = False,
     quick: bool = False,
     progress: Callable[[float], None] | None = None,
@@ -296,7 +374,8 @@ def evaluate(
     :data:`QUICK_SURFACES` instead (a smoke test); ``progress``: called with the fraction done
     (default: a progress bar on a terminal).
     The slip-compensated variant runs on the set with the fewest faulted runs and then the
-    lowest mean RMS position error.
+    lowest mean RMS position error; the calibrated baseline uses, per surface, the track_scale
+    of :func:`calibrate_track_scale`.
     """
     cfg_text = None if cfg_path is None else str(cfg_path)
     if surfaces is None:
@@ -322,6 +401,8 @@ def evaluate(
     snapshot = out / CONFIG_SNAPSHOT
     snapshot.write_text(dump(resolved), encoding="utf-8")
 
+    track_scales: dict[str, float] = {}
+
     def specs(configurations: Sequence[Configuration]) -> list[RunSpec]:
         return [
             RunSpec(
@@ -333,6 +414,7 @@ def evaluate(
                 link,
                 seed,
                 str(out / "runs" / f"{c.slug}-{trajectory}-{level}.png") if run_plots else None,
+                track_scales.get(level, 1.0) if c.calibrated_track else 1.0,
             )
             for c in configurations
             for trajectory in trajectories
@@ -343,18 +425,26 @@ def evaluate(
     first = [Configuration("factitious", label) for label in set_labels]
     if baseline:
         first.append(Configuration("baseline", default_set))
-    phase1 = specs(first)
-    total = len(phase1) + (len(trajectories) * len(surfaces) if slip_compensation else 0)
+    if calibrated_baseline:
+        first.append(Configuration("baseline", default_set, calibrated_track=True))
+    per_configuration = len(trajectories) * len(surfaces)
+    calibrations = len(surfaces) if calibrated_baseline else 0
+    total = calibrations + per_configuration * (len(first) + int(slip_compensation))
     bar = progress if progress is not None else ProgressBar("ssmp evaluate")
     started = time.perf_counter()
     results: list[dict[str, Any]] = []
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results += _run_all(pool, phase1, bar, 0, total)
+        if calibrated_baseline:
+            jobs = [TrackCalibration(str(snapshot), level) for level in surfaces]
+            track_scales.update(zip(surfaces, pool.map(calibrate_track_scale, jobs), strict=True))
+            bar(calibrations / total)
+        phase1 = specs(first)
+        results += _run_all(pool, phase1, bar, calibrations, total)
         best = None
         if slip_compensation:
             best = best_set([r["row"] for r in results], set_labels)
             phase2 = specs([Configuration("factitious", best, slip_compensation=True)])
-            results += _run_all(pool, phase2, bar, len(phase1), total)
+            results += _run_all(pool, phase2, bar, calibrations + len(phase1), total)
     wall = time.perf_counter() - started
     bar(1.0)
     runs = [r["row"] for r in results]
@@ -374,6 +464,8 @@ def evaluate(
         },
         "sets": list(set_labels),
         "slip_compensated_set": best,
+        "baseline_gains": dict(resolved["controller"]["baseline"]),
+        "calibrated_track_scale": track_scales,
         "trajectories": list(trajectories),
     }
     timing = {
@@ -428,28 +520,46 @@ def best_set(rows: Sequence[dict[str, Any]], set_labels: Sequence[str]) -> str:
 
 
 def answer(runs: Sequence[dict[str, Any]]) -> dict[str, Any] | None:
-    """Medium friction, circle: does the best factitious configuration beat the baseline?"""
+    """Medium friction, circle: does the best factitious configuration beat each baseline?
+
+    ``None`` without a factitious and a baseline run of that case.  A faulted factitious run
+    never counts as lower.
+    """
     cases = [r for r in runs if r["surface_level"] == "medium" and r["trajectory"] == "circle"]
-    base = [r for r in cases if r["controller_kind"] == "baseline"]
     ours = [r for r in cases if r["controller_kind"] == "factitious" and _rms(r) is not None]
-    if not base or not ours or _rms(base[0]) is None:
+    baselines = {
+        "baseline": [r for r in cases if _is_baseline(r, calibrated=False)],
+        "calibrated_baseline": [r for r in cases if _is_baseline(r, calibrated=True)],
+    }
+    if not ours or not any(baselines.values()):
         return None
     best = min(ours, key=lambda r: (r["faulted"], _rms(r)))
-    best_rms, base_rms = _rms(best), _rms(base[0])
-    assert best_rms is not None and base_rms is not None
-    return {
+    best_rms = _rms(best)
+    assert best_rms is not None
+    verdict: dict[str, Any] = {
         "best_factitious": best["configuration"],
         "best_factitious_rms_position_error_m": best_rms,
         "best_factitious_faulted": best["faulted"],
-        "baseline_rms_position_error_m": base_rms,
-        "baseline_faulted": base[0]["faulted"],
-        "factitious_lower": bool(best_rms < base_rms and not best["faulted"]),
     }
+    for key, rows in baselines.items():
+        if not rows or _rms(rows[0]) is None:
+            continue
+        theirs = _rms(rows[0])
+        assert theirs is not None
+        verdict[f"{key}_rms_position_error_m"] = theirs
+        verdict[f"{key}_faulted"] = rows[0]["faulted"]
+        verdict[f"factitious_lower_than_{key}"] = bool(best_rms < theirs and not best["faulted"])
+    return verdict
+
+
+def _is_baseline(row: dict[str, Any], *, calibrated: bool) -> bool:
+    return row["controller_kind"] == "baseline" and bool(row.get("calibrated_track")) == calibrated
 
 
 # --- output ----------------------------------------------------------------------------------
 
 _COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("duration_s", "ran [s]", ".1f"),
     ("rms_position_error_m", "RMS pos. [m]", ".4f"),
     ("max_position_error_m", "max pos. [m]", ".4f"),
     ("rms_heading_error_rad", "RMS heading [rad]", ".4f"),
@@ -474,28 +584,42 @@ def render_markdown(
         f"Physical plant, link `{s['link']}`, {s['duration_s']:g} s per run, seed {s['seed']}; "
         f"start on the path at rest (offset {s['initial_offset']}) with a {s['start_ramp_s']:g} s "
         "start ramp; the controller's ground model matched to each surface "
-        "(μ = surface μ, v_s = μ/κy, no viscous term, no rolling resistance).",
+        "(μ = surface μ, v_s = μ/κy, no viscous term, c_rr = surface c_rr).",
         f"Configuration file: `{s['config']}`. Slip compensation on set "
         f"{s['slip_compensated_set'] or '-'}. Wall time {timing['wall_time_s']:.1f} s with "
         f"{timing['workers']} worker(s).",
         "",
         "The baseline makes no lateral-slip estimate; 0 m/s is assumed (†), so its slip-estimate "
-        "error is the RMS of the true lateral velocity.",
+        "error is the RMS of the true lateral velocity. A faulted run stopped at the fault (the "
+        "supervisor commands zero torque); its figures cover the time until then (`ran`).",
         "",
     ]
+    if s.get("calibrated_track_scale"):
+        scales = ", ".join(
+            f"{SURFACE_LEVELS[level]} {value:.3f}"
+            for level, value in s["calibrated_track_scale"].items()
+        )
+        lines += [f"Calibrated baseline track_scale (steady-turn calibration): {scales}.", ""]
     verdict = answer(runs)
     if verdict is not None:
-        lower = "lower" if verdict["factitious_lower"] else "NOT lower"
         ours = verdict["best_factitious_rms_position_error_m"]
-        theirs = verdict["baseline_rms_position_error_m"]
-        lines += [
+        head = (
             "**Medium friction, circle:** the best factitious-force configuration "
             f"({verdict['best_factitious']}, RMS {ours:.4f} m"
-            f"{', faulted' if verdict['best_factitious_faulted'] else ''}) has a {lower} RMS "
-            f"position error than the baseline ({theirs:.4f} m"
-            f"{', faulted' if verdict['baseline_faulted'] else ''}).",
-            "",
-        ]
+            f"{', faulted' if verdict['best_factitious_faulted'] else ''}) has"
+        )
+        clauses = []
+        for key, label in (
+            ("baseline", "the baseline"),
+            ("calibrated_baseline", "the calibrated baseline"),
+        ):
+            if f"factitious_lower_than_{key}" not in verdict:
+                continue
+            lower = "a lower" if verdict[f"factitious_lower_than_{key}"] else "NOT a lower"
+            faulted = ", faulted" if verdict[f"{key}_faulted"] else ""
+            theirs = verdict[f"{key}_rms_position_error_m"]
+            clauses.append(f"{lower} RMS position error than {label} ({theirs:.4f} m{faulted})")
+        lines += [f"{head} {'; and '.join(clauses)}.", ""]
     lines += _summary_matrix(runs)
     for level, preset in s["surfaces"].items():
         surface = SURFACE_PRESETS[preset]
@@ -587,7 +711,7 @@ def _bar_chart(
                 xs.append(i + (j - (len(surfaces) - 1) / 2) * width)
                 heights.append(max(value, 1e-4))
                 hatches.append("//" if r is not None and r["faulted"] else "")
-            bars = ax.bar(xs, heights, width, label=f"{level} ({SURFACE_LEVELS[level]})")
+            bars = ax.bar(xs, heights, width, color=f"C{j}")
             for patch, hatch in zip(bars, hatches, strict=True):
                 patch.set_hatch(hatch)
         ax.set_yscale("log")
@@ -596,7 +720,14 @@ def _bar_chart(
         ax.set_title(trajectory)
         ax.set_ylabel("RMS position error [m]")
         ax.grid(axis="y", alpha=0.3, which="both")
-    axes[0][0].legend(fontsize=8, title="surface (hatched: faulted)", title_fontsize=8)
+    from matplotlib.patches import Patch
+
+    handles = [
+        Patch(facecolor=f"C{j}", label=f"{level} ({SURFACE_LEVELS[level]})")
+        for j, level in enumerate(surfaces)
+    ]
+    handles.append(Patch(facecolor="white", edgecolor="black", hatch="//", label="faulted"))
+    axes[0][0].legend(handles=handles, fontsize=8)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -655,8 +786,16 @@ def _check_sets(cfg_path: str | None, sets: Sequence[str] | None) -> tuple[str, 
     return tuple(labels)
 
 
+class _OneLineParser(argparse.ArgumentParser):
+    """Bad arguments: one line on stderr, exit 2 (no usage block)."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _OneLineParser(
         prog="ssmp evaluate",
         description="Factitious-force law vs baseline on the physical plant (docs/evaluation.md).",
     )
@@ -684,8 +823,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     """``ssmp evaluate``; exit status 0, or 2 with one error line on bad arguments."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    from firmware_py.config import ConfigError
-
     try:
         table = evaluate(
             args.config,
