@@ -27,9 +27,8 @@ from firmware_py.config import (
     platform_parameters,
     trajectory_section,
 )
-from firmware_py.control.factory import build_controller
+from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import tracking_errors
-from firmware_py.control.tracking import TrackingController
 from firmware_py.runtime.buses import bus_section
 from firmware_py.runtime.clock import RealClock
 from firmware_py.runtime.io import FirmwareIO
@@ -136,7 +135,7 @@ def _serve(
     cfg: Mapping[str, Any],
     config_path: Path | None,
     io: FirmwareIO,
-    controller: TrackingController,
+    controller: Controller,
     trajectory: Any,
     signals: Signals,
     notifier: Notifier,

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.control.tracking import ControllerState, ControlOutput, TrackingController
+from firmware_py.control.factory import Controller
+from firmware_py.control.tracking import ControllerState, ControlOutput
 from firmware_py.runtime.clock import Clock
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.supervisor import FaultReason, State, Supervisor
@@ -84,7 +85,7 @@ class FirmwareLoop:
     settings: LoopSettings
     io: FirmwareIO
     clock: Clock
-    controller: TrackingController
+    controller: Controller
     trajectory: Trajectory
     supervisor: Supervisor
     lockstep: Callable[[], None] | None = None

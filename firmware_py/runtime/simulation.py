@@ -34,9 +34,9 @@ from firmware_py.config import (
     platform_parameters,
     trajectory_section,
 )
-from firmware_py.control.factory import build_controller
+from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import Pose
-from firmware_py.control.tracking import ControllerState, Measurement, TrackingController
+from firmware_py.control.tracking import ControllerState, Measurement
 from firmware_py.runtime.clock import SimClock
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
@@ -210,7 +210,7 @@ def _stopper(sup: Supervisor, clock: Any, give_up: float) -> Callable[[], bool]:
 
 def _run_direct(
     cfg: Mapping[str, Any],
-    controller: TrackingController,
+    controller: Controller,
     trajectory: Trajectory,
     plant: Plant,
     progress: Progress | None,
@@ -243,7 +243,7 @@ def _run_direct(
 
 def _run_over_bus(
     cfg: Mapping[str, Any],
-    controller: TrackingController,
+    controller: Controller,
     trajectory: Trajectory,
     plant: Plant,
     progress: Progress | None,
