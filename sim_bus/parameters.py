@@ -8,10 +8,11 @@ never imports ``firmware_py``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
+
+from sim_bus import checks
 
 WHEEL_COUNT = 4
 PLATFORM_KEYS: tuple[str, ...] = (
@@ -37,26 +38,15 @@ SURFACE_KEYS: tuple[str, ...] = (
 
 def _real(section: str, key: str, value: Any) -> float:
     """Return ``value`` as a finite float or raise ``ValueError`` naming ``section.key``."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{section}.{key}: expected a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{section}.{key}: expected a finite number, got {value!r}")
-    return number
+    return checks.real(f"{section}.{key}", value)
 
 
 def _positive(section: str, key: str, value: Any) -> float:
-    number = _real(section, key, value)
-    if number <= 0.0:
-        raise ValueError(f"{section}.{key}: must be > 0, got {value!r}")
-    return number
+    return checks.positive(f"{section}.{key}", value)
 
 
 def _non_negative(section: str, key: str, value: Any) -> float:
-    number = _real(section, key, value)
-    if number < 0.0:
-        raise ValueError(f"{section}.{key}: must be >= 0, got {value!r}")
-    return number
+    return checks.non_negative(f"{section}.{key}", value)
 
 
 def _vector(section: str, key: str, value: Any, length: int) -> tuple[float, ...]:

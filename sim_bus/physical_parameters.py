@@ -8,10 +8,11 @@ every key and the presets. This module never imports ``firmware_py``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
+
+from sim_bus import checks
 
 SURFACE_KEYS: tuple[str, ...] = (
     "mu",
@@ -31,27 +32,15 @@ PHYSICAL_KEYS: tuple[str, ...] = (
 
 
 def _real(key: str, value: Any) -> float:
-    """``value`` as a finite float, or ``ValueError`` naming ``key``."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{key}: expected a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(f"{key}: expected a finite number, got {value!r}")
-    return number
+    return checks.real(key, value)
 
 
 def _positive(key: str, value: Any) -> float:
-    number = _real(key, value)
-    if number <= 0.0:
-        raise ValueError(f"{key}: must be > 0, got {value!r}")
-    return number
+    return checks.positive(key, value)
 
 
 def _non_negative(key: str, value: Any) -> float:
-    number = _real(key, value)
-    if number < 0.0:
-        raise ValueError(f"{key}: must be >= 0, got {value!r}")
-    return number
+    return checks.non_negative(key, value)
 
 
 def _mapping(key: str, value: Any) -> Mapping[str, Any]:

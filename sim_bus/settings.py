@@ -19,12 +19,12 @@ reads ``1e6`` as a string; write ``1.0e6``.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
 from hal.frames import Catalog, default_catalog
+from sim_bus import checks
 from sim_bus.faults import Fault, FaultError, FaultInjector
 
 ENCODER_MODES = ("on_sync", "cyclic")
@@ -36,26 +36,15 @@ class SimSettingsError(ValueError):
 
 
 def _number(key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise SimSettingsError(f"{key}: must be a number, got {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise SimSettingsError(f"{key}: must be finite, got {value!r}")
-    return number
+    return checks.real(key, value, SimSettingsError)
 
 
 def _positive(key: str, value: Any) -> float:
-    number = _number(key, value)
-    if number <= 0.0:
-        raise SimSettingsError(f"{key}: must be > 0, got {value!r}")
-    return number
+    return checks.positive(key, value, SimSettingsError)
 
 
 def _non_negative(key: str, value: Any) -> float:
-    number = _number(key, value)
-    if number < 0.0:
-        raise SimSettingsError(f"{key}: must be >= 0, got {value!r}")
-    return number
+    return checks.non_negative(key, value, SimSettingsError)
 
 
 def _section(key: str, value: Any, known: tuple[str, ...]) -> Mapping[str, Any]:
