@@ -30,7 +30,7 @@ from firmware_py.config import (
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section
-from firmware_py.runtime.clock import RealClock
+from firmware_py.runtime.clock import KernelTimestamps, RealClock
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
@@ -109,10 +109,11 @@ def run_daemon(
         with open_bus(
             section, codec=codec, apply_filters=cfg["drivers"]["protocol"] == "native"
         ) as bus:
-            io = firmware_io(cfg, bus, codec)
+            clock = RealClock()
+            io = firmware_io(cfg, bus, codec, KernelTimestamps(clock))
             try:
                 return _serve(
-                    cfg, config_path, io, controller, trajectory, signals, notifier, section
+                    cfg, config_path, io, clock, controller, trajectory, signals, notifier, section
                 )
             finally:
                 io.close()
@@ -135,13 +136,13 @@ def _serve(
     cfg: Mapping[str, Any],
     config_path: Path | None,
     io: FirmwareIO,
+    clock: RealClock,
     controller: Controller,
     trajectory: Any,
     signals: Signals,
     notifier: Notifier,
     section: Mapping[str, Any],
 ) -> int:
-    clock = RealClock()
     sup = Supervisor(supervisor_limits(cfg["runtime"]))
     telemetry_path = cfg["runtime"]["telemetry"]["path"]
     telemetry = (

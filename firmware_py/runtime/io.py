@@ -2,8 +2,10 @@
 
 Everything CAN-specific the loop needs sits here, on top of the HAL: the codec (E2E checks), the
 encoder port (M/T velocities), the localisation frames (pose in the world frame, twist in the
-body frame) and the motor-driver adapters.  Frames are stamped with the injected clock's ``now``
-so every age compares times of one clock.
+body frame) and the motor-driver adapters.  Frames are stamped with their arrival time on the
+injected clock's scale: the kernel's receive stamp mapped by :class:`KernelTimestamps` in real
+time, the tick's ``now`` in lockstep (or without stamps), so every age compares times of one clock
+and a loop that reads the bus late does not see its frames bunched together.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
+from firmware_py.runtime.clock import KernelTimestamps
 from firmware_py.runtime.supervisor import Health
 from hal.bus import send
 from hal.codec import Codec, DecodedFrame
@@ -61,8 +64,10 @@ class FirmwareIO:
         codec: Codec,
         estimator_section: Mapping[str, Any],
         drivers: DriverSet,
+        timestamps: KernelTimestamps | None = None,
     ) -> None:
         self.bus = bus
+        self.timestamps = timestamps
         self.codec = codec
         self.encoders = EncoderPort(EncoderPortConfig.from_mapping(estimator_section))
         self.driver_set = drivers
@@ -90,6 +95,9 @@ class FirmwareIO:
     def receive(self, now: float, timeout: float = 0.0) -> int:
         """Read and dispatch frames until the bus is empty (or ``timeout`` s without one)."""
         count = 0
+        stamps = self.timestamps
+        if stamps is not None:
+            stamps.refresh()
         while True:
             try:
                 msg = self._frames.recv(timeout=timeout)
@@ -99,13 +107,15 @@ class FirmwareIO:
             if msg is None:
                 return count
             count += 1
-            frame = self.codec.decode(msg, received_at=now)
+            at = now if stamps is None else stamps.stamp(msg.timestamp, now)
+            frame = self.codec.decode(msg, received_at=at)
             if frame is not None:
-                self._dispatch(frame, now)
+                self._dispatch(frame, at)
             if timeout and self.cycle_complete:
                 timeout = 0.0
 
     def _dispatch(self, frame: DecodedFrame, now: float) -> None:
+        """Route one frame; ``now`` is its arrival time (s, loop clock)."""
         self.frames_in += 1
         name = frame.name
         if name in CYCLE_FRAMES:

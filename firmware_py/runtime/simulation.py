@@ -37,7 +37,7 @@ from firmware_py.config import (
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import ControllerState, Measurement
-from firmware_py.runtime.clock import SimClock
+from firmware_py.runtime.clock import KernelTimestamps, SimClock
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
 from firmware_py.runtime.metrics import summarize
@@ -122,8 +122,14 @@ def simulator_node(cfg: Mapping[str, Any], plant: Plant, bus: can.BusABC) -> Sim
     )
 
 
-def firmware_io(cfg: Mapping[str, Any], bus: can.BusABC, codec: Codec) -> FirmwareIO:
-    """The firmware's CAN side: encoder port and the drivers ``drivers.protocol`` names."""
+def firmware_io(
+    cfg: Mapping[str, Any],
+    bus: can.BusABC,
+    codec: Codec,
+    timestamps: KernelTimestamps | None = None,
+) -> FirmwareIO:
+    """The firmware's CAN side: encoder port and the drivers ``drivers.protocol`` names.
+    ``timestamps``: map kernel receive stamps onto the loop clock (real time only)."""
     drivers = make_drivers(
         cfg["drivers"],
         bus,
@@ -131,7 +137,7 @@ def firmware_io(cfg: Mapping[str, Any], bus: can.BusABC, codec: Codec) -> Firmwa
         torque_limit_nm=cfg["platform"]["torque_limit"],
         command_timeout_s=cfg["drivers"]["command_timeout_s"],
     )
-    return FirmwareIO(bus, codec, cfg["estimator"], drivers)
+    return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps)
 
 
 def fault_lines(sup: Supervisor) -> list[str]:
@@ -382,7 +388,7 @@ def run_realtime_simulation(
             plant_thread.start()
             ready.wait(5.0)
         with open_bus(section, codec=firmware_codec) as firmware_bus:
-            io = firmware_io(cfg, firmware_bus, firmware_codec)
+            io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock))
             sup = Supervisor(supervisor_limits(cfg["runtime"]))
             writer = can.Logger(str(can_log)) if can_log is not None else None
 

@@ -1,0 +1,136 @@
+"""Frame arrival times: kernel receive stamps mapped onto the loop clock (KernelTimestamps).
+
+A real-time loop that reads the bus late gets several frames of one encoder in one pass. Stamped
+with the tick's ``now`` they look simultaneous while their node times are 50 ms apart, which the
+M/T estimator must treat as a node reset; stamped with their kernel receive times they are what
+they are: consecutive readings of a turning wheel.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import can
+import pytest
+
+from firmware_py.config import load_config
+from firmware_py.runtime.clock import KernelTimestamps, SimClock
+from firmware_py.runtime.simulation import firmware_io
+from hal.codec import Codec
+
+CPR = 4096
+TIMER_HZ = 1.0e6
+FRAME_SPACING_S = 0.05  # node time between the encoder frames (and their kernel stamps)
+EDGES_PER_FRAME = 50
+
+
+class ScriptedBus(can.BusABC):
+    """A bus that hands out queued messages (with the timestamps they were given), then None."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="scripted")
+        self.queue: deque[can.Message] = deque()
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        return (self.queue.popleft() if self.queue else None), False
+
+
+class FakeWall:
+    def __init__(self, now: float) -> None:
+        self.now = now
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_stamp_is_the_kernel_time_on_the_loop_clock() -> None:
+    clock = SimClock(10.0)
+    stamps = KernelTimestamps(clock, wall=FakeWall(1_000.0))
+    assert stamps.stamp(999.95, now=10.0) == pytest.approx(9.95)
+    assert stamps.stamp(999.5, now=10.0) == pytest.approx(9.5)
+
+
+def test_offset_follows_the_wall_clock_after_refresh() -> None:
+    clock, wall = SimClock(10.0), FakeWall(1_000.0)
+    stamps = KernelTimestamps(clock, wall=wall)
+    wall.now = 2_000.0  # the wall clock was stepped (NTP)
+    assert stamps.stamp(1_999.9, now=10.0) == 10.0  # stale offset: looks 1000 s in the future
+    stamps.refresh()
+    assert stamps.stamp(1_999.9, now=10.0) == pytest.approx(9.9)
+
+
+@pytest.mark.parametrize(
+    ("wall_stamp", "why"),
+    [
+        (1_000.01, "later than the tick (arrived during the collect wait)"),
+        (998.0, "older than max_age_s (an interface without timestamps, or a clock step)"),
+        (0.0, "no timestamp at all"),
+        (math.nan, "not a number"),
+        (math.inf, "infinite"),
+    ],
+)
+def test_implausible_stamps_fall_back_to_now(wall_stamp: float, why: str) -> None:
+    stamps = KernelTimestamps(SimClock(10.0), wall=FakeWall(1_000.0), max_age_s=1.0)
+    assert stamps.stamp(wall_stamp, now=10.0) == 10.0, why
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf])
+def test_max_age_must_be_positive_and_finite(bad: float) -> None:
+    with pytest.raises(ValueError, match="max_age_s"):
+        KernelTimestamps(SimClock(), max_age_s=bad)
+
+
+def _queue_late_encoder_frames(bus: ScriptedBus, codec: Codec, wall_start: float) -> None:
+    """Three WheelEncoder1 frames of a wheel turning forward, 50 ms apart in node time and in
+    kernel stamps, all waiting in the socket when the loop reads it."""
+    for k in range(3):
+        msg = codec.encode(
+            "WheelEncoder1",
+            {
+                "NodeReset": 0,
+                "EdgeDirection": 1,
+                "SensorFault": 0,
+                "EdgeCount": 100 + EDGES_PER_FRAME * k,
+                "EdgeTime": 1_000_000 + round(FRAME_SPACING_S * TIMER_HZ) * k,
+                "SinceEdge": 0,
+            },
+        )
+        msg.timestamp = wall_start + FRAME_SPACING_S * k
+        bus.queue.append(msg)
+
+
+def _late_read(use_kernel_stamps: bool):
+    cfg = load_config(
+        overrides={
+            "estimator": {"counts_per_rev": CPR, "timer_hz": TIMER_HZ, "stale_after_s": 0.2}
+        }
+    )
+    bus, codec = ScriptedBus(), Codec.default()
+    clock, wall = SimClock(10.0), FakeWall(1_000.12)
+    stamps = KernelTimestamps(clock, wall=wall) if use_kernel_stamps else None
+    io = firmware_io(cfg, bus, codec, stamps)
+    _queue_late_encoder_frames(bus, codec, wall_start=1_000.0)
+    assert io.receive(clock.now()) == 3
+    reading = io.wheel_readings(clock.now())[0]
+    bus.shutdown()
+    return reading, io
+
+
+def test_frames_read_late_in_one_pass_keep_their_arrival_times() -> None:
+    reading, io = _late_read(use_kernel_stamps=True)
+    sign = io.encoders.config.wheel_signs[0]
+    expected = sign * 2.0 * math.pi / CPR * EDGES_PER_FRAME / FRAME_SPACING_S
+    assert reading.valid
+    assert reading.velocity_rad_s == pytest.approx(expected, rel=1e-6)
+    assert reading.age_s == pytest.approx(0.02)  # the last frame arrived 20 ms before the tick
+    assert io.encoders.anomalies(1).inconsistent == 0
+
+
+def test_without_kernel_stamps_the_same_frames_look_like_a_node_reset() -> None:
+    reading, io = _late_read(use_kernel_stamps=False)
+    assert not reading.valid
+    assert io.encoders.anomalies(1).inconsistent >= 1
