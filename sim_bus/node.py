@@ -55,7 +55,7 @@ from sim_bus.settings import SimSettings
 from sim_bus.truth_log import TruthLog
 
 REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many CyclePeriods
-REALTIME_POLL_S = 0.001  # longest blocking recv in real time (driver supervision granularity)
+REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
 LOCALIZATION_STREAM = 2
@@ -224,7 +224,9 @@ class SimulatorNode:
         poll_s: float = REALTIME_POLL_S,
     ) -> None:
         """Real time: serve the bus until ``stop`` is set; ``ready()`` is called once, when the
-        node is listening. Blocks in ``recv`` for at most ``poll_s`` s at a time."""
+        node is listening. Blocks in ``recv`` until a frame, the next DriverStatus, the earliest
+        drive timeout (:meth:`MotorDriver.next_deadline_us`) or ``poll_s`` s, whichever comes
+        first: no idle polling, which costs a wake-up per poll (expensive in a UML guest)."""
         if not (math.isfinite(poll_s) and poll_s > 0):
             raise ValueError(f"poll_s: must be > 0 s, got {poll_s!r}")
         period_s = self.settings.driver.status_period_s
@@ -235,7 +237,12 @@ class SimulatorNode:
         try:
             ready()
             while not stop.is_set():
-                wait = min(poll_s, max(0.0, next_status - self._wall_s()))
+                wake = next_status
+                for driver in self.drivers:
+                    deadline_us = driver.next_deadline_us()
+                    if deadline_us is not None:
+                        wake = min(wake, deadline_us / 1e6)
+                wait = min(poll_s, max(0.0, wake - self._wall_s()))
                 msg = self._bus.recv(timeout=wait)
                 if msg is not None:
                     self._handle(msg)

@@ -236,6 +236,30 @@ def test_driver_uses_the_command_timeout_of_the_frame():
     assert drive.state is DriveState.FAULT
 
 
+def test_driver_next_deadline_is_the_first_update_that_changes_its_state():
+    drive = _drive(heartbeat_timeout_s=0.05)
+    assert drive.next_deadline_us() is None  # disabled, never commanded: nothing pending
+    drive.on_heartbeat(0)
+    drive.on_command(_command(torque=2.0), 1_000)
+    deadline = drive.next_deadline_us()
+    assert deadline == 21_001  # command at 1 ms + 20 ms timeout, one µs past it
+    drive.update(deadline - 1)
+    assert drive.state is DriveState.ENABLED
+    drive.update(deadline)
+    assert drive.state is DriveState.FAULT
+    assert drive.next_deadline_us() is None  # a faulted drive waits for a command
+
+
+def test_driver_next_deadline_includes_a_lost_heartbeat():
+    drive = _drive(heartbeat_timeout_s=0.05)
+    drive.on_heartbeat(0)
+    for now in range(0, 60_000, 10_000):  # commands keep coming, heartbeats stopped at 0
+        drive.on_command(_command(torque=2.0), now)
+    assert drive.next_deadline_us() == 50_001
+    drive.update(50_001)
+    assert drive.state is DriveState.DISABLED and drive.applied_torque_nm == 0.0
+
+
 def test_driver_counts_rejected_commands_as_missing_and_flags_them():
     drive = _drive()
     drive.on_command(_command(torque=1.0), 0)

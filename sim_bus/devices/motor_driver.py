@@ -217,6 +217,22 @@ class EmulatedDriver:
         self._causes[flag] = self._now_us + round(duration * 1e6)
         self._latch(flag)
 
+    def next_deadline_us(self) -> int | None:
+        """The earliest time (µs, the drive's clock) at which :meth:`update` would change the
+        drive's state with no new input: a command, EStop or heartbeat timeout expiring while
+        enabled. None while nothing is pending (disabled or faulted drives wait for a command)."""
+        if self.state is not DriveState.ENABLED:
+            return None
+        pending = []
+        if self._last_command_us is not None:
+            pending.append(self._last_command_us + self._timeout_us + 1)
+        if self._last_estop_us is not None:
+            pending.append(self._last_estop_us + self._estop_timeout_us + 1)
+        if self._last_heartbeat_us is not None:
+            limit = max(self._heartbeat_timeout_us, self._timeout_us)
+            pending.append(self._last_heartbeat_us + limit + 1)
+        return min(pending) if pending else None
+
     def update(self, now_us: int) -> None:
         """Supervise timeouts at ``now_us`` and recompute the applied torque."""
         self._now_us = now_us
