@@ -13,8 +13,9 @@ platform:
     lateral_viscous: 0.0                 # N·s/m; the tyre law has no viscous term
 
 controller:
-  rate_hz: 100.0                # Hz. 200 Hz did not fit one guest CPU for both processes
-                                # (every CAN syscall costs 0.1-0.3 ms there; docs/hil.md)
+  rate_hz: 50.0                 # Hz. One guest CPU runs plant, daemon and candump, and every
+                                # CAN syscall costs 0.1-0.3 ms there: 100 Hz left no margin on
+                                # a slower CI machine (docs/hil.md)
 
 trajectory:
   kind: circle                  # R = 10 m, 0.1 rad/s (default.yaml)
@@ -32,8 +33,9 @@ runtime:
   encoder_timeout_s: 0.1        # an encoder silent this long -> FAULT encoder_silent
   localization_timeout_s: 0.1
   driver_timeout_s: 0.2         # no DriverStatus this long -> FAULT driver_silent
-  collect_timeout_s: 0.002      # wait up to 2 ms of the 10 ms period for this cycle's frames
-  max_consecutive_misses: 20    # 100 ms of overruns in a row before FAULT deadline_misses
+  heartbeat_period_s: 0.02      # one ControllerHeartbeat per tick
+  collect_timeout_s: 0.004      # wait up to 4 ms of the 20 ms period for this cycle's frames
+  max_consecutive_misses: 10    # 200 ms of overruns in a row before FAULT deadline_misses
   startup_timeout_s: 5.0        # Python start-up in the guest is slow
 
 estimator:
@@ -46,3 +48,4 @@ sim:
   initial_offset: [0.0, 0.0, 0.0]   # start on the path
   driver:
     command_timeout_s: 0.1      # the emulated drives' own timeout (CommandTimeout 0 only)
+    status_period_s: 0.02       # DriverStatus once per tick
