@@ -17,9 +17,16 @@ frame waiting on the bus is drained in order (``recv(timeout=0)`` until None) an
 python-can's ``virtual`` bus delivers within ``send()``, so one thread is fully deterministic.
 
 Real time (:meth:`SimulatorNode.run_realtime`): the same handling on frames from a blocking
-``recv``; a Sync advances the plant by the wall time since the previous Sync, clamped to
+``recv``; simulated time follows the wall time between Syncs, each interval clamped to
 [0, 5 · CyclePeriod]; driver timeouts run on wall time; driver status also goes out every
-``sim.driver.status_period_s`` of wall time.
+``sim.driver.status_period_s`` of wall time. The physics runs off the Sync's critical path:
+once both drives have a command after a Sync, the plant is stepped right away to the expected
+time of the next Sync with the torques they now apply (the same zero-order hold as in lockstep,
+where the torque in force at a Sync is held over the interval before it). A Sync then only steps
+what is still owed when it came more than a quarter period late (a missed tick, a lost
+command); a smaller difference is carried into the next step, so simulated time does not drift
+from wall time. A command or drive timeout between the early step and the Sync takes effect one
+period later than in lockstep; lockstep itself is unchanged and bit-for-bit repeatable.
 """
 
 from __future__ import annotations
@@ -54,7 +61,17 @@ from sim_bus.plant.ideal import PlantTruth
 from sim_bus.settings import SimSettings
 from sim_bus.truth_log import TruthLog
 
+SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear their frames)
+    "EncoderNode1",
+    "EncoderNode2",
+    "EncoderNode3",
+    "EncoderNode4",
+    "DriverL",
+    "DriverR",
+    "Localization",
+)
 REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many CyclePeriods
+REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
@@ -170,6 +187,9 @@ class SimulatorNode:
         self._realtime = False
         self._wall_start = 0.0
         self._last_sync_wall = 0.0
+        self._target_us = 0  # real time: where simulated time should be at the latest Sync
+        self._commanded: set[str] = set()  # drives with a command since the latest Sync
+        self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
 
     @staticmethod
     def _encoder_boots(given: Sequence[EncoderBoot] | None, seed: int) -> list[EncoderBoot]:
@@ -303,6 +323,10 @@ class SimulatorNode:
                 driver.on_rejected_command(now_us)
             else:
                 driver.on_command(frame.signals, now_us)
+                if self._realtime:
+                    self._commanded.add(driver.name)
+                    if len(self._commanded) == len(self.drivers):
+                        self._step_ahead()
             return
         frame = self._codec.decode(msg)
         if frame is None:
@@ -325,20 +349,25 @@ class SimulatorNode:
             for encoder, angle in zip(self.encoders, at_boot.wheel_angle, strict=True):
                 encoder.boot(0.0, angle)
             self._applied = (0.0, 0.0)
+            self._target_us = self._time_us
+        elif self._realtime:
+            wall = time.monotonic()
+            elapsed_us = round((wall - self._last_sync_wall) * 1e6)
+            self._target_us += min(max(elapsed_us, 0), REALTIME_MAX_PERIODS * self._period_us)
+            owed_us = self._target_us - self._time_us
+            if owed_us > REALTIME_CATCH_UP * self._period_us:
+                self._advance(owed_us)
         else:
-            step_us = self._period_us
-            if self._realtime:
-                wall = time.monotonic()
-                elapsed_us = round((wall - self._last_sync_wall) * 1e6)
-                step_us = min(max(elapsed_us, 0), REALTIME_MAX_PERIODS * self._period_us)
             self._applied = self.applied_torques
-            if step_us > 0:
-                self._plant.step(self._applied[0], self._applied[1], step_us / 1e6)
-                self._time_us += step_us
+            if self._period_us > 0:
+                self._plant.step(self._applied[0], self._applied[1], self._period_us / 1e6)
+                self._time_us += self._period_us
         self._last_sync_wall = time.monotonic()
         self._period_us = cycle_period_us
+        self._commanded.clear()
         self.syncs_seen += 1
-        truth = self._plant.truth()
+        truth = self._truth_ahead if self._truth_ahead is not None else self._plant.truth()
+        self._truth_ahead = None
         self._truth = truth
         now_s = self.time
         cyclic = []
@@ -369,6 +398,21 @@ class SimulatorNode:
             self._send(babble)
         for reading in cyclic:
             self._transmit(reading.frame_name, reading.signals(), f"encoder{reading.wheel}")
+
+    def _advance(self, step_us: int) -> None:
+        """Real time: step the plant ``step_us`` µs with the torques the drives apply now."""
+        self._applied = self.applied_torques
+        self._plant.step(self._applied[0], self._applied[1], step_us / 1e6)
+        self._time_us += step_us
+        self._truth_ahead = None
+
+    def _step_ahead(self) -> None:
+        """Real time, both drives commanded: step to the next Sync's expected time now."""
+        ahead_us = self._target_us + self._period_us - self._time_us
+        if self.syncs_seen == 0 or ahead_us <= 0:
+            return
+        self._advance(ahead_us)
+        self._truth_ahead = self._plant.truth()
 
     def _on_delivered_sync(self, msg: can.Message) -> None:
         """The devices that hear this Sync sample and answer (module doc, step 2)."""

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -377,3 +378,64 @@ def test_realtime_mode_answers_syncs_and_sends_status_on_wall_time():
         assert not thread.is_alive()
         assert node.syncs_seen == 3
         assert 0.0 <= node.time <= 2 * 5 * 0.010  # each step clamped to 5 periods
+
+
+def test_realtime_mode_steps_the_plant_once_both_commands_are_in_not_at_the_next_sync():
+    """The physics runs off the Sync's critical path: after both torque commands, the plant is
+    stepped one period ahead with those torques; the next (on-time) Sync steps nothing more."""
+    channel = f"ssmp-sim-rt-{uuid.uuid4().hex}"
+    codec = Codec.default()
+    plant = SpinningPlant([1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0])
+    with (
+        can.Bus(interface="virtual", channel=channel) as firmware_bus,
+        can.Bus(interface="virtual", channel=channel) as sim_bus,
+    ):
+        node = SimulatorNode(
+            plant, sim_bus, codec, SimSettings(), torque_limit_nm=40.0, wheel_radius_m=0.254
+        )
+        ready, stop = threading.Event(), threading.Event()
+        thread = threading.Thread(target=node.run_realtime, args=(stop, ready.set), daemon=True)
+        thread.start()
+
+        def sync(counter: int) -> None:
+            signals = {"SyncCounter": counter, "ControllerTime": 0, "CyclePeriod": 10_000}
+            firmware_bus.send(codec.encode("Sync", signals))
+
+        def wait_for(predicate, what: str) -> None:
+            deadline = time.monotonic() + 2.0
+            while not predicate():
+                assert time.monotonic() < deadline, what
+                time.sleep(0.0005)
+
+        try:
+            assert ready.wait(5.0), "the node never signalled READY"
+            sync(0)  # the first Sync boots the devices; no step
+            wait_for(lambda: node.syncs_seen == 1, "first Sync handled")
+            sync(1)
+            wait_for(lambda: node.syncs_seen == 2, "second Sync handled")
+            sent_at = time.monotonic()
+            steps_before = len(plant.steps)
+            for side, torque in (("L", 2.0), ("R", -1.5)):
+                command = {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": torque,
+                           "CommandTimeout": 0}
+                firmware_bus.send(codec.encode(f"TorqueCommand{side}", command))
+            wait_for(lambda: len(plant.steps) > steps_before, "no step after both commands")
+            tau1, tau4, dt = plant.steps[-1]
+            assert (tau1, tau4) == (2.0, -1.5)
+            # to the next Sync's expected time: one period past where the last Sync put it
+            # (the carried sub-threshold lag of the first interval included)
+            assert node.time_us == node._target_us + 10_000
+            assert dt >= 0.010
+            assert node.syncs_seen == 2  # stepped before the next Sync came
+            time.sleep(max(0.0, 0.010 - (time.monotonic() - sent_at)))
+            steps_ahead = len(plant.steps)
+            sync(2)
+            wait_for(lambda: node.syncs_seen == 3, "third Sync handled")
+        finally:
+            stop.set()
+            thread.join(timeout=5.0)
+        # simulated time keeps up with wall time to within the carried quarter period
+        assert abs(node._target_us - node.time_us) <= 0.25 * 10_000
+        extra = plant.steps[steps_ahead:]
+        # on time: nothing more to step; a loaded machine delayed the Sync: one catch-up step
+        assert extra == [] or (len(extra) == 1 and extra[0][2] > 0.25 * 0.010), extra
