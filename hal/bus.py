@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import errno
 import math
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import TYPE_CHECKING, Any
 
 import can
@@ -107,11 +107,13 @@ def open_bus(
     *,
     codec: Codec | None = None,
     apply_filters: bool = True,
+    own_nodes: Collection[str] = (),
 ) -> can.BusABC:
     """Open the bus described by ``bus_config`` (see :func:`bus_kwargs`).
 
-    Receive filters pass exactly the DBC ids (``codec.can_filters()``, the default codec if none
-    is given); ``apply_filters=False`` receives everything (bus monitors, loggers). Raises
+    Receive filters pass exactly the DBC ids (``codec.can_filters(own_nodes)``, the default codec
+    if none is given), less the frames the DBC nodes ``own_nodes`` send (the caller's own);
+    ``apply_filters=False`` receives everything (bus monitors, loggers). Raises
     :class:`BusConfigError` for a malformed section and :class:`BusUnavailable`, naming
     interface and channel, when the bus cannot be opened.
     """
@@ -121,7 +123,7 @@ def open_bus(
             from hal.codec import Codec
 
             codec = Codec.default()
-        kwargs["can_filters"] = codec.can_filters()
+        kwargs["can_filters"] = codec.can_filters(own_nodes)
     where = f"interface {kwargs['interface']!r} channel {kwargs['channel']!r}"
     try:
         return can.Bus(**kwargs)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import enum
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, NoReturn
@@ -203,11 +203,22 @@ class Codec:
             f"(known: {', '.join(spec.choices.values()) or 'none'})"
         )
 
-    def can_filters(self) -> list[dict[str, int | bool]]:
-        """python-can receive filters that pass exactly the DBC's 11-bit ids."""
+    def can_filters(self, own_nodes: Collection[str] = ()) -> list[dict[str, int | bool]]:
+        """python-can receive filters that pass exactly the DBC's 11-bit ids, less the frames
+        that the DBC nodes in ``own_nodes`` send (a node need not hear itself: on a transport
+        that echoes a sender's frames back, such as python-can's ``udp_multicast``, each echo
+        would cost a receive and a decode). Unknown node names raise ``ValueError``."""
+        nodes = set(own_nodes)
+        unknown = nodes - self.catalog.nodes
+        if unknown:
+            raise ValueError(
+                f"own_nodes: {', '.join(sorted(unknown))} not a DBC node "
+                f"(known: {', '.join(sorted(self.catalog.nodes))})"
+            )
         return [
             {"can_id": frame_id, "can_mask": STANDARD_ID_MAX, "extended": False}
-            for frame_id in sorted(self._by_id)
+            for frame_id, plan in sorted(self._by_id.items())
+            if not nodes.intersection(plan.spec.senders)
         ]
 
     def _plan_for(self, name: str) -> _Plan:

@@ -142,6 +142,11 @@ class Catalog:
         default_factory=dict, repr=False, compare=False
     )
 
+    @property
+    def nodes(self) -> frozenset[str]:
+        """The DBC's node names (``BU_``)."""
+        return frozenset(node.name for node in self.database.nodes)
+
     def message(self, name: str) -> Message:
         """The cantools message called ``name``."""
         return self.database.get_message_by_name(name)

@@ -78,6 +78,28 @@ def test_virtual_bus_round_trip_with_dbc_filters(channel: str) -> None:
         assert decoded is not None and decoded.signals["CyclePeriod"] == 2000
 
 
+def test_own_node_filters_drop_the_frames_that_node_sends(channel: str) -> None:
+    """The firmware (DBC node Controller) need not hear Sync, TorqueCommandL/R, Heartbeat; on
+    a transport that echoes a sender's frames (udp_multicast) each would cost a decode."""
+    codec = Codec.default()
+    with (
+        open_bus(virtual(channel)) as tx,
+        open_bus(virtual(channel), own_nodes=("Controller",)) as rx,
+    ):
+        send(tx, codec.encode("Sync", SYNC))
+        send(tx, codec.encode("EStop", {"Active": 1, "Source": 0}))
+        received = rx.recv(timeout=0.5)
+        assert received is not None and received.arbitration_id == 0x010  # EStop only
+        assert rx.recv(timeout=0.05) is None
+    ids = {f["can_id"] for f in codec.can_filters(("Controller",))}
+    assert ids == {f["can_id"] for f in codec.can_filters()} - {0x020, 0x021, 0x060, 0x080}
+
+
+def test_own_nodes_must_be_dbc_nodes() -> None:
+    with pytest.raises(ValueError, match="Controler not a DBC node"):
+        Codec.default().can_filters(("Controler",))
+
+
 def test_unfiltered_bus_receives_everything(channel: str) -> None:
     with open_bus(virtual(channel)) as tx, open_bus(virtual(channel), apply_filters=False) as rx:
         send(tx, can.Message(arbitration_id=0x123, is_extended_id=False, data=bytes(8)))

@@ -31,7 +31,7 @@ from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section
 from firmware_py.runtime.clock import KernelTimestamps, RealClock
-from firmware_py.runtime.io import FirmwareIO
+from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
@@ -107,7 +107,10 @@ def run_daemon(
     signals.install()
     try:
         with open_bus(
-            section, codec=codec, apply_filters=cfg["drivers"]["protocol"] == "native"
+            section,
+            codec=codec,
+            apply_filters=cfg["drivers"]["protocol"] == "native",
+            own_nodes=(CONTROLLER_NODE,),
         ) as bus:
             clock = RealClock()
             io = firmware_io(cfg, bus, codec, KernelTimestamps(clock))

@@ -18,6 +18,7 @@ from firmware_py.runtime.buses import bus_section
 from firmware_py.runtime.simulation import build_plant, initial_pose, simulator_node
 from firmware_py.trajectory import make_trajectory
 from hal.bus import open_bus
+from sim_bus.node import SIMULATED_NODES
 
 
 def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
@@ -33,7 +34,8 @@ def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        with open_bus(section, apply_filters=False) as bus:
+        native = cfg["drivers"]["protocol"] == "native"  # CiA 402 needs non-DBC ids (SDO, PDO)
+        with open_bus(section, apply_filters=native, own_nodes=SIMULATED_NODES) as bus:
             node = simulator_node(cfg, plant, bus)
 
             def ready() -> None:

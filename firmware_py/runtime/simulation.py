@@ -38,7 +38,7 @@ from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import ControllerState, Measurement
 from firmware_py.runtime.clock import KernelTimestamps, SimClock
-from firmware_py.runtime.io import FirmwareIO
+from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
 from firmware_py.runtime.metrics import summarize
 from firmware_py.runtime.recorder import RunRecorder
@@ -387,7 +387,12 @@ def run_realtime_simulation(
             )
             plant_thread.start()
             ready.wait(5.0)
-        with open_bus(section, codec=firmware_codec) as firmware_bus:
+        with open_bus(
+            section,
+            codec=firmware_codec,
+            apply_filters=cfg["drivers"]["protocol"] == "native",
+            own_nodes=(CONTROLLER_NODE,),
+        ) as firmware_bus:
             io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock))
             sup = Supervisor(supervisor_limits(cfg["runtime"]))
             writer = can.Logger(str(can_log)) if can_log is not None else None
