@@ -54,11 +54,16 @@ def test_stamp_is_the_kernel_time_on_the_loop_clock() -> None:
     assert stamps.stamp(999.5, now=10.0) == pytest.approx(9.5)
 
 
+def test_a_frame_that_came_in_during_the_collect_wait_keeps_its_later_time() -> None:
+    stamps = KernelTimestamps(SimClock(10.0), wall=FakeWall(1_000.0))
+    assert stamps.stamp(1_000.0015, now=10.0) == pytest.approx(10.0015)
+
+
 def test_offset_follows_the_wall_clock_after_refresh() -> None:
     clock, wall = SimClock(10.0), FakeWall(1_000.0)
     stamps = KernelTimestamps(clock, wall=wall)
     wall.now = 2_000.0  # the wall clock was stepped (NTP)
-    assert stamps.stamp(1_999.9, now=10.0) == 10.0  # stale offset: looks 1000 s in the future
+    assert stamps.stamp(1_999.9, now=10.0) == 10.0  # stale offset: 1000 s in the future
     stamps.refresh()
     assert stamps.stamp(1_999.9, now=10.0) == pytest.approx(9.9)
 
@@ -66,8 +71,8 @@ def test_offset_follows_the_wall_clock_after_refresh() -> None:
 @pytest.mark.parametrize(
     ("wall_stamp", "why"),
     [
-        (1_000.01, "later than the tick (arrived during the collect wait)"),
         (998.0, "older than max_age_s (an interface without timestamps, or a clock step)"),
+        (1_002.0, "newer than max_age_s (the wall clock was stepped back)"),
         (0.0, "no timestamp at all"),
         (math.nan, "not a number"),
         (math.inf, "infinite"),
@@ -134,3 +139,37 @@ def test_without_kernel_stamps_the_same_frames_look_like_a_node_reset() -> None:
     reading, io = _late_read(use_kernel_stamps=False)
     assert not reading.valid
     assert io.encoders.anomalies(1).inconsistent >= 1
+
+
+def _zero_frame(codec: Codec, name: str, wall_stamp: float) -> can.Message:
+    spec = codec.catalog.message(name)
+    signals = {s.name: 0 for s in spec.signals if s.name not in ("CRC", "AliveCounter")}
+    msg = codec.encode(name, signals)
+    msg.timestamp = wall_stamp
+    return msg
+
+
+CYCLE = ("WheelEncoder1", "WheelEncoder2", "WheelEncoder3", "WheelEncoder4",
+         "LocalizationPose", "LocalizationTwist")
+
+
+def test_frames_that_arrived_before_the_sync_do_not_complete_the_cycle() -> None:
+    """A backlog answering the previous Sync is used but must not end this cycle's wait, or the
+    loop runs one period stale for ever (the real-time bug this guards against)."""
+    cfg = load_config()
+    bus, codec = ScriptedBus(), Codec.default()
+    clock, wall = SimClock(10.0), FakeWall(1_000.0)
+    io = firmware_io(cfg, bus, codec, KernelTimestamps(clock, wall=wall))
+    io.begin_cycle(10.0)
+    for name in CYCLE:  # queued 1.5 ms before this tick's Sync
+        bus.queue.append(_zero_frame(codec, name, 999.9985))
+    assert io.receive(10.0) == len(CYCLE)
+    assert not io.cycle_complete
+    assert io.localization.pose_time == pytest.approx(9.9985)  # but the data was taken
+    for name in CYCLE:  # this Sync's answers, 0.3 ms after it
+        bus.queue.append(_zero_frame(codec, name, 1_000.0003))
+    wall.now = 1_000.0004
+    clock.sleep_until(10.0004)
+    io.receive(10.0)
+    assert io.cycle_complete
+    bus.shutdown()

@@ -71,9 +71,10 @@ class KernelTimestamps:
     seconds since the epoch, python-can's ``msg.timestamp``; python-can's virtual bus stamps it
     at send, on the same scale). A loop that reads the bus late, or several frames at once, still
     learns when each frame arrived: ``clock time = msg.timestamp + (clock.now() - wall())``, the
-    offset taken by :meth:`refresh` (once per receive pass). A stamp later than the tick's
-    ``now`` (the frame came in during the collect wait), older than ``max_age_s`` (a wall-clock
-    step, or an interface without timestamps) or not finite is replaced by ``now``.
+    offset taken by :meth:`refresh` (once per receive pass). A frame that came in during the
+    collect wait is stamped after the tick's ``now`` (ages clamp it to 0); a stamp more than
+    ``max_age_s`` before or after ``now`` (a wall-clock step, or an interface without
+    timestamps) or not finite is replaced by ``now``.
     """
 
     def __init__(
@@ -91,8 +92,8 @@ class KernelTimestamps:
         self._offset = self._clock.now() - self._wall()
 
     def stamp(self, msg_timestamp: float, now: float) -> float:
-        """The loop-clock time (s) a frame stamped ``msg_timestamp`` (wall s) arrived, <= now."""
+        """The loop-clock time (s) a frame stamped ``msg_timestamp`` (wall s) arrived."""
         at = msg_timestamp + self._offset
-        if at > now or not at >= now - self.max_age_s:  # also catches NaN
+        if not abs(at - now) <= self.max_age_s:  # also catches NaN
             return now
         return at

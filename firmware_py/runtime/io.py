@@ -31,6 +31,7 @@ from hal.drivers.native import NativeDriver
 from hal.encoders import EncoderPort, EncoderPortConfig
 from hal.errors import BusError
 
+CONTROLLER_NODE = "Controller"  # the firmware's DBC node: it never needs to hear its own frames
 ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))
 CYCLE_FRAMES = frozenset((*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist"))
 
@@ -80,16 +81,21 @@ class FirmwareIO:
         self.last_encoder_time: float | None = None
         self.bus_error: str | None = None
         self._cycle_seen: set[str] = set()
+        self._cycle_start = -math.inf
         self._readings: tuple[Any, ...] = ()
         self._readings_at = math.nan
 
     # -- receive ------------------------------------------------------------------------------
-    def begin_cycle(self) -> None:
+    def begin_cycle(self, start: float = -math.inf) -> None:
+        """A new cycle whose Sync goes out at ``start`` (s, loop clock): only frames that arrive
+        from then on count towards :attr:`cycle_complete`."""
         self._cycle_seen.clear()
+        self._cycle_start = start
 
     @property
     def cycle_complete(self) -> bool:
-        """Every encoder and localisation frame of this cycle has arrived."""
+        """Every encoder and localisation frame of this cycle has arrived (frames that arrived
+        before the cycle's Sync answer an earlier one: used, but not counted)."""
         return self._cycle_seen >= CYCLE_FRAMES
 
     def receive(self, now: float, timeout: float = 0.0) -> int:
@@ -118,7 +124,7 @@ class FirmwareIO:
         """Route one frame; ``now`` is its arrival time (s, loop clock)."""
         self.frames_in += 1
         name = frame.name
-        if name in CYCLE_FRAMES:
+        if name in CYCLE_FRAMES and now >= self._cycle_start:
             self._cycle_seen.add(name)
         if name.startswith("WheelEncoder"):
             self.encoders.update(frame)

@@ -142,7 +142,7 @@ class FirmwareLoop:
         frames_in0, frames_out0 = io.frames_in, io.frames_out
         k = self.tick_index
         self.tick_index += 1
-        io.begin_cycle()
+        io.begin_cycle(now)
         io.send_frame(
             "Sync",
             {
