@@ -151,6 +151,10 @@ SCHEMA: dict[str, Any] = {
         "bitrate": Field(int, 1_000_000, positive, doc="bit/s"),
         "fd": Field(bool, False),
         "receive_own_messages": Field(bool, False),
+        "port": Field(
+            int, None, in_range(1, 65535), nullable=True,
+            doc="UDP port of interface udp_multicast; null: python-can's 43113",
+        ),
     },
     "drivers": {
         "protocol": Field(str, "native", choices=("native", "cia402")),
@@ -235,6 +239,14 @@ SCHEMA: dict[str, Any] = {
         "localization": Field("mapping", {}, doc="localisation node noise"),
         "faults": Field("list", [], doc="fault injections (docs/simulator.md)"),
         "truth_log": Field(str, None, nullable=True, doc="CSV of the plant's truth per SYNC"),
+        "realtime": {  # `ssmp plant` only (its own process), as runtime.realtime
+            "sched_fifo_priority": Field(
+                int, None, in_range(1, 99), nullable=True, doc="SCHED_FIFO priority; null: off"
+            ),
+            "mlockall": Field(bool, False, doc="lock the process memory"),
+            "cpu_affinity": Field("ints", None, nullable=True, doc="CPUs to pin the plant to"),
+            "gc_freeze": Field(bool, True, doc="freeze the GC after start-up, none in the loop"),
+        },
     },
 }
 

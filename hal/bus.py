@@ -29,7 +29,7 @@ MAX_SEND_TIMEOUT_S = 1.0  # s; anything longer would stall a control loop
 CAN_ERR_BUSOFF = 0x40  # SocketCAN error class bit (linux/can/error.h) in an error frame's id
 
 _REQUIRED_KEYS = ("interface", "channel")
-_OPTIONAL_KEYS = ("bitrate", "fd", "receive_own_messages", "data_bitrate")
+_OPTIONAL_KEYS = ("bitrate", "fd", "receive_own_messages", "data_bitrate", "port")
 DEFAULT_BITRATE = 1_000_000
 
 
@@ -49,7 +49,9 @@ def bus_kwargs(bus_config: Mapping[str, Any]) -> dict[str, Any]:
     Keys: ``interface`` (str), ``channel`` (str or int), optional ``bitrate`` (int bit/s,
     default 1 Mbit/s; ignored by SocketCAN, where ``ip link`` sets it), ``fd`` (bool, default
     False), ``receive_own_messages`` (bool, default False), ``data_bitrate`` (int bit/s, CAN FD
-    data phase, only with ``fd``). Unknown or ill-typed keys raise :class:`BusConfigError`.
+    data phase, only with ``fd``), ``port`` (int 1..65535 or None, the UDP port of interface
+    ``udp_multicast``; only with that interface). Unknown or ill-typed keys raise
+    :class:`BusConfigError`.
     """
     if not isinstance(bus_config, Mapping):
         raise BusConfigError(f"bus config must be a mapping, got {type(bus_config).__name__}")
@@ -88,6 +90,14 @@ def bus_kwargs(bus_config: Mapping[str, Any]) -> dict[str, Any]:
             raise BusConfigError(
                 f"bus.data_bitrate must be positive (bit/s), got {kwargs['data_bitrate']}"
             )
+    port = bus_config.get("port")
+    if port is not None:
+        port = _config_value(bus_config, "port", (int,))
+        if interface != "udp_multicast":
+            raise BusConfigError(f"bus.port is for interface udp_multicast, not {interface!r}")
+        if not 1 <= port <= 65535:
+            raise BusConfigError(f"bus.port must be in 1..65535, got {port}")
+        kwargs["port"] = port
     return kwargs
 
 

@@ -164,6 +164,15 @@ def test_unknown_interface_is_unavailable() -> None:
             r"data_bitrate needs bus.fd",
         ),
         ("virtual", r"bus config must be a mapping"),
+        ({"interface": "virtual", "channel": "a", "port": 4000}, r"bus.port is for interface udp"),
+        (
+            {"interface": "udp_multicast", "channel": "239.1.1.1", "port": 70000},
+            r"bus.port must be in 1..65535, got 70000",
+        ),
+        (
+            {"interface": "udp_multicast", "channel": "239.1.1.1", "port": "x"},
+            r"bus.port must be int",
+        ),
     ],
 )
 def test_bus_config_errors(config: Any, message: str) -> None:

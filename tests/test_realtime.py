@@ -77,7 +77,7 @@ def test_sched_fifo_applied_when_the_os_allows_it() -> None:
 
     fake = OsCalls(sched_setscheduler=setscheduler)
     [result] = apply_realtime(section(sched_fifo_priority=80), os_calls=fake)
-    assert calls == [(0, os.SCHED_FIFO, 80)]
+    assert calls == [(0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, 80)]
     assert result.name == "sched_fifo_priority"
     assert result.applied
     assert result.message.startswith("SCHED_FIFO priority 80: applied")

@@ -15,6 +15,7 @@ from typing import Any
 
 from firmware_py.config import trajectory_section
 from firmware_py.runtime.buses import bus_section
+from firmware_py.runtime.realtime import apply_realtime
 from firmware_py.runtime.simulation import build_plant, initial_pose, simulator_node
 from firmware_py.trajectory import make_trajectory
 from hal.bus import open_bus
@@ -37,6 +38,9 @@ def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
         native = cfg["drivers"]["protocol"] == "native"  # CiA 402 needs non-DBC ids (SDO, PDO)
         with open_bus(section, apply_filters=native, own_nodes=SIMULATED_NODES) as bus:
             node = simulator_node(cfg, plant, bus)
+            for result in apply_realtime(cfg["sim"]["realtime"], name="sim.realtime"):
+                state = "applied" if result.applied else "not applied"
+                print(f"ssmp plant: {result.name} {state}: {result.message}", file=sys.stderr)
 
             def ready() -> None:
                 print(f"READY plant {section['channel']}", flush=True)

@@ -95,37 +95,38 @@ class RealtimeRequest:
     gc_freeze: bool = False
 
     @classmethod
-    def from_section(cls, section: Mapping[str, Any]) -> RealtimeRequest:
-        """Check a raw or resolved section; missing keys are not requested, unknown keys errors."""
+    def from_section(cls, section: Mapping[str, Any], name: str = SECTION) -> RealtimeRequest:
+        """Check a raw or resolved section (called ``name`` in errors); missing keys are not
+        requested, unknown keys errors."""
         unknown = [key for key in section if key not in SETTINGS]
         if unknown:
             raise RealtimeConfigError(
-                f"{SECTION}.{unknown[0]}: unknown key (known keys: {', '.join(SETTINGS)})"
+                f"{name}.{unknown[0]}: unknown key (known keys: {', '.join(SETTINGS)})"
             )
         priority = section.get("sched_fifo_priority")
         if priority is not None and (
             isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99
         ):
             raise RealtimeConfigError(
-                f"{SECTION}.sched_fifo_priority: must be an integer in [1, 99] or null, "
+                f"{name}.sched_fifo_priority: must be an integer in [1, 99] or null, "
                 f"got {priority!r}"
             )
         for key in ("mlockall", "gc_freeze"):
             if not isinstance(section.get(key, False), bool):
                 raise RealtimeConfigError(
-                    f"{SECTION}.{key}: must be true or false, got {section[key]!r}"
+                    f"{name}.{key}: must be true or false, got {section[key]!r}"
                 )
         cpus = section.get("cpu_affinity")
         if cpus is not None:
             if not isinstance(cpus, list | tuple) or not cpus:
                 raise RealtimeConfigError(
-                    f"{SECTION}.cpu_affinity: must be a non-empty list of CPU numbers or null, "
+                    f"{name}.cpu_affinity: must be a non-empty list of CPU numbers or null, "
                     f"got {cpus!r}"
                 )
             for index, cpu in enumerate(cpus):
                 if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
                     raise RealtimeConfigError(
-                        f"{SECTION}.cpu_affinity[{index}]: must be a CPU number >= 0, got {cpu!r}"
+                        f"{name}.cpu_affinity[{index}]: must be a CPU number >= 0, got {cpu!r}"
                     )
             cpus = tuple(sorted(set(cpus)))
         return cls(
@@ -152,13 +153,14 @@ def apply_realtime(
     *,
     required: bool | Collection[str] = False,
     os_calls: OsCalls | None = None,
+    name: str = SECTION,
 ) -> list[RealtimeResult]:
     """Apply every requested setting of ``section``; one result per request, in SETTINGS order.
 
     ``required``: True (every requested setting) or a collection of config keys.  If any required
     setting was not applied, :class:`RealtimeRequirementError` is raised after all were tried.
     """
-    request = RealtimeRequest.from_section(section)
+    request = RealtimeRequest.from_section(section, name)
     calls = os_calls or OsCalls()
     if isinstance(required, bool):
         must = set(request.requested) if required else set()
@@ -217,11 +219,15 @@ def _limit_text(soft: int | None) -> str:
 
 
 def set_sched_fifo(priority: int, calls: OsCalls | None = None) -> RealtimeResult:
-    """SCHED_FIFO at ``priority`` (1..99) for the calling thread."""
+    """SCHED_FIFO at ``priority`` (1..99) for the calling thread, with SCHED_RESET_ON_FORK: a
+    process it starts (``ssmp sim --bus`` starts ``ssmp plant``) does not inherit the real-time
+    policy and asks for its own (``sim.realtime``)."""
     calls = calls or OsCalls()
     what = f"SCHED_FIFO priority {priority}"
     try:
-        calls.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        calls.sched_setscheduler(
+            0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(priority)
+        )
     except OSError as exc:
         running = _policy_name(calls)
         if exc.errno == errno.EPERM:

@@ -1,0 +1,70 @@
+"""``ssmp plant`` as its own process over python-can's udp_multicast (no SocketCAN needed):
+the ready handshake, answers to a Sync, the ``sim.realtime`` settings it reports, SIGTERM."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import can
+import pytest
+import yaml
+
+from hal.codec import Codec
+
+REPO = Path(__file__).resolve().parents[1]
+GROUP = "239.74.163.7"
+
+
+def _open_udp(port: int) -> can.BusABC:
+    try:
+        return can.Bus(interface="udp_multicast", channel=GROUP, port=port, fd=False)
+    except (can.CanInitializationError, OSError) as exc:  # no multicast route on this host
+        pytest.skip(f"udp_multicast unavailable here: {exc}")
+
+
+def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(tmp_path: Path) -> None:
+    port = 43000 + os.getpid() % 2000
+    config = tmp_path / "plant.yaml"
+    config.write_text(
+        yaml.safe_dump(
+            {
+                "extends": str(REPO / "config" / "default.yaml"),
+                "bus": {"interface": "udp_multicast", "channel": GROUP, "port": port},
+                "sim": {"realtime": {"gc_freeze": True}},
+            }
+        ),
+        encoding="utf-8",
+    )
+    firmware = _open_udp(port)
+    plant = subprocess.Popen(
+        [sys.executable, "-m", "firmware_py", "plant", "--config", str(config)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+    )
+    try:
+        assert plant.stdout is not None
+        line = plant.stdout.readline()
+        assert line.strip() == f"READY plant {GROUP}", line
+        codec = Codec.default()
+        firmware.send(codec.encode("Sync", {"SyncCounter": 0, "ControllerTime": 0,
+                                            "CyclePeriod": 2000}))
+        names: list[str] = []
+        while "WheelEncoder4" not in names:
+            msg = firmware.recv(timeout=5.0)
+            assert msg is not None, f"no answer to the Sync (heard {names})"
+            frame = codec.decode(msg)
+            if frame is not None:
+                names.append(frame.name)
+        assert {"WheelEncoder1", "WheelEncoder2", "WheelEncoder3"} <= set(names)
+    finally:
+        plant.send_signal(signal.SIGTERM)
+        _, err = plant.communicate(timeout=20)
+        firmware.shutdown()
+    assert plant.returncode == 0, err
+    assert "ssmp plant: gc_freeze applied" in err
