@@ -1,13 +1,22 @@
 """Benchmark: the real-time firmware loop on this machine.
 
-The firmware loop runs on :class:`RealClock` in the main thread; the simulator node serves the
-bus from its own thread (python-can ``virtual`` interface, in process), answering every SYNC
-with the encoder, localisation and driver frames.  For each control rate and each variant
-(plain; GC frozen and no collection in the loop; SCHED_FIFO where permitted) it reports tick
-lateness p50/p99/p99.9/max, compute time p50/p99, deadline misses, and the latency from the
-encoder frames' arrival to the torque commands' send (p50/p99).
+The firmware loop runs on :class:`RealClock` in the main thread; the simulator node answers
+every SYNC with the encoder, localisation and driver frames, either
 
-Run: ``ssmp bench loop`` (or ``python -m benchmarks.bench_loop --duration 60``).
+* ``thread``: from its own thread in the same process, over python-can's ``virtual`` bus (the
+  two share one GIL, so the plant's work and the firmware's add up on one core), or
+* ``process``: as an ``ssmp plant`` process over python-can's ``udp_multicast`` bus on the
+  loopback interface (the nearest thing to two CAN nodes on a machine without SocketCAN: each
+  side has its own interpreter and core; frames are msgpack datagrams with kernel timestamps).
+
+For each transport, control rate and variant (plain; GC frozen and no collection in the loop;
+GC control and SCHED_FIFO where permitted, applied to the plant process too) it reports tick
+lateness p50/p99/p99.9/max, compute time p50/p99 (Sync sent to the tick's last frame sent,
+the plant's answer included), deadline misses, and the latency from the last encoder frame's
+arrival (kernel timestamp) to the torque commands' send (p50/p99).
+
+Run: ``ssmp bench loop`` (or ``python -m benchmarks.bench_loop --duration 60
+[--transport thread|process] [--rate HZ]``).
 """
 
 from __future__ import annotations
@@ -31,6 +40,10 @@ TARGETS = {
     500.0: {"misses": 0},
 }
 FIFO_PRIORITY = 50
+PLANT_FIFO_PRIORITY = 49  # the plant process (transport process) just below the loop
+TRANSPORTS = ("thread", "process")
+UDP_GROUP = "239.74.163.2"  # python-can's default IPv4 group
+UDP_PORT_BASE = 43200
 
 
 def _percentiles(values: np.ndarray) -> dict[str, float]:
@@ -51,19 +64,37 @@ def _percentiles(values: np.ndarray) -> dict[str, float]:
     }
 
 
-def loop_run(rate_hz: float, duration_s: float, *, gc_control: bool, fifo: bool) -> dict[str, Any]:
+def loop_run(
+    rate_hz: float,
+    duration_s: float,
+    *,
+    gc_control: bool,
+    fifo: bool,
+    transport: str = "thread",
+) -> dict[str, Any]:
     from firmware_py.runtime.simulation import run_realtime_simulation
 
+    if transport not in TRANSPORTS:
+        raise ValueError(f"transport must be one of {', '.join(TRANSPORTS)}, got {transport!r}")
     ticks = int(rate_hz * (duration_s + 5.0))
-    cfg = load_config(
-        None,
-        {
-            "controller": {"rate_hz": rate_hz},
-            "sim": {"duration_s": duration_s},
-            # The benchmark measures misses; it must not stop at the first burst of them.
-            "runtime": {"tick_history": ticks, "max_consecutive_misses": 1_000_000},
+    overrides: dict[str, Any] = {
+        "controller": {"rate_hz": rate_hz},
+        "sim": {
+            "duration_s": duration_s,
+            "realtime": {
+                "gc_freeze": gc_control,
+                "sched_fifo_priority": PLANT_FIFO_PRIORITY if fifo else None,
+            },
         },
-    )
+        # The benchmark measures misses; it must not stop at the first burst of them.
+        "runtime": {"tick_history": ticks, "max_consecutive_misses": 1_000_000},
+    }
+    bus_spec = None
+    if transport == "process":
+        port = UDP_PORT_BASE + os.getpid() % 1000
+        overrides["bus"] = {"interface": "udp_multicast", "channel": UDP_GROUP, "port": port}
+        bus_spec = f"udp_multicast:{UDP_GROUP}"
+    cfg = load_config(None, overrides)
     notes: list[str] = []
     previous_policy = os.sched_getscheduler(0)
     previous_param = os.sched_getparam(0)
@@ -72,6 +103,7 @@ def loop_run(rate_hz: float, duration_s: float, *, gc_control: bool, fifo: bool)
         notes.append(result.message)
         if not result.applied:
             return {
+                "transport": transport,
                 "rate_hz": rate_hz,
                 "gc_control": gc_control,
                 "sched_fifo": False,
@@ -83,7 +115,7 @@ def loop_run(rate_hz: float, duration_s: float, *, gc_control: bool, fifo: bool)
         notes.append(freeze_gc().message)
         guard.start()  # type: ignore[union-attr]
     try:
-        outcome = run_realtime_simulation(cfg)
+        outcome = run_realtime_simulation(cfg, bus_spec=bus_spec)
     finally:
         if guard is not None:
             guard.stop()
@@ -98,6 +130,7 @@ def loop_run(rate_hz: float, duration_s: float, *, gc_control: bool, fifo: bool)
     compute = data[running, stats.FIELDS.index("compute")]
     latency = data[running, stats.FIELDS.index("io_latency")]
     return {
+        "transport": transport,
         "rate_hz": rate_hz,
         "gc_control": gc_control,
         "sched_fifo": fifo,
@@ -112,11 +145,19 @@ def loop_run(rate_hz: float, duration_s: float, *, gc_control: bool, fifo: bool)
     }
 
 
-def run(duration_s: float = 60.0, rates: Sequence[float] = (500.0, 1000.0)) -> dict[str, Any]:
+def run(
+    duration_s: float = 60.0,
+    rates: Sequence[float] = (500.0, 1000.0),
+    transports: Sequence[str] = TRANSPORTS,
+) -> dict[str, Any]:
     runs = []
-    for rate in rates:
-        for gc_control, fifo in ((False, False), (True, False), (True, True)):
-            runs.append(loop_run(rate, duration_s, gc_control=gc_control, fifo=fifo))
+    for transport in transports:
+        for rate in rates:
+            for gc_control, fifo in ((False, False), (True, False), (True, True)):
+                runs.append(
+                    loop_run(rate, duration_s, gc_control=gc_control, fifo=fifo,
+                             transport=transport)
+                )
     return {
         "duration_s": duration_s,
         "runs": runs,
@@ -126,21 +167,22 @@ def run(duration_s: float = 60.0, rates: Sequence[float] = (500.0, 1000.0)) -> d
 
 def format_table(result: dict[str, Any]) -> str:
     lines = [
-        f"real-time loop, {result['duration_s']:g} s per run, plant thread, virtual bus",
-        "| rate Hz | GC control | SCHED_FIFO | lateness p50/p99/p99.9/max µs | compute p50/p99 µs "
-        "| misses | enc→torque p50/p99 µs |",
-        "|---:|---|---|---|---|---:|---|",
+        f"real-time loop, {result['duration_s']:g} s per run "
+        "(thread: plant thread, virtual bus; process: ssmp plant, udp_multicast)",
+        "| plant | rate Hz | GC control | SCHED_FIFO | lateness p50/p99/p99.9/max µs "
+        "| compute p50/p99 µs | misses | enc→torque p50/p99 µs |",
+        "|---|---:|---|---|---|---|---:|---|",
     ]
     for r in result["runs"]:
         if r.get("skipped"):
             lines.append(
-                f"| {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
+                f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
                 f"not permitted | - | - | - | - |"
             )
             continue
         lat, cmp, enc = r["lateness"], r["compute"], r["encoder_to_torque"]
         lines.append(
-            f"| {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
+            f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
             f"{'yes' if r['sched_fifo'] else 'no'} | {lat['p50_us']:.0f}/{lat['p99_us']:.0f}/"
             f"{lat['p999_us']:.0f}/{lat['max_us']:.0f} | {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} "
             f"| {r['deadline_misses']} | {enc['p50_us']:.0f}/{enc['p99_us']:.0f} |"
@@ -155,9 +197,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench_loop", description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--rate", type=float, action="append", default=None)
+    parser.add_argument("--transport", choices=TRANSPORTS, action="append", default=None)
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args(argv)
-    result = run(args.duration, tuple(args.rate) if args.rate else (500.0, 1000.0))
+    result = run(
+        args.duration,
+        tuple(args.rate) if args.rate else (500.0, 1000.0),
+        tuple(args.transport) if args.transport else TRANSPORTS,
+    )
     print(format_table(result))
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")

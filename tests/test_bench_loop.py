@@ -1,0 +1,26 @@
+"""The real-time loop benchmark's harness (not its figures: timing is for `ssmp bench loop`)."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks import bench_loop
+
+
+@pytest.mark.parametrize("transport", bench_loop.TRANSPORTS)
+def test_a_short_run_reports_every_figure(transport: str) -> None:
+    result = bench_loop.loop_run(200.0, 1.0, gc_control=True, fifo=False, transport=transport)
+    assert result["transport"] == transport and not result.get("skipped")
+    assert result["ticks"] > 50  # RUNNING ticks of a 1 s run at 200 Hz (start-up excluded)
+    for figure in ("lateness", "compute", "encoder_to_torque"):
+        assert set(result[figure]) == {"p50_us", "p99_us", "p999_us", "max_us"}
+        assert 0.0 < result[figure]["p50_us"] <= result[figure]["max_us"]
+    table = bench_loop.format_table(
+        {"duration_s": 1.0, "runs": [result], "targets": bench_loop.TARGETS}
+    )
+    assert f"| {transport} | 200 | yes | no |" in table
+
+
+def test_an_unknown_transport_is_refused() -> None:
+    with pytest.raises(ValueError, match="transport must be one of thread, process"):
+        bench_loop.loop_run(200.0, 1.0, gc_control=False, fifo=False, transport="pigeon")
