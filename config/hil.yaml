@@ -35,6 +35,8 @@ runtime:
   driver_timeout_s: 0.2         # no DriverStatus this long -> FAULT driver_silent
   heartbeat_period_s: 0.02      # one ControllerHeartbeat per tick
   collect_timeout_s: 0.004      # wait up to 4 ms of the 20 ms period for this cycle's frames
+  collect_poll: false           # block in that wait: polling would take the guest's one CPU
+                                # from the plant that is about to answer
   max_consecutive_misses: 10    # 200 ms of overruns in a row before FAULT deadline_misses
   startup_timeout_s: 5.0        # Python start-up in the guest is slow
 

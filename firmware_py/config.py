@@ -183,6 +183,9 @@ SCHEMA: dict[str, Any] = {
         "collect_timeout_s": Field(
             float, 0.0005, non_negative, doc="bounded wait for this cycle's frames after SYNC"
         ),
+        "collect_poll": Field(
+            bool, True, doc="poll the bus in that wait (no wake-up per frame; burns CPU there)"
+        ),
         "max_consecutive_misses": Field(int, 5, positive, doc="deadline misses in a row → FAULT"),
         "e2e_reject_limit": Field(
             int, 20, positive, doc="rejected frames within e2e_reject_window_s → FAULT"

@@ -173,3 +173,51 @@ def test_frames_that_arrived_before_the_sync_do_not_complete_the_cycle() -> None
     io.receive(10.0)
     assert io.cycle_complete
     bus.shutdown()
+
+
+class TickingClock(SimClock):
+    """Each reading advances 0.1 ms: a poll loop against it ends, and can be counted."""
+
+    def now(self) -> float:
+        self.advance(0.0001)
+        return super().now()
+
+
+class LateBus(ScriptedBus):
+    """Empty for the first ``empty_polls`` receives, then the queued frames; records timeouts."""
+
+    def __init__(self, empty_polls: int) -> None:
+        super().__init__()
+        self.empty_polls = empty_polls
+        self.timeouts: list[float | None] = []
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self.timeouts.append(timeout)
+        if self.empty_polls > 0:
+            self.empty_polls -= 1
+            return None, False
+        return super()._recv_internal(timeout)
+
+
+def test_polling_collect_waits_for_the_cycle_without_blocking() -> None:
+    cfg = load_config()
+    bus, codec, clock = LateBus(empty_polls=3), Codec.default(), TickingClock(10.0)
+    io = firmware_io(cfg, bus, codec)
+    io.begin_cycle(10.0)
+    for name in CYCLE:
+        bus.queue.append(_zero_frame(codec, name, 0.0))
+    assert io.receive(10.0, timeout=0.0005, poll_clock=clock) == len(CYCLE)
+    assert io.cycle_complete
+    assert set(bus.timeouts) == {0.0}  # never blocked in recv
+    bus.shutdown()
+
+
+def test_polling_collect_gives_up_at_the_collect_timeout() -> None:
+    cfg = load_config()
+    bus, codec, clock = LateBus(empty_polls=10_000), Codec.default(), TickingClock(10.0)
+    io = firmware_io(cfg, bus, codec)
+    io.begin_cycle(10.0)
+    assert io.receive(10.0, timeout=0.0005, poll_clock=clock) == 0
+    assert not io.cycle_complete
+    assert 3 <= len(bus.timeouts) <= 7  # about 0.5 ms of 0.1 ms clock readings
+    bus.shutdown()

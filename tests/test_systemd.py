@@ -327,6 +327,7 @@ def test_vehicle_config_validates_with_the_real_bus_and_realtime_settings() -> N
         "bitrate": 1_000_000,
         "fd": False,
         "receive_own_messages": False,
+        "port": None,
     }
     assert cfg["drivers"]["protocol"] == "native"
     assert cfg["runtime"]["realtime"] == {

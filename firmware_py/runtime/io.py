@@ -21,7 +21,7 @@ import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.runtime.clock import KernelTimestamps
+from firmware_py.runtime.clock import Clock, KernelTimestamps
 from firmware_py.runtime.supervisor import Health
 from hal.bus import send
 from hal.codec import Codec, DecodedFrame
@@ -98,27 +98,40 @@ class FirmwareIO:
         before the cycle's Sync answer an earlier one: used, but not counted)."""
         return self._cycle_seen >= CYCLE_FRAMES
 
-    def receive(self, now: float, timeout: float = 0.0) -> int:
-        """Read and dispatch frames until the bus is empty (or ``timeout`` s without one)."""
+    def receive(
+        self, now: float, timeout: float = 0.0, poll_clock: Clock | None = None
+    ) -> int:
+        """Read and dispatch frames until the bus is empty; returns how many were read.
+
+        ``timeout`` (s): wait that long for each next frame while this cycle is incomplete,
+        blocked in ``recv``. With ``poll_clock`` the wait polls instead (``recv(timeout=0)``
+        until the cycle completes or ``poll_clock.now()`` passes the start plus ``timeout``):
+        a reader blocked between frames is woken once per frame, which costs tens of µs each
+        on a virtual machine; polling costs CPU only within the collect window.
+        """
         count = 0
         stamps = self.timestamps
         if stamps is not None:
             stamps.refresh()
+        deadline = poll_clock.now() + timeout if poll_clock is not None else math.inf
+        wait = timeout if poll_clock is None else 0.0
         while True:
             try:
-                msg = self._frames.recv(timeout=timeout)
+                msg = self._frames.recv(timeout=wait)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 return count
             if msg is None:
-                return count
+                if poll_clock is None or self.cycle_complete or poll_clock.now() >= deadline:
+                    return count
+                continue
             count += 1
             at = now if stamps is None else stamps.stamp(msg.timestamp, now)
             frame = self.codec.decode(msg, received_at=at)
             if frame is not None:
                 self._dispatch(frame, at)
-            if timeout and self.cycle_complete:
-                timeout = 0.0
+            if wait and self.cycle_complete:
+                wait = 0.0
 
     def _dispatch(self, frame: DecodedFrame, now: float) -> None:
         """Route one frame; ``now`` is its arrival time (s, loop clock)."""

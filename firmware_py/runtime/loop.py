@@ -72,6 +72,7 @@ TickObserver = Callable[[TickResult], None]
 class LoopSettings:
     rate_hz: float
     collect_timeout_s: float = 0.0005
+    collect_poll: bool = False  # poll the bus during the collect wait instead of blocking
     heartbeat_period_s: float = 0.01
     tick_history: int = 4096
 
@@ -153,9 +154,14 @@ class FirmwareLoop:
         )
         if self.lockstep is not None:
             self.lockstep()
-        io.receive(
-            now, timeout=0.0 if self.lockstep is not None else self.settings.collect_timeout_s
-        )
+        if self.lockstep is not None:
+            io.receive(now)
+        else:
+            io.receive(
+                now,
+                timeout=self.settings.collect_timeout_s,
+                poll_clock=self.clock if self.settings.collect_poll else None,
+            )
         measurement = io.measurement(now)
         measured_finite = bool(np.all(np.isfinite(measurement.body_velocity))) and all(
             math.isfinite(v) for v in (measurement.pose.x, measurement.pose.y, measurement.pose.phi)
