@@ -100,6 +100,62 @@ def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, An
     }
 
 
+TICK_FRAMES: tuple[tuple[str, dict[str, float]], ...] = (
+    ("Sync", {"SyncCounter": 1, "ControllerTime": 0, "CyclePeriod": 2000}),
+    *(
+        (
+            f"WheelEncoder{w}",
+            {"NodeReset": 0, "EdgeDirection": 1, "SensorFault": 0, "EdgeCount": 7,
+             "EdgeTime": 1000, "SinceEdge": 0},
+        )
+        for w in (1, 2, 3, 4)
+    ),
+    ("TorqueCommandL", {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 3.0,
+                        "CommandTimeout": 20}),
+    ("TorqueCommandR", {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 3.0,
+                        "CommandTimeout": 20}),
+)
+
+
+def frame_path_floor_us(ticks: int = 5000, repeats: int = 5) -> dict[str, float]:
+    """µs per 2 ms tick of only moving a tick's frames: encode (E2E) → lockstep bus → decode.
+
+    A lockstep tick at 500 Hz moves about 12 frames (Sync, 4 encoders, 2 localisation, 2 driver
+    statuses, 2 torque commands, a heartbeat every fifth tick, a status on its own 10 ms period
+    every fifth; the profile counts 11.2 encodes and 12.2 decodes per tick); this measures the
+    seven above, with every payload signal, and scales to 12: the least any firmware +
+    simulator over this bus spends per tick before a model runs.
+    """
+    import can
+
+    from hal.codec import Codec
+
+    tx_codec, rx_codec = Codec.default(), Codec.default()
+    frames = []
+    for name, signals in TICK_FRAMES:
+        payload = {
+            sig.name: signals.get(sig.name, 0)
+            for sig in tx_codec.catalog.message(name).signals
+            if sig.name not in ("CRC", "AliveCounter")
+        }
+        frames.append((name, payload))
+    channel = f"bench-floor-{time.monotonic_ns()}"
+    samples = []
+    with (
+        can.Bus(interface="lockstep", channel=channel) as tx,
+        can.Bus(interface="lockstep", channel=channel) as rx,
+    ):
+        for _ in range(repeats):
+            start = time.perf_counter()
+            for _ in range(ticks):
+                for name, payload in frames:
+                    tx.send(tx_codec.encode(name, payload))
+                    rx_codec.decode(rx.recv(timeout=0.0))
+            samples.append((time.perf_counter() - start) / ticks * 1e6)
+    per_frame = statistics.median(samples) / len(frames)
+    return {"us_per_frame": per_frame, "us_per_tick_12_frames": 12 * per_frame}
+
+
 def profile_breakdown(duration_s: float) -> dict[str, float]:
     """Share of the profiled run's own time per component (profiling slows every call)."""
     from firmware_py.runtime.simulation import run_simulation
@@ -127,8 +183,12 @@ def run(duration_s: float = 100.0, profile_s: float = 5.0) -> dict[str, Any]:
     physical = plant_step_us("physical")
     lockstep = lockstep_run(duration_s)
     virtual = lockstep_run(min(duration_s, 10.0), "virtual")
+    floor = frame_path_floor_us()
+    budget_us = 1e6 / 500.0 / TARGET_RTF  # µs of wall time per 2 ms tick at the target
     return {
         "plant_step_us": {"ideal": ideal, "physical": physical},
+        "frame_path_floor": floor,
+        "tick_budget_at_target_us": budget_us,
         "lockstep": lockstep,
         "virtual": virtual,
         "virtual_over_lockstep_cost": virtual["us_per_tick_wall"] / lockstep["us_per_tick_wall"],
@@ -157,6 +217,18 @@ def format_table(result: dict[str, Any]) -> str:
         f"  target RTF >= {result['target_real_time_factor']:g}: "
         f"{'met' if result['meets_target'] else 'NOT met'}"
     )
+    floor = result["frame_path_floor"]
+    step = result["plant_step_us"]["ideal"]
+    lines += [
+        "",
+        f"budget per 2 ms tick at RTF {result['target_real_time_factor']:g}: "
+        f"{result['tick_budget_at_target_us']:.0f} µs; spent before any estimator, controller "
+        "or device model runs:",
+        f"  frames only (encode + lockstep bus + decode): {floor['us_per_frame']:.1f} µs/frame, "
+        f"{floor['us_per_tick_12_frames']:.0f} µs for a tick's 12 frames",
+        f"  + one ideal-plant period: {step:.0f} µs  ->  "
+        f"{floor['us_per_tick_12_frames'] + step:.0f} µs",
+    ]
     lines += ["", "where the time goes (share of profiled self time):"]
     for name, share in sorted(result["profile_share"].items(), key=lambda kv: -kv[1]):
         lines.append(f"  {name:<28} {share * 100:5.1f} %")
