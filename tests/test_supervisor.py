@@ -129,3 +129,12 @@ def test_states_and_fault_reasons_match_the_dbc_value_tables():
     for state in State:
         name = names.get(state, state.name.capitalize())
         assert codec.choice_value("ControllerHeartbeat", "State", name) == state
+
+
+def test_fault_lines_count_from_the_run_start() -> None:
+    from firmware_py.runtime.simulation import fault_lines
+
+    sup = running()
+    sup.update(healthy(0.5, driver_fault=(True, False)))
+    assert fault_lines(sup) == ["FAULT at t = 0.500 s: driver_fault (left driver reports FAULT)"]
+    assert fault_lines(sup, origin=0.25)[0].startswith("FAULT at t = 0.250 s: driver_fault")

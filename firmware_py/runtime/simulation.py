@@ -141,10 +141,11 @@ def firmware_io(
     return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps)
 
 
-def fault_lines(sup: Supervisor) -> list[str]:
-    """One line per transition into FAULT or ESTOP, for reports."""
+def fault_lines(sup: Supervisor, origin: float = 0.0) -> list[str]:
+    """One line per transition into FAULT or ESTOP, for reports; times in s since ``origin``
+    (the run's start on the loop clock: RealClock counts from boot)."""
     return [
-        f"{t.target.name} at t = {t.time:.3f} s: {t.reason.name.lower()} ({t.detail})"
+        f"{t.target.name} at t = {t.time - origin:.3f} s: {t.reason.name.lower()} ({t.detail})"
         for t in sup.transitions
         if t.target in (State.FAULT, State.ESTOP)
     ]
@@ -347,6 +348,7 @@ def run_realtime_simulation(
     firmware_codec = Codec.default()
     recorder = RunRecorder()
     clock = RealClock()
+    started_at = clock.now()
     stop_plant = threading.Event()
     plant_thread: threading.Thread | None = None
     plant_proc: subprocess.Popen[str] | None = None
@@ -439,7 +441,7 @@ def run_realtime_simulation(
             os.unlink(config_file.name)
     if progress is not None:
         progress(1.0)
-    faults = fault_lines(sup)
+    faults = fault_lines(sup, origin=started_at)
     record = recorder.record(faults, controller.model.m - 2)
     meta = {
         "constraint_set": settings.constraint_set.label,
