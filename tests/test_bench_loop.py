@@ -2,13 +2,24 @@
 
 from __future__ import annotations
 
+import can
 import pytest
 
 from benchmarks import bench_loop
 
 
+def _require_udp_multicast() -> None:
+    try:
+        bus = can.Bus(interface="udp_multicast", channel=bench_loop.UDP_GROUP, port=43999, fd=False)
+    except (can.CanInitializationError, OSError) as exc:  # no multicast route on this host
+        pytest.skip(f"udp_multicast unavailable here: {exc}")
+    bus.shutdown()
+
+
 @pytest.mark.parametrize("transport", bench_loop.TRANSPORTS)
 def test_a_short_run_reports_every_figure(transport: str) -> None:
+    if transport == "process":
+        _require_udp_multicast()
     result = bench_loop.loop_run(200.0, 1.0, gc_control=True, fifo=False, transport=transport)
     assert result["transport"] == transport and not result.get("skipped")
     assert result["ticks"] > 50  # RUNNING ticks of a 1 s run at 200 Hz (start-up excluded)
