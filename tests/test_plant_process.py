@@ -4,6 +4,7 @@ the ready handshake, answers to a Sync, the ``sim.realtime`` settings it reports
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -17,6 +18,7 @@ from hal.codec import Codec
 
 REPO = Path(__file__).resolve().parents[1]
 GROUP = "239.74.163.7"
+READY_TIMEOUT_S = 60.0  # Python start-up on a loaded CI machine
 
 
 def _open_udp(port: int) -> can.BusABC:
@@ -49,6 +51,8 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(tmp_path
     )
     try:
         assert plant.stdout is not None
+        ready, _, _ = select.select([plant.stdout], [], [], READY_TIMEOUT_S)
+        assert ready, f"ssmp plant said nothing within {READY_TIMEOUT_S:g} s"
         line = plant.stdout.readline()
         assert line.strip() == f"READY plant {GROUP}", line
         codec = Codec.default()
