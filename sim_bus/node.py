@@ -17,7 +17,10 @@ frame waiting on the bus is drained in order (``recv(timeout=0)`` until None) an
 python-can's ``virtual`` bus delivers within ``send()``, so one thread is fully deterministic.
 
 Real time (:meth:`SimulatorNode.run_realtime`): the same handling on frames from a blocking
-``recv``; simulated time follows the wall time between Syncs, each interval clamped to
+``recv``; every frame is handled at its arrival time (its kernel receive stamp), and a backlog
+is drained before drive timeouts are supervised at wall time, so a node that was stalled does not
+time out drives whose commands and heartbeats came on time; simulated time follows the wall
+time between Syncs, each interval clamped to
 [0, 5 · CyclePeriod]; driver timeouts run on wall time; driver status also goes out every
 ``sim.driver.status_period_s`` of wall time. The physics runs off the Sync's critical path:
 once both drives have a command after a Sync, the plant is stepped right away to the expected
@@ -188,6 +191,8 @@ class SimulatorNode:
         self._wall_start = 0.0
         self._last_sync_wall = 0.0
         self._target_us = 0  # real time: where simulated time should be at the latest Sync
+        self._arrival_wall: float | None = None  # real time: arrival of the frame in hand (s)
+        self._last_arrival_wall = -math.inf
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
 
@@ -265,7 +270,17 @@ class SimulatorNode:
                 wait = min(poll_s, max(0.0, wake - self._wall_s()))
                 msg = self._bus.recv(timeout=wait)
                 if msg is not None:
-                    self._handle(msg)
+                    # the whole backlog first, each frame at its arrival time; then supervise
+                    # at wall time, so a stalled node does not time out drives whose commands
+                    # and heartbeats came on time but were still queued
+                    offset = time.monotonic() - time.time()
+                    while msg is not None:
+                        self._arrival_wall = self._arrival(msg, offset)
+                        try:
+                            self._handle(msg)
+                        finally:
+                            self._arrival_wall = None
+                        msg = self._bus.recv(timeout=0.0)
                 now_us = self._device_now_us()
                 for driver in self.drivers:
                     driver.update(now_us)
@@ -286,10 +301,23 @@ class SimulatorNode:
     def _wall_s(self) -> float:
         return time.monotonic() - self._wall_start
 
+    def _arrival(self, msg: can.Message, offset: float) -> float:
+        """Monotonic time (s) ``msg`` arrived: its kernel stamp (wall-clock s) + ``offset``;
+        now if the stamp is missing, in the future, older than 1 s, or before the last one."""
+        now = time.monotonic()
+        at = msg.timestamp + offset
+        if not now - 1.0 <= at <= now:  # also catches NaN
+            at = now
+        at = max(at, self._last_arrival_wall)
+        self._last_arrival_wall = at
+        return at
+
     def _device_now_us(self) -> int:
-        """The drivers' clock: simulated µs in lockstep, wall µs since start in real time."""
+        """The drivers' clock: simulated µs in lockstep; in real time wall µs since start, the
+        arrival time of the frame being handled while there is one."""
         if self._realtime:
-            return round(self._wall_s() * 1e6)
+            wall = self._arrival_wall if self._arrival_wall is not None else time.monotonic()
+            return round((wall - self._wall_start) * 1e6)
         return self._time_us
 
     # ------------------------------------------------------------------ receive
@@ -351,7 +379,7 @@ class SimulatorNode:
             self._applied = (0.0, 0.0)
             self._target_us = self._time_us
         elif self._realtime:
-            wall = time.monotonic()
+            wall = self._arrival_wall if self._arrival_wall is not None else time.monotonic()
             elapsed_us = round((wall - self._last_sync_wall) * 1e6)
             self._target_us += min(max(elapsed_us, 0), REALTIME_MAX_PERIODS * self._period_us)
             owed_us = self._target_us - self._time_us
@@ -362,7 +390,9 @@ class SimulatorNode:
             if self._period_us > 0:
                 self._plant.step(self._applied[0], self._applied[1], self._period_us / 1e6)
                 self._time_us += self._period_us
-        self._last_sync_wall = time.monotonic()
+        self._last_sync_wall = (
+            self._arrival_wall if self._arrival_wall is not None else time.monotonic()
+        )
         self._period_us = cycle_period_us
         self._commanded.clear()
         self.syncs_seen += 1

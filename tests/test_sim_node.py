@@ -15,6 +15,7 @@ from types import SimpleNamespace
 import can
 import numpy as np
 import pytest
+from can.interfaces.virtual import VirtualBus
 
 from hal.codec import Codec, DecodedFrame
 from hal.encoders import EncoderPort, EncoderPortConfig
@@ -439,3 +440,75 @@ def test_realtime_mode_steps_the_plant_once_both_commands_are_in_not_at_the_next
         extra = plant.steps[steps_ahead:]
         # on time: nothing more to step; a loaded machine delayed the Sync: one catch-up step
         assert extra == [] or (len(extra) == 1 and extra[0][2] > 0.25 * 0.010), extra
+
+
+class GatedBus(VirtualBus):
+    """A virtual bus whose receive waits while ``gate`` is clear: a stalled simulator node."""
+
+    def __init__(self, channel: str) -> None:
+        super().__init__(channel=channel)
+        self.gate = threading.Event()
+        self.gate.set()
+
+    def _recv_internal(self, timeout):
+        self.gate.wait()
+        return super()._recv_internal(timeout)
+
+
+def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times():
+    """Commands and heartbeats that came on time but waited in the queue while the node was
+    stalled must not disable the drive (each is handled at its kernel arrival time, and the
+    queue is drained before timeouts are supervised)."""
+    channel = f"ssmp-sim-stall-{uuid.uuid4().hex}"
+    codec = Codec.default()
+    with (
+        can.Bus(interface="virtual", channel=channel) as firmware_bus,
+        GatedBus(channel) as sim_bus,
+    ):
+        node = SimulatorNode(
+            paper_plant(), sim_bus, codec, SimSettings(), torque_limit_nm=40.0,
+            wheel_radius_m=0.254,
+        )
+        drive = node.drivers.left
+        states: list[str] = []
+        on_command = drive.on_command
+
+        def recording(signals, now_us):
+            on_command(signals, now_us)
+            states.append(drive.state.name)
+
+        drive.on_command = recording
+        ready, stop = threading.Event(), threading.Event()
+        thread = threading.Thread(target=node.run_realtime, args=(stop, ready.set), daemon=True)
+        thread.start()
+
+        def beat_and_command() -> None:
+            firmware_bus.send(codec.encode("ControllerHeartbeat",
+                                           {"State": 2, "FaultReason": 0, "TickCounter": 0}))
+            firmware_bus.send(codec.encode("TorqueCommandL", {
+                "Enable": 1, "FaultReset": 0, "TorqueSetpoint": 1.0, "CommandTimeout": 100}))
+
+        try:
+            assert ready.wait(5.0)
+            beat_and_command()
+            deadline = time.monotonic() + 2.0
+            while drive.state.name != "ENABLED":
+                assert time.monotonic() < deadline, "the drive never enabled"
+                time.sleep(0.001)
+            sim_bus.gate.clear()  # the node stalls in recv for 250 ms ...
+            for _ in range(10):  # ... while the firmware keeps its 20 ms cadence
+                time.sleep(0.02)
+                beat_and_command()
+            time.sleep(0.05)
+            sim_bus.gate.set()
+            deadline = time.monotonic() + 2.0
+            while len(states) < 11:
+                assert time.monotonic() < deadline, f"backlog not handled: {states}"
+                time.sleep(0.001)
+            time.sleep(0.02)
+        finally:
+            sim_bus.gate.set()
+            stop.set()
+            thread.join(timeout=5.0)
+        assert states[1:] == ["ENABLED"] * (len(states) - 1), states
+        assert drive.faults.value == 0
