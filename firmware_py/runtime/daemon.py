@@ -202,6 +202,7 @@ def _serve(
         if signals.reset:
             signals.reset = False
             if sup.reset(clock.now()):
+                io.clear_latched()
                 event(logging.INFO, "reset", detail="explicit reset (SIGUSR1)")
         if signals.reload:
             signals.reload = False

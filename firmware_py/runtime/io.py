@@ -25,7 +25,7 @@ from firmware_py.runtime.clock import Clock, KernelTimestamps
 from firmware_py.runtime.supervisor import Health
 from hal.bus import send
 from hal.codec import Codec, DecodedFrame
-from hal.drivers.base import DriverSide, DriverState, MotorDriver
+from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
 from hal.drivers.factory import DriverSet
 from hal.drivers.native import NativeDriver
 from hal.encoders import EncoderPort, EncoderPortConfig
@@ -80,6 +80,7 @@ class FirmwareIO:
         self.frames_out = 0
         self.last_encoder_time: float | None = None
         self.bus_error: str | None = None
+        self.driver_error: str | None = None
         self._cycle_seen: set[str] = set()
         self._cycle_start = -math.inf
         self._readings: tuple[Any, ...] = ()
@@ -208,6 +209,7 @@ class FirmwareIO:
             non_finite=non_finite,
             bus_error=self.bus_error,
             estop_active=self.estop_active,
+            driver_error=self.driver_error,
         )
 
     # -- send ---------------------------------------------------------------------------------
@@ -230,10 +232,20 @@ class FirmwareIO:
                 else:
                     driver.disable(now)
                 self.frames_out += 1
-            except Exception as exc:  # any driver failure must end in zero torque
-                self.bus_error = f"{side.value} driver: {exc}"
+            except DriverError as exc:  # the adapter refused (drive not enabled, bad value)
+                self.driver_error = f"{side.value} driver: {exc}"
                 with contextlib.suppress(Exception):  # already faulting: nothing more to do
                     driver.disable(now)
+            except Exception as exc:  # any other driver failure must end in zero torque too
+                self.bus_error = f"{side.value} driver: {exc}"
+                with contextlib.suppress(Exception):
+                    driver.disable(now)
+
+    def clear_latched(self) -> None:
+        """Forget the latched bus and driver errors (an explicit reset): if the cause is still
+        there, the next send latches it again."""
+        self.bus_error = None
+        self.driver_error = None
 
     def close(self) -> None:
         self.driver_set.close()

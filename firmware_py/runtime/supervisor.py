@@ -94,6 +94,7 @@ class Health:
     non_finite: bool = False
     bus_error: str | None = None
     estop_active: bool = False
+    driver_error: str | None = None  # an adapter refused a command (e.g. drive not enabled)
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,6 +204,8 @@ class Supervisor:
         for side, faulted in zip(("left", "right"), h.driver_fault, strict=True):
             if faulted:
                 return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
+        if h.driver_error is not None:
+            return FaultReason.DRIVER_FAULT, h.driver_error
         window = self._rejections
         window.append((h.now, h.rejected_frames))
         while window and h.now - window[0][0] > lim.e2e_reject_window_s:
