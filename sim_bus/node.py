@@ -47,6 +47,7 @@ import numpy as np
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
 from hal.codec import Codec
 from hal.errors import BusError, EncodeError
+from hal.timestamps import KernelTimestamps
 from sim_bus.devices.encoder_node import (
     COUNT_MODULUS,
     TIMER_MODULUS,
@@ -193,6 +194,7 @@ class SimulatorNode:
         self._target_us = 0  # real time: where simulated time should be at the latest Sync
         self._arrival_wall: float | None = None  # real time: arrival of the frame in hand (s)
         self._last_arrival_wall = -math.inf
+        self._stamps = KernelTimestamps(time.monotonic)
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
 
@@ -273,9 +275,9 @@ class SimulatorNode:
                     # the whole backlog first, each frame at its arrival time; then supervise
                     # at wall time, so a stalled node does not time out drives whose commands
                     # and heartbeats came on time but were still queued
-                    offset = time.monotonic() - time.time()
+                    self._stamps.refresh()
                     while msg is not None:
-                        self._arrival_wall = self._arrival(msg, offset)
+                        self._arrival_wall = self._arrival(msg)
                         try:
                             self._handle(msg)
                         finally:
@@ -301,13 +303,11 @@ class SimulatorNode:
     def _wall_s(self) -> float:
         return time.monotonic() - self._wall_start
 
-    def _arrival(self, msg: can.Message, offset: float) -> float:
-        """Monotonic time (s) ``msg`` arrived: its kernel stamp (wall-clock s) + ``offset``;
-        now if the stamp is missing, in the future, older than 1 s, or before the last one."""
+    def _arrival(self, msg: can.Message) -> float:
+        """Monotonic time (s) ``msg`` arrived, from its kernel stamp; now if the stamp is
+        missing, in the future, older than 1 s, or before the previous frame's."""
         now = time.monotonic()
-        at = msg.timestamp + offset
-        if not now - 1.0 <= at <= now:  # also catches NaN
-            at = now
+        at = min(self._stamps.stamp(msg.timestamp, now), now)
         at = max(at, self._last_arrival_wall)
         self._last_arrival_wall = at
         return at

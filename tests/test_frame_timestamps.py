@@ -15,9 +15,10 @@ import can
 import pytest
 
 from firmware_py.config import load_config
-from firmware_py.runtime.clock import KernelTimestamps, SimClock
+from firmware_py.runtime.clock import SimClock
 from firmware_py.runtime.simulation import firmware_io
 from hal.codec import Codec
+from hal.timestamps import KernelTimestamps
 
 CPR = 4096
 TIMER_HZ = 1.0e6
@@ -49,19 +50,19 @@ class FakeWall:
 
 def test_stamp_is_the_kernel_time_on_the_loop_clock() -> None:
     clock = SimClock(10.0)
-    stamps = KernelTimestamps(clock, wall=FakeWall(1_000.0))
+    stamps = KernelTimestamps(clock.now, wall=FakeWall(1_000.0))
     assert stamps.stamp(999.95, now=10.0) == pytest.approx(9.95)
     assert stamps.stamp(999.5, now=10.0) == pytest.approx(9.5)
 
 
 def test_a_frame_that_came_in_during_the_collect_wait_keeps_its_later_time() -> None:
-    stamps = KernelTimestamps(SimClock(10.0), wall=FakeWall(1_000.0))
+    stamps = KernelTimestamps(SimClock(10.0).now, wall=FakeWall(1_000.0))
     assert stamps.stamp(1_000.0015, now=10.0) == pytest.approx(10.0015)
 
 
 def test_offset_follows_the_wall_clock_after_refresh() -> None:
     clock, wall = SimClock(10.0), FakeWall(1_000.0)
-    stamps = KernelTimestamps(clock, wall=wall)
+    stamps = KernelTimestamps(clock.now, wall=wall)
     wall.now = 2_000.0  # the wall clock was stepped (NTP)
     assert stamps.stamp(1_999.9, now=10.0) == 10.0  # stale offset: 1000 s in the future
     stamps.refresh()
@@ -79,14 +80,14 @@ def test_offset_follows_the_wall_clock_after_refresh() -> None:
     ],
 )
 def test_implausible_stamps_fall_back_to_now(wall_stamp: float, why: str) -> None:
-    stamps = KernelTimestamps(SimClock(10.0), wall=FakeWall(1_000.0), max_age_s=1.0)
+    stamps = KernelTimestamps(SimClock(10.0).now, wall=FakeWall(1_000.0), max_age_s=1.0)
     assert stamps.stamp(wall_stamp, now=10.0) == 10.0, why
 
 
 @pytest.mark.parametrize("bad", [0.0, -1.0, math.nan, math.inf])
 def test_max_age_must_be_positive_and_finite(bad: float) -> None:
     with pytest.raises(ValueError, match="max_age_s"):
-        KernelTimestamps(SimClock(), max_age_s=bad)
+        KernelTimestamps(SimClock().now, max_age_s=bad)
 
 
 def _queue_late_encoder_frames(bus: ScriptedBus, codec: Codec, wall_start: float) -> None:
@@ -116,7 +117,7 @@ def _late_read(use_kernel_stamps: bool):
     )
     bus, codec = ScriptedBus(), Codec.default()
     clock, wall = SimClock(10.0), FakeWall(1_000.12)
-    stamps = KernelTimestamps(clock, wall=wall) if use_kernel_stamps else None
+    stamps = KernelTimestamps(clock.now, wall=wall) if use_kernel_stamps else None
     io = firmware_io(cfg, bus, codec, stamps)
     _queue_late_encoder_frames(bus, codec, wall_start=1_000.0)
     assert io.receive(clock.now()) == 3
@@ -159,7 +160,7 @@ def test_frames_that_arrived_before_the_sync_do_not_complete_the_cycle() -> None
     cfg = load_config()
     bus, codec = ScriptedBus(), Codec.default()
     clock, wall = SimClock(10.0), FakeWall(1_000.0)
-    io = firmware_io(cfg, bus, codec, KernelTimestamps(clock, wall=wall))
+    io = firmware_io(cfg, bus, codec, KernelTimestamps(clock.now, wall=wall))
     io.begin_cycle(10.0)
     for name in CYCLE:  # queued 1.5 ms before this tick's Sync
         bus.queue.append(_zero_frame(codec, name, 999.9985))

@@ -1,14 +1,12 @@
 """Injected time: the same loop runs against the wall clock on the vehicle and in lockstep in tests.
 
-Both clocks count seconds from an arbitrary origin on a monotonic scale. :class:`KernelTimestamps`
-maps the kernel's receive stamps of CAN frames onto that scale.
+Both clocks count seconds from an arbitrary origin on a monotonic scale
+(:class:`hal.timestamps.KernelTimestamps` maps the kernel's receive stamps of CAN frames onto it).
 """
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Callable
 from typing import Protocol
 
 
@@ -63,37 +61,3 @@ class SimClock:
             raise ValueError(f"time cannot go back ({seconds!r} s)")
         self._now += seconds
 
-
-class KernelTimestamps:
-    """Receive times of frames from their kernel timestamps, on the loop clock's scale.
-
-    SocketCAN stamps every frame when it is queued on the socket (``SO_TIMESTAMP``, wall-clock
-    seconds since the epoch, python-can's ``msg.timestamp``; python-can's virtual bus stamps it
-    at send, on the same scale). A loop that reads the bus late, or several frames at once, still
-    learns when each frame arrived: ``clock time = msg.timestamp + (clock.now() - wall())``, the
-    offset taken by :meth:`refresh` (once per receive pass). A frame that came in during the
-    collect wait is stamped after the tick's ``now`` (ages clamp it to 0); a stamp more than
-    ``max_age_s`` before or after ``now`` (a wall-clock step, or an interface without
-    timestamps) or not finite is replaced by ``now``.
-    """
-
-    def __init__(
-        self, clock: Clock, wall: Callable[[], float] = time.time, max_age_s: float = 1.0
-    ) -> None:
-        if not (math.isfinite(max_age_s) and max_age_s > 0.0):
-            raise ValueError(f"max_age_s must be > 0 s, got {max_age_s!r}")
-        self._clock = clock
-        self._wall = wall
-        self.max_age_s = max_age_s
-        self._offset = clock.now() - wall()
-
-    def refresh(self) -> None:
-        """Re-read the offset between the loop clock and the wall clock (s)."""
-        self._offset = self._clock.now() - self._wall()
-
-    def stamp(self, msg_timestamp: float, now: float) -> float:
-        """The loop-clock time (s) a frame stamped ``msg_timestamp`` (wall s) arrived."""
-        at = msg_timestamp + self._offset
-        if not abs(at - now) <= self.max_age_s:  # also catches NaN
-            return now
-        return at

@@ -30,7 +30,7 @@ from firmware_py.config import (
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section
-from firmware_py.runtime.clock import KernelTimestamps, RealClock
+from firmware_py.runtime.clock import RealClock
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
@@ -43,6 +43,7 @@ from firmware_py.trajectory import make_trajectory
 from hal.bus import open_bus
 from hal.codec import Codec
 from hal.errors import HalError
+from hal.timestamps import KernelTimestamps
 
 LOG = logging.getLogger("ssmp.run")
 STATS_PERIOD_S = 1.0
@@ -113,7 +114,7 @@ def run_daemon(
             own_nodes=(CONTROLLER_NODE,),
         ) as bus:
             clock = RealClock()
-            io = firmware_io(cfg, bus, codec, KernelTimestamps(clock))
+            io = firmware_io(cfg, bus, codec, KernelTimestamps(clock.now))
             try:
                 return _serve(
                     cfg, config_path, io, clock, controller, trajectory, signals, notifier, section

@@ -21,7 +21,7 @@ import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.runtime.clock import Clock, KernelTimestamps
+from firmware_py.runtime.clock import Clock
 from firmware_py.runtime.supervisor import Health
 from hal.bus import send
 from hal.codec import Codec, DecodedFrame
@@ -30,6 +30,7 @@ from hal.drivers.factory import DriverSet
 from hal.drivers.native import NativeDriver
 from hal.encoders import EncoderPort, EncoderPortConfig
 from hal.errors import BusError
+from hal.timestamps import KernelTimestamps
 
 CONTROLLER_NODE = "Controller"  # the firmware's DBC node: it never needs to hear its own frames
 ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))

@@ -37,7 +37,7 @@ from firmware_py.config import (
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import ControllerState, Measurement
-from firmware_py.runtime.clock import KernelTimestamps, SimClock
+from firmware_py.runtime.clock import SimClock
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
 from firmware_py.runtime.metrics import summarize
@@ -47,6 +47,7 @@ from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.bus import open_bus
 from hal.codec import Codec
 from hal.drivers.factory import make_drivers
+from hal.timestamps import KernelTimestamps
 from sim_bus.node import SimulatorNode
 from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
@@ -396,7 +397,7 @@ def run_realtime_simulation(
             apply_filters=cfg["drivers"]["protocol"] == "native",
             own_nodes=(CONTROLLER_NODE,),
         ) as firmware_bus:
-            io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock))
+            io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock.now))
             sup = Supervisor(supervisor_limits(cfg["runtime"]))
             writer = can.Logger(str(can_log)) if can_log is not None else None
 
