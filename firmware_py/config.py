@@ -72,6 +72,18 @@ GROUND_SCHEMA: dict[str, Field] = {
     ),
 }
 
+def _realtime_fields(what: str) -> dict[str, Field]:
+    """The real-time section (runtime.realtime, sim.realtime) for the process running ``what``."""
+    return {
+        "sched_fifo_priority": Field(
+            int, None, in_range(1, 99), nullable=True, doc="SCHED_FIFO priority; null: off"
+        ),
+        "mlockall": Field(bool, False, doc="lock the process memory"),
+        "cpu_affinity": Field("ints", None, nullable=True, doc=f"CPUs to pin {what} to"),
+        "gc_freeze": Field(bool, True, doc="freeze the GC after start-up, none in the loop"),
+    }
+
+
 SCHEMA: dict[str, Any] = {
     "platform": {
         "chassis_mass": Field(float, 30.0, positive, doc="kg, wheel masses lumped in"),
@@ -196,14 +208,7 @@ SCHEMA: dict[str, Any] = {
             float, 2.0, positive, doc="READY needs fresh inputs within this"
         ),
         "tick_history": Field(int, 4096, positive, doc="ring buffer of per-tick figures"),
-        "realtime": {
-            "sched_fifo_priority": Field(
-                int, None, in_range(1, 99), nullable=True, doc="SCHED_FIFO priority; null: off"
-            ),
-            "mlockall": Field(bool, False, doc="lock the process memory"),
-            "cpu_affinity": Field("ints", None, nullable=True, doc="CPUs to pin the loop to"),
-            "gc_freeze": Field(bool, True, doc="freeze the GC after start-up, none in the loop"),
-        },
+        "realtime": _realtime_fields("the loop"),
         "telemetry": {
             "path": Field(str, None, nullable=True, doc="telemetry file per run; null: none"),
             "decimation": Field(int, 1, positive, doc="write every N-th tick"),
@@ -242,14 +247,7 @@ SCHEMA: dict[str, Any] = {
         "localization": Field("mapping", {}, doc="localisation node noise"),
         "faults": Field("list", [], doc="fault injections (docs/simulator.md)"),
         "truth_log": Field(str, None, nullable=True, doc="CSV of the plant's truth per SYNC"),
-        "realtime": {  # `ssmp plant` only (its own process), as runtime.realtime
-            "sched_fifo_priority": Field(
-                int, None, in_range(1, 99), nullable=True, doc="SCHED_FIFO priority; null: off"
-            ),
-            "mlockall": Field(bool, False, doc="lock the process memory"),
-            "cpu_affinity": Field("ints", None, nullable=True, doc="CPUs to pin the plant to"),
-            "gc_freeze": Field(bool, True, doc="freeze the GC after start-up, none in the loop"),
-        },
+        "realtime": _realtime_fields("the plant"),  # `ssmp plant` only (its own process)
     },
 }
 
