@@ -233,13 +233,14 @@ class FirmwareIO:
                 else:
                     driver.disable(now)
                 self.frames_out += 1
-            except DriverError as exc:  # the adapter refused (drive not enabled, bad value)
-                self.driver_error = f"{side.value} driver: {exc}"
+            except Exception as exc:  # any driver failure must end in zero torque
+                # the adapter refused (drive not enabled, bad value): a driver fault; else bus
+                what = f"{side.value} driver: {exc}"
+                if isinstance(exc, DriverError):
+                    self.driver_error = what
+                else:
+                    self.bus_error = what
                 with contextlib.suppress(Exception):  # already faulting: nothing more to do
-                    driver.disable(now)
-            except Exception as exc:  # any other driver failure must end in zero torque too
-                self.bus_error = f"{side.value} driver: {exc}"
-                with contextlib.suppress(Exception):
                     driver.disable(now)
 
     def clear_latched(self) -> None:

@@ -154,7 +154,6 @@ class FirmwareLoop:
         )
         if self.lockstep is not None:
             self.lockstep()
-        if self.lockstep is not None:
             io.receive(now)
         else:
             io.receive(
