@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import can
 import pytest
 
 from benchmarks import bench_loop
 
 
-def _require_udp_multicast() -> None:
-    try:
-        bus = can.Bus(interface="udp_multicast", channel=bench_loop.UDP_GROUP, port=43999, fd=False)
-    except (can.CanInitializationError, OSError) as exc:  # no multicast route on this host
-        pytest.skip(f"udp_multicast unavailable here: {exc}")
-    bus.shutdown()
-
-
 @pytest.mark.parametrize("transport", bench_loop.TRANSPORTS)
-def test_a_short_run_reports_every_figure(transport: str) -> None:
+def test_a_short_run_reports_every_figure(
+    transport: str, udp_multicast_bus: Callable[[str, int], can.BusABC]
+) -> None:
     if transport == "process":
-        _require_udp_multicast()
+        udp_multicast_bus(bench_loop.UDP_GROUP, 43999)  # skips where multicast cannot open
     result = bench_loop.loop_run(200.0, 1.0, gc_control=True, fifo=False, transport=transport)
     assert result["transport"] == transport and not result.get("skipped")
     assert result["ticks"] > 50  # RUNNING ticks of a 1 s run at 200 Hz (start-up excluded)

@@ -8,10 +8,10 @@ import select
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import can
-import pytest
 import yaml
 
 from hal.codec import Codec
@@ -21,14 +21,9 @@ GROUP = "239.74.163.7"
 READY_TIMEOUT_S = 60.0  # Python start-up on a loaded CI machine
 
 
-def _open_udp(port: int) -> can.BusABC:
-    try:
-        return can.Bus(interface="udp_multicast", channel=GROUP, port=port, fd=False)
-    except (can.CanInitializationError, OSError) as exc:  # no multicast route on this host
-        pytest.skip(f"udp_multicast unavailable here: {exc}")
-
-
-def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(tmp_path: Path) -> None:
+def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
+    tmp_path: Path, udp_multicast_bus: Callable[[str, int], can.BusABC]
+) -> None:
     port = 43000 + os.getpid() % 2000
     config = tmp_path / "plant.yaml"
     config.write_text(
@@ -41,7 +36,7 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(tmp_path
         ),
         encoding="utf-8",
     )
-    firmware = _open_udp(port)
+    firmware = udp_multicast_bus(GROUP, port)
     plant = subprocess.Popen(
         [sys.executable, "-m", "firmware_py", "plant", "--config", str(config)],
         stdout=subprocess.PIPE,
@@ -69,6 +64,5 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(tmp_path
     finally:
         plant.send_signal(signal.SIGTERM)
         _, err = plant.communicate(timeout=20)
-        firmware.shutdown()
     assert plant.returncode == 0, err
     assert "ssmp plant: gc_freeze applied" in err
