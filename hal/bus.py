@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import errno
 import math
+import select
 from collections.abc import Collection, Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -171,6 +172,46 @@ def send(bus: can.BusABC, msg: can.Message, timeout: float = DEFAULT_SEND_TIMEOU
         bus.send(msg, timeout=timeout)
     except (can.CanError, OSError) as exc:
         raise _send_error(exc, bus, msg) from exc
+
+
+def readable_now(bus: can.BusABC) -> bool:
+    """True if the socket under ``bus`` holds data at this instant; False if it holds none or
+    the bus has no file descriptor (python-can's in-process interfaces).
+
+    A drain loop needs it: python-can's ``recv(timeout=0)`` returns None as soon as it has read
+    a frame its receive filters drop (on ``udp_multicast``: the echo of every frame the bus
+    itself sent), although more frames may be queued behind it. Read on while this is True.
+    """
+    try:
+        fd = bus.fileno()
+    except (NotImplementedError, AttributeError, OSError, ValueError):
+        return False
+    if not isinstance(fd, int) or isinstance(fd, bool) or fd < 0:
+        return False
+    try:
+        ready, _, _ = select.select([fd], [], [], 0.0)
+    except (OSError, ValueError):
+        return False
+    return bool(ready)
+
+
+MAX_DROPPED_IN_A_ROW = 64
+""":func:`recv_queued` gives up after this many queued frames in a row that the filters drop."""
+
+
+def recv_queued(bus: can.BusABC) -> can.Message | None:
+    """The next frame already queued on ``bus`` that its receive filters pass, or None once
+    none is (or after :data:`MAX_DROPPED_IN_A_ROW` dropped ones: a flood stays bounded).
+
+    ``bus.recv(timeout=0)`` alone is not enough to drain a bus: it returns None as soon as it
+    has read one frame the filters drop, with more frames behind it (:func:`readable_now`).
+    """
+    msg = bus.recv(timeout=0.0)
+    dropped = 0
+    while msg is None and dropped < MAX_DROPPED_IN_A_ROW and readable_now(bus):
+        dropped += 1
+        msg = bus.recv(timeout=0.0)
+    return msg
 
 
 def is_bus_off_frame(msg: can.Message) -> bool:

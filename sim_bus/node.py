@@ -44,7 +44,7 @@ from typing import NamedTuple, Protocol
 import can
 import numpy as np
 
-from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
+from hal.bus import DEFAULT_SEND_TIMEOUT_S, recv_queued, send
 from hal.codec import Codec
 from hal.errors import BusError, EncodeError
 from hal.timestamps import KernelTimestamps
@@ -282,7 +282,7 @@ class SimulatorNode:
                             self._handle(msg)
                         finally:
                             self._arrival_wall = None
-                        msg = self._bus.recv(timeout=0.0)
+                        msg = recv_queued(self._bus)  # past the node's own echoes too
                 now_us = self._device_now_us()
                 for driver in self.drivers:
                     driver.update(now_us)

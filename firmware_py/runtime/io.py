@@ -23,7 +23,7 @@ from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
 from firmware_py.runtime.clock import Clock
 from firmware_py.runtime.supervisor import Health
-from hal.bus import send
+from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, send
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
 from hal.drivers.factory import DriverSet
@@ -75,6 +75,7 @@ class FirmwareIO:
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
         self._frames = drivers.frames
+        self._direct = drivers.frames is bus  # frames read from the bus itself (native)
         self.localization = Localization()
         self.estop_active = False
         self.frames_in = 0
@@ -117,6 +118,7 @@ class FirmwareIO:
             stamps.refresh()
         deadline = poll_clock.now() + timeout if poll_clock is not None else math.inf
         wait = timeout if poll_clock is None else 0.0
+        dropped = 0
         while True:
             try:
                 msg = self._frames.recv(timeout=wait)
@@ -124,16 +126,25 @@ class FirmwareIO:
                 self.bus_error = f"receive failed: {exc}"
                 return count
             if msg is None:
+                if self._direct and dropped < MAX_DROPPED_IN_A_ROW and readable_now(self.bus):
+                    dropped += 1  # recv stopped at a frame its filters drop: more are queued
+                    continue
                 if poll_clock is None or self.cycle_complete or poll_clock.now() >= deadline:
                     return count
                 continue
+            dropped = 0
             count += 1
-            at = now if stamps is None else stamps.stamp(msg.timestamp, now)
-            frame = self.codec.decode(msg, received_at=at)
-            if frame is not None:
-                self._dispatch(frame, at)
+            self._take(msg, now)
             if wait and self.cycle_complete:
                 wait = 0.0
+
+    def _take(self, msg: can.Message, now: float) -> None:
+        """Decode one received frame (arrival: its kernel stamp, else ``now``) and route it."""
+        stamps = self.timestamps
+        at = now if stamps is None else stamps.stamp(msg.timestamp, now)
+        frame = self.codec.decode(msg, received_at=at)
+        if frame is not None:
+            self._dispatch(frame, at)
 
     def _dispatch(self, frame: DecodedFrame, now: float) -> None:
         """Route one frame; ``now`` is its arrival time (s, loop clock)."""

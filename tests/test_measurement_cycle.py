@@ -1,0 +1,122 @@
+"""Draining a bus whose receive filters drop frames (python-can's ``recv(timeout=0)`` stops at
+the first one)."""
+
+from __future__ import annotations
+
+import socket
+from collections import deque
+
+import can
+
+from firmware_py.config import load_config
+from firmware_py.runtime.simulation import firmware_io
+from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, recv_queued
+from hal.codec import Codec
+
+
+class SocketBackedBus(can.BusABC):
+    """Hands out queued messages; a socket pair mirrors the queue, so ``fileno()`` is readable
+    exactly while messages are queued (as a SocketCAN or UDP socket is)."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(channel="socket-backed", **kwargs)
+        self.queue: deque[can.Message] = deque()
+        self._reader, self._writer = socket.socketpair()
+        self._reader.setblocking(False)
+
+    def put(self, msg: can.Message) -> None:
+        self.queue.append(msg)
+        self._writer.send(b"x")
+
+    def fileno(self) -> int:
+        return self._reader.fileno()
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        pass
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if not self.queue:
+            return None, False
+        self._reader.recv(1)
+        return self.queue.popleft(), False
+
+    def shutdown(self) -> None:
+        self._reader.close()
+        self._writer.close()
+        super().shutdown()
+
+
+def _encoder_frame(codec: Codec, wheel: int) -> can.Message:
+    return codec.encode(
+        f"WheelEncoder{wheel}",
+        {
+            "NodeReset": 0,
+            "EdgeDirection": 1,
+            "SensorFault": 0,
+            "EdgeCount": 10,
+            "EdgeTime": 1000,
+            "SinceEdge": 0,
+        },
+    )
+
+
+def test_readable_now_follows_the_socket_and_is_false_without_one() -> None:
+    bus = SocketBackedBus()
+    try:
+        assert not readable_now(bus)
+        bus.put(can.Message(arbitration_id=0x30, data=bytes(8), is_extended_id=False))
+        assert readable_now(bus)
+        assert bus.recv(timeout=0) is not None
+        assert not readable_now(bus)
+    finally:
+        bus.shutdown()
+    virtual = can.Bus(interface="virtual", channel="readable-now")
+    try:
+        assert not readable_now(virtual)  # in-process: no file descriptor
+    finally:
+        virtual.shutdown()
+
+
+def test_a_drain_reads_past_frames_the_receive_filters_drop() -> None:
+    """On udp_multicast every frame the firmware sends comes back to it and is dropped by its
+    filters; python-can's recv(timeout=0) then returns None with the plant's frames still
+    queued. A drain that stopped there fell behind for good (frames read 27 ms late, then an
+    ``encoder_silent`` fault in the 1000 Hz benchmark)."""
+    codec = Codec.default()
+    own = {"can_id": 0x030, "can_mask": 0x7F0, "extended": False}  # WheelEncoder1..4 only
+    bus = SocketBackedBus(can_filters=[own])
+    try:
+        io = firmware_io(load_config(), bus, codec)
+        for wheel in (1, 2):
+            bus.put(codec.encode("ControllerHeartbeat", {"State": 1, "FaultReason": 0,
+                                                         "TickCounter": wheel}))
+            bus.put(_encoder_frame(codec, wheel))
+        bus.put(codec.encode("ControllerHeartbeat", {"State": 1, "FaultReason": 0,
+                                                     "TickCounter": 3}))
+        bus.put(_encoder_frame(codec, 3))
+        assert io.receive(0.0) == 3
+        assert [codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]
+        assert not bus.queue
+    finally:
+        bus.shutdown()
+
+
+def test_recv_queued_skips_dropped_frames_but_stays_bounded_under_a_flood() -> None:
+    """The simulator node drains its backlog with it (its own echoes interleave there)."""
+    own = {"can_id": 0x030, "can_mask": 0x7FF, "extended": False}
+    bus = SocketBackedBus(can_filters=[own])
+    foreign = can.Message(arbitration_id=0x060, data=bytes(8), is_extended_id=False)
+    wanted = can.Message(arbitration_id=0x030, data=bytes(8), is_extended_id=False)
+    try:
+        for _ in range(3):
+            bus.put(foreign)
+        bus.put(wanted)
+        assert recv_queued(bus) is wanted
+        assert recv_queued(bus) is None
+        for _ in range(MAX_DROPPED_IN_A_ROW + 5):
+            bus.put(foreign)
+        bus.put(wanted)
+        assert recv_queued(bus) is None  # gave up: a flood costs a bounded amount per call
+        assert recv_queued(bus) is wanted
+    finally:
+        bus.shutdown()
