@@ -198,6 +198,13 @@ SCHEMA: dict[str, Any] = {
         "collect_poll": Field(
             bool, True, doc="poll the bus in that wait (no wake-up per frame; burns CPU there)"
         ),
+        "measurement": Field(
+            str,
+            "current_cycle",
+            choices=("current_cycle", "previous_cycle"),
+            doc="control on the answers to this tick's SYNC (waited for) or on those to the "
+            "previous one (queued; no wait, one period more delay)",
+        ),
         "max_consecutive_misses": Field(int, 5, positive, doc="deadline misses in a row → FAULT"),
         "e2e_reject_limit": Field(
             int, 20, positive, doc="rejected frames within e2e_reject_window_s → FAULT"

@@ -1,5 +1,5 @@
-"""Draining a bus whose receive filters drop frames (python-can's ``recv(timeout=0)`` stops at
-the first one)."""
+"""``runtime.measurement``: which SYNC's answers a tick controls on, and draining a bus whose
+receive filters drop frames (python-can's ``recv(timeout=0)`` stops at the first one)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,11 @@ import socket
 from collections import deque
 
 import can
+import pytest
 
-from firmware_py.config import load_config
-from firmware_py.runtime.simulation import firmware_io
+from firmware_py.config import ConfigError, load_config
+from firmware_py.runtime import loop as loop_module
+from firmware_py.runtime.simulation import firmware_io, run_simulation
 from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, recv_queued
 from hal.codec import Codec
 
@@ -120,3 +122,52 @@ def test_recv_queued_skips_dropped_frames_but_stays_bounded_under_a_flood() -> N
         assert recv_queued(bus) is wanted
     finally:
         bus.shutdown()
+
+
+def _accepted_vs_syncs(measurement: str, monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Per tick: LocalizationPose frames the firmware has decoded minus SYNCs the simulator
+    has answered, after the tick (lockstep, 0.2 s)."""
+    cfg = load_config(None, {"sim": {"duration_s": 0.2}, "runtime": {"measurement": measurement}})
+    nodes = []
+    differences: list[int] = []
+    original = loop_module.FirmwareLoop.tick
+
+    def tick(
+        self: loop_module.FirmwareLoop, now: float, lateness: float = 0.0
+    ) -> loop_module.TickResult:
+        result = original(self, now, lateness)
+        differences.append(self.io.codec.accepted["LocalizationPose"] - nodes[0].syncs_seen)
+        return result
+
+    monkeypatch.setattr(loop_module.FirmwareLoop, "tick", tick)
+    outcome = run_simulation(cfg, node_hook=nodes.append)
+    assert outcome.report["faults"] == []
+    return differences
+
+
+def test_current_cycle_controls_on_the_answers_to_its_own_sync(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    assert set(_accepted_vs_syncs("current_cycle", monkeypatch)) == {0}
+
+
+def test_previous_cycle_controls_on_the_answers_to_the_previous_sync(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    assert set(_accepted_vs_syncs("previous_cycle", monkeypatch)) == {-1}
+
+
+def test_previous_cycle_tracks_the_circle_in_lockstep() -> None:
+    cfg = load_config(
+        None, {"sim": {"duration_s": 20.0}, "runtime": {"measurement": "previous_cycle"}}
+    )
+    report = run_simulation(cfg).report
+    assert report["faults"] == []
+    assert report["deadline_misses"] == 0
+    assert report["final_position_error_m"] < 0.05
+
+
+def test_an_unknown_measurement_mode_is_one_config_error_naming_the_key() -> None:
+    with pytest.raises(ConfigError, match=r"runtime\.measurement") as info:
+        load_config(None, {"runtime": {"measurement": "next_cycle"}})
+    assert "\n" not in str(info.value)

@@ -73,6 +73,7 @@ class LoopSettings:
     rate_hz: float
     collect_timeout_s: float = 0.0005
     collect_poll: bool = False  # poll the bus during the collect wait instead of blocking
+    measurement: str = "current_cycle"  # or "previous_cycle": see FirmwareLoop.tick
     heartbeat_period_s: float = 0.01
     tick_history: int = 4096
 
@@ -97,6 +98,8 @@ class FirmwareLoop:
     run_started_at: float | None = None
     _controller_state: ControllerState = field(default_factory=ControllerState)
     _next_deadline: float | None = None
+    _frames_in_mark: int = 0  # frame counters at the end of the previous tick
+    _frames_out_mark: int = 0
     _last_heartbeat: float = -math.inf
 
     def __post_init__(self) -> None:
@@ -139,10 +142,20 @@ class FirmwareLoop:
 
     # -- one tick -----------------------------------------------------------------------------
     def tick(self, now: float, lateness: float = 0.0) -> TickResult:
+        """One control period at ``now`` (s, loop clock; ``lateness`` s after its deadline).
+
+        ``measurement: current_cycle``: send SYNC, collect its answers (lockstep: let the
+        simulator answer, then read), control on them. ``previous_cycle``: control on what has
+        arrived before this SYNC — the answers to the previous one, read first — so the plant's
+        round trip is not inside the tick, at the price of one period of measurement delay
+        (lockstep: read, send SYNC, let the simulator answer for the next tick).
+        """
         io = self.io
-        frames_in0, frames_out0 = io.frames_in, io.frames_out
         k = self.tick_index
         self.tick_index += 1
+        previous_cycle = self.settings.measurement == "previous_cycle"
+        if previous_cycle:
+            io.receive(now)
         io.begin_cycle(now)
         io.send_frame(
             "Sync",
@@ -154,8 +167,9 @@ class FirmwareLoop:
         )
         if self.lockstep is not None:
             self.lockstep()
-            io.receive(now)
-        else:
+            if not previous_cycle:
+                io.receive(now)
+        elif not previous_cycle:
             io.receive(
                 now,
                 timeout=self.settings.collect_timeout_s,
@@ -209,12 +223,13 @@ class FirmwareLoop:
                 now,
                 lateness,
                 end - now,
-                io.frames_in - frames_in0,
-                io.frames_out - frames_out0,
+                io.frames_in - self._frames_in_mark,
+                io.frames_out - self._frames_out_mark,
                 latency,
                 float(sup.state),
             )
         )
+        self._frames_in_mark, self._frames_out_mark = io.frames_in, io.frames_out
         result = TickResult(now, sup.state, torque, output, desired)
         if self.observer is not None:
             self.observer(result)

@@ -107,6 +107,7 @@ def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
         rate_hz=cfg["controller"]["rate_hz"],
         collect_timeout_s=rt["collect_timeout_s"],
         collect_poll=rt["collect_poll"],
+        measurement=rt["measurement"],
         heartbeat_period_s=rt["heartbeat_period_s"],
         tick_history=rt["tick_history"],
     )
