@@ -10,10 +10,13 @@ every SYNC with the encoder, localisation and driver frames, either
   side has its own interpreter and core; frames are msgpack datagrams with kernel timestamps).
 
 For each transport, control rate and variant (plain; GC frozen and no collection in the loop;
-GC control and SCHED_FIFO where permitted, applied to the plant process too) it reports tick
-lateness p50/p99/p99.9/max, compute time p50/p99 (Sync sent to the tick's last frame sent,
-the plant's answer included), deadline misses, and the latency from the last encoder frame's
-arrival (kernel timestamp) to the torque commands' send (p50/p99).
+GC control and SCHED_FIFO where permitted, applied to the plant process too; and that last
+one with ``runtime.measurement: previous_cycle``, which takes the plant's answer out of the
+tick) it reports tick lateness p50/p99/p99.9/max, compute time p50/p99 (tick start to the
+tick's last frame sent: with ``current_cycle`` the plant's answer included), deadline misses,
+the latency from the last encoder frame's arrival (kernel timestamp) to the torque commands'
+send (p50/p99), and the CPU time the firmware process and the plant process used (share of
+one core over the run, start-up included).
 
 Run: ``ssmp bench loop`` (or ``python -m benchmarks.bench_loop --duration 60
 [--transport thread|process] [--rate HZ]``).
@@ -25,7 +28,9 @@ import argparse
 import gc
 import json
 import os
+import resource
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -64,6 +69,18 @@ def _percentiles(values: np.ndarray) -> dict[str, float]:
     }
 
 
+VARIANTS = (  # (GC control, SCHED_FIFO, runtime.measurement)
+    (False, False, "current_cycle"),
+    (True, False, "current_cycle"),
+    (True, True, "current_cycle"),
+    (True, True, "previous_cycle"),
+)
+
+
+def _cpu_s(usage: resource.struct_rusage) -> float:
+    return usage.ru_utime + usage.ru_stime
+
+
 def loop_run(
     rate_hz: float,
     duration_s: float,
@@ -71,6 +88,7 @@ def loop_run(
     gc_control: bool,
     fifo: bool,
     transport: str = "thread",
+    measurement: str = "current_cycle",
 ) -> dict[str, Any]:
     from firmware_py.runtime.simulation import run_realtime_simulation
 
@@ -87,7 +105,11 @@ def loop_run(
             },
         },
         # The benchmark measures misses; it must not stop at the first burst of them.
-        "runtime": {"tick_history": ticks, "max_consecutive_misses": 1_000_000},
+        "runtime": {
+            "tick_history": ticks,
+            "max_consecutive_misses": 1_000_000,
+            "measurement": measurement,
+        },
     }
     bus_spec = None
     if transport == "process":
@@ -106,6 +128,7 @@ def loop_run(
                 "transport": transport,
                 "rate_hz": rate_hz,
                 "gc_control": gc_control,
+                "measurement": measurement,
                 "sched_fifo": False,
                 "skipped": True,
                 "notes": notes,
@@ -114,9 +137,15 @@ def loop_run(
     if gc_control:
         notes.append(freeze_gc().message)
         guard.start()  # type: ignore[union-attr]
+    own_before = resource.getrusage(resource.RUSAGE_SELF)
+    plant_before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall_before = time.monotonic()
     try:
         outcome = run_realtime_simulation(cfg, bus_spec=bus_spec)
     finally:
+        wall = time.monotonic() - wall_before
+        own_cpu = _cpu_s(resource.getrusage(resource.RUSAGE_SELF)) - _cpu_s(own_before)
+        plant_cpu = _cpu_s(resource.getrusage(resource.RUSAGE_CHILDREN)) - _cpu_s(plant_before)
         if guard is not None:
             guard.stop()
             thaw_gc()
@@ -139,6 +168,11 @@ def loop_run(
         "lateness": _percentiles(lateness),
         "compute": _percentiles(compute),
         "encoder_to_torque": _percentiles(latency),
+        "measurement": measurement,
+        "cpu_share": {
+            "firmware": own_cpu / wall,
+            "plant": plant_cpu / wall if transport == "process" else None,
+        },
         "gc_collections_in_loop": guard.collections if guard is not None else None,
         "faults": outcome.report["faults"],
         "notes": notes,
@@ -153,10 +187,10 @@ def run(
     runs = []
     for transport in transports:
         for rate in rates:
-            for gc_control, fifo in ((False, False), (True, False), (True, True)):
+            for gc_control, fifo, measurement in VARIANTS:
                 runs.append(
                     loop_run(rate, duration_s, gc_control=gc_control, fifo=fifo,
-                             transport=transport)
+                             transport=transport, measurement=measurement)
                 )
     return {
         "duration_s": duration_s,
@@ -169,23 +203,27 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"real-time loop, {result['duration_s']:g} s per run "
         "(thread: plant thread, virtual bus; process: ssmp plant, udp_multicast)",
-        "| plant | rate Hz | GC control | SCHED_FIFO | lateness p50/p99/p99.9/max µs "
-        "| compute p50/p99 µs | misses | enc→torque p50/p99 µs |",
-        "|---|---:|---|---|---|---|---:|---|",
+        "| plant | rate Hz | GC control | SCHED_FIFO | measurement "
+        "| lateness p50/p99/p99.9/max µs | compute p50/p99 µs | misses | enc→torque p50/p99 µs "
+        "| CPU firmware/plant |",
+        "|---|---:|---|---|---|---|---|---:|---|---|",
     ]
     for r in result["runs"]:
+        head = (
+            f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
+        )
+        measurement = r.get("measurement", "current_cycle")
         if r.get("skipped"):
-            lines.append(
-                f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
-                f"not permitted | - | - | - | - |"
-            )
+            lines.append(f"{head}not permitted | {measurement} | - | - | - | - | - |")
             continue
         lat, cmp, enc = r["lateness"], r["compute"], r["encoder_to_torque"]
+        cpu = r["cpu_share"]
+        plant_cpu = "-" if cpu["plant"] is None else f"{cpu['plant']:.0%}"
         lines.append(
-            f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
-            f"{'yes' if r['sched_fifo'] else 'no'} | {lat['p50_us']:.0f}/{lat['p99_us']:.0f}/"
-            f"{lat['p999_us']:.0f}/{lat['max_us']:.0f} | {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} "
-            f"| {r['deadline_misses']} | {enc['p50_us']:.0f}/{enc['p99_us']:.0f} |"
+            f"{head}{'yes' if r['sched_fifo'] else 'no'} | {measurement} | "
+            f"{lat['p50_us']:.0f}/{lat['p99_us']:.0f}/{lat['p999_us']:.0f}/{lat['max_us']:.0f} "
+            f"| {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} | {r['deadline_misses']} "
+            f"| {enc['p50_us']:.0f}/{enc['p99_us']:.0f} | {cpu['firmware']:.0%}/{plant_cpu} |"
         )
     lines.append(
         "targets: 1000 Hz p99 lateness <= 100 µs, p99.9 <= 300 µs, 0 misses; 500 Hz 0 misses"

@@ -10,14 +10,26 @@ import pytest
 from benchmarks import bench_loop
 
 
-@pytest.mark.parametrize("transport", bench_loop.TRANSPORTS)
+@pytest.mark.parametrize(
+    ("transport", "measurement"),
+    [("thread", "current_cycle"), ("process", "current_cycle"), ("process", "previous_cycle")],
+)
 def test_a_short_run_reports_every_figure(
-    transport: str, udp_multicast_bus: Callable[[str, int], can.BusABC]
+    transport: str, measurement: str, udp_multicast_bus: Callable[[str, int], can.BusABC]
 ) -> None:
     if transport == "process":
         udp_multicast_bus(bench_loop.UDP_GROUP, 43999)  # skips where multicast cannot open
-    result = bench_loop.loop_run(200.0, 1.0, gc_control=True, fifo=False, transport=transport)
+    result = bench_loop.loop_run(
+        200.0, 1.0, gc_control=True, fifo=False, transport=transport, measurement=measurement
+    )
     assert result["transport"] == transport and not result.get("skipped")
+    assert result["measurement"] == measurement
+    assert result["faults"] == []
+    assert result["cpu_share"]["firmware"] > 0.0
+    if transport == "process":
+        assert result["cpu_share"]["plant"] > 0.0
+    else:
+        assert result["cpu_share"]["plant"] is None  # the plant thread is in the firmware's
     assert result["ticks"] > 50  # RUNNING ticks of a 1 s run at 200 Hz (start-up excluded)
     for figure in ("lateness", "compute", "encoder_to_torque"):
         assert set(result[figure]) == {"p50_us", "p99_us", "p999_us", "max_us"}
@@ -25,7 +37,7 @@ def test_a_short_run_reports_every_figure(
     table = bench_loop.format_table(
         {"duration_s": 1.0, "runs": [result], "targets": bench_loop.TARGETS}
     )
-    assert f"| {transport} | 200 | yes | no |" in table
+    assert f"| {transport} | 200 | yes | no | {measurement} |" in table
 
 
 def test_an_unknown_transport_is_refused() -> None:
