@@ -81,14 +81,33 @@ def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, An
                 can.Bus = real_bus  # type: ignore[misc]
 
         simulation._run_over_bus = patched
+    from sim_bus.node import SimulatorNode
+
+    simulator_s = [0.0]
+    original_poll = SimulatorNode.poll
+
+    def timed_poll(node: SimulatorNode) -> int:
+        start = time.perf_counter()
+        try:
+            return original_poll(node)
+        finally:
+            simulator_s[0] += time.perf_counter() - start
+
+    SimulatorNode.poll = timed_poll  # type: ignore[method-assign]
     try:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         outcome = simulation.run_simulation(cfg)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     finally:
         simulation._run_over_bus = original
+        SimulatorNode.poll = original_poll  # type: ignore[method-assign]
     ticks = duration_s * cfg["controller"]["rate_hz"]
+    simulator_us = simulator_s[0] / ticks * 1e6
+    firmware_us = wall / ticks * 1e6 - simulator_us
     return {
+        "simulator_side_us_per_tick": simulator_us,
+        "firmware_side_us_per_tick": firmware_us,
+        "rtf_bound_with_a_free_simulator": 1e6 / cfg["controller"]["rate_hz"] / firmware_us,
         "interface": interface,
         "simulated_s": duration_s,
         "wall_s": wall,
@@ -228,6 +247,16 @@ def format_table(result: dict[str, Any]) -> str:
         f"{floor['us_per_tick_12_frames']:.0f} µs for a tick's 12 frames",
         f"  + one ideal-plant period: {step:.0f} µs  ->  "
         f"{floor['us_per_tick_12_frames'] + step:.0f} µs",
+    ]
+    lines += [
+        "",
+        "the lockstep tick split (same run as the RTF above):",
+        f"  simulator side (SimulatorNode.poll: commands decoded, plant stepped, devices "
+        f"sampled, answers encoded): {ls['simulator_side_us_per_tick']:.0f} µs",
+        f"  firmware side (the rest: Sync, decode, M/T, supervisor, controller, commands; "
+        f"the run recorder included): {ls['firmware_side_us_per_tick']:.0f} µs",
+        f"  -> even with a simulator that cost nothing, RTF <= "
+        f"{ls['rtf_bound_with_a_free_simulator']:.1f}",
     ]
     lines += ["", "where the time goes (share of profiled self time):"]
     for name, share in sorted(result["profile_share"].items(), key=lambda kv: -kv[1]):

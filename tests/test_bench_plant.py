@@ -1,0 +1,20 @@
+"""The plant benchmark's harness (not its figures: timing is for `ssmp bench plant`)."""
+
+from __future__ import annotations
+
+import pytest
+
+from benchmarks import bench_plant
+from sim_bus.node import SimulatorNode
+
+
+def test_a_short_lockstep_run_splits_the_tick_between_simulator_and_firmware() -> None:
+    poll = SimulatorNode.poll
+    result = bench_plant.lockstep_run(0.5)
+    assert SimulatorNode.poll is poll  # the timing wrapper is removed again
+    assert result["faults"] == []
+    simulator, firmware = result["simulator_side_us_per_tick"], result["firmware_side_us_per_tick"]
+    assert simulator > 0.0 and firmware > 0.0
+    assert simulator + firmware == pytest.approx(result["us_per_tick_wall"])
+    assert result["rtf_bound_with_a_free_simulator"] == pytest.approx(2000.0 / firmware)
+    assert result["rtf_bound_with_a_free_simulator"] > result["real_time_factor"]
