@@ -203,7 +203,7 @@ SCHEMA: dict[str, Any] = {
             "current_cycle",
             choices=("current_cycle", "previous_cycle"),
             doc="control on the answers to this tick's SYNC (waited for) or on those to the "
-            "previous one (queued; no wait, one period more delay)",
+            "previous one (read while the loop waits for its deadline; one period more delay)",
         ),
         "max_consecutive_misses": Field(int, 5, positive, doc="deadline misses in a row → FAULT"),
         "e2e_reject_limit": Field(

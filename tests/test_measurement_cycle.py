@@ -11,6 +11,7 @@ import pytest
 
 from firmware_py.config import ConfigError, load_config
 from firmware_py.runtime import loop as loop_module
+from firmware_py.runtime.clock import SimClock
 from firmware_py.runtime.simulation import firmware_io, run_simulation
 from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, recv_queued
 from hal.codec import Codec
@@ -120,6 +121,34 @@ def test_recv_queued_skips_dropped_frames_but_stays_bounded_under_a_flood() -> N
         bus.put(wanted)
         assert recv_queued(bus) is None  # gave up: a flood costs a bounded amount per call
         assert recv_queued(bus) is wanted
+    finally:
+        bus.shutdown()
+
+
+class RecordingBus(SocketBackedBus):
+    """Records the timeout of every receive."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.timeouts: list[float | None] = []
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self.timeouts.append(timeout)
+        return super()._recv_internal(timeout)
+
+
+def test_idle_receive_dispatches_what_arrives_and_waits_no_longer_than_asked() -> None:
+    codec, bus, clock = Codec.default(), RecordingBus(), SimClock(10.0)
+    try:
+        io = firmware_io(load_config(), bus, codec)
+        for wheel in (1, 2, 3):
+            bus.put(_encoder_frame(codec, wheel))
+        assert io.receive_until(10.0008, clock) == 3
+        assert [codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]
+        assert bus.timeouts and max(bus.timeouts) == pytest.approx(0.0008)
+        bus.timeouts.clear()
+        assert io.receive_until(9.999, clock) == 0  # deadline already passed: no receive at all
+        assert bus.timeouts == []
     finally:
         bus.shutdown()
 

@@ -138,6 +138,29 @@ class FirmwareIO:
             if wait and self.cycle_complete:
                 wait = 0.0
 
+    def receive_until(self, until: float, clock: Clock) -> int:
+        """Read and dispatch frames as they arrive until ``clock.now()`` reaches ``until`` (s),
+        blocked in ``recv`` between them; returns how many were read. The loop's idle time with
+        ``runtime.measurement: previous_cycle``: the answers to a Sync are decoded while the
+        loop waits for its next deadline, not inside the next tick."""
+        count = 0
+        stamps = self.timestamps
+        if stamps is not None:
+            stamps.refresh()
+        while True:
+            remaining = until - clock.now()
+            if remaining <= 0.0:
+                return count
+            try:
+                msg = self._frames.recv(timeout=remaining)
+            except can.CanError as exc:
+                self.bus_error = f"receive failed: {exc}"
+                return count
+            if msg is None:
+                return count
+            count += 1
+            self._take(msg, clock.now())
+
     def _take(self, msg: can.Message, now: float) -> None:
         """Decode one received frame (arrival: its kernel stamp, else ``now``) and route it."""
         stamps = self.timestamps

@@ -24,6 +24,9 @@ from firmware_py.trajectory import Trajectory, TrajectorySample
 
 SYNC_COUNTER_MODULUS = 256
 CONTROLLER_TIME_MODULUS = 1 << 28  # µs, the DBC's ControllerTime width
+IDLE_RECEIVE_GUARD_S = 0.0003
+"""previous_cycle in real time: frames are read in the idle time up to this long before the
+next deadline (one frame's handling, at worst, must not make the tick late)."""
 
 
 class TickStats:
@@ -113,9 +116,12 @@ class FirmwareLoop:
     ) -> None:
         """Tick until ``duration_s`` of RUNNING have passed, ``stop()`` says so, or SAFE."""
         period = self.settings.period
+        idle_receive = self.lockstep is None and self.settings.measurement == "previous_cycle"
         self._next_deadline = self.clock.now()
         while True:
             deadline = self._next_deadline
+            if idle_receive:
+                self.io.receive_until(deadline - IDLE_RECEIVE_GUARD_S, self.clock)
             self.clock.sleep_until(deadline)
             start = self.clock.now()
             if (
@@ -146,7 +152,8 @@ class FirmwareLoop:
 
         ``measurement: current_cycle``: send SYNC, collect its answers (lockstep: let the
         simulator answer, then read), control on them. ``previous_cycle``: control on what has
-        arrived before this SYNC — the answers to the previous one, read first — so the plant's
+        arrived before this SYNC — the answers to the previous one, mostly decoded already by
+        :meth:`run` while it waited for the deadline; the rest first thing here — so the plant's
         round trip is not inside the tick, at the price of one period of measurement delay
         (lockstep: read, send SYNC, let the simulator answer for the next tick).
         """
