@@ -77,6 +77,7 @@ SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear t
 REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many CyclePeriods
 REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
+REALTIME_UNSAVED_TRUTH_ROWS = 65_536  # real time without sim.truth_log: rows kept (~19 MB)
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
 LOCALIZATION_STREAM = 2
@@ -257,6 +258,8 @@ class SimulatorNode:
         if not (math.isfinite(poll_s) and poll_s > 0):
             raise ValueError(f"poll_s: must be > 0 s, got {poll_s!r}")
         period_s = self.settings.driver.status_period_s
+        if self.settings.truth_log is None:  # nobody will read it: keep memory bounded
+            self.truth_log.limit(REALTIME_UNSAVED_TRUTH_ROWS)
         self._realtime = True
         self._wall_start = time.monotonic()
         self._last_sync_wall = self._wall_start

@@ -20,6 +20,11 @@ front-left, rear-left, rear-right, front-right)::
 
 The CSV has one header line with these names and writes every number with 17 significant
 digits, so a re-read reproduces the floats exactly.
+
+Rows are kept in fixed chunks of :data:`CHUNK_ROWS`: recording a row never copies the earlier
+ones (a doubling array stalled a real-time plant for 23 ms when it grew past 32 768 rows, long
+enough to fault the firmware). With ``max_rows`` only (at least) the most recent rows are kept,
+whole chunks being dropped from the front; :attr:`TruthLog.dropped_rows` counts them.
 """
 
 from __future__ import annotations
@@ -56,7 +61,7 @@ COLUMNS: tuple[str, ...] = (
     "driver_r_faults",
 )
 _INDEX = {name: index for index, name in enumerate(COLUMNS)}
-_INITIAL_ROWS = 1024
+CHUNK_ROWS = 1024  # 36 columns x 8 B: 295 kB per chunk
 
 
 class TruthSample(Protocol):
@@ -83,21 +88,40 @@ def slip_ratio(slip_m_s: float, wheel_rate_rad_s: float, wheel_radius_m: float) 
 
 
 class TruthLog:
-    """Rows of :data:`COLUMNS`, one per Sync. ``wheel_radius_m`` (m) is used for slip ratios."""
+    """Rows of :data:`COLUMNS`, one per Sync. ``wheel_radius_m`` (m) is used for slip ratios;
+    ``max_rows`` (None: all) bounds how many recent rows are kept (see the module doc)."""
 
     columns = COLUMNS
 
-    def __init__(self, wheel_radius_m: float) -> None:
+    def __init__(self, wheel_radius_m: float, max_rows: int | None = None) -> None:
         if not (isinstance(wheel_radius_m, int | float) and math.isfinite(wheel_radius_m)):
             raise ValueError(f"wheel_radius_m: must be a finite number, got {wheel_radius_m!r}")
         if wheel_radius_m <= 0:
             raise ValueError(f"wheel_radius_m: must be > 0 m, got {wheel_radius_m!r}")
         self.wheel_radius_m = float(wheel_radius_m)
-        self._rows = np.empty((_INITIAL_ROWS, len(COLUMNS)))
-        self._count = 0
+        self._chunks: list[NDArray[np.float64]] = []
+        self._count = 0  # rows held
+        self._fill = CHUNK_ROWS  # rows used in the last chunk
+        self.dropped_rows = 0
+        self.max_rows: int | None = None
+        self.limit(max_rows)
+
+    def limit(self, max_rows: int | None) -> None:
+        """Keep at least the ``max_rows`` most recent rows from now on (None: keep every row)."""
+        if max_rows is not None and (
+            isinstance(max_rows, bool) or not isinstance(max_rows, int) or max_rows < 1
+        ):
+            raise ValueError(f"max_rows: must be a positive integer or None, got {max_rows!r}")
+        self.max_rows = max_rows
 
     def __len__(self) -> int:
         return self._count
+
+    def _rows(self) -> NDArray[np.float64]:
+        """Every held row, oldest first (a new array)."""
+        if not self._chunks:
+            return np.empty((0, len(COLUMNS)))
+        return np.concatenate(self._chunks)[: self._count]
 
     def record(
         self,
@@ -109,14 +133,20 @@ class TruthLog:
         driver_faults: tuple[int, int],
     ) -> None:
         """Append the row of one Sync."""
-        if self._count == self._rows.shape[0]:
-            self._rows = np.concatenate((self._rows, np.empty_like(self._rows)))
+        if self._fill == CHUNK_ROWS:
+            self._chunks.append(np.empty((CHUNK_ROWS, len(COLUMNS))))
+            self._fill = 0
+            if self.max_rows is not None:
+                while self._count - CHUNK_ROWS >= self.max_rows:
+                    self._chunks.pop(0)
+                    self._count -= CHUNK_ROWS
+                    self.dropped_rows += CHUNK_ROWS
         radius = self.wheel_radius_m
         ratios = [
             slip_ratio(s, w, radius)
             for s, w in zip(truth.longitudinal_slip, truth.wheel_rate, strict=True)
         ]
-        self._rows[self._count] = (
+        self._chunks[-1][self._fill] = (
             time_s,
             sync_counter,
             truth.x,
@@ -135,18 +165,19 @@ class TruthLog:
             *driver_states,
             *driver_faults,
         )
+        self._fill += 1
         self._count += 1
 
     def as_array(self) -> NDArray[np.float64]:
-        """All rows, shape (len, len(COLUMNS)), a copy."""
-        return self._rows[: self._count].copy()
+        """All held rows, shape (len, len(COLUMNS)), a copy."""
+        return self._rows()
 
     def column(self, name: str) -> NDArray[np.float64]:
         """One column by name (see :data:`COLUMNS`), a copy."""
         index = _INDEX.get(name)
         if index is None:
             raise KeyError(f"truth log has no column {name!r} (columns: {', '.join(COLUMNS)})")
-        return self._rows[: self._count, index].copy()
+        return self._rows()[:, index].copy()
 
     def write_csv(self, path: str | Path) -> Path:
         """Write the header and every row to ``path`` (parents created); returns the path."""
@@ -154,7 +185,7 @@ class TruthLog:
         target.parent.mkdir(parents=True, exist_ok=True)
         np.savetxt(
             target,
-            self._rows[: self._count],
+            self._rows(),
             delimiter=",",
             header=",".join(COLUMNS),
             comments="",

@@ -36,7 +36,7 @@ from sim_bus.settings import (
     SimSettings,
     SimSettingsError,
 )
-from sim_bus.truth_log import COLUMNS, TruthLog, slip_ratio
+from sim_bus.truth_log import CHUNK_ROWS, COLUMNS, TruthLog, slip_ratio
 
 CPR = 4096
 STEP_RAD = 2 * math.pi / CPR
@@ -420,9 +420,8 @@ def test_settings_errors_name_the_key(section, message):
 
 
 # --------------------------------------------------------------------------------- truth log
-def test_truth_log_round_trips_through_csv(tmp_path):
-    log = TruthLog(wheel_radius_m=0.25)
-    truth = SimpleNamespace(
+def _truth_sample():
+    return SimpleNamespace(
         x=1.0 / 3.0,
         y=2.0,
         phi=0.1,
@@ -435,6 +434,11 @@ def test_truth_log_round_trips_through_csv(tmp_path):
         lateral_velocity=(0.01, 0.02, 0.03, 0.04),
         lateral_force=(-1.0, -2.0, -3.0, -4.0),
     )
+
+
+def test_truth_log_round_trips_through_csv(tmp_path):
+    log = TruthLog(wheel_radius_m=0.25)
+    truth = _truth_sample()
     log.record(0.002, 1, truth, (3.0, -3.0), (1, 2), (0, 1))
     log.record(0.004, 2, truth, (4.0, -4.0), (1, 1), (0, 0))
     path = log.write_csv(tmp_path / "out" / "truth.csv")
@@ -448,3 +452,27 @@ def test_truth_log_round_trips_through_csv(tmp_path):
     assert slip_ratio(0.0, 0.0, 0.25) == 0.0
     with pytest.raises(KeyError, match="no column"):
         log.column("speed")
+
+
+def test_truth_log_keeps_every_row_across_chunks_in_order():
+    log, truth = TruthLog(wheel_radius_m=0.25), _truth_sample()
+    rows = 2 * CHUNK_ROWS + 7
+    for k in range(rows):
+        log.record(k * 0.002, k % 256, truth, (float(k), 0.0), (1, 1), (0, 0))
+    assert len(log) == rows
+    assert log.column("tau1_nm").tolist() == [float(k) for k in range(rows)]
+    assert log.as_array().shape == (rows, len(COLUMNS))
+    assert log.dropped_rows == 0
+
+
+def test_a_bounded_truth_log_keeps_the_most_recent_rows():
+    log, truth = TruthLog(wheel_radius_m=0.25, max_rows=CHUNK_ROWS), _truth_sample()
+    rows = 5 * CHUNK_ROWS + 3
+    for k in range(rows):
+        log.record(k * 0.002, k % 256, truth, (float(k), 0.0), (1, 1), (0, 0))
+    kept = log.column("tau1_nm")
+    assert CHUNK_ROWS <= len(kept) <= 2 * CHUNK_ROWS
+    assert kept[-1] == rows - 1 and np.all(np.diff(kept) == 1.0)  # the newest, contiguous
+    assert log.dropped_rows == rows - len(kept)
+    with pytest.raises(ValueError, match="max_rows"):
+        log.limit(0)

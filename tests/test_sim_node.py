@@ -21,7 +21,7 @@ from hal.codec import Codec, DecodedFrame
 from hal.encoders import EncoderPort, EncoderPortConfig
 from sim_bus.devices.encoder_node import EncoderBoot
 from sim_bus.faults import Fault
-from sim_bus.node import SimulatorNode
+from sim_bus.node import REALTIME_UNSAVED_TRUTH_ROWS, SimulatorNode
 from sim_bus.parameters import PlantParameters
 from sim_bus.plant.ideal import IdealPlant
 from sim_bus.settings import EncoderSettings, LocalizationSettings, SimSettings
@@ -512,3 +512,5 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
             thread.join(timeout=5.0)
         assert states[1:] == ["ENABLED"] * (len(states) - 1), states
         assert drive.faults.value == 0
+        # no sim.truth_log to write: a real-time node keeps its memory bounded
+        assert node.truth_log.max_rows == REALTIME_UNSAVED_TRUTH_ROWS
