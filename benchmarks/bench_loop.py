@@ -28,6 +28,7 @@ import argparse
 import gc
 import json
 import os
+import re
 import resource
 import sys
 import time
@@ -199,14 +200,22 @@ def run(
     }
 
 
+def _ended_by(faults: Sequence[str]) -> str:
+    """'duration' for a run that lasted, else the first fault, short ('encoder_silent at 33 s')."""
+    if not faults:
+        return "duration"
+    match = re.match(r"FAULT at t = ([0-9.]+) s: (\w+)", faults[0])
+    return f"{match.group(2)} at {float(match.group(1)):.0f} s" if match else faults[0]
+
+
 def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"real-time loop, {result['duration_s']:g} s per run "
         "(thread: plant thread, virtual bus; process: ssmp plant, udp_multicast)",
         "| plant | rate Hz | GC control | SCHED_FIFO | measurement "
-        "| lateness p50/p99/p99.9/max µs | compute p50/p99 µs | misses | enc→torque p50/p99 µs "
-        "| CPU firmware/plant |",
-        "|---|---:|---|---|---|---|---|---:|---|---|",
+        "| lateness p50/p99/p99.9/max µs | compute p50/p99 µs | misses / ticks "
+        "| enc→torque p50/p99 µs | CPU firmware/plant | ended by |",
+        "|---|---:|---|---|---|---|---|---:|---|---|---|",
     ]
     for r in result["runs"]:
         head = (
@@ -214,7 +223,7 @@ def format_table(result: dict[str, Any]) -> str:
         )
         measurement = r.get("measurement", "current_cycle")
         if r.get("skipped"):
-            lines.append(f"{head}not permitted | {measurement} | - | - | - | - | - |")
+            lines.append(f"{head}not permitted | {measurement} | - | - | - | - | - | - |")
             continue
         lat, cmp, enc = r["lateness"], r["compute"], r["encoder_to_torque"]
         cpu = r["cpu_share"]
@@ -222,8 +231,9 @@ def format_table(result: dict[str, Any]) -> str:
         lines.append(
             f"{head}{'yes' if r['sched_fifo'] else 'no'} | {measurement} | "
             f"{lat['p50_us']:.0f}/{lat['p99_us']:.0f}/{lat['p999_us']:.0f}/{lat['max_us']:.0f} "
-            f"| {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} | {r['deadline_misses']} "
-            f"| {enc['p50_us']:.0f}/{enc['p99_us']:.0f} | {cpu['firmware']:.0%}/{plant_cpu} |"
+            f"| {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} | {r['deadline_misses']} / {r['ticks']} "
+            f"| {enc['p50_us']:.0f}/{enc['p99_us']:.0f} | {cpu['firmware']:.0%}/{plant_cpu} "
+            f"| {_ended_by(r['faults'])} |"
         )
     lines.append(
         "targets: 1000 Hz p99 lateness <= 100 µs, p99.9 <= 300 µs, 0 misses; 500 Hz 0 misses"

@@ -43,3 +43,11 @@ def test_a_short_run_reports_every_figure(
 def test_an_unknown_transport_is_refused() -> None:
     with pytest.raises(ValueError, match="transport must be one of thread, process"):
         bench_loop.loop_run(200.0, 1.0, gc_control=False, fifo=False, transport="pigeon")
+
+
+def test_the_table_says_what_ended_each_run() -> None:
+    assert bench_loop._ended_by([]) == "duration"
+    assert (
+        bench_loop._ended_by(["FAULT at t = 33.356 s: encoder_silent (encoder 1 silent for 20 ms)"])
+        == "encoder_silent at 33 s"
+    )
