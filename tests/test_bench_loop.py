@@ -12,7 +12,12 @@ from benchmarks import bench_loop
 
 @pytest.mark.parametrize(
     ("transport", "measurement"),
-    [("thread", "current_cycle"), ("process", "current_cycle"), ("process", "previous_cycle")],
+    [
+        ("thread", "current_cycle"),
+        ("thread", "previous_cycle"),
+        ("process", "current_cycle"),
+        ("process", "previous_cycle"),
+    ],
 )
 def test_a_short_run_reports_every_figure(
     transport: str, measurement: str, udp_multicast_bus: Callable[[str, int], can.BusABC]
