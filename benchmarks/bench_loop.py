@@ -15,8 +15,9 @@ one with ``runtime.measurement: previous_cycle``, which takes the plant's answer
 tick) it reports tick lateness p50/p99/p99.9/max, compute time p50/p99 (tick start to the
 tick's last frame sent: with ``current_cycle`` the plant's answer included), deadline misses,
 the latency from the last encoder frame's arrival (kernel timestamp) to the torque commands'
-send (p50/p99), and the CPU time the firmware process and the plant process used (share of
-one core over the run, start-up included).
+send (p50/p99), the CPU time the firmware process and the plant process used (share of
+one core over the run, start-up included), and the CPU time the hypervisor stole from this VM
+during the run (/proc/stat; figures from runs with steal are the host's, not the code's).
 
 Run: ``ssmp bench loop`` (or ``python -m benchmarks.bench_loop --duration 60
 [--transport thread|process] [--rate HZ]``).
@@ -82,6 +83,16 @@ def _cpu_s(usage: resource.struct_rusage) -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+def steal_s(stat: Path = Path("/proc/stat")) -> float | None:
+    """CPU time (s, all CPUs) the hypervisor gave to others while this VM wanted it (the
+    ``steal`` field of /proc/stat); None where the kernel does not report it."""
+    try:
+        fields = stat.read_text(encoding="ascii").splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def loop_run(
     rate_hz: float,
     duration_s: float,
@@ -138,6 +149,7 @@ def loop_run(
     if gc_control:
         notes.append(freeze_gc().message)
         guard.start()  # type: ignore[union-attr]
+    steal_before = steal_s()
     own_before = resource.getrusage(resource.RUSAGE_SELF)
     plant_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall_before = time.monotonic()
@@ -147,6 +159,7 @@ def loop_run(
         wall = time.monotonic() - wall_before
         own_cpu = _cpu_s(resource.getrusage(resource.RUSAGE_SELF)) - _cpu_s(own_before)
         plant_cpu = _cpu_s(resource.getrusage(resource.RUSAGE_CHILDREN)) - _cpu_s(plant_before)
+        steal_after = steal_s()
         if guard is not None:
             guard.stop()
             thaw_gc()
@@ -170,6 +183,9 @@ def loop_run(
         "compute": _percentiles(compute),
         "encoder_to_torque": _percentiles(latency),
         "measurement": measurement,
+        "steal_s": (
+            None if steal_before is None or steal_after is None else steal_after - steal_before
+        ),
         "cpu_share": {
             "firmware": own_cpu / wall,
             "plant": plant_cpu / wall if transport == "process" else None,
@@ -214,8 +230,8 @@ def format_table(result: dict[str, Any]) -> str:
         "(thread: plant thread, virtual bus; process: ssmp plant, udp_multicast)",
         "| plant | rate Hz | GC control | SCHED_FIFO | measurement "
         "| lateness p50/p99/p99.9/max µs | compute p50/p99 µs | misses / ticks "
-        "| enc→torque p50/p99 µs | CPU firmware/plant | ended by |",
-        "|---|---:|---|---|---|---|---|---:|---|---|---|",
+        "| enc→torque p50/p99 µs | CPU firmware/plant | steal s | ended by |",
+        "|---|---:|---|---|---|---|---|---:|---|---|---:|---|",
     ]
     for r in result["runs"]:
         head = (
@@ -223,7 +239,7 @@ def format_table(result: dict[str, Any]) -> str:
         )
         measurement = r.get("measurement", "current_cycle")
         if r.get("skipped"):
-            lines.append(f"{head}not permitted | {measurement} | - | - | - | - | - | - |")
+            lines.append(f"{head}not permitted | {measurement} | - | - | - | - | - | - | - |")
             continue
         lat, cmp, enc = r["lateness"], r["compute"], r["encoder_to_torque"]
         cpu = r["cpu_share"]
@@ -233,6 +249,7 @@ def format_table(result: dict[str, Any]) -> str:
             f"{lat['p50_us']:.0f}/{lat['p99_us']:.0f}/{lat['p999_us']:.0f}/{lat['max_us']:.0f} "
             f"| {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} | {r['deadline_misses']} / {r['ticks']} "
             f"| {enc['p50_us']:.0f}/{enc['p99_us']:.0f} | {cpu['firmware']:.0%}/{plant_cpu} "
+            f"| {'-' if r.get('steal_s') is None else format(r['steal_s'], '.2f')} "
             f"| {_ended_by(r['faults'])} |"
         )
     lines.append(

@@ -56,3 +56,14 @@ def test_the_table_says_what_ended_each_run() -> None:
         bench_loop._ended_by(["FAULT at t = 33.356 s: encoder_silent (encoder 1 silent for 20 ms)"])
         == "encoder_silent at 33 s"
     )
+
+
+def test_steal_time_is_read_from_proc_stat_or_reported_missing(tmp_path) -> None:
+    stat = tmp_path / "stat"
+    stat.write_text("cpu  100 0 50 1000 3 0 7 250 0 0\ncpu0 1 2 3\n", encoding="ascii")
+    import os
+
+    assert bench_loop.steal_s(stat) == 250 / os.sysconf("SC_CLK_TCK")
+    assert bench_loop.steal_s(tmp_path / "missing") is None
+    stat.write_text("cpu  100 0 50\n", encoding="ascii")  # an old kernel: no steal field
+    assert bench_loop.steal_s(stat) is None
