@@ -3,8 +3,13 @@ python-can ``INTERFACE:CHANNEL``), merged over the config's ``bus`` section."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from typing import Any
+
+import can
+
+from hal.bus import open_bus
+from hal.codec import Codec
 
 
 class BusSpecError(ValueError):
@@ -30,3 +35,21 @@ def bus_section(cfg: Mapping[str, Any], spec: str | None) -> dict[str, Any]:
     if spec is not None:
         section.update(parse_bus_spec(spec))
     return section
+
+
+def open_node_bus(
+    cfg: Mapping[str, Any],
+    section: Mapping[str, Any],
+    own_nodes: Collection[str],
+    codec: Codec | None = None,
+) -> can.BusABC:
+    """Open ``section`` for a process that sends as the DBC nodes ``own_nodes``: the DBC's
+    receive filters less the frames of those nodes (it never needs to hear itself), with the
+    native drivers only (``drivers.protocol: cia402`` needs SDO, PDO and NMT ids outside the
+    DBC, so that bus receives everything)."""
+    return open_bus(
+        section,
+        codec=codec,
+        apply_filters=cfg["drivers"]["protocol"] == "native",
+        own_nodes=own_nodes,
+    )

@@ -29,7 +29,7 @@ from firmware_py.config import (
 )
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import tracking_errors
-from firmware_py.runtime.buses import bus_section
+from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.clock import RealClock
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.logs import log_event
@@ -40,7 +40,6 @@ from firmware_py.runtime.supervisor import State, Supervisor
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
 from firmware_py.runtime.telemetry import TelemetryWriter, config_digest
 from firmware_py.trajectory import make_trajectory
-from hal.bus import open_bus
 from hal.codec import Codec
 from hal.errors import HalError
 from hal.timestamps import KernelTimestamps
@@ -107,12 +106,7 @@ def run_daemon(
     signals = Signals()
     signals.install()
     try:
-        with open_bus(
-            section,
-            codec=codec,
-            apply_filters=cfg["drivers"]["protocol"] == "native",
-            own_nodes=(CONTROLLER_NODE,),
-        ) as bus:
+        with open_node_bus(cfg, section, (CONTROLLER_NODE,), codec) as bus:
             clock = RealClock()
             io = firmware_io(cfg, bus, codec, KernelTimestamps(clock.now))
             try:

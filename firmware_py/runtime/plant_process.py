@@ -14,11 +14,10 @@ from collections.abc import Mapping
 from typing import Any
 
 from firmware_py.config import trajectory_section
-from firmware_py.runtime.buses import bus_section
+from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.realtime import apply_realtime
 from firmware_py.runtime.simulation import build_plant, initial_pose, simulator_node
 from firmware_py.trajectory import make_trajectory
-from hal.bus import open_bus
 from sim_bus.node import SIMULATED_NODES
 
 
@@ -35,8 +34,7 @@ def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        native = cfg["drivers"]["protocol"] == "native"  # CiA 402 needs non-DBC ids (SDO, PDO)
-        with open_bus(section, apply_filters=native, own_nodes=SIMULATED_NODES) as bus:
+        with open_node_bus(cfg, section, SIMULATED_NODES) as bus:
             node = simulator_node(cfg, plant, bus)
             for result in apply_realtime(cfg["sim"]["realtime"], name="sim.realtime"):
                 state = "applied" if result.applied else "not applied"

@@ -335,7 +335,7 @@ def run_realtime_simulation(
     import threading
 
     from firmware_py.config import dump
-    from firmware_py.runtime.buses import bus_section
+    from firmware_py.runtime.buses import bus_section, open_node_bus
     from firmware_py.runtime.clock import RealClock
 
     params = platform_parameters(cfg)
@@ -392,11 +392,8 @@ def run_realtime_simulation(
             )
             plant_thread.start()
             ready.wait(5.0)
-        with open_bus(
-            section,
-            codec=firmware_codec,
-            apply_filters=cfg["drivers"]["protocol"] == "native",
-            own_nodes=(CONTROLLER_NODE,),
+        with open_node_bus(
+            cfg, section, (CONTROLLER_NODE,), firmware_codec
         ) as firmware_bus:
             io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock.now))
             sup = Supervisor(supervisor_limits(cfg["runtime"]))
