@@ -199,14 +199,16 @@ MAX_DROPPED_IN_A_ROW = 64
 """:func:`recv_queued` gives up after this many queued frames in a row that the filters drop."""
 
 
-def recv_queued(bus: can.BusABC) -> can.Message | None:
-    """The next frame already queued on ``bus`` that its receive filters pass, or None once
-    none is (or after :data:`MAX_DROPPED_IN_A_ROW` dropped ones: a flood stays bounded).
+def recv_queued(bus: can.BusABC, timeout: float = 0.0) -> can.Message | None:
+    """The next frame on ``bus`` that its receive filters pass, waiting up to ``timeout`` s for
+    one; None once none is queued (or after :data:`MAX_DROPPED_IN_A_ROW` dropped ones: a flood
+    stays bounded).
 
-    ``bus.recv(timeout=0)`` alone is not enough to drain a bus: it returns None as soon as it
-    has read one frame the filters drop, with more frames behind it (:func:`readable_now`).
+    ``bus.recv`` alone is not enough to drain a bus: it returns None as soon as its time is up
+    after a frame the filters drop (at ``timeout=0`` at once), with more frames behind it
+    (:func:`readable_now`); those are read on without waiting.
     """
-    msg = bus.recv(timeout=0.0)
+    msg = bus.recv(timeout=timeout)
     dropped = 0
     while msg is None and dropped < MAX_DROPPED_IN_A_ROW and readable_now(bus):
         dropped += 1

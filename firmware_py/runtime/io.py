@@ -23,7 +23,7 @@ from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
 from firmware_py.runtime.clock import Clock
 from firmware_py.runtime.supervisor import Health
-from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, send
+from hal.bus import recv_queued, send
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
 from hal.drivers.factory import DriverSet
@@ -118,21 +118,16 @@ class FirmwareIO:
             stamps.refresh()
         deadline = poll_clock.now() + timeout if poll_clock is not None else math.inf
         wait = timeout if poll_clock is None else 0.0
-        dropped = 0
         while True:
-            try:
-                msg = self._frames.recv(timeout=wait)
+            try:  # from the bus itself, past frames its filters drop (own echoes)
+                msg = recv_queued(self.bus, wait) if self._direct else self._frames.recv(wait)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 return count
             if msg is None:
-                if self._direct and dropped < MAX_DROPPED_IN_A_ROW and readable_now(self.bus):
-                    dropped += 1  # recv stopped at a frame its filters drop: more are queued
-                    continue
                 if poll_clock is None or self.cycle_complete or poll_clock.now() >= deadline:
                     return count
                 continue
-            dropped = 0
             count += 1
             self._take(msg, now)
             if wait and self.cycle_complete:
