@@ -119,8 +119,8 @@ class FirmwareIO:
         deadline = poll_clock.now() + timeout if poll_clock is not None else math.inf
         wait = timeout if poll_clock is None else 0.0
         while True:
-            try:  # from the bus itself, past frames its filters drop (own echoes)
-                msg = recv_queued(self.bus, wait) if self._direct else self._frames.recv(wait)
+            try:
+                msg = self._next_frame(wait)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 return count
@@ -147,7 +147,7 @@ class FirmwareIO:
             if remaining <= 0.0:
                 return count
             try:
-                msg = self._frames.recv(timeout=remaining)
+                msg = self._next_frame(remaining)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 return count
@@ -155,6 +155,11 @@ class FirmwareIO:
                 return count
             count += 1
             self._take(msg, clock.now())
+
+    def _next_frame(self, timeout: float) -> can.Message | None:
+        """The next frame within ``timeout`` s: from the bus itself past the frames its filters
+        drop (own echoes, :func:`hal.bus.recv_queued`), else from the drivers' reader."""
+        return recv_queued(self.bus, timeout) if self._direct else self._frames.recv(timeout)
 
     def _take(self, msg: can.Message, now: float) -> None:
         """Decode one received frame (arrival: its kernel stamp, else ``now``) and route it."""
