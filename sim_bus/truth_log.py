@@ -177,7 +177,9 @@ class TruthLog:
         index = _INDEX.get(name)
         if index is None:
             raise KeyError(f"truth log has no column {name!r} (columns: {', '.join(COLUMNS)})")
-        return self._rows()[:, index].copy()
+        if not self._chunks:
+            return np.empty(0)
+        return np.concatenate([chunk[:, index] for chunk in self._chunks])[: self._count]
 
     def write_csv(self, path: str | Path) -> Path:
         """Write the header and every row to ``path`` (parents created); returns the path."""

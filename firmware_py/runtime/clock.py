@@ -60,4 +60,3 @@ class SimClock:
         if seconds < 0.0:
             raise ValueError(f"time cannot go back ({seconds!r} s)")
         self._now += seconds
-
