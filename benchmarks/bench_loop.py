@@ -206,8 +206,14 @@ def run(
         for rate in rates:
             for gc_control, fifo, measurement in VARIANTS:
                 runs.append(
-                    loop_run(rate, duration_s, gc_control=gc_control, fifo=fifo,
-                             transport=transport, measurement=measurement)
+                    loop_run(
+                        rate,
+                        duration_s,
+                        gc_control=gc_control,
+                        fifo=fifo,
+                        transport=transport,
+                        measurement=measurement,
+                    )
                 )
     return {
         "duration_s": duration_s,
@@ -234,9 +240,7 @@ def format_table(result: dict[str, Any]) -> str:
         "|---|---:|---|---|---|---|---|---:|---|---|---:|---|",
     ]
     for r in result["runs"]:
-        head = (
-            f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
-        )
+        head = f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
         measurement = r.get("measurement", "current_cycle")
         if r.get("skipped"):
             lines.append(f"{head}not permitted | {measurement} | - | - | - | - | - | - | - |")

@@ -124,15 +124,19 @@ TICK_FRAMES: tuple[tuple[str, dict[str, float]], ...] = (
     *(
         (
             f"WheelEncoder{w}",
-            {"NodeReset": 0, "EdgeDirection": 1, "SensorFault": 0, "EdgeCount": 7,
-             "EdgeTime": 1000, "SinceEdge": 0},
+            {
+                "NodeReset": 0,
+                "EdgeDirection": 1,
+                "SensorFault": 0,
+                "EdgeCount": 7,
+                "EdgeTime": 1000,
+                "SinceEdge": 0,
+            },
         )
         for w in (1, 2, 3, 4)
     ),
-    ("TorqueCommandL", {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 3.0,
-                        "CommandTimeout": 20}),
-    ("TorqueCommandR", {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 3.0,
-                        "CommandTimeout": 20}),
+    ("TorqueCommandL", {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 3.0, "CommandTimeout": 20}),
+    ("TorqueCommandR", {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 3.0, "CommandTimeout": 20}),
 )
 
 

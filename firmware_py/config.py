@@ -72,6 +72,7 @@ GROUND_SCHEMA: dict[str, Field] = {
     ),
 }
 
+
 def _realtime_fields(what: str) -> dict[str, Field]:
     """The real-time section (runtime.realtime, sim.realtime) for the process running ``what``."""
     return {
@@ -164,7 +165,10 @@ SCHEMA: dict[str, Any] = {
         "fd": Field(bool, False),
         "receive_own_messages": Field(bool, False),
         "port": Field(
-            int, None, in_range(1, 65535), nullable=True,
+            int,
+            None,
+            in_range(1, 65535),
+            nullable=True,
             doc="UDP port of interface udp_multicast; null: python-can's 43113",
         ),
     },

@@ -99,15 +99,21 @@ def next_power_state(state: DrivePowerState, controlword: int) -> DrivePowerStat
 
     Fault reset (bit 7 rising edge) and the automatic transitions are handled by the drive.
     """
-    if controlword & 0x80 or state in (_S.FAULT, _S.FAULT_REACTION_ACTIVE,
-                                       _S.NOT_READY_TO_SWITCH_ON):
+    if controlword & 0x80 or state in (
+        _S.FAULT,
+        _S.FAULT_REACTION_ACTIVE,
+        _S.NOT_READY_TO_SWITCH_ON,
+    ):
         return state
     low = controlword & 0x0F
     if not low & 0x02:  # disable voltage: 0xxx xx0x
         return _S.SWITCH_ON_DISABLED
     if not low & 0x04:  # quick stop: 0xxx x01x
-        return _S.QUICK_STOP_ACTIVE if state is _S.OPERATION_ENABLED else (
-            state if state is _S.QUICK_STOP_ACTIVE else _S.SWITCH_ON_DISABLED)
+        return (
+            _S.QUICK_STOP_ACTIVE
+            if state is _S.OPERATION_ENABLED
+            else (state if state is _S.QUICK_STOP_ACTIVE else _S.SWITCH_ON_DISABLED)
+        )
     if not low & 0x01:  # shutdown: 0xxx x110
         return state if state is _S.QUICK_STOP_ACTIVE else _S.READY_TO_SWITCH_ON
     if not low & 0x08:  # switch on / disable operation: 0xxx 0111
@@ -120,8 +126,16 @@ def next_power_state(state: DrivePowerState, controlword: int) -> DrivePowerStat
     return state
 
 
-def _var(name: str, index: int, data_type: int, access: str, default: int | None,
-         *, subindex: int = 0, mappable: bool = False) -> ODVariable:
+def _var(
+    name: str,
+    index: int,
+    data_type: int,
+    access: str,
+    default: int | None,
+    *,
+    subindex: int = 0,
+    mappable: bool = False,
+) -> ODVariable:
     var = ODVariable(name, index, subindex)
     var.data_type = data_type
     var.access_type = access
@@ -130,11 +144,13 @@ def _var(name: str, index: int, data_type: int, access: str, default: int | None
     return var
 
 
-def _comm_record(name: str, index: int, cob_id: int, transmission_type: int,
-                 subindices: tuple[int, ...]) -> ODRecord:
+def _comm_record(
+    name: str, index: int, cob_id: int, transmission_type: int, subindices: tuple[int, ...]
+) -> ODRecord:
     record = ODRecord(name, index)
-    record.add_member(_var("Highest sub-index supported", index, od.UNSIGNED8, "const",
-                           max(subindices)))
+    record.add_member(
+        _var("Highest sub-index supported", index, od.UNSIGNED8, "const", max(subindices))
+    )
     layout = {
         1: ("COB-ID", od.UNSIGNED32, cob_id),
         2: ("Transmission type", od.UNSIGNED8, transmission_type),
@@ -153,14 +169,15 @@ def _map_record(name: str, index: int, entries: tuple[int, ...]) -> ODRecord:
     record.add_member(_var("Number of mapped objects", index, od.UNSIGNED8, "rw", len(entries)))
     for sub in range(1, 9):
         default = entries[sub - 1] if sub <= len(entries) else 0
-        record.add_member(_var(f"Mapped object {sub}", index, od.UNSIGNED32, "rw", default,
-                               subindex=sub))
+        record.add_member(
+            _var(f"Mapped object {sub}", index, od.UNSIGNED32, "rw", default, subindex=sub)
+        )
     return record
 
 
-def build_drive_object_dictionary(node_id: int, *, rated_torque_mnm: int,
-                                  heartbeat_period_ms: int,
-                                  device_type: int = 0x0002_0192) -> ObjectDictionary:
+def build_drive_object_dictionary(
+    node_id: int, *, rated_torque_mnm: int, heartbeat_period_ms: int, device_type: int = 0x0002_0192
+) -> ObjectDictionary:
     """The emulated drive's object dictionary with its power-on defaults.
 
     Default PDOs are deliberately not what the host needs (RPDO 1 carries only the controlword,
@@ -169,16 +186,23 @@ def build_drive_object_dictionary(node_id: int, *, rated_torque_mnm: int,
     dictionary = ObjectDictionary()
     dictionary.add_object(_var("Device type", _DEVICE_TYPE, od.UNSIGNED32, "ro", device_type))
     dictionary.add_object(_var("Error register", _ERROR_REGISTER, od.UNSIGNED8, "ro", 0))
-    dictionary.add_object(_var("Producer heartbeat time", _HEARTBEAT_TIME, od.UNSIGNED16, "rw",
-                               heartbeat_period_ms))
-    dictionary.add_object(_comm_record("RPDO 1 communication parameter", _RPDO_COMM,
-                                       0x200 + node_id, 255, (1, 2, 5)))
-    dictionary.add_object(_map_record("RPDO 1 mapping parameter", _RPDO_MAP,
-                                      (_CONTROLWORD << 16 | 16,)))
-    dictionary.add_object(_comm_record("TPDO 1 communication parameter", _TPDO_COMM,
-                                       0x180 + node_id, 255, (1, 2, 3, 5, 6)))
-    dictionary.add_object(_map_record("TPDO 1 mapping parameter", _TPDO_MAP,
-                                      (_STATUSWORD << 16 | 16,)))
+    dictionary.add_object(
+        _var("Producer heartbeat time", _HEARTBEAT_TIME, od.UNSIGNED16, "rw", heartbeat_period_ms)
+    )
+    dictionary.add_object(
+        _comm_record("RPDO 1 communication parameter", _RPDO_COMM, 0x200 + node_id, 255, (1, 2, 5))
+    )
+    dictionary.add_object(
+        _map_record("RPDO 1 mapping parameter", _RPDO_MAP, (_CONTROLWORD << 16 | 16,))
+    )
+    dictionary.add_object(
+        _comm_record(
+            "TPDO 1 communication parameter", _TPDO_COMM, 0x180 + node_id, 255, (1, 2, 3, 5, 6)
+        )
+    )
+    dictionary.add_object(
+        _map_record("TPDO 1 mapping parameter", _TPDO_MAP, (_STATUSWORD << 16 | 16,))
+    )
     for name, index, data_type, access, default, mappable in (
         ("Error code", _ERROR_CODE, od.UNSIGNED16, "ro", 0, True),
         ("Controlword", _CONTROLWORD, od.UNSIGNED16, "rw", 0, True),
@@ -196,15 +220,20 @@ def build_drive_object_dictionary(node_id: int, *, rated_torque_mnm: int,
 class _DriveNode(canopen.LocalNode):
     """A LocalNode that lets its owner check a write before it is stored and react after."""
 
-    def __init__(self, node_id: int, dictionary: ObjectDictionary,
-                 before_write: Callable[[int, int, bytes], None],
-                 after_write: Callable[[int, int], None]) -> None:
+    def __init__(
+        self,
+        node_id: int,
+        dictionary: ObjectDictionary,
+        before_write: Callable[[int, int, bytes], None],
+        after_write: Callable[[int, int], None],
+    ) -> None:
         super().__init__(node_id, dictionary)
         self._before_write = before_write
         self._after_write = after_write
 
-    def set_data(self, index: int, subindex: int, data: bytes,
-                 check_writable: bool = False) -> None:
+    def set_data(
+        self, index: int, subindex: int, data: bytes, check_writable: bool = False
+    ) -> None:
         self._before_write(index, subindex, bytes(data))
         super().set_data(index, subindex, data, check_writable)
         self._after_write(index, subindex)
@@ -219,9 +248,15 @@ class EmulatedCia402Drive:
     on construction (boot-up message, PRE-OPERATIONAL).
     """
 
-    def __init__(self, network: canopen.Network, node_id: int, *,
-                 rated_torque_nm: float = 10.0, heartbeat_period_ms: int = 0,
-                 device_type: int = 0x0002_0192) -> None:
+    def __init__(
+        self,
+        network: canopen.Network,
+        node_id: int,
+        *,
+        rated_torque_nm: float = 10.0,
+        heartbeat_period_ms: int = 0,
+        device_type: int = 0x0002_0192,
+    ) -> None:
         if not 1 <= node_id <= 127:
             raise ValueError(f"node_id must be 1..127, got {node_id}")
         if not (math.isfinite(rated_torque_nm) and 0.001 <= rated_torque_nm <= 4.0e6):
@@ -240,8 +275,11 @@ class EmulatedCia402Drive:
         self.rejected_rpdo_count = 0
         self._state_history: deque[DrivePowerState] = deque([self._power_state], maxlen=64)
         dictionary = build_drive_object_dictionary(
-            node_id, rated_torque_mnm=round(rated_torque_nm * 1000.0),
-            heartbeat_period_ms=heartbeat_period_ms, device_type=device_type)
+            node_id,
+            rated_torque_mnm=round(rated_torque_nm * 1000.0),
+            heartbeat_period_ms=heartbeat_period_ms,
+            device_type=device_type,
+        )
         self._node = _DriveNode(node_id, dictionary, self._check_write, self._on_written)
         network.add_node(self._node)
         network.unsubscribe(0, self._node.nmt.on_command)
@@ -504,8 +542,10 @@ class EmulatedCia402Drive:
         with self._lock:
             was_operational = self._operational()
             self._node.nmt.on_command(can_id, data, timestamp)
-            if was_operational and not self._operational() and self._power_state not in (
-                _S.FAULT, _S.FAULT_REACTION_ACTIVE
+            if (
+                was_operational
+                and not self._operational()
+                and self._power_state not in (_S.FAULT, _S.FAULT_REACTION_ACTIVE)
             ):
                 self._power_state = _S.SWITCH_ON_DISABLED  # abort connection: disable voltage
             if command in (_NMT_RESET_NODE, _NMT_RESET_COMMUNICATION):

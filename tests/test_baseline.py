@@ -84,9 +84,7 @@ def test_anti_windup_freezes_the_integrator_while_the_torque_is_clipped() -> Non
     assert np.allclose(w, [60.0, -60.0], atol=0.05)  # (limit − load)/c
     # Frozen while clipped: not one increment in 20 s (a plain integrator would pass 1e5).
     assert np.all(np.array(history) == integral)
-    w, final, _, saturated = simulate_wheel(
-        pi, reachable, load=load, seconds=3.0, integral=wound
-    )
+    w, final, _, saturated = simulate_wheel(pi, reachable, load=load, seconds=3.0, integral=wound)
     assert np.allclose(w, reachable, atol=0.05)
     assert np.allclose(final, [25.0, -25.0], atol=0.5)
     assert not any(saturated[-250:])

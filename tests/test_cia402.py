@@ -133,7 +133,10 @@ def test_start_up_maps_pdos_sets_cst_and_starts_the_node(running: Rig) -> None:
     drive = running.emulated.node
     assert [drive.sdo[0x1600][sub].raw for sub in range(3)] == [2, 0x60400010, 0x60710010]
     assert [drive.sdo[0x1A00][sub].raw for sub in range(4)] == [
-        3, 0x60410010, 0x60770010, 0x603F0010,
+        3,
+        0x60410010,
+        0x60770010,
+        0x603F0010,
     ]
     assert drive.sdo[0x1400][2].raw == 1 and drive.sdo[0x1800][2].raw == 1  # every SYNC
     assert drive.sdo[0x1400][1].raw == 0x200 + NODE_ID
@@ -196,8 +199,9 @@ def test_bad_settings_are_refused_naming_the_key(
 
 def test_vendor_eds_file_can_describe_the_drive(rig: Rig, tmp_path: Path) -> None:
     eds = tmp_path / "drive.eds"
-    dictionary = build_drive_object_dictionary(NODE_ID, rated_torque_mnm=10_000,
-                                               heartbeat_period_ms=0)
+    dictionary = build_drive_object_dictionary(
+        NODE_ID, rated_torque_mnm=10_000, heartbeat_period_ms=0
+    )
     canopen.export_od(dictionary, str(eds))
     rig.drive = EmulatedCia402Drive(rig.plant, NODE_ID)
     rig.attach(object_dictionary=eds)
@@ -263,8 +267,9 @@ def test_torque_is_not_applied_unless_operation_enabled(running: Rig) -> None:
 
 def test_gear_ratio_and_reversed_motor_scale_and_flip_torque(rig: Rig) -> None:
     rig.drive = EmulatedCia402Drive(rig.plant, NODE_ID, rated_torque_nm=RATED_NM)
-    rig.attach(rated_torque_nm=2 * RATED_NM, gear_ratio=2.0, reverse_direction=True,
-               torque_limit_nm=30.0)
+    rig.attach(
+        rated_torque_nm=2 * RATED_NM, gear_ratio=2.0, reverse_direction=True, torque_limit_nm=30.0
+    )
     rig.adapter.enable(time.monotonic())
     rig.adapter.set_torque(5.0, time.monotonic())
     status = rig.sync_cycle()
@@ -292,9 +297,14 @@ def test_left_and_right_drives_share_a_bus_without_crosstalk(rig: Rig) -> None:
     try:
         left_driver = rig.attach(node_id=1)
         right_driver = Cia402Driver(
-            DriverSide.RIGHT, rig.host, 2, rated_torque_nm=RATED_NM,
-            status_timeout_s=STATUS_TIMEOUT_S, heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S,
-            sdo_timeout_s=SDO_TIMEOUT_S)
+            DriverSide.RIGHT,
+            rig.host,
+            2,
+            rated_torque_nm=RATED_NM,
+            status_timeout_s=STATUS_TIMEOUT_S,
+            heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S,
+            sdo_timeout_s=SDO_TIMEOUT_S,
+        )
         rig.extra_drivers.append(right_driver)
         for driver in (left_driver, right_driver):
             driver.enable(time.monotonic())
@@ -441,8 +451,9 @@ def test_nmt_stop_disables_the_drive_and_counts_as_lost(running: Rig) -> None:
     running.adapter.set_torque(1.0, time.monotonic())
     running.sync_cycle()
     running.adapter.node.nmt.state = "STOPPED"
-    wait_for(lambda: running.adapter.heartbeat_lost(time.monotonic()),
-             "heartbeat reporting STOPPED")
+    wait_for(
+        lambda: running.adapter.heartbeat_lost(time.monotonic()), "heartbeat reporting STOPPED"
+    )
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
     assert running.emulated.applied_torque_nm == 0.0
     assert not running.adapter.is_fresh(time.monotonic())
@@ -466,8 +477,7 @@ def _free_bits(state: DrivePowerState) -> int:
 
 @settings(max_examples=200, deadline=None)
 @given(state=st.sampled_from(list(DrivePowerState)), extra=st.integers(0, 0xFFFF))
-def test_host_decoding_matches_the_drives_state_coding(state: DrivePowerState,
-                                                       extra: int) -> None:
+def test_host_decoding_matches_the_drives_state_coding(state: DrivePowerState, extra: int) -> None:
     statusword = state.value | (extra & _free_bits(state))
     assert p.decode_statusword(statusword).name == state.name
 
@@ -502,8 +512,9 @@ _S = DrivePowerState
         (_S.OPERATION_ENABLED, 0x8F, _S.OPERATION_ENABLED),  # bit 7 set: no command
     ],
 )
-def test_emulated_state_machine_transitions(state: DrivePowerState, controlword: int,
-                                            expected: DrivePowerState) -> None:
+def test_emulated_state_machine_transitions(
+    state: DrivePowerState, controlword: int, expected: DrivePowerState
+) -> None:
     assert next_power_state(state, controlword) is expected
 
 

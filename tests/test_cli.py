@@ -30,8 +30,19 @@ REPORT_KEYS = {
 
 def test_sim_writes_report_and_plot(tmp_path, capsys):
     report, plot = tmp_path / "r.json", tmp_path / "p.png"
-    rc = main(["sim", "--duration", "2", "--constraint-set", "14", "--report", str(report),
-               "--plot", str(plot)])
+    rc = main(
+        [
+            "sim",
+            "--duration",
+            "2",
+            "--constraint-set",
+            "14",
+            "--report",
+            str(report),
+            "--plot",
+            str(plot),
+        ]
+    )
     assert rc == 0
     data = json.loads(report.read_text())
     assert data.keys() >= REPORT_KEYS

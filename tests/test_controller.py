@@ -158,9 +158,7 @@ def test_tracking_controller_starts_without_a_jump_and_maps_v_to_eta():
     d = circle.sample(0.0)
     nu = np.array([d.v * math.cos(0.0), 0.0, d.omega, 0, 0, 0, 0])
     nu[3:] = [(d.v + s * p.half_width * d.omega) / p.wheel_radius for s in (-1, -1, 1, 1)]
-    state, out = ctl.step(
-        ControllerState(), Measurement(Pose(d.x, d.y, d.phi), nu), d
-    )
+    state, out = ctl.step(ControllerState(), Measurement(Pose(d.x, d.y, d.phi), nu), d)
     assert out.eta_ref[0] == pytest.approx(d.v / p.wheel_radius)  # v = r·η1
     assert out.eta_ref[1] == pytest.approx(d.omega / p.wheel_radius)  # ω = r·η2
     assert np.allclose(out.eta_ref[2:], out.eta[2:])  # extras start at the measurement

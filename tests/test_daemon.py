@@ -127,8 +127,9 @@ def test_sighup_reloads_gains_only_from_a_valid_file(daemon_config):
     daemon_config.write_text(text + "platform: {chassis_mass: -1}\n")
     d.proc.send_signal(signal.SIGHUP)
     d.wait_for(r"event=reload_refused detail=.*platform.chassis_mass")
-    daemon_config.write_text(text.replace("controller: {rate_hz: 100}",
-                                          "controller: {rate_hz: 100, k1: 1.5}"))
+    daemon_config.write_text(
+        text.replace("controller: {rate_hz: 100}", "controller: {rate_hz: 100, k1: 1.5}")
+    )
     d.proc.send_signal(signal.SIGHUP)
     d.wait_for(r"event=reloaded k1=1.5")
     daemon_config.write_text(text.replace("rate_hz: 100", "rate_hz: 200"))

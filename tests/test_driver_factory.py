@@ -29,8 +29,9 @@ SECTION = {
 
 def test_native_protocol_reads_frames_from_the_bus_itself():
     with can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus:
-        drivers = make_drivers({**SECTION, "protocol": "native"}, bus, Codec.default(),
-                               torque_limit_nm=40.0)
+        drivers = make_drivers(
+            {**SECTION, "protocol": "native"}, bus, Codec.default(), torque_limit_nm=40.0
+        )
         assert all(isinstance(d, NativeDriver) for d in drivers.drivers.values())
         assert drivers.frames is bus
         drivers.close()
@@ -41,8 +42,10 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
     plant = canopen.Network()
     plant.NOTIFIER_CYCLE = 0.02
     plant.connect(interface="virtual", channel=channel)
-    drives = [EmulatedCia402Drive(plant, node, rated_torque_nm=10.0, heartbeat_period_ms=50)
-              for node in (11, 12)]
+    drives = [
+        EmulatedCia402Drive(plant, node, rated_torque_nm=10.0, heartbeat_period_ms=50)
+        for node in (11, 12)
+    ]
     bus = can.Bus(interface="virtual", channel=channel)
     other = can.Bus(interface="virtual", channel=channel)
     drivers = make_drivers(SECTION, bus, Codec.default(), torque_limit_nm=8.0)

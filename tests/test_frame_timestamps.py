@@ -111,9 +111,7 @@ def _queue_late_encoder_frames(bus: ScriptedBus, codec: Codec, wall_start: float
 
 def _late_read(use_kernel_stamps: bool):
     cfg = load_config(
-        overrides={
-            "estimator": {"counts_per_rev": CPR, "timer_hz": TIMER_HZ, "stale_after_s": 0.2}
-        }
+        overrides={"estimator": {"counts_per_rev": CPR, "timer_hz": TIMER_HZ, "stale_after_s": 0.2}}
     )
     bus, codec = ScriptedBus(), Codec.default()
     clock, wall = SimClock(10.0), FakeWall(1_000.12)
@@ -150,8 +148,14 @@ def _zero_frame(codec: Codec, name: str, wall_stamp: float) -> can.Message:
     return msg
 
 
-CYCLE = ("WheelEncoder1", "WheelEncoder2", "WheelEncoder3", "WheelEncoder4",
-         "LocalizationPose", "LocalizationTwist")
+CYCLE = (
+    "WheelEncoder1",
+    "WheelEncoder2",
+    "WheelEncoder3",
+    "WheelEncoder4",
+    "LocalizationPose",
+    "LocalizationTwist",
+)
 
 
 def test_frames_that_arrived_before_the_sync_do_not_complete_the_cycle() -> None:

@@ -39,8 +39,10 @@ def world_kinetic_energy(params: PlantParameters, q: np.ndarray, qdot: np.ndarra
     )
     centroidal = params.yaw_inertia - mc * (dx * dx + dy * dy)
     wheels = params.wheel_inertia * float(qdot[3:] @ qdot[3:])
-    return 0.5 * mc * float(com_velocity @ com_velocity) + 0.5 * centroidal * phidot**2 + (
-        0.5 * wheels
+    return (
+        0.5 * mc * float(com_velocity @ com_velocity)
+        + 0.5 * centroidal * phidot**2
+        + (0.5 * wheels)
     )
 
 
@@ -389,7 +391,7 @@ def test_lagrangian_matrices_properties(phi: float, qdot: list[float]) -> None:
     shifted = [q.copy(), q.copy()]
     shifted[0][2] += step
     shifted[1][2] -= step
-    dQ = (lagrangian.mass_matrix(params, shifted[0]) - lagrangian.mass_matrix(params, shifted[1]))
+    dQ = lagrangian.mass_matrix(params, shifted[0]) - lagrangian.mass_matrix(params, shifted[1])
     dQ /= 2 * step
     Qdot = dQ * v[2]
     skew = Qdot - 2.0 * C
@@ -406,8 +408,14 @@ def test_lagrangian_matrices_properties(phi: float, qdot: list[float]) -> None:
 
 
 def world_rk4_run(
-    params: PlantParameters, wheels: tuple[int, ...], q: np.ndarray, qdot: np.ndarray,
-    torques: np.ndarray, h: float, steps: int, baumgarte: float,
+    params: PlantParameters,
+    wheels: tuple[int, ...],
+    q: np.ndarray,
+    qdot: np.ndarray,
+    torques: np.ndarray,
+    h: float,
+    steps: int,
+    baumgarte: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Integrate the world-frame KKT equations directly (state q, qdot) with RK4."""
 
@@ -434,9 +442,7 @@ def test_trajectory_matches_direct_world_frame_kkt_integration(constraint_set: s
     torques = np.array([8.0, -5.0])
     q0, qdot0 = plant.q, plant.qdot
     plant.step(*torques, 0.5)
-    q, qdot = world_rk4_run(
-        params, plant.constrained_wheels, q0, qdot0, torques, 0.001, 500, 20.0
-    )
+    q, qdot = world_rk4_run(params, plant.constrained_wheels, q0, qdot0, torques, 0.001, 500, 20.0)
     np.testing.assert_allclose(plant.q, q, atol=1e-8)
     np.testing.assert_allclose(plant.qdot, qdot, atol=1e-7)
 
@@ -470,7 +476,10 @@ def test_constant_torques_converge_to_a_steady_turn(
     moment = sum(
         (x - dx) * fy - (y - dy) * fx
         for x, y, fx, fy in zip(
-            params.wheel_x, params.wheel_y, after.longitudinal_force, after.lateral_force,
+            params.wheel_x,
+            params.wheel_y,
+            after.longitudinal_force,
+            after.lateral_force,
             strict=True,
         )
     )

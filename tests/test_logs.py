@@ -191,7 +191,15 @@ def test_levels_and_priorities() -> None:
     assert parse_level("debug") == logging.DEBUG
     assert parse_level(15) == 15
     assert [syslog_priority(n) for n in (5, 10, 15, 20, 25, 30, 40, 50, 60)] == [
-        7, 7, 7, 6, 6, 4, 3, 2, 2,
+        7,
+        7,
+        7,
+        6,
+        6,
+        4,
+        3,
+        2,
+        2,
     ]
 
 

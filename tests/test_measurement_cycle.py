@@ -91,11 +91,15 @@ def test_a_drain_reads_past_frames_the_receive_filters_drop() -> None:
     try:
         io = firmware_io(load_config(), bus, codec)
         for wheel in (1, 2):
-            bus.put(codec.encode("ControllerHeartbeat", {"State": 1, "FaultReason": 0,
-                                                         "TickCounter": wheel}))
+            bus.put(
+                codec.encode(
+                    "ControllerHeartbeat", {"State": 1, "FaultReason": 0, "TickCounter": wheel}
+                )
+            )
             bus.put(_encoder_frame(codec, wheel))
-        bus.put(codec.encode("ControllerHeartbeat", {"State": 1, "FaultReason": 0,
-                                                     "TickCounter": 3}))
+        bus.put(
+            codec.encode("ControllerHeartbeat", {"State": 1, "FaultReason": 0, "TickCounter": 3})
+        )
         bus.put(_encoder_frame(codec, 3))
         assert io.receive(0.0) == 3
         assert [codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]

@@ -87,13 +87,17 @@ def test_from_config_preset_name_overrides_and_full_mapping() -> None:
         ({"surface": "mud"}, r"surface\.preset: unknown surface 'mud'"),
         ({"surface": {"preset": "sand"}}, r"surface\.preset"),
         ({"surface": {"preset": "grass", "grip": 1.0}}, r"surface\.grip: unknown key"),
-        ({"surface": {"mu": 0.5, "longitudinal_stiffness": 5, "rolling_resistance": 0.0}},
-         r"surface\.lateral_stiffness: missing"),
+        (
+            {"surface": {"mu": 0.5, "longitudinal_stiffness": 5, "rolling_resistance": 0.0}},
+            r"surface\.lateral_stiffness: missing",
+        ),
         ({"surface": {"preset": "grass", "mu": 0.0}}, r"surface\.mu: must be > 0"),
         ({"surface": {"preset": "grass", "mu": "high"}}, r"surface\.mu: expected a number"),
         ({"surface": {"preset": "ice", "lateral_stiffness": -1}}, r"surface\.lateral_stiffness"),
-        ({"surface": {"preset": "ice", "rolling_resistance": math.nan}},
-         r"surface\.rolling_resistance"),
+        (
+            {"surface": {"preset": "ice", "rolling_resistance": math.nan}},
+            r"surface\.rolling_resistance",
+        ),
         ({"surface": 3}, r"surface: expected a mapping"),
         ({"motor_time_constant_s": -0.001}, r"motor_time_constant_s: must be >= 0"),
         ({"bearing_viscous": True}, r"bearing_viscous: expected a number"),
@@ -380,9 +384,10 @@ def test_torque_above_the_traction_limit_on_ice_spins_the_wheels() -> None:
     acceleration = (late.vx - early.vx) / 1.0
     r, iw, surface = params.wheel_radius, params.wheel_inertia, physical.surface
     free_wheel_rate = 0.5 * (early.vx + late.vx) / r
-    resistance = surface.rolling_resistance * (loads[1] + loads[2]) + 2.0 * (
-        physical.bearing_coulomb + physical.bearing_viscous * free_wheel_rate
-    ) / r
+    resistance = (
+        surface.rolling_resistance * (loads[1] + loads[2])
+        + 2.0 * (physical.bearing_coulomb + physical.bearing_viscous * free_wheel_rate) / r
+    )
     traction = surface.mu * (loads[0] + loads[3])
     predicted = (traction - resistance) / (params.chassis_mass + 2.0 * iw / r**2)
     assert acceleration == pytest.approx(predicted, rel=0.01)

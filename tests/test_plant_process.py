@@ -51,8 +51,9 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
         line = plant.stdout.readline()
         assert line.strip() == f"READY plant {GROUP}", line
         codec = Codec.default()
-        firmware.send(codec.encode("Sync", {"SyncCounter": 0, "ControllerTime": 0,
-                                            "CyclePeriod": 2000}))
+        firmware.send(
+            codec.encode("Sync", {"SyncCounter": 0, "ControllerTime": 0, "CyclePeriod": 2000})
+        )
         names: list[str] = []
         while "WheelEncoder4" not in names:
             msg = firmware.recv(timeout=5.0)

@@ -40,8 +40,11 @@ def _run(faults=(), duration=2.0, **kwargs):
 
 
 def _fault_transition(outcome):
-    return next(t for t in outcome.loop.supervisor.transitions if t.target is not State.READY
-                and t.target is not State.RUNNING)
+    return next(
+        t
+        for t in outcome.loop.supervisor.transitions
+        if t.target is not State.READY and t.target is not State.RUNNING
+    )
 
 
 def _assert_zero_torque_within_one_period(torques, t_fault):
@@ -55,19 +58,49 @@ def _assert_zero_torque_within_one_period(torques, t_fault):
 @pytest.mark.parametrize(
     ("fault", "reason", "detail"),
     [
-        ({"kind": "silence", "node": "encoder2", "start_s": FAULT_AT}, FaultReason.ENCODER_SILENT,
-         "encoder 2"),
-        ({"kind": "silence", "node": "localization", "start_s": FAULT_AT},
-         FaultReason.LOCALIZATION_SILENT, "localization"),
-        ({"kind": "silence", "node": "driverL", "start_s": FAULT_AT}, FaultReason.DRIVER_SILENT,
-         "left driver"),
-        ({"kind": "driver_fault", "node": "driverR", "fault": "over_temperature",
-          "start_s": FAULT_AT}, FaultReason.DRIVER_FAULT, "right driver"),
-        ({"kind": "corrupt", "frames": ["DriverStatusL", "DriverStatusR"], "probability": 0.5,
-          "start_s": FAULT_AT}, FaultReason.E2E_REJECTIONS, "rejected frames"),
+        (
+            {"kind": "silence", "node": "encoder2", "start_s": FAULT_AT},
+            FaultReason.ENCODER_SILENT,
+            "encoder 2",
+        ),
+        (
+            {"kind": "silence", "node": "localization", "start_s": FAULT_AT},
+            FaultReason.LOCALIZATION_SILENT,
+            "localization",
+        ),
+        (
+            {"kind": "silence", "node": "driverL", "start_s": FAULT_AT},
+            FaultReason.DRIVER_SILENT,
+            "left driver",
+        ),
+        (
+            {
+                "kind": "driver_fault",
+                "node": "driverR",
+                "fault": "over_temperature",
+                "start_s": FAULT_AT,
+            },
+            FaultReason.DRIVER_FAULT,
+            "right driver",
+        ),
+        (
+            {
+                "kind": "corrupt",
+                "frames": ["DriverStatusL", "DriverStatusR"],
+                "probability": 0.5,
+                "start_s": FAULT_AT,
+            },
+            FaultReason.E2E_REJECTIONS,
+            "rejected frames",
+        ),
     ],
-    ids=["encoder-silence", "localization-silence", "driver-silence", "driver-fault",
-         "corrupted-frames"],
+    ids=[
+        "encoder-silence",
+        "localization-silence",
+        "driver-silence",
+        "driver-fault",
+        "corrupted-frames",
+    ],
 )
 def test_injected_fault_ends_in_fault_state_and_zero_torque(fault, reason, detail):
     outcome, torques = _run([fault])
@@ -81,8 +114,10 @@ def test_injected_fault_ends_in_fault_state_and_zero_torque(fault, reason, detai
 
 
 def test_a_few_corrupted_frames_are_rejected_and_tracking_continues():
-    outcome, _ = _run([{"kind": "corrupt", "frames": ["WheelEncoder3"], "probability": 0.01,
-                        "start_s": 0.5}], duration=3.0)
+    outcome, _ = _run(
+        [{"kind": "corrupt", "frames": ["WheelEncoder3"], "probability": 0.01, "start_s": 0.5}],
+        duration=3.0,
+    )
     assert outcome.report["faults"] == []
     assert outcome.report["rejected_frames"].get("bad_crc", 0) >= 3
 

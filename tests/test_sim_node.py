@@ -417,8 +417,12 @@ def test_realtime_mode_steps_the_plant_once_both_commands_are_in_not_at_the_next
             sent_at = time.monotonic()
             steps_before = len(plant.steps)
             for side, torque in (("L", 2.0), ("R", -1.5)):
-                command = {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": torque,
-                           "CommandTimeout": 0}
+                command = {
+                    "Enable": 1,
+                    "FaultReset": 0,
+                    "TorqueSetpoint": torque,
+                    "CommandTimeout": 0,
+                }
                 firmware_bus.send(codec.encode(f"TorqueCommand{side}", command))
             wait_for(lambda: len(plant.steps) > steps_before, "no step after both commands")
             tau1, tau4, dt = plant.steps[-1]
@@ -466,7 +470,11 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
         GatedBus(channel) as sim_bus,
     ):
         node = SimulatorNode(
-            paper_plant(), sim_bus, codec, SimSettings(), torque_limit_nm=40.0,
+            paper_plant(),
+            sim_bus,
+            codec,
+            SimSettings(),
+            torque_limit_nm=40.0,
             wheel_radius_m=0.254,
         )
         drive = node.drivers.left
@@ -483,10 +491,17 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
         thread.start()
 
         def beat_and_command() -> None:
-            firmware_bus.send(codec.encode("ControllerHeartbeat",
-                                           {"State": 2, "FaultReason": 0, "TickCounter": 0}))
-            firmware_bus.send(codec.encode("TorqueCommandL", {
-                "Enable": 1, "FaultReset": 0, "TorqueSetpoint": 1.0, "CommandTimeout": 100}))
+            firmware_bus.send(
+                codec.encode(
+                    "ControllerHeartbeat", {"State": 2, "FaultReason": 0, "TickCounter": 0}
+                )
+            )
+            firmware_bus.send(
+                codec.encode(
+                    "TorqueCommandL",
+                    {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 1.0, "CommandTimeout": 100},
+                )
+            )
 
         try:
             assert ready.wait(5.0)

@@ -61,8 +61,10 @@ def test_init_ready_running_only_with_enabled_drivers():
         ({"non_finite": True}, FaultReason.NON_FINITE),
         ({"consecutive_misses": 5}, FaultReason.DEADLINE_MISSES),
         ({"bus_error": "bus off"}, FaultReason.BUS_ERROR),
-        ({"driver_error": "right driver: torque 19 N·m commanded while not enabled"},
-         FaultReason.DRIVER_FAULT),
+        (
+            {"driver_error": "right driver: torque 19 N·m commanded while not enabled"},
+            FaultReason.DRIVER_FAULT,
+        ),
     ],
 )
 def test_each_fault_path_leaves_running(changes, reason):

@@ -266,9 +266,7 @@ def test_unit_has_the_key_settings() -> None:
     assert service["LimitRTPRIO"] == "99"
     assert service["LimitMEMLOCK"] == "infinity"
     assert set(service["AmbientCapabilities"].split()) == {"CAP_SYS_NICE", "CAP_IPC_LOCK"}
-    assert service["ExecStart"] == (
-        "/opt/ssmp/.venv/bin/ssmp run --config /etc/ssmp/vehicle.yaml"
-    )
+    assert service["ExecStart"] == ("/opt/ssmp/.venv/bin/ssmp run --config /etc/ssmp/vehicle.yaml")
     device = "sys-subsystem-net-devices-can0.device"
     assert unit["Unit"]["After"] == device
     assert unit["Unit"]["BindsTo"] == device

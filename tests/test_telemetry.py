@@ -30,9 +30,30 @@ from firmware_py.runtime.telemetry import (
 
 COLUMNS = ("t_s", "x_m", "tau1_nm", "frames_in")
 SPEC_COLUMNS = [  # the brief's list, in order
-    "t_s", "state", "x_m", "y_m", "phi_rad", "xd_m", "yd_m", "phid_rad", "ex_m", "ey_m",
-    "ephi_rad", "tau1_nm", "tau4_nm", "saturated", "eta1", "eta2", "eta3", "eta_err_max",
-    "slip_estimate_m_s", "lateness_s", "compute_s", "frames_in", "frames_out", "rejected",
+    "t_s",
+    "state",
+    "x_m",
+    "y_m",
+    "phi_rad",
+    "xd_m",
+    "yd_m",
+    "phid_rad",
+    "ex_m",
+    "ey_m",
+    "ephi_rad",
+    "tau1_nm",
+    "tau4_nm",
+    "saturated",
+    "eta1",
+    "eta2",
+    "eta3",
+    "eta_err_max",
+    "slip_estimate_m_s",
+    "lateness_s",
+    "compute_s",
+    "frames_in",
+    "frames_out",
+    "rejected",
 ]
 
 
@@ -149,8 +170,9 @@ def test_decimation_keeps_every_nth_tick_from_the_first(path: Path) -> None:
 
 def test_a_stalled_writer_drops_and_counts_instead_of_blocking(path: Path) -> None:
     sink = GatedSink()
-    writer = TelemetryWriter(path, ("t_s",), queue_size=8, opener=lambda _p: sink,
-                             poll_interval_s=0.01)
+    writer = TelemetryWriter(
+        path, ("t_s",), queue_size=8, opener=lambda _p: sink, poll_interval_s=0.01
+    )
     sink.blocking = True
     writer.record([0.0])
     assert sink.entered.wait(5.0), "the writer thread never picked up the row"
@@ -220,8 +242,9 @@ def test_a_value_that_is_not_a_number_is_reported_with_its_column(path: Path) ->
 
 
 def test_wrong_number_of_values_is_an_error(path: Path) -> None:
-    with TelemetryWriter(path, COLUMNS) as writer, pytest.raises(
-        TelemetryError, match="got 3 values for 4 columns"
+    with (
+        TelemetryWriter(path, COLUMNS) as writer,
+        pytest.raises(TelemetryError, match="got 3 values for 4 columns"),
     ):
         writer.record([1.0, 2.0, 3.0])
 

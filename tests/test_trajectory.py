@@ -121,8 +121,11 @@ ROUND_SQUARE = Square(side=8.0, speed=0.8, corner="round", corner_radius=1.5, st
 STOP_SQUARE = Square(side=6.0, speed=1.2, corner="stop-and-turn", turn_rate=0.7, direction=-1)
 SMOOTH_CASES: list[tuple[str, Trajectory, float]] = [
     ("circle-ccw", Circle(), 1e-6),
-    ("circle-cw", Circle(radius=3.0, angular_rate=0.4, centre=(2.0, -1.0), direction=-1,
-                         start_angle=2.0), 1e-6),
+    (
+        "circle-cw",
+        Circle(radius=3.0, angular_rate=0.4, centre=(2.0, -1.0), direction=-1, start_angle=2.0),
+        1e-6,
+    ),
     ("figure8", Figure8(size=6.0, period=40.0), 1e-6),
     ("figure8-fast", Figure8(size=2.0, period=8.0, centre=(1.0, 1.0)), 1e-5),
 ]
@@ -270,9 +273,7 @@ def test_stop_and_turn_turns_in_place_at_the_corner() -> None:
     assert (turning.v, turning.omega) == (0.0, 0.5)
     assert turning.phi == pytest.approx(0.5)
     after_turn = square.sample(4.0 + math.pi + 1.0)
-    assert (after_turn.x, after_turn.y, after_turn.phi) == pytest.approx(
-        (4.0, 1.0, math.pi / 2)
-    )
+    assert (after_turn.x, after_turn.y, after_turn.phi) == pytest.approx((4.0, 1.0, math.pi / 2))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -379,8 +380,17 @@ def test_spline_phi_column_is_checked(tmp_path: Path) -> None:
         ("t,x,y\n0,0,0\n1,1,0\n2,0,0\n", r"spline speed falls to .* between line 2 and line 3"),
     ],
     ids=[
-        "repeated-t", "decreasing-t", "nan", "not-a-number", "too-few-rows", "missing-column",
-        "unknown-column", "field-count", "negative-t", "empty", "speed-zero",
+        "repeated-t",
+        "decreasing-t",
+        "nan",
+        "not-a-number",
+        "too-few-rows",
+        "missing-column",
+        "unknown-column",
+        "field-count",
+        "negative-t",
+        "empty",
+        "speed-zero",
     ],
 )
 def test_bad_waypoint_files_name_line_and_column(tmp_path: Path, text: str, pattern: str) -> None:

@@ -101,9 +101,7 @@ class FirmwareIO:
         before the cycle's Sync answer an earlier one: used, but not counted)."""
         return self._cycle_seen >= CYCLE_FRAMES
 
-    def receive(
-        self, now: float, timeout: float = 0.0, poll_clock: Clock | None = None
-    ) -> int:
+    def receive(self, now: float, timeout: float = 0.0, poll_clock: Clock | None = None) -> int:
         """Read and dispatch frames until the bus is empty; returns how many were read.
 
         ``timeout`` (s): wait that long for each next frame while this cycle is incomplete,

@@ -184,9 +184,7 @@ def apply_realtime(
             outcome = set_cpu_affinity(request.cpu_affinity, calls)
         else:
             outcome = freeze_gc()
-        results.append(
-            RealtimeResult(outcome.name, outcome.applied, outcome.message, name in must)
-        )
+        results.append(RealtimeResult(outcome.name, outcome.applied, outcome.message, name in must))
     if any(r.required and not r.applied for r in results):
         raise RealtimeRequirementError(results)
     return results

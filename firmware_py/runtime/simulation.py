@@ -392,9 +392,7 @@ def run_realtime_simulation(
             )
             plant_thread.start()
             ready.wait(5.0)
-        with open_node_bus(
-            cfg, section, (CONTROLLER_NODE,), firmware_codec
-        ) as firmware_bus:
+        with open_node_bus(cfg, section, (CONTROLLER_NODE,), firmware_codec) as firmware_bus:
             io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock.now))
             sup = Supervisor(supervisor_limits(cfg["runtime"]))
             writer = can.Logger(str(can_log)) if can_log is not None else None

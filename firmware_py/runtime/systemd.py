@@ -138,9 +138,7 @@ class Notifier:
 
         systemd >= 253 (Type=notify-reload) needs the timestamp; send :meth:`ready` when done.
         """
-        return self.notify(
-            RELOADING="1", MONOTONIC_USEC=str(self._monotonic_usec()), STATUS=status
-        )
+        return self.notify(RELOADING="1", MONOTONIC_USEC=str(self._monotonic_usec()), STATUS=status)
 
     def extend_timeout(self, seconds: float) -> bool:
         """Ask for ``seconds`` more before the current start/stop timeout (EXTEND_TIMEOUT_USEC)."""

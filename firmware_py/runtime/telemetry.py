@@ -195,8 +195,11 @@ class TelemetryWriter:
         chunk_rows: int = 16,
         yield_s: float = 0.0001,
     ) -> None:
-        for name, value in (("decimation", decimation), ("queue_size", queue_size),
-                            ("chunk_rows", chunk_rows)):
+        for name, value in (
+            ("decimation", decimation),
+            ("queue_size", queue_size),
+            ("chunk_rows", chunk_rows),
+        ):
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise TelemetryError(f"telemetry {name}: must be an integer >= 1, got {value!r}")
         if not poll_interval_s > 0:
@@ -263,8 +266,7 @@ class TelemetryWriter:
         self._skip = self.decimation
         if len(tick_values) != self._width:
             raise TelemetryError(
-                f"telemetry {self.path}: got {len(tick_values)} values for "
-                f"{self._width} columns"
+                f"telemetry {self.path}: got {len(tick_values)} values for {self._width} columns"
             )
         if self._error is not None or len(self._queue) >= self._capacity:
             self._dropped_queue_full += 1
@@ -362,9 +364,7 @@ class TelemetryWriter:
         self._thread.join(timeout_s)
         if self._thread.is_alive():
             if self._error is None:
-                self._error = (
-                    f"telemetry {self.path}: writer did not finish within {timeout_s:g} s"
-                )
+                self._error = f"telemetry {self.path}: writer did not finish within {timeout_s:g} s"
             log.error("%s", self._error)
         else:
             try:

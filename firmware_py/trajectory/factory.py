@@ -57,9 +57,7 @@ def make_trajectory(
                 f"trajectory.{key}: unknown key; expected one of {', '.join(SECTION_KEYS)}"
             )
     built = {
-        kind: _build_parametric(kind, section[kind])
-        for kind in PARAMETRIC_KINDS
-        if kind in section
+        kind: _build_parametric(kind, section[kind]) for kind in PARAMETRIC_KINDS if kind in section
     }
     configured_file = _configured_file(section, base_dir)
     kind, override_path = _selected_kind(section, override)

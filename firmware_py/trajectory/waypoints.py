@@ -328,9 +328,7 @@ def _read_table(path: Path) -> _Table:
             values[name].append(_parse_number(path, line, name, cell))
         lines.append(line)
     if len(lines) < MIN_ROWS:
-        raise TrajectoryError(
-            f"{path}: {len(lines)} waypoint rows, at least {MIN_ROWS} are needed"
-        )
+        raise TrajectoryError(f"{path}: {len(lines)} waypoint rows, at least {MIN_ROWS} are needed")
     return _Table({name: tuple(column) for name, column in values.items()}, tuple(lines))
 
 

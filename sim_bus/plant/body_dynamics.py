@@ -89,10 +89,21 @@ class BodyFrameDynamics:
         self._free = tuple(i for i in range(4) if i + 1 not in self.constraint_set)
         inv_vs = 1.0 / surface.smoothing_velocity
         self._chassis_constants = (
-            mc, dx, dy, inv_vs, surface.lateral_viscous, *self._wheel_x, *self._coulomb
+            mc,
+            dx,
+            dy,
+            inv_vs,
+            surface.lateral_viscous,
+            *self._wheel_x,
+            *self._coulomb,
         )
         self._wheel_constants = (
-            1.0 / r, 1.0 / Iw, Iw * self.baumgarte / (r * r), self.baumgarte / r, r, r * inv_vs
+            1.0 / r,
+            1.0 / Iw,
+            Iw * self.baumgarte / (r * r),
+            self.baumgarte / r,
+            r,
+            r * inv_vs,
         )
 
     def derivative(self, state: Sequence[float], tau1: float, tau4: float) -> list[float]:
@@ -219,4 +230,3 @@ class BodyFrameDynamics:
         """Largest RK4 step (s) that is stable for every mode of the at-rest linearization."""
         eigenvalues = np.linalg.eigvals(self.velocity_jacobian_at_rest())
         return min(rk4_stable_step(complex(mu)) for mu in eigenvalues)
-

@@ -11,9 +11,7 @@ import math
 from sim_bus.parameters import SurfaceParameters
 
 
-def lateral_force(
-    lateral_velocity: float, normal_load: float, surface: SurfaceParameters
-) -> float:
+def lateral_force(lateral_velocity: float, normal_load: float, surface: SurfaceParameters) -> float:
     """Lateral contact force (N, body y) for a contact-point lateral velocity (m/s).
 
     F = -(mu*N*tanh(v/v_s) + c_v*v).

@@ -159,9 +159,7 @@ class IdealPlant:
         omega) (m/s, m/s, rad/s). Every wheel rolls: w_i = (vx - omega*wheel_y_i)/r; wheel
         angles, time and held torques are zero. vy is taken as given (lateral slip)."""
         pose = [_finite(name, value) for name, value in (("x", x), ("y", y), ("phi", phi))]
-        twist = [
-            _finite(name, value) for name, value in (("vx", vx), ("vy", vy), ("omega", omega))
-        ]
+        twist = [_finite(name, value) for name, value in (("vx", vx), ("vy", vy), ("omega", omega))]
         r = self._params.wheel_radius
         rates = [(twist[0] - twist[2] * wy) / r for wy in self._params.wheel_y]
         self._state = [*pose, 0.0, 0.0, 0.0, 0.0, *twist, *rates]

@@ -75,9 +75,7 @@ def coriolis_matrix(params: PlantParameters, q: Vector, qdot: Vector) -> Matrix:
     return C
 
 
-def constraint_matrix(
-    params: PlantParameters, constraint_set: Sequence[int], q: Vector
-) -> Matrix:
+def constraint_matrix(params: PlantParameters, constraint_set: Sequence[int], q: Vector) -> Matrix:
     """Pfaffian A(q) (|S| x 7): row of wheel i is (cos phi, sin phi, -wheel_y_i, ..., -r, ...)."""
     c, s = np.cos(float(q[PHI])), np.sin(float(q[PHI]))
     A = np.zeros((len(constraint_set), COORDINATES))

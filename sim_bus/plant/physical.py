@@ -126,9 +126,7 @@ class PhysicalPlant:
         w_i = (vx - omega*wheel_y_i)/r; wheel angles, time, motor torques and the filtered
         acceleration are zero. vy is taken as given (lateral slip)."""
         pose = [_finite(name, value) for name, value in (("x", x), ("y", y), ("phi", phi))]
-        twist = [
-            _finite(name, value) for name, value in (("vx", vx), ("vy", vy), ("omega", omega))
-        ]
+        twist = [_finite(name, value) for name, value in (("vx", vx), ("vy", vy), ("omega", omega))]
         r = self._params.wheel_radius
         rates = [(twist[0] - twist[2] * wy) / r for wy in self._params.wheel_y]
         state = [*pose, 0.0, 0.0, 0.0, 0.0, *twist, *rates]

@@ -231,9 +231,7 @@ class PhysicalDynamics:
 
     # -- stability ---------------------------------------------------------------------------
 
-    def velocity_jacobian_at_rest(
-        self, loads: Sequence[float] | None = None
-    ) -> np.ndarray:
+    def velocity_jacobian_at_rest(self, loads: Sequence[float] | None = None) -> np.ndarray:
         """d(nu_dot, w_dot)/d(vx, vy, omega, w1..w4) (7x7, 1/s) at rest, for ``loads`` (N).
 
         At rest the tyre law has its largest slope (N*kappa per m/s, tanh(u)/u <= 1 and the
@@ -258,10 +256,8 @@ class PhysicalDynamics:
         jacobian[0:3] = np.linalg.solve(self.mass_matrix, generalized)
         for i in range(4):
             spin_slope = (
-                (phys.surface.rolling_resistance * chosen[i] * r + phys.bearing_coulomb)
-                * self._r_over_vs
-                + phys.bearing_viscous
-            )
+                phys.surface.rolling_resistance * chosen[i] * r + phys.bearing_coulomb
+            ) * self._r_over_vs + phys.bearing_viscous
             jacobian[3 + i] = -r * d_fx[i] / Iw
             jacobian[3 + i, 3 + i] -= spin_slope / Iw
         return jacobian

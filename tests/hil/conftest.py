@@ -313,7 +313,9 @@ class ManagedProcess:
         )
         self._pumps = [
             threading.Thread(
-                target=self._pump, args=(stream_name, stream), name=f"{name}-{stream_name}",
+                target=self._pump,
+                args=(stream_name, stream),
+                name=f"{name}-{stream_name}",
                 daemon=True,
             )
             for stream_name, stream in (("stdout", self.proc.stdout), ("stderr", self.proc.stderr))
@@ -575,8 +577,14 @@ class HilRig:
     def ssmp_argv(self, command: str, config: Path) -> list[str]:
         """``python -m firmware_py COMMAND --config F --bus socketcan:CHANNEL``."""
         return [
-            sys.executable, "-m", "firmware_py", command,
-            "--config", str(config), "--bus", self.bus_arg,
+            sys.executable,
+            "-m",
+            "firmware_py",
+            command,
+            "--config",
+            str(config),
+            "--bus",
+            self.bus_arg,
         ]
 
     def start_candump(self) -> CandumpRecorder:
@@ -588,8 +596,10 @@ class HilRig:
         plant = self._track(ManagedProcess("plant", self.ssmp_argv("plant", config), self.workdir))
         ready = f"READY plant {self.channel}"
         plant.wait_for_line(
-            "stdout", lambda line: line.strip() == ready,
-            timeout_s=PROCESS_START_TIMEOUT_S, what=repr(ready),
+            "stdout",
+            lambda line: line.strip() == ready,
+            timeout_s=PROCESS_START_TIMEOUT_S,
+            what=repr(ready),
         )
         return plant
 
@@ -609,8 +619,9 @@ class HilRig:
         while (remaining := deadline - time.monotonic()) > 0:
             for process in self._processes:
                 if process.returncode is not None and not process.stopped_on_purpose:
-                    pytest.fail(f"{process.name} ended during the run\n{process.tail()}",
-                                pytrace=False)
+                    pytest.fail(
+                        f"{process.name} ended during the run\n{process.tail()}", pytrace=False
+                    )
             time.sleep(min(0.1, remaining))
 
     def close(self) -> None:

@@ -74,14 +74,27 @@ GARBAGE_ID = 0x030  # WheelEncoder1's id with a 4-byte payload: WRONG_DLC
 GARBAGE_DATA = bytes.fromhex("DEADBEEF")
 CONTROL_FRAMES = frozenset(
     {
-        "Sync", "TorqueCommandL", "TorqueCommandR", "ControllerHeartbeat",
-        "WheelEncoder1", "WheelEncoder2", "WheelEncoder3", "WheelEncoder4",
-        "LocalizationPose", "LocalizationTwist", "DriverStatusL", "DriverStatusR",
+        "Sync",
+        "TorqueCommandL",
+        "TorqueCommandR",
+        "ControllerHeartbeat",
+        "WheelEncoder1",
+        "WheelEncoder2",
+        "WheelEncoder3",
+        "WheelEncoder4",
+        "LocalizationPose",
+        "LocalizationTwist",
+        "DriverStatusL",
+        "DriverStatusR",
     }
 )
 ANSWERED_PER_SYNC = (
-    "WheelEncoder1", "WheelEncoder2", "WheelEncoder3", "WheelEncoder4",
-    "LocalizationPose", "LocalizationTwist",
+    "WheelEncoder1",
+    "WheelEncoder2",
+    "WheelEncoder3",
+    "WheelEncoder4",
+    "LocalizationPose",
+    "LocalizationTwist",
 )
 DECODED_LINE = re.compile(r" :: (?P<name>\w+)\(.*\)$")
 
@@ -133,9 +146,7 @@ def is_zero_command(frame: BusFrame) -> bool:
 
 def is_driving_command(frame: BusFrame) -> bool:
     """Enable 1 and a torque that moves the platform."""
-    return (
-        frame.signals["Enable"] == 1 and abs(frame.signals["TorqueSetpoint"]) > MOVING_TORQUE_NM
-    )
+    return frame.signals["Enable"] == 1 and abs(frame.signals["TorqueSetpoint"]) > MOVING_TORQUE_NM
 
 
 def first_heartbeat_in(log: BusLog, label: str) -> BusFrame:
@@ -258,7 +269,12 @@ def circle_run(
         bus = dump.stop()
         plant_exit = plant.terminate()
         yield CircleRun(
-            config, daemon, daemon_exit, plant_exit, sigterm_at, bus,
+            config,
+            daemon,
+            daemon_exit,
+            plant_exit,
+            sigterm_at,
+            bus,
             read_truth_log(truth_path),
         )
 
@@ -297,7 +313,11 @@ def test_candump_log_decodes_completely_with_cantools(circle_run: CircleRun) -> 
     with log_path.open(encoding="utf-8") as stdin:
         done = subprocess.run(
             [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC_PATH)],
-            stdin=stdin, capture_output=True, text=True, timeout=600, check=False,
+            stdin=stdin,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=False,
         )
     assert done.returncode == 0, done.stderr
     decoded = done.stdout.splitlines()
@@ -465,9 +485,7 @@ def test_estop_frame_sent_with_cansend_stops_the_daemon_with_zero_torque(hil: Hi
     period_s = load_config(config)["runtime"]["heartbeat_period_s"]
     assert 0.0 < stopped_at - estop_at <= period_s + DETECTION_SLACK_S
     for side in ("L", "R"):
-        late = [
-            c for c in log.decoded(f"TorqueCommand{side}") if c.timestamp > estop_at + period_s
-        ]
+        late = [c for c in log.decoded(f"TorqueCommand{side}") if c.timestamp > estop_at + period_s]
         assert late and all(is_zero_command(c) for c in late)
 
 
@@ -501,7 +519,9 @@ def test_rejected_frames_are_counted_while_tracking_and_a_flood_faults(hil: HilR
         cansend(hil.channel, *frames[k % len(frames)])
     wanted = rejected_before + TRICKLE_FRAMES
     counted = daemon.wait_for_event(
-        "stats", timeout_s=STATS_TIMEOUT_S, after=baseline.index,
+        "stats",
+        timeout_s=STATS_TIMEOUT_S,
+        after=baseline.index,
         where=lambda e: e.number("rejected") >= wanted,
         what=f"event=stats rejected>={wanted:g}",
     )
@@ -523,7 +543,8 @@ def test_rejected_frames_are_counted_while_tracking_and_a_flood_faults(hil: HilR
     flood_start = injected[TRICKLE_FRAMES].timestamp
     first_running = first_heartbeat_in(log, "Running").timestamp
     states = {
-        f.signals["State"] for f in log.decoded("ControllerHeartbeat")
+        f.signals["State"]
+        for f in log.decoded("ControllerHeartbeat")
         if first_running <= f.timestamp < flood_start
     }
     assert states == {heartbeat_state("Running")}, f"heartbeat states during the trickle {states}"
@@ -589,8 +610,13 @@ def test_cia402_adapter_delivers_torque_to_the_emulated_drive_over_socketcan(
     try:
         drive = EmulatedCia402Drive(plant, node_id, rated_torque_nm=CIA402_RATED_NM)
         driver = Cia402Driver(
-            DriverSide.LEFT, host, node_id, rated_torque_nm=CIA402_RATED_NM,
-            status_timeout_s=1.0, heartbeat_timeout_s=1.5, sdo_timeout_s=0.5,
+            DriverSide.LEFT,
+            host,
+            node_id,
+            rated_torque_nm=CIA402_RATED_NM,
+            status_timeout_s=1.0,
+            heartbeat_timeout_s=1.5,
+            sdo_timeout_s=0.5,
         )
         assert drive.nmt_state == "OPERATIONAL"
         driver.enable(time.monotonic())
