@@ -20,8 +20,8 @@ from firmware_py.control.baseline import (
 from firmware_py.control.factory import baseline_gains, build_controller
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import ControllerState, Measurement, TrackingController
-from firmware_py.runtime.simulation import run_simulation
 from firmware_py.trajectory.base import TrajectorySample
+from ssmp_tools.simulation import run_simulation
 
 DT = 0.002  # s, the default control period
 LIMIT = 40.0  # N·m

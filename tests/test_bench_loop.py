@@ -7,7 +7,7 @@ from collections.abc import Callable
 import can
 import pytest
 
-from benchmarks import bench_loop
+from ssmp_tools.benchmarks import bench_loop
 
 
 @pytest.mark.parametrize(

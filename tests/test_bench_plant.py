@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from benchmarks import bench_plant
 from sim_bus.node import SimulatorNode
+from ssmp_tools.benchmarks import bench_plant
 
 
 def test_a_short_lockstep_run_splits_the_tick_between_simulator_and_firmware() -> None:

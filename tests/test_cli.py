@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.runtime.cli import main
+from ssmp_tools.cli import main
 
 REPORT_KEYS = {
     "constraint_set",
@@ -113,7 +113,7 @@ def test_reproduce_paper_writes_table_and_figures(tmp_path, capsys):
 
 def test_module_entry_point_runs():
     proc = subprocess.run(
-        [sys.executable, "-m", "firmware_py", "check-config", str(Path("config/default.yaml"))],
+        [sys.executable, "-m", "ssmp_tools", "check-config", str(Path("config/default.yaml"))],
         capture_output=True,
         text=True,
         timeout=60,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from firmware_py.config import load_config
-from firmware_py.runtime.simulation import run_simulation
+from ssmp_tools.simulation import run_simulation
 
 pytestmark = pytest.mark.slow
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.runtime.cli import main
+from ssmp_tools.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -47,11 +47,11 @@ def test_missing_interface_is_one_clear_error_and_exit_1(tmp_path, capsys):
 
 
 class Daemon:
-    """``python -m firmware_py run`` in a subprocess, with its stderr log lines."""
+    """``python -m ssmp_tools run`` in a subprocess, with its stderr log lines."""
 
     def __init__(self, config: Path) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "firmware_py", "run", "--config", str(config)],
+            [sys.executable, "-m", "ssmp_tools", "run", "--config", str(config)],
             stderr=subprocess.PIPE,
             text=True,
             cwd=REPO,

@@ -10,9 +10,7 @@ import numpy as np
 import pytest
 
 from firmware_py.estimation import ALIVE_COUNTER_MODULUS, EncoderSample, MTParameters
-from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node, speed_profile
-from hal.e2e import ALIVE_COUNTER_MODULUS as E2E_ALIVE_MODULUS
-from hal.encoders import (
+from firmware_py.estimation.encoder_port import (
     EncoderFrameError,
     EncoderPort,
     EncoderPortConfig,
@@ -20,6 +18,8 @@ from hal.encoders import (
     WheelReading,
     sample_from_frame,
 )
+from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node, speed_profile
+from hal.e2e import ALIVE_COUNTER_MODULUS as E2E_ALIVE_MODULUS
 
 CPR = 4096
 STEP = 2.0 * math.pi / CPR

@@ -8,7 +8,8 @@ from typing import Any
 
 import pytest
 
-from firmware_py.runtime.evaluate import (
+from sim_bus.physical_parameters import SURFACE_PRESETS
+from ssmp_tools.evaluate import (
     QUICK_DURATION_S,
     SURFACE_LEVELS,
     TRAJECTORIES,
@@ -23,7 +24,6 @@ from firmware_py.runtime.evaluate import (
     matched_ground,
     solvable_paper_sets,
 )
-from sim_bus.physical_parameters import SURFACE_PRESETS
 
 METRICS = (
     "rms_position_error_m",

@@ -11,10 +11,10 @@ import pytest
 
 from firmware_py.config import ConfigError, load_config
 from firmware_py.runtime import loop as loop_module
-from firmware_py.runtime.clock import SimClock
-from firmware_py.runtime.simulation import firmware_io, run_simulation
 from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, recv_queued
+from hal.clock import SimClock
 from hal.codec import Codec
+from ssmp_tools.simulation import firmware_io, run_simulation
 
 
 class SocketBackedBus(can.BusABC):

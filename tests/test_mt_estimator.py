@@ -561,7 +561,7 @@ def test_ideal_encoder_edges_follow_the_up_down_count_convention() -> None:
 
 
 def test_benchmark_compares_the_three_methods_like_with_like() -> None:
-    from benchmarks.bench_estimator import format_table, run
+    from ssmp_tools.benchmarks.bench_estimator import format_table, run
 
     result = run(speeds=(0.1, 10.0, 150.0), n_samples=150)
     rows = {round(r["speed_rad_s"], 3): r for r in result["rows"]}

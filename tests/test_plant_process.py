@@ -38,7 +38,7 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
     )
     firmware = udp_multicast_bus(GROUP, port)
     plant = subprocess.Popen(
-        [sys.executable, "-m", "firmware_py", "plant", "--config", str(config)],
+        [sys.executable, "-m", "ssmp_tools", "plant", "--config", str(config)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

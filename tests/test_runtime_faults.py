@@ -10,10 +10,10 @@ import can
 import pytest
 
 from firmware_py.config import load_config
-from firmware_py.runtime.simulation import run_simulation
 from firmware_py.runtime.supervisor import FaultReason, State
 from firmware_py.trajectory import Circle
 from hal.codec import Codec
+from ssmp_tools.simulation import run_simulation
 
 FAULT_AT = 1.0  # s of simulated time (the run starts RUNNING a few ticks after t = 0)
 PERIOD = 0.002
@@ -186,7 +186,7 @@ def test_stop_request_sends_zero_torque_within_one_period():
 
         node.poll = recording_poll
 
-    from firmware_py.runtime import simulation
+    from ssmp_tools import simulation
 
     original = simulation.FirmwareLoop.run
 

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from can.interfaces.virtual import VirtualBus
 
+from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from hal.codec import Codec, DecodedFrame
-from hal.encoders import EncoderPort, EncoderPortConfig
 from sim_bus.devices.encoder_node import EncoderBoot
 from sim_bus.faults import Fault
 from sim_bus.node import REALTIME_UNSAVED_TRUTH_ROWS, SimulatorNode

@@ -136,7 +136,7 @@ def test_states_and_fault_reasons_match_the_dbc_value_tables():
 
 
 def test_fault_lines_count_from_the_run_start() -> None:
-    from firmware_py.runtime.simulation import fault_lines
+    from ssmp_tools.simulation import fault_lines
 
     sup = running()
     sup.update(healthy(0.5, driver_fault=(True, False)))

@@ -19,7 +19,6 @@ from pathlib import Path
 import pytest
 
 from firmware_py.config import load_config
-from firmware_py.runtime.cli import build_parser
 from firmware_py.runtime.systemd import (
     Notifier,
     NotifyConfigError,
@@ -28,6 +27,7 @@ from firmware_py.runtime.systemd import (
     watchdog_interval_s,
     watchdog_timeout_s,
 )
+from ssmp_tools.cli import build_parser
 
 REPO = Path(__file__).resolve().parents[1]
 UNIT = REPO / "deploy" / "ssmp.service"

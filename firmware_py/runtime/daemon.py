@@ -30,19 +30,19 @@ from firmware_py.config import (
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section, open_node_bus
-from firmware_py.runtime.clock import RealClock
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
-from firmware_py.runtime.simulation import firmware_io, loop_settings, supervisor_limits
 from firmware_py.runtime.supervisor import State, Supervisor
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
 from firmware_py.runtime.telemetry import TelemetryWriter, config_digest
 from firmware_py.trajectory import make_trajectory
+from hal.clock import RealClock
 from hal.codec import Codec
 from hal.errors import HalError
 from hal.timestamps import KernelTimestamps
+from ssmp_tools.simulation import firmware_io, loop_settings, supervisor_limits
 
 LOG = logging.getLogger("ssmp.run")
 STATS_PERIOD_S = 1.0

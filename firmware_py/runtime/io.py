@@ -21,14 +21,14 @@ import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.runtime.clock import Clock
+from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.runtime.supervisor import Health
 from hal.bus import recv_queued, send
+from hal.clock import Clock
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
 from hal.drivers.factory import DriverSet
 from hal.drivers.native import NativeDriver
-from hal.encoders import EncoderPort, EncoderPortConfig
 from hal.errors import BusError
 from hal.timestamps import KernelTimestamps
 

@@ -17,10 +17,10 @@ import numpy as np
 
 from firmware_py.control.factory import Controller
 from firmware_py.control.tracking import ControllerState, ControlOutput
-from firmware_py.runtime.clock import Clock
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.supervisor import FaultReason, State, Supervisor
 from firmware_py.trajectory import Trajectory, TrajectorySample
+from hal.clock import Clock
 
 SYNC_COUNTER_MODULUS = 256
 CONTROLLER_TIME_MODULUS = 1 << 28  # µs, the DBC's ControllerTime width

@@ -575,11 +575,11 @@ class HilRig:
         return path
 
     def ssmp_argv(self, command: str, config: Path) -> list[str]:
-        """``python -m firmware_py COMMAND --config F --bus socketcan:CHANNEL``."""
+        """``python -m ssmp_tools COMMAND --config F --bus socketcan:CHANNEL``."""
         return [
             sys.executable,
             "-m",
-            "firmware_py",
+            "ssmp_tools",
             command,
             "--config",
             str(config),

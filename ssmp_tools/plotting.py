@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from firmware_py.runtime.metrics import RunRecord
+from ssmp_tools.metrics import RunRecord
 
 
 class PlotUnavailable(RuntimeError):

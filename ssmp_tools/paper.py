@@ -21,7 +21,7 @@ TRAJECTORIES = ("circle", "square")
 
 
 def _run_one(job: tuple[str | None, str, str, float | None, str | None]) -> dict[str, Any]:
-    from firmware_py.runtime.simulation import run_simulation
+    from ssmp_tools.simulation import run_simulation
 
     cfg_path, label, trajectory, duration, plot_path = job
     overrides: dict[str, Any] = {
@@ -33,7 +33,7 @@ def _run_one(job: tuple[str | None, str, str, float | None, str | None]) -> dict
     cfg = load_config(cfg_path, overrides)
     outcome = run_simulation(cfg, link="direct")
     if plot_path is not None:
-        from firmware_py.runtime.plotting import plot_run
+        from ssmp_tools.plotting import plot_run
 
         plot_run(outcome.record, plot_path, f"constraint set {label}, {trajectory}")
         outcome.report["figure"] = Path(plot_path).name
@@ -54,7 +54,7 @@ def reproduce_paper(
     params = platform_parameters(cfg)
     verdicts = {label: analyse(params, ConstraintSet.parse(label)) for label in PAPER_SETS}
     if plots:
-        from firmware_py.runtime.plotting import _pyplot
+        from ssmp_tools.plotting import _pyplot
 
         _pyplot()
     jobs = [

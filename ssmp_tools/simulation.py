@@ -37,14 +37,12 @@ from firmware_py.config import (
 from firmware_py.control.factory import Controller, build_controller
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import ControllerState, Measurement
-from firmware_py.runtime.clock import SimClock
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
-from firmware_py.runtime.metrics import summarize
-from firmware_py.runtime.recorder import RunRecorder
 from firmware_py.runtime.supervisor import State, Supervisor, SupervisorLimits
 from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.bus import open_bus
+from hal.clock import SimClock
 from hal.codec import Codec
 from hal.drivers.factory import make_drivers
 from hal.timestamps import KernelTimestamps
@@ -54,6 +52,8 @@ from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
 from sim_bus.plant.physical import PhysicalPlant
 from sim_bus.settings import SimSettings
+from ssmp_tools.metrics import summarize
+from ssmp_tools.recorder import RunRecorder
 
 Plant = IdealPlant | PhysicalPlant
 Progress = Callable[[float], None]
@@ -336,7 +336,7 @@ def run_realtime_simulation(
 
     from firmware_py.config import dump
     from firmware_py.runtime.buses import bus_section, open_node_bus
-    from firmware_py.runtime.clock import RealClock
+    from hal.clock import RealClock
 
     params = platform_parameters(cfg)
     settings = controller_settings(cfg)
@@ -366,7 +366,7 @@ def run_realtime_simulation(
                 [
                     sys.executable,
                     "-m",
-                    "firmware_py",
+                    "ssmp_tools",
                     "plant",
                     "--config",
                     config_file.name,

@@ -8,7 +8,7 @@ CPU time (``time.process_time``), so other load on the machine inflates them les
 would; the garbage collector is off while a sample runs. Target: <= 5 µs per frame encode +
 decode on the precompiled path.
 
-Run: ``python -m benchmarks.bench_codec`` (or ``ssmp bench codec``).
+Run: ``python -m ssmp_tools.benchmarks.bench_codec`` (or ``ssmp bench codec``).
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ import numpy as np
 
 from firmware_py.control.samson import Pose, tracking_errors
 from firmware_py.control.tracking import ControlOutput
-from firmware_py.runtime.metrics import RunRecord
 from firmware_py.trajectory import TrajectorySample
+from ssmp_tools.metrics import RunRecord
 
 
 class RunRecorder:

@@ -7,7 +7,7 @@
   ``lockstep`` python-can interface; also measured on python-can's ``virtual`` interface);
 * where the time goes: a profile of the same run, grouped by component.
 
-Run: ``ssmp bench plant`` (or ``python -m benchmarks.bench_plant``).
+Run: ``ssmp bench plant`` (or ``python -m ssmp_tools.benchmarks.bench_plant``).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ COMPONENTS: tuple[tuple[str, str], ...] = (
     ("simulator devices + node", "sim_bus/"),
     ("codec + E2E", "hal/codec.py|hal/e2e.py|hal/frames.py"),
     ("python-can bus", "site-packages/can/|hal/lockstep_bus.py|hal/bus.py"),
-    ("encoder port + M/T", "hal/encoders.py|firmware_py/estimation/"),
+    ("encoder port + M/T", "firmware_py/estimation/encoder_port.py|firmware_py/estimation/"),
     ("controller", "firmware_py/control/|firmware_py/model/|firmware_py/trajectory/"),
     ("loop, supervisor, IO", "firmware_py/runtime/"),
     ("drivers", "hal/drivers/"),
@@ -41,7 +41,7 @@ COMPONENTS: tuple[tuple[str, str], ...] = (
 
 def plant_step_us(kind: str, repeats: int = 5, steps: int = 2000) -> float:
     """Median µs of one ``step(τ1, τ4, 2 ms)`` (+ ``truth()``) of the ``kind`` plant."""
-    from firmware_py.runtime.simulation import build_plant
+    from ssmp_tools.simulation import build_plant
 
     cfg = load_config(None, {"sim": {"plant": kind}})
     samples = []
@@ -58,7 +58,7 @@ def plant_step_us(kind: str, repeats: int = 5, steps: int = 2000) -> float:
 
 def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, Any]:
     """Wall and CPU time of a lockstep circle with the firmware in the loop."""
-    from firmware_py.runtime import simulation
+    from ssmp_tools import simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s}})
     original = simulation._run_over_bus
@@ -181,7 +181,7 @@ def frame_path_floor_us(ticks: int = 5000, repeats: int = 5) -> dict[str, float]
 
 def profile_breakdown(duration_s: float) -> dict[str, float]:
     """Share of the profiled run's own time per component (profiling slows every call)."""
-    from firmware_py.runtime.simulation import run_simulation
+    from ssmp_tools.simulation import run_simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s}})
     profiler = cProfile.Profile()

@@ -8,7 +8,7 @@ the WheelEncoder frames through :class:`~firmware_py.estimation.MTEstimator`. Al
 scored on the same samples (after each has produced its first value) against the true speed at
 the sampling instant.
 
-Run: ``ssmp bench estimator`` or ``python -m benchmarks.bench_estimator [--help]``.
+Run: ``ssmp bench estimator`` or ``python -m ssmp_tools.benchmarks.bench_estimator [--help]``.
 """
 
 from __future__ import annotations

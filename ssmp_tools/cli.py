@@ -159,18 +159,18 @@ def _cmd_sim(args: argparse.Namespace) -> int:
     _check_can_log(args.can_log)
     cfg = load_config(args.config, _overrides(args))
     from firmware_py.config import trajectory_section
-    from firmware_py.runtime.console import ProgressBar, format_summary
-    from firmware_py.runtime.simulation import run_simulation
     from firmware_py.trajectory import make_trajectory
+    from ssmp_tools.console import ProgressBar, format_summary
+    from ssmp_tools.simulation import run_simulation
 
     trajectory = make_trajectory(trajectory_section(cfg))
     if args.plot is not None:
-        from firmware_py.runtime.plotting import _pyplot
+        from ssmp_tools.plotting import _pyplot
 
         _pyplot()  # fail before the run, not after it
     realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
     if realtime:
-        from firmware_py.runtime.simulation import run_realtime_simulation
+        from ssmp_tools.simulation import run_realtime_simulation
 
         outcome = run_realtime_simulation(
             cfg, bus_spec=args.bus, progress=ProgressBar("sim"), can_log=args.can_log
@@ -188,7 +188,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         args.report.write_text(json.dumps(outcome.report, indent=2) + "\n", encoding="utf-8")
     if args.plot is not None:
-        from firmware_py.runtime.plotting import plot_run
+        from ssmp_tools.plotting import plot_run
 
         title = f"set {outcome.report['constraint_set']}, {outcome.report['trajectory']}"
         plot_run(outcome.record, args.plot, title)
@@ -198,7 +198,7 @@ def _cmd_sim(args: argparse.Namespace) -> int:
 def _cmd_plant(args: argparse.Namespace) -> int:
     _check_bus_spec(args.bus)
     cfg = load_config(args.config)
-    from firmware_py.runtime.plant_process import run_plant
+    from ssmp_tools.plant_process import run_plant
 
     return run_plant(cfg, args.bus)
 
@@ -242,7 +242,7 @@ def _cmd_feasibility(args: argparse.Namespace) -> int:
 
 
 def _cmd_paper(args: argparse.Namespace) -> int:
-    from firmware_py.runtime.paper import reproduce_paper
+    from ssmp_tools.paper import reproduce_paper
 
     cfg_path = args.config
     load_config(cfg_path)  # validate before any work
@@ -253,7 +253,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from benchmarks.runner import run_benchmarks
+    from ssmp_tools.benchmarks.runner import run_benchmarks
 
     return run_benchmarks(args.name, args.out, load_config(args.config))
 
@@ -271,8 +271,8 @@ COMMANDS = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["evaluate"]:  # its own parser: firmware_py.runtime.evaluate
-        from firmware_py.runtime.evaluate import main as evaluate_main
+    if argv[:1] == ["evaluate"]:  # its own parser: ssmp_tools.evaluate
+        from ssmp_tools.evaluate import main as evaluate_main
 
         return evaluate_main(argv[1:])
     try:

@@ -25,7 +25,6 @@ from firmware_py.estimation import (
     VelocityEstimate,
 )
 from firmware_py.estimation.params import EstimatorParameterError
-from hal.errors import HalError
 
 WHEEL_COUNT = 4
 _FRAME_NAME = re.compile(r"WheelEncoder([1-4])")
@@ -41,11 +40,11 @@ _SIGNALS = (
 _FLAGS = ("NodeReset", "EdgeDirection", "SensorFault")
 
 
-class EncoderPortError(HalError, ValueError):
+class EncoderPortError(ValueError):
     """Bad use of the encoder port: wheel index, ``now``, or configuration."""
 
 
-class EncoderFrameError(HalError, ValueError):
+class EncoderFrameError(ValueError):
     """A WheelEncoder frame lacks a signal or carries a value its signal cannot hold."""
 
 

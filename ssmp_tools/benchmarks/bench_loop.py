@@ -19,7 +19,7 @@ send (p50/p99), the CPU time the firmware process and the plant process used (sh
 one core over the run, start-up included), and the CPU time the hypervisor stole from this VM
 during the run (/proc/stat; figures from runs with steal are the host's, not the code's).
 
-Run: ``ssmp bench loop`` (or ``python -m benchmarks.bench_loop --duration 60
+Run: ``ssmp bench loop`` (or ``python -m ssmp_tools.benchmarks.bench_loop --duration 60
 [--transport thread|process] [--rate HZ]``).
 """
 
@@ -102,7 +102,7 @@ def loop_run(
     transport: str = "thread",
     measurement: str = "current_cycle",
 ) -> dict[str, Any]:
-    from firmware_py.runtime.simulation import run_realtime_simulation
+    from ssmp_tools.simulation import run_realtime_simulation
 
     if transport not in TRANSPORTS:
         raise ValueError(f"transport must be one of {', '.join(TRANSPORTS)}, got {transport!r}")

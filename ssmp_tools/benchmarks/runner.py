@@ -21,7 +21,7 @@ Runner = Callable[[Mapping[str, Any]], dict[str, Any]]
 
 
 def _estimator(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    from benchmarks import bench_estimator
+    from ssmp_tools.benchmarks import bench_estimator
 
     return bench_estimator.run(
         counts_per_rev=cfg["estimator"]["counts_per_rev"],
@@ -31,29 +31,29 @@ def _estimator(cfg: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _codec(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    from benchmarks import bench_codec
+    from ssmp_tools.benchmarks import bench_codec
 
     del cfg  # the codec benchmark depends only on the DBC
     return bench_codec.run()
 
 
 def _plant(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    from benchmarks import bench_plant
+    from ssmp_tools.benchmarks import bench_plant
 
     return bench_plant.run(cfg["sim"]["duration_s"])
 
 
 def _loop(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    from benchmarks import bench_loop
+    from ssmp_tools.benchmarks import bench_loop
 
     return bench_loop.run(60.0)
 
 
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
-    "estimator": ("benchmarks.bench_estimator", _estimator),
-    "codec": ("benchmarks.bench_codec", _codec),
-    "plant": ("benchmarks.bench_plant", _plant),
-    "loop": ("benchmarks.bench_loop", _loop),
+    "estimator": ("ssmp_tools.benchmarks.bench_estimator", _estimator),
+    "codec": ("ssmp_tools.benchmarks.bench_codec", _codec),
+    "plant": ("ssmp_tools.benchmarks.bench_plant", _plant),
+    "loop": ("ssmp_tools.benchmarks.bench_loop", _loop),
 }
 
 

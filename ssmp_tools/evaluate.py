@@ -41,8 +41,8 @@ import numpy as np
 from firmware_py.config import ConfigError, dump, load_config, platform_parameters
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet, ConstraintSetError
 from firmware_py.model.feasibility import analyse
-from firmware_py.runtime.console import ProgressBar
 from sim_bus.physical_parameters import SURFACE_PRESETS, TyreSurface
+from ssmp_tools.console import ProgressBar
 
 SURFACE_LEVELS: dict[str, str] = {"high": "asphalt", "medium": "grass", "low": "ice"}
 TRAJECTORIES: tuple[str, ...] = ("circle", "square", "figure8")
@@ -157,7 +157,7 @@ def run_overrides(spec: RunSpec) -> dict[str, Any]:
 
 def run_one(spec: RunSpec) -> dict[str, Any]:
     """Run one configuration × trajectory × surface; its report with the study's labels."""
-    from firmware_py.runtime.simulation import run_simulation
+    from ssmp_tools.simulation import run_simulation
 
     cfg = load_config(spec.cfg_path, run_overrides(spec))
     started = time.perf_counter()
@@ -168,7 +168,7 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     period = 1.0 / cfg["controller"]["rate_hz"]
     figure = None
     if spec.plot_path is not None and len(outcome.record.time):
-        from firmware_py.runtime.plotting import plot_run
+        from ssmp_tools.plotting import plot_run
 
         preset = SURFACE_LEVELS[spec.surface_level]
         title = f"{spec.configuration.name}, {spec.trajectory}, {preset}"
@@ -208,7 +208,7 @@ class GridPoint:
 
 def tuning_run(point: GridPoint) -> dict[str, Any]:
     """The baseline with (kp, ki) on the IDEAL plant, circle, the evaluation's start."""
-    from firmware_py.runtime.simulation import run_simulation
+    from ssmp_tools.simulation import run_simulation
 
     overrides = {
         "controller": {"kind": "baseline", "baseline": {"kp": point.kp, "ki": point.ki}},
@@ -299,8 +299,8 @@ def calibrate_track_scale(job: TrackCalibration) -> float:
     """
     from firmware_py.control.baseline import WheelSpeedPI
     from firmware_py.control.factory import baseline_gains
-    from firmware_py.runtime.simulation import build_plant
     from firmware_py.trajectory import make_trajectory
+    from ssmp_tools.simulation import build_plant
 
     preset = SURFACE_LEVELS[job.surface_level]
     cfg = load_config(
@@ -687,7 +687,7 @@ def _bar_chart(
     """Grouped bars: RMS position error per configuration and surface, one panel per path."""
     if not runs:
         return None
-    from firmware_py.runtime.plotting import _pyplot
+    from ssmp_tools.plotting import _pyplot
 
     plt = _pyplot()
     names = list(dict.fromkeys(r["configuration"] for r in runs))

@@ -16,9 +16,9 @@ from typing import Any
 from firmware_py.config import trajectory_section
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.realtime import apply_realtime
-from firmware_py.runtime.simulation import build_plant, initial_pose, simulator_node
 from firmware_py.trajectory import make_trajectory
 from sim_bus.node import SIMULATED_NODES
+from ssmp_tools.simulation import build_plant, initial_pose, simulator_node
 
 
 def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
