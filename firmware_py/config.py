@@ -388,12 +388,21 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     return data
 
 
+SectionCheck = Callable[[dict[str, Any], str], None]
+"""A check a layer above the firmware adds (the tooling checks ``sim.*`` with the simulator's own
+settings classes): called with the resolved tree and the source name; raises ConfigError."""
+
+
 def validate(
-    data: Mapping[str, Any], source: str = "config", base_dir: Path | None = None
+    data: Mapping[str, Any],
+    source: str = "config",
+    base_dir: Path | None = None,
+    checks: tuple[SectionCheck, ...] = (),
 ) -> dict[str, Any]:
     """Check a raw config tree and fill every default; raises ConfigError.
 
-    ``base_dir`` resolves a relative ``trajectory.file`` (normally the config file's folder).
+    ``base_dir`` resolves a relative ``trajectory.file`` (normally the config file's folder);
+    ``checks`` run last, on the resolved tree (the firmware itself never reads ``sim``).
     """
     unknown = [k for k in data if k not in SCHEMA]
     if unknown:
@@ -407,6 +416,8 @@ def validate(
     _resolve_platform(resolved["platform"])
     _check_semantics(resolved, source)
     _check_trajectory(resolved, source, base_dir)
+    for check in checks:
+        check(resolved, source)
     return resolved
 
 
@@ -478,18 +489,6 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
                 )
             except ConfigError as exc:
                 raise ConfigError(f"{source}: {exc}") from None
-    from sim_bus.physical_parameters import PhysicalParameters
-    from sim_bus.settings import SimSettings, SimSettingsError
-
-    try:
-        SimSettings.from_mapping(cfg["sim"])
-    except SimSettingsError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
-
-    try:
-        PhysicalParameters.from_config(cfg["sim"]["physical"])
-    except ValueError as exc:
-        raise ConfigError(f"{source}: sim.physical.{str(exc).removeprefix('physical.')}") from None
     try:
         constraint_set = ConstraintSet.parse(cfg["controller"]["constraint_set"])
     except ConstraintSetError as exc:
@@ -508,14 +507,16 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
 
 
 def load_config(
-    path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+    path: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    checks: tuple[SectionCheck, ...] = (),
 ) -> dict[str, Any]:
     """Read, merge ``overrides`` (a nested mapping) over the file, validate and resolve."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
     data = _read_yaml(path)
     if overrides:
         data = _deep_merge(data, overrides)
-    return validate(data, source=str(path), base_dir=path.resolve().parent)
+    return validate(data, source=str(path), base_dir=path.resolve().parent, checks=checks)
 
 
 # --- typed views ---------------------------------------------------------------------------------

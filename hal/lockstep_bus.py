@@ -4,7 +4,10 @@ Semantics are those of python-can's ``virtual`` interface — every bus object o
 in this process receives every frame another one sends, in order — with two differences that
 make it ~10x cheaper per frame: frames are delivered by reference (receivers must not mutate a
 received ``can.Message``; nothing in this project does) and a receive never blocks (lockstep runs
-in one thread, so a frame that is not there now cannot arrive while waiting).  Use ``virtual``
+in one thread, so a frame that is not there now cannot arrive while waiting).  A bus may instead
+hand every frame it receives to a handler as it is sent (:meth:`LockstepBus.answer_with`): the
+simulator node answers a SYNC inside the firmware's ``send``, so the answers are waiting when
+the firmware reads, and nobody has to call the node between the two.  Use ``virtual``
 for anything with threads; ``ssmp sim`` uses ``lockstep`` for its in-process lockstep run.
 
 Registered as a python-can interface through the ``can.interface`` entry point, so
@@ -14,6 +17,7 @@ Registered as a python-can interface through the ``can.interface`` entry point, 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -35,6 +39,7 @@ class LockstepBus(BusABC):
         self.channel_info = f"lockstep channel {self.channel_id}"
         self.receive_own_messages = receive_own_messages
         self._queue: deque[can.Message] = deque()
+        self._handler: Callable[[can.Message], None] | None = None
         self._open = True
         self._peers = _CHANNELS.setdefault(self.channel_id, [])
         self._peers.append(self)
@@ -48,13 +53,24 @@ class LockstepBus(BusABC):
             return self._queue.popleft(), False
         return None, False
 
+    def answer_with(self, handler: Callable[[can.Message], None] | None) -> None:
+        """Hand each frame this bus receives to ``handler`` within the sender's ``send``
+        (after every queuing peer has it) instead of queuing it; None: queue again."""
+        self._handler = handler
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if not self._open:
             raise can.CanOperationError("lockstep bus is shut down")
         msg.channel = self.channel_id
+        handlers = []
         for peer in self._peers:
             if peer is not self or self.receive_own_messages:
-                peer._queue.append(msg)
+                if peer._handler is None:
+                    peer._queue.append(msg)
+                else:
+                    handlers.append(peer._handler)
+        for handler in handlers:
+            handler(msg)
 
     def shutdown(self) -> None:
         if self._open:

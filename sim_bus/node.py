@@ -1,27 +1,27 @@
 """The simulator node: the plant's CAN face (encoders, drivers, localization, fault injector).
 
-Lockstep (:meth:`SimulatorNode.poll`, called by the firmware right after it sent a Sync): every
-frame waiting on the bus is drained in order (``recv(timeout=0)`` until None) and handled:
+Time is the injected clock's (:class:`hal.clock.Clock`, the harness's): the node never reads the
+wall clock itself. Lockstep (:meth:`SimulatorNode.handle` for each frame as it is sent, see
+:meth:`hal.lockstep_bus.LockstepBus.answer_with`, or :meth:`SimulatorNode.poll` to drain a bus):
 
-1. A Sync that passes its CRC check advances the simulated time — unless it is the first —
-   by the ``CyclePeriod`` of the *previous* Sync (the period that Sync started), stepping the
-   plant with the torques the drivers apply; the encoder counters follow the wheel angles
-   (linear between Syncs), the drivers supervise their timeouts, a truth-log row is written,
-   and delayed frames that are due and babble frames go out. The physics does not depend on
-   the fault injector: a dropped or bus-off Sync still advances time.
+1. A frame with the Sync's identifier advances the simulated world to the clock's time
+   (:meth:`SimulatorNode.advance_to`, the first Sync sets the origin), stepping the plant with
+   the torques the drivers apply; the encoder counters follow the wheel angles (linear between
+   Syncs), the drivers supervise their timeouts, a truth-log row is written, and delayed frames
+   that are due and babble frames go out. The physics depends neither on the fault injector
+   nor on the frame's content: a dropped, corrupt or bus-off Sync still advances time.
 2. The frame then passes the fault injector's receive path; what comes out reaches the
    devices: torque commands, EStop and heartbeat go to the drivers; a Sync makes the devices
    sample and send WheelEncoder1..4 (on_sync mode), LocalizationPose, LocalizationTwist,
    DriverStatusL, DriverStatusR, in that order, each through the injector's send path.
 
-python-can's ``virtual`` bus delivers within ``send()``, so one thread is fully deterministic.
-
-Real time (:meth:`SimulatorNode.run_realtime`): the same handling on frames from a blocking
-``recv``; every frame is handled at its arrival time (its kernel receive stamp), and a backlog
+Real time (:meth:`SimulatorNode.run_realtime`, one :meth:`SimulatorNode.serve_once` at a time): the
+same handling on frames from a blocking ``recv``; every frame is handled at its arrival time
+(its kernel receive stamp mapped onto the clock), and a backlog
 is drained before drive timeouts are supervised at wall time, so a node that was stalled does not
 time out drives whose commands and heartbeats came on time; simulated time follows the wall
 time between Syncs, each interval clamped to
-[0, 5 · CyclePeriod]; driver timeouts run on wall time; driver status also goes out every
+[0, 5 · the control period]; driver timeouts run on wall time; driver status also goes out every
 ``sim.driver.status_period_s`` of wall time. The physics runs off the Sync's critical path:
 once both drives have a command after a Sync, the plant is stepped right away to the expected
 time of the next Sync with the torques they now apply (the same zero-order hold as in lockstep,
@@ -45,6 +45,7 @@ import can
 import numpy as np
 
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, recv_queued, send
+from hal.clock import Clock
 from hal.codec import Codec
 from hal.errors import BusError, EncodeError
 from hal.timestamps import KernelTimestamps
@@ -74,7 +75,7 @@ SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear t
     "DriverR",
     "Localization",
 )
-REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many CyclePeriods
+REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many control periods
 REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
 REALTIME_UNSAVED_TRUTH_ROWS = 65_536  # real time without sim.truth_log: rows kept (~19 MB)
@@ -82,6 +83,7 @@ MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
 LOCALIZATION_STREAM = 2
 SYNC_FRAME = "Sync"
+SYNC_COUNTER_MODULUS = 256  # the truth log's Sync counter wraps like the DBC's SyncCounter
 ESTOP_FRAME = "EStop"
 HEARTBEAT_FRAME = "ControllerHeartbeat"
 
@@ -112,11 +114,13 @@ def _timeout_from_dbc(codec: Codec, frame: str, fallback_s: float) -> float:
 class SimulatorNode:
     """Encoders 1..4, drivers L/R and the localization node on ``bus`` for ``plant``.
 
-    ``codec`` encodes everything the node sends and checks everything it receives (a second,
-    private codec of the same catalogue checks the Sync frames that drive the clock).
-    ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used by the truth
-    log. ``encoder_boot`` fixes the raw counters of the four nodes at boot (default: drawn from
-    ``settings.seed``). The plant is used as it is: reset it before the first Sync.
+    ``codec`` encodes everything the node sends and checks everything it receives. ``clock``
+    gives the time (s); ``period_s`` is the firmware's control period (s), which paces the
+    real-time mode. ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used
+    by the truth log. ``stamp_clock`` is the scale of the frames' receive stamps (python-can's
+    wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four nodes at boot
+    (default: drawn from ``settings.seed``). The plant is used as it is: reset it before the
+    first Sync.
     """
 
     def __init__(
@@ -126,20 +130,26 @@ class SimulatorNode:
         codec: Codec,
         settings: SimSettings,
         *,
+        clock: Clock,
+        period_s: float,
         torque_limit_nm: float,
         wheel_radius_m: float,
         encoder_boot: Sequence[EncoderBoot] | None = None,
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
+        stamp_clock: Callable[[], float] = time.time,
     ) -> None:
         if not isinstance(settings, SimSettings):
             raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
         if not isinstance(codec, Codec):
             raise ValueError(f"codec: expected hal.codec.Codec, got {type(codec).__name__}")
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s: must be > 0 s, got {period_s!r}")
         self.settings = settings
+        self._clock = clock
+        self._period_s = period_s
         self._plant = plant
         self._bus = bus
         self._codec = codec
-        self._clock_codec = Codec(codec.catalog, precompiled=codec.precompiled)
         self._send_timeout_s = send_timeout_s
         self._sync_id = codec.frame(SYNC_FRAME).frame_id
         seed = settings.seed
@@ -179,23 +189,23 @@ class SimulatorNode:
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
         self.syncs_seen = 0
-        self.rejected_syncs = 0
         self.frames_received = 0
         self.sent: Counter[str] = Counter()
         self.send_errors = 0
         self.encode_errors = 0
         self.last_error = ""
-        self._time_us = 0
-        self._period_us = 0
+        self._origin: float | None = None  # clock time (s) of the first Sync
+        self._time_s = 0.0
         self._applied = (0.0, 0.0)
         self._truth: PlantTruth | None = None
         self._realtime = False
         self._wall_start = 0.0
         self._last_sync_wall = 0.0
-        self._target_us = 0  # real time: where simulated time should be at the latest Sync
+        self._next_status = 0.0  # real time: when the next periodic DriverStatus is due (s)
+        self._target_s = 0.0  # real time: where simulated time should be at the latest Sync
         self._arrival_wall: float | None = None  # real time: arrival of the frame in hand (s)
         self._last_arrival_wall = -math.inf
-        self._stamps = KernelTimestamps(time.monotonic)
+        self._stamps = KernelTimestamps(clock.now, wall=stamp_clock)
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
 
@@ -216,12 +226,12 @@ class SimulatorNode:
     @property
     def time(self) -> float:
         """Simulated time (s) since the first Sync."""
-        return self._time_us / 1e6
+        return self._time_s
 
     @property
     def time_us(self) -> int:
         """Simulated time (µs) since the first Sync."""
-        return self._time_us
+        return round(self._time_s * 1e6)
 
     @property
     def truth(self) -> PlantTruth | None:
@@ -241,7 +251,7 @@ class SimulatorNode:
             msg = self._bus.recv(timeout=0)
             if msg is None:
                 return handled
-            self._handle(msg)
+            self.handle(msg)
             handled += 1
 
     def run_realtime(
@@ -252,49 +262,57 @@ class SimulatorNode:
         poll_s: float = REALTIME_POLL_S,
     ) -> None:
         """Real time: serve the bus until ``stop`` is set; ``ready()`` is called once, when the
-        node is listening. Blocks in ``recv`` until a frame, the next DriverStatus, the earliest
-        drive timeout (:meth:`MotorDriver.next_deadline_us`) or ``poll_s`` s, whichever comes
-        first: no idle polling, which costs a wake-up per poll (expensive in a UML guest)."""
+        node is listening. Each pass is one :meth:`serve_once`."""
         if not (math.isfinite(poll_s) and poll_s > 0):
             raise ValueError(f"poll_s: must be > 0 s, got {poll_s!r}")
-        period_s = self.settings.driver.status_period_s
-        if self.settings.truth_log is None:  # nobody will read it: keep memory bounded
-            self.truth_log.limit(REALTIME_UNSAVED_TRUTH_ROWS)
-        self._realtime = True
-        self._wall_start = time.monotonic()
-        self._last_sync_wall = self._wall_start
-        next_status = period_s
+        self.start_realtime()
         try:
             ready()
             while not stop.is_set():
-                wake = next_status
-                for driver in self.drivers:
-                    deadline_us = driver.next_deadline_us()
-                    if deadline_us is not None:
-                        wake = min(wake, deadline_us / 1e6)
-                wait = min(poll_s, max(0.0, wake - self._wall_s()))
-                msg = self._bus.recv(timeout=wait)
-                if msg is not None:
-                    # the whole backlog first, each frame at its arrival time; then supervise
-                    # at wall time, so a stalled node does not time out drives whose commands
-                    # and heartbeats came on time but were still queued
-                    self._stamps.refresh()
-                    while msg is not None:
-                        self._arrival_wall = self._arrival(msg)
-                        try:
-                            self._handle(msg)
-                        finally:
-                            self._arrival_wall = None
-                        msg = recv_queued(self._bus)  # past the node's own echoes too
-                now_us = self._device_now_us()
-                for driver in self.drivers:
-                    driver.update(now_us)
-                wall = self._wall_s()
-                if wall >= next_status:
-                    self._send_statuses()
-                    next_status = max(next_status + period_s, wall)
+                self.serve_once(poll_s)
         finally:
             self._realtime = False
+
+    def start_realtime(self) -> None:
+        """Enter real-time mode: device time counts from the clock's now."""
+        if self.settings.truth_log is None:  # nobody will read it: keep memory bounded
+            self.truth_log.limit(REALTIME_UNSAVED_TRUTH_ROWS)
+        self._realtime = True
+        self._wall_start = self._clock.now()
+        self._last_sync_wall = self._wall_start
+        self._next_status = self.settings.driver.status_period_s
+
+    def serve_once(self, poll_s: float) -> None:
+        """One real-time pass: block in ``recv`` until a frame, the next DriverStatus, the
+        earliest drive timeout (:meth:`MotorDriver.next_deadline_us`) or ``poll_s`` s, whichever
+        comes first (no idle polling: a wake-up per poll is expensive in a UML guest); handle the
+        backlog, supervise the drives, send the periodic status when due."""
+        wake = self._next_status
+        for driver in self.drivers:
+            deadline_us = driver.next_deadline_us()
+            if deadline_us is not None:
+                wake = min(wake, deadline_us / 1e6)
+        wait = min(poll_s, max(0.0, wake - self._wall_s()))
+        msg = self._bus.recv(timeout=wait)
+        if msg is not None:
+            # the whole backlog first, each frame at its arrival time; then supervise at wall
+            # time, so a stalled node does not time out drives whose commands and heartbeats
+            # came on time but were still queued
+            self._stamps.refresh()
+            while msg is not None:
+                self._arrival_wall = self._arrival(msg)
+                try:
+                    self.handle(msg)
+                finally:
+                    self._arrival_wall = None
+                msg = recv_queued(self._bus)  # past the node's own echoes too
+        now_us = self._device_now_us()
+        for driver in self.drivers:
+            driver.update(now_us)
+        wall = self._wall_s()
+        if wall >= self._next_status:
+            self._send_statuses()
+            self._next_status = max(self._next_status + self.settings.driver.status_period_s, wall)
 
     def close(self) -> None:
         """Write the truth log to ``sim.truth_log`` if one is configured (the bus is the
@@ -304,12 +322,12 @@ class SimulatorNode:
 
     # ------------------------------------------------------------------ clocks
     def _wall_s(self) -> float:
-        return time.monotonic() - self._wall_start
+        return self._clock.now() - self._wall_start
 
     def _arrival(self, msg: can.Message) -> float:
         """Monotonic time (s) ``msg`` arrived, from its kernel stamp; now if the stamp is
         missing, in the future, older than 1 s, or before the previous frame's."""
-        now = time.monotonic()
+        now = self._clock.now()
         at = min(self._stamps.stamp(msg.timestamp, now), now)
         at = max(at, self._last_arrival_wall)
         self._last_arrival_wall = at
@@ -319,25 +337,20 @@ class SimulatorNode:
         """The drivers' clock: simulated µs in lockstep; in real time wall µs since start, the
         arrival time of the frame being handled while there is one."""
         if self._realtime:
-            wall = self._arrival_wall if self._arrival_wall is not None else time.monotonic()
+            wall = self._arrival_wall if self._arrival_wall is not None else self._clock.now()
             return round((wall - self._wall_start) * 1e6)
-        return self._time_us
+        return self.time_us
 
     # ------------------------------------------------------------------ receive
-    def _handle(self, msg: can.Message) -> None:
+    def handle(self, msg: can.Message) -> None:
+        """Handle one frame from the bus (module doc: a Sync first moves the world to now)."""
         self.frames_received += 1
         if (
             msg.arbitration_id == self._sync_id
             and not msg.is_extended_id
             and not (msg.is_error_frame or msg.is_remote_frame)
         ):
-            self._clock_codec.reset_receive_counters(SYNC_FRAME)  # the clock checks CRC only
-            sync = self._clock_codec.decode(msg)
-            if sync is None:
-                self.rejected_syncs += 1
-            else:
-                signals = sync.signals
-                self._on_clock_sync(int(signals["CyclePeriod"]), int(signals["SyncCounter"]))
+            self._on_clock_sync()
         for delivered in self.injector.incoming(msg):
             self._deliver(delivered)
 
@@ -373,30 +386,38 @@ class SimulatorNode:
                 if self.injector.hears(drive.name, msg):
                     drive.on_heartbeat(now_us)
 
-    def _on_clock_sync(self, cycle_period_us: int, sync_counter: int) -> None:
+    def advance_to(self, at: float) -> None:
+        """Lockstep: step the plant to clock time ``at`` (s) holding the torques the drives
+        apply now (zero-order hold); no step before the first Sync or backwards."""
+        if self._origin is None:
+            return
+        self._applied = self.applied_torques
+        dt = (at - self._origin) - self._time_s
+        if dt > 0.0:
+            self._plant.step(self._applied[0], self._applied[1], dt)
+            self._time_s += dt
+
+    def _on_clock_sync(self) -> None:
         """Advance the simulated world to this Sync (see the module doc, step 1)."""
+        sync_counter = self.syncs_seen % SYNC_COUNTER_MODULUS
+        wall = self._arrival_wall if self._arrival_wall is not None else self._clock.now()
         if self.syncs_seen == 0:
+            self._origin = wall
             at_boot = self._plant.truth()
             for encoder, angle in zip(self.encoders, at_boot.wheel_angle, strict=True):
                 encoder.boot(0.0, angle)
             self._applied = (0.0, 0.0)
-            self._target_us = self._time_us
+            self._target_s = self._time_s
         elif self._realtime:
-            wall = self._arrival_wall if self._arrival_wall is not None else time.monotonic()
-            elapsed_us = round((wall - self._last_sync_wall) * 1e6)
-            self._target_us += min(max(elapsed_us, 0), REALTIME_MAX_PERIODS * self._period_us)
-            owed_us = self._target_us - self._time_us
-            if owed_us > REALTIME_CATCH_UP * self._period_us:
-                self._advance(owed_us)
+            period = self._period_s
+            elapsed = wall - self._last_sync_wall
+            self._target_s += min(max(elapsed, 0.0), REALTIME_MAX_PERIODS * period)
+            owed = self._target_s - self._time_s
+            if owed > REALTIME_CATCH_UP * period:
+                self._advance(owed)
         else:
-            self._applied = self.applied_torques
-            if self._period_us > 0:
-                self._plant.step(self._applied[0], self._applied[1], self._period_us / 1e6)
-                self._time_us += self._period_us
-        self._last_sync_wall = (
-            self._arrival_wall if self._arrival_wall is not None else time.monotonic()
-        )
-        self._period_us = cycle_period_us
+            self.advance_to(wall)
+        self._last_sync_wall = wall
         self._commanded.clear()
         self.syncs_seen += 1
         truth = self._truth_ahead if self._truth_ahead is not None else self._plant.truth()
@@ -406,7 +427,7 @@ class SimulatorNode:
         cyclic = []
         for encoder, angle in zip(self.encoders, truth.wheel_angle, strict=True):
             cyclic.extend(encoder.advance(now_s, angle))
-        events = self.injector.on_sync(self._time_us)
+        events = self.injector.on_sync(self.time_us)
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
@@ -432,19 +453,19 @@ class SimulatorNode:
         for reading in cyclic:
             self._transmit(reading.frame_name, reading.signals(), f"encoder{reading.wheel}")
 
-    def _advance(self, step_us: int) -> None:
-        """Real time: step the plant ``step_us`` µs with the torques the drives apply now."""
+    def _advance(self, step_s: float) -> None:
+        """Real time: step the plant ``step_s`` s with the torques the drives apply now."""
         self._applied = self.applied_torques
-        self._plant.step(self._applied[0], self._applied[1], step_us / 1e6)
-        self._time_us += step_us
+        self._plant.step(self._applied[0], self._applied[1], step_s)
+        self._time_s += step_s
         self._truth_ahead = None
 
     def _step_ahead(self) -> None:
         """Real time, both drives commanded: step to the next Sync's expected time now."""
-        ahead_us = self._target_us + self._period_us - self._time_us
-        if self.syncs_seen == 0 or ahead_us <= 0:
+        ahead = self._target_s + self._period_s - self._time_s
+        if self.syncs_seen == 0 or ahead <= 0:
             return
-        self._advance(ahead_us)
+        self._advance(ahead)
         self._truth_ahead = self._plant.truth()
 
     def _on_delivered_sync(self, msg: can.Message) -> None:

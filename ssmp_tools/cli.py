@@ -11,7 +11,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from firmware_py.config import ConfigError, dump, load_config
+from firmware_py.config import ConfigError, dump
+from ssmp_tools.settings import load_config
 
 EXIT_OK = 0
 EXIT_FAILURE = 1

@@ -38,11 +38,12 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from firmware_py.config import ConfigError, dump, load_config, platform_parameters
+from firmware_py.config import ConfigError, dump, platform_parameters
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet, ConstraintSetError
 from firmware_py.model.feasibility import analyse
 from sim_bus.physical_parameters import SURFACE_PRESETS, TyreSurface
 from ssmp_tools.console import ProgressBar
+from ssmp_tools.settings import load_config
 
 SURFACE_LEVELS: dict[str, str] = {"high": "asphalt", "medium": "grass", "low": "ice"}
 TRAJECTORIES: tuple[str, ...] = ("circle", "square", "figure8")

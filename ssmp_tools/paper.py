@@ -13,9 +13,10 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import load_config, platform_parameters
+from firmware_py.config import platform_parameters
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet
 from firmware_py.model.feasibility import analyse
+from ssmp_tools.settings import load_config
 
 TRAJECTORIES = ("circle", "square")
 

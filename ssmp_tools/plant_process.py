@@ -17,6 +17,7 @@ from firmware_py.config import trajectory_section
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.realtime import apply_realtime
 from firmware_py.trajectory import make_trajectory
+from hal.clock import RealClock
 from sim_bus.node import SIMULATED_NODES
 from ssmp_tools.simulation import build_plant, initial_pose, simulator_node
 
@@ -35,7 +36,7 @@ def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         with open_node_bus(cfg, section, SIMULATED_NODES) as bus:
-            node = simulator_node(cfg, plant, bus)
+            node = simulator_node(cfg, plant, bus, RealClock())
             for result in apply_realtime(cfg["sim"]["realtime"], name="sim.realtime"):
                 state = "applied" if result.applied else "not applied"
                 print(f"ssmp plant: {result.name} {state}: {result.message}", file=sys.stderr)

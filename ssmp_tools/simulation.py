@@ -1,15 +1,17 @@
 """``ssmp sim``: the firmware and the simulated platform in closed loop.
 
-Two links:
+The firmware is the vehicle's (:func:`firmware_py.runtime.firmware.build_firmware`); the harness
+owns the time. Two links:
 
-* ``bus`` (default): the firmware loop (:class:`~firmware_py.runtime.loop.FirmwareLoop`) and the
-  ``sim_bus`` simulator node talk CAN frames of ``config/ssmp.dbc`` on an in-process python-can
-  bus (the ``lockstep`` interface of :mod:`hal.lockstep_bus`: the ``virtual`` interface's
-  semantics without its per-frame deep copy), encoded and E2E-checked for real, in lockstep:
-  each SYNC the loop sends lets the node advance the plant one control period and answer with
-  encoder, localisation and driver frames.  Deterministic, as fast as the CPU.
-* ``direct``: the controller is handed the plant's true pose and body velocity and its torques
-  are held for one period — the control core alone, no CAN, no estimation.
+* ``bus`` (default): the firmware loop and the ``sim_bus`` simulator node talk CAN frames of
+  ``config/ssmp.dbc`` on an in-process python-can bus (the ``lockstep`` interface of
+  :mod:`hal.lockstep_bus`), encoded and E2E-checked for real, in lockstep on one
+  :class:`~hal.clock.SimClock`: the node handles each frame as it is sent, so a SYNC advances the
+  plant to the clock's time and its answers (encoder, localisation, driver frames) are waiting
+  when the loop reads.  Deterministic, as fast as the CPU.
+* ``direct``: the same loop and supervisor on :class:`~ssmp_tools.direct_link.DirectIO` — the
+  controller is handed the plant's true pose and body velocity and its torques are held for one
+  period: the control core and the loop, no CAN, no estimation.
 
 Errors in the report are always the plant's TRUE pose against the desired one.
 """
@@ -20,31 +22,27 @@ import copy
 import itertools
 import math
 import os
+import subprocess
+import sys
+import tempfile
+import threading
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
-from firmware_py.config import (
-    controller_settings,
-    plant_surface,
-    platform_parameters,
-    trajectory_section,
-)
-from firmware_py.control.factory import Controller, build_controller
-from firmware_py.control.samson import Pose
-from firmware_py.control.tracking import ControllerState, Measurement
+from firmware_py.config import controller_settings, dump, plant_surface
+from firmware_py.runtime.buses import bus_section, open_node_bus
+from firmware_py.runtime.firmware import build_firmware, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
-from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
-from firmware_py.runtime.supervisor import State, Supervisor, SupervisorLimits
-from firmware_py.trajectory import Trajectory, make_trajectory
+from firmware_py.runtime.loop import FirmwareLoop, TickResult
+from firmware_py.runtime.supervisor import State, Supervisor
+from firmware_py.trajectory import Trajectory
 from hal.bus import open_bus
-from hal.clock import SimClock
+from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
-from hal.drivers.factory import make_drivers
 from hal.timestamps import KernelTimestamps
 from sim_bus.node import SimulatorNode
 from sim_bus.parameters import PlantParameters
@@ -52,6 +50,7 @@ from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
 from sim_bus.plant.physical import PhysicalPlant
 from sim_bus.settings import SimSettings
+from ssmp_tools.direct_link import DirectIO
 from ssmp_tools.metrics import summarize
 from ssmp_tools.recorder import RunRecorder
 
@@ -89,58 +88,21 @@ def build_plant(cfg: Mapping[str, Any]) -> Plant:
     )
 
 
-def supervisor_limits(runtime: Mapping[str, Any]) -> SupervisorLimits:
-    return SupervisorLimits(
-        encoder_timeout_s=runtime["encoder_timeout_s"],
-        localization_timeout_s=runtime["localization_timeout_s"],
-        driver_timeout_s=runtime["driver_timeout_s"],
-        e2e_reject_limit=runtime["e2e_reject_limit"],
-        e2e_reject_window_s=runtime["e2e_reject_window_s"],
-        max_consecutive_misses=runtime["max_consecutive_misses"],
-        startup_timeout_s=runtime["startup_timeout_s"],
-    )
-
-
-def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
-    rt = cfg["runtime"]
-    return LoopSettings(
-        rate_hz=cfg["controller"]["rate_hz"],
-        collect_timeout_s=rt["collect_timeout_s"],
-        collect_poll=rt["collect_poll"],
-        measurement=rt["measurement"],
-        heartbeat_period_s=rt["heartbeat_period_s"],
-        tick_history=rt["tick_history"],
-    )
-
-
-def simulator_node(cfg: Mapping[str, Any], plant: Plant, bus: can.BusABC) -> SimulatorNode:
-    """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says."""
+def simulator_node(
+    cfg: Mapping[str, Any], plant: Plant, bus: can.BusABC, clock: Clock
+) -> SimulatorNode:
+    """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says, on
+    the harness's ``clock``."""
     return SimulatorNode(
         plant,
         bus,
         Codec.default(),
         SimSettings.from_mapping(cfg["sim"]),
+        clock=clock,
+        period_s=1.0 / cfg["controller"]["rate_hz"],
         torque_limit_nm=cfg["platform"]["torque_limit"],
         wheel_radius_m=cfg["platform"]["wheel_radius"],
     )
-
-
-def firmware_io(
-    cfg: Mapping[str, Any],
-    bus: can.BusABC,
-    codec: Codec,
-    timestamps: KernelTimestamps | None = None,
-) -> FirmwareIO:
-    """The firmware's CAN side: encoder port and the drivers ``drivers.protocol`` names.
-    ``timestamps``: map kernel receive stamps onto the loop clock (real time only)."""
-    drivers = make_drivers(
-        cfg["drivers"],
-        bus,
-        codec,
-        torque_limit_nm=cfg["platform"]["torque_limit"],
-        command_timeout_s=cfg["drivers"]["command_timeout_s"],
-    )
-    return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps)
 
 
 def fault_lines(sup: Supervisor, origin: float = 0.0) -> list[str]:
@@ -165,37 +127,86 @@ def run_simulation(
 ) -> SimulationOutcome:
     """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report."""
     link = link if link is not None else cfg["sim"]["link"]
-    params = platform_parameters(cfg)
     settings = controller_settings(cfg)
-    controller = build_controller(cfg, params, settings)
-    trajectory = trajectory if trajectory is not None else make_trajectory(trajectory_section(cfg))
+    duration = cfg["sim"]["duration_s"]
     plant = plant if plant is not None else build_plant(cfg)
-    offset = cfg["sim"]["initial_offset"]
-    plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
-    meta = {
+    clock = SimClock()
+    recorder = RunRecorder()
+    node: SimulatorNode | None = None
+    channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
+    bus_cfg = {**cfg["bus"], "interface": "lockstep", "channel": channel}
+    codec = Codec.default()
+    tap = writer = None
+    firmware_bus = sim_can = None
+    try:
+        if link == "direct":
+            io: Any = DirectIO(plant)
+            loop = build_firmware(cfg, clock, io=io, trajectory=trajectory)
+        else:
+            firmware_bus = open_bus(bus_cfg, codec=codec)
+            sim_can = can.Bus(interface="lockstep", channel=channel)
+            if can_log is not None:
+                tap = can.Bus(interface="lockstep", channel=channel)
+                writer = can.Logger(str(can_log))
+            node = simulator_node(cfg, plant, sim_can, clock)
+            if node_hook is not None:
+                node_hook(node)
+            sim_can.answer_with(node.handle)
+            loop = build_firmware(cfg, clock, bus=firmware_bus, codec=codec, trajectory=trajectory)
+        # one thread, one clock: nothing can arrive while the loop would wait for its answers
+        loop.settings = replace(loop.settings, collect_timeout_s=0.0, collect_poll=False)
+        offset = cfg["sim"]["initial_offset"]
+        plant.reset(*initial_pose(loop.trajectory, (offset[0], offset[1], offset[2])))
+
+        def observe(result: TickResult) -> None:
+            if result.state is State.RUNNING and result.output is not None:
+                truth = node.truth if node is not None and node.truth else plant.truth()
+                recorder.add(clock.now(), truth, result.desired, result.output)
+                if progress is not None and len(recorder) % 250 == 0:
+                    progress(min(1.0, len(recorder) / (duration * settings.rate_hz)))
+            if tap is not None and writer is not None:
+                while (msg := tap.recv(timeout=0)) is not None:
+                    logged = copy.copy(msg)  # lockstep frames are shared: never mutate one
+                    logged.timestamp = clock.now()
+                    writer.on_message_received(logged)
+
+        loop.observer = observe
+        give_up = duration + cfg["runtime"]["startup_timeout_s"] + 1.0
+        try:
+            loop.run(duration_s=duration, stop=_stopper(loop.supervisor, clock, give_up))
+        finally:
+            stop_safely(loop)
+    finally:
+        for closable in (writer,):
+            if closable is not None:
+                closable.stop()
+        for bus in (tap, sim_can, firmware_bus):
+            if bus is not None:
+                bus.shutdown()
+    if progress is not None:
+        progress(1.0)
+    record = recorder.record(fault_lines(loop.supervisor), loop.controller.model.m - 2)
+    meta = _run_meta(cfg, loop, link, record)
+    report = summarize(record, meta) if len(record.time) else {**meta, "faults": record.faults}
+    report["supervisor"] = loop.fault_summary()
+    if link != "direct":
+        report["rejected_frames"] = rejection_counts(codec)
+    return SimulationOutcome(record, report, loop, node)
+
+
+def _run_meta(cfg: Mapping[str, Any], loop: FirmwareLoop, link: str, record: Any) -> dict[str, Any]:
+    """The report's description of a run: what ran, how long, how many missed deadlines."""
+    settings = controller_settings(cfg)
+    return {
         "constraint_set": settings.constraint_set.label,
-        "trajectory": trajectory.name,
+        "trajectory": loop.trajectory.name,
         "plant": cfg["sim"]["plant"],
         "control_rate_hz": settings.rate_hz,
         "slip_compensation": settings.slip_compensation,
         "link": link,
+        "duration_s": float(len(record.time) / settings.rate_hz),
+        "deadline_misses": loop.stats.misses,
     }
-    if link == "direct":
-        record, misses, extra = _run_direct(cfg, controller, trajectory, plant, progress)
-        loop = node = None
-    else:
-        record, misses, loop, node = _run_over_bus(
-            cfg, controller, trajectory, plant, progress, can_log, node_hook
-        )
-        extra = {
-            "supervisor": loop.fault_summary(),
-            "rejected_frames": rejection_counts(loop.io.codec),
-        }
-    meta["duration_s"] = float(len(record.time) / settings.rate_hz)
-    meta["deadline_misses"] = misses
-    report = summarize(record, meta) if len(record.time) else {**meta, "faults": record.faults}
-    report.update(extra)
-    return SimulationOutcome(record, report, loop, node)
 
 
 def rejection_counts(codec: Codec) -> dict[str, int]:
@@ -218,104 +229,6 @@ def _stopper(sup: Supervisor, clock: Any, give_up: float) -> Callable[[], bool]:
     return stop
 
 
-def _run_direct(
-    cfg: Mapping[str, Any],
-    controller: Controller,
-    trajectory: Trajectory,
-    plant: Plant,
-    progress: Progress | None,
-) -> tuple[Any, int, dict[str, Any]]:
-    dt = controller.dt
-    ticks = round(cfg["sim"]["duration_s"] * controller.settings.rate_hz)
-    recorder = RunRecorder()
-    faults: list[str] = []
-    state = ControllerState()
-    report_every = max(1, ticks // 200)
-    for k in range(ticks):
-        t = k * dt
-        truth = plant.truth()
-        sample = trajectory.sample(t)
-        nu = np.array([truth.vx, truth.vy, truth.omega, *truth.wheel_rate])
-        state, out = controller.step(
-            state, Measurement(Pose(truth.x, truth.y, truth.phi), nu), sample
-        )
-        if not (np.all(np.isfinite(out.torque)) and np.all(np.isfinite(out.factitious))):
-            faults.append(f"non-finite controller output at t = {t:.3f} s: zero torque")
-            break
-        recorder.add(t, truth, sample, out)
-        plant.step(float(out.torque[0]), float(out.torque[1]), dt)
-        if progress is not None and k % report_every == 0:
-            progress(k / ticks)
-    if progress is not None:
-        progress(1.0)
-    return recorder.record(faults, controller.model.m - 2), 0, {}
-
-
-def _run_over_bus(
-    cfg: Mapping[str, Any],
-    controller: Controller,
-    trajectory: Trajectory,
-    plant: Plant,
-    progress: Progress | None,
-    can_log: Path | None,
-    node_hook: Callable[[SimulatorNode], None] | None,
-) -> tuple[Any, int, FirmwareLoop, SimulatorNode]:
-    duration = cfg["sim"]["duration_s"]
-    channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
-    bus_cfg = {**cfg["bus"], "interface": "lockstep", "channel": channel}
-    firmware_codec = Codec.default()
-    recorder = RunRecorder()
-    clock = SimClock()
-    with (
-        open_bus(bus_cfg, codec=firmware_codec) as firmware_bus,
-        can.Bus(interface="lockstep", channel=channel) as sim_can,
-    ):
-        tap = can.Bus(interface="lockstep", channel=channel) if can_log is not None else None
-        writer = can.Logger(str(can_log)) if can_log is not None else None
-        node = simulator_node(cfg, plant, sim_can)
-        if node_hook is not None:
-            node_hook(node)
-        io = firmware_io(cfg, firmware_bus, firmware_codec)
-        sup = Supervisor(supervisor_limits(cfg["runtime"]))
-
-        def observe(result: TickResult) -> None:
-            if result.state is State.RUNNING and result.output is not None:
-                truth = node.truth if node.truth is not None else plant.truth()
-                recorder.add(clock.now(), truth, result.desired, result.output)
-                if progress is not None and len(recorder) % 250 == 0:
-                    progress(min(1.0, len(recorder) / (duration * controller.settings.rate_hz)))
-            if tap is not None and writer is not None:
-                while (msg := tap.recv(timeout=0)) is not None:
-                    logged = copy.copy(msg)  # lockstep frames are shared: never mutate one
-                    logged.timestamp = clock.now()
-                    writer.on_message_received(logged)
-
-        loop = FirmwareLoop(
-            loop_settings(cfg),
-            io,
-            clock,
-            controller,
-            trajectory,
-            sup,
-            lockstep=node.poll,
-            observer=observe,
-        )
-        give_up = duration + cfg["runtime"]["startup_timeout_s"] + 1.0
-        try:
-            loop.run(duration_s=duration, stop=_stopper(sup, clock, give_up))
-            node.poll()  # deliver the last tick's commands (no SYNC: the plant does not move)
-        finally:
-            io.close()
-            if writer is not None:
-                writer.stop()
-            if tap is not None:
-                tap.shutdown()
-    if progress is not None:
-        progress(1.0)
-    faults = fault_lines(sup)
-    return recorder.record(faults, controller.model.m - 2), loop.stats.misses, loop, node
-
-
 def run_realtime_simulation(
     cfg: Mapping[str, Any],
     *,
@@ -329,19 +242,7 @@ def run_realtime_simulation(
     With a separate plant process the firmware cannot see the plant's truth; the record then uses
     the localisation frames (the truth quantised by the DBC) as the pose.
     """
-    import subprocess
-    import sys
-    import tempfile
-    import threading
-
-    from firmware_py.config import dump
-    from firmware_py.runtime.buses import bus_section, open_node_bus
-    from hal.clock import RealClock
-
-    params = platform_parameters(cfg)
     settings = controller_settings(cfg)
-    controller = build_controller(cfg, params, settings)
-    trajectory = make_trajectory(trajectory_section(cfg))
     duration = cfg["sim"]["duration_s"]
     separate = bus_spec is not None and not bus_spec.startswith("virtual")
     section = bus_section(cfg, bus_spec)
@@ -364,14 +265,8 @@ def run_realtime_simulation(
                 config_file.write(dump(cfg))
             plant_proc = subprocess.Popen(
                 [
-                    sys.executable,
-                    "-m",
-                    "ssmp_tools",
-                    "plant",
-                    "--config",
-                    config_file.name,
-                    "--bus",
-                    bus_spec or "",
+                    *(sys.executable, "-m", "ssmp_tools", "plant"),
+                    *("--config", config_file.name, "--bus", bus_spec or ""),
                 ],
                 stdout=subprocess.PIPE,
                 text=True,
@@ -380,21 +275,28 @@ def run_realtime_simulation(
             line = plant_proc.stdout.readline()
             if not line.startswith("READY plant"):
                 raise RuntimeError(f"ssmp plant did not start (said {line.strip()!r})")
-        else:
-            plant = build_plant(cfg)
-            offset = cfg["sim"]["initial_offset"]
-            plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
-            sim_can = can.Bus(interface="virtual", channel=section["channel"])
-            node = simulator_node(cfg, plant, sim_can)
-            ready = threading.Event()
-            plant_thread = threading.Thread(
-                target=node.run_realtime, args=(stop_plant, ready.set), daemon=True
-            )
-            plant_thread.start()
-            ready.wait(5.0)
         with open_node_bus(cfg, section, (CONTROLLER_NODE,), firmware_codec) as firmware_bus:
-            io = firmware_io(cfg, firmware_bus, firmware_codec, KernelTimestamps(clock.now))
-            sup = Supervisor(supervisor_limits(cfg["runtime"]))
+            loop = build_firmware(
+                cfg,
+                clock,
+                bus=firmware_bus,
+                codec=firmware_codec,
+                timestamps=KernelTimestamps(clock.now),
+            )
+            if not separate:
+                plant = build_plant(cfg)
+                offset = cfg["sim"]["initial_offset"]
+                plant.reset(*initial_pose(loop.trajectory, (offset[0], offset[1], offset[2])))
+                sim_can = can.Bus(interface="virtual", channel=section["channel"])
+                node = simulator_node(cfg, plant, sim_can, clock)
+                ready = threading.Event()
+                plant_thread = threading.Thread(
+                    target=node.run_realtime, args=(stop_plant, ready.set), daemon=True
+                )
+                plant_thread.start()
+                ready.wait(5.0)
+            io = loop.io
+            assert isinstance(io, FirmwareIO)
             writer = can.Logger(str(can_log)) if can_log is not None else None
 
             def observe(result: TickResult) -> None:
@@ -404,18 +306,14 @@ def run_realtime_simulation(
                     if progress is not None and len(recorder) % 50 == 0:
                         progress(min(1.0, len(recorder) / (duration * settings.rate_hz)))
 
+            loop.observer = observe
             tap = open_bus(section, apply_filters=False) if writer is not None else None
             tap_notifier = can.Notifier(tap, [writer], timeout=0.05) if tap is not None else None
-            loop = FirmwareLoop(
-                loop_settings(cfg), io, clock, controller, trajectory, sup, observer=observe
-            )
             give_up = clock.now() + duration + cfg["runtime"]["startup_timeout_s"] + 1.0
             try:
-                loop.run(duration_s=duration, stop=_stopper(sup, clock, give_up))
+                loop.run(duration_s=duration, stop=_stopper(loop.supervisor, clock, give_up))
             finally:
-                for _ in range(3):
-                    io.command(None, clock.now(), enable=False)
-                io.close()
+                stop_safely(loop)
                 if tap_notifier is not None:
                     tap_notifier.stop()
                 if tap is not None:
@@ -438,20 +336,11 @@ def run_realtime_simulation(
             os.unlink(config_file.name)
     if progress is not None:
         progress(1.0)
-    faults = fault_lines(sup, origin=started_at)
-    record = recorder.record(faults, controller.model.m - 2)
-    meta = {
-        "constraint_set": settings.constraint_set.label,
-        "trajectory": trajectory.name,
-        "plant": cfg["sim"]["plant"],
-        "control_rate_hz": settings.rate_hz,
-        "slip_compensation": settings.slip_compensation,
-        "link": f"realtime {section['interface']}:{section['channel']}",
-        "pose_source": "localization frames" if plant is None else "plant truth",
-        "duration_s": float(len(record.time) / settings.rate_hz),
-        "deadline_misses": loop.stats.misses,
-        "max_lateness_s": loop.stats.max_lateness,
-    }
+    faults = fault_lines(loop.supervisor, origin=started_at)
+    record = recorder.record(faults, loop.controller.model.m - 2)
+    meta = _run_meta(cfg, loop, f"realtime {section['interface']}:{section['channel']}", record)
+    meta["pose_source"] = "localization frames" if plant is None else "plant truth"
+    meta["max_lateness_s"] = loop.stats.max_lateness
     report = summarize(record, meta) if len(record.time) else {**meta, "faults": faults}
     report["supervisor"] = loop.fault_summary()
     return SimulationOutcome(record, report, loop, node)

@@ -9,9 +9,9 @@ from ssmp_tools.benchmarks import bench_plant
 
 
 def test_a_short_lockstep_run_splits_the_tick_between_simulator_and_firmware() -> None:
-    poll = SimulatorNode.poll
+    handle = SimulatorNode.handle
     result = bench_plant.lockstep_run(0.5)
-    assert SimulatorNode.poll is poll  # the timing wrapper is removed again
+    assert SimulatorNode.handle is handle  # the timing wrapper is removed again
     assert result["faults"] == []
     simulator, firmware = result["simulator_side_us_per_tick"], result["firmware_side_us_per_tick"]
     assert simulator > 0.0 and firmware > 0.0

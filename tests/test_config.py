@@ -10,11 +10,11 @@ import yaml
 from firmware_py.config import (
     DEFAULT_CONFIG,
     ConfigError,
-    load_config,
     platform_parameters,
     reference_markdown,
 )
 from firmware_py.model import PlatformParameters
+from ssmp_tools.settings import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -4,9 +4,9 @@ error; the error is latched until an explicit reset clears it."""
 from __future__ import annotations
 
 from firmware_py.config import load_config
+from firmware_py.runtime.firmware import firmware_io
 from firmware_py.runtime.supervisor import FaultReason, State, Supervisor, SupervisorLimits
 from hal.codec import Codec
-from ssmp_tools.simulation import firmware_io
 from tests.test_frame_timestamps import ScriptedBus
 
 

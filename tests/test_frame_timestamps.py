@@ -15,10 +15,10 @@ import can
 import pytest
 
 from firmware_py.config import load_config
+from firmware_py.runtime.firmware import firmware_io
 from hal.clock import SimClock
 from hal.codec import Codec
 from hal.timestamps import KernelTimestamps
-from ssmp_tools.simulation import firmware_io
 
 CPR = 4096
 TIMER_HZ = 1.0e6

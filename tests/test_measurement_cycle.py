@@ -11,10 +11,11 @@ import pytest
 
 from firmware_py.config import ConfigError, load_config
 from firmware_py.runtime import loop as loop_module
+from firmware_py.runtime.firmware import firmware_io
 from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, recv_queued
 from hal.clock import SimClock
 from hal.codec import Codec
-from ssmp_tools.simulation import firmware_io, run_simulation
+from ssmp_tools.simulation import run_simulation
 
 
 class SocketBackedBus(can.BusABC):

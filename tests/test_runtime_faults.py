@@ -24,14 +24,13 @@ def _run(faults=(), duration=2.0, **kwargs):
     torques: list[tuple[float, float, float]] = []
 
     def hook(node):
-        poll = node.poll
+        handle = node.handle
 
-        def recording_poll():
-            handled = poll()
+        def recording_handle(msg):
+            handle(msg)
             torques.append((node.time, *node.applied_torques))
-            return handled
 
-        node.poll = recording_poll
+        node.handle = recording_handle
         if "node_hook" in kwargs:
             kwargs["node_hook"](node)
 
@@ -150,17 +149,17 @@ def test_estop_frame_ends_in_estop_and_zero_torque():
     buses: list[can.BusABC] = []
 
     def estop_hook(node):
-        poll = node.poll
+        handle = node.handle
         bus = can.Bus(interface="lockstep", channel=node._bus.channel_id)
         buses.append(bus)
 
-        def poll_with_button():
+        def handle_with_button(msg):
+            handle(msg)
             if node.time >= FAULT_AT and not sent:
-                bus.send(codec.encode("EStop", {"Active": 1, "Source": 1}))
                 sent.append(node.time)
-            return poll()
+                bus.send(codec.encode("EStop", {"Active": 1, "Source": 1}))
 
-        node.poll = poll_with_button
+        node.handle = handle_with_button
 
     outcome, torques = _run(node_hook=estop_hook)
     for bus in buses:
@@ -177,14 +176,13 @@ def test_stop_request_sends_zero_torque_within_one_period():
     holder: dict[str, object] = {}
 
     def hook(node):
-        poll = node.poll
+        handle = node.handle
 
-        def recording_poll():
-            handled = poll()
+        def recording_handle(msg):
+            handle(msg)
             torques.append((node.time, *node.applied_torques))
-            return handled
 
-        node.poll = recording_poll
+        node.handle = recording_handle
 
     from ssmp_tools import simulation
 

@@ -4,8 +4,6 @@ protocol, encoder frames against the plant, drivers over the bus, determinism, r
 from __future__ import annotations
 
 import math
-import threading
-import time
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -15,9 +13,9 @@ from types import SimpleNamespace
 import can
 import numpy as np
 import pytest
-from can.interfaces.virtual import VirtualBus
 
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
+from hal.clock import SimClock
 from hal.codec import Codec, DecodedFrame
 from sim_bus.devices.encoder_node import EncoderBoot
 from sim_bus.faults import Fault
@@ -33,16 +31,21 @@ STEP_RAD = 2 * math.pi / CPR
 
 @dataclass
 class FakeFirmware:
-    """The firmware side of the lockstep protocol, with its own codec and bus."""
+    """The firmware side of the lockstep protocol, with its own codec, bus and the clock."""
 
     bus: can.BusABC
     node: SimulatorNode
+    clock: SimClock
     codec: Codec = field(default_factory=Codec.default)
     tick: int = 0
     raw: list[can.Message] = field(default_factory=list)  # every frame the node sent
+    _period_s: float = 0.0  # the period the previous Sync started
 
     def sync(self, period_us: int = PERIOD_US) -> list[DecodedFrame]:
-        """Send Sync, let the node poll, return the decoded frames it answered with."""
+        """Let the previous Sync's period pass, send Sync, let the node poll, return the
+        decoded frames it answered with."""
+        self.clock.advance(self._period_s)
+        self._period_s = period_us / 1e6
         signals = {
             "SyncCounter": self.tick % 256,
             "ControllerTime": (self.tick * period_us) % 2**28,
@@ -98,6 +101,7 @@ def lockstep(
 ) -> Iterator[FakeFirmware]:
     """A node and a fake firmware on a fresh virtual channel."""
     channel = f"ssmp-sim-node-{uuid.uuid4().hex}"
+    clock = SimClock()
     with (
         can.Bus(interface="virtual", channel=channel) as firmware_bus,
         can.Bus(interface="virtual", channel=channel) as sim_bus,
@@ -107,13 +111,15 @@ def lockstep(
             sim_bus,
             Codec.default(),
             settings or SimSettings(),
+            clock=clock,
+            period_s=PERIOD_US / 1e6,
             torque_limit_nm=40.0,
             wheel_radius_m=0.254,
             encoder_boot=encoder_boot,
         )
         for fault in faults:
             node.injector.add(fault)
-        yield FakeFirmware(firmware_bus, node)
+        yield FakeFirmware(firmware_bus, node, clock)
 
 
 def by_name(frames: Sequence[DecodedFrame], name: str) -> list[DecodedFrame]:
@@ -170,11 +176,11 @@ def test_each_sync_is_answered_with_the_devices_frames_in_order():
         assert fw.codec.rejections == {}
 
 
-def test_time_advances_by_the_period_the_previous_sync_started():
+def test_a_sync_advances_the_plant_to_the_clocks_time():
     plant = SpinningPlant([1.0] * 4, [0.0] * 4)
     with lockstep(plant=plant) as fw:
         fw.sync(2000)
-        fw.sync(1000)  # advances the 2 ms the first Sync started
+        fw.sync(1000)  # 2 ms of clock time have passed
         fw.sync(1000)
         assert fw.node.time_us == 3000
         assert [dt for _, _, dt in plant.steps] == [0.002, 0.001]
@@ -320,164 +326,146 @@ def test_truth_log_is_written_on_close(tmp_path):
     assert rows[:, 0].tolist() == pytest.approx([0.0, 0.002, 0.004, 0.006, 0.008])
 
 
-def test_a_corrupt_sync_does_not_advance_time():
+def test_a_corrupt_sync_advances_the_world_but_nothing_answers_it():
+    """Time is the harness's clock: the plant follows it even when a Sync is corrupted (the
+    physics does not depend on the frame's content), but no device samples on a bad Sync."""
     with lockstep() as fw:
         fw.sync()
+        fw.clock.advance(0.002)
         signals = {"SyncCounter": 1, "ControllerTime": 2000, "CyclePeriod": 2000}
         bad = fw.codec.encode("Sync", signals)
         bad.data[3] ^= 0x01
         fw.bus.send(bad)
         fw.node.poll()
-        assert fw.node.syncs_seen == 1 and fw.node.rejected_syncs == 1 and fw.node.time == 0.0
-        assert fw.collect() == []  # the devices saw no valid Sync either
+        assert fw.node.syncs_seen == 2 and fw.node.time == pytest.approx(0.002)
+        assert fw.collect() == []  # the devices saw no valid Sync
 
 
 # ------------------------------------------------------------------------------ real time
-def test_realtime_mode_answers_syncs_and_sends_status_on_wall_time():
+REALTIME_PERIOD_S = 0.010
+
+
+@dataclass
+class RealtimeRig:
+    """A real-time node on an injected clock: the test moves time, nothing sleeps."""
+
+    node: SimulatorNode
+    bus: can.BusABC
+    clock: SimClock
+    codec: Codec = field(default_factory=Codec.default)
+    tick: int = 0
+
+    def send(self, frame: str, signals: dict[str, float | int]) -> None:
+        """Send ``frame`` stamped with the clock's now (its kernel arrival time)."""
+        msg = self.codec.encode(frame, signals)
+        msg.timestamp = self.clock.now()
+        self.bus.send(msg)
+
+    def sync(self) -> None:
+        self.send(
+            "Sync", {"SyncCounter": self.tick % 256, "ControllerTime": 0, "CyclePeriod": 10_000}
+        )
+        self.tick += 1
+
+    def command(self, side: str, torque: float, timeout_ms: int = 0) -> None:
+        signals = {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": torque}
+        self.send(f"TorqueCommand{side}", {**signals, "CommandTimeout": timeout_ms})
+
+    def answers(self) -> list[str]:
+        names = []
+        while (msg := self.bus.recv(timeout=0)) is not None:
+            decoded = self.codec.decode(msg)
+            if decoded is not None:
+                names.append(decoded.name)
+        return names
+
+
+@contextmanager
+def realtime(plant: object | None = None) -> Iterator[RealtimeRig]:
     channel = f"ssmp-sim-rt-{uuid.uuid4().hex}"
-    codec = Codec.default()
+    clock = SimClock(100.0)
     with (
-        can.Bus(interface="virtual", channel=channel) as firmware_bus,
-        can.Bus(interface="virtual", channel=channel) as sim_bus,
+        can.Bus(interface="lockstep", channel=channel) as firmware_bus,
+        can.Bus(interface="lockstep", channel=channel) as sim_bus,
     ):
         node = SimulatorNode(
-            paper_plant(),
+            plant if plant is not None else paper_plant(),
             sim_bus,
             Codec.default(),
             SimSettings(),
+            clock=clock,
+            period_s=REALTIME_PERIOD_S,
             torque_limit_nm=40.0,
             wheel_radius_m=0.254,
+            stamp_clock=clock.now,
         )
-        ready, stop = threading.Event(), threading.Event()
-        thread = threading.Thread(target=node.run_realtime, args=(stop, ready.set), daemon=True)
-        thread.start()
-        try:
-            assert ready.wait(5.0), "the node never signalled READY"
+        node.start_realtime()
+        yield RealtimeRig(node, firmware_bus, clock)
 
-            def answers(count: int) -> list[str]:
-                names = []
-                while len(names) < count:
-                    msg = firmware_bus.recv(timeout=2.0)
-                    assert msg is not None, f"only {names} arrived"
-                    decoded = codec.decode(msg)
-                    if decoded is not None and not decoded.name.startswith("DriverStatus"):
-                        names.append(decoded.name)
-                return names
 
-            for counter in range(3):
-                signals = {"SyncCounter": counter, "ControllerTime": 0, "CyclePeriod": 10_000}
-                firmware_bus.send(codec.encode("Sync", signals))
-                assert answers(6)[0] == "WheelEncoder1"
-            statuses = 0
-            while statuses < 3:  # no Sync any more: status keeps coming every 10 ms
-                msg = firmware_bus.recv(timeout=2.0)
-                assert msg is not None
-                statuses += msg.arbitration_id == codec.frame("DriverStatusL").frame_id
-        finally:
-            stop.set()
-            thread.join(timeout=5.0)
-        assert not thread.is_alive()
-        assert node.syncs_seen == 3
-        assert 0.0 <= node.time <= 2 * 5 * 0.010  # each step clamped to 5 periods
+def test_realtime_mode_answers_syncs_and_sends_status_on_wall_time():
+    with realtime() as rig:
+        for _ in range(3):
+            rig.clock.advance(REALTIME_PERIOD_S)
+            rig.sync()
+            rig.node.serve_once(0.0)
+            answered = [n for n in rig.answers() if not n.startswith("DriverStatus")]
+            assert answered[:1] == ["WheelEncoder1"] and len(answered) == 6
+        statuses = 0
+        for _ in range(3):  # no Sync any more: status keeps coming every 10 ms
+            rig.clock.advance(REALTIME_PERIOD_S)
+            rig.node.serve_once(0.0)
+            statuses += rig.answers().count("DriverStatusL")
+        assert statuses == 3
+        assert rig.node.syncs_seen == 3
+        assert rig.node.time == pytest.approx(2 * REALTIME_PERIOD_S)
+
+
+def test_realtime_steps_are_clamped_to_five_periods():
+    with realtime() as rig:
+        rig.sync()
+        rig.node.serve_once(0.0)
+        rig.clock.advance(1.0)  # the firmware was silent for 100 periods
+        rig.sync()
+        rig.node.serve_once(0.0)
+        assert rig.node.time == pytest.approx(5 * REALTIME_PERIOD_S)
 
 
 def test_realtime_mode_steps_the_plant_once_both_commands_are_in_not_at_the_next_sync():
     """The physics runs off the Sync's critical path: after both torque commands, the plant is
     stepped one period ahead with those torques; the next (on-time) Sync steps nothing more."""
-    channel = f"ssmp-sim-rt-{uuid.uuid4().hex}"
-    codec = Codec.default()
     plant = SpinningPlant([1.0, 1.0, 1.0, 1.0], [0.0, 0.0, 0.0, 0.0])
-    with (
-        can.Bus(interface="virtual", channel=channel) as firmware_bus,
-        can.Bus(interface="virtual", channel=channel) as sim_bus,
-    ):
-        node = SimulatorNode(
-            plant, sim_bus, codec, SimSettings(), torque_limit_nm=40.0, wheel_radius_m=0.254
-        )
-        ready, stop = threading.Event(), threading.Event()
-        thread = threading.Thread(target=node.run_realtime, args=(stop, ready.set), daemon=True)
-        thread.start()
-
-        def sync(counter: int) -> None:
-            signals = {"SyncCounter": counter, "ControllerTime": 0, "CyclePeriod": 10_000}
-            firmware_bus.send(codec.encode("Sync", signals))
-
-        def wait_for(predicate, what: str) -> None:
-            deadline = time.monotonic() + 2.0
-            while not predicate():
-                assert time.monotonic() < deadline, what
-                time.sleep(0.0005)
-
-        try:
-            assert ready.wait(5.0), "the node never signalled READY"
-            sync(0)  # the first Sync boots the devices; no step
-            wait_for(lambda: node.syncs_seen == 1, "first Sync handled")
-            sync(1)
-            wait_for(lambda: node.syncs_seen == 2, "second Sync handled")
-            sent_at = time.monotonic()
-            steps_before = len(plant.steps)
-            for side, torque in (("L", 2.0), ("R", -1.5)):
-                command = {
-                    "Enable": 1,
-                    "FaultReset": 0,
-                    "TorqueSetpoint": torque,
-                    "CommandTimeout": 0,
-                }
-                firmware_bus.send(codec.encode(f"TorqueCommand{side}", command))
-            wait_for(lambda: len(plant.steps) > steps_before, "no step after both commands")
-            tau1, tau4, dt = plant.steps[-1]
-            assert (tau1, tau4) == (2.0, -1.5)
-            # to the next Sync's expected time: one period past where the last Sync put it
-            # (the carried sub-threshold lag of the first interval included)
-            assert node.time_us == node._target_us + 10_000
-            assert dt >= 0.010
-            assert node.syncs_seen == 2  # stepped before the next Sync came
-            time.sleep(max(0.0, 0.010 - (time.monotonic() - sent_at)))
-            steps_ahead = len(plant.steps)
-            sync(2)
-            wait_for(lambda: node.syncs_seen == 3, "third Sync handled")
-        finally:
-            stop.set()
-            thread.join(timeout=5.0)
-        # simulated time keeps up with wall time to within the carried quarter period
-        assert abs(node._target_us - node.time_us) <= 0.25 * 10_000
-        extra = plant.steps[steps_ahead:]
-        # on time: nothing more to step; a loaded machine delayed the Sync: one catch-up step
-        assert extra == [] or (len(extra) == 1 and extra[0][2] > 0.25 * 0.010), extra
-
-
-class GatedBus(VirtualBus):
-    """A virtual bus whose receive waits while ``gate`` is clear: a stalled simulator node."""
-
-    def __init__(self, channel: str) -> None:
-        super().__init__(channel=channel)
-        self.gate = threading.Event()
-        self.gate.set()
-
-    def _recv_internal(self, timeout):
-        self.gate.wait()
-        return super()._recv_internal(timeout)
+    with realtime(plant) as rig:
+        rig.sync()  # the first Sync boots the devices; no step
+        rig.node.serve_once(0.0)
+        rig.clock.advance(REALTIME_PERIOD_S)
+        rig.sync()
+        rig.node.serve_once(0.0)
+        assert rig.node.syncs_seen == 2
+        steps_before = len(plant.steps)
+        rig.command("L", 2.0)
+        rig.command("R", -1.5)
+        rig.node.serve_once(0.0)
+        assert len(plant.steps) == steps_before + 1, "no step after both commands"
+        tau1, tau4, dt = plant.steps[-1]
+        assert (tau1, tau4) == (2.0, -1.5) and dt == pytest.approx(REALTIME_PERIOD_S)
+        # to the next Sync's expected time: one period past where the last Sync put it
+        assert rig.node.time == pytest.approx(2 * REALTIME_PERIOD_S)
+        assert rig.node.syncs_seen == 2  # stepped before the next Sync came
+        steps_ahead = len(plant.steps)
+        rig.clock.advance(REALTIME_PERIOD_S)
+        rig.sync()  # on time: nothing more to step
+        rig.node.serve_once(0.0)
+        assert rig.node.syncs_seen == 3
+        assert plant.steps[steps_ahead:] == []
 
 
 def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times():
     """Commands and heartbeats that came on time but waited in the queue while the node was
     stalled must not disable the drive (each is handled at its kernel arrival time, and the
     queue is drained before timeouts are supervised)."""
-    channel = f"ssmp-sim-stall-{uuid.uuid4().hex}"
-    codec = Codec.default()
-    with (
-        can.Bus(interface="virtual", channel=channel) as firmware_bus,
-        GatedBus(channel) as sim_bus,
-    ):
-        node = SimulatorNode(
-            paper_plant(),
-            sim_bus,
-            codec,
-            SimSettings(),
-            torque_limit_nm=40.0,
-            wheel_radius_m=0.254,
-        )
-        drive = node.drivers.left
+    with realtime() as rig:
+        drive = rig.node.drivers.left
         states: list[str] = []
         on_command = drive.on_command
 
@@ -486,46 +474,21 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
             states.append(drive.state.name)
 
         drive.on_command = recording
-        ready, stop = threading.Event(), threading.Event()
-        thread = threading.Thread(target=node.run_realtime, args=(stop, ready.set), daemon=True)
-        thread.start()
 
         def beat_and_command() -> None:
-            firmware_bus.send(
-                codec.encode(
-                    "ControllerHeartbeat", {"State": 2, "FaultReason": 0, "TickCounter": 0}
-                )
-            )
-            firmware_bus.send(
-                codec.encode(
-                    "TorqueCommandL",
-                    {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 1.0, "CommandTimeout": 100},
-                )
-            )
+            rig.send("ControllerHeartbeat", {"State": 2, "FaultReason": 0, "TickCounter": 0})
+            rig.command("L", 1.0, timeout_ms=100)
 
-        try:
-            assert ready.wait(5.0)
+        beat_and_command()
+        rig.node.serve_once(0.0)
+        assert drive.state.name == "ENABLED"
+        for _ in range(10):  # the node stalls for 200 ms while the firmware keeps 20 ms
+            rig.clock.advance(0.02)
             beat_and_command()
-            deadline = time.monotonic() + 2.0
-            while drive.state.name != "ENABLED":
-                assert time.monotonic() < deadline, "the drive never enabled"
-                time.sleep(0.001)
-            sim_bus.gate.clear()  # the node stalls in recv for 250 ms ...
-            for _ in range(10):  # ... while the firmware keeps its 20 ms cadence
-                time.sleep(0.02)
-                beat_and_command()
-            time.sleep(0.05)
-            sim_bus.gate.set()
-            deadline = time.monotonic() + 2.0
-            while len(states) < 11:
-                assert time.monotonic() < deadline, f"backlog not handled: {states}"
-                time.sleep(0.001)
-            time.sleep(0.02)
-        finally:
-            sim_bus.gate.set()
-            stop.set()
-            thread.join(timeout=5.0)
-        assert states[1:] == ["ENABLED"] * (len(states) - 1), states
+        rig.clock.advance(0.005)
+        rig.node.serve_once(0.0)
+        assert len(states) == 11, states
+        assert states[1:] == ["ENABLED"] * 10, states
         assert drive.faults.value == 0
         # no sim.truth_log to write: a real-time node keeps its memory bounded
-        assert node.truth_log.max_rows == REALTIME_UNSAVED_TRUTH_ROWS
+        assert rig.node.truth_log.max_rows == REALTIME_UNSAVED_TRUTH_ROWS

@@ -14,7 +14,6 @@ from __future__ import annotations
 import logging
 import math
 import signal
-import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,24 +24,22 @@ from firmware_py.config import (
     controller_settings,
     load_config,
     platform_parameters,
-    trajectory_section,
 )
-from firmware_py.control.factory import Controller, build_controller
+from firmware_py.control.factory import build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section, open_node_bus
-from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
+from firmware_py.runtime.firmware import build_firmware, stop_safely
+from firmware_py.runtime.io import CONTROLLER_NODE
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
-from firmware_py.runtime.supervisor import State, Supervisor
+from firmware_py.runtime.supervisor import State
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
 from firmware_py.runtime.telemetry import TelemetryWriter, config_digest
-from firmware_py.trajectory import make_trajectory
 from hal.clock import RealClock
 from hal.codec import Codec
 from hal.errors import HalError
 from hal.timestamps import KernelTimestamps
-from ssmp_tools.simulation import firmware_io, loop_settings, supervisor_limits
 
 LOG = logging.getLogger("ssmp.run")
 STATS_PERIOD_S = 1.0
@@ -100,21 +97,15 @@ def run_daemon(
         )
     section = bus_section(cfg, bus_spec)
     codec = Codec.default()
-    params = platform_parameters(cfg)
-    controller = build_controller(cfg, params, controller_settings(cfg))
-    trajectory = make_trajectory(trajectory_section(cfg))
     signals = Signals()
     signals.install()
     try:
         with open_node_bus(cfg, section, (CONTROLLER_NODE,), codec) as bus:
             clock = RealClock()
-            io = firmware_io(cfg, bus, codec, KernelTimestamps(clock.now))
-            try:
-                return _serve(
-                    cfg, config_path, io, clock, controller, trajectory, signals, notifier, section
-                )
-            finally:
-                io.close()
+            loop = build_firmware(
+                cfg, clock, bus=bus, codec=codec, timestamps=KernelTimestamps(clock.now)
+            )
+            return _serve(cfg, config_path, loop, codec, signals, notifier, section)
     except (HalError, OSError) as exc:
         event(
             logging.ERROR,
@@ -133,15 +124,14 @@ def run_daemon(
 def _serve(
     cfg: Mapping[str, Any],
     config_path: Path | None,
-    io: FirmwareIO,
-    clock: RealClock,
-    controller: Controller,
-    trajectory: Any,
+    loop: FirmwareLoop,
+    codec: Codec,
     signals: Signals,
     notifier: Notifier,
     section: Mapping[str, Any],
 ) -> int:
-    sup = Supervisor(supervisor_limits(cfg["runtime"]))
+    """Run ``loop`` until a stop signal, with logging, telemetry and the systemd watchdog."""
+    sup, clock, io = loop.supervisor, loop.clock, loop.io
     telemetry_path = cfg["runtime"]["telemetry"]["path"]
     telemetry = (
         TelemetryWriter(
@@ -171,7 +161,7 @@ def _serve(
             notifier.status(f"{t.target.name}: {t.detail}")
         seen_transitions = len(sup.transitions)
         now = result.time
-        rejected = sum(io.codec.rejections.values())
+        rejected = sum(codec.rejections.values())
         if telemetry is not None:
             telemetry.record(_telemetry_row(result, loop, rejected - last_rejected))
         if now - last_stats >= STATS_PERIOD_S:
@@ -189,9 +179,7 @@ def _serve(
         if watchdog is not None and watchdog.due(now) and sup.state is not State.FAULT:
             notifier.watchdog()
 
-    loop = FirmwareLoop(
-        loop_settings(cfg), io, clock, controller, trajectory, sup, observer=observe
-    )
+    loop.observer = observe
 
     def between_ticks() -> bool:
         if signals.reset:
@@ -224,9 +212,7 @@ def _serve(
         notifier.stopping(f"stopping: {signals.stop or sup.detail}")
         # The SAFE tick already sent zero torque with the drivers disabled; repeat it so a
         # single lost frame cannot leave a drive enabled.
-        for _ in range(3):
-            io.command(None, clock.now(), enable=False)
-            time.sleep(loop.settings.period)
+        stop_safely(loop)
         observe(TickResult(clock.now(), sup.state, (0.0, 0.0), None, None))
         if telemetry is not None:
             stats = telemetry.close()

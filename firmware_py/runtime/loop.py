@@ -1,24 +1,25 @@
 """The fixed-rate firmware loop: SYNC → collect → estimate → control → command → heartbeat.
 
 One loop for the vehicle (``RealClock``, real bus), for real-time simulation and for lockstep
-(``SimClock`` with a ``lockstep`` hook that lets the in-process simulator answer the SYNC).  Ticks
-are scheduled at absolute deadlines t0 + k·T; a tick that overruns its period is counted as a miss
-and the schedule skips to the next future deadline — never "catching up" by bursting.
+(``SimClock``: the in-process simulator answers each frame as it is sent, so the answers to a
+SYNC are waiting when the loop reads).  The loop knows no simulator: time is the clock's, the
+plant is behind the IO (:class:`LoopIO`).  Ticks are scheduled at absolute deadlines t0 + k·T; a
+tick that overruns its period is counted as a miss and the schedule skips to the next future
+deadline — never "catching up" by bursting.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from firmware_py.control.factory import Controller
-from firmware_py.control.tracking import ControllerState, ControlOutput
-from firmware_py.runtime.io import FirmwareIO
-from firmware_py.runtime.supervisor import FaultReason, State, Supervisor
+from firmware_py.control.tracking import ControllerState, ControlOutput, Measurement
+from firmware_py.runtime.supervisor import FaultReason, Health, State, Supervisor
 from firmware_py.trajectory import Trajectory, TrajectorySample
 from hal.clock import Clock
 
@@ -27,6 +28,33 @@ CONTROLLER_TIME_MODULUS = 1 << 28  # µs, the DBC's ControllerTime width
 IDLE_RECEIVE_GUARD_S = 0.0003
 """previous_cycle in real time: frames are read in the idle time up to this long before the
 next deadline (one frame's handling, at worst, must not make the tick late)."""
+
+
+class LoopIO(Protocol):
+    """What the loop needs of its side of the world (:class:`~firmware_py.runtime.io.FirmwareIO`
+    over CAN; a simulation's direct link). Times are s on the loop clock."""
+
+    frames_in: int
+    frames_out: int
+    last_encoder_time: float | None
+
+    def begin_cycle(self, start: float) -> None: ...
+
+    def receive(self, now: float, timeout: float = 0.0, poll_clock: Clock | None = None) -> int: ...
+
+    def receive_until(self, until: float, clock: Clock) -> int: ...
+
+    def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None: ...
+
+    def measurement(self, now: float) -> Measurement: ...
+
+    def health(self, now: float, misses: int, non_finite: bool) -> Health: ...
+
+    def command(self, torques: tuple[float, float] | None, now: float, enable: bool) -> None: ...
+
+    def clear_latched(self) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class TickStats:
@@ -88,12 +116,11 @@ class LoopSettings:
 @dataclass
 class FirmwareLoop:
     settings: LoopSettings
-    io: FirmwareIO
+    io: LoopIO
     clock: Clock
     controller: Controller
     trajectory: Trajectory
     supervisor: Supervisor
-    lockstep: Callable[[], None] | None = None
     observer: TickObserver | None = None
     auto_start: bool = True
     stats: TickStats = field(init=False)
@@ -116,7 +143,7 @@ class FirmwareLoop:
     ) -> None:
         """Tick until ``duration_s`` of RUNNING have passed, ``stop()`` says so, or SAFE."""
         period = self.settings.period
-        idle_receive = self.lockstep is None and self.settings.measurement == "previous_cycle"
+        idle_receive = self.settings.measurement == "previous_cycle"
         self._next_deadline = self.clock.now()
         while True:
             deadline = self._next_deadline
@@ -150,12 +177,11 @@ class FirmwareLoop:
     def tick(self, now: float, lateness: float = 0.0) -> TickResult:
         """One control period at ``now`` (s, loop clock; ``lateness`` s after its deadline).
 
-        ``measurement: current_cycle``: send SYNC, collect its answers (lockstep: let the
-        simulator answer, then read), control on them. ``previous_cycle``: control on what has
-        arrived before this SYNC — the answers to the previous one, mostly decoded already by
-        :meth:`run` while it waited for the deadline; the rest first thing here — so the plant's
-        round trip is not inside the tick, at the price of one period of measurement delay
-        (lockstep: read, send SYNC, let the simulator answer for the next tick).
+        ``measurement: current_cycle``: send SYNC, collect its answers, control on them.
+        ``previous_cycle``: control on what has arrived before this SYNC — the answers to the
+        previous one, mostly decoded already by :meth:`run` while it waited for the deadline; the
+        rest first thing here — so the plant's round trip is not inside the tick, at the price of
+        one period of measurement delay.
         """
         io = self.io
         k = self.tick_index
@@ -172,11 +198,7 @@ class FirmwareLoop:
                 "CyclePeriod": round(self.settings.period * 1e6),
             },
         )
-        if self.lockstep is not None:
-            self.lockstep()
-            if not previous_cycle:
-                io.receive(now)
-        elif not previous_cycle:
+        if not previous_cycle:
             io.receive(
                 now,
                 timeout=self.settings.collect_timeout_s,

@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.config import load_config
 from firmware_py.runtime.realtime import NoGcInLoop, freeze_gc, set_sched_fifo, thaw_gc
+from ssmp_tools.settings import load_config
 
 TARGETS = {
     1000.0: {"p99_lateness_us": 100.0, "p999_lateness_us": 300.0, "misses": 0},

@@ -4,7 +4,7 @@
   included, median of repeated runs);
 * the lockstep real-time factor of a circle at the control rate with the firmware in the loop
   over the in-process bus, every frame encoded, E2E-protected and decoded for real (the
-  ``lockstep`` python-can interface; also measured on python-can's ``virtual`` interface);
+  ``lockstep`` python-can interface);
 * where the time goes: a profile of the same run, grouped by component.
 
 Run: ``ssmp bench plant`` (or ``python -m ssmp_tools.benchmarks.bench_plant``).
@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import load_config
+from ssmp_tools.settings import load_config
 
 TARGET_RTF = 20.0
 COMPONENTS: tuple[tuple[str, str], ...] = (
@@ -56,51 +56,31 @@ def plant_step_us(kind: str, repeats: int = 5, steps: int = 2000) -> float:
     return statistics.median(samples)
 
 
-def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, Any]:
-    """Wall and CPU time of a lockstep circle with the firmware in the loop."""
+def lockstep_run(duration_s: float) -> dict[str, Any]:
+    """Wall and CPU time of a lockstep circle with the firmware in the loop; the simulator's
+    share is the time spent in :meth:`SimulatorNode.handle` (the node answers inside the
+    firmware's ``send``)."""
+    from sim_bus.node import SimulatorNode
     from ssmp_tools import simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s}})
-    original = simulation._run_over_bus
-    if interface != "lockstep":
-
-        def patched(*args: Any, **kwargs: Any) -> Any:
-            import can
-
-            real_bus = can.Bus
-
-            def bus(*a: Any, **k: Any) -> Any:
-                if k.get("interface") == "lockstep":
-                    k["interface"] = interface
-                return real_bus(*a, **k)
-
-            can.Bus = bus  # type: ignore[misc]
-            try:
-                return original(*args, **kwargs)
-            finally:
-                can.Bus = real_bus  # type: ignore[misc]
-
-        simulation._run_over_bus = patched
-    from sim_bus.node import SimulatorNode
-
     simulator_s = [0.0]
-    original_poll = SimulatorNode.poll
+    original_handle = SimulatorNode.handle
 
-    def timed_poll(node: SimulatorNode) -> int:
+    def timed_handle(node: SimulatorNode, msg: Any) -> None:
         start = time.perf_counter()
         try:
-            return original_poll(node)
+            original_handle(node, msg)
         finally:
             simulator_s[0] += time.perf_counter() - start
 
-    SimulatorNode.poll = timed_poll  # type: ignore[method-assign]
+    SimulatorNode.handle = timed_handle  # type: ignore[method-assign]
     try:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         outcome = simulation.run_simulation(cfg)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     finally:
-        simulation._run_over_bus = original
-        SimulatorNode.poll = original_poll  # type: ignore[method-assign]
+        SimulatorNode.handle = original_handle  # type: ignore[method-assign]
     ticks = duration_s * cfg["controller"]["rate_hz"]
     simulator_us = simulator_s[0] / ticks * 1e6
     firmware_us = wall / ticks * 1e6 - simulator_us
@@ -108,7 +88,7 @@ def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, An
         "simulator_side_us_per_tick": simulator_us,
         "firmware_side_us_per_tick": firmware_us,
         "rtf_bound_with_a_free_simulator": 1e6 / cfg["controller"]["rate_hz"] / firmware_us,
-        "interface": interface,
+        "interface": "lockstep",
         "simulated_s": duration_s,
         "wall_s": wall,
         "cpu_s": cpu,
@@ -205,7 +185,6 @@ def run(duration_s: float = 100.0, profile_s: float = 5.0) -> dict[str, Any]:
     ideal = plant_step_us("ideal")
     physical = plant_step_us("physical")
     lockstep = lockstep_run(duration_s)
-    virtual = lockstep_run(min(duration_s, 10.0), "virtual")
     floor = frame_path_floor_us()
     budget_us = 1e6 / 500.0 / TARGET_RTF  # µs of wall time per 2 ms tick at the target
     return {
@@ -213,8 +192,6 @@ def run(duration_s: float = 100.0, profile_s: float = 5.0) -> dict[str, Any]:
         "frame_path_floor": floor,
         "tick_budget_at_target_us": budget_us,
         "lockstep": lockstep,
-        "virtual": virtual,
-        "virtual_over_lockstep_cost": virtual["us_per_tick_wall"] / lockstep["us_per_tick_wall"],
         "profile_share": profile_breakdown(profile_s),
         "target_real_time_factor": TARGET_RTF,
         "meets_target": lockstep["real_time_factor"] >= TARGET_RTF,
@@ -222,7 +199,7 @@ def run(duration_s: float = 100.0, profile_s: float = 5.0) -> dict[str, Any]:
 
 
 def format_table(result: dict[str, Any]) -> str:
-    ls, vb = result["lockstep"], result["virtual"]
+    ls = result["lockstep"]
     lines = [
         "plant step (one 2 ms control period incl. RK4 substeps and truth), median:",
         f"  ideal    {result['plant_step_us']['ideal']:8.1f} µs",
@@ -231,11 +208,10 @@ def format_table(result: dict[str, Any]) -> str:
         "lockstep circle at 500 Hz, firmware in the loop, frames encoded/decoded for real:",
         f"  {'bus':<10} {'simulated':>9} {'wall':>8} {'µs/tick':>8} {'RTF':>6}",
     ]
-    for row in (ls, vb):
-        lines.append(
-            f"  {row['interface']:<10} {row['simulated_s']:8.0f}s {row['wall_s']:7.2f}s "
-            f"{row['us_per_tick_wall']:8.0f} {row['real_time_factor']:6.1f}"
-        )
+    lines.append(
+        f"  {ls['interface']:<10} {ls['simulated_s']:8.0f}s {ls['wall_s']:7.2f}s "
+        f"{ls['us_per_tick_wall']:8.0f} {ls['real_time_factor']:6.1f}"
+    )
     lines.append(
         f"  target RTF >= {result['target_real_time_factor']:g}: "
         f"{'met' if result['meets_target'] else 'NOT met'}"
@@ -255,7 +231,7 @@ def format_table(result: dict[str, Any]) -> str:
     lines += [
         "",
         "the lockstep tick split (same run as the RTF above):",
-        f"  simulator side (SimulatorNode.poll: commands decoded, plant stepped, devices "
+        f"  simulator side (SimulatorNode.handle: commands decoded, plant stepped, devices "
         f"sampled, answers encoded): {ls['simulator_side_us_per_tick']:.0f} µs",
         f"  firmware side (the rest: Sync, decode, M/T, supervisor, controller, commands; "
         f"the run recorder included): {ls['firmware_side_us_per_tick']:.0f} µs",
