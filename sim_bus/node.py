@@ -88,6 +88,14 @@ ESTOP_FRAME = "EStop"
 HEARTBEAT_FRAME = "ControllerHeartbeat"
 
 
+EMULATED_DRIVES = {"native": EmulatedDriver}
+"""The simulator's side of ``drivers.protocol``: the emulated drive of each protocol it runs."""
+
+
+class UnsupportedProtocol(ValueError):
+    """``drivers.protocol`` names a protocol the simulator has no emulated drive for."""
+
+
 class Plant(Protocol):
     """The plant API the node needs (``IdealPlant`` and ``PhysicalPlant`` both provide it)."""
 
@@ -117,10 +125,11 @@ class SimulatorNode:
     ``codec`` encodes everything the node sends and checks everything it receives. ``clock``
     gives the time (s); ``period_s`` is the firmware's control period (s), which paces the
     real-time mode. ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used
-    by the truth log. ``stamp_clock`` is the scale of the frames' receive stamps (python-can's
-    wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four nodes at boot
-    (default: drawn from ``settings.seed``). The plant is used as it is: reset it before the
-    first Sync.
+    by the truth log. ``protocol`` (``drivers.protocol``) picks the emulated drives from
+    :data:`EMULATED_DRIVES`. ``stamp_clock`` is the scale of the frames' receive stamps
+    (python-can's wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four
+    nodes at boot (default: drawn from ``settings.seed``). The plant is used as it is: reset it
+    before the first Sync.
     """
 
     def __init__(
@@ -137,11 +146,18 @@ class SimulatorNode:
         encoder_boot: Sequence[EncoderBoot] | None = None,
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
         stamp_clock: Callable[[], float] = time.time,
+        protocol: str = "native",
     ) -> None:
         if not isinstance(settings, SimSettings):
             raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
         if not isinstance(codec, Codec):
             raise ValueError(f"codec: expected hal.codec.Codec, got {type(codec).__name__}")
+        drive = EMULATED_DRIVES.get(protocol)
+        if drive is None:
+            raise UnsupportedProtocol(
+                f"drivers.protocol: {protocol!r} has no emulated drive in the simulator "
+                f"(it emulates: {', '.join(EMULATED_DRIVES)})"
+            )
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s: must be > 0 s, got {period_s!r}")
         self.settings = settings
@@ -171,9 +187,7 @@ class SimulatorNode:
             ),
             "estop_timeout_s": _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
         }
-        self.drivers = DriverPair(
-            EmulatedDriver("L", **driver_args), EmulatedDriver("R", **driver_args)
-        )
+        self.drivers = DriverPair(drive("L", **driver_args), drive("R", **driver_args))
         self._driver_by_name = {d.name: d for d in self.drivers}
         self._driver_by_command_id = {
             codec.frame(d.command_frame).frame_id: d for d in self.drivers

@@ -33,7 +33,7 @@ from typing import Any
 
 import can
 
-from firmware_py.config import controller_settings, dump, plant_surface
+from firmware_py.config import ConfigError, controller_settings, dump, plant_surface
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
@@ -44,7 +44,7 @@ from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
 from hal.timestamps import KernelTimestamps
-from sim_bus.node import SimulatorNode
+from sim_bus.node import EMULATED_DRIVES, SimulatorNode
 from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
@@ -92,7 +92,13 @@ def simulator_node(
     cfg: Mapping[str, Any], plant: Plant, bus: can.BusABC, clock: Clock
 ) -> SimulatorNode:
     """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says, on
-    the harness's ``clock``."""
+    the harness's ``clock``, with the emulated drives of ``drivers.protocol``."""
+    protocol = cfg["drivers"]["protocol"]
+    if protocol not in EMULATED_DRIVES:
+        raise ConfigError(
+            f"drivers.protocol: {protocol!r}: the simulator has no emulated drive for it "
+            f"(it emulates: {', '.join(EMULATED_DRIVES)})"
+        )
     return SimulatorNode(
         plant,
         bus,
@@ -100,6 +106,7 @@ def simulator_node(
         SimSettings.from_mapping(cfg["sim"]),
         clock=clock,
         period_s=1.0 / cfg["controller"]["rate_hz"],
+        protocol=protocol,
         torque_limit_nm=cfg["platform"]["torque_limit"],
         wheel_radius_m=cfg["platform"]["wheel_radius"],
     )

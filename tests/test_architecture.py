@@ -121,3 +121,13 @@ def test_one_composition_root_builds_the_same_firmware_over_any_io() -> None:
     assert loop.controller.settings.constraint_set.label == cfg["controller"]["constraint_set"]
     with pytest.raises(ValueError, match="needs a bus or an io"):
         build_firmware(cfg, SimClock())
+
+
+def test_a_protocol_the_simulator_does_not_emulate_is_one_config_error() -> None:
+    from firmware_py.config import ConfigError
+    from ssmp_tools.simulation import simulator_node
+
+    cfg = load_config(None, {"drivers": {"protocol": "cia402"}})
+    plant = IdealPlant(PlantParameters.paper(), "1234")
+    with pytest.raises(ConfigError, match=r"drivers.protocol: 'cia402'.*emulates: native"):
+        simulator_node(cfg, plant, None, SimClock())  # type: ignore[arg-type]

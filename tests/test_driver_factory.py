@@ -7,11 +7,12 @@ import uuid
 
 import can
 import canopen
+import pytest
 
 from hal.codec import Codec
 from hal.drivers.base import DriverSide, DriverState
 from hal.drivers.cia402 import Cia402Driver
-from hal.drivers.factory import make_drivers
+from hal.drivers.factory import QueuedBus, make_drivers
 from hal.drivers.native import NativeDriver
 from sim_bus.cia402_drive import EmulatedCia402Drive
 
@@ -28,12 +29,13 @@ SECTION = {
 
 
 def test_native_protocol_reads_frames_from_the_bus_itself():
+    """The runtime reads the bus itself (past filtered frames) and offers frames to the drivers."""
     with can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus:
         drivers = make_drivers(
             {**SECTION, "protocol": "native"}, bus, Codec.default(), torque_limit_nm=40.0
         )
         assert all(isinstance(d, NativeDriver) for d in drivers.drivers.values())
-        assert drivers.frames is bus
+        assert isinstance(drivers.frames, QueuedBus) and drivers.frames.bus is bus
         drivers.close()
 
 
@@ -81,3 +83,11 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
         plant.disconnect()
         other.shutdown()
         bus.shutdown()
+
+
+def test_an_unknown_protocol_is_one_line_naming_the_registered_ones():
+    with (
+        can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus,
+        pytest.raises(ValueError, match=r"drivers.protocol: unknown protocol 'x' .*cia402.*native"),
+    ):
+        make_drivers({**SECTION, "protocol": "x"}, bus, Codec.default(), torque_limit_nm=40.0)

@@ -23,12 +23,11 @@ from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.runtime.supervisor import Health
-from hal.bus import recv_queued, send
+from hal.bus import send
 from hal.clock import Clock
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
 from hal.drivers.factory import DriverSet
-from hal.drivers.native import NativeDriver
 from hal.errors import BusError
 from hal.timestamps import KernelTimestamps
 
@@ -75,7 +74,6 @@ class FirmwareIO:
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
         self._frames = drivers.frames
-        self._direct = drivers.frames is bus  # frames read from the bus itself (native)
         self.localization = Localization()
         self.estop_active = False
         self.frames_in = 0
@@ -155,9 +153,8 @@ class FirmwareIO:
             self._take(msg, clock.now())
 
     def _next_frame(self, timeout: float) -> can.Message | None:
-        """The next frame within ``timeout`` s: from the bus itself past the frames its filters
-        drop (own echoes, :func:`hal.bus.recv_queued`), else from the drivers' reader."""
-        return recv_queued(self.bus, timeout) if self._direct else self._frames.recv(timeout)
+        """The next frame within ``timeout`` s from the reader the drivers leave the runtime."""
+        return self._frames.recv(timeout)
 
     def _take(self, msg: can.Message, now: float) -> None:
         """Decode one received frame (arrival: its kernel stamp, else ``now``) and route it."""
@@ -195,9 +192,9 @@ class FirmwareIO:
             loc.twist_time = now
         elif name == "EStop":
             self.estop_active = bool(frame.signals["Active"])
-        elif name.startswith("DriverStatus"):
+        else:
             for driver in self.drivers.values():
-                if isinstance(driver, NativeDriver) and driver.handle_frame(frame, now):
+                if driver.handle_frame(frame, now):
                     break
 
     # -- views --------------------------------------------------------------------------------
@@ -221,10 +218,10 @@ class FirmwareIO:
         driver_fault: list[bool] = []
         driver_enabled: list[bool] = []
         for side in (DriverSide.LEFT, DriverSide.RIGHT):
-            status = self.drivers[side].status(now)
             driver = self.drivers[side]
-            last = driver.latest_status if isinstance(driver, NativeDriver) else status
-            driver_age.append(None if last is None else now - last.timestamp)
+            status = driver.status(now)
+            heard = driver.last_heard
+            driver_age.append(None if heard is None else now - heard)
             driver_fault.append(status is not None and status.state is DriverState.FAULT)
             driver_enabled.append(status is not None and status.state is DriverState.ENABLED)
         return Health(

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import abc
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 
 class DriverSide(enum.Enum):
@@ -67,18 +68,16 @@ class DriverError(RuntimeError):
     """A driver could not do what was asked (bus error, state machine refused, timeout)."""
 
 
-@dataclass
-class DriverFreshness:
-    """How old the latest status may be (s) before the driver counts as silent."""
-
-    status_timeout_s: float = field(default=0.05)
-
-
 class MotorDriver(abc.ABC):
     """One motor driver, seen from the firmware.
 
     All methods return promptly (no blocking waits longer than the adapter's own short protocol
     timeouts) and raise :class:`DriverError` on failure; none of them may hang the control loop.
+
+    The runtime sees every driver the same way: frames it reads go through :meth:`handle_frame`
+    (an adapter that reads its own frames, like CiA 402 through canopen, ignores them), and
+    :meth:`status` / :attr:`last_heard` say what supervision needs — the drive's state
+    (enabled, disabled, fault), its reported torque (N·m) and when it last reported (s).
     """
 
     side: DriverSide
@@ -106,6 +105,16 @@ class MotorDriver(abc.ABC):
     @abc.abstractmethod
     def is_fresh(self, now: float) -> bool:
         """True while the latest status is younger than the configured timeout."""
+
+    @property
+    @abc.abstractmethod
+    def last_heard(self) -> float | None:
+        """Host time (s) of the latest status report however old it is; None before the first."""
+
+    def handle_frame(self, frame: Any, now: float) -> bool:
+        """Offer a decoded frame (``hal.codec.DecodedFrame``) received at ``now`` (s); True if
+        this adapter consumed it. Default: the adapter reads no frames through the runtime."""
+        return False
 
     def close(self) -> None:  # noqa: B027 - optional hook, most adapters own nothing to close
         """Release anything the adapter owns (listeners, PDO maps). Idempotent."""

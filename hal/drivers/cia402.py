@@ -22,7 +22,9 @@ on the bus ‰ of the motor rated torque.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import can
 import canopen
@@ -41,6 +43,7 @@ from hal.drivers.base import (
     MotorDriver,
 )
 from hal.drivers.cia402_od import Cia402State, Controlword
+from hal.drivers.factory import BufferedSource, DriverSet
 
 _NMT_OPERATIONAL = 5
 #: Relative difference allowed between the configured rated torque and 0x6076 × gear ratio.
@@ -317,6 +320,11 @@ class Cia402Driver(MotorDriver):
             timestamp=self._tpdo_stamp,
             error_code=error_code,
         )
+
+    @property
+    def last_heard(self) -> float | None:
+        """Host time (s) the latest status TPDO was first seen (None before the first)."""
+        return self._tpdo_stamp
 
     def is_fresh(self, now: float) -> bool:
         """TPDO younger than ``status_timeout_s`` and heartbeat alive in OPERATIONAL."""
@@ -595,3 +603,42 @@ class Cia402Driver(MotorDriver):
         if self._heartbeat_sample[1] != _NMT_OPERATIONAL:
             return True
         return now - self._heartbeat_stamp > self._heartbeat_timeout_s
+
+
+def build_drivers(
+    section: Mapping[str, Any],
+    bus: can.BusABC,
+    codec: Any,
+    *,
+    torque_limit_nm: float,
+    command_timeout_s: float | None = None,
+) -> DriverSet:
+    """The ``cia402`` protocol (entry point ``ssmp.drivers``): two drives on a canopen network
+    over ``bus``, whose notifier becomes the bus's only reader; the runtime reads the rest of the
+    traffic from a buffered listener on it. ``codec`` and ``command_timeout_s`` are the native
+    protocol's (CiA 402 drives supervise their RPDO by their own heartbeat consumer)."""
+    network = canopen.Network(bus)
+    reader = can.BufferedReader()
+    network.listeners.append(reader)
+    network.connect()
+    try:
+        drivers: dict[DriverSide, MotorDriver] = {
+            side: Cia402Driver(
+                side,
+                network,
+                section[key],
+                rated_torque_nm=section["rated_torque_nm"],
+                status_timeout_s=section["status_timeout_s"],
+                heartbeat_timeout_s=section["heartbeat_timeout_s"],
+                sdo_timeout_s=section["sdo_timeout_s"],
+                torque_limit_nm=torque_limit_nm,
+            )
+            for side, key in (
+                (DriverSide.LEFT, "left_node_id"),
+                (DriverSide.RIGHT, "right_node_id"),
+            )
+        }
+    except Exception:
+        network.disconnect()
+        raise
+    return DriverSet(drivers, BufferedSource(reader), "cia402", network)

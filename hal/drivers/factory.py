@@ -1,31 +1,48 @@
 """Build the two motor drivers the config asks for (``drivers.protocol``) on an open bus.
 
-The native adapter reads nothing itself: the runtime reads the bus and hands it the
-``DriverStatus`` frames.  The CiA 402 adapter runs on ``canopen``, whose notifier thread becomes
-the only reader of the bus; the runtime then reads the frames it needs from a buffered listener on
-that notifier, so no frame is taken by two readers.  Either way the runtime reads from
-:attr:`DriverSet.frames`.
+Protocols are plugins, as python-can's interfaces are: each is a builder registered under the
+``ssmp.drivers`` entry-point group (this project registers ``native`` and ``cia402`` in
+pyproject.toml), called with the ``drivers`` section and returning a :class:`DriverSet`. The
+native adapter reads nothing itself: the runtime reads the bus and offers each frame to the
+drivers (:meth:`MotorDriver.handle_frame`). The CiA 402 adapter runs on ``canopen``, whose
+notifier thread becomes the only reader of the bus; the runtime then reads the frames it needs
+from a buffered listener on that notifier, so no frame is taken by two readers. Either way the
+runtime reads from :attr:`DriverSet.frames`.
 """
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 from typing import Any, Protocol
 
 import can
 
+from hal.bus import recv_queued
 from hal.codec import Codec
 from hal.drivers.base import DriverSide, MotorDriver
-from hal.drivers.native import NativeDriver
+
+ENTRY_POINT_GROUP = "ssmp.drivers"
 
 
 class FrameSource(Protocol):
     def recv(self, timeout: float) -> can.Message | None: ...
 
 
-class _BufferedSource:
+class QueuedBus:
+    """The bus itself as a frame source, read past the frames its filters drop (own echoes,
+    :func:`hal.bus.recv_queued`)."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+
+    def recv(self, timeout: float) -> can.Message | None:
+        return recv_queued(self.bus, timeout)
+
+
+class BufferedSource:
     """A ``can.BufferedReader`` with the bus's ``recv`` signature."""
 
     def __init__(self, reader: can.BufferedReader) -> None:
@@ -53,6 +70,10 @@ class DriverSet:
             self._network = None
 
 
+DriverBuilder = Callable[..., DriverSet]
+"""``builder(section, bus, codec, *, torque_limit_nm, command_timeout_s) -> DriverSet``."""
+
+
 def make_drivers(
     section: Mapping[str, Any],
     bus: can.BusABC,
@@ -63,47 +84,11 @@ def make_drivers(
 ) -> DriverSet:
     """Adapters for wheel 1 (LEFT) and wheel 4 (RIGHT) from the ``drivers`` config section."""
     protocol = section["protocol"]
-    if protocol == "native":
-        drivers: dict[DriverSide, MotorDriver] = {
-            side: NativeDriver(
-                side,
-                bus,
-                codec,
-                torque_limit_nm=torque_limit_nm,
-                status_timeout_s=section["status_timeout_s"],
-                command_timeout_s=command_timeout_s,
-            )
-            for side in (DriverSide.LEFT, DriverSide.RIGHT)
-        }
-        return DriverSet(drivers, bus, protocol)
-    if protocol == "cia402":
-        import canopen
-
-        from hal.drivers.cia402 import Cia402Driver
-
-        network = canopen.Network(bus)
-        reader = can.BufferedReader()
-        network.listeners.append(reader)
-        network.connect()
-        try:
-            drivers = {
-                side: Cia402Driver(
-                    side,
-                    network,
-                    section[key],
-                    rated_torque_nm=section["rated_torque_nm"],
-                    status_timeout_s=section["status_timeout_s"],
-                    heartbeat_timeout_s=section["heartbeat_timeout_s"],
-                    sdo_timeout_s=section["sdo_timeout_s"],
-                    torque_limit_nm=torque_limit_nm,
-                )
-                for side, key in (
-                    (DriverSide.LEFT, "left_node_id"),
-                    (DriverSide.RIGHT, "right_node_id"),
-                )
-            }
-        except Exception:
-            network.disconnect()
-            raise
-        return DriverSet(drivers, _BufferedSource(reader), protocol, network)
-    raise ValueError(f"drivers.protocol: unknown protocol {protocol!r}")
+    found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == protocol]
+    if not found:
+        known = ", ".join(sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)))
+        raise ValueError(f"drivers.protocol: unknown protocol {protocol!r} (known: {known})")
+    builder: DriverBuilder = found[0].load()
+    return builder(
+        section, bus, codec, torque_limit_nm=torque_limit_nm, command_timeout_s=command_timeout_s
+    )

@@ -24,6 +24,7 @@ times of one clock. A status stamped more than 10 ms in the future counts as not
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
@@ -35,6 +36,7 @@ from hal.drivers.base import (
     DriverStatus,
     MotorDriver,
 )
+from hal.drivers.factory import DriverSet, QueuedBus
 from hal.errors import BusError, EncodeError
 
 if TYPE_CHECKING:
@@ -219,9 +221,9 @@ class NativeDriver(MotorDriver):
         return self._latest if self.is_fresh(now) else None
 
     @property
-    def latest_status(self) -> DriverStatus | None:
-        """The latest status however old it is (None before the first one)."""
-        return self._latest
+    def last_heard(self) -> float | None:
+        """Receive time (s) of the latest status however old it is (None before the first)."""
+        return None if self._latest is None else self._latest.timestamp
 
     def is_fresh(self, now: float) -> bool:
         """True while the latest status is younger than ``status_timeout_s``."""
@@ -272,3 +274,27 @@ class NativeDriver(MotorDriver):
 def _fault_names(faults: DriverFault) -> str:
     names = [flag.name.lower() for flag in DriverFault if flag and flag in faults and flag.name]
     return ", ".join(names) or "no fault bits"
+
+
+def build_drivers(
+    section: Mapping[str, Any],
+    bus: can.BusABC,
+    codec: Codec,
+    *,
+    torque_limit_nm: float,
+    command_timeout_s: float | None = None,
+) -> DriverSet:
+    """The ``native`` protocol (entry point ``ssmp.drivers``): two adapters on ``bus``; the
+    runtime reads the bus itself and offers them their DriverStatus frames."""
+    drivers: dict[DriverSide, MotorDriver] = {
+        side: NativeDriver(
+            side,
+            bus,
+            codec,
+            torque_limit_nm=torque_limit_nm,
+            status_timeout_s=section["status_timeout_s"],
+            command_timeout_s=command_timeout_s,
+        )
+        for side in (DriverSide.LEFT, DriverSide.RIGHT)
+    }
+    return DriverSet(drivers, QueuedBus(bus), "native")
