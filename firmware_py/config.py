@@ -12,13 +12,13 @@ import copy
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-CONFIG_DIR = REPO_ROOT / "config"
+CONFIG_DIR = Path(str(resources.files("ssmp_config")))  # config/ in a checkout, package data
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
 
 

@@ -20,6 +20,7 @@ import math
 import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ from cantools.database.errors import EncodeError as CantoolsEncodeError
 from hal.e2e import ALIVE_COUNTER_MAX
 from hal.errors import DbcError, EncodeError
 
-DEFAULT_DBC_PATH = Path(__file__).resolve().parents[1] / "config" / "ssmp.dbc"
+DEFAULT_DBC_PATH = Path(str(resources.files("ssmp_config") / "ssmp.dbc"))  # package data
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 E2E_SIGNALS = (CRC_SIGNAL, COUNTER_SIGNAL)
