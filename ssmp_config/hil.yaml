@@ -1,6 +1,6 @@
 # Hardware-in-the-loop (HIL) configuration: `ssmp plant` and `ssmp run` as two processes on
 # real SocketCAN (vcan0), also inside the user-mode-Linux guest of tools/vcan-run, which is not
-# real-time quality (DESIGN section 8: round trips up to several ms). Hence a slow loop and
+# real-time quality (docs/vcan.md: round trips up to several ms). Hence a slow loop and
 # runtime timeouts far looser than on the vehicle. Used by tests/hil (pytest -m vcan), which read
 # every rate and threshold from here; see docs/hil.md.
 # Only what differs from default.yaml is written here. SI units: m, kg, s, rad, N, N·m.

@@ -1,4 +1,4 @@
-"""Tracking-quality figures of a closed-loop run, and the report JSON (DESIGN section 4)."""
+"""Tracking-quality figures of a closed-loop run, and the report JSON."""
 
 from __future__ import annotations
 
@@ -37,7 +37,8 @@ class RunRecord:
 
 
 def summarize(record: RunRecord, meta: Mapping[str, Any]) -> dict[str, Any]:
-    """The report: the keys of DESIGN section 4 plus a few diagnostics."""
+    """The report: tracking errors (m, rad), torque figures (N·m), slip and faults, plus a few
+    diagnostics."""
     pos = record.position_error
     n = len(pos)
     last = max(1, math.ceil(0.1 * n))

@@ -72,7 +72,7 @@ def test_square_error_is_bounded_between_corners():
 
 
 def test_frictionless_model_cannot_track_the_circle():
-    """DESIGN §2: with D* = 0 the circle is no motion of the model: e_η → 0, the pose diverges."""
+    """With D* = 0 the circle is no motion of the model: e_η → 0, the pose diverges."""
     outcome = _run(
         duration=20.0,
         platform={"ground": {"lateral_friction_coefficient": 0.0, "lateral_viscous": 0.0}},

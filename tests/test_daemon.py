@@ -19,7 +19,18 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_bad_config_never_opens_the_bus(tmp_path, capsys, monkeypatch):
     opened: list[object] = []
-    monkeypatch.setattr("hal.bus.open_bus", lambda *a, **k: opened.append(a))
+
+    def refuse(*args, **kwargs):
+        opened.append(args)
+        raise OSError("the test's bus cannot be opened")
+
+    monkeypatch.setattr("firmware_py.runtime.buses.open_bus", refuse)  # the name the daemon calls
+    good = tmp_path / "good.yaml"
+    good.write_text(f"extends: {REPO / 'config' / 'vehicle.yaml'}\n", encoding="utf-8")
+    assert main(["run", "--config", str(good)]) == 1  # the patch is what the daemon opens with
+    assert len(opened) == 1
+    capsys.readouterr()
+    opened.clear()
     bad = tmp_path / "bad.yaml"
     bad.write_text(
         f"extends: {REPO / 'config' / 'vehicle.yaml'}\ncontroller: {{rate_hz: -1}}\n",

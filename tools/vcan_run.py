@@ -41,7 +41,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
 # --------------------------------------------------------------------------------------------
-# Pinned inputs (DESIGN section 8). Bump version and SHA-256 together when a pin leaves Debian.
+# Pinned inputs (docs/vcan.md). Bump version and SHA-256 together when a pin leaves Debian.
 # --------------------------------------------------------------------------------------------
 
 
