@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
+from firmware_py.config import DEFAULT_CONFIG
 from ssmp_tools.cli import main
 
 REPORT_KEYS = {
@@ -80,7 +80,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, argv, pattern):
 
 
 def test_check_config_prints_the_resolved_config(capsys):
-    assert main(["check-config", "config/default.yaml"]) == 0
+    assert main(["check-config", str(DEFAULT_CONFIG)]) == 0
     out = capsys.readouterr().out
     assert "yaw_inertia: 11.33" in out  # derived from the paper's formula
 
@@ -111,13 +111,14 @@ def test_reproduce_paper_writes_table_and_figures(tmp_path, capsys):
     assert len(json.loads((tmp_path / "results.json").read_text())) == 8
 
 
-def test_module_entry_point_runs():
+def test_module_entry_point_runs(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "ssmp_tools", "check-config", str(Path("config/default.yaml"))],
+        [sys.executable, "-m", "ssmp_tools", "check-config", str(DEFAULT_CONFIG)],
         capture_output=True,
         text=True,
         timeout=60,
         check=False,
+        cwd=tmp_path,  # an installed ssmp finds its package data from anywhere
     )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("platform:")
