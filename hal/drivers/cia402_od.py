@@ -47,9 +47,7 @@ TORQUE_ACTUAL = 0x6077  # INTEGER16, ‰ of rated torque
 
 #: The low 16 bits of 0x1000 name the device profile; 402 is "drives and motion control".
 DEVICE_PROFILE_CIA402 = 402
-#: Modes of operation (0x6060) values used here (CiA 402-2: 4 = profile torque,
-#: 10 = cyclic synchronous torque).
-MODE_PROFILE_TORQUE = 4
+#: Modes of operation (0x6060) value used here (CiA 402-2: 10 = cyclic synchronous torque).
 MODE_CYCLIC_SYNC_TORQUE = 10
 
 #: Transmission type "synchronous, every SYNC" (CiA 301, 0x1400/0x1800 sub 2).
@@ -105,9 +103,6 @@ _STATE_CODING: tuple[tuple[int, int, Cia402State], ...] = (
     (0x4F, 0x0F, Cia402State.FAULT_REACTION_ACTIVE),
     (0x4F, 0x08, Cia402State.FAULT),
 )
-
-STATUSWORD_FAULT_BIT = 1 << 3
-STATUSWORD_WARNING_BIT = 1 << 7
 
 
 class InvalidStatuswordError(ValueError):
