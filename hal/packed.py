@@ -1,0 +1,473 @@
+"""The in-process fast path of the SSMP codec: compact frames ``(frame_id, payload bytes)``.
+
+:class:`PackedCodec` speaks exactly the protocol of :class:`hal.codec.Codec` (same DBC
+catalogue, same E2E profile of :mod:`hal.e2e`, same conversions, range checks, alive-counter
+rules and rejection statistics) but on plain values: a frame is a :data:`Frame` tuple
+``(frame_id, data)`` with ``data`` an 8-byte ``bytes``, signal values go in and come out as
+tuples in DBC order, and nothing builds a ``can.Message`` or a dict per frame. Convert at the
+real-bus edge with :func:`to_message` / :func:`from_message`.
+
+At construction every frame of the catalogue is compiled into two straight-line functions:
+
+* a layout: the 8 payload bytes split into little-endian cells (``struct`` codes B/H/I/Q) such
+  that no signal crosses a cell boundary; one precompiled ``struct.Struct`` packs or unpacks
+  all cells at once, and each signal is a shift and a mask inside its cell;
+* the CRC-8/SAE-J1850 over the Data ID and bytes 1..7, unrolled over the cells with the
+  256-entry table of :mod:`hal.e2e` from the frame's constant Data ID register.
+
+Encoding: ``codec.encoder(name)`` returns a function of the payload values (positional, in the
+order of :attr:`FrameSpec.payload_signals`) that fills AliveCounter (this codec's counter per
+frame) and CRC and returns the :data:`Frame`; bad values raise :class:`EncodeError` naming frame,
+signal and value, as ``Codec.encode`` does. Decoding: :meth:`PackedCodec.decode` returns the
+physical value of every signal of the frame (CRC and AliveCounter included) as a tuple in
+``FrameSpec.signals`` order, or None for a rejected frame (reason counted); it never raises.
+Not thread-safe: one instance per sender/receiver thread.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from collections.abc import Callable, Collection, Sequence
+from typing import Any
+
+import can
+
+from hal.codec import RejectReason
+from hal.e2e import (
+    ALIVE_COUNTER_MAX,
+    ALIVE_COUNTER_MODULUS,
+    CRC8_TABLE,
+    CRC8_XOROUT,
+    DEFAULT_MAX_LOST,
+    NEXT_ALIVE_COUNTER,
+    data_id_seed,
+    validate_max_lost,
+)
+from hal.errors import EncodeError
+from hal.frames import (
+    E2E_SIGNALS,
+    FRAME_LENGTH,
+    Catalog,
+    FrameSpec,
+    SignalSpec,
+    default_catalog,
+    general_raw,
+    range_tolerance,
+)
+
+Frame = tuple[int, bytes]  # (11-bit frame id, 8 payload bytes): the in-process frame
+FrameEncoder = Callable[..., Frame]
+Values = tuple[int | float, ...]
+
+_STRUCT_CODES = {1: "B", 2: "H", 4: "I", 8: "Q"}
+
+__all__ = ["Frame", "FrameEncoder", "PackedCodec", "cell_layout", "from_message", "to_message"]
+
+
+def to_message(frame: Frame, timestamp: float = 0.0) -> can.Message:
+    """The python-can message of ``frame`` (for a real bus only: it costs ~1 µs)."""
+    frame_id, data = frame
+    return can.Message(
+        arbitration_id=frame_id,
+        is_extended_id=False,
+        dlc=len(data),
+        data=data,
+        timestamp=timestamp,
+    )
+
+
+def from_message(msg: can.Message) -> Frame | None:
+    """``msg`` as a :data:`Frame`; None for an extended, remote or error frame."""
+    if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+        return None
+    return msg.arbitration_id, bytes(msg.data)
+
+
+def cell_layout(frame: FrameSpec) -> tuple[tuple[int, int], ...]:
+    """The frame's payload split into cells ``(first byte, byte count)`` covering bytes 0..7.
+
+    Cell sizes are 1, 2, 4 or 8 (a ``struct`` integer) and no signal crosses a cell boundary:
+    a boundary sits only between bytes that no signal spans, and a span of 3, 5, 6 or 7 bytes
+    is widened over the next bytes until it has a struct size.
+    """
+    cut_allowed = [True] * (FRAME_LENGTH + 1)  # cut_allowed[b]: a cell may start at byte b
+    for sig in frame.signals:
+        first, last = sig.start // 8, (sig.start + sig.length - 1) // 8
+        for byte in range(first + 1, last + 1):
+            cut_allowed[byte] = False
+    cells = []
+    start = 0
+    while start < FRAME_LENGTH:
+        end = start + 1
+        while end < FRAME_LENGTH and not cut_allowed[end]:
+            end += 1
+        while end - start not in _STRUCT_CODES or (end < FRAME_LENGTH and not cut_allowed[end]):
+            end += 1
+        if end > FRAME_LENGTH:  # no split fits: one 64-bit cell
+            return ((0, FRAME_LENGTH),)
+        cells.append((start, end - start))
+        start = end
+    return tuple(cells)
+
+
+def _cell_of(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> tuple[int, int]:
+    """(cell index, bit shift inside the cell) of ``sig``."""
+    for index, (first, size) in enumerate(cells):
+        if first * 8 <= sig.start < (first + size) * 8:
+            return index, sig.start - first * 8
+    raise AssertionError(f"signal {sig.name} outside the payload")  # the DBC check forbids it
+
+
+def _crc_lines(byte_terms: Sequence[str | None]) -> list[str]:
+    """Source of ``crc = E2E CRC`` from the source of payload bytes 1..7 (None: a zero byte)."""
+    lines = []
+    register = "_SEED"
+    for index, term in enumerate(byte_terms):
+        looked_up = f"_T[{register}]" if term is None else f"_T[{register} ^ {term}]"
+        if index == len(byte_terms) - 1:
+            lines.append(f"    crc = {looked_up} ^ {CRC8_XOROUT}")
+        else:
+            lines.append(f"    r = {looked_up}")
+            register = "r"
+    return lines
+
+
+def _cell_byte_terms(cells: Sequence[tuple[int, int]], used: Sequence[bool]) -> list[str | None]:
+    """Source of payload bytes 1..7 taken from cell variables ``c0``, ``c1`` … (None: unused)."""
+    terms: list[str | None] = []
+    for index, (first, size) in enumerate(cells):
+        for offset in range(size):
+            byte = first + offset
+            if byte == 0:
+                continue
+            if not used[byte]:
+                terms.append(None)
+            elif size == 1:
+                terms.append(f"c{index}")
+            elif offset == size - 1:
+                terms.append(f"c{index} >> {8 * offset}")
+            elif offset == 0:
+                terms.append(f"c{index} & 255")
+            else:
+                terms.append(f"c{index} >> {8 * offset} & 255")
+    return terms
+
+
+def _used_bytes(frame: FrameSpec) -> list[bool]:
+    """used[b]: some signal has bits in payload byte b."""
+    used = [False] * FRAME_LENGTH
+    for sig in frame.signals:
+        for byte in range(sig.start // 8, (sig.start + sig.length - 1) // 8 + 1):
+            used[byte] = True
+    return used
+
+
+def _literal(value: int | float) -> str:
+    return f"({value!r})"
+
+
+def _raw_lines(index: int, sig: SignalSpec) -> list[str]:
+    """Source of ``raw{index} = raw value of v{index}``: the fast path, else ``slow{index}``."""
+    value, raw, slow = f"v{index}", f"raw{index}", f"slow{index}"
+    low = sig.minimum - range_tolerance(sig.scale)
+    high = sig.maximum + range_tolerance(sig.scale)
+    if sig.is_identity:
+        raw_low, raw_high = sig.raw_range
+        test = f"{value}.__class__ is int and {raw_low} <= {value} <= {raw_high}"
+        fast = value
+    elif not (isinstance(sig.scale, int) and isinstance(sig.offset, int)):
+        shifted = value if sig.offset == 0 else f"({value} - {_literal(sig.offset)})"
+        test = f"{value}.__class__ in _NUMERIC and {_literal(low)} <= {value} <= {_literal(high)}"
+        fast = f"_round({shifted} / {_literal(sig.scale)})"
+    elif sig.scale == 1:
+        test = (
+            f"{value}.__class__ is int and {_literal(sig.minimum)} <= {value} <= "
+            f"{_literal(sig.maximum)}"
+        )
+        fast = f"{value} - {_literal(sig.offset)}"
+    else:  # integer scale > 1: cantools' divmod rule, always on the general path
+        return [f"    {raw} = {slow}({value})"]
+    return [
+        f"    if {test}:",
+        f"        {raw} = {fast}",
+        "    else:",
+        f"        {raw} = {slow}({value})",
+    ]
+
+
+def _compile(source: str, name: str, namespace: dict[str, Any]) -> Callable[..., Any]:
+    code = compile(source, f"<ssmp packed codec: {name}>", "exec")
+    exec(code, namespace)  # source built only from validated DBC numbers and repr() of names
+    return namespace[name]
+
+
+class PackedCodec:
+    """Encode/decode SSMP frames as ``(frame_id, bytes)`` with E2E protection (module doc).
+
+    Same statistics as :class:`hal.codec.Codec`: :attr:`rejections`,
+    :attr:`rejections_by_frame`, :attr:`accepted`, :attr:`lost_frames`; plus
+    :attr:`lost_before` (frame id -> frames lost just before the latest accepted frame of that
+    id, E2E OK_LOST).
+    """
+
+    def __init__(self, catalog: Catalog, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> None:
+        self.catalog = catalog
+        self.max_lost_frames = validate_max_lost(max_lost_frames)
+        self.rejections: Counter[RejectReason] = Counter()
+        self.rejections_by_frame: Counter[tuple[str, RejectReason]] = Counter()
+        self.accepted: Counter[str] = Counter()
+        self.lost_frames: Counter[str] = Counter()
+        self.lost_before: dict[int, int] = {}
+        self._tx_counter: dict[int, int] = {}
+        self._rx_last: dict[int, int] = {}
+        self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
+        self._encoders: dict[str, FrameEncoder] = {}
+        self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
+        for spec in catalog.frames:
+            cells = cell_layout(spec)
+            used = _used_bytes(spec)
+            padded = tuple(size == 1 and not used[first] for first, size in cells)
+            tx_layout = struct.Struct(
+                "<"
+                + "".join(
+                    "x" if pad else _STRUCT_CODES[size]
+                    for (_, size), pad in zip(cells, padded, strict=True)
+                )
+            )
+            rx_layout = struct.Struct("<" + "".join(_STRUCT_CODES[size] for _, size in cells))
+            self._tx_counter[spec.frame_id] = 0
+            self._encoders[spec.name] = self._compile_encoder(spec, cells, padded, tx_layout)
+            self._decoders[spec.frame_id] = self._compile_decoder(spec, cells, rx_layout)
+
+    @classmethod
+    def default(cls, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> PackedCodec:
+        """A packed codec for the project's ``config/ssmp.dbc`` (parsed once per process)."""
+        return cls(default_catalog(), max_lost_frames=max_lost_frames)
+
+    # ------------------------------------------------------------------------------ catalogue
+    @property
+    def frames(self) -> tuple[FrameSpec, ...]:
+        """Every frame of the DBC, in DBC order."""
+        return self.catalog.frames
+
+    def frame(self, name: str) -> FrameSpec:
+        """The frame called ``name``; :class:`EncodeError` if the DBC has none."""
+        spec = self._by_name.get(name)
+        if spec is None:
+            raise EncodeError(f"unknown frame {name!r} (not in the DBC)")
+        return spec
+
+    def receive_ids(self, own_nodes: Collection[str] = ()) -> frozenset[int]:
+        """The DBC's frame ids less those sent by the DBC nodes in ``own_nodes`` (as
+        :meth:`hal.codec.Codec.can_filters`)."""
+        nodes = set(own_nodes)
+        unknown = nodes - self.catalog.nodes
+        if unknown:
+            raise ValueError(
+                f"own_nodes: {', '.join(sorted(unknown))} not a DBC node "
+                f"(known: {', '.join(sorted(self.catalog.nodes))})"
+            )
+        return frozenset(f.frame_id for f in self.frames if not nodes.intersection(f.senders))
+
+    # ---------------------------------------------------------------------------------- encode
+    def encoder(self, name: str) -> FrameEncoder:
+        """The encoder of frame ``name``: ``encoder(*payload values) -> Frame``.
+
+        Values go in :attr:`FrameSpec.payload_signals` order, in physical units. A wrong value
+        raises :class:`EncodeError`; a wrong number of values raises ``TypeError``.
+        """
+        encoder = self._encoders.get(name)
+        if encoder is None:
+            raise EncodeError(f"unknown frame {name!r} (not in the DBC)")
+        return encoder
+
+    def encode(self, name: str, values: Sequence[int | float]) -> Frame:
+        """Frame ``name`` from payload ``values`` (the checked form of :meth:`encoder`)."""
+        spec = self.frame(name)
+        expected = len(spec.payload_signals)
+        if len(values) != expected:
+            raise EncodeError(
+                f"{name}: {len(values)} values given, the frame has {expected} payload signals "
+                f"({', '.join(spec.payload_signals)})"
+            )
+        return self._encoders[name](*values)
+
+    def _compile_encoder(
+        self,
+        spec: FrameSpec,
+        cells: Sequence[tuple[int, int]],
+        padded: Sequence[bool],
+        layout: struct.Struct,
+    ) -> FrameEncoder:
+        payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
+        namespace: dict[str, Any] = {
+            "_NUMERIC": (float, int),
+            "_round": round,
+            "_T": CRC8_TABLE,
+            "_SEED": data_id_seed(spec.frame_id),
+            "_NEXT": NEXT_ALIVE_COUNTER,
+            "_COUNTERS": self._tx_counter,
+            "_PACK": layout.pack,
+        }
+        args = ", ".join(f"v{i}" for i in range(len(payload)))
+        lines = [f"def encode({args}):"]
+        parts: list[list[str]] = [[] for _ in cells]
+        counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
+        parts[counter_cell].append(f"counter << {counter_shift}" if counter_shift else "counter")
+        for index, sig in enumerate(payload):
+            namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
+            lines += _raw_lines(index, sig)
+            cell, shift = _cell_of(cells, sig)
+            raw = f"raw{index}"
+            if sig.is_signed:
+                raw = f"({raw} & {(1 << sig.length) - 1})"
+            parts[cell].append(f"{raw} << {shift}" if shift else raw)
+        lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
+        for index, terms in enumerate(parts):
+            if (index or terms) and not padded[index]:  # cell 0's CRC bits are filled below
+                lines.append(f"    c{index} = {' | '.join(terms) or '0'}")
+        lines += _crc_lines(_cell_byte_terms(cells, _used_bytes(spec)))
+        lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
+        first = "crc | c0" if parts[0] else "crc"
+        cell_args = ", ".join([first, *(f"c{i}" for i in range(1, len(cells)) if not padded[i])])
+        lines.append(f"    return ({spec.frame_id}, _PACK({cell_args}))")
+        return _compile("\n".join(lines), "encode", namespace)
+
+    # ---------------------------------------------------------------------------------- decode
+    def decode(self, frame_id: int, data: bytes) -> Values | None:
+        """Every signal of the accepted frame, physical, in DBC order; None if rejected.
+
+        Checks, in order (as :meth:`hal.codec.Codec.decode`): id, length, CRC, alive counter,
+        value ranges. Never raises.
+        """
+        decoder = self._decoders.get(frame_id)
+        try:
+            if decoder is None:
+                return self._reject(RejectReason.UNKNOWN_ID, f"0x{frame_id:03X}")
+            return decoder(data)
+        except Exception:  # a malformed object must not take the receive loop down
+            return self._reject(RejectReason.MALFORMED, "?")
+
+    def decoder(self, frame_id: int) -> Callable[[bytes], Values | None]:
+        """The decoder of one frame id (``decoder(data)``, as :meth:`decode` for that id).
+
+        It may raise for a ``data`` that is not bytes-like; :meth:`decode` never does.
+        """
+        decoder = self._decoders.get(frame_id)
+        if decoder is None:
+            raise EncodeError(f"no frame with id 0x{frame_id:03X} in the DBC")
+        return decoder
+
+    def _reject(self, reason: RejectReason, frame: str) -> None:
+        self.rejections[reason] += 1
+        self.rejections_by_frame[(frame, reason)] += 1
+
+    def _compile_decoder(
+        self, spec: FrameSpec, cells: Sequence[tuple[int, int]], layout: struct.Struct
+    ) -> Callable[[bytes], Values | None]:
+        namespace: dict[str, Any] = {
+            "_T": CRC8_TABLE,
+            "_SEED": data_id_seed(spec.frame_id),
+            "_UNPACK": layout.unpack,
+            "_RX_LAST": self._rx_last,
+            "_LOST_BEFORE": self.lost_before,
+            "_LOST_FRAMES": self.lost_frames,
+            "_ACCEPTED": self.accepted,
+            "_reject": self._reject,
+            "_WRONG_DLC": RejectReason.WRONG_DLC,
+            "_BAD_CRC": RejectReason.BAD_CRC,
+            "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
+            "_REPEATED": RejectReason.REPEATED_COUNTER,
+            "_SKIPPED": RejectReason.SKIPPED_COUNTER,
+        }
+        name, fid = repr(spec.name), spec.frame_id
+        cell_names = ", ".join(f"c{i}" for i in range(len(cells)))
+        counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
+        counter_bits = (
+            f"c{counter_cell} >> {counter_shift}" if counter_shift else f"c{counter_cell}"
+        )
+        lines = [
+            "def decode(data):",
+            f"    if len(data) != {FRAME_LENGTH}:",
+            f"        return _reject(_WRONG_DLC, {name})",
+            f"    {cell_names}, = _UNPACK(data)",
+            *_crc_lines([f"data[{byte}]" for byte in range(1, FRAME_LENGTH)]),
+            f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
+            f"        return _reject(_BAD_CRC, {name})",
+            f"    counter = {counter_bits} & 15",
+            f"    if counter > {ALIVE_COUNTER_MAX}:",
+            f"        return _reject(_OUT_OF_RANGE, {name})",
+            f"    last = _RX_LAST.get({fid})",
+            "    lost = 0",
+            "    if last is not None:",
+            f"        lost = (counter - last) % {ALIVE_COUNTER_MODULUS} - 1",
+            "        if lost < 0:",
+            f"            return _reject(_REPEATED, {name})",
+            "        if lost:",
+            f"            _LOST_FRAMES[{name}] += lost",
+            f"            if lost > {self.max_lost_frames}:",
+            f"                _RX_LAST[{fid}] = counter",
+            f"                return _reject(_SKIPPED, {name})",
+            f"    _RX_LAST[{fid}] = counter",
+        ]
+        values = []
+        for index, sig in enumerate(spec.signals):
+            cell, shift = _cell_of(cells, sig)
+            size = cells[cell][1]
+            if sig.name == "AliveCounter":
+                values.append("counter")
+                continue
+            bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
+            if shift + sig.length < 8 * size:
+                bits = f"({bits} & {(1 << sig.length) - 1})"
+            raw_low, raw_high = sig.raw_range
+            bit_low, bit_high = sig.bit_range
+            conditions = []
+            if raw_low > bit_low:
+                conditions.append(f"raw{index} < {raw_low}")
+            if raw_high < bit_high:
+                conditions.append(f"raw{index} > {raw_high}")
+            if sig.is_signed or conditions:
+                lines.append(f"    raw{index} = {bits}")
+                if sig.is_signed:
+                    lines += [
+                        f"    if raw{index} & {1 << (sig.length - 1)}:",
+                        f"        raw{index} -= {1 << sig.length}",
+                    ]
+                if conditions:
+                    lines += [
+                        f"    if {' or '.join(conditions)}:",
+                        f"        return _reject(_OUT_OF_RANGE, {name})",
+                    ]
+                raw = f"raw{index}"
+            else:
+                raw = bits
+            if sig.is_identity:
+                values.append(raw)
+            elif sig.offset == 0:
+                values.append(f"{raw} * {_literal(sig.scale)}")
+            else:
+                values.append(f"{raw} * {_literal(sig.scale)} + {_literal(sig.offset)}")
+        lines += [
+            f"    _LOST_BEFORE[{fid}] = lost",
+            f"    _ACCEPTED[{name}] += 1",
+            f"    return ({', '.join(values)},)",
+        ]
+        return _compile("\n".join(lines), "decode", namespace)
+
+    # ------------------------------------------------------------------------------ state
+    def reset_receive_counters(self, name: str | None = None) -> None:
+        """Forget the last received alive counter (of one frame, or all): the next is INITIAL."""
+        if name is None:
+            self._rx_last.clear()
+        else:
+            self._rx_last.pop(self.frame(name).frame_id, None)
+
+    def reset_statistics(self) -> None:
+        """Zero the rejection, acceptance and lost-frame statistics."""
+        self.rejections.clear()
+        self.rejections_by_frame.clear()
+        self.accepted.clear()
+        self.lost_frames.clear()
+        self.lost_before.clear()
