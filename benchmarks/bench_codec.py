@@ -1,12 +1,15 @@
-"""Codec benchmark: encode + decode time per frame, precompiled path versus cantools' path.
+"""Codec benchmark: encode + decode time per frame on three paths, interleaved in one run.
 
-For every DBC frame a sender codec encodes ``loops`` frames from typical in-range values and a
-receiver codec decodes them (consecutive alive counters, so every frame is accepted); one such
-run is a sample, the median over ``repeats`` samples is reported per frame type, and "overall" is
-the mean of the per-frame medians (each frame type weighted equally). Times are the process's
-CPU time (``time.process_time``), so other load on the machine inflates them less than wall time
-would; the garbage collector is off while a sample runs. Target: <= 5 µs per frame encode +
-decode on the precompiled path.
+Paths: ``packed`` (:class:`hal.packed.PackedCodec`: ``(id, bytes)`` frames, struct cells, the
+in-process fast path), ``precompiled`` (:class:`hal.codec.Codec`, generated per-frame functions,
+``can.Message`` and dicts) and ``cantools`` (``Codec(precompiled=False)``, the reference).
+For every DBC frame a sender encodes ``loops`` frames from typical in-range values and a receiver
+decodes them (consecutive alive counters, so every frame is accepted); one such run is a sample.
+Samples of the three paths alternate (packed, precompiled, cantools, packed, …) so that a change
+of machine load hits all of them alike; the median over ``repeats`` samples is reported per
+frame type, and "overall" is the mean of the per-frame medians (each frame type weighted
+equally). Times are the process's CPU time (``time.process_time``); the garbage collector is off
+while a sample runs. Target: <= 2 µs per frame encode + decode on the packed path.
 
 Run: ``python -m benchmarks.bench_codec`` (or ``ssmp bench codec``).
 """
@@ -21,9 +24,10 @@ from collections.abc import Sequence
 
 from hal.codec import Codec
 from hal.frames import SignalSpec
+from hal.packed import PackedCodec
 
-TARGET_US = 5.0
-PATHS = ("precompiled", "cantools")
+TARGET_US = 2.0
+PATHS = ("packed", "precompiled", "cantools")
 
 
 def typical_value(signal: SignalSpec) -> int | float:
@@ -58,42 +62,72 @@ def _sample(
     return middle - start, end - middle
 
 
+def _packed_sample(
+    sender: PackedCodec, receiver: PackedCodec, name: str, values: tuple, loops: int
+) -> tuple[float, float]:
+    """(encode, decode) seconds for ``loops`` frames of ``name`` on the packed path."""
+    encode = sender.encoder(name)
+    decode = receiver.decoder(sender.frame(name).frame_id)
+    start = time.process_time()
+    frames = [encode(*values) for _ in range(loops)]
+    middle = time.process_time()
+    decoded = [decode(data) for _, data in frames]
+    end = time.process_time()
+    if any(frame is None for frame in decoded):
+        raise RuntimeError(f"benchmark frames of {name} were rejected: {receiver.rejections}")
+    return middle - start, end - middle
+
+
 def run(repeats: int = 9, loops: int = 2000) -> dict:
-    """Measure both codec paths; returns µs per frame (median of ``repeats`` samples).
+    """Measure the three codec paths; returns µs per frame (median of ``repeats`` samples).
 
     Result keys: ``unit``, ``repeats``, ``loops``, ``target_us``, ``frames`` (per frame type:
-    ``{path}_encode_us``, ``{path}_decode_us``, ``{path}_us`` for both paths, ``ratio`` =
-    cantools / precompiled), ``overall`` (same keys, mean over frame types) and
-    ``meets_target`` (overall precompiled encode + decode <= ``target_us``).
+    ``{path}_encode_us``, ``{path}_decode_us``, ``{path}_us`` for each path, ``ratio`` =
+    precompiled / packed, ``cantools_ratio`` = cantools / packed), ``overall`` (same keys, mean
+    over frame types) and ``meets_target`` (overall packed encode + decode <= ``target_us``).
     """
     if repeats < 1 or loops < 1:
         raise ValueError(f"repeats and loops must be >= 1, got {repeats}, {loops}")
     frames: dict[str, dict[str, float]] = {}
     values = typical_signals(Codec.default())
-    for path in PATHS:
-        sender = Codec.default(precompiled=path == "precompiled")
-        receiver = Codec.default(precompiled=path == "precompiled")
-        for name, signals in values.items():
-            enc, dec = [], []
-            was_enabled = gc.isenabled()
-            gc.disable()
-            try:
-                for _ in range(repeats):
-                    e, d = _sample(sender, receiver, name, signals, loops)
-                    enc.append(e * 1e6 / loops)
-                    dec.append(d * 1e6 / loops)
-            finally:
-                if was_enabled:
-                    gc.enable()
-            row = frames.setdefault(name, {})
+    codecs = {  # (sender, receiver) per Codec path
+        path: (
+            Codec.default(precompiled=path == "precompiled"),
+            Codec.default(precompiled=path == "precompiled"),
+        )
+        for path in ("precompiled", "cantools")
+    }
+    packed = PackedCodec.default(), PackedCodec.default()
+    for spec in Codec.default().frames:
+        name, signals = spec.name, values[spec.name]
+        positional = tuple(signals[s] for s in spec.payload_signals)
+        samples: dict[str, tuple[list[float], list[float]]] = {p: ([], []) for p in PATHS}
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            for _ in range(repeats):
+                for path in PATHS:
+                    if path == "packed":
+                        e, d = _packed_sample(*packed, name, positional, loops)
+                    else:
+                        e, d = _sample(*codecs[path], name, signals, loops)
+                    samples[path][0].append(e * 1e6 / loops)
+                    samples[path][1].append(d * 1e6 / loops)
+        finally:
+            if was_enabled:
+                gc.enable()
+        row = frames.setdefault(name, {})
+        for path, (enc, dec) in samples.items():
             row[f"{path}_encode_us"] = statistics.median(enc)
             row[f"{path}_decode_us"] = statistics.median(dec)
             row[f"{path}_us"] = statistics.median(e + d for e, d in zip(enc, dec, strict=True))
     for row in frames.values():
-        row["ratio"] = row["cantools_us"] / row["precompiled_us"]
-    keys = [k for k in next(iter(frames.values())) if k != "ratio"]
+        row["ratio"] = row["precompiled_us"] / row["packed_us"]
+        row["cantools_ratio"] = row["cantools_us"] / row["packed_us"]
+    keys = [k for k in next(iter(frames.values())) if not k.endswith("ratio")]
     overall = {k: statistics.fmean(row[k] for row in frames.values()) for k in keys}
-    overall["ratio"] = overall["cantools_us"] / overall["precompiled_us"]
+    overall["ratio"] = overall["precompiled_us"] / overall["packed_us"]
+    overall["cantools_ratio"] = overall["cantools_us"] / overall["packed_us"]
     return {
         "unit": "us",
         "repeats": repeats,
@@ -101,32 +135,34 @@ def run(repeats: int = 9, loops: int = 2000) -> dict:
         "target_us": TARGET_US,
         "frames": frames,
         "overall": overall,
-        "meets_target": overall["precompiled_us"] <= TARGET_US,
+        "meets_target": overall["packed_us"] <= TARGET_US,
     }
 
 
 def format_table(result: dict) -> str:
     """The result of :func:`run` as a fixed-width text table."""
     header = (
-        f"{'frame':<20} {'pre enc':>8} {'pre dec':>8} {'pre tot':>8} "
-        f"{'ct enc':>8} {'ct dec':>8} {'ct tot':>8} {'ratio':>6}"
+        f"{'frame':<20} {'new enc':>8} {'new dec':>8} {'new tot':>8} "
+        f"{'old enc':>8} {'old dec':>8} {'old tot':>8} {'ratio':>6} {'ct tot':>8} {'ct/new':>6}"
     )
     lines = [
         f"codec encode+decode, µs per frame (median of {result['repeats']} x "
-        f"{result['loops']} frames); pre = precompiled, ct = cantools",
+        f"{result['loops']} frames, paths interleaved); new = packed (id, bytes), "
+        "old = precompiled Codec (can.Message), ct = cantools",
         header,
         "-" * len(header),
     ]
     rows = [*result["frames"].items(), ("overall (mean)", result["overall"])]
     for name, row in rows:
         lines.append(
-            f"{name:<20} {row['precompiled_encode_us']:8.2f} {row['precompiled_decode_us']:8.2f} "
-            f"{row['precompiled_us']:8.2f} {row['cantools_encode_us']:8.2f} "
-            f"{row['cantools_decode_us']:8.2f} {row['cantools_us']:8.2f} {row['ratio']:6.1f}"
+            f"{name:<20} {row['packed_encode_us']:8.2f} {row['packed_decode_us']:8.2f} "
+            f"{row['packed_us']:8.2f} {row['precompiled_encode_us']:8.2f} "
+            f"{row['precompiled_decode_us']:8.2f} {row['precompiled_us']:8.2f} "
+            f"{row['ratio']:6.2f} {row['cantools_us']:8.2f} {row['cantools_ratio']:6.1f}"
         )
     verdict = "meets" if result["meets_target"] else "MISSES"
     lines.append(
-        f"precompiled overall {result['overall']['precompiled_us']:.2f} µs: {verdict} the "
+        f"packed overall {result['overall']['packed_us']:.2f} µs: {verdict} the "
         f"target of {result['target_us']:.1f} µs per frame"
     )
     return "\n".join(lines)

@@ -119,10 +119,11 @@ def _cell_of(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> tuple[int, in
     raise AssertionError(f"signal {sig.name} outside the payload")  # the DBC check forbids it
 
 
-def _crc_lines(byte_terms: Sequence[str | None]) -> list[str]:
-    """Source of ``crc = E2E CRC`` from the source of payload bytes 1..7 (None: a zero byte)."""
+def _crc_lines(seed: int, byte_terms: Sequence[str | None]) -> list[str]:
+    """Source of ``crc = E2E CRC`` from the Data ID register ``seed`` and the source of payload
+    bytes 1..7 (None: a zero byte)."""
     lines = []
-    register = "_SEED"
+    register = str(seed)
     for index, term in enumerate(byte_terms):
         looked_up = f"_T[{register}]" if term is None else f"_T[{register} ^ {term}]"
         if index == len(byte_terms) - 1:
@@ -197,9 +198,18 @@ def _raw_lines(index: int, sig: SignalSpec) -> list[str]:
 
 
 def _compile(source: str, name: str, namespace: dict[str, Any]) -> Callable[..., Any]:
-    code = compile(source, f"<ssmp packed codec: {name}>", "exec")
-    exec(code, namespace)  # source built only from validated DBC numbers and repr() of names
-    return namespace[name]
+    """The function ``name`` defined by ``source``, its free names bound from ``namespace``.
+
+    The function is built inside a factory whose parameters are the namespace entries, so every
+    table, constant and statistics dict is a closure cell (a fast load), not a global.
+    """
+    bound = sorted(namespace)
+    body = "\n".join("    " + line for line in source.splitlines())
+    factory = f"def _factory({', '.join(bound)}):\n{body}\n    return {name}"
+    code = compile(factory, f"<ssmp packed codec: {name}>", "exec")
+    scope: dict[str, Any] = {}
+    exec(code, scope)  # source built only from validated DBC numbers and repr() of names
+    return scope["_factory"](**namespace)
 
 
 class PackedCodec:
@@ -305,7 +315,6 @@ class PackedCodec:
             "_NUMERIC": (float, int),
             "_round": round,
             "_T": CRC8_TABLE,
-            "_SEED": data_id_seed(spec.frame_id),
             "_NEXT": NEXT_ALIVE_COUNTER,
             "_COUNTERS": self._tx_counter,
             "_PACK": layout.pack,
@@ -327,7 +336,7 @@ class PackedCodec:
         for index, terms in enumerate(parts):
             if (index or terms) and not padded[index]:  # cell 0's CRC bits are filled below
                 lines.append(f"    c{index} = {' | '.join(terms) or '0'}")
-        lines += _crc_lines(_cell_byte_terms(cells, _used_bytes(spec)))
+        lines += _crc_lines(data_id_seed(spec.frame_id), _cell_byte_terms(cells, _used_bytes(spec)))
         lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
         first = "crc | c0" if parts[0] else "crc"
         cell_args = ", ".join([first, *(f"c{i}" for i in range(1, len(cells)) if not padded[i])])
@@ -368,7 +377,6 @@ class PackedCodec:
     ) -> Callable[[bytes], Values | None]:
         namespace: dict[str, Any] = {
             "_T": CRC8_TABLE,
-            "_SEED": data_id_seed(spec.frame_id),
             "_UNPACK": layout.unpack,
             "_RX_LAST": self._rx_last,
             "_LOST_BEFORE": self.lost_before,
@@ -392,7 +400,9 @@ class PackedCodec:
             f"    if len(data) != {FRAME_LENGTH}:",
             f"        return _reject(_WRONG_DLC, {name})",
             f"    {cell_names}, = _UNPACK(data)",
-            *_crc_lines([f"data[{byte}]" for byte in range(1, FRAME_LENGTH)]),
+            *_crc_lines(
+                data_id_seed(spec.frame_id), [f"data[{byte}]" for byte in range(1, FRAME_LENGTH)]
+            ),
             f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
             f"        return _reject(_BAD_CRC, {name})",
             f"    counter = {counter_bits} & 15",
