@@ -25,13 +25,19 @@ Rows are kept in fixed chunks of :data:`CHUNK_ROWS`: recording a row never copie
 ones (a doubling array stalled a real-time plant for 23 ms when it grew past 32 768 rows, long
 enough to fault the firmware). With ``max_rows`` only (at least) the most recent rows are kept,
 whole chunks being dropped from the front; :attr:`TruthLog.dropped_rows` counts them.
+
+Streaming: after :meth:`TruthLog.stream_to` every row also goes to a CSV file, a chunk at a time
+as it fills, and memory holds only a bounded tail (``tail_rows``, default
+:data:`STREAM_TAIL_ROWS`), so a long run no longer grows by a row per Sync. :meth:`TruthLog.close`
+(or ``write_csv`` of the same path) writes the last partial chunk. The file is byte-identical to
+what ``write_csv`` writes for a log that kept every row.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Protocol
+from typing import Protocol, TextIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,6 +68,9 @@ COLUMNS: tuple[str, ...] = (
 )
 _INDEX = {name: index for index, name in enumerate(COLUMNS)}
 CHUNK_ROWS = 1024  # 36 columns x 8 B: 295 kB per chunk
+STREAM_TAIL_ROWS = 4096  # rows kept in memory while streaming (at least; ~1.2 MB)
+_CSV_HEADER = ",".join(COLUMNS)
+_CSV_FORMAT = "%.17g"
 
 
 class TruthSample(Protocol):
@@ -105,6 +114,54 @@ class TruthLog:
         self.dropped_rows = 0
         self.max_rows: int | None = None
         self.limit(max_rows)
+        self._stream: TextIO | None = None
+        self._stream_path: Path | None = None
+        self._unwritten = 0  # most recent held rows not yet streamed
+
+    @property
+    def streaming_path(self) -> Path | None:
+        """The CSV rows stream to (None when not streaming, or after :meth:`close`)."""
+        return self._stream_path if self._stream is not None else None
+
+    def stream_to(self, path: str | Path, tail_rows: int = STREAM_TAIL_ROWS) -> Path:
+        """Stream every row, held ones first, to the CSV ``path`` (parents created) from now on,
+        keeping at least the ``tail_rows`` most recent rows in memory; returns the path.
+
+        ``OSError`` if the file cannot be opened; ``ValueError`` if already streaming or
+        ``tail_rows`` is not a positive integer.
+        """
+        if self._stream is not None:
+            raise ValueError(f"truth log already streams to {self._stream_path}")
+        self.limit(tail_rows)
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        self._stream = target.open("w", encoding="utf-8", newline="\n")
+        self._stream_path = target
+        self._stream.write(_CSV_HEADER + "\n")
+        self._unwritten = self._count
+        self.flush()
+        return target
+
+    def flush(self) -> None:
+        """Write the rows not yet streamed and flush the file (no-op when not streaming)."""
+        if self._stream is None:
+            return
+        if self._unwritten:
+            np.savetxt(
+                self._stream, self._rows()[-self._unwritten :], delimiter=",", fmt=_CSV_FORMAT
+            )
+            self._unwritten = 0
+        self._stream.flush()
+
+    def close(self) -> None:
+        """Finish streaming: write what is left and close the file (idempotent)."""
+        if self._stream is None:
+            return
+        try:
+            self.flush()
+        finally:
+            self._stream.close()
+            self._stream = None
 
     def limit(self, max_rows: int | None) -> None:
         """Keep at least the ``max_rows`` most recent rows from now on (None: keep every row)."""
@@ -167,6 +224,18 @@ class TruthLog:
         )
         self._fill += 1
         self._count += 1
+        if self._stream is not None:
+            self._unwritten += 1
+            if self._fill == CHUNK_ROWS:  # a full chunk goes out before it can be dropped
+                self._write_last_chunk()
+
+    def _write_last_chunk(self) -> None:
+        """Stream the unwritten rows, all in the last (full) chunk; no concatenation."""
+        assert self._stream is not None
+        np.savetxt(
+            self._stream, self._chunks[-1][-self._unwritten :], delimiter=",", fmt=_CSV_FORMAT
+        )
+        self._unwritten = 0
 
     def as_array(self) -> NDArray[np.float64]:
         """All held rows, shape (len, len(COLUMNS)), a copy."""
@@ -182,15 +251,23 @@ class TruthLog:
         return np.concatenate([chunk[:, index] for chunk in self._chunks])[: self._count]
 
     def write_csv(self, path: str | Path) -> Path:
-        """Write the header and every row to ``path`` (parents created); returns the path."""
+        """Write the header and every held row to ``path`` (parents created); returns the path.
+
+        If the log streams to ``path`` this finishes the stream instead (:meth:`close`), so the
+        file holds every row, also those no longer in memory.
+        """
         target = Path(path)
+        stream_path = self.streaming_path
+        if stream_path is not None and target.resolve() == stream_path.resolve():
+            self.close()
+            return target
         target.parent.mkdir(parents=True, exist_ok=True)
         np.savetxt(
             target,
             self._rows(),
             delimiter=",",
-            header=",".join(COLUMNS),
+            header=_CSV_HEADER,
             comments="",
-            fmt="%.17g",
+            fmt=_CSV_FORMAT,
         )
         return target
