@@ -9,11 +9,16 @@ for anything with threads; ``ssmp sim`` uses ``lockstep`` for its in-process loc
 
 Registered as a python-can interface through the ``can.interface`` entry point, so
 ``can.Bus(interface="lockstep", channel="x")`` works.
+
+:class:`FrameChannel` is the same lockstep channel for the in-process fast path, on compact
+``(frame_id, bytes)`` frames (:mod:`hal.packed`) with per-endpoint id sets instead of python-can
+filters; ``can.Message`` belongs only at a real bus.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Collection
 from typing import Any
 
 import can
@@ -64,3 +69,119 @@ class LockstepBus(BusABC):
             if not self._peers:
                 _CHANNELS.pop(self.channel_id, None)
         super().shutdown()
+
+
+# ------------------------------------------------------------------ compact in-process frames
+Frame = tuple[int, bytes]  # (11-bit frame id, payload): hal.packed.Frame
+
+
+class FrameChannel:
+    """An in-process lockstep channel on compact frames ``(frame_id, data)``, without python-can.
+
+    The semantics of :class:`LockstepBus`: every endpoint receives, in send order and by
+    reference, every frame another endpoint sends (its own too with ``receive_own``), and a
+    receive never blocks. The difference is where filtering happens: each endpoint has an id set
+    (``receive_ids``; None: every id) that the sender checks once per receiver, so a receive is a
+    ``deque.popleft`` and a filtered-out frame is never queued, instead of python-can's
+    per-frame loop over filter dicts in ``BusABC.recv`` (whose ``recv(0)`` also returns None at a
+    dropped frame with more behind it). Frames are tuples of an int and
+    ``bytes``: immutable, so sharing them is safe. Single-threaded, like lockstep.
+    """
+
+    def __init__(self, name: str = "lockstep") -> None:
+        self.name = name
+        self._endpoints: list[FrameEndpoint] = []
+
+    @property
+    def endpoints(self) -> tuple[FrameEndpoint, ...]:
+        """The connected endpoints, in connection order."""
+        return tuple(self._endpoints)
+
+    def connect(
+        self, receive_ids: Collection[int] | None = None, *, receive_own: bool = False
+    ) -> FrameEndpoint:
+        """A new endpoint on this channel (see :class:`FrameEndpoint`)."""
+        endpoint = FrameEndpoint(self, receive_ids, receive_own)
+        self._endpoints.append(endpoint)
+        return endpoint
+
+    def _deliver(self, sender: FrameEndpoint, frame: Frame) -> None:
+        frame_id = frame[0]
+        for peer in self._endpoints:
+            ids = peer._ids
+            if (ids is None or frame_id in ids) and (peer is not sender or peer.receive_own):
+                peer._queue.append(frame)
+
+
+class FrameEndpoint:
+    """One node's connection to a :class:`FrameChannel`."""
+
+    def __init__(
+        self, channel: FrameChannel, receive_ids: Collection[int] | None, receive_own: bool
+    ) -> None:
+        self.channel = channel
+        self.receive_own = receive_own
+        self._ids: frozenset[int] | None = None
+        self._queue: deque[Frame] = deque()
+        self._open = True
+        self.set_receive_ids(receive_ids)
+
+    @property
+    def receive_ids(self) -> frozenset[int] | None:
+        """The ids this endpoint receives (None: all)."""
+        return self._ids
+
+    def set_receive_ids(self, receive_ids: Collection[int] | None) -> None:
+        """Receive only frames with these ids from now on (None: all; queued frames stay)."""
+        if receive_ids is None:
+            self._ids = None
+            return
+        ids = frozenset(receive_ids)
+        for frame_id in sorted(ids, key=repr):
+            if isinstance(frame_id, bool) or not isinstance(frame_id, int):
+                raise ValueError(f"receive_ids: {frame_id!r} is not an 11-bit CAN id")
+            if not 0 <= frame_id <= 0x7FF:
+                raise ValueError(f"receive_ids: 0x{frame_id:X} is not an 11-bit CAN id")
+        self._ids = ids
+
+    def _check_open(self) -> None:
+        if not self._open:
+            raise can.CanOperationError(
+                f"lockstep channel {self.channel.name}: endpoint is shut down"
+            )
+
+    def send(self, frame: Frame) -> None:
+        """Queue ``frame`` at every endpoint that receives its id (CanOperationError if shut)."""
+        self._check_open()
+        self.channel._deliver(self, frame)
+
+    def recv(self) -> Frame | None:
+        """The oldest queued frame, or None if there is none (never blocks)."""
+        self._check_open()
+        queue = self._queue
+        return queue.popleft() if queue else None
+
+    def drain(self) -> list[Frame]:
+        """Every queued frame, oldest first, emptying the queue."""
+        self._check_open()
+        frames = list(self._queue)
+        self._queue.clear()
+        return frames
+
+    @property
+    def pending(self) -> int:
+        """Frames queued for this endpoint."""
+        return len(self._queue)
+
+    def shutdown(self) -> None:
+        """Leave the channel and drop the queue (idempotent)."""
+        if self._open:
+            self._open = False
+            self._queue.clear()
+            self.channel._endpoints.remove(self)
+
+    def __enter__(self) -> FrameEndpoint:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.shutdown()

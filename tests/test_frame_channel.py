@@ -1,0 +1,113 @@
+"""The compact-frame lockstep channel against the python-can lockstep bus with filters."""
+
+from __future__ import annotations
+
+import can
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hal.lockstep_bus import FrameChannel
+
+IDS = (0x10, 0x20, 0x21, 0x30, 0x31, 0x80)
+
+
+def next_passing(bus: can.BusABC) -> can.Message | None:
+    """The next queued frame the bus's filters pass (python-can's ``recv(0)`` gives up at the
+    first frame its filters drop, with more behind it; a drain reads on)."""
+    while bus._queue:  # the LockstepBus queue: in-process, nothing arrives while we read
+        msg = bus.recv(0.0)
+        if msg is not None:
+            return msg
+    return None
+
+
+@settings(max_examples=100, deadline=None)
+@given(
+    id_sets=st.lists(
+        st.none() | st.frozensets(st.sampled_from(IDS), min_size=1), min_size=2, max_size=4
+    ),
+    traffic=st.lists(
+        st.tuples(
+            st.integers(0, 3),
+            st.sampled_from(IDS),
+            st.binary(min_size=8, max_size=8),
+            st.booleans(),
+        ),
+        max_size=40,
+    ),
+)
+def test_delivers_what_the_python_can_lockstep_bus_with_filters_delivers(
+    id_sets: list, traffic: list
+) -> None:
+    """Random sends and receives on both: every endpoint gets the same frames in the same order
+    as a drained python-can bus."""
+    channel = FrameChannel()
+    name = f"eq-{id(channel)}"
+    endpoints = [channel.connect(ids) for ids in id_sets]
+    buses = [
+        can.Bus(
+            interface="lockstep",
+            channel=name,
+            can_filters=None
+            if ids is None
+            else [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in sorted(ids)],
+        )
+        for ids in id_sets
+    ]
+    try:
+        for who, frame_id, data, receive in traffic:
+            who %= len(endpoints)
+            if receive:
+                msg = next_passing(buses[who])
+                got = endpoints[who].recv()
+                expected = None if msg is None else (msg.arbitration_id, bytes(msg.data))
+                assert got == expected
+            else:
+                endpoints[who].send((frame_id, data))
+                buses[who].send(
+                    can.Message(arbitration_id=frame_id, is_extended_id=False, data=data)
+                )
+        for endpoint, bus in zip(endpoints, buses, strict=True):
+            rest = []
+            while (msg := next_passing(bus)) is not None:
+                rest.append((msg.arbitration_id, bytes(msg.data)))
+            assert endpoint.pending == len(rest)
+            assert endpoint.drain() == rest
+    finally:
+        for bus in buses:
+            bus.shutdown()
+
+
+def test_own_frames_only_on_request_and_filters_can_change() -> None:
+    channel = FrameChannel("t")
+    echo = channel.connect(receive_own=True)
+    quiet = channel.connect({0x20})
+    echo.send((0x20, bytes(8)))
+    echo.send((0x21, bytes(8)))
+    assert echo.drain() == [(0x20, bytes(8)), (0x21, bytes(8))]
+    assert quiet.drain() == [(0x20, bytes(8))]
+    quiet.set_receive_ids(None)
+    echo.send((0x21, b"\x01" * 8))
+    assert quiet.recv() == (0x21, b"\x01" * 8)
+    assert quiet.recv() is None
+    assert quiet.receive_ids is None
+
+
+def test_shut_endpoints_leave_the_channel_and_refuse_io() -> None:
+    channel = FrameChannel("t")
+    with channel.connect() as first:
+        second = channel.connect()
+        assert channel.endpoints == (first, second)
+    assert channel.endpoints == (second,)
+    with pytest.raises(can.CanOperationError, match="lockstep channel t: endpoint is shut down"):
+        first.send((0x20, bytes(8)))
+    with pytest.raises(can.CanOperationError):
+        first.recv()
+    first.shutdown()  # idempotent
+
+
+@pytest.mark.parametrize("bad", [[0x800], [-1], [True], ["0x20"]])
+def test_bad_receive_ids_name_the_value(bad: list) -> None:
+    with pytest.raises(ValueError, match=r"receive_ids: .* not an 11-bit CAN id"):
+        FrameChannel().connect(bad)
