@@ -24,6 +24,9 @@ from sim_bus.plant.physical_dynamics import (
     WHEEL_RATE,
     PhysicalDynamics,
 )
+from sim_bus.plant.physical_scalar import compile_advance
+
+INTEGRATORS = ("scalar", "reference")
 
 DEFAULT_STEP_FRACTION = 0.6
 """Default substep as a fraction of the RK4 stability limit: the stiffest (tyre-spin) mode, a
@@ -46,6 +49,11 @@ class PhysicalPlant:
     ``max_step_s`` (s) bounds the RK4 substep; None picks ``DEFAULT_STEP_FRACTION`` of
     ``stable_step_limit_s`` (the RK4 limit of the stiffest, at-rest linearization, computed
     here from the parameters); a larger value is refused with ``ValueError``.
+
+    ``integrator``: ``"scalar"`` (default) runs each period through the generated straight-line
+    RK4 of :mod:`sim_bus.plant.physical_scalar`; ``"reference"`` through
+    ``PhysicalDynamics.derivative`` on lists, the readable form it is checked against. Both give
+    the same floats.
     """
 
     def __init__(
@@ -54,6 +62,7 @@ class PhysicalPlant:
         physical: PhysicalParameters,
         *,
         max_step_s: float | None = None,
+        integrator: str = "scalar",
     ) -> None:
         if not isinstance(params, PlantParameters):
             raise ValueError(f"params: expected PlantParameters, got {type(params).__name__}")
@@ -61,9 +70,13 @@ class PhysicalPlant:
             raise ValueError(
                 f"physical: expected PhysicalParameters, got {type(physical).__name__}"
             )
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: must be one of {INTEGRATORS}, got {integrator!r}")
         self._params = params
         self._physical = physical
         self._dynamics = PhysicalDynamics(params, physical)
+        self.integrator = integrator
+        self._advance = compile_advance(self._dynamics) if integrator == "scalar" else None
         self._stable_step_limit_s = self._dynamics.stable_step_limit()
         if max_step_s is None:
             self._max_step_s = DEFAULT_STEP_FRACTION * self._stable_step_limit_s
@@ -162,6 +175,23 @@ class PhysicalPlant:
         else:
             decay_half = decay_full = 0.0
             applied1, applied4 = command1, command4
+        if self._advance is not None:
+            state, applied1, applied4 = self._advance(
+                self._state,
+                applied1,
+                applied4,
+                command1,
+                command4,
+                decay_half,
+                decay_full,
+                h,
+                substeps,
+            )
+            self._state = state
+            self._time += duration
+            self._applied = (applied1, applied4)
+            self._commanded = (command1, command4)
+            return
         derivative = self._dynamics.derivative
         state = self._state
         for _ in range(substeps):

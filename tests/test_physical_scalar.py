@@ -1,0 +1,47 @@
+"""The generated scalar RK4 of the physical plant against the reference list path: the same
+floats, for every surface, with and without load transfer, instant and lagged motors."""
+
+from __future__ import annotations
+
+import random
+from dataclasses import replace
+
+import pytest
+
+from sim_bus.parameters import PlantParameters
+from sim_bus.physical_parameters import PhysicalParameters
+from sim_bus.plant.physical import PhysicalPlant
+
+
+@pytest.mark.parametrize("preset", ["asphalt", "grass", "ice"])
+@pytest.mark.parametrize("com_height", [0.0, 0.3])
+@pytest.mark.parametrize("motor_time_constant_s", [0.0, 0.01])
+def test_scalar_period_gives_the_reference_trajectory_float_for_float(
+    preset: str, com_height: float, motor_time_constant_s: float
+) -> None:
+    physical = replace(
+        PhysicalParameters.preset(preset),
+        com_height=com_height,
+        motor_time_constant_s=motor_time_constant_s,
+    )
+    fast = PhysicalPlant(PlantParameters.paper(), physical)
+    reference = PhysicalPlant(PlantParameters.paper(), physical, integrator="reference")
+    assert (fast.integrator, reference.integrator) == ("scalar", "reference")
+    for plant in (fast, reference):
+        plant.reset(0.1, -0.2, 0.3, vx=1.0, vy=0.05, omega=0.4)
+    rng = random.Random(7)
+    for _ in range(600):  # saturating torques and odd periods: slip, spin, several substeps
+        tau1, tau4, dt = rng.uniform(-60, 60), rng.uniform(-60, 60), rng.uniform(1e-4, 5e-3)
+        fast.step(tau1, tau4, dt)
+        reference.step(tau1, tau4, dt)
+    assert fast.state == reference.state
+    assert fast.applied_torque == reference.applied_torque
+    assert fast.time == reference.time
+    assert fast.truth() == reference.truth()
+
+
+def test_unknown_integrator_is_refused() -> None:
+    with pytest.raises(ValueError, match="integrator: must be one of"):
+        PhysicalPlant(
+            PlantParameters.paper(), PhysicalParameters.preset("asphalt"), integrator="euler"
+        )
