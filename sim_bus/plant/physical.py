@@ -25,6 +25,7 @@ from sim_bus.plant.physical_dynamics import (
     PhysicalDynamics,
 )
 from sim_bus.plant.physical_scalar import compile_advance
+from sim_bus.plant.tyre import SERIES_LIMIT
 
 INTEGRATORS = ("scalar", "reference")
 
@@ -261,7 +262,96 @@ class PhysicalPlant:
         vehicle); rolling_torque: rolling resistance + bearing friction (N*m); torque: the
         applied motor torques; constraint_residual 0.0 and multipliers () (no constraint);
         dissipated_power = -(sum Fx*v_sx + Fy*v_sy + sum tau_res*w) >= 0 (W).
+
+        The scalar integrator evaluates the reference contact law (``tyre``) inline on plain
+        floats, in the same operation order (the same values), and the kinetic energy without
+        numpy (equal to ``kinetic_energy()`` to rounding); the reference integrator calls
+        ``PhysicalDynamics.contacts`` and ``kinetic_energy``.
         """
+        if self._advance is not None:
+            return self._light_truth()
+        return self._reference_truth()
+
+    def _light_truth(self) -> PlantTruth:
+        s = self._state
+        dynamics = self._dynamics
+        params, phys = self._params, self._physical
+        surface = phys.surface
+        r = params.wheel_radius
+        vx, vy, om = s[TWIST], s[TWIST + 1], s[TWIST + 2]
+        w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
+        loads = dynamics.normal_loads(s)
+        mu = surface.mu
+        cx = surface.longitudinal_stiffness / mu
+        cy = surface.lateral_stiffness / mu
+        crr, bearing = surface.rolling_resistance, phys.bearing_coulomb
+        viscous, smoothing = phys.bearing_viscous, phys.smoothing_velocity
+        limit2 = SERIES_LIMIT * SERIES_LIMIT
+        tanh, sqrt = math.tanh, math.sqrt
+        slip_x, slip_y, force_x, force_y, resist = [], [], [], [], []
+        for wy, wx, w, n in zip(
+            params.wheel_y, params.wheel_x, (w1, w2, w3, w4), loads, strict=True
+        ):
+            sxv = vx - om * wy - r * w
+            syv = vy + om * wx
+            sx, sy = cx * sxv, cy * syv
+            m2 = sx * sx + sy * sy
+            if m2 < limit2:
+                factor = 1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0))
+            else:
+                u = sqrt(m2)
+                factor = tanh(u) / u
+            scale = -mu * n * factor
+            coulomb = crr * n * r
+            coulomb += bearing
+            slip_x.append(float(sxv))
+            slip_y.append(float(syv))
+            force_x.append(float(scale * sx))
+            force_y.append(float(scale * sy))
+            resist.append(float(-(coulomb * tanh(r * w / smoothing) + viscous * w)))
+        fx1, fx2, fx3, fx4 = force_x
+        fy1, fy2, fy3, fy4 = force_y
+        sx1, sx2, sx3, sx4 = slip_x
+        sy1, sy2, sy3, sy4 = slip_y
+        t1, t2, t3, t4 = resist
+        dissipated = -(
+            0.0
+            + (fx1 * sx1 + fy1 * sy1)
+            + (fx2 * sx2 + fy2 * sy2)
+            + (fx3 * sx3 + fy3 * sy3)
+            + (fx4 * sx4 + fy4 * sy4)
+        ) - (0.0 + t1 * w1 + t2 * w2 + t3 * w3 + t4 * w4)
+        mc, (dx, dy) = params.chassis_mass, params.com_offset
+        chassis = mc * (vx * vx + vy * vy) + params.yaw_inertia * om * om
+        chassis += 2.0 * mc * om * (dx * vy - dy * vx)
+        wheels = params.wheel_inertia * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
+        applied1, applied4 = self._applied
+        return PlantTruth(
+            time=self._time,
+            x=s[0],
+            y=s[1],
+            phi=s[2],
+            vx=vx,
+            vy=vy,
+            omega=om,
+            wheel_angle=(s[3], s[4], s[5], s[6]),
+            wheel_rate=(w1, w2, w3, w4),
+            longitudinal_slip=(sx1, sx2, sx3, sx4),
+            lateral_velocity=(sy1, sy2, sy3, sy4),
+            lateral_force=(fy1, fy2, fy3, fy4),
+            normal_load=loads,
+            constraint_residual=0.0,
+            multipliers=(),
+            kinetic_energy=0.5 * chassis + 0.5 * wheels,
+            rolling_torque=(t1, t2, t3, t4),
+            longitudinal_force=(fx1, fx2, fx3, fx4),
+            input_power=applied1 * w1 + applied4 * w4,
+            dissipated_power=dissipated,
+            torque=(applied1, applied4),
+        )
+
+    def _reference_truth(self) -> PlantTruth:
+        """``truth()`` through ``PhysicalDynamics.contacts`` and numpy (the reference)."""
         s = self._state
         contacts = self._dynamics.contacts(s)
         applied1, applied4 = self._applied
