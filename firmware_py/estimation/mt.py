@@ -27,6 +27,12 @@ ignored; a missing frame just widens the window (still exact); ``SensorFault`` m
 estimate invalid and drops the window; a node reset (``NodeReset`` rising edge, or counts and
 times that contradict the host clock) re-initialises: invalid until two consecutive good frames,
 no spike, the accumulated angle kept. Times are host seconds passed in; nothing reads a clock.
+
+Internally everything is plain floats and ints: the reference frame is kept as separate
+fields, the estimate as one tuple, and :class:`VelocityEstimate` is built only when
+:attr:`MTEstimator.estimate` is read. :meth:`MTEstimator.update_fields` takes the frame's
+values directly (no :class:`EncoderSample` per frame); :meth:`MTEstimator.update` is the same
+on a sample.
 """
 
 from __future__ import annotations
@@ -47,11 +53,18 @@ from firmware_py.estimation.sample import (
     EncoderSample,
     check_sample,
 )
-from firmware_py.estimation.wrap import forward_delta, signed_delta
 
 _SATURATED_AGE_S = SINCE_EDGE_SATURATED * SINCE_EDGE_LSB_S
 _BEHIND = (ALIVE_COUNTER_MODULUS + 1) // 2  # alive deltas >= this mean "behind" (out of order)
 _SLACK_TICKS = 2  # node rounding of EdgeTime / SinceEdge, in timer ticks
+_INF = math.inf
+_NONE, _MT, _HELD = VelocitySource.NONE, VelocitySource.MT, VelocitySource.HELD
+_BOUND, _STANDSTILL = VelocitySource.BOUND, VelocitySource.STANDSTILL
+_COUNTER_NAMES = AnomalyCounters.__slots__
+
+# The estimate as a tuple, in VelocityEstimate field order:
+# (velocity_rad_s, valid, bounded, source, speed_bound_rad_s, angle_rad, edge_age_s, host_time_s)
+EstimateValues = tuple[float, bool, bool, VelocitySource, float, float, float, float]
 
 
 class MTEstimator:
@@ -64,20 +77,39 @@ class MTEstimator:
         self._step = params.step_rad
         self._hz = params.timer_hz
         self._tick_s = 1.0 / params.timer_hz
-        self._counts: dict[str, int] = dict.fromkeys(AnomalyCounters.__slots__, 0)
+        self._slack_s = _SLACK_TICKS * self._tick_s
+        self._count_modulus = params.count_modulus
+        self._count_half = params.count_modulus // 2
+        self._time_modulus = params.time_modulus
+        self._max_speed = params.max_speed_rad_s
+        self._stale_after = params.stale_after_s
+        self._max_age = params.max_edge_age_s
+        self._tolerance = params.clock_tolerance_s
+        self._counts: dict[str, int] = dict.fromkeys(_COUNTER_NAMES, 0)
         self._angle_counts = 0
-        self._last_received: EncoderSample | None = None
-        self._ref: EncoderSample | None = None  # reference frame of the current window
+        # node-side fields of the last received frame (alive, count, time, since, forward,
+        # reset, fault), None before the first
+        self._last_payload: tuple[int, int, int, int, bool, bool, bool] | None = None
+        # the reference frame of the current window (``_has_ref`` False: none)
+        self._has_ref = False
+        self._ref_payload: tuple[int, int, int, int, bool, bool, bool] | None = None
+        self._ref_host = 0.0
+        self._ref_alive = 0
+        self._ref_count = 0
+        self._ref_time = 0
+        self._ref_since = 0
+        self._ref_forward = False
         self._prev_reset_flag = False
         self._had_data = False
         self._after_fault = False
         self._age_lo = 0.0  # latest-edge age at the reference frame's sampling instant (s)
-        self._age_hi = math.inf
+        self._age_hi = _INF
         self._window_trusted = False  # the reference frame's latched edge is a real edge
         self._held: float | None = None  # |ω| of the last edge window
         self._held_exact = False
         self._held_sign = 0
-        self._estimate = self._invalid(math.nan, math.inf)
+        self._values: EstimateValues = self._invalid(math.nan, _INF)
+        self._estimate: VelocityEstimate | None = None
 
     @property
     def params(self) -> MTParameters:
@@ -86,8 +118,16 @@ class MTEstimator:
 
     @property
     def estimate(self) -> VelocityEstimate:
-        """The estimate after the latest handled frame."""
-        return self._estimate
+        """The estimate after the latest handled frame (built on first read after a frame)."""
+        estimate = self._estimate
+        if estimate is None:
+            estimate = self._estimate = VelocityEstimate(*self._values)
+        return estimate
+
+    @property
+    def estimate_values(self) -> EstimateValues:
+        """The estimate as a plain tuple in :class:`VelocityEstimate` field order (no object)."""
+        return self._values
 
     @property
     def counters(self) -> AnomalyCounters:
@@ -96,192 +136,256 @@ class MTEstimator:
 
     def update(self, sample: EncoderSample) -> FrameVerdict:
         """Feed one frame; returns how it was handled. Raises EncoderSampleError on bad fields."""
-        check_sample(sample, self._p.count_modulus, self._p.time_modulus)
-        last = self._last_received
-        if last is not None and sample.same_payload(last):
+        return self.update_fields(
+            sample.host_time_s,
+            sample.alive_counter,
+            sample.edge_count,
+            sample.edge_time,
+            sample.since_edge_ms,
+            sample.forward,
+            sample.node_reset,
+            sample.sensor_fault,
+        )
+
+    def update_fields(
+        self,
+        host_time_s: float,
+        alive_counter: int,
+        edge_count: int,
+        edge_time: int,
+        since_edge_ms: int,
+        forward: bool,
+        node_reset: bool = False,
+        sensor_fault: bool = False,
+    ) -> FrameVerdict:
+        """:meth:`update` on the frame's values (the fields of :class:`EncoderSample`)."""
+        if not (
+            host_time_s.__class__ is float
+            and host_time_s - host_time_s == 0.0
+            and alive_counter.__class__ is int
+            and edge_count.__class__ is int
+            and edge_time.__class__ is int
+            and since_edge_ms.__class__ is int
+            and 0 <= alive_counter < ALIVE_COUNTER_MODULUS
+            and 0 <= edge_count < self._count_modulus
+            and 0 <= edge_time < self._time_modulus
+            and 0 <= since_edge_ms <= SINCE_EDGE_SATURATED
+        ):  # the slow, exact check: raises naming the field, or passes (int subclasses, ...)
+            check_sample(
+                EncoderSample(
+                    host_time_s,
+                    alive_counter,
+                    edge_count,
+                    edge_time,
+                    since_edge_ms,
+                    forward,
+                    node_reset,
+                    sensor_fault,
+                ),
+                self._count_modulus,
+                self._time_modulus,
+            )
+        payload = (
+            alive_counter,
+            edge_count,
+            edge_time,
+            since_edge_ms,
+            forward,
+            node_reset,
+            sensor_fault,
+        )
+        if payload == self._last_payload:
             self._counts["repeated"] += 1
             return FrameVerdict.REPEATED
-        self._last_received = sample
+        self._last_payload = payload
+        self._estimate = None
         previous_flag = self._prev_reset_flag
-        self._prev_reset_flag = sample.node_reset
-        if sample.sensor_fault:
+        self._prev_reset_flag = node_reset
+        if sensor_fault:
             self._counts["fault_frames"] += 1
-            self._ref = None
+            self._has_ref = False
             self._after_fault = True
-            self._estimate = self._invalid(sample.host_time_s, math.inf)
+            self._values = self._invalid(host_time_s, _INF)
             return FrameVerdict.FAULT
-        if sample.node_reset and not previous_flag:
+        if node_reset and not previous_flag:
             counted = self._had_data
             if counted:
                 self._counts["node_resets"] += 1
-            self._anchor(sample, trusted=False)
+            self._anchor(payload, host_time_s, trusted=False)
             return FrameVerdict.NODE_RESET if counted else FrameVerdict.ANCHORED
-        ref = self._ref
-        if ref is None:
-            self._anchor(sample, trusted=not (sample.node_reset or self._after_fault))
+        if not self._has_ref:
+            self._anchor(payload, host_time_s, trusted=not (node_reset or self._after_fault))
             return FrameVerdict.ANCHORED
-        verdict = self._advance(ref, sample)
+        verdict = self._advance(payload, host_time_s)
         if verdict is FrameVerdict.LATE:
             self._prev_reset_flag = previous_flag
         return verdict
 
     # -- frame handling -------------------------------------------------------------------
 
-    def _advance(self, ref: EncoderSample, sample: EncoderSample) -> FrameVerdict:
-        host_dt = sample.host_time_s - ref.host_time_s
-        alive_delta = (sample.alive_counter - ref.alive_counter) % ALIVE_COUNTER_MODULUS
+    def _advance(
+        self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
+    ) -> FrameVerdict:
+        alive, count, edge_time, since, forward = (
+            payload[0],
+            payload[1],
+            payload[2],
+            payload[3],
+            payload[4],
+        )
+        host_dt = host_time_s - self._ref_host
+        alive_delta = (alive - self._ref_alive) % ALIVE_COUNTER_MODULUS
         behind = alive_delta >= _BEHIND
         edge_same = (
-            sample.edge_count == ref.edge_count
-            and sample.edge_time == ref.edge_time
-            and sample.forward == ref.forward
+            count == self._ref_count
+            and edge_time == self._ref_time
+            and forward == self._ref_forward
         )
+        saturated = since >= SINCE_EDGE_SATURATED
         if edge_same:
             # older data; with equal (saturated) ages only the alive counter can tell
-            if sample.since_edge_ms < ref.since_edge_ms or (
-                behind and sample.since_edge_ms == ref.since_edge_ms
-            ):
-                return self._older(sample, behind)
-            age_lo, age_hi = self._same_edge_age(sample, host_dt)
+            if since < self._ref_since or (behind and since == self._ref_since):
+                return self._older(payload, host_time_s, behind)
+            # age interval of an edge already latched at the reference frame
+            if not saturated:
+                age_lo = since * SINCE_EDGE_LSB_S
+                age_hi = age_lo + SINCE_EDGE_LSB_S
+            else:
+                age_lo = max(_SATURATED_AGE_S, self._age_lo + host_dt)
+                age_hi = self._age_hi + max(host_dt, 0.0)
             span_ticks, exact = 0, True
         else:
-            age_lo, age_hi = self._new_edge_age(sample, host_dt)
-            window = self._edge_span(ref, sample, host_dt, age_lo, age_hi)
-            if window is None:
-                return self._older(sample, behind)
-            span_ticks, exact = window
-        delta_count = signed_delta(sample.edge_count, ref.edge_count, self._p.count_modulus)
-        delta_x = delta_count + int(ref.forward) - int(sample.forward)
+            # age interval of an edge that arrived after the reference frame's sampling instant
+            if not saturated:
+                age_lo = since * SINCE_EDGE_LSB_S
+                age_hi = age_lo + SINCE_EDGE_LSB_S
+            else:
+                age_lo = _SATURATED_AGE_S
+                age_hi = max(_SATURATED_AGE_S, host_dt + self._tolerance)
+            # node ticks between the two latched edges, unwrapped against the host clock: the
+            # true span is the EdgeTime difference modulo the wrap plus whole wraps; host time
+            # bounds it (host dt +- tolerance + age at the reference - age now). The smallest
+            # consistent span; none fits: older data, or a node whose counters restarted.
+            tol = self._tolerance
+            hz = self._hz
+            lo_ticks = max((host_dt - tol + self._age_lo - age_hi) * hz - _SLACK_TICKS, 1.0)
+            hi_ticks = (host_dt + tol + self._age_hi - age_lo) * hz + _SLACK_TICKS
+            modulus = self._time_modulus
+            span_ticks = (edge_time - self._ref_time) % modulus
+            if span_ticks < lo_ticks:
+                span_ticks += modulus * math.ceil((lo_ticks - span_ticks) / modulus)
+            if span_ticks > hi_ticks:
+                return self._older(payload, host_time_s, behind)
+            exact = span_ticks + modulus > hi_ticks
+        half = self._count_half
+        delta_count = (count - self._ref_count + half) % self._count_modulus - half
+        delta_x = delta_count + int(self._ref_forward) - int(forward)
         velocity = self._step * delta_x * self._hz / span_ticks if span_ticks else 0.0
-        if abs(velocity) > self._p.max_speed_rad_s:
-            return self._inconsistent(sample)
-        self._counts["missing"] += max(alive_delta - 1, 0)
+        if abs(velocity) > self._max_speed:
+            return self._inconsistent(payload, host_time_s)
+        counts = self._counts
+        counts["missing"] += max(alive_delta - 1, 0)
         self._angle_counts += delta_count
-        self._ref = sample
+        self._set_ref(payload, host_time_s)
         self._age_lo, self._age_hi = age_lo, age_hi
-        if host_dt > self._p.stale_after_s:
-            self._counts["stale_gaps"] += 1
+        if host_dt > self._stale_after:
+            counts["stale_gaps"] += 1
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None
-            self._estimate = self._invalid(sample.host_time_s, self._bound(age_lo))
+            self._values = self._invalid(host_time_s, self._bound(age_lo))
             return FrameVerdict.STALE_GAP
-        self._counts["accepted"] += 1
+        counts["accepted"] += 1
         if edge_same:
-            self._estimate = self._no_edge_estimate(sample, age_lo)
+            self._values = self._no_edge_estimate(host_time_s, forward, age_lo)
         else:
-            self._estimate = self._window_estimate(sample, velocity, exact, age_lo)
+            self._values = self._window_estimate(host_time_s, velocity, exact, age_lo)
         return FrameVerdict.ACCEPTED
 
-    def _older(self, sample: EncoderSample, behind: bool) -> FrameVerdict:
+    def _set_ref(
+        self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
+    ) -> None:
+        self._has_ref = True
+        self._ref_payload = payload
+        self._ref_host = host_time_s
+        self._ref_alive, self._ref_count, self._ref_time, self._ref_since = payload[:4]
+        self._ref_forward = payload[4]
+
+    def _older(
+        self,
+        payload: tuple[int, int, int, int, bool, bool, bool],
+        host_time_s: float,
+        behind: bool,
+    ) -> FrameVerdict:
         """Data older than the reference: a late frame if the alive counter agrees, else reset."""
         if behind:
             self._counts["late"] += 1
-            self._last_received = self._ref
+            self._last_payload = self._ref_payload
             return FrameVerdict.LATE
-        return self._inconsistent(sample)
+        return self._inconsistent(payload, host_time_s)
 
-    def _inconsistent(self, sample: EncoderSample) -> FrameVerdict:
+    def _inconsistent(
+        self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
+    ) -> FrameVerdict:
         self._counts["inconsistent"] += 1
-        self._anchor(sample, trusted=False)
+        self._anchor(payload, host_time_s, trusted=False)
         return FrameVerdict.INCONSISTENT
 
-    def _anchor(self, sample: EncoderSample, trusted: bool) -> None:
-        """Start a new window at ``sample``: no velocity yet, accumulated angle kept."""
-        self._ref = sample
+    def _anchor(
+        self,
+        payload: tuple[int, int, int, int, bool, bool, bool],
+        host_time_s: float,
+        trusted: bool,
+    ) -> None:
+        """Start a new window at this frame: no velocity yet, accumulated angle kept."""
+        self._set_ref(payload, host_time_s)
         self._had_data = True
         self._after_fault = False
         self._window_trusted = trusted
         self._held = None
-        if sample.since_edge_saturated:
-            self._age_lo, self._age_hi = _SATURATED_AGE_S, math.inf
+        since = payload[3]
+        if since >= SINCE_EDGE_SATURATED:
+            self._age_lo, self._age_hi = _SATURATED_AGE_S, _INF
         else:
-            self._age_lo = sample.since_edge_ms * SINCE_EDGE_LSB_S
+            self._age_lo = since * SINCE_EDGE_LSB_S
             self._age_hi = self._age_lo + SINCE_EDGE_LSB_S
-        self._estimate = self._invalid(sample.host_time_s, self._bound(self._age_lo))
-
-    # -- ages and spans (s, node time) ----------------------------------------------------
-
-    def _same_edge_age(self, sample: EncoderSample, host_dt: float) -> tuple[float, float]:
-        """Age interval of an edge already latched at the reference frame."""
-        if not sample.since_edge_saturated:
-            lo = sample.since_edge_ms * SINCE_EDGE_LSB_S
-            return lo, lo + SINCE_EDGE_LSB_S
-        return max(_SATURATED_AGE_S, self._age_lo + host_dt), self._age_hi + max(host_dt, 0.0)
-
-    def _new_edge_age(self, sample: EncoderSample, host_dt: float) -> tuple[float, float]:
-        """Age interval of an edge that arrived after the reference frame's sampling instant."""
-        if not sample.since_edge_saturated:
-            lo = sample.since_edge_ms * SINCE_EDGE_LSB_S
-            return lo, lo + SINCE_EDGE_LSB_S
-        return _SATURATED_AGE_S, max(_SATURATED_AGE_S, host_dt + self._p.clock_tolerance_s)
-
-    def _edge_span(
-        self,
-        ref: EncoderSample,
-        sample: EncoderSample,
-        host_dt: float,
-        age_lo: float,
-        age_hi: float,
-    ) -> tuple[int, bool] | None:
-        """Node ticks between the two latched edges, unwrapped against the host clock.
-
-        The true span is ``EdgeTime`` difference modulo the timer wrap plus a whole number of
-        wraps; host time bounds it: host Δt ± tolerance + age at the reference − age now.
-        Returns (ticks, unique) with the smallest consistent span, or None if none fits
-        (older data, or a node whose counters restarted).
-        """
-        tol = self._p.clock_tolerance_s
-        lo_s = host_dt - tol + self._age_lo - age_hi
-        hi_s = host_dt + tol + self._age_hi - age_lo
-        lo_ticks = max(lo_s * self._hz - _SLACK_TICKS, 1.0)
-        hi_ticks = hi_s * self._hz + _SLACK_TICKS
-        modulus = self._p.time_modulus
-        span = forward_delta(sample.edge_time, ref.edge_time, modulus)
-        if span < lo_ticks:
-            span += modulus * math.ceil((lo_ticks - span) / modulus)
-        if span > hi_ticks:
-            return None
-        return span, span + modulus > hi_ticks
+        self._values = self._invalid(host_time_s, self._bound(self._age_lo))
 
     # -- estimates ------------------------------------------------------------------------
 
     def _bound(self, age_lo: float) -> float:
         """Upper bound on |ω| (rad/s) with no edge for ``age_lo`` seconds (inf if ~0)."""
         age = age_lo - _SLACK_TICKS * self._tick_s
-        return self._step / age if age > 0.0 else math.inf
+        return self._step / age if age > 0.0 else _INF
 
-    def _angle(self) -> float:
-        return self._angle_counts * self._step
-
-    def _invalid(self, host_time_s: float, bound: float) -> VelocityEstimate:
-        return VelocityEstimate(
-            velocity_rad_s=0.0,
-            valid=False,
-            bounded=False,
-            source=VelocitySource.NONE,
-            speed_bound_rad_s=bound,
-            angle_rad=self._angle(),
-            edge_age_s=self._age_lo,
-            host_time_s=host_time_s,
+    def _invalid(self, host_time_s: float, bound: float) -> EstimateValues:
+        return (
+            0.0,
+            False,
+            False,
+            _NONE,
+            bound,
+            self._angle_counts * self._step,
+            self._age_lo,
+            host_time_s,
         )
 
     def _make(
-        self, sample: EncoderSample, velocity: float, source: VelocitySource, age_lo: float
-    ) -> VelocityEstimate:
-        return VelocityEstimate(
-            velocity_rad_s=velocity,
-            valid=True,
-            bounded=source in (VelocitySource.BOUND, VelocitySource.STANDSTILL),
-            source=source,
-            speed_bound_rad_s=self._bound(age_lo),
-            angle_rad=self._angle(),
-            edge_age_s=age_lo,
-            host_time_s=sample.host_time_s,
+        self, host_time_s: float, velocity: float, source: VelocitySource, age_lo: float
+    ) -> EstimateValues:
+        return (
+            velocity,
+            True,
+            source is _BOUND or source is _STANDSTILL,
+            source,
+            self._bound(age_lo),
+            self._angle_counts * self._step,
+            age_lo,
+            host_time_s,
         )
 
     def _window_estimate(
-        self, sample: EncoderSample, velocity: float, unique_span: bool, age_lo: float
-    ) -> VelocityEstimate:
+        self, host_time_s: float, velocity: float, unique_span: bool, age_lo: float
+    ) -> EstimateValues:
         """New edges: the exact mean over the window, an upper bound, or nothing.
 
         A window that starts at an edge latched during a node's boot or a sensor fault may not
@@ -293,27 +397,26 @@ class MTEstimator:
         if not self._window_trusted:
             self._window_trusted = True
             self._held = None
-            return self._invalid(sample.host_time_s, self._bound(age_lo))
+            return self._invalid(host_time_s, self._bound(age_lo))
         self._held = abs(velocity)
         self._held_exact = unique_span
         self._held_sign = (velocity > 0.0) - (velocity < 0.0)
-        source = VelocitySource.MT if unique_span else VelocitySource.BOUND
-        return self._make(sample, velocity, source, age_lo)
+        return self._make(host_time_s, velocity, _MT if unique_span else _BOUND, age_lo)
 
-    def _no_edge_estimate(self, sample: EncoderSample, age_lo: float) -> VelocityEstimate:
+    def _no_edge_estimate(self, host_time_s: float, forward: bool, age_lo: float) -> EstimateValues:
         """No new edge: hold the last M/T value under the decaying bound, 0 after max age."""
-        if age_lo >= self._p.max_edge_age_s:
-            return self._make(sample, 0.0, VelocitySource.STANDSTILL, age_lo)
+        if age_lo >= self._max_age:
+            return self._make(host_time_s, 0.0, _STANDSTILL, age_lo)
         bound = self._bound(age_lo)
-        sign = 1.0 if sample.forward else -1.0
+        sign = 1.0 if forward else -1.0
         held = self._held
         if held is None:
             if math.isinf(bound):
-                return self._invalid(sample.host_time_s, bound)
-            return self._make(sample, sign * bound, VelocitySource.BOUND, age_lo)
+                return self._invalid(host_time_s, bound)
+            return self._make(host_time_s, sign * bound, _BOUND, age_lo)
         same_sign = self._held_sign == 0 or self._held_sign == sign
         if held <= bound and self._held_exact and same_sign:
-            return self._make(sample, self._held_sign * held, VelocitySource.HELD, age_lo)
+            return self._make(host_time_s, self._held_sign * held, _HELD, age_lo)
         magnitude = min(held, bound)
         velocity = sign * magnitude if magnitude > 0.0 else 0.0
-        return self._make(sample, velocity, VelocitySource.BOUND, age_lo)
+        return self._make(host_time_s, velocity, _BOUND, age_lo)
