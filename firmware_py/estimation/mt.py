@@ -70,6 +70,42 @@ EstimateValues = tuple[float, bool, bool, VelocitySource, float, float, float, f
 class MTEstimator:
     """M/T velocity and accumulated angle of one wheel, updated once per WheelEncoder frame."""
 
+    __slots__ = (
+        "_after_fault",
+        "_age_hi",
+        "_age_lo",
+        "_angle_counts",
+        "_count_half",
+        "_count_modulus",
+        "_counts",
+        "_estimate",
+        "_had_data",
+        "_has_ref",
+        "_held",
+        "_held_exact",
+        "_held_sign",
+        "_hz",
+        "_last_payload",
+        "_max_age",
+        "_max_speed",
+        "_p",
+        "_prev_reset_flag",
+        "_ref_alive",
+        "_ref_count",
+        "_ref_forward",
+        "_ref_host",
+        "_ref_payload",
+        "_ref_since",
+        "_ref_time",
+        "_stale_after",
+        "_step",
+        "_tick_s",
+        "_time_modulus",
+        "_tolerance",
+        "_values",
+        "_window_trusted",
+    )
+
     def __init__(self, params: MTParameters) -> None:
         if not isinstance(params, MTParameters):
             raise TypeError(f"params must be MTParameters, got {type(params).__name__}")
@@ -77,7 +113,6 @@ class MTEstimator:
         self._step = params.step_rad
         self._hz = params.timer_hz
         self._tick_s = 1.0 / params.timer_hz
-        self._slack_s = _SLACK_TICKS * self._tick_s
         self._count_modulus = params.count_modulus
         self._count_half = params.count_modulus // 2
         self._time_modulus = params.time_modulus
