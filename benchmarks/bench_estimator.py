@@ -8,14 +8,22 @@ the WheelEncoder frames through :class:`~firmware_py.estimation.MTEstimator`. Al
 scored on the same samples (after each has produced its first value) against the true speed at
 the sampling instant.
 
+The cost of one M/T update is a separate stage: CPU-time medians (``time.process_time``, garbage
+collector off) of the frames of one 10 rad/s run through the previous implementation
+(``benchmarks.reference_mt``: ``update`` + ``estimate``), the current one the same way, and the
+current one through ``update_fields`` + ``estimate_values`` (no object per frame), the three
+interleaved sample by sample in one run; old, new and their ratio are printed. Target <= 2 µs.
+
 Run: ``ssmp bench estimator`` or ``python -m benchmarks.bench_estimator [--help]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
+import statistics
 import sys
 import time
 from collections.abc import Sequence
@@ -40,6 +48,8 @@ DEFAULT_SAMPLES = 1000
 DEFAULT_SPEEDS: tuple[float, ...] = tuple(float(v) for v in np.geomspace(0.05, 200.0, 15))
 WARMUP_S = 0.5  # the wheel turns (and the node runs) this long before the first sample
 MT_TARGET = 1.0e-3  # M/T relative error target from 1 rad/s up
+UPDATE_TARGET_US = 2.0  # one M/T update on the fast path
+COST_SPEED_RAD_S = 10.0
 
 
 def _trajectory(
@@ -91,6 +101,61 @@ def _run_methods(
             mt_est[j] = est.velocity_rad_s
     per_update_s = (time.perf_counter() - started) / n
     return m_est, t_est, mt_est, per_update_s
+
+
+def update_cost_us(samples: Sequence[Any], params: MTParameters, repeats: int = 9) -> dict:
+    """Median CPU µs per frame of the old estimator, the new one and its field path (module
+    doc), interleaved; ``ratio`` = old / new fields path."""
+    from benchmarks.reference_mt import MTEstimator as ReferenceMTEstimator
+
+    fields = [
+        (
+            s.host_time_s,
+            s.alive_counter,
+            s.edge_count,
+            s.edge_time,
+            s.since_edge_ms,
+            s.forward,
+            s.node_reset,
+            s.sensor_fault,
+        )
+        for s in samples
+    ]
+
+    def through_samples(cls: type) -> float:
+        estimator = cls(params)
+        update = estimator.update
+        start = time.process_time()
+        for sample in samples:
+            update(sample)
+            estimator.estimate  # noqa: B018 (what a consumer reads per frame)
+        return time.process_time() - start
+
+    def through_fields() -> float:
+        estimator = MTEstimator(params)
+        update = estimator.update_fields
+        start = time.process_time()
+        for values in fields:
+            update(*values)
+            estimator.estimate_values  # noqa: B018
+        return time.process_time() - start
+
+    costs: dict[str, list[float]] = {"old": [], "new_sample": [], "new_fields": []}
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            costs["old"].append(through_samples(ReferenceMTEstimator))
+            costs["new_sample"].append(through_samples(MTEstimator))
+            costs["new_fields"].append(through_fields())
+    finally:
+        if was_enabled:
+            gc.enable()
+    out = {f"{k}_us": statistics.median(v) / len(samples) * 1e6 for k, v in costs.items()}
+    out["ratio"] = out["old_us"] / out["new_fields_us"]
+    out["frames"] = len(samples)
+    out["target_us"] = UPDATE_TARGET_US
+    return out
 
 
 def _stats(errors: NDArray[np.float64]) -> tuple[float, float]:
@@ -159,6 +224,8 @@ def run(
             row[f"{name}_max"] = worst
         rows.append(row)
     from_one = [r for r in rows if r["speed_rad_s"] >= 1.0]
+    times, angles = _trajectory(COST_SPEED_RAD_S, sample_times[-1], 0.0, ripple_hz, sample_hz)
+    cost = update_cost_us(simulate_node(node, times, angles, sample_times).samples, params)
     return {
         "counts_per_rev": counts_per_rev,
         "timer_hz": timer_hz,
@@ -175,6 +242,7 @@ def run(
             for r in rows
         ),
         "mt_update_us_median": float(np.median(update_costs) * 1e6),
+        "mt_update_cost": cost,
     }
 
 
@@ -199,6 +267,15 @@ def format_table(result: dict[str, Any]) -> str:
         f"\n\nM/T max error from 1 rad/s up: {100 * result['mt_max_error_from_1_rad_s']:.3g} % "
         f"(target {100 * result['mt_target']:g} %); M/T never worse than M and T: "
         f"{result['mt_not_worse_anywhere']}; M/T update {result['mt_update_us_median']:.1f} us"
+    )
+    cost = result["mt_update_cost"]
+    tail += (
+        f"\nM/T update, CPU µs per frame (median, {cost['frames']} frames at "
+        f"{COST_SPEED_RAD_S:g} rad/s, interleaved): old {cost['old_us']:.2f}, new "
+        f"{cost['new_sample_us']:.2f} (update + estimate), new fields path "
+        f"{cost['new_fields_us']:.2f} (update_fields + estimate_values), ratio old/new "
+        f"{cost['ratio']:.2f}; target {cost['target_us']:.1f} µs: "
+        f"{'met' if cost['new_fields_us'] <= cost['target_us'] else 'MISSED'}"
     )
     return head + "\n".join(lines) + tail
 

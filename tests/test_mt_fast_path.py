@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from firmware_py.estimation import EncoderSample, MTEstimator, MTParameters
-from tests.reference_mt import MTEstimator as ReferenceMTEstimator
+from benchmarks.reference_mt import MTEstimator as ReferenceMTEstimator
 
 PARAMS = MTParameters(counts_per_rev=4096, count_modulus=2**16, time_modulus=2**24)
 ACTIONS = (

@@ -1,5 +1,6 @@
 """A frozen copy of the M/T estimator before its plain-float rewrite (issue 16): the reference
-the current one is checked against in tests/test_mt_fast_path.py. Not used by the firmware.
+the current one is checked against (tests/test_mt_fast_path.py) and timed against
+(benchmarks/bench_estimator.py). Not used by the firmware.
 
 The original module doc follows.
 
