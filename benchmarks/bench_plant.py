@@ -7,7 +7,13 @@
   ``lockstep`` python-can interface; also measured on python-can's ``virtual`` interface);
 * where the time goes: a profile of the same run, grouped by component.
 
-Run: ``ssmp bench plant`` (or ``python -m benchmarks.bench_plant``).
+* the plant-period stage: one physical-plant period (2 ms: RK4 substeps + ``truth()``) on the
+  reference path (``integrator="reference"``: list derivative, numpy truth) and on the scalar
+  path (the default: generated straight-line RK4, light truth), CPU-time medians with the two
+  interleaved sample by sample in one run, old, new and their ratio (target <= 30 µs).
+
+Run: ``ssmp bench plant`` (or ``python -m benchmarks.bench_plant``; ``--stage plant`` runs the
+plant-period stage alone, in seconds).
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import math
 import pstats
 import statistics
 import sys
@@ -26,6 +33,7 @@ from typing import Any
 from firmware_py.config import load_config
 
 TARGET_RTF = 20.0
+PLANT_PERIOD_TARGET_US = 30.0
 COMPONENTS: tuple[tuple[str, str], ...] = (
     ("plant physics", "sim_bus/plant/"),
     ("simulator devices + node", "sim_bus/"),
@@ -54,6 +62,69 @@ def plant_step_us(kind: str, repeats: int = 5, steps: int = 2000) -> float:
             plant.truth()
         samples.append((time.perf_counter() - start) / steps * 1e6)
     return statistics.median(samples)
+
+
+def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
+    """CPU µs of one 2 ms physical-plant period (step + truth), reference vs scalar path,
+    interleaved; median of ``repeats`` samples of ``periods`` periods each."""
+    import gc
+
+    from sim_bus.plant.physical import PhysicalPlant
+
+    cfg = load_config(None, {"sim": {"plant": "physical"}})
+    from firmware_py.runtime.simulation import build_plant
+
+    template = build_plant(cfg)
+    paths = ("reference", "scalar")
+    samples: dict[str, list[float]] = {path: [] for path in (*paths, "scalar_step_only")}
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            for path in paths:
+                plant = PhysicalPlant(
+                    template.params,
+                    template.physical,
+                    max_step_s=template.max_step_s,
+                    integrator=path,
+                )
+                plant.reset(0.0, 0.0, 0.0, vx=1.0, omega=0.1)
+                step, truth = plant.step, plant.truth
+                start = time.process_time()
+                for k in range(periods):
+                    step(3.0 + 1e-3 * k, 4.0, 0.002)
+                    truth()
+                samples[path].append((time.process_time() - start) / periods * 1e6)
+                if path == "scalar":
+                    start = time.process_time()
+                    for k in range(periods):
+                        step(3.0 + 1e-3 * k, 4.0, 0.002)
+                    elapsed = time.process_time() - start
+                    samples["scalar_step_only"].append(elapsed / periods * 1e6)
+    finally:
+        if was_enabled:
+            gc.enable()
+    old, new = statistics.median(samples["reference"]), statistics.median(samples["scalar"])
+    return {
+        "reference_us": old,
+        "scalar_us": new,
+        "scalar_step_only_us": statistics.median(samples["scalar_step_only"]),
+        "ratio": old / new,
+        "substeps": max(1, math.ceil(0.002 / template.max_step_s - 1e-9)),
+        "target_us": PLANT_PERIOD_TARGET_US,
+        "meets_target": new <= PLANT_PERIOD_TARGET_US,
+    }
+
+
+def format_plant_period(stage: dict[str, Any]) -> str:
+    """The plant-period stage as text."""
+    return (
+        f"physical plant period (2 ms, {stage['substeps']} RK4 substeps + truth), CPU µs, "
+        f"median, interleaved: old (reference) {stage['reference_us']:.1f}, new (scalar) "
+        f"{stage['scalar_us']:.1f} (of which step {stage['scalar_step_only_us']:.1f}), ratio "
+        f"{stage['ratio']:.2f}; target "
+        f"{stage['target_us']:.0f} µs: {'met' if stage['meets_target'] else 'MISSED'}"
+    )
 
 
 def lockstep_run(duration_s: float, interface: str = "lockstep") -> dict[str, Any]:
@@ -207,9 +278,11 @@ def run(duration_s: float = 100.0, profile_s: float = 5.0) -> dict[str, Any]:
     lockstep = lockstep_run(duration_s)
     virtual = lockstep_run(min(duration_s, 10.0), "virtual")
     floor = frame_path_floor_us()
+    period = plant_period_us()
     budget_us = 1e6 / 500.0 / TARGET_RTF  # µs of wall time per 2 ms tick at the target
     return {
         "plant_step_us": {"ideal": ideal, "physical": physical},
+        "plant_period": period,
         "frame_path_floor": floor,
         "tick_budget_at_target_us": budget_us,
         "lockstep": lockstep,
@@ -227,6 +300,7 @@ def format_table(result: dict[str, Any]) -> str:
         "plant step (one 2 ms control period incl. RK4 substeps and truth), median:",
         f"  ideal    {result['plant_step_us']['ideal']:8.1f} µs",
         f"  physical {result['plant_step_us']['physical']:8.1f} µs",
+        format_plant_period(result["plant_period"]),
         "",
         "lockstep circle at 500 Hz, firmware in the loop, frames encoded/decoded for real:",
         f"  {'bus':<10} {'simulated':>9} {'wall':>8} {'µs/tick':>8} {'RTF':>6}",
@@ -272,9 +346,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench_plant", description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=100.0, help="simulated seconds")
     parser.add_argument("--json", type=Path, default=None)
+    parser.add_argument(
+        "--stage", choices=("all", "plant"), default="all", help="plant: the plant period only"
+    )
     args = parser.parse_args(argv)
-    result = run(args.duration)
-    print(format_table(result))
+    if args.stage == "plant":
+        result = {"plant_period": plant_period_us()}
+        print(format_plant_period(result["plant_period"]))
+    else:
+        result = run(args.duration)
+        print(format_table(result))
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     return 0

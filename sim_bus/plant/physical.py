@@ -28,6 +28,7 @@ from sim_bus.plant.physical_scalar import compile_advance
 from sim_bus.plant.tyre import SERIES_LIMIT
 
 INTEGRATORS = ("scalar", "reference")
+_new_truth = object.__new__
 
 DEFAULT_STEP_FRACTION = 0.6
 """Default substep as a fraction of the RK4 stability limit: the stiffest (tyre-spin) mode, a
@@ -326,7 +327,10 @@ class PhysicalPlant:
         chassis += 2.0 * mc * om * (dx * vy - dy * vx)
         wheels = params.wheel_inertia * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
         applied1, applied4 = self._applied
-        return PlantTruth(
+        # the fields set straight into the instance dict: a frozen dataclass's __init__ costs
+        # one object.__setattr__ per field (a third of this method); the object is the same
+        truth = _new_truth(PlantTruth)
+        truth.__dict__.update(
             time=self._time,
             x=s[0],
             y=s[1],
@@ -349,6 +353,7 @@ class PhysicalPlant:
             dissipated_power=dissipated,
             torque=(applied1, applied4),
         )
+        return truth
 
     def _reference_truth(self) -> PlantTruth:
         """``truth()`` through ``PhysicalDynamics.contacts`` and numpy (the reference)."""
