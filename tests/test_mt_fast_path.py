@@ -8,8 +8,8 @@ import math
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from firmware_py.estimation import EncoderSample, MTEstimator, MTParameters
 from benchmarks.reference_mt import MTEstimator as ReferenceMTEstimator
+from firmware_py.estimation import EncoderSample, MTEstimator, MTParameters
 
 PARAMS = MTParameters(counts_per_rev=4096, count_modulus=2**16, time_modulus=2**24)
 ACTIONS = (

@@ -47,3 +47,32 @@ def test_unknown_integrator_is_refused() -> None:
         PhysicalPlant(
             PlantParameters.paper(), PhysicalParameters.preset("asphalt"), integrator="euler"
         )
+
+
+@pytest.mark.parametrize("com_height", [0.0, 0.3])
+def test_jitted_period_gives_the_scalar_trajectory_to_1e_9(tmp_path, monkeypatch, com_height):
+    pytest.importorskip("numba")
+    monkeypatch.setenv("SSMP_JIT_CACHE_DIR", str(tmp_path))
+    physical = replace(PhysicalParameters.preset("grass"), com_height=com_height)
+    jit = PhysicalPlant(PlantParameters.paper(), physical, integrator="jit")
+    scalar = PhysicalPlant(PlantParameters.paper(), physical)
+    for plant in (jit, scalar):
+        plant.reset(0.1, -0.2, 0.3, vx=1.0, vy=0.05, omega=0.4)
+    rng = random.Random(11)
+    for _ in range(2000):
+        tau1, tau4 = rng.uniform(-60, 60), rng.uniform(-60, 60)
+        jit.step(tau1, tau4, 0.002)
+        scalar.step(tau1, tau4, 0.002)
+        assert max(abs(a - b) for a, b in zip(jit.state, scalar.state, strict=True)) <= 1e-9
+    assert jit.applied_torque == pytest.approx(scalar.applied_torque, abs=1e-9)
+    assert list(tmp_path.glob("ssmp_physical_*.py"))  # the source numba caches against
+
+
+def test_jit_without_numba_names_the_extra(monkeypatch) -> None:
+    import sim_bus.plant.physical_jit as physical_jit
+
+    monkeypatch.setattr(physical_jit, "jit_available", lambda: False)
+    with pytest.raises(ValueError, match=r"integrator: .*pip install 'ssmp\[fast\]'"):
+        PhysicalPlant(
+            PlantParameters.paper(), PhysicalParameters.preset("asphalt"), integrator="jit"
+        )

@@ -27,7 +27,7 @@ from sim_bus.plant.physical_dynamics import (
 from sim_bus.plant.physical_scalar import compile_advance
 from sim_bus.plant.tyre import SERIES_LIMIT
 
-INTEGRATORS = ("scalar", "reference")
+INTEGRATORS = ("scalar", "reference", "jit")
 _new_truth = object.__new__
 
 DEFAULT_STEP_FRACTION = 0.6
@@ -54,8 +54,9 @@ class PhysicalPlant:
 
     ``integrator``: ``"scalar"`` (default) runs each period through the generated straight-line
     RK4 of :mod:`sim_bus.plant.physical_scalar`; ``"reference"`` through
-    ``PhysicalDynamics.derivative`` on lists, the readable form it is checked against. Both give
-    the same floats.
+    ``PhysicalDynamics.derivative`` on lists, the readable form it is checked against (both give
+    the same floats); ``"jit"`` compiles the scalar source with numba
+    (:mod:`sim_bus.plant.physical_jit`, ``pip install .[fast]``; the same trajectory to 1e-9).
     """
 
     def __init__(
@@ -78,7 +79,17 @@ class PhysicalPlant:
         self._physical = physical
         self._dynamics = PhysicalDynamics(params, physical)
         self.integrator = integrator
-        self._advance = compile_advance(self._dynamics) if integrator == "scalar" else None
+        if integrator == "scalar":
+            self._advance = compile_advance(self._dynamics)
+        elif integrator == "jit":
+            from sim_bus.plant.physical_jit import JitUnavailable, compile_jit_advance
+
+            try:
+                self._advance = compile_jit_advance(self._dynamics)
+            except JitUnavailable as exc:
+                raise ValueError(f"integrator: {exc}") from None
+        else:
+            self._advance = None
         self._stable_step_limit_s = self._dynamics.stable_step_limit()
         if max_step_s is None:
             self._max_step_s = DEFAULT_STEP_FRACTION * self._stable_step_limit_s

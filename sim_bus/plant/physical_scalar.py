@@ -132,8 +132,12 @@ def _rate_name(out: str, inputs: list[str], index: int) -> str:
     return f"{out}{index}"
 
 
-def advance_source(dynamics: PhysicalDynamics) -> str:
-    """The source of ``advance`` for ``dynamics`` (see the module doc)."""
+def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> str:
+    """The source of ``advance`` for ``dynamics`` (see the module doc).
+
+    ``tuple_state``: the new state is returned as a tuple instead of a list (the form numba
+    compiles, :mod:`sim_bus.plant.physical_jit`).
+    """
     size = dynamics.state_size
     read = [*_READ, *range(BASE_STATE_SIZE, size)]
     state = [f"s{i}" for i in range(size)]
@@ -176,7 +180,8 @@ def advance_source(dynamics: PhysicalDynamics) -> str:
         body.append(f"    s{i} = s{i} + sixth * ({a} + 2.0 * ({b} + {c}) + {d})")
     body += ["    applied1 = end1", "    applied4 = end4"]
     lines += ["    " + line for line in body]
-    lines.append(f"    return [{', '.join(state)}], applied1, applied4")
+    new_state = f"({', '.join(state)},)" if tuple_state else f"[{', '.join(state)}]"
+    lines.append(f"    return {new_state}, applied1, applied4")
     return "\n".join(lines)
 
 
