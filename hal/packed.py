@@ -226,11 +226,12 @@ class PackedCodec:
         self.max_lost_frames = validate_max_lost(max_lost_frames)
         self.rejections: Counter[RejectReason] = Counter()
         self.rejections_by_frame: Counter[tuple[str, RejectReason]] = Counter()
-        self.accepted: Counter[str] = Counter()
-        self.lost_frames: Counter[str] = Counter()
+        # plain dicts on the hot path (a Counter's item update is not specialised by CPython)
+        self._accepted: dict[str, int] = {f.name: 0 for f in catalog.frames}
         self.lost_before: dict[int, int] = {}
         self._tx_counter: dict[int, int] = {}
-        self._rx_last: dict[int, int] = {}
+        self.lost_frames: Counter[str] = Counter()  # only touched when frames were lost
+        self._rx_last: dict[int, int] = {f.frame_id: -1 for f in catalog.frames}  # -1: none
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
@@ -249,6 +250,11 @@ class PackedCodec:
             self._tx_counter[spec.frame_id] = 0
             self._encoders[spec.name] = self._compile_encoder(spec, cells, padded, tx_layout)
             self._decoders[spec.frame_id] = self._compile_decoder(spec, cells, rx_layout)
+
+    @property
+    def accepted(self) -> Counter[str]:
+        """Frame name -> frames accepted (a snapshot; names with none left out)."""
+        return Counter({name: count for name, count in self._accepted.items() if count})
 
     @classmethod
     def default(cls, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> PackedCodec:
@@ -381,7 +387,7 @@ class PackedCodec:
             "_RX_LAST": self._rx_last,
             "_LOST_BEFORE": self.lost_before,
             "_LOST_FRAMES": self.lost_frames,
-            "_ACCEPTED": self.accepted,
+            "_ACCEPTED": self._accepted,
             "_reject": self._reject,
             "_WRONG_DLC": RejectReason.WRONG_DLC,
             "_BAD_CRC": RejectReason.BAD_CRC,
@@ -408,9 +414,9 @@ class PackedCodec:
             f"    counter = {counter_bits} & 15",
             f"    if counter > {ALIVE_COUNTER_MAX}:",
             f"        return _reject(_OUT_OF_RANGE, {name})",
-            f"    last = _RX_LAST.get({fid})",
+            f"    last = _RX_LAST[{fid}]",
             "    lost = 0",
-            "    if last is not None:",
+            "    if last >= 0:",
             f"        lost = (counter - last) % {ALIVE_COUNTER_MODULUS} - 1",
             "        if lost < 0:",
             f"            return _reject(_REPEATED, {name})",
@@ -470,14 +476,16 @@ class PackedCodec:
     def reset_receive_counters(self, name: str | None = None) -> None:
         """Forget the last received alive counter (of one frame, or all): the next is INITIAL."""
         if name is None:
-            self._rx_last.clear()
+            for frame_id in self._rx_last:
+                self._rx_last[frame_id] = -1
         else:
-            self._rx_last.pop(self.frame(name).frame_id, None)
+            self._rx_last[self.frame(name).frame_id] = -1
 
     def reset_statistics(self) -> None:
         """Zero the rejection, acceptance and lost-frame statistics."""
         self.rejections.clear()
         self.rejections_by_frame.clear()
-        self.accepted.clear()
+        for frame_name in self._accepted:
+            self._accepted[frame_name] = 0
         self.lost_frames.clear()
         self.lost_before.clear()
