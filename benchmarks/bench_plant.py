@@ -73,10 +73,15 @@ def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
 
     cfg = load_config(None, {"sim": {"plant": "physical"}})
     from firmware_py.runtime.simulation import build_plant
+    from sim_bus.plant.physical_jit import jit_available
 
     template = build_plant(cfg)
-    paths = ("reference", "scalar")
+    paths: tuple[str, ...] = (
+        ("reference", "scalar", "jit") if jit_available() else ("reference", "scalar")
+    )
     samples: dict[str, list[float]] = {path: [] for path in (*paths, "scalar_step_only")}
+    if "jit" in paths:  # compile (or load from numba's cache) outside the timed samples
+        PhysicalPlant(template.params, template.physical, integrator="jit").step(0.0, 0.0, 0.002)
     was_enabled = gc.isenabled()
     gc.disable()
     try:
@@ -105,7 +110,9 @@ def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
         if was_enabled:
             gc.enable()
     old, new = statistics.median(samples["reference"]), statistics.median(samples["scalar"])
+    jit = statistics.median(samples["jit"]) if samples.get("jit") else None
     return {
+        "jit_us": jit,
         "reference_us": old,
         "scalar_us": new,
         "scalar_step_only_us": statistics.median(samples["scalar_step_only"]),
@@ -118,11 +125,13 @@ def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
 
 def format_plant_period(stage: dict[str, Any]) -> str:
     """The plant-period stage as text."""
+    jit = stage.get("jit_us")
+    extra = "" if jit is None else f"; jit (numba) {jit:.1f}"
     return (
         f"physical plant period (2 ms, {stage['substeps']} RK4 substeps + truth), CPU µs, "
         f"median, interleaved: old (reference) {stage['reference_us']:.1f}, new (scalar) "
         f"{stage['scalar_us']:.1f} (of which step {stage['scalar_step_only_us']:.1f}), ratio "
-        f"{stage['ratio']:.2f}; target "
+        f"{stage['ratio']:.2f}{extra}; target "
         f"{stage['target_us']:.0f} µs: {'met' if stage['meets_target'] else 'MISSED'}"
     )
 
