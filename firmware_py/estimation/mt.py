@@ -61,6 +61,15 @@ _INF = math.inf
 _NONE, _MT, _HELD = VelocitySource.NONE, VelocitySource.MT, VelocitySource.HELD
 _BOUND, _STANDSTILL = VelocitySource.BOUND, VelocitySource.STANDSTILL
 _COUNTER_NAMES = AnomalyCounters.__slots__
+# verdicts as module constants: one global load each on the hot path
+_ACCEPTED = FrameVerdict.ACCEPTED
+_ANCHORED = FrameVerdict.ANCHORED
+_FAULT = FrameVerdict.FAULT
+_INCONSISTENT = FrameVerdict.INCONSISTENT
+_LATE = FrameVerdict.LATE
+_NODE_RESET = FrameVerdict.NODE_RESET
+_REPEATED = FrameVerdict.REPEATED
+_STALE_GAP = FrameVerdict.STALE_GAP
 
 # The estimate as a tuple, in VelocityEstimate field order:
 # (velocity_rad_s, valid, bounded, source, speed_bound_rad_s, angle_rad, edge_age_s, host_time_s)
@@ -97,6 +106,7 @@ class MTEstimator:
         "_ref_payload",
         "_ref_since",
         "_ref_time",
+        "_slack_s",
         "_stale_after",
         "_step",
         "_tick_s",
@@ -113,6 +123,7 @@ class MTEstimator:
         self._step = params.step_rad
         self._hz = params.timer_hz
         self._tick_s = 1.0 / params.timer_hz
+        self._slack_s = _SLACK_TICKS * self._tick_s
         self._count_modulus = params.count_modulus
         self._count_half = params.count_modulus // 2
         self._time_modulus = params.time_modulus
@@ -231,7 +242,7 @@ class MTEstimator:
         )
         if payload == self._last_payload:
             self._counts["repeated"] += 1
-            return FrameVerdict.REPEATED
+            return _REPEATED
         self._last_payload = payload
         self._estimate = None
         previous_flag = self._prev_reset_flag
@@ -241,18 +252,18 @@ class MTEstimator:
             self._has_ref = False
             self._after_fault = True
             self._values = self._invalid(host_time_s, _INF)
-            return FrameVerdict.FAULT
+            return _FAULT
         if node_reset and not previous_flag:
             counted = self._had_data
             if counted:
                 self._counts["node_resets"] += 1
             self._anchor(payload, host_time_s, trusted=False)
-            return FrameVerdict.NODE_RESET if counted else FrameVerdict.ANCHORED
+            return _NODE_RESET if counted else _ANCHORED
         if not self._has_ref:
             self._anchor(payload, host_time_s, trusted=not (node_reset or self._after_fault))
-            return FrameVerdict.ANCHORED
+            return _ANCHORED
         verdict = self._advance(payload, host_time_s)
-        if verdict is FrameVerdict.LATE:
+        if verdict is _LATE:
             self._prev_reset_flag = previous_flag
         return verdict
 
@@ -261,13 +272,7 @@ class MTEstimator:
     def _advance(
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
     ) -> FrameVerdict:
-        alive, count, edge_time, since, forward = (
-            payload[0],
-            payload[1],
-            payload[2],
-            payload[3],
-            payload[4],
-        )
+        alive, count, edge_time, since, forward, _, _ = payload
         host_dt = host_time_s - self._ref_host
         alive_delta = (alive - self._ref_alive) % ALIVE_COUNTER_MODULUS
         behind = alive_delta >= _BEHIND
@@ -319,22 +324,52 @@ class MTEstimator:
         if abs(velocity) > self._max_speed:
             return self._inconsistent(payload, host_time_s)
         counts = self._counts
-        counts["missing"] += max(alive_delta - 1, 0)
+        if alive_delta > 1:
+            counts["missing"] += alive_delta - 1
         self._angle_counts += delta_count
-        self._set_ref(payload, host_time_s)
+        self._ref_payload = payload  # the new reference frame (``_set_ref``, inlined)
+        self._ref_host = host_time_s
+        self._ref_alive = alive
+        self._ref_count = count
+        self._ref_time = edge_time
+        self._ref_since = since
+        self._ref_forward = forward
         self._age_lo, self._age_hi = age_lo, age_hi
         if host_dt > self._stale_after:
             counts["stale_gaps"] += 1
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None
             self._values = self._invalid(host_time_s, self._bound(age_lo))
-            return FrameVerdict.STALE_GAP
+            return _STALE_GAP
         counts["accepted"] += 1
         if edge_same:
             self._values = self._no_edge_estimate(host_time_s, forward, age_lo)
+        elif self._window_trusted:
+            # new edges: the exact mean over the window (MT), or, when the node-time span is
+            # only known from below (the reference edge's age had saturated before the
+            # estimator saw it), an upper bound of it (BOUND)
+            self._held = abs(velocity)
+            self._held_exact = exact
+            self._held_sign = (velocity > 0.0) - (velocity < 0.0)
+            age = age_lo - self._slack_s
+            self._values = (
+                velocity,
+                True,
+                not exact,
+                _MT if exact else _BOUND,
+                self._step / age if age > 0.0 else _INF,
+                self._angle_counts * self._step,
+                age_lo,
+                host_time_s,
+            )
         else:
-            self._values = self._window_estimate(host_time_s, velocity, exact, age_lo)
-        return FrameVerdict.ACCEPTED
+            # a window that starts at an edge latched during a node's boot or a sensor fault
+            # may not start at a real edge (the boot pseudo-edge: Δx can be one step too
+            # many): no estimate; the next window starts at a real edge
+            self._window_trusted = True
+            self._held = None
+            self._values = self._invalid(host_time_s, self._bound(age_lo))
+        return _ACCEPTED
 
     def _set_ref(
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
@@ -355,7 +390,7 @@ class MTEstimator:
         if behind:
             self._counts["late"] += 1
             self._last_payload = self._ref_payload
-            return FrameVerdict.LATE
+            return _LATE
         return self._inconsistent(payload, host_time_s)
 
     def _inconsistent(
@@ -363,7 +398,7 @@ class MTEstimator:
     ) -> FrameVerdict:
         self._counts["inconsistent"] += 1
         self._anchor(payload, host_time_s, trusted=False)
-        return FrameVerdict.INCONSISTENT
+        return _INCONSISTENT
 
     def _anchor(
         self,
@@ -389,7 +424,7 @@ class MTEstimator:
 
     def _bound(self, age_lo: float) -> float:
         """Upper bound on |ω| (rad/s) with no edge for ``age_lo`` seconds (inf if ~0)."""
-        age = age_lo - _SLACK_TICKS * self._tick_s
+        age = age_lo - self._slack_s
         return self._step / age if age > 0.0 else _INF
 
     def _invalid(self, host_time_s: float, bound: float) -> EstimateValues:
@@ -417,26 +452,6 @@ class MTEstimator:
             age_lo,
             host_time_s,
         )
-
-    def _window_estimate(
-        self, host_time_s: float, velocity: float, unique_span: bool, age_lo: float
-    ) -> EstimateValues:
-        """New edges: the exact mean over the window, an upper bound, or nothing.
-
-        A window that starts at an edge latched during a node's boot or a sensor fault may not
-        start at a real edge (the node's boot pseudo-edge: Δx can be one step too many), so it
-        gives no estimate; the next window starts at a real edge. A window whose node-time span
-        is only known from below (the reference edge's age had saturated before the estimator
-        saw it) gives an upper bound of its mean: BOUND.
-        """
-        if not self._window_trusted:
-            self._window_trusted = True
-            self._held = None
-            return self._invalid(host_time_s, self._bound(age_lo))
-        self._held = abs(velocity)
-        self._held_exact = unique_span
-        self._held_sign = (velocity > 0.0) - (velocity < 0.0)
-        return self._make(host_time_s, velocity, _MT if unique_span else _BOUND, age_lo)
 
     def _no_edge_estimate(self, host_time_s: float, forward: bool, age_lo: float) -> EstimateValues:
         """No new edge: hold the last M/T value under the decaying bound, 0 after max age."""
