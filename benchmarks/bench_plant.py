@@ -64,11 +64,28 @@ def plant_step_us(kind: str, repeats: int = 5, steps: int = 2000) -> float:
     return statistics.median(samples)
 
 
+def _period_cpu_us(plant: Any, periods: int, with_truth: bool) -> float:
+    """CPU µs per 2 ms period of ``plant`` (step, and truth if ``with_truth``)."""
+    plant.reset(0.0, 0.0, 0.0, vx=1.0, omega=0.1)
+    step, truth = plant.step, plant.truth
+    start = time.process_time()
+    if with_truth:
+        for k in range(periods):
+            step(3.0 + 1e-3 * k, 4.0, 0.002)
+            truth()
+    else:
+        for k in range(periods):
+            step(3.0 + 1e-3 * k, 4.0, 0.002)
+    return (time.process_time() - start) / periods * 1e6
+
+
 def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
     """CPU µs of one 2 ms physical-plant period (step + truth), reference vs scalar path,
-    interleaved; median of ``repeats`` samples of ``periods`` periods each."""
+    interleaved; median of ``repeats`` samples of ``periods`` periods each. ``ideal``: the same
+    for the ideal plant of the default config (reference vs scalar, step + truth and step)."""
     import gc
 
+    from sim_bus.plant.ideal import IdealPlant
     from sim_bus.plant.physical import PhysicalPlant
 
     cfg = load_config(None, {"sim": {"plant": "physical"}})
@@ -76,6 +93,10 @@ def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
     from sim_bus.plant.physical_jit import jit_available
 
     template = build_plant(cfg)
+    ideal_template = build_plant(load_config(None, {"sim": {"plant": "ideal"}}))
+    ideal_samples: dict[str, list[float]] = {
+        key: [] for key in ("reference", "scalar", "reference_step", "scalar_step")
+    }
     paths: tuple[str, ...] = (
         ("reference", "scalar", "jit") if jit_available() else ("reference", "scalar")
     )
@@ -106,12 +127,24 @@ def plant_period_us(repeats: int = 9, periods: int = 1000) -> dict[str, Any]:
                         step(3.0 + 1e-3 * k, 4.0, 0.002)
                     elapsed = time.process_time() - start
                     samples["scalar_step_only"].append(elapsed / periods * 1e6)
+            for path in ("reference", "scalar"):
+                ideal = IdealPlant(
+                    ideal_template.params,
+                    ideal_template.constraint_set,
+                    max_step_s=ideal_template.max_step_s,
+                    integrator=path,
+                )
+                ideal_samples[path].append(_period_cpu_us(ideal, periods, True))
+                ideal_samples[f"{path}_step"].append(_period_cpu_us(ideal, periods, False))
     finally:
         if was_enabled:
             gc.enable()
     old, new = statistics.median(samples["reference"]), statistics.median(samples["scalar"])
     jit = statistics.median(samples["jit"]) if samples.get("jit") else None
+    ideal = {f"{key}_us": statistics.median(v) for key, v in ideal_samples.items()}
+    ideal["ratio"] = ideal["reference_us"] / ideal["scalar_us"]
     return {
+        "ideal": ideal,
         "jit_us": jit,
         "reference_us": old,
         "scalar_us": new,
@@ -127,12 +160,19 @@ def format_plant_period(stage: dict[str, Any]) -> str:
     """The plant-period stage as text."""
     jit = stage.get("jit_us")
     extra = "" if jit is None else f"; jit (numba) {jit:.1f}"
-    return (
+    ideal = stage["ideal"]
+    physical = (
         f"physical plant period (2 ms, {stage['substeps']} RK4 substeps + truth), CPU µs, "
         f"median, interleaved: old (reference) {stage['reference_us']:.1f}, new (scalar) "
         f"{stage['scalar_us']:.1f} (of which step {stage['scalar_step_only_us']:.1f}), ratio "
         f"{stage['ratio']:.2f}{extra}; target "
         f"{stage['target_us']:.0f} µs: {'met' if stage['meets_target'] else 'MISSED'}"
+    )
+    return physical + (
+        f"\nideal plant period (2 ms + truth), CPU µs, median, interleaved: old (reference) "
+        f"{ideal['reference_us']:.1f} (step {ideal['reference_step_us']:.1f}), new (scalar) "
+        f"{ideal['scalar_us']:.1f} (step {ideal['scalar_step_us']:.1f}), ratio "
+        f"{ideal['ratio']:.2f}"
     )
 
 

@@ -18,7 +18,10 @@ from numpy.typing import NDArray
 from sim_bus.parameters import PlantParameters
 from sim_bus.plant.body_dynamics import STATE_SIZE, TWIST, WHEEL_RATE, BodyFrameDynamics
 from sim_bus.plant.constraint_set import constraint_set_name, parse_constraint_set
+from sim_bus.plant.ideal_scalar import compile_advance
 from sim_bus.plant.integrate import rk4_step
+
+INTEGRATORS = ("scalar", "reference")
 
 DEFAULT_MAX_STEP_S = 0.001
 """Default RK4 substep (s); about 1/20 of the stability limit of the paper's defaults."""
@@ -79,7 +82,9 @@ class IdealPlant:
 
     ``max_step_s`` (s) bounds the RK4 substep; it must not exceed the stability limit of the
     stiffest (at-rest) linearization, ``stable_step_limit_s``. ``baumgarte`` (1/s) is the decay
-    rate imposed on a constraint residual.
+    rate imposed on a constraint residual. ``integrator``: ``"scalar"`` (default) steps through
+    the generated straight-line RK4 of :mod:`sim_bus.plant.ideal_scalar`, ``"reference"``
+    through ``BodyFrameDynamics.derivative`` and ``rk4_step``; both give the same floats.
     """
 
     def __init__(
@@ -89,7 +94,10 @@ class IdealPlant:
         *,
         max_step_s: float = DEFAULT_MAX_STEP_S,
         baumgarte: float = DEFAULT_BAUMGARTE,
+        integrator: str = "scalar",
     ) -> None:
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: must be one of {INTEGRATORS}, got {integrator!r}")
         if not isinstance(params, PlantParameters):
             raise ValueError(f"params: expected PlantParameters, got {type(params).__name__}")
         self._params = params
@@ -101,6 +109,8 @@ class IdealPlant:
         if rate < 0.0:
             raise ValueError(f"baumgarte: must be >= 0 (1/s), got {baumgarte!r}")
         self._dynamics = BodyFrameDynamics(params, self._wheels, rate)
+        self.integrator = integrator
+        self._advance = compile_advance(self._dynamics) if integrator == "scalar" else None
         self._stable_step_limit_s = self._dynamics.stable_step_limit()
         if self._max_step_s > self._stable_step_limit_s:
             raise ValueError(
@@ -174,6 +184,11 @@ class IdealPlant:
             raise ValueError(f"dt: must be > 0 s, got {dt!r}")
         substeps = max(1, math.ceil(duration / self._max_step_s - 1e-9))
         h = duration / substeps
+        if self._advance is not None:
+            self._state = self._advance(self._state, torque1, torque4, h, substeps)
+            self._time += duration
+            self._torque = (torque1, torque4)
+            return
         derivative = self._dynamics.derivative
 
         def rate(state: Sequence[float]) -> list[float]:

@@ -1,0 +1,144 @@
+"""The ideal plant's RK4 period as one generated function on unpacked floats.
+
+The same idea as :mod:`sim_bus.plant.physical_scalar`: the derivative of
+:class:`~sim_bus.plant.body_dynamics.BodyFrameDynamics` unrolled for its constraint set with
+every parameter as a literal, the four RK4 stages of ``integrate.rk4_step`` inlined, only the
+state components the derivative reads formed at the intermediate stages. Every expression keeps
+the operation order of the reference (``BodyFrameDynamics.derivative`` + ``rk4_step``), so the
+trajectory is the same float for float (``tests/test_ideal_scalar.py``).
+
+    advance(state, tau1, tau4, h, substeps) -> new state list
+
+with the held torques in N*m and the substep ``h`` in s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from sim_bus.plant.body_dynamics import STATE_SIZE, TWIST, WHEEL_RATE, BodyFrameDynamics
+
+IdealAdvance = Callable[..., list[float]]
+
+_READ = (2, TWIST, TWIST + 1, TWIST + 2, *range(WHEEL_RATE, STATE_SIZE))
+
+
+def _lit(value: float) -> str:
+    if not math.isfinite(value):
+        raise ValueError(f"ideal plant parameter {value!r} is not finite")
+    return f"({float(value)!r})"
+
+
+def _derivative_lines(dynamics: BodyFrameDynamics, inputs: list[str], out: str) -> list[str]:
+    """Source computing ``{out}{i}`` = d(state)/dt component i from the names ``inputs``."""
+    (mc, dx, dy, inv_vs, cv, *rest) = dynamics._chassis_constants
+    xs, cs = rest[:4], rest[4:]
+    inv_r, inv_iw, stab, k_over_r, r, r_over_vs = dynamics._wheel_constants
+    vx, vy, om = inputs[TWIST], inputs[TWIST + 1], inputs[TWIST + 2]
+    w = inputs[WHEEL_RATE:STATE_SIZE]
+    lines = []
+    for i in range(4):
+        lines.append(f"    v{i} = {vy} + {om} * {_lit(xs[i])}")
+    for i in range(4):
+        lines.append(
+            f"    f{i} = -({_lit(cs[i])} * _tanh(v{i} * {_lit(inv_vs)}) + {_lit(cv)} * v{i})"
+        )
+    if dynamics._has_rolling:
+        k = dynamics._rolling
+        lines += [
+            f"    p0 = tau1 - {_lit(k[0])} * _tanh({w[0]} * {_lit(r_over_vs)})",
+            f"    p1 = -{_lit(k[1])} * _tanh({w[1]} * {_lit(r_over_vs)})",
+            f"    p2 = -{_lit(k[2])} * _tanh({w[2]} * {_lit(r_over_vs)})",
+            f"    p3 = tau4 - {_lit(k[3])} * _tanh({w[3]} * {_lit(r_over_vs)})",
+        ]
+    else:
+        lines += ["    p0 = tau1", "    p1 = 0.0", "    p2 = 0.0", "    p3 = tau4"]
+    lines += [
+        f"    mc_om = {_lit(mc)} * {om}",
+        f"    rx = mc_om * ({vy} + {om} * {_lit(dx)})",
+        f"    ry = f0 + f1 + f2 + f3 - mc_om * ({vx} - {om} * {_lit(dy)})",
+        f"    rw = f0 * {_lit(xs[0])} + f1 * {_lit(xs[1])} + f2 * {_lit(xs[2])} + f3 * "
+        f"{_lit(xs[3])} - mc_om * ({_lit(dx)} * {vx} + {_lit(dy)} * {vy})",
+    ]
+    for i, yi in dynamics._constrained:
+        lines += [
+            f"    res{i} = {vx} - {om} * {_lit(yi)} - {_lit(r)} * {w[i]}",
+            f"    drive = p{i} * {_lit(inv_r)} - {_lit(stab)} * res{i}",
+            "    rx = rx + drive",
+            f"    rw = rw - {_lit(yi)} * drive",
+        ]
+    m = dynamics._inverse
+    lines += [
+        f"    {out}{TWIST} = {_lit(m[0])} * rx + {_lit(m[1])} * ry + {_lit(m[2])} * rw",
+        f"    {out}{TWIST + 1} = {_lit(m[3])} * rx + {_lit(m[4])} * ry + {_lit(m[5])} * rw",
+        f"    {out}{TWIST + 2} = {_lit(m[6])} * rx + {_lit(m[7])} * ry + {_lit(m[8])} * rw",
+    ]
+    constrained = dict(dynamics._constrained)
+    for i in range(4):
+        if i in constrained:
+            lines.append(
+                f"    {out}{WHEEL_RATE + i} = ({out}{TWIST} - {_lit(constrained[i])} * "
+                f"{out}{TWIST + 2}) * {_lit(inv_r)} + {_lit(k_over_r)} * res{i}"
+            )
+        else:
+            lines.append(f"    {out}{WHEEL_RATE + i} = p{i} * {_lit(inv_iw)}")
+    lines += [
+        f"    c = _cos({inputs[2]})",
+        f"    s = _sin({inputs[2]})",
+        f"    {out}0 = {vx} * c - {vy} * s",
+        f"    {out}1 = {vx} * s + {vy} * c",
+    ]
+    return lines
+
+
+def _rate_name(out: str, inputs: list[str], index: int) -> str:
+    """Derivative component ``index``: computed, or an input passed through (phi, theta_i)."""
+    if index == 2:
+        return inputs[TWIST + 2]
+    if 3 <= index < TWIST:
+        return inputs[WHEEL_RATE + index - 3]
+    return f"{out}{index}"
+
+
+def advance_source(dynamics: BodyFrameDynamics) -> str:
+    """The source of ``advance`` for ``dynamics`` (module doc)."""
+    state = [f"s{i}" for i in range(STATE_SIZE)]
+    body: list[str] = []
+    stage_inputs = {"a": state}
+    inputs = state
+    for number, out in enumerate("abcd"):
+        stage_inputs[out] = inputs
+        body += _derivative_lines(dynamics, inputs, out)
+        if out == "d":
+            break
+        step = "h" if number == 2 else "half"
+        stage = [f"t{out}{i}" for i in range(STATE_SIZE)]
+        body += [f"    {stage[i]} = s{i} + {step} * {_rate_name(out, inputs, i)}" for i in _READ]
+        inputs = stage
+    for i in range(STATE_SIZE):
+        a, b, c, d = (_rate_name(k, stage_inputs[k], i) for k in "abcd")
+        body.append(f"    s{i} = s{i} + sixth * ({a} + 2.0 * ({b} + {c}) + {d})")
+    lines = [
+        "def advance(state, tau1, tau4, h, substeps):",
+        "    half = 0.5 * h",
+        "    sixth = h / 6.0",
+        f"    {', '.join(state)}, = state",
+        "    for _ in range(substeps):",
+        *("    " + line for line in body),
+        f"    return [{', '.join(state)}]",
+    ]
+    return "\n".join(lines)
+
+
+def compile_advance(dynamics: BodyFrameDynamics) -> IdealAdvance:
+    """The generated ``advance`` of ``dynamics`` (module doc)."""
+    namespace: dict[str, Any] = {
+        "_tanh": math.tanh,
+        "_cos": math.cos,
+        "_sin": math.sin,
+    }
+    code = compile(advance_source(dynamics), "<ssmp ideal plant: advance>", "exec")
+    exec(code, namespace)  # source built only from validated parameter floats
+    return namespace["advance"]
