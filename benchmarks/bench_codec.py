@@ -11,6 +11,10 @@ frame type, and "overall" is the mean of the per-frame medians (each frame type 
 equally). Times are the process's CPU time (``time.process_time``); the garbage collector is off
 while a sample runs. Target: <= 2 µs per frame encode + decode on the packed path.
 
+The in-process bus is timed beside it (``bus``): one frame sent and received through
+:class:`hal.lockstep_bus.FrameChannel` (id set) against the python-can ``lockstep`` bus with the
+DBC's receive filters (``BusABC.recv`` and its filter loop), interleaved.
+
 Run: ``python -m benchmarks.bench_codec`` (or ``ssmp bench codec``).
 """
 
@@ -78,6 +82,48 @@ def _packed_sample(
     return middle - start, end - middle
 
 
+def bus_us(repeats: int = 9, loops: int = 2000) -> dict[str, float]:
+    """CPU µs per frame sent and received: python-can lockstep bus with the DBC filters (old)
+    versus FrameChannel with the same ids (new), interleaved."""
+    import can
+
+    from hal.lockstep_bus import FrameChannel
+
+    codec = Codec.default()
+    filters = codec.can_filters()
+    ids = {f["can_id"] for f in filters}
+    frame_id, data = 0x30, bytes(8)
+    message = can.Message(arbitration_id=frame_id, is_extended_id=False, data=data)
+    samples: dict[str, list[float]] = {"old": [], "new": []}
+    channel = FrameChannel("bench")
+    sender, receiver = channel.connect(), channel.connect(ids)
+    name = f"bench-codec-{id(channel)}"
+    with (
+        can.Bus(interface="lockstep", channel=name) as tx,
+        can.Bus(interface="lockstep", channel=name, can_filters=filters) as rx,
+    ):
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            for _ in range(repeats):
+                start = time.process_time()
+                for _ in range(loops):
+                    tx.send(message)
+                    rx.recv(0.0)
+                samples["old"].append((time.process_time() - start) / loops * 1e6)
+                send, recv, frame = sender.send, receiver.recv, (frame_id, data)
+                start = time.process_time()
+                for _ in range(loops):
+                    send(frame)
+                    recv()
+                samples["new"].append((time.process_time() - start) / loops * 1e6)
+        finally:
+            if was_enabled:
+                gc.enable()
+    old, new = statistics.median(samples["old"]), statistics.median(samples["new"])
+    return {"old_us": old, "new_us": new, "ratio": old / new, "filters": len(filters)}
+
+
 def run(repeats: int = 9, loops: int = 2000) -> dict:
     """Measure the three codec paths; returns µs per frame (median of ``repeats`` samples).
 
@@ -136,6 +182,7 @@ def run(repeats: int = 9, loops: int = 2000) -> dict:
         "frames": frames,
         "overall": overall,
         "meets_target": overall["packed_us"] <= TARGET_US,
+        "bus": bus_us(repeats, loops),
     }
 
 
@@ -160,6 +207,12 @@ def format_table(result: dict) -> str:
             f"{row['precompiled_decode_us']:8.2f} {row['precompiled_us']:8.2f} "
             f"{row['ratio']:6.2f} {row['cantools_us']:8.2f} {row['cantools_ratio']:6.1f}"
         )
+    bus = result["bus"]
+    lines.append(
+        f"in-process bus, send + receive, µs per frame: old (python-can lockstep, "
+        f"{bus['filters']} filters) {bus['old_us']:.2f}, new (FrameChannel) {bus['new_us']:.2f}, "
+        f"ratio {bus['ratio']:.1f}"
+    )
     verdict = "meets" if result["meets_target"] else "MISSES"
     lines.append(
         f"packed overall {result['overall']['packed_us']:.2f} µs: {verdict} the "
