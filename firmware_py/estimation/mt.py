@@ -262,7 +262,9 @@ class MTEstimator:
         if not self._has_ref:
             self._anchor(payload, host_time_s, trusted=not (node_reset or self._after_fault))
             return _ANCHORED
-        verdict = self._advance(payload, host_time_s)
+        verdict = self._advance(
+            payload, host_time_s, alive_counter, edge_count, edge_time, since_edge_ms, forward
+        )
         if verdict is _LATE:
             self._prev_reset_flag = previous_flag
         return verdict
@@ -270,9 +272,15 @@ class MTEstimator:
     # -- frame handling -------------------------------------------------------------------
 
     def _advance(
-        self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
+        self,
+        payload: tuple[int, int, int, int, bool, bool, bool],
+        host_time_s: float,
+        alive: int,
+        count: int,
+        edge_time: int,
+        since: int,
+        forward: bool,
     ) -> FrameVerdict:
-        alive, count, edge_time, since, forward, _, _ = payload
         host_dt = host_time_s - self._ref_host
         alive_delta = (alive - self._ref_alive) % ALIVE_COUNTER_MODULUS
         behind = alive_delta >= _BEHIND
@@ -319,7 +327,7 @@ class MTEstimator:
             exact = span_ticks + modulus > hi_ticks
         half = self._count_half
         delta_count = (count - self._ref_count + half) % self._count_modulus - half
-        delta_x = delta_count + int(self._ref_forward) - int(forward)
+        delta_x = delta_count + (1 if self._ref_forward else 0) - (1 if forward else 0)
         velocity = self._step * delta_x * self._hz / span_ticks if span_ticks else 0.0
         if abs(velocity) > self._max_speed:
             return self._inconsistent(payload, host_time_s)
