@@ -283,7 +283,6 @@ class MTEstimator:
     ) -> FrameVerdict:
         host_dt = host_time_s - self._ref_host
         alive_delta = (alive - self._ref_alive) % ALIVE_COUNTER_MODULUS
-        behind = alive_delta >= _BEHIND
         edge_same = (
             count == self._ref_count
             and edge_time == self._ref_time
@@ -292,8 +291,9 @@ class MTEstimator:
         saturated = since >= SINCE_EDGE_SATURATED
         if edge_same:
             # older data; with equal (saturated) ages only the alive counter can tell
-            if since < self._ref_since or (behind and since == self._ref_since):
-                return self._older(payload, host_time_s, behind)
+            ref_since = self._ref_since
+            if since < ref_since or (since == ref_since and alive_delta >= _BEHIND):
+                return self._older(payload, host_time_s, alive_delta >= _BEHIND)
             # age interval of an edge already latched at the reference frame
             if not saturated:
                 age_lo = since * SINCE_EDGE_LSB_S
@@ -323,7 +323,7 @@ class MTEstimator:
             if span_ticks < lo_ticks:
                 span_ticks += modulus * math.ceil((lo_ticks - span_ticks) / modulus)
             if span_ticks > hi_ticks:
-                return self._older(payload, host_time_s, behind)
+                return self._older(payload, host_time_s, alive_delta >= _BEHIND)
             exact = span_ticks + modulus > hi_ticks
         half = self._count_half
         delta_count = (count - self._ref_count + half) % self._count_modulus - half
