@@ -300,7 +300,7 @@ class PhysicalPlant:
         viscous, smoothing = phys.bearing_viscous, phys.smoothing_velocity
         limit2 = SERIES_LIMIT * SERIES_LIMIT
         tanh, sqrt = math.tanh, math.sqrt
-        slip_x, slip_y, force_x, force_y, resist = [], [], [], [], []
+        rows = []  # per wheel: slip, lateral velocity, Fx, Fy, spin resistance (all floats)
         for wy, wx, w, n in zip(
             params.wheel_y, params.wheel_x, (w1, w2, w3, w4), loads, strict=True
         ):
@@ -316,11 +316,9 @@ class PhysicalPlant:
             scale = -mu * n * factor
             coulomb = crr * n * r
             coulomb += bearing
-            slip_x.append(float(sxv))
-            slip_y.append(float(syv))
-            force_x.append(float(scale * sx))
-            force_y.append(float(scale * sy))
-            resist.append(float(-(coulomb * tanh(r * w / smoothing) + viscous * w)))
+            spin = -(coulomb * tanh(r * w / smoothing) + viscous * w)
+            rows.append((sxv, syv, scale * sx, scale * sy, spin))
+        slip_x, slip_y, force_x, force_y, resist = zip(*rows, strict=True)
         fx1, fx2, fx3, fx4 = force_x
         fy1, fy2, fy3, fy4 = force_y
         sx1, sx2, sx3, sx4 = slip_x
@@ -351,15 +349,15 @@ class PhysicalPlant:
             omega=om,
             wheel_angle=(s[3], s[4], s[5], s[6]),
             wheel_rate=(w1, w2, w3, w4),
-            longitudinal_slip=(sx1, sx2, sx3, sx4),
-            lateral_velocity=(sy1, sy2, sy3, sy4),
-            lateral_force=(fy1, fy2, fy3, fy4),
+            longitudinal_slip=slip_x,
+            lateral_velocity=slip_y,
+            lateral_force=force_y,
             normal_load=loads,
             constraint_residual=0.0,
             multipliers=(),
             kinetic_energy=0.5 * chassis + 0.5 * wheels,
-            rolling_torque=(t1, t2, t3, t4),
-            longitudinal_force=(fx1, fx2, fx3, fx4),
+            rolling_torque=resist,
+            longitudinal_force=force_x,
             input_power=applied1 * w1 + applied4 * w4,
             dissipated_power=dissipated,
             torque=(applied1, applied4),
