@@ -274,6 +274,11 @@ class PackedCodec:
             raise EncodeError(f"unknown frame {name!r} (not in the DBC)")
         return spec
 
+    def signal_positions(self, name: str) -> dict[str, int]:
+        """Signal name -> its index in the tuple :meth:`decode` returns for frame ``name``
+        (resolve once at start-up, then index the tuples on the hot path)."""
+        return {signal.name: index for index, signal in enumerate(self.frame(name).signals)}
+
     def receive_ids(self, own_nodes: Collection[str] = ()) -> frozenset[int]:
         """The DBC's frame ids less those sent by the DBC nodes in ``own_nodes`` (as
         :meth:`hal.codec.Codec.can_filters`)."""

@@ -198,3 +198,17 @@ def test_receive_ids_match_the_can_filters() -> None:
         assert packed.receive_ids(nodes) == {f["can_id"] for f in reference.can_filters(nodes)}
     with pytest.raises(ValueError, match="Bogus"):
         packed.receive_ids(["Bogus"])
+
+
+def test_signal_positions_index_the_decoded_tuple() -> None:
+    sender, receiver = PackedCodec.default(), PackedCodec.default()
+    positions = receiver.signal_positions("WheelEncoder2")
+    assert list(positions) == [s.name for s in receiver.frame("WheelEncoder2").signals]
+    frame = sender.encoder("WheelEncoder2")(0, 1, 0, 1234, 99999, 3)
+    values = receiver.decode(*frame)
+    assert values is not None
+    assert values[positions["EdgeCount"]] == 1234
+    assert values[positions["EdgeTime"]] == 99999
+    assert values[positions["AliveCounter"]] == 0
+    with pytest.raises(EncodeError, match="unknown frame"):
+        receiver.signal_positions("Nope")
