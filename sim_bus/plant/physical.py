@@ -24,6 +24,11 @@ from sim_bus.plant.physical_dynamics import (
     WHEEL_RATE,
     PhysicalDynamics,
 )
+from sim_bus.plant.physical_scalar import compile_advance
+from sim_bus.plant.tyre import SERIES_LIMIT
+
+INTEGRATORS = ("scalar", "reference", "jit")
+_new_truth = object.__new__
 
 DEFAULT_STEP_FRACTION = 0.6
 """Default substep as a fraction of the RK4 stability limit: the stiffest (tyre-spin) mode, a
@@ -46,6 +51,12 @@ class PhysicalPlant:
     ``max_step_s`` (s) bounds the RK4 substep; None picks ``DEFAULT_STEP_FRACTION`` of
     ``stable_step_limit_s`` (the RK4 limit of the stiffest, at-rest linearization, computed
     here from the parameters); a larger value is refused with ``ValueError``.
+
+    ``integrator``: ``"scalar"`` (default) runs each period through the generated straight-line
+    RK4 of :mod:`sim_bus.plant.physical_scalar`; ``"reference"`` through
+    ``PhysicalDynamics.derivative`` on lists, the readable form it is checked against (both give
+    the same floats); ``"jit"`` compiles the scalar source with numba
+    (:mod:`sim_bus.plant.physical_jit`, ``pip install .[fast]``; the same trajectory to 1e-9).
     """
 
     def __init__(
@@ -54,6 +65,7 @@ class PhysicalPlant:
         physical: PhysicalParameters,
         *,
         max_step_s: float | None = None,
+        integrator: str = "scalar",
     ) -> None:
         if not isinstance(params, PlantParameters):
             raise ValueError(f"params: expected PlantParameters, got {type(params).__name__}")
@@ -61,9 +73,23 @@ class PhysicalPlant:
             raise ValueError(
                 f"physical: expected PhysicalParameters, got {type(physical).__name__}"
             )
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator: must be one of {INTEGRATORS}, got {integrator!r}")
         self._params = params
         self._physical = physical
         self._dynamics = PhysicalDynamics(params, physical)
+        self.integrator = integrator
+        if integrator == "scalar":
+            self._advance = compile_advance(self._dynamics)
+        elif integrator == "jit":
+            from sim_bus.plant.physical_jit import JitUnavailable, compile_jit_advance
+
+            try:
+                self._advance = compile_jit_advance(self._dynamics)
+            except JitUnavailable as exc:
+                raise ValueError(f"integrator: {exc}") from None
+        else:
+            self._advance = None
         self._stable_step_limit_s = self._dynamics.stable_step_limit()
         if max_step_s is None:
             self._max_step_s = DEFAULT_STEP_FRACTION * self._stable_step_limit_s
@@ -162,6 +188,23 @@ class PhysicalPlant:
         else:
             decay_half = decay_full = 0.0
             applied1, applied4 = command1, command4
+        if self._advance is not None:
+            state, applied1, applied4 = self._advance(
+                self._state,
+                applied1,
+                applied4,
+                command1,
+                command4,
+                decay_half,
+                decay_full,
+                h,
+                substeps,
+            )
+            self._state = state
+            self._time += duration
+            self._applied = (applied1, applied4)
+            self._commanded = (command1, command4)
+            return
         derivative = self._dynamics.derivative
         state = self._state
         for _ in range(substeps):
@@ -231,7 +274,98 @@ class PhysicalPlant:
         vehicle); rolling_torque: rolling resistance + bearing friction (N*m); torque: the
         applied motor torques; constraint_residual 0.0 and multipliers () (no constraint);
         dissipated_power = -(sum Fx*v_sx + Fy*v_sy + sum tau_res*w) >= 0 (W).
+
+        The scalar integrator evaluates the reference contact law (``tyre``) inline on plain
+        floats, in the same operation order (the same values), and the kinetic energy without
+        numpy (equal to ``kinetic_energy()`` to rounding); the reference integrator calls
+        ``PhysicalDynamics.contacts`` and ``kinetic_energy``.
         """
+        if self._advance is not None:
+            return self._light_truth()
+        return self._reference_truth()
+
+    def _light_truth(self) -> PlantTruth:
+        s = self._state
+        dynamics = self._dynamics
+        params, phys = self._params, self._physical
+        surface = phys.surface
+        r = params.wheel_radius
+        vx, vy, om = s[TWIST], s[TWIST + 1], s[TWIST + 2]
+        w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
+        loads = dynamics.normal_loads(s)
+        mu = surface.mu
+        cx = surface.longitudinal_stiffness / mu
+        cy = surface.lateral_stiffness / mu
+        crr, bearing = surface.rolling_resistance, phys.bearing_coulomb
+        viscous, smoothing = phys.bearing_viscous, phys.smoothing_velocity
+        limit2 = SERIES_LIMIT * SERIES_LIMIT
+        tanh, sqrt = math.tanh, math.sqrt
+        rows = []  # per wheel: slip, lateral velocity, Fx, Fy, spin resistance (all floats)
+        for wy, wx, w, n in zip(
+            params.wheel_y, params.wheel_x, (w1, w2, w3, w4), loads, strict=True
+        ):
+            sxv = vx - om * wy - r * w
+            syv = vy + om * wx
+            sx, sy = cx * sxv, cy * syv
+            m2 = sx * sx + sy * sy
+            if m2 < limit2:
+                factor = 1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0))
+            else:
+                u = sqrt(m2)
+                factor = tanh(u) / u
+            scale = -mu * n * factor
+            coulomb = crr * n * r
+            coulomb += bearing
+            spin = -(coulomb * tanh(r * w / smoothing) + viscous * w)
+            rows.append((sxv, syv, scale * sx, scale * sy, spin))
+        slip_x, slip_y, force_x, force_y, resist = zip(*rows, strict=True)
+        fx1, fx2, fx3, fx4 = force_x
+        fy1, fy2, fy3, fy4 = force_y
+        sx1, sx2, sx3, sx4 = slip_x
+        sy1, sy2, sy3, sy4 = slip_y
+        t1, t2, t3, t4 = resist
+        dissipated = -(
+            0.0
+            + (fx1 * sx1 + fy1 * sy1)
+            + (fx2 * sx2 + fy2 * sy2)
+            + (fx3 * sx3 + fy3 * sy3)
+            + (fx4 * sx4 + fy4 * sy4)
+        ) - (0.0 + t1 * w1 + t2 * w2 + t3 * w3 + t4 * w4)
+        mc, (dx, dy) = params.chassis_mass, params.com_offset
+        chassis = mc * (vx * vx + vy * vy) + params.yaw_inertia * om * om
+        chassis += 2.0 * mc * om * (dx * vy - dy * vx)
+        wheels = params.wheel_inertia * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
+        applied1, applied4 = self._applied
+        # the fields set straight into the instance dict: a frozen dataclass's __init__ costs
+        # one object.__setattr__ per field (a third of this method); the object is the same
+        truth = _new_truth(PlantTruth)
+        truth.__dict__.update(
+            time=self._time,
+            x=s[0],
+            y=s[1],
+            phi=s[2],
+            vx=vx,
+            vy=vy,
+            omega=om,
+            wheel_angle=(s[3], s[4], s[5], s[6]),
+            wheel_rate=(w1, w2, w3, w4),
+            longitudinal_slip=slip_x,
+            lateral_velocity=slip_y,
+            lateral_force=force_y,
+            normal_load=loads,
+            constraint_residual=0.0,
+            multipliers=(),
+            kinetic_energy=0.5 * chassis + 0.5 * wheels,
+            rolling_torque=resist,
+            longitudinal_force=force_x,
+            input_power=applied1 * w1 + applied4 * w4,
+            dissipated_power=dissipated,
+            torque=(applied1, applied4),
+        )
+        return truth
+
+    def _reference_truth(self) -> PlantTruth:
+        """``truth()`` through ``PhysicalDynamics.contacts`` and numpy (the reference)."""
         s = self._state
         contacts = self._dynamics.contacts(s)
         applied1, applied4 = self._applied
