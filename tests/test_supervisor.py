@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import pytest
 
@@ -142,3 +143,147 @@ def test_fault_lines_count_from_the_run_start() -> None:
     sup.update(healthy(0.5, driver_fault=(True, False)))
     assert fault_lines(sup) == ["FAULT at t = 0.500 s: driver_fault (left driver reports FAULT)"]
     assert fault_lines(sup, origin=0.25)[0].startswith("FAULT at t = 0.250 s: driver_fault")
+
+
+# -- the conditions of issue 12 -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("changes", "reason", "words"),
+    [
+        ({"tick_gap": 0.3}, FaultReason.LOOP_STALL, "300.0 ms since the previous tick"),
+        ({"flood_ticks": 3}, FaultReason.RECEIVE_FLOOD, "3 ticks in a row"),
+        (
+            {"fault_reset_failure": "left drive still in FAULT 1.0 s after the reset"},
+            FaultReason.FAULT_RESET_FAILED,
+            "left drive still in FAULT",
+        ),
+        (
+            {"foreign_frames": 2, "foreign_frame": "TorqueCommandL (0x020)"},
+            FaultReason.FOREIGN_SENDER,
+            "2 frame(s) on the daemon's own ids (TorqueCommandL (0x020))",
+        ),
+        ({"driver_enabled": (True, False)}, FaultReason.DRIVER_DISABLED, "right drive not enabled"),
+    ],
+)
+def test_each_new_condition_leaves_running_at_once_and_names_it(changes, reason, words):
+    sup = running()
+    assert sup.update(healthy(0.004, **changes)) is State.FAULT
+    assert sup.reason is reason
+    assert words in sup.detail
+    assert not sup.torque_allowed
+
+
+def test_a_tick_gap_within_the_drive_timeout_and_a_short_flood_are_tolerated():
+    sup = running()
+    assert sup.update(healthy(0.004, tick_gap=0.019, flood_ticks=2)) is State.RUNNING
+
+
+def test_estop_silence_after_it_was_heard_is_an_active_stop():
+    sup = running()
+    assert sup.update(healthy(0.004, estop_age=0.1)) is State.RUNNING
+    assert sup.update(healthy(0.304, estop_age=0.301)) is State.ESTOP
+    assert sup.reason is FaultReason.ESTOP_SILENT
+    assert "silent for 301 ms" in sup.detail
+    assert sup.reset(0.31)
+    assert sup.update(healthy(0.32, estop_age=0.4)) is State.ESTOP  # still silent: no way out
+    assert sup.reset(0.33)
+    assert sup.update(healthy(0.34, estop_age=0.01, driver_enabled=(False, False))) is State.READY
+
+
+def test_a_required_estop_node_must_be_heard_before_ready():
+    sup = Supervisor(SupervisorLimits(estop_required=True))
+    assert sup.update(healthy(0.0, driver_enabled=(False, False))) is State.INIT
+    assert sup.update(healthy(0.002, driver_enabled=(False, False), estop_age=0.0)) is State.READY
+
+
+def test_torque_implausible_only_once_it_lasts_longer_than_its_time():
+    sup = running()
+    spoofed = {"driver_torque": (40.0, -12.0), "commanded_torque": (-20.0, -12.0)}
+    assert sup.update(healthy(0.010, **spoofed)) is State.RUNNING
+    assert sup.update(healthy(0.100, **spoofed)) is State.RUNNING
+    assert sup.update(healthy(0.112, **spoofed)) is State.FAULT
+    assert sup.reason is FaultReason.TORQUE_IMPLAUSIBLE
+    assert "left drive applies +40.0 N·m, commanded -20.0 N·m" in sup.detail
+
+
+def test_a_short_torque_mismatch_within_the_time_is_forgiven():
+    sup = running()
+    sup.update(healthy(0.010, driver_torque=(30.0, 0.0), commanded_torque=(0.0, 0.0)))
+    sup.update(healthy(0.090, driver_torque=(1.0, 0.0), commanded_torque=(0.0, 0.0)))
+    assert sup.update(healthy(0.2, driver_torque=(30.0, 0.0))) is State.RUNNING
+
+
+def test_a_foreign_frame_counted_before_a_reset_is_not_reported_again():
+    sup = running()
+    sup.update(healthy(0.004, foreign_frames=1))
+    assert sup.reason is FaultReason.FOREIGN_SENDER
+    assert sup.reset(0.006)
+    assert sup.update(healthy(0.008, foreign_frames=1, driver_enabled=(False, False))) is (
+        State.READY
+    )
+
+
+def _invalid_for(sup: Supervisor, wheel: int, **changes) -> State:
+    valid = tuple(w != wheel for w in range(1, 5))
+    state = State.RUNNING
+    for k in range(15):
+        state = sup.update(healthy(0.004 + 0.002 * k, encoder_valid=valid, **changes))
+    return state
+
+
+def test_a_late_encoder_is_not_reported_as_an_encoder_fault():
+    from firmware_py.runtime.supervisor import EncoderCondition
+
+    late = (EncoderCondition.OK, EncoderCondition.LATE, EncoderCondition.OK, EncoderCondition.OK)
+    sup = running()
+    assert _invalid_for(sup, 2, encoder_condition=late, encoder_gap=(None, 0.035, None, None)) is (
+        State.FAULT
+    )
+    assert sup.reason is FaultReason.ENCODER_LATE
+    assert "encoder 2 late" in sup.detail and "35.0 ms between its frames" in sup.detail
+
+
+@pytest.mark.parametrize(
+    ("condition", "words"),
+    [("SENSOR_FAULT", "reports SensorFault"), ("REINITIALISING", "re-initialising")],
+)
+def test_an_invalid_encoder_names_why(condition, words):
+    from firmware_py.runtime.supervisor import EncoderCondition
+
+    conditions = [EncoderCondition.OK] * 4
+    conditions[2] = EncoderCondition[condition]
+    sup = running()
+    assert _invalid_for(sup, 3, encoder_condition=tuple(conditions)) is State.FAULT
+    assert sup.reason is FaultReason.ENCODER_FAULT
+    assert f"encoder 3 {words}" in sup.detail
+
+
+def test_a_spun_out_wheel_is_wheel_spin_not_an_encoder_fault():
+    sup = running()
+    slip = (0.0, 3.0, 0.0, 0.0)
+    for k in range(200):
+        state = sup.update(healthy(0.004 + 0.002 * k, wheel_slip=slip))
+        if state is State.FAULT:
+            break
+    assert sup.reason is FaultReason.WHEEL_SPIN
+    assert "wheel 2 spun out: slip +3.00 m/s" in sup.detail
+    assert sup.transitions[-1].time == pytest.approx(0.004 + 0.2, abs=0.003)
+
+
+def test_slip_below_the_limit_is_normal_skid_steering():
+    sup = running()
+    for k in range(200):
+        assert sup.update(healthy(0.004 + 0.002 * k, wheel_slip=(0.4, -0.6, 0.6, -0.4))) is (
+            State.RUNNING
+        )
+
+
+@pytest.mark.parametrize(
+    "limits",
+    [{"estop_timeout_s": 0.0}, {"flood_ticks": 0}, {"torque_tolerance_nm": math.nan}],
+)
+def test_unusable_limits_are_refused_naming_the_field(limits):
+    key = next(iter(limits))
+    with pytest.raises(ValueError, match=f"SupervisorLimits.{key}"):
+        SupervisorLimits(**limits)

@@ -8,14 +8,33 @@
 
 An encoder reading may be invalid for a frame or two (the M/T estimator re-anchors after a boot
 pseudo-edge or a node reset rather than output a spike); it is a fault once it stays invalid for
-longer than ``encoder_timeout_s``.  Torque is allowed in RUNNING only; in every other state the
-loop sends zero torque and keeps the drivers disabled. Leaving FAULT or ESTOP needs an explicit
-:meth:`Supervisor.reset`.
+longer than ``encoder_timeout_s``.  Why it is invalid decides the reason
+(:class:`EncoderCondition`): a sensor fault or a re-initialising node is ``EncoderFault``, a
+reading that is only late (no frame within the freshness window, typically because the loop
+itself ticked late under CPU load) is ``EncoderLate``, a wheel whose valid reading disagrees
+with the platform's motion is ``WheelSpin``.  Torque is allowed in RUNNING only; in every other
+state the loop sends zero torque and keeps the drivers disabled. Leaving FAULT or ESTOP needs an
+explicit :meth:`Supervisor.reset`.
+
+Drive supervision: a drive that is not enabled while RUNNING (it disabled itself: E-stop
+silence, lost heartbeat, its own protection) ends RUNNING in FAULT ``DriverDisabled`` rather
+than a hold: the daemon cannot know why the drive stopped, a hold that resumes by itself would
+re-apply torque without an operator's decision, and the FAULT → reset → INIT path rebuilds the
+controller with its integrators and references reset. After any re-enable the torque ramps from
+zero (:class:`firmware_py.runtime.torque_ramp.TorqueRamp`).
+
+The E-stop node is supervised like the drives supervise it: once an EStop frame has been heard,
+no valid one for ``estop_timeout_s`` (the DBC: 3 cycles of 100 ms) is an active stop (ESTOP,
+reason ``EStopTimeout``); with ``estop_required`` the node must be heard before READY.
+
+Every new field of :class:`Health` defaults to "not observed", which skips its check, so a
+caller that does not fill it in behaves as before.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -48,6 +67,15 @@ class FaultReason(enum.IntEnum):
     E2E_REJECTIONS = 13
     NON_FINITE = 14
     STARTUP_TIMEOUT = 15
+    ESTOP_SILENT = 16
+    DRIVER_DISABLED = 17
+    TORQUE_IMPLAUSIBLE = 18
+    FOREIGN_SENDER = 19
+    LOOP_STALL = 20
+    RECEIVE_FLOOD = 21
+    WHEEL_SPIN = 22
+    ENCODER_LATE = 23
+    FAULT_RESET_FAILED = 24
 
 
 DBC_NAMES: dict[FaultReason, str] = {
@@ -64,7 +92,26 @@ DBC_NAMES: dict[FaultReason, str] = {
     FaultReason.E2E_REJECTIONS: "E2ERejections",
     FaultReason.NON_FINITE: "NonFinite",
     FaultReason.STARTUP_TIMEOUT: "StartupTimeout",
+    FaultReason.ESTOP_SILENT: "EStopTimeout",
+    FaultReason.DRIVER_DISABLED: "DriverDisabled",
+    FaultReason.TORQUE_IMPLAUSIBLE: "TorqueImplausible",
+    FaultReason.FOREIGN_SENDER: "ForeignSender",
+    FaultReason.LOOP_STALL: "LoopStall",
+    FaultReason.RECEIVE_FLOOD: "ReceiveFlood",
+    FaultReason.WHEEL_SPIN: "WheelSpin",
+    FaultReason.ENCODER_LATE: "EncoderLate",
+    FaultReason.FAULT_RESET_FAILED: "FaultResetFailed",
 }
+
+
+class EncoderCondition(enum.Enum):
+    """Why a wheel's reading is (in)valid, as the loop classified it this tick
+    (:class:`firmware_py.runtime.encoder_condition.EncoderConditionTracker`)."""
+
+    OK = "ok"
+    LATE = "late"  # no fresh frame (gap between frames beyond the freshness window)
+    SENSOR_FAULT = "sensor_fault"  # the node flags SensorFault
+    REINITIALISING = "reinitialising"  # node reset (flagged or inferred): no velocity yet
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,11 +123,45 @@ class SupervisorLimits:
     e2e_reject_window_s: float = 1.0
     max_consecutive_misses: int = 5
     startup_timeout_s: float = 2.0
+    estop_timeout_s: float = 0.3
+    estop_required: bool = False
+    torque_tolerance_nm: float = 10.0
+    torque_implausible_s: float = 0.1
+    loop_stall_s: float = 0.02
+    flood_ticks: int = 3
+    spin_slip_m_s: float = 1.5
+    spin_time_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        for name in (
+            "encoder_timeout_s",
+            "localization_timeout_s",
+            "driver_timeout_s",
+            "e2e_reject_window_s",
+            "startup_timeout_s",
+            "estop_timeout_s",
+            "torque_tolerance_nm",
+            "torque_implausible_s",
+            "loop_stall_s",
+            "spin_slip_m_s",
+            "spin_time_s",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise ValueError(f"SupervisorLimits.{name}: must be > 0, got {value!r}")
+        for name in ("e2e_reject_limit", "max_consecutive_misses", "flood_ticks"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"SupervisorLimits.{name}: must be an integer >= 1, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
 class Health:
-    """What the loop observed this tick (ages in s; None = never heard)."""
+    """What the loop observed this tick (ages in s; None = never heard / not observed).
+
+    Torques are wheel-shaft N·m, positive driving the platform forward; slips are m/s at the
+    wheel contact along the body x axis (``r·θ̇ − (vx − ω·y_wheel)``).
+    """
 
     now: float
     encoder_age: tuple[float | None, ...]  # per wheel 1..4
@@ -95,6 +176,17 @@ class Health:
     bus_error: str | None = None
     estop_active: bool = False
     driver_error: str | None = None  # an adapter refused a command (e.g. drive not enabled)
+    estop_age: float | None = None  # since the last valid EStop frame
+    encoder_condition: tuple[EncoderCondition, ...] | None = None  # per wheel 1..4
+    encoder_gap: tuple[float | None, ...] | None = None  # latest gap between frames, per wheel
+    driver_torque: tuple[float | None, float | None] = (None, None)  # measured, left, right
+    commanded_torque: tuple[float, float] = (0.0, 0.0)  # in force at the drives, left, right
+    foreign_frames: int = 0  # frames on the daemon's own ids it did not send (monotonic)
+    foreign_frame: str = ""  # the latest of them, e.g. "TorqueCommandL (0x020)"
+    tick_gap: float | None = None  # since the previous tick's start (the drives' command gap)
+    flood_ticks: int = 0  # ticks in a row whose receive budget ran out
+    wheel_slip: tuple[float, ...] | None = None  # per wheel 1..4, m/s
+    fault_reset_failure: str | None = None  # the drive fault reset did not finish (why)
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +209,10 @@ class Supervisor:
     _start_requested: bool = False
     _rejections: deque[tuple[float, int]] = field(default_factory=deque)
     _invalid_since: dict[int, float] = field(default_factory=dict)
+    _implausible_since: dict[int, float] = field(default_factory=dict)
+    _spin_since: dict[int, float] = field(default_factory=dict)
+    _foreign_seen: int = 0
+    _estop_heard: bool = False
 
     @property
     def torque_allowed(self) -> bool:
@@ -135,6 +231,9 @@ class Supervisor:
             self._go(now, State.INIT, FaultReason.NONE, "reset")
             self._init_since = now
             self._rejections.clear()
+            self._invalid_since.clear()
+            self._implausible_since.clear()
+            self._spin_since.clear()
             return True
         return False
 
@@ -145,6 +244,16 @@ class Supervisor:
             if self.state is not State.ESTOP:
                 self._go(h.now, State.ESTOP, FaultReason.ESTOP, "E-stop frame active")
             return self.state
+        if h.estop_age is not None:
+            self._estop_heard = True
+            if h.estop_age > self.limits.estop_timeout_s:
+                if self.state is not State.ESTOP:
+                    detail = (
+                        f"E-stop node silent for {h.estop_age * 1e3:.0f} ms "
+                        f"(> {self.limits.estop_timeout_s * 1e3:.0f} ms): stop treated as active"
+                    )
+                    self._go(h.now, State.ESTOP, FaultReason.ESTOP_SILENT, detail)
+                return self.state
         if self.state in (State.FAULT, State.ESTOP):
             return self.state
         if self._init_since is None:
@@ -160,6 +269,11 @@ class Supervisor:
         if fault is not None:
             self._go(h.now, State.FAULT, fault[0], fault[1])
             return self.state
+        if self.state is State.RUNNING and not all(h.driver_enabled):
+            side = "left" if not h.driver_enabled[0] else "right"
+            detail = f"{side} drive not enabled while RUNNING (it disabled itself)"
+            self._go(h.now, State.FAULT, FaultReason.DRIVER_DISABLED, detail)
+            return self.state
         if self.state is State.READY and self._start_requested and all(h.driver_enabled):
             self._go(h.now, State.RUNNING, FaultReason.NONE, "drivers enabled")
         return self.state
@@ -171,41 +285,149 @@ class Supervisor:
             and all(h.encoder_valid)
             and h.localization_age is not None
             and all(a is not None for a in h.driver_age)
+            and (self._estop_heard or not self.limits.estop_required)
         )
 
     def _fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        lim = self.limits
+        checks = (
+            self._bus_fault,
+            self._loop_fault,
+            self._encoder_fault,
+            self._localization_fault,
+            self._driver_fault,
+            self._torque_fault,
+            self._traffic_fault,
+        )
+        for check in checks:
+            fault = check(h)
+            if fault is not None:
+                return fault
+        return None
+
+    def _bus_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        if h.fault_reset_failure is not None:
+            return FaultReason.FAULT_RESET_FAILED, h.fault_reset_failure
         if h.bus_error is not None:
             return FaultReason.BUS_ERROR, h.bus_error
         if h.non_finite:
             return FaultReason.NON_FINITE, "non-finite value in measurement or command"
+        return None
+
+    def _loop_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        lim = self.limits
+        if h.tick_gap is not None and h.tick_gap > lim.loop_stall_s:
+            return (
+                FaultReason.LOOP_STALL,
+                f"loop stalled: {h.tick_gap * 1e3:.1f} ms since the previous tick "
+                f"(> drive command timeout {lim.loop_stall_s * 1e3:.1f} ms)",
+            )
+        if h.flood_ticks >= lim.flood_ticks:
+            return (
+                FaultReason.RECEIVE_FLOOD,
+                f"receive budget exhausted for {h.flood_ticks} ticks in a row (frame flood)",
+            )
+        return None
+
+    def _encoder_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        lim = self.limits
         for wheel, age in enumerate(h.encoder_age, start=1):
             if age is not None and age > lim.encoder_timeout_s:
                 return FaultReason.ENCODER_SILENT, f"encoder {wheel} silent for {age * 1e3:.1f} ms"
+        since = self._invalid_since
+        found: tuple[FaultReason, str] | None = None
         for wheel, valid in enumerate(h.encoder_valid, start=1):
-            since = self._invalid_since
             if valid:
                 since.pop(wheel, None)
                 continue
             start = since.setdefault(wheel, h.now)
-            if self.state is State.RUNNING and h.now - start > lim.encoder_timeout_s:
-                return (
-                    FaultReason.ENCODER_FAULT,
-                    f"encoder {wheel} invalid for {(h.now - start) * 1e3:.1f} ms (fault or reset)",
-                )
-        if h.localization_age is not None and h.localization_age > lim.localization_timeout_s:
+            lasted = h.now - start
+            if found is None and self.state is State.RUNNING and lasted > lim.encoder_timeout_s:
+                found = self._invalid_reason(h, wheel, lasted)
+        if found is not None:
+            return found
+        return self._spin_fault(h)
+
+    def _invalid_reason(self, h: Health, wheel: int, lasted: float) -> tuple[FaultReason, str]:
+        ms = lasted * 1e3
+        condition = None if h.encoder_condition is None else h.encoder_condition[wheel - 1]
+        if condition is EncoderCondition.LATE:
+            gap = None if h.encoder_gap is None else h.encoder_gap[wheel - 1]
+            why = "" if gap is None else f", {gap * 1e3:.1f} ms between its frames"
             return (
-                FaultReason.LOCALIZATION_SILENT,
-                f"localization silent for {h.localization_age * 1e3:.1f} ms",
+                FaultReason.ENCODER_LATE,
+                f"encoder {wheel} late for {ms:.1f} ms{why} (frames valid, not fresh)",
             )
+        if condition is EncoderCondition.SENSOR_FAULT:
+            return FaultReason.ENCODER_FAULT, f"encoder {wheel} reports SensorFault for {ms:.1f} ms"
+        if condition is EncoderCondition.REINITIALISING:
+            return (
+                FaultReason.ENCODER_FAULT,
+                f"encoder {wheel} re-initialising for {ms:.1f} ms (node reset or counter jump)",
+            )
+        detail = f"encoder {wheel} invalid for {ms:.1f} ms (fault or reset)"
+        return FaultReason.ENCODER_FAULT, detail
+
+    def _spin_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        if h.wheel_slip is None or self.state is not State.RUNNING:
+            self._spin_since.clear()
+            return None
+        lim = self.limits
+        for wheel, slip in enumerate(h.wheel_slip, start=1):
+            if not abs(slip) > lim.spin_slip_m_s or not h.encoder_valid[wheel - 1]:
+                self._spin_since.pop(wheel, None)
+                continue
+            start = self._spin_since.setdefault(wheel, h.now)
+            if h.now - start > lim.spin_time_s:
+                return (
+                    FaultReason.WHEEL_SPIN,
+                    f"wheel {wheel} spun out: slip {slip:+.2f} m/s for "
+                    f"{(h.now - start) * 1e3:.0f} ms (encoder valid)",
+                )
+        return None
+
+    def _localization_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        age = h.localization_age
+        if age is not None and age > self.limits.localization_timeout_s:
+            return FaultReason.LOCALIZATION_SILENT, f"localization silent for {age * 1e3:.1f} ms"
+        return None
+
+    def _driver_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         for side, age in zip(("left", "right"), h.driver_age, strict=True):
-            if age is not None and age > lim.driver_timeout_s:
+            if age is not None and age > self.limits.driver_timeout_s:
                 return FaultReason.DRIVER_SILENT, f"{side} driver silent for {age * 1e3:.1f} ms"
         for side, faulted in zip(("left", "right"), h.driver_fault, strict=True):
             if faulted:
                 return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
         if h.driver_error is not None:
             return FaultReason.DRIVER_FAULT, h.driver_error
+        return None
+
+    def _torque_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        lim = self.limits
+        pairs = zip(("left", "right"), h.driver_torque, h.commanded_torque, strict=True)
+        for index, (side, measured, commanded) in enumerate(pairs):
+            if measured is None or not abs(measured - commanded) > lim.torque_tolerance_nm:
+                self._implausible_since.pop(index, None)
+                continue
+            start = self._implausible_since.setdefault(index, h.now)
+            if h.now - start > lim.torque_implausible_s:
+                return (
+                    FaultReason.TORQUE_IMPLAUSIBLE,
+                    f"{side} drive applies {measured:+.1f} N·m, commanded {commanded:+.1f} N·m "
+                    f"for {(h.now - start) * 1e3:.0f} ms (tolerance {lim.torque_tolerance_nm:g})",
+                )
+        return None
+
+    def _traffic_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        lim = self.limits
+        seen, self._foreign_seen = self._foreign_seen, h.foreign_frames
+        if h.foreign_frames > seen:
+            what = f" ({h.foreign_frame})" if h.foreign_frame else ""
+            return (
+                FaultReason.FOREIGN_SENDER,
+                f"{h.foreign_frames - seen} frame(s) on the daemon's own ids{what} "
+                "from another sender",
+            )
         window = self._rejections
         window.append((h.now, h.rejected_frames))
         while window and h.now - window[0][0] > lim.e2e_reject_window_s:
