@@ -225,6 +225,71 @@ SCHEMA: dict[str, Any] = {
             "decimation": Field(int, 1, positive, doc="write every N-th tick"),
         },
     },
+    # Issue 12, safety: E-stop and drive supervision, receive budget, fault reset (docs/deploy.md).
+    "safety": {
+        "estop_timeout_s": Field(
+            float,
+            None,
+            positive,
+            nullable=True,
+            doc="no valid EStop frame this long (once heard) → ESTOP EStopTimeout; "
+            "null: from the DBC, 3 EStop cycles of 100 ms = 0.3 s",
+        ),
+        "estop_required": Field(
+            bool, False, doc="READY only once the E-stop node has been heard (vehicle: true)"
+        ),
+        "torque_ramp_s": Field(
+            float,
+            0.5,
+            non_negative,
+            doc="after any (re-)enable the torque limit ramps from 0 to platform.torque_limit "
+            "over this; 0: no ramp",
+        ),
+        "torque_tolerance_nm": Field(
+            float, 10.0, positive, doc="N·m, |reported − commanded| torque beyond this …"
+        ),
+        "torque_implausible_s": Field(
+            float, 0.1, positive, doc="… for longer than this → FAULT TorqueImplausible"
+        ),
+        "loop_stall_s": Field(
+            float,
+            None,
+            positive,
+            nullable=True,
+            doc="a tick this long after the previous one → FAULT LoopStall; "
+            "null: drivers.command_timeout_s",
+        ),
+        "receive_max_frames": Field(
+            int,
+            None,
+            positive,
+            nullable=True,
+            doc="frames one tick's drain may read; null: ceil(bitrate / 47 bit / rate_hz)",
+        ),
+        "receive_max_time_s": Field(
+            float,
+            None,
+            positive,
+            nullable=True,
+            doc="time one tick's drain may take; null: a quarter of the control period",
+        ),
+        "flood_ticks": Field(
+            int, 3, positive, doc="ticks in a row with the receive budget exhausted → FAULT"
+        ),
+        "spin_slip_m_s": Field(
+            float, 1.5, positive, doc="m/s, a wheel's longitudinal slip beyond this …"
+        ),
+        "spin_time_s": Field(float, 0.2, positive, doc="… for longer than this → FAULT WheelSpin"),
+        "fault_reset_pulse_s": Field(
+            float, 0.02, positive, doc="reset: FaultReset / controlword bit 7 held high this long"
+        ),
+        "fault_reset_timeout_s": Field(
+            float,
+            1.0,
+            positive,
+            doc="reset: drives not ready this long after it → FAULT FaultResetFailed",
+        ),
+    },
     "sim": {
         "plant": Field(
             str,
@@ -499,11 +564,42 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
         require_feasible(platform_parameters(cfg), constraint_set)
     except InfeasibleConstraintSet as exc:
         raise ConfigError(f"{source}: controller.constraint_set: {exc}") from None
+    _check_safety(cfg, source)
     rate = cfg["controller"]["rate_hz"]
     if cfg["sim"]["max_step_s"] > 1.0 / rate:
         raise ConfigError(
             f"{source}: sim.max_step_s: {cfg['sim']['max_step_s']!r} s is longer than the control "
             f"period 1/{rate:g} s"
+        )
+
+
+def _check_safety(cfg: dict[str, Any], source: str) -> None:
+    """Cross-key checks of the ``safety`` block (issue 12)."""
+    safety = cfg["safety"]
+    period = 1.0 / cfg["controller"]["rate_hz"]
+    pulse, timeout = safety["fault_reset_pulse_s"], safety["fault_reset_timeout_s"]
+    if timeout <= pulse:
+        raise ConfigError(
+            f"{source}: safety.fault_reset_timeout_s: {timeout!r} s must be longer than "
+            f"safety.fault_reset_pulse_s ({pulse!r} s)"
+        )
+    startup = cfg["runtime"]["startup_timeout_s"]
+    if timeout >= startup:
+        raise ConfigError(
+            f"{source}: safety.fault_reset_timeout_s: {timeout!r} s must be shorter than "
+            f"runtime.startup_timeout_s ({startup!r} s), or the start-up timeout hides its reason"
+        )
+    budget = safety["receive_max_time_s"]
+    if budget is not None and budget >= period:
+        raise ConfigError(
+            f"{source}: safety.receive_max_time_s: {budget!r} s leaves nothing of the control "
+            f"period 1/{cfg['controller']['rate_hz']:g} s"
+        )
+    stall = safety["loop_stall_s"]
+    if stall is not None and stall <= period:
+        raise ConfigError(
+            f"{source}: safety.loop_stall_s: {stall!r} s must be longer than the control "
+            f"period 1/{cfg['controller']['rate_hz']:g} s"
         )
 
 
