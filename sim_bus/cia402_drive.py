@@ -14,9 +14,25 @@ It stands in for one real CANopen motor drive on the bus. What it does, like a d
   error code 0x603F. The current loop is ideal: torque actual equals the applied torque.
 
 Leaving NMT OPERATIONAL disables the power stage (the CiA 402 abort-connection reaction
-"disable voltage"). The power-state encoding here is written from the standard independently
-of the host adapter (``hal.drivers``), so each checks the other; this module imports
-``canopen`` but never ``firmware_py`` or ``hal``.
+"disable voltage").
+
+Like a real drive in a vehicle it also supervises what keeps it safe (:meth:`check_timeouts`,
+run at every SYNC, RPDO and E-stop input, and by a simulator that polls it):
+
+* RPDO deadline monitoring (CiA 301, 0x1400 sub 5 "event timer", ms; 0: off): in OPERATION
+  ENABLED, no RPDO for longer than the event timer latches FAULT with error code 0x8250
+  ("RPDO timeout") and an EMCY; the monitor starts afresh on every entry to OPERATION
+  ENABLED. A fault reset (controlword bit 7 rising edge) clears it;
+* safe torque off from the E-stop chain (:meth:`on_estop`): an active stop, or no E-stop
+  input for ``estop_timeout_s`` once one was heard, switches the power stage off
+  (SWITCH ON DISABLED) and keeps it there; once released the host walks the state machine
+  again (shutdown, switch on, enable operation) to re-enable.
+
+Time is ``clock()`` seconds (default ``time.monotonic``; a lockstep simulator sets its own).
+
+The power-state encoding here is written from the standard independently of the host adapter
+(``hal.drivers``), so each checks the other; this module imports ``canopen`` but never
+``firmware_py`` or ``hal``.
 
 Threading: everything the bus triggers runs on the network's notifier thread; the test-facing
 methods (``inject_fault`` …) may be called from any thread; one lock guards the state.
@@ -28,6 +44,7 @@ import enum
 import math
 import struct
 import threading
+import time
 from collections import deque
 from collections.abc import Callable
 
@@ -47,6 +64,8 @@ _RPDO_MAP = 0x1600
 _TPDO_COMM = 0x1800
 _TPDO_MAP = 0x1A00
 _ERROR_CODE = 0x603F
+_RPDO_TIMEOUT_ERROR = 0x8250  # CiA 301 emergency error code "RPDO timeout"
+DEFAULT_ESTOP_TIMEOUT_S = 0.3  # 3 x the 100 ms EStop cycle of the DBC
 _CONTROLWORD = 0x6040
 _STATUSWORD = 0x6041
 _MODE = 0x6060
@@ -92,6 +111,7 @@ class DrivePowerState(enum.Enum):
 
 
 _S = DrivePowerState
+_POWERED = (_S.READY_TO_SWITCH_ON, _S.SWITCHED_ON, _S.OPERATION_ENABLED, _S.QUICK_STOP_ACTIVE)
 
 
 def next_power_state(state: DrivePowerState, controlword: int) -> DrivePowerState:
@@ -273,6 +293,11 @@ class EmulatedCia402Drive:
         self._rpdo_pending = False
         self._last_tpdo_payload: bytes | None = None
         self.rejected_rpdo_count = 0
+        self.clock: Callable[[], float] = time.monotonic
+        self.estop_timeout_s = DEFAULT_ESTOP_TIMEOUT_S
+        self._last_rpdo_s: float | None = None
+        self._estop_active = False
+        self._last_estop_s: float | None = None
         self._state_history: deque[DrivePowerState] = deque([self._power_state], maxlen=64)
         dictionary = build_drive_object_dictionary(
             node_id,
@@ -357,16 +382,40 @@ class EmulatedCia402Drive:
             raise ValueError(f"error_code must be 0x0001..0xFFFF, got {error_code:#x}")
         with self._lock:
             self._fault_cause_active = persistent
-            self._store(_ERROR_CODE, error_code)
-            self._store(_ERROR_REGISTER, 0x01)
-            self._power_state = _S.FAULT  # fault reaction completes at once in this emulation
-            self._publish_state()
-            self._node.emcy.send(error_code, 0x01)
+            self._latch(error_code)
 
     def clear_fault_cause(self) -> None:
         """The cause of a persistent fault has gone; a fault reset may now succeed."""
         with self._lock:
             self._fault_cause_active = False
+
+    @property
+    def safe_torque_off(self) -> bool:
+        """True while the E-stop chain holds the power stage off (active, or silent too long)."""
+        with self._lock:
+            return self._sto_active(self.clock())
+
+    def on_estop(self, active: bool) -> None:
+        """The E-stop chain's state now (a valid EStop frame's ``Active``)."""
+        with self._lock:
+            self._estop_active = bool(active)
+            self._last_estop_s = self.clock()
+            self.check_timeouts()
+
+    def check_timeouts(self) -> None:
+        """Apply RPDO deadline monitoring and safe torque off at ``clock()`` (module doc)."""
+        with self._lock:
+            now = self.clock()
+            state = self._power_state
+            if state is _S.OPERATION_ENABLED:
+                timer_ms = self._value(_RPDO_COMM, 5)
+                last = self._last_rpdo_s
+                if timer_ms and last is not None and now - last > timer_ms / 1000.0:
+                    self._latch(_RPDO_TIMEOUT_ERROR)
+                    return
+            if self._sto_active(now) and state in _POWERED:
+                self._power_state = _S.SWITCH_ON_DISABLED
+                self._publish_state()
 
     def stop_heartbeat(self) -> None:
         """Stop producing heartbeats (also against later 0x1017 writes or NMT commands)."""
@@ -490,6 +539,17 @@ class EmulatedCia402Drive:
 
     # --- CiA 402 power state machine --------------------------------------------------------
 
+    def _latch(self, error_code: int) -> None:
+        self._store(_ERROR_CODE, error_code)
+        self._store(_ERROR_REGISTER, 0x01)
+        self._power_state = _S.FAULT  # fault reaction completes at once in this emulation
+        self._publish_state()
+        self._node.emcy.send(error_code, 0x01)
+
+    def _sto_active(self, now: float) -> bool:
+        last = self._last_estop_s
+        return self._estop_active or (last is not None and now - last > self.estop_timeout_s)
+
     def _on_controlword(self, controlword: int) -> None:
         previous, self._last_controlword = self._last_controlword, controlword
         state = self._power_state
@@ -499,8 +559,12 @@ class EmulatedCia402Drive:
                 self._store(_ERROR_REGISTER, 0)
                 self._power_state = _S.SWITCH_ON_DISABLED
                 self._node.emcy.reset()
+        elif self._sto_active(self.clock()):
+            self._power_state = _S.SWITCH_ON_DISABLED  # no power stage while the stop lasts
         else:
             self._power_state = next_power_state(state, controlword)
+            if self._power_state is _S.OPERATION_ENABLED and state is not _S.OPERATION_ENABLED:
+                self._last_rpdo_s = self.clock()  # deadline monitoring starts at enable
         self._publish_state()
 
     def _applied_permille(self) -> int:
@@ -580,6 +644,8 @@ class EmulatedCia402Drive:
             if len(pdo_map.data) * 8 < pdo_map.length:
                 self.rejected_rpdo_count += 1
                 return
+            self.check_timeouts()  # a late RPDO does not undo an expired deadline
+            self._last_rpdo_s = self.clock()
             if (pdo_map.trans_type or 0) <= 240:
                 self._rpdo_pending = True  # applied at the next SYNC
             else:
@@ -594,6 +660,7 @@ class EmulatedCia402Drive:
         with self._lock:
             if not self._operational():
                 return
+            self.check_timeouts()
             self._sync_count += 1
             rpdo = self._node.rpdo[1]
             if self._rpdo_pending:

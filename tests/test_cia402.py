@@ -547,3 +547,75 @@ def test_drive_refuses_remapping_a_valid_pdo_or_overlong_maps(running: Rig) -> N
     with pytest.raises(SdoAbortedError) as not_mappable:
         sdo.download(0x1A00, 1, struct.pack("<L", 0x60760020))  # rated torque
     assert not_mappable.value.code == 0x06040041
+
+
+# --- issue 12: the emulated drive supervises its commands and the E-stop chain ----------------
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_emulated_drive_latches_an_rpdo_timeout_and_a_fault_reset_clears_it(running: Rig) -> None:
+    clock = FakeClock()
+    running.emulated.clock = clock
+    running.adapter.node.sdo.download(p.RPDO1_COMMUNICATION, 5, struct.pack("<H", 50))  # 50 ms
+    running.adapter.enable(time.monotonic())
+    running.adapter.set_torque(2.0, time.monotonic())
+    running.sync_cycle()
+    clock.t += 0.049
+    running.emulated.check_timeouts()
+    assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
+    clock.t += 0.002  # 51 ms without an RPDO: the host stalled
+    running.emulated.check_timeouts()
+    assert running.emulated.power_state is DrivePowerState.FAULT
+    assert running.emulated.error_code == 0x8250 and running.emulated.applied_torque_nm == 0.0
+    status = running.sync_cycle()
+    assert status is not None and status.state is DriverState.FAULT
+    assert status.faults == DriverFault.COMMAND_TIMEOUT
+    running.adapter.reset_fault(time.monotonic())  # controlword bit 7 rising edge
+    assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
+    running.adapter.enable(time.monotonic())  # monitoring restarts at enable: no stale timeout
+    assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
+
+
+def test_emulated_drive_without_an_event_timer_never_times_out(running: Rig) -> None:
+    clock = FakeClock()
+    running.emulated.clock = clock
+    running.adapter.enable(time.monotonic())
+    clock.t += 60.0
+    running.emulated.check_timeouts()
+    assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
+
+
+def test_emulated_drive_switches_off_on_estop_silence_and_re_enables_after_it(
+    running: Rig,
+) -> None:
+    clock = FakeClock()
+    running.emulated.clock = clock
+    running.emulated.on_estop(False)
+    running.adapter.enable(time.monotonic())
+    running.adapter.set_torque(3.0, time.monotonic())
+    running.sync_cycle()
+    assert running.emulated.applied_torque_nm == pytest.approx(3.0, abs=0.01)
+    clock.t += 0.301  # no E-stop input for 3 of its cycles: safe torque off
+    running.emulated.check_timeouts()
+    assert running.emulated.safe_torque_off
+    assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
+    assert running.emulated.applied_torque_nm == 0.0
+    with pytest.raises(DriverError):
+        running.adapter.enable(time.monotonic())  # the power stage stays off meanwhile
+    running.emulated.on_estop(False)  # the chain is back and released
+    running.adapter.enable(time.monotonic())
+    assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
+
+
+def test_emulated_drive_switches_off_at_once_on_an_active_estop(running: Rig) -> None:
+    running.adapter.enable(time.monotonic())
+    running.emulated.on_estop(True)
+    assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
+    assert running.emulated.safe_torque_off

@@ -476,3 +476,26 @@ def test_a_bounded_truth_log_keeps_the_most_recent_rows():
     assert log.dropped_rows == rows - len(kept)
     with pytest.raises(ValueError, match="max_rows"):
         log.limit(0)
+
+
+def test_driver_re_enables_with_the_next_command_once_estop_frames_are_back():
+    drive = _drive()
+    drive.on_estop(False, 0)
+    drive.on_command(_command(torque=6.0), 0)
+    for now in range(2_000, 302_000, 2_000):  # EStop frames stop; commands keep coming
+        drive.on_command(_command(torque=6.0), now)
+    drive.update(302_000)
+    assert drive.stopped and drive.state is DriveState.DISABLED
+    assert drive.status_signals()["MeasuredTorque"] == 0.0 and drive.faults == DriveFault.NONE
+    drive.on_estop(False, 304_000)
+    assert drive.state is DriveState.DISABLED  # no command since: still off
+    drive.on_command(_command(torque=6.0), 304_500)
+    assert drive.state is DriveState.ENABLED
+    assert drive.status_signals()["MeasuredTorque"] == 6.0  # what the daemon's ramp must bound
+
+
+def test_driver_reports_the_torque_a_second_sender_commands():
+    drive = _drive()
+    drive.on_command(_command(torque=-10.0), 0)
+    drive.on_command(_command(torque=300.0), 500)  # a spoofed frame with valid E2E
+    assert drive.status_signals()["MeasuredTorque"] == 40.0  # clipped, but reported
