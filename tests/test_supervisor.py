@@ -287,3 +287,20 @@ def test_unusable_limits_are_refused_naming_the_field(limits):
     key = next(iter(limits))
     with pytest.raises(ValueError, match=f"SupervisorLimits.{key}"):
         SupervisorLimits(**limits)
+
+
+def test_the_deploy_fault_table_lists_every_reason_with_its_dbc_name_and_code():
+    import re
+    from pathlib import Path
+
+    from firmware_py.runtime.supervisor import DBC_NAMES
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "deploy.md").read_text(encoding="utf-8")
+    section = doc.split("## Faults and how to clear them", 1)[1]
+    rows = re.findall(r"^\| `(\w+)` \| (\d+) \| (\w+) \| (.+?) \| (.+?) \|$", section, re.M)
+    table = {name: int(code) for name, code, _state, _trigger, _reset in rows}
+    expected = {DBC_NAMES[r]: int(r) for r in FaultReason if r is not FaultReason.NONE}
+    assert table == expected
+    states = {name: state for name, _code, state, _t, _r in rows}
+    assert states["EStop"] == states["EStopTimeout"] == "ESTOP"
+    assert states["Shutdown"] == "SAFE"
