@@ -163,7 +163,11 @@ def test_fault_lines_count_from_the_run_start() -> None:
             FaultReason.FOREIGN_SENDER,
             "2 frame(s) on the daemon's own ids (TorqueCommandL (0x020))",
         ),
-        ({"driver_enabled": (True, False)}, FaultReason.DRIVER_DISABLED, "right drive not enabled"),
+        (
+            {"driver_disabled": (False, True)},
+            FaultReason.DRIVER_DISABLED,
+            "right drive not enabled",
+        ),
     ],
 )
 def test_each_new_condition_leaves_running_at_once_and_names_it(changes, reason, words):
@@ -177,6 +181,11 @@ def test_each_new_condition_leaves_running_at_once_and_names_it(changes, reason,
 def test_a_tick_gap_within_the_drive_timeout_and_a_short_flood_are_tolerated():
     sup = running()
     assert sup.update(healthy(0.004, tick_gap=0.019, flood_ticks=2)) is State.RUNNING
+
+
+def test_a_momentarily_unknown_enable_state_is_not_a_disabled_drive():
+    sup = running()  # a status not fresh this tick: driver silence decides, not DriverDisabled
+    assert sup.update(healthy(0.004, driver_enabled=(True, False))) is State.RUNNING
 
 
 def test_estop_silence_after_it_was_heard_is_an_active_stop():

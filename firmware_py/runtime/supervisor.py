@@ -177,6 +177,9 @@ class Health:
     estop_active: bool = False
     driver_error: str | None = None  # an adapter refused a command (e.g. drive not enabled)
     estop_age: float | None = None  # since the last valid EStop frame
+    # a fresh status says the drive is not enabled (native State Disabled, CiA 402 not
+    # OPERATION ENABLED); a missing or stale status is driver silence, not this
+    driver_disabled: tuple[bool, bool] = (False, False)
     encoder_condition: tuple[EncoderCondition, ...] | None = None  # per wheel 1..4
     encoder_gap: tuple[float | None, ...] | None = None  # latest gap between frames, per wheel
     driver_torque: tuple[float | None, float | None] = (None, None)  # measured, left, right
@@ -269,8 +272,8 @@ class Supervisor:
         if fault is not None:
             self._go(h.now, State.FAULT, fault[0], fault[1])
             return self.state
-        if self.state is State.RUNNING and not all(h.driver_enabled):
-            side = "left" if not h.driver_enabled[0] else "right"
+        if self.state is State.RUNNING and any(h.driver_disabled):
+            side = "left" if h.driver_disabled[0] else "right"
             detail = f"{side} drive not enabled while RUNNING (it disabled itself)"
             self._go(h.now, State.FAULT, FaultReason.DRIVER_DISABLED, detail)
             return self.state
