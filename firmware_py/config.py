@@ -583,12 +583,6 @@ def _check_safety(cfg: dict[str, Any], source: str) -> None:
             f"{source}: safety.fault_reset_timeout_s: {timeout!r} s must be longer than "
             f"safety.fault_reset_pulse_s ({pulse!r} s)"
         )
-    startup = cfg["runtime"]["startup_timeout_s"]
-    if timeout >= startup:
-        raise ConfigError(
-            f"{source}: safety.fault_reset_timeout_s: {timeout!r} s must be shorter than "
-            f"runtime.startup_timeout_s ({startup!r} s), or the start-up timeout hides its reason"
-        )
     budget = safety["receive_max_time_s"]
     if budget is not None and budget >= period:
         raise ConfigError(

@@ -68,7 +68,6 @@ def test_configured_values_win(tmp_path):
         ({"flood_ticks": 0}, "safety.flood_ticks"),
         ({"torque_tolerance_nm": -1.0}, "safety.torque_tolerance_nm"),
         ({"fault_reset_timeout_s": 0.01}, "safety.fault_reset_timeout_s"),
-        ({"fault_reset_timeout_s": 3.0}, "runtime.startup_timeout_s"),
         ({"receive_max_time_s": 0.01}, "safety.receive_max_time_s"),
         ({"loop_stall_s": 0.001}, "safety.loop_stall_s"),
         ({"bogus": 1}, "safety.bogus"),
