@@ -313,3 +313,25 @@ def test_the_deploy_fault_table_lists_every_reason_with_its_dbc_name_and_code():
     states = {name: state for name, _code, state, _t, _r in rows}
     assert states["EStop"] == states["EStopTimeout"] == "ESTOP"
     assert states["Shutdown"] == "SAFE"
+
+
+@pytest.mark.parametrize(
+    ("changes", "reason"),
+    [
+        ({"fault_reset_failure": "left drive still reports FAULT"}, FaultReason.FAULT_RESET_FAILED),
+        ({"foreign_frames": 1}, FaultReason.FOREIGN_SENDER),
+    ],
+)
+def test_a_failed_reset_or_a_second_sender_ends_init_at_once_with_its_own_reason(changes, reason):
+    sup = Supervisor(SupervisorLimits(startup_timeout_s=2.0))
+    assert sup.update(healthy(0.0, driver_fault=(True, False))) is State.INIT
+    assert sup.update(healthy(0.01, driver_fault=(True, False), **changes)) is State.FAULT
+    assert sup.reason is reason
+
+
+def test_a_drive_fault_during_init_still_waits_for_the_startup_timeout():
+    sup = Supervisor(SupervisorLimits(startup_timeout_s=0.1))
+    assert sup.update(healthy(0.0, driver_fault=(True, False))) is State.INIT
+    assert sup.update(healthy(0.05, driver_fault=(True, False))) is State.INIT  # reset under way
+    assert sup.update(healthy(0.2, driver_fault=(True, False))) is State.FAULT
+    assert sup.reason is FaultReason.STARTUP_TIMEOUT

@@ -114,6 +114,11 @@ class EncoderCondition(enum.Enum):
     REINITIALISING = "reinitialising"  # node reset (flagged or inferred): no velocity yet
 
 
+#: Faults that end INIT at once instead of waiting for the start-up timeout: waiting cannot
+#: cure them (the drive reset has already given up; a second sender is on the bus).
+_IMMEDIATE_IN_INIT = frozenset({FaultReason.FAULT_RESET_FAILED, FaultReason.FOREIGN_SENDER})
+
+
 @dataclass(frozen=True, slots=True)
 class SupervisorLimits:
     encoder_timeout_s: float = 0.02
@@ -263,7 +268,9 @@ class Supervisor:
             self._init_since = h.now
         fault = self._fault(h)
         if self.state is State.INIT:
-            if fault is None and self._inputs_present(h):
+            if fault is not None and fault[0] in _IMMEDIATE_IN_INIT:
+                self._go(h.now, State.FAULT, fault[0], fault[1])
+            elif fault is None and self._inputs_present(h):
                 self._go(h.now, State.READY, FaultReason.NONE, "inputs fresh")
             elif h.now - self._init_since > self.limits.startup_timeout_s:
                 why = fault[1] if fault else "not every input has been heard"
@@ -294,6 +301,7 @@ class Supervisor:
     def _fault(self, h: Health) -> tuple[FaultReason, str] | None:
         checks = (
             self._bus_fault,
+            self._foreign_fault,
             self._loop_fault,
             self._encoder_fault,
             self._localization_fault,
@@ -421,8 +429,7 @@ class Supervisor:
                 )
         return None
 
-    def _traffic_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        lim = self.limits
+    def _foreign_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         seen, self._foreign_seen = self._foreign_seen, h.foreign_frames
         if h.foreign_frames > seen:
             what = f" ({h.foreign_frame})" if h.foreign_frame else ""
@@ -431,6 +438,10 @@ class Supervisor:
                 f"{h.foreign_frames - seen} frame(s) on the daemon's own ids{what} "
                 "from another sender",
             )
+        return None
+
+    def _traffic_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        lim = self.limits
         window = self._rejections
         window.append((h.now, h.rejected_frames))
         while window and h.now - window[0][0] > lim.e2e_reject_window_s:
