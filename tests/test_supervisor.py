@@ -227,10 +227,13 @@ def test_a_foreign_frame_counted_before_a_reset_is_not_reported_again():
     sup = running()
     sup.update(healthy(0.004, foreign_frames=1))
     assert sup.reason is FaultReason.FOREIGN_SENDER
+    assert sup.update(healthy(0.005, foreign_frames=3)) is State.FAULT  # more while latched
     assert sup.reset(0.006)
-    assert sup.update(healthy(0.008, foreign_frames=1, driver_enabled=(False, False))) is (
+    assert sup.update(healthy(0.008, foreign_frames=3, driver_enabled=(False, False))) is (
         State.READY
     )
+    assert sup.update(healthy(0.010, foreign_frames=4)) is State.FAULT  # the sender is back
+    assert sup.detail.startswith("1 frame(s)")
 
 
 def _invalid_for(sup: Supervisor, wheel: int, **changes) -> State:

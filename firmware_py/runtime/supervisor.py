@@ -220,6 +220,7 @@ class Supervisor:
     _implausible_since: dict[int, float] = field(default_factory=dict)
     _spin_since: dict[int, float] = field(default_factory=dict)
     _foreign_seen: int = 0
+    _foreign_new: int = 0
     _estop_heard: bool = False
 
     @property
@@ -246,6 +247,10 @@ class Supervisor:
         return False
 
     def update(self, h: Health) -> State:
+        # frames of a second sender are counted in every state: those seen while latched in
+        # FAULT are not reported again after the reset, new ones are
+        self._foreign_new = h.foreign_frames - self._foreign_seen
+        self._foreign_seen = h.foreign_frames
         if self.state is State.SAFE:
             return self.state
         if h.estop_active:
@@ -430,13 +435,11 @@ class Supervisor:
         return None
 
     def _foreign_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        seen, self._foreign_seen = self._foreign_seen, h.foreign_frames
-        if h.foreign_frames > seen:
+        if self._foreign_new > 0:
             what = f" ({h.foreign_frame})" if h.foreign_frame else ""
             return (
                 FaultReason.FOREIGN_SENDER,
-                f"{h.foreign_frames - seen} frame(s) on the daemon's own ids{what} "
-                "from another sender",
+                f"{self._foreign_new} frame(s) on the daemon's own ids{what} from another sender",
             )
         return None
 
