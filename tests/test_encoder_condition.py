@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from firmware_py.estimation import EncoderSample, MTParameters
+from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node, speed_profile
 from firmware_py.runtime.encoder_condition import (
     EncoderConditionTracker,
@@ -29,7 +30,6 @@ from firmware_py.runtime.supervisor import (
     Supervisor,
     SupervisorLimits,
 )
-from hal.encoders import EncoderPort, EncoderPortConfig
 
 CPR = 4096
 PARAMS = MTParameters(counts_per_rev=CPR)

@@ -14,11 +14,11 @@ from collections import Counter
 import can
 
 from firmware_py.estimation import MTParameters
+from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverSide
 from hal.drivers.native import status_from_frame
 from hal.e2e import frame_crc
-from hal.encoders import EncoderPort, EncoderPortConfig
 
 FRAMES = 1_000_000
 CHUNK = 10_000
