@@ -69,7 +69,7 @@ def _direct_loop(io_factory) -> tuple[FirmwareLoop, list[TickResult]]:
         clock,
         build_controller(cfg, platform_parameters(cfg), controller_settings(cfg)),
         trajectory,
-        Supervisor(supervisor_limits(cfg["runtime"])),
+        Supervisor(supervisor_limits(cfg)),
         observer=ticks.append,
     )
     return loop, ticks

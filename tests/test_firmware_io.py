@@ -15,6 +15,7 @@ def test_a_refused_torque_command_is_a_driver_fault_with_zero_torque() -> None:
     sent: list = []
     bus.send = lambda msg, timeout=None: sent.append(msg)  # type: ignore[method-assign]
     io = firmware_io(load_config(), bus, Codec.default())
+    io.safety = None  # no torque ramp: the adapter itself must refuse
     io.command((19.0, 0.0), now=1.0, enable=True)  # no DriverStatus ever: not enabled
     assert io.driver_error is not None and "commanded while not enabled" in io.driver_error
     assert io.driver_error.startswith("left driver:")
@@ -31,4 +32,17 @@ def test_a_refused_torque_command_is_a_driver_fault_with_zero_torque() -> None:
     assert sup.state is State.FAULT and sup.reason == FaultReason.DRIVER_FAULT
     io.clear_latched()
     assert io.driver_error is None and io.health(1.0, 0, False).driver_error is None
+    bus.shutdown()
+
+
+def test_with_the_torque_ramp_a_drive_not_reported_enabled_gets_zero_torque() -> None:
+    bus = ScriptedBus()
+    sent: list = []
+    bus.send = lambda msg, timeout=None: sent.append(msg)  # type: ignore[method-assign]
+    io = firmware_io(load_config(), bus, Codec.default())
+    io.command((19.0, -7.0), now=1.0, enable=True)  # no DriverStatus ever: not enabled
+    codec = Codec.default()
+    torques = [codec.decode(m).signals["TorqueSetpoint"] for m in sent]
+    assert torques == [0.0, 0.0]
+    assert io.health(1.0, 0, False).commanded_torque == (0.0, 0.0)
     bus.shutdown()

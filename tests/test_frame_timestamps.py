@@ -206,6 +206,8 @@ class LateBus(ScriptedBus):
 
 def test_polling_collect_waits_for_the_cycle_without_blocking() -> None:
     cfg = load_config()
+    # every reading of this clock costs 0.1 ms, the receive budget's included: give it room
+    cfg["safety"]["receive_max_time_s"] = 0.0019
     bus, codec, clock = LateBus(empty_polls=3), Codec.default(), TickingClock(10.0)
     io = firmware_io(cfg, bus, codec)
     io.begin_cycle(10.0)

@@ -17,9 +17,11 @@ import can
 
 from firmware_py.config import controller_settings, platform_parameters, trajectory_section
 from firmware_py.control.factory import build_controller
+from firmware_py.runtime import safety_settings
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopIO, LoopSettings, TickObserver
 from firmware_py.runtime.supervisor import Supervisor, SupervisorLimits
+from firmware_py.runtime.tick_safety import tick_safety
 from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.clock import Clock
 from hal.codec import Codec
@@ -31,17 +33,12 @@ ZERO_TORQUE_REPEATS = 3
 one lost frame cannot leave a drive enabled."""
 
 
-def supervisor_limits(runtime: Mapping[str, Any]) -> SupervisorLimits:
-    """The supervisor's timeouts (s) and limits from the ``runtime`` section."""
-    return SupervisorLimits(
-        encoder_timeout_s=runtime["encoder_timeout_s"],
-        localization_timeout_s=runtime["localization_timeout_s"],
-        driver_timeout_s=runtime["driver_timeout_s"],
-        e2e_reject_limit=runtime["e2e_reject_limit"],
-        e2e_reject_window_s=runtime["e2e_reject_window_s"],
-        max_consecutive_misses=runtime["max_consecutive_misses"],
-        startup_timeout_s=runtime["startup_timeout_s"],
-    )
+def supervisor_limits(cfg: Mapping[str, Any], codec: Codec | None = None) -> SupervisorLimits:
+    """Every supervisor timeout (s) and limit of ``cfg`` (``runtime`` and ``safety``): the
+    E-stop timeout, when ``safety.estop_timeout_s`` is null, from ``codec``'s EStop frame
+    (default the DBC's)."""
+    estop = (codec if codec is not None else Codec.default()).frame("EStop")
+    return safety_settings.supervisor_limits(cfg, estop)
 
 
 def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
@@ -62,9 +59,12 @@ def firmware_io(
     bus: can.BusABC,
     codec: Codec,
     timestamps: KernelTimestamps | None = None,
+    clock: Clock | None = None,
 ) -> FirmwareIO:
-    """The firmware's CAN side: the drivers ``drivers.protocol`` names and the encoder bank.
-    ``timestamps``: map kernel receive stamps onto the loop clock (real time only)."""
+    """The firmware's CAN side: the drivers ``drivers.protocol`` names, the encoder bank and
+    the safety objects of ``cfg`` (receive budget measured on ``clock``, torque ramps, fault
+    reset, second-sender counter). ``timestamps``: map kernel receive stamps onto the loop
+    clock (real time only)."""
     drivers = make_drivers(
         cfg["drivers"],
         bus,
@@ -72,7 +72,8 @@ def firmware_io(
         torque_limit_nm=cfg["platform"]["torque_limit"],
         command_timeout_s=cfg["drivers"]["command_timeout_s"],
     )
-    return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps)
+    safety = tick_safety(cfg, codec.frames)
+    return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps, safety=safety, clock=clock)
 
 
 def build_firmware(
@@ -92,7 +93,8 @@ def build_firmware(
     if io is None:
         if bus is None:
             raise ValueError("build_firmware: needs a bus or an io")
-        io = firmware_io(cfg, bus, codec if codec is not None else Codec.default(), timestamps)
+        codec = codec if codec is not None else Codec.default()
+        io = firmware_io(cfg, bus, codec, timestamps, clock)
     controller = build_controller(cfg, platform_parameters(cfg), controller_settings(cfg))
     return FirmwareLoop(
         loop_settings(cfg),
@@ -100,7 +102,7 @@ def build_firmware(
         clock,
         controller,
         trajectory if trajectory is not None else make_trajectory(trajectory_section(cfg)),
-        Supervisor(supervisor_limits(cfg["runtime"])),
+        Supervisor(supervisor_limits(cfg, codec)),
         observer=observer,
     )
 

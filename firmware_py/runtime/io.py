@@ -22,7 +22,9 @@ import numpy as np
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
+from firmware_py.runtime.encoder_condition import WheelObservation, wheel_slips
 from firmware_py.runtime.supervisor import Health
+from firmware_py.runtime.tick_safety import TickSafety
 from hal.bus import send
 from hal.clock import Clock
 from hal.codec import Codec, DecodedFrame
@@ -66,8 +68,16 @@ class FirmwareIO:
         estimator_section: Mapping[str, Any],
         drivers: DriverSet,
         timestamps: KernelTimestamps | None = None,
+        safety: TickSafety | None = None,
+        clock: Clock | None = None,
     ) -> None:
+        """``safety``: the receive budget, second-sender counter, torque ramps, fault reset and
+        encoder classification of the run (None: none of them, as before issue 12);
+        ``clock``: the loop clock the receive budget's time is measured on (None: frames only).
+        """
         self.bus = bus
+        self.safety = safety
+        self.clock = clock
         self.timestamps = timestamps
         self.codec = codec
         self.encoders = EncoderPort(EncoderPortConfig.from_mapping(estimator_section))
@@ -85,6 +95,12 @@ class FirmwareIO:
         self._cycle_start = -math.inf
         self._readings: tuple[Any, ...] = ()
         self._readings_at = math.nan
+        self.estop_time: float | None = None  # receive time (s) of the latest valid EStop
+        self._previous_cycle_start: float | None = None
+        self._tick_gap: float | None = None
+        self._flood_ticks = 0
+        self._commanded = (0.0, 0.0)  # torque (N·m) last sent to each drive, left, right
+        self._reset_pending = False
 
     # -- receive ------------------------------------------------------------------------------
     def begin_cycle(self, start: float = -math.inf) -> None:
@@ -92,6 +108,9 @@ class FirmwareIO:
         from then on count towards :attr:`cycle_complete`."""
         self._cycle_seen.clear()
         self._cycle_start = start
+        previous = self._previous_cycle_start
+        self._tick_gap = None if previous is None else start - previous
+        self._previous_cycle_start = start
 
     @property
     def cycle_complete(self) -> bool:
@@ -100,34 +119,71 @@ class FirmwareIO:
         return self._cycle_seen >= CYCLE_FRAMES
 
     def receive(self, now: float, timeout: float = 0.0, poll_clock: Clock | None = None) -> int:
-        """Read and dispatch frames until the bus is empty; returns how many were read.
+        """Read and dispatch frames until the bus is empty or the tick's receive budget is
+        spent; returns how many were read.
 
         ``timeout`` (s): wait that long for each next frame while this cycle is incomplete,
         blocked in ``recv``. With ``poll_clock`` the wait polls instead (``recv(timeout=0)``
         until the cycle completes or ``poll_clock.now()`` passes the start plus ``timeout``):
         a reader blocked between frames is woken once per frame, which costs tens of µs each
         on a virtual machine; polling costs CPU only within the collect window.
+
+        With a receive budget (``safety.budget``) the drain stops after its frames or its time
+        (each wait capped at the time left); a drain that ran out of frames, or out of time
+        while frames kept coming with this cycle's answers in, is *exhausted* and counts
+        towards ``Health.flood_ticks`` (one call per tick).
         """
         count = 0
         stamps = self.timestamps
         if stamps is not None:
             stamps.refresh()
-        deadline = poll_clock.now() + timeout if poll_clock is not None else math.inf
+        safety = self.safety
+        budget = None if safety is None else safety.budget
+        budget_clock = poll_clock if poll_clock is not None else self.clock
+        timed = budget is not None and budget_clock is not None
+        clock_now = poll_clock.now() if poll_clock is not None else None
+        if clock_now is None and timed:
+            clock_now = budget_clock.now()  # type: ignore[union-attr]
+        started = clock_now if clock_now is not None else 0.0
+        deadline = started + timeout if poll_clock is not None else math.inf
         wait = timeout if poll_clock is None else 0.0
+        # the collect window the config asks for is always honoured
+        max_time = max(budget.max_time_s, timeout) if budget is not None else math.inf
+        exhausted = False
         while True:
+            frame_wait = wait
+            if budget is not None:
+                elapsed = clock_now - started if timed and clock_now is not None else 0.0
+                if count >= budget.max_frames or elapsed >= max_time:
+                    # out of frames, or out of time while frames kept coming without a wait
+                    # for this cycle's own answers (a slow plant is not a flood)
+                    waiting = wait > 0.0 or (poll_clock is not None and not self.cycle_complete)
+                    exhausted = count >= budget.max_frames or not waiting
+                    break
+                frame_wait = min(wait, max_time - elapsed)
             try:
-                msg = self._next_frame(wait)
+                msg = self._next_frame(frame_wait)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
-                return count
+                break
             if msg is None:
-                if poll_clock is None or self.cycle_complete or poll_clock.now() >= deadline:
-                    return count
+                if poll_clock is None or self.cycle_complete:
+                    break
+                clock_now = poll_clock.now()
+                if clock_now >= deadline or clock_now - started >= max_time:
+                    break  # out of time while the bus is idle: not a flood
                 continue
             count += 1
+            if safety is not None:
+                safety.foreign.observe(msg)
             self._take(msg, now)
             if wait and self.cycle_complete:
                 wait = 0.0
+            if timed:
+                clock_now = budget_clock.now()  # type: ignore[union-attr]
+        if safety is not None:
+            self._flood_ticks = safety.flood.record(exhausted)
+        return count
 
     def receive_until(self, until: float, clock: Clock) -> int:
         """Read and dispatch frames as they arrive until ``clock.now()`` reaches ``until`` (s),
@@ -150,6 +206,8 @@ class FirmwareIO:
             if msg is None:
                 return count
             count += 1
+            if self.safety is not None:
+                self.safety.foreign.observe(msg)
             self._take(msg, clock.now())
 
     def _next_frame(self, timeout: float) -> can.Message | None:
@@ -192,6 +250,7 @@ class FirmwareIO:
             loc.twist_time = now
         elif name == "EStop":
             self.estop_active = bool(frame.signals["Active"])
+            self.estop_time = now
         else:
             for driver in self.drivers.values():
                 if driver.handle_frame(frame, now):
@@ -217,6 +276,8 @@ class FirmwareIO:
         driver_age: list[float | None] = []
         driver_fault: list[bool] = []
         driver_enabled: list[bool] = []
+        driver_disabled: list[bool] = []
+        driver_torque: list[float | None] = []
         for side in (DriverSide.LEFT, DriverSide.RIGHT):
             driver = self.drivers[side]
             status = driver.status(now)
@@ -224,6 +285,15 @@ class FirmwareIO:
             driver_age.append(None if heard is None else now - heard)
             driver_fault.append(status is not None and status.state is DriverState.FAULT)
             driver_enabled.append(status is not None and status.state is DriverState.ENABLED)
+            driver_disabled.append(status is not None and status.state is DriverState.DISABLED)
+            driver_torque.append(None if status is None else status.measured_torque_nm)
+        safety = self.safety
+        conditions = gaps = slips = None
+        foreign_frames, foreign_frame, reset_failure = 0, "", None
+        if safety is not None:
+            conditions, gaps, slips = self._encoder_views(safety, readings, now)
+            foreign_frames, foreign_frame = safety.foreign.count, safety.foreign.latest
+            reset_failure = safety.fault_reset.failure
         return Health(
             now=now,
             encoder_age=tuple(
@@ -240,7 +310,48 @@ class FirmwareIO:
             bus_error=self.bus_error,
             estop_active=self.estop_active,
             driver_error=self.driver_error,
+            estop_age=None if self.estop_time is None else now - self.estop_time,
+            driver_disabled=(driver_disabled[0], driver_disabled[1]),
+            encoder_condition=conditions,
+            encoder_gap=gaps,
+            driver_torque=(driver_torque[0], driver_torque[1]),
+            commanded_torque=self._commanded,
+            foreign_frames=foreign_frames,
+            foreign_frame=foreign_frame,
+            tick_gap=self._tick_gap,
+            flood_ticks=self._flood_ticks,
+            wheel_slip=slips,
+            fault_reset_failure=reset_failure,
         )
+
+    def _encoder_views(
+        self, safety: TickSafety, readings: tuple[Any, ...], now: float
+    ) -> tuple[Any, tuple[float | None, ...], tuple[float, ...] | None]:
+        """Each wheel's condition and latest frame gap (s), and its slip (m/s) when the
+        localisation twist is known."""
+        tracker = safety.encoder_conditions
+        observations = [
+            WheelObservation(
+                valid=r.valid,
+                age_s=r.age_s,
+                frame_time_s=now - r.age_s if math.isfinite(r.age_s) else math.nan,
+                counters=self.encoders.anomalies(wheel),
+            )
+            for wheel, r in enumerate(readings, start=1)
+        ]
+        conditions = tracker.classify(observations)
+        loc = self.localization
+        slips = None
+        if loc.twist_time is not None and math.isfinite(loc.vx) and math.isfinite(loc.omega):
+            geometry = safety.geometry
+            slips = wheel_slips(
+                [r.velocity_rad_s for r in readings],
+                loc.vx,
+                loc.omega,
+                geometry.wheel_radius_m,
+                geometry.half_width_m,
+            )
+        return conditions, tracker.gaps, slips
 
     # -- send ---------------------------------------------------------------------------------
     def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
@@ -251,12 +362,33 @@ class FirmwareIO:
             self.bus_error = str(exc)
 
     def command(self, torques: tuple[float, float] | None, now: float, enable: bool) -> None:
-        """Torques (τ1, τ4) N·m when allowed; otherwise zero torque with the drivers disabled."""
+        """Torques (τ1, τ4) N·m when allowed; otherwise zero torque with the drivers disabled.
+
+        With ``safety``: each torque is clipped by its drive's :class:`TorqueRamp` (from zero
+        after any enable); after an explicit reset (:meth:`clear_latched`) the drive fault
+        reset runs first — its level goes out as the drive's fault reset, Enable 0 and zero
+        torque meanwhile, whatever was asked."""
+        safety = self.safety
+        levels: tuple[bool, bool] | None = None
+        if safety is not None:
+            levels = self._fault_reset_levels(safety, now)
+        commanded = [0.0, 0.0]
         for index, side in enumerate((DriverSide.LEFT, DriverSide.RIGHT)):
             driver = self.drivers[side]
             try:
-                if torques is not None:
-                    driver.set_torque(torques[index], now)
+                if levels is not None:
+                    if levels[index]:
+                        driver.reset_fault(now)
+                    else:
+                        driver.disable(now)
+                elif torques is not None:
+                    torque = torques[index]
+                    if safety is not None:
+                        status = driver.status(now)
+                        enabled = status is not None and status.state is DriverState.ENABLED
+                        torque = safety.ramps[index].apply(torque, now, enabled)
+                    driver.set_torque(torque, now)
+                    commanded[index] = torque
                 elif enable:
                     driver.enable(now)
                 else:
@@ -271,12 +403,32 @@ class FirmwareIO:
                     self.bus_error = what
                 with contextlib.suppress(Exception):  # already faulting: nothing more to do
                     driver.disable(now)
+            if torques is None and safety is not None:
+                safety.ramps[index].apply(0.0, now, enabled=False)
+        self._commanded = (commanded[0], commanded[1])
+
+    def _fault_reset_levels(self, safety: TickSafety, now: float) -> tuple[bool, bool] | None:
+        """The fault-reset level per drive while the reset sequence runs, else None."""
+        sequence = safety.fault_reset
+        if self._reset_pending:
+            self._reset_pending = False
+            sequence.begin(now)
+        if not sequence.active:
+            return None
+        statuses = [self.drivers[side].status(now) for side in (DriverSide.LEFT, DriverSide.RIGHT)]
+        faulted = tuple(s is not None and s.state is DriverState.FAULT for s in statuses)
+        fresh = tuple(s is not None for s in statuses)
+        levels = sequence.step(now, (faulted[0], faulted[1]), (fresh[0], fresh[1]))
+        return levels if sequence.active else None
 
     def clear_latched(self) -> None:
         """Forget the latched bus and driver errors (an explicit reset): if the cause is still
-        there, the next send latches it again."""
+        there, the next send latches it again. With ``safety`` the next :meth:`command` starts
+        the drives' fault reset (native FaultReset, CiA 402 controlword bit 7)."""
         self.bus_error = None
         self.driver_error = None
+        if self.safety is not None:
+            self._reset_pending = True
 
     def close(self) -> None:
         self.driver_set.close()
