@@ -10,6 +10,10 @@ import math
 import time
 from collections.abc import Callable
 
+OFFSET_READ_WINDOW_S = 100e-6
+"""Largest spread (s) of the two target-clock readings around a wall-clock reading for which
+:meth:`KernelTimestamps.refresh` trusts the offset it measures."""
+
 
 class KernelTimestamps:
     """Receive times of frames from their kernel timestamps, on the scale of the clock ``now``
@@ -39,8 +43,16 @@ class KernelTimestamps:
         self._offset = now() - wall()
 
     def refresh(self) -> None:
-        """Re-read the offset between the target clock and the wall clock (s)."""
-        self._offset = self._now() - self._wall()
+        """Re-read the offset between the target clock and the wall clock (s).
+
+        The two clocks cannot be read at one instant: read now, wall, now, and take the offset
+        only when the two readings of now lie within :data:`OFFSET_READ_WINDOW_S` (a thread
+        preempted between them would skew every stamp of the pass); else keep the last one."""
+        before = self._now()
+        wall = self._wall()
+        after = self._now()
+        if after - before <= OFFSET_READ_WINDOW_S:
+            self._offset = 0.5 * (before + after) - wall
 
     def stamp(self, msg_timestamp: float, now: float) -> float:
         """The loop-clock time (s) a frame stamped ``msg_timestamp`` (wall s) arrived."""

@@ -415,7 +415,9 @@ def test_sensor_fault_invalidates_then_recovers() -> None:
 
 def test_gap_longer_than_stale_reanchors_and_keeps_exact_angle() -> None:
     run = constant_run(-7.0, 500.0, 0.4)
-    kept = run.samples[:50] + run.samples[65:]  # 15 frames = 30 ms > stale_after_s (20 ms)
+    # 16 frames lost = 32 ms > stale_after_s (20 ms); the alive counter (modulo 15) shows
+    # the loss. A long host gap with no frame lost is a late read and stays valid (below)
+    kept = run.samples[:50] + run.samples[66:]
     estimator, verdicts, estimates = feed(kept)
     assert verdicts[50] is FrameVerdict.STALE_GAP
     assert estimator.counters.stale_gaps == 1
@@ -424,6 +426,22 @@ def test_gap_longer_than_stale_reanchors_and_keeps_exact_angle() -> None:
     assert estimates[-1].angle_rad == pytest.approx(
         (run.true_count[-1] - run.true_count[0]) * STEP, abs=1e-9
     )
+
+
+def test_a_late_frame_after_a_long_host_gap_with_none_lost_stays_valid() -> None:
+    # issue 12 item 8: the loop ticked 30 ms late (a loaded CPU), so the node answered its Sync
+    # 30 ms after the previous one, but no frame was lost (alive counter +1): the node's times
+    # keep the window exact and the reading stays valid
+    lead = 0.15
+    node = EncoderNodeModel(CPR, boot_time_s=-lead)
+    times, angles = speed_profile([(lead + 0.5, -7.0)], start_time_s=-lead)
+    grid = np.concatenate([np.arange(0.0, 0.1, 0.002), np.arange(0.13, 0.4, 0.002)])
+    run = simulate_node(node, times, angles, grid)
+    estimator, verdicts, estimates = feed(run.samples)
+    assert verdicts[50] is FrameVerdict.ACCEPTED
+    assert estimator.counters.stale_gaps == 0 and estimator.counters.missing == 0
+    assert estimates[50].valid
+    assert rel_error(estimates[50].velocity_rad_s, -7.0) <= 1e-3
 
 
 @pytest.mark.parametrize("tracked_from_start", [True, False])

@@ -343,7 +343,9 @@ class MTEstimator:
         self._ref_since = since
         self._ref_forward = forward
         self._age_lo, self._age_hi = age_lo, age_hi
-        if host_dt > self._stale_after:
+        # a long gap on the host with no frame lost is a late read (a loaded host), not lost
+        # data: the node's times still make the window exact (issue 12 item 8)
+        if host_dt > self._stale_after and alive_delta > 1:
             counts["stale_gaps"] += 1
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None

@@ -29,7 +29,6 @@ from firmware_py.control.factory import build_controller
 from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, stop_safely
-from firmware_py.runtime.io import CONTROLLER_NODE
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
@@ -100,7 +99,9 @@ def run_daemon(
     signals = Signals()
     signals.install()
     try:
-        with open_node_bus(cfg, section, (CONTROLLER_NODE,), codec) as bus:
+        # no own nodes: the daemon's own ids pass the filters (the kernel never echoes its own
+        # sends to its socket), so a second sender's frames on them are seen (ForeignSender)
+        with open_node_bus(cfg, section, (), codec) as bus:
             clock = RealClock()
             loop = build_firmware(
                 cfg, clock, bus=bus, codec=codec, timestamps=KernelTimestamps(clock.now)
@@ -174,6 +175,8 @@ def _serve(
                 misses=loop.stats.misses,
                 rejected=rejected,
                 max_lateness_ms=round(loop.stats.max_lateness * 1e3, 3),
+                max_tick_ms=round(loop.stats.max_tick * 1e3, 3),
+                max_sync_gap_ms=round(loop.stats.max_sync_gap * 1e3, 3),
             )
         last_rejected = rejected
         if watchdog is not None and watchdog.due(now) and sup.state is not State.FAULT:
@@ -229,6 +232,8 @@ def _serve(
         signal=signals.stop,
         ticks=loop.stats.count,
         misses=loop.stats.misses,
+        max_tick_ms=round(loop.stats.max_tick * 1e3, 3),
+        max_sync_gap_ms=round(loop.stats.max_sync_gap * 1e3, 3),
         gc_collections=gc_guard.collections if gc_guard else None,
     )
     return 0

@@ -69,6 +69,15 @@ class TickStats:
         self.misses = 0
         self.consecutive_misses = 0
         self.max_lateness = 0.0
+        self.max_tick = 0.0  # s, the longest tick (its start to its end): a stall shows here
+        self.max_sync_gap = 0.0  # s, the longest time between two Syncs sent
+        self.last_sync: float | None = None  # s, loop clock, when the latest Sync went out
+
+    def record_sync(self, at: float) -> None:
+        """Note a Sync sent at ``at`` (s, loop clock) for :attr:`max_sync_gap`."""
+        if self.last_sync is not None:
+            self.max_sync_gap = max(self.max_sync_gap, at - self.last_sync)
+        self.last_sync = at
 
     def record(self, row: tuple[float, ...]) -> None:
         self.data[self.count % self.capacity] = row
@@ -198,6 +207,7 @@ class FirmwareLoop:
                 "CyclePeriod": round(self.settings.period * 1e6),
             },
         )
+        self.stats.record_sync(now)
         if not previous_cycle:
             io.receive(
                 now,
@@ -247,6 +257,7 @@ class FirmwareLoop:
         end = self.clock.now()
         latency = end - io.last_encoder_time if io.last_encoder_time is not None else math.nan
         self.stats.max_lateness = max(self.stats.max_lateness, lateness)
+        self.stats.max_tick = max(self.stats.max_tick, end - now)
         self.stats.record(
             (
                 now,

@@ -18,7 +18,8 @@ Command semantics (the drive side is specified in docs/can-protocol.md):
 
 Times: ``now`` and frame timestamps are host seconds on the runtime's clock; decode frames with
 ``codec.decode(msg, received_at=now)`` (or pass ``now`` to :meth:`handle_frame`) so ages compare
-times of one clock. A status stamped more than 10 ms in the future counts as not fresh.
+times of one clock. A status stamped after ``now`` (read later in the tick, up to 100 ms)
+counts as fresh; one stamped further ahead is on another clock and does not.
 """
 
 from __future__ import annotations
@@ -46,6 +47,9 @@ if TYPE_CHECKING:
 
 COMMAND_FRAMES = {DriverSide.LEFT: "TorqueCommandL", DriverSide.RIGHT: "TorqueCommandR"}
 STATUS_FRAMES = {DriverSide.LEFT: "DriverStatusL", DriverSide.RIGHT: "DriverStatusR"}
+FUTURE_TOLERANCE_S = 0.1
+"""s: a status stamped up to this long after ``now`` was read later in the same tick (fresh);
+further ahead it is on another clock (not fresh)."""
 STATE_BY_CODE = {0: DriverState.DISABLED, 1: DriverState.ENABLED, 2: DriverState.FAULT}
 FAULT_SIGNALS = (
     ("FaultCommandTimeout", DriverFault.COMMAND_TIMEOUT),
@@ -56,7 +60,6 @@ FAULT_SIGNALS = (
     ("FaultCommandRejected", DriverFault.COMMAND_REJECTED),
     ("FaultInternal", DriverFault.INTERNAL),
 )
-FUTURE_TOLERANCE_S = 0.01  # a status stamped later than now + this is on another clock
 
 
 def _finite_positive(name: str, value: Any) -> float:
@@ -230,8 +233,9 @@ class NativeDriver(MotorDriver):
         latest = self._latest
         if latest is None:
             return False
-        age = now - latest.timestamp
-        return -FUTURE_TOLERANCE_S <= age <= self._status_timeout_s
+        # a status read later in the tick than ``now`` is stamped after it: fresh (issue 12
+        # item 7); only one far in the future is on another clock
+        return -FUTURE_TOLERANCE_S <= now - latest.timestamp <= self._status_timeout_s
 
     def close(self) -> None:
         """Stop accepting calls (the adapter owns no bus resources). Idempotent."""

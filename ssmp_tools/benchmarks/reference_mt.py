@@ -165,7 +165,7 @@ class MTEstimator:
         self._angle_counts += delta_count
         self._ref = sample
         self._age_lo, self._age_hi = age_lo, age_hi
-        if host_dt > self._p.stale_after_s:
+        if host_dt > self._p.stale_after_s and alive_delta > 1:  # a frame lost, not late
             self._counts["stale_gaps"] += 1
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None
