@@ -77,6 +77,7 @@ SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear t
 )
 REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many control periods
 REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
+LINK_DOWN_RETRY_S = 0.01  # s between receive attempts while the bus raises (link down)
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
 REALTIME_UNSAVED_TRUTH_ROWS = 65_536  # real time without sim.truth_log: rows kept (~19 MB)
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
@@ -206,6 +207,7 @@ class SimulatorNode:
         self.frames_received = 0
         self.sent: Counter[str] = Counter()
         self.send_errors = 0
+        self.receive_errors = 0  # recv raised (link down, bus-off): the node keeps serving
         self.encode_errors = 0
         self.last_error = ""
         self._origin: float | None = None  # clock time (s) of the first Sync
@@ -307,7 +309,7 @@ class SimulatorNode:
             if deadline_us is not None:
                 wake = min(wake, deadline_us / 1e6)
         wait = min(poll_s, max(0.0, wake - self._wall_s()))
-        msg = self._bus.recv(timeout=wait)
+        msg = self._receive(wait)
         if msg is not None:
             # the whole backlog first, each frame at its arrival time; then supervise at wall
             # time, so a stalled node does not time out drives whose commands and heartbeats
@@ -319,7 +321,7 @@ class SimulatorNode:
                     self.handle(msg)
                 finally:
                     self._arrival_wall = None
-                msg = recv_queued(self._bus)  # past the node's own echoes too
+                msg = self._receive(None)  # past the node's own echoes too
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
@@ -327,6 +329,20 @@ class SimulatorNode:
         if wall >= self._next_status:
             self._send_statuses()
             self._next_status = max(self._next_status + self.settings.driver.status_period_s, wall)
+
+    def _receive(self, wait: float | None) -> can.Message | None:
+        """The next frame within ``wait`` s (None: only one already queued). A bus error
+        (``ip link set DEV down``, bus-off) is counted in :attr:`receive_errors`, not raised:
+        the node waits ``wait`` s (at least :data:`LINK_DOWN_RETRY_S`) and serves on, so it
+        is there when the link comes back (issue 12 item 11)."""
+        try:
+            return self._bus.recv(timeout=wait) if wait is not None else recv_queued(self._bus)
+        except (can.CanError, OSError) as exc:
+            self.receive_errors += 1
+            self.last_error = f"receive failed: {exc}"
+            if wait is not None:
+                self._clock.sleep_until(self._clock.now() + max(wait, LINK_DOWN_RETRY_S))
+            return None
 
     def close(self) -> None:
         """Write the truth log to ``sim.truth_log`` if one is configured (the bus is the

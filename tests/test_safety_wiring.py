@@ -252,3 +252,29 @@ def test_item8_the_clock_offset_is_kept_when_its_readings_straddle_a_preemption(
     assert stamps.stamp(1_000.0, now=10.0) == pytest.approx(10.0)
     stamps.refresh()  # now, wall, now: 10 s apart, the thread was preempted between
     assert stamps.stamp(1_000.0, now=10.0) == pytest.approx(10.0)
+
+
+def test_item11_the_simulator_node_serves_on_through_a_link_down() -> None:
+    from tests.test_sim_node import REALTIME_PERIOD_S, realtime
+
+    with realtime() as rig:
+        bus = rig.node._bus
+        real_recv = bus.recv
+        down = {"calls": 5}
+
+        def recv(timeout=None):
+            if down["calls"] > 0:
+                down["calls"] -= 1
+                raise can.CanOperationError("Failed to receive: [Errno 100] Network is down")
+            return real_recv(timeout=timeout)
+
+        bus.recv = recv  # type: ignore[method-assign]
+        for _ in range(5):  # `ip link set vcan0 down`: every receive fails
+            rig.clock.advance(REALTIME_PERIOD_S)
+            rig.node.serve_once(0.0)
+        assert rig.node.receive_errors == 5 and "Network is down" in rig.node.last_error
+        rig.answers()
+        rig.clock.advance(REALTIME_PERIOD_S)
+        rig.sync()  # the link is back
+        rig.node.serve_once(0.0)
+        assert [n for n in rig.answers() if n.startswith("WheelEncoder")][:1] == ["WheelEncoder1"]
