@@ -88,9 +88,7 @@ def test_a_silent_estop_node_stops_the_daemon(hil: HilRig) -> None:
     assert daemon.terminate() == 0, daemon.tail()
     log = dump.stop()
     last_estop = log.decoded("EStop")[-1].timestamp
-    heartbeats = [
-        f for f in log.decoded("ControllerHeartbeat") if f.timestamp > last_estop + 1.5
-    ]
+    heartbeats = [f for f in log.decoded("ControllerHeartbeat") if f.timestamp > last_estop + 1.5]
     assert heartbeats and all(f.signals["State"] != 2 for f in heartbeats), "still RUNNING"
     for side in ("L", "R"):
         late = [c for c in log.decoded(f"TorqueCommand{side}") if c.timestamp > last_estop + 1.5]
@@ -118,9 +116,7 @@ def test_a_stalled_daemon_faults_and_the_reset_clears_the_drives(hil: HilRig) ->
     assert daemon.terminate() == 0, daemon.tail()
     assert again.index > fault.index
     log = dump.stop()
-    resets = [
-        c for c in log.decoded("TorqueCommandL") if c.signals["FaultReset"] == 1
-    ]
+    resets = [c for c in log.decoded("TorqueCommandL") if c.signals["FaultReset"] == 1]
     assert resets, "the reset sent no FaultReset"
     after_reset = [c for c in log.decoded("TorqueCommandL") if c.timestamp > reset_at - 1.0]
     driving = [c for c in after_reset if is_driving_command(c)]
@@ -141,7 +137,9 @@ def test_a_flood_while_running_keeps_the_syncs_coming_or_faults(hil: HilRig) -> 
     daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
     hil.run_for(SETTLE_S)
     flood_id = frame_id("LocalizationPose")  # a DBC id: the filters pass it to the daemon
-    payload = e2e_payload("LocalizationPose", {"PositionX": 0, "PositionY": 0, "PoseValid": 0, "PoseReset": 0})
+    payload = e2e_payload(
+        "LocalizationPose", {"PositionX": 0, "PositionY": 0, "PoseValid": 0, "PoseReset": 0}
+    )
     started = time.time()
     sent = 0
     with can.Bus(interface="socketcan", channel=hil.channel) as bus:
