@@ -51,3 +51,8 @@ sim:
   driver:
     command_timeout_s: 0.1      # the emulated drives' own timeout (CommandTimeout 0 only)
     status_period_s: 0.02       # DriverStatus once per tick
+
+safety:
+  loop_stall_s: 0.25            # the guest freezes for > 100 ms now and then; a 0.3 s SIGSTOP
+                                # (tests/hil) still ends in LoopStall
+  receive_max_time_s: 0.012     # decoding one cycle's frames can take > 5 ms in the guest

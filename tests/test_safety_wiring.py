@@ -100,16 +100,17 @@ def test_item1_the_time_budget_stops_a_drain_that_keeps_getting_frames() -> None
             self.msg = can.Message(arbitration_id=spec.frame_id, data=bytes(8))
 
         def _recv_internal(self, timeout):
-            self.clock.advance(1e-5)  # one frame per 10 µs, forever
+            self.clock.advance(1e-4)  # one frame per 100 µs, forever: under the frame budget
             return self.msg, False
 
     clock = SimClock(1.0)
     io = _io(EndlessBus(clock), clock)
     budget = io.safety.budget  # type: ignore[union-attr]
     read = io.receive(1.0)
-    assert 0 < read <= budget.max_frames
+    assert 0 < read < budget.max_frames
     assert clock.now() - 1.0 <= budget.max_time_s + 1e-4
-    assert io.health(clock.now(), 0, False).flood_ticks == 1
+    # out of time is no flood by itself (a slow host): only the frame budget counts
+    assert io.health(clock.now(), 0, False).flood_ticks == 0
 
 
 def test_item2_estop_node_silent_beyond_its_dbc_timeout_is_an_active_stop() -> None:
@@ -278,3 +279,33 @@ def test_item11_the_simulator_node_serves_on_through_a_link_down() -> None:
         rig.sync()  # the link is back
         rig.node.serve_once(0.0)
         assert [n for n in rig.answers() if n.startswith("WheelEncoder")][:1] == ["WheelEncoder1"]
+
+
+def test_item6_the_cia402_drives_own_traffic_is_no_rejection_and_a_second_master_is_seen() -> None:
+    from firmware_py.runtime.foreign_sender import ForeignFrameCounter, own_frame_ids
+    from hal.drivers.cia402 import consumed_cob_ids, sent_cob_ids
+
+    nodes = (5, 6)
+    traffic = [0x185, 0x286, 0x585, 0x705, 0x086]  # TPDO1/2, SDO answer, heartbeat, EMCY
+    bus = ScriptedBus()
+    io = _io(bus)
+    before = sum(CODEC.rejections.values())
+    bus.queue.extend(
+        can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in traffic
+    )
+    io.receive(1.0)
+    assert sum(CODEC.rejections.values()) - before == len(traffic)  # without: all UNKNOWN_ID
+    before = sum(CODEC.rejections.values())
+    io = _io(bus)
+    io._consumed_ids = consumed_cob_ids(nodes)
+    io.safety.foreign = ForeignFrameCounter(own_frame_ids(CODEC.frames, sent_cob_ids(nodes)))  # type: ignore[union-attr]
+    bus.queue.extend(
+        can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in traffic
+    )
+    bus.queue.append(
+        can.Message(arbitration_id=0x205, data=bytes(8), is_extended_id=False)
+    )  # another master's RPDO
+    io.receive(1.0)
+    assert sum(CODEC.rejections.values()) - before == 1  # only the foreign RPDO is decoded
+    health = io.health(1.0, 0, False)
+    assert health.foreign_frames == 1 and "RPDO1 node 5" in health.foreign_frame

@@ -72,7 +72,7 @@ def firmware_io(
         torque_limit_nm=cfg["platform"]["torque_limit"],
         command_timeout_s=cfg["drivers"]["command_timeout_s"],
     )
-    safety = tick_safety(cfg, codec.frames)
+    safety = tick_safety(cfg, codec.frames, drivers.sent_ids)
     return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps, safety=safety, clock=clock)
 
 

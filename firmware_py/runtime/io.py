@@ -84,6 +84,7 @@ class FirmwareIO:
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
         self._frames = drivers.frames
+        self._consumed_ids = drivers.consumed_ids  # the adapters read these themselves
         self.localization = Localization()
         self.estop_active = False
         self.frames_in = 0
@@ -129,9 +130,9 @@ class FirmwareIO:
         on a virtual machine; polling costs CPU only within the collect window.
 
         With a receive budget (``safety.budget``) the drain stops after its frames or its time
-        (each wait capped at the time left); a drain that ran out of frames, or out of time
-        while frames kept coming with this cycle's answers in, is *exhausted* and counts
-        towards ``Health.flood_ticks`` (one call per tick).
+        (each wait capped at the time left), so the tick sends its commands on time; a drain
+        that ran out of *frames* (more than a legitimate bus carries in a period) is
+        *exhausted* and counts towards ``Health.flood_ticks`` (one call per tick).
         """
         count = 0
         stamps = self.timestamps
@@ -155,10 +156,10 @@ class FirmwareIO:
             if budget is not None:
                 elapsed = clock_now - started if timed and clock_now is not None else 0.0
                 if count >= budget.max_frames or elapsed >= max_time:
-                    # out of frames, or out of time while frames kept coming without a wait
-                    # for this cycle's own answers (a slow plant is not a flood)
-                    waiting = wait > 0.0 or (poll_clock is not None and not self.cycle_complete)
-                    exhausted = count >= budget.max_frames or not waiting
+                    # more frames than the bus can legitimately carry in a period: a flood.
+                    # Out of time only bounds the tick (a slow host, a backlog): the frames
+                    # left are read next tick, and frames that grow old fault on their own
+                    exhausted = count >= budget.max_frames
                     break
                 frame_wait = min(wait, max_time - elapsed)
             try:
@@ -174,9 +175,7 @@ class FirmwareIO:
                     break  # out of time while the bus is idle: not a flood
                 continue
             count += 1
-            if safety is not None:
-                safety.foreign.observe(msg)
-            self._take(msg, now)
+            self._route(msg, now)
             if wait and self.cycle_complete:
                 wait = 0.0
             if timed:
@@ -206,9 +205,17 @@ class FirmwareIO:
             if msg is None:
                 return count
             count += 1
-            if self.safety is not None:
-                self.safety.foreign.observe(msg)
-            self._take(msg, clock.now())
+            self._route(msg, clock.now())
+
+    def _route(self, msg: can.Message, now: float) -> None:
+        """One frame read by a drain: the drive protocol's own traffic (CiA 402 TPDOs, SDO
+        answers, heartbeats: its adapters read it from their network) is skipped; anything
+        else is checked for a second sender, then decoded."""
+        if msg.arbitration_id in self._consumed_ids and not msg.is_extended_id:
+            return
+        if self.safety is not None:
+            self.safety.foreign.observe(msg)
+        self._take(msg, now)
 
     def _next_frame(self, timeout: float) -> can.Message | None:
         """The next frame within ``timeout`` s from the reader the drivers leave the runtime."""

@@ -641,4 +641,31 @@ def build_drivers(
     except Exception:
         network.disconnect()
         raise
-    return DriverSet(drivers, BufferedSource(reader), "cia402", network)
+    node_ids = (section["left_node_id"], section["right_node_id"])
+    return DriverSet(
+        drivers,
+        BufferedSource(reader),
+        "cia402",
+        network,
+        consumed_ids=consumed_cob_ids(node_ids),
+        sent_ids=sent_cob_ids(node_ids),
+    )
+
+
+def consumed_cob_ids(node_ids: tuple[int, ...]) -> frozenset[int]:
+    """The CANopen ids the host receives from drives ``node_ids`` (CiA 301 predefined
+    connection set): EMCY 0x080+n, TPDO1-4 0x180/0x280/0x380/0x480+n, SDO answer 0x580+n,
+    heartbeat 0x700+n."""
+    bases = (0x080, 0x180, 0x280, 0x380, 0x480, 0x580, 0x700)
+    return frozenset(base + node for node in node_ids for base in bases)
+
+
+def sent_cob_ids(node_ids: tuple[int, ...]) -> dict[int, str]:
+    """The CANopen ids the host sends to drives ``node_ids`` (id -> name): NMT 0x000, RPDO1-4
+    0x200/0x300/0x400/0x500+n, SDO request 0x600+n."""
+    ids = {0x000: "NMT"}
+    for node in node_ids:
+        for number, base in enumerate((0x200, 0x300, 0x400, 0x500), start=1):
+            ids[base + node] = f"RPDO{number} node {node}"
+        ids[0x600 + node] = f"SDO request node {node}"
+    return ids

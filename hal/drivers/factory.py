@@ -54,10 +54,18 @@ class BufferedSource:
 
 @dataclass
 class DriverSet:
+    """The two adapters, the frame source the runtime reads, and the protocol's own ids:
+    ``consumed_ids`` the adapters read from their network themselves (CiA 402: TPDOs, SDO
+    answers, heartbeats, EMCY: the runtime skips them instead of counting them as unknown
+    frames), ``sent_ids`` (id -> name) the host sends for them (NMT, RPDOs, SDO requests: one
+    received there is a second sender's)."""
+
     drivers: dict[DriverSide, MotorDriver]
     frames: FrameSource
     protocol: str
     _network: Any = field(default=None, repr=False)
+    consumed_ids: frozenset[int] = frozenset()
+    sent_ids: Mapping[int, str] = field(default_factory=dict)
 
     def close(self) -> None:
         """Release the adapters and, for CiA 402, stop the canopen notifier. Idempotent."""
