@@ -13,6 +13,7 @@ from collections.abc import Callable
 OFFSET_READ_WINDOW_S = 100e-6
 """Largest spread (s) of the two target-clock readings around a wall-clock reading for which
 :meth:`KernelTimestamps.refresh` trusts the offset it measures."""
+INITIAL_OFFSET_TRIES = 5  # readings at construction until one is within the window
 
 
 class KernelTimestamps:
@@ -40,19 +41,29 @@ class KernelTimestamps:
         self._now = now
         self._wall = wall
         self.max_age_s = max_age_s
-        self._offset = now() - wall()
+        self._offset, self._spread = self._measure()
+        for _ in range(INITIAL_OFFSET_TRIES - 1):
+            if self._spread <= OFFSET_READ_WINDOW_S:
+                break
+            self.refresh()
+
+    def _measure(self) -> tuple[float, float]:
+        """One offset reading (s) and its uncertainty: the spread of now read around wall."""
+        before = self._now()
+        wall = self._wall()
+        after = self._now()
+        return 0.5 * (before + after) - wall, after - before
 
     def refresh(self) -> None:
         """Re-read the offset between the target clock and the wall clock (s).
 
         The two clocks cannot be read at one instant: read now, wall, now, and take the offset
-        only when the two readings of now lie within :data:`OFFSET_READ_WINDOW_S` (a thread
-        preempted between them would skew every stamp of the pass); else keep the last one."""
-        before = self._now()
-        wall = self._wall()
-        after = self._now()
-        if after - before <= OFFSET_READ_WINDOW_S:
-            self._offset = 0.5 * (before + after) - wall
+        when the two readings of now lie within :data:`OFFSET_READ_WINDOW_S`, or closer than
+        those of the offset held (a thread preempted between them would skew every stamp of the
+        pass); else keep the offset held."""
+        offset, spread = self._measure()
+        if spread <= OFFSET_READ_WINDOW_S or spread <= self._spread:
+            self._offset, self._spread = offset, spread
 
     def stamp(self, msg_timestamp: float, now: float) -> float:
         """The loop-clock time (s) a frame stamped ``msg_timestamp`` (wall s) arrived."""
