@@ -42,6 +42,7 @@ SETTLE_S = 2.0  # of RUNNING before a fault is brought
 STALL_S = 0.3  # SIGSTOP length: 3 drive command timeouts of hil.yaml
 ESTOP_FRAMES = 5
 ESTOP_PERIOD_S = 0.1  # the DBC's EStop cycle
+ESTOP_WATCH_S = 2.0  # keep running after leaving RUNNING (> the 1.5 s check window)
 FLOOD_S = 2.0
 FLOOD_SYNC_GAP_S = 0.5  # the longest gap between Syncs tolerated in the guest under the flood
 
@@ -86,7 +87,7 @@ def test_a_silent_estop_node_stops_the_daemon(hil: HilRig) -> None:
         what="a transition out of RUNNING",
     )
     assert left.get("reason") in ("estop_silent", "driver_disabled"), left.line
-    hil.run_for(AFTER_REACTION_S)
+    hil.run_for(ESTOP_WATCH_S)  # long enough for heartbeats past the check window below
     assert daemon.terminate() == 0, daemon.tail()
     log = dump.stop()
     last_estop = log.decoded("EStop")[-1].timestamp
