@@ -4,7 +4,10 @@ Semantics are those of python-can's ``virtual`` interface — every bus object o
 in this process receives every frame another one sends, in order — with two differences that
 make it ~10x cheaper per frame: frames are delivered by reference (receivers must not mutate a
 received ``can.Message``; nothing in this project does) and a receive never blocks (lockstep runs
-in one thread, so a frame that is not there now cannot arrive while waiting).  A bus may instead
+in one thread, so a frame that is not there now cannot arrive while waiting).  Receive filters
+are checked once per receiver when a frame is sent (an id set for the DBC's exact-id filters), so
+a frame a receiver's filters drop is never queued or handed to its handler, and ``recv`` is one
+``popleft``.  A bus may instead
 hand every frame it receives to a handler as it is sent (:meth:`LockstepBus.answer_with`): the
 simulator node answers a SYNC inside the firmware's ``send``, so the answers are waiting when
 the firmware reads, and nobody has to call the node between the two.  Use ``virtual``
@@ -44,6 +47,7 @@ class LockstepBus(BusABC):
         self.receive_own_messages = receive_own_messages
         self._queue: deque[can.Message] = deque()
         self._handler: Callable[[can.Message], None] | None = None
+        self._exact_ids: frozenset[int] | None = None  # the filters as an id set (None: all)
         self._open = True
         self._peers = _CHANNELS.setdefault(self.channel_id, [])
         self._peers.append(self)
@@ -54,8 +58,44 @@ class LockstepBus(BusABC):
         if not self._open:
             raise can.CanOperationError("lockstep bus is shut down")
         if self._queue:
-            return self._queue.popleft(), False
+            return self._queue.popleft(), True  # filtered when it was sent
         return None, False
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The oldest queued frame that passes this bus's filters, or None (never blocks).
+
+        The filters were applied when the frame was sent (:meth:`send`), so this is one
+        ``popleft``, without python-can's per-frame filter loop and timeout arithmetic; a frame
+        the filters drop is never queued, so None means the queue is really empty."""
+        del timeout  # lockstep: a frame that is not here cannot arrive while waiting
+        if not self._open:
+            raise can.CanOperationError("lockstep bus is shut down")
+        queue = self._queue
+        return queue.popleft() if queue else None
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        """python-can's hook for hardware filters: here they are checked once per receiver in
+        :meth:`send`; exact 11-bit standard-id filters (what :func:`hal.bus.open_bus` applies)
+        become an id set, anything else is matched by python-can's own rule."""
+        self._exact_ids = None
+        if not filters:
+            return
+        ids = []
+        for flt in filters:
+            exact = flt["can_mask"] == 0x7FF and flt["can_id"] <= 0x7FF
+            if not exact or flt.get("extended", False):
+                return  # a general filter: send() falls back to _matches_filters
+            ids.append(flt["can_id"])
+        self._exact_ids = frozenset(ids)
+
+    def _accepts(self, msg: can.Message) -> bool:
+        """This bus's receive filters pass ``msg`` (python-can's matching rule)."""
+        if self._filters is None:
+            return True
+        ids = self._exact_ids
+        if ids is not None:
+            return not msg.is_extended_id and msg.arbitration_id in ids
+        return self._matches_filters(msg)
 
     def answer_with(self, handler: Callable[[can.Message], None] | None) -> None:
         """Hand each frame this bus receives to ``handler`` within the sender's ``send``
@@ -68,7 +108,7 @@ class LockstepBus(BusABC):
         msg.channel = self.channel_id
         handlers = []
         for peer in self._peers:
-            if peer is not self or self.receive_own_messages:
+            if (peer is not self or self.receive_own_messages) and peer._accepts(msg):
                 if peer._handler is None:
                     peer._queue.append(msg)
                 else:

@@ -111,3 +111,37 @@ def test_shut_endpoints_leave_the_channel_and_refuse_io() -> None:
 def test_bad_receive_ids_name_the_value(bad: list) -> None:
     with pytest.raises(ValueError, match=r"receive_ids: .* not an 11-bit CAN id"):
         FrameChannel().connect(bad)
+
+
+def test_lockstep_bus_filters_at_send_so_recv_zero_never_stops_early() -> None:
+    """A frame the receiver's filters drop is never queued: ``recv(0)`` returns the passing
+    frame behind it at once, and exact, masked and extended filters follow python-can's rule."""
+    name = f"filters-{id(object())}"
+    exact = can.Bus(
+        interface="lockstep",
+        channel=name,
+        can_filters=[{"can_id": 0x20, "can_mask": 0x7FF, "extended": False}],
+    )
+    masked = can.Bus(
+        interface="lockstep", channel=name, can_filters=[{"can_id": 0x30, "can_mask": 0x7F0}]
+    )
+    handled: list[int] = []
+    answering = can.Bus(
+        interface="lockstep",
+        channel=name,
+        can_filters=[{"can_id": 0x10, "can_mask": 0x7FF, "extended": False}],
+    )
+    answering.answer_with(lambda msg: handled.append(msg.arbitration_id))
+    sender = can.Bus(interface="lockstep", channel=name)
+    try:
+        for frame_id in (0x10, 0x31, 0x20, 0x3F, 0x80):
+            sender.send(can.Message(arbitration_id=frame_id, is_extended_id=False, data=b"\0"))
+        sender.send(can.Message(arbitration_id=0x20, is_extended_id=True, data=b"\0"))
+        first = exact.recv(0.0)
+        assert first is not None and first.arbitration_id == 0x20
+        assert exact.recv(0.0) is None
+        assert [m.arbitration_id for m in iter(lambda: masked.recv(0.0), None)] == [0x31, 0x3F]
+        assert handled == [0x10]
+    finally:
+        for bus in (exact, masked, answering, sender):
+            bus.shutdown()
