@@ -236,3 +236,35 @@ def test_config_from_the_estimator_section() -> None:
         EncoderPortConfig.from_mapping({"counts_per_rev": 0})
     with pytest.raises(EncoderPortError, match="wheel_signs must be a list of 4"):
         EncoderPortConfig.from_mapping({"counts_per_rev": 8, "wheel_signs": "+-+-"})
+
+
+def test_the_plain_int_path_gives_what_the_sample_path_gives_on_random_streams() -> None:
+    """``update`` on the decoder's plain ints goes straight to ``update_fields``: frame by frame
+    the same readings and counters as the sample path (``sample_from_frame`` + ``update``), on
+    streams with jumps, repeats, faults, resets and signals given as integral floats."""
+    rng = np.random.default_rng(16)
+    fast = EncoderPort(CONFIG)
+    slow = EncoderPort(CONFIG)
+    slow_estimators = slow._estimators
+    t, counts = 0.0, [0, 0, 0, 0]
+    for _ in range(3000):
+        wheel = int(rng.integers(1, 5))
+        t += float(rng.uniform(0.0, 0.004))
+        counts[wheel - 1] = (counts[wheel - 1] + int(rng.integers(-3, 40))) % 65536
+        signals = {
+            "AliveCounter": int(rng.integers(0, E2E_ALIVE_MODULUS)),
+            "NodeReset": int(rng.random() < 0.02),
+            "EdgeDirection": int(rng.random() < 0.8),
+            "SensorFault": int(rng.random() < 0.02),
+            "EdgeCount": counts[wheel - 1],
+            "EdgeTime": int(rng.integers(0, 65536)),
+            "SinceEdge": int(rng.integers(0, 256)),
+        }
+        if rng.random() < 0.1:
+            signals = {k: float(v) for k, v in signals.items()}  # the exact-check path
+        frame = Frame(f"WheelEncoder{wheel}", signals, t)
+        fast.update(frame)
+        slow_estimators[wheel - 1].update(sample_from_frame(frame))
+        assert fast.readings(t) == slow.readings(t)
+    for wheel in range(1, 5):
+        assert fast.anomalies(wheel) == slow.anomalies(wheel)

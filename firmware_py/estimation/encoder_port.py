@@ -11,7 +11,6 @@ positive when it drives the platform forward (per-wheel ``wheel_signs`` fix mirr
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -27,7 +26,6 @@ from firmware_py.estimation import (
 from firmware_py.estimation.params import EstimatorParameterError
 
 WHEEL_COUNT = 4
-_FRAME_NAME = re.compile(r"WheelEncoder([1-4])")
 _SIGNALS = (
     "AliveCounter",
     "NodeReset",
@@ -38,6 +36,7 @@ _SIGNALS = (
     "SinceEdge",
 )
 _FLAGS = ("NodeReset", "EdgeDirection", "SensorFault")
+_WHEEL_INDEX = {f"WheelEncoder{w}": w - 1 for w in range(1, WHEEL_COUNT + 1)}
 
 
 class EncoderPortError(ValueError):
@@ -172,12 +171,51 @@ class EncoderPort:
 
     def update(self, frame: EncoderFrame) -> None:
         """Feed one decoded frame; frames not named WheelEncoder1..4 are ignored."""
-        match = _FRAME_NAME.fullmatch(frame.name)
-        if match is None:
+        index = _WHEEL_INDEX.get(frame.name)
+        if index is None:
             return
-        sample = sample_from_frame(frame)
+        signals = frame.signals
         try:
-            self._estimators[int(match.group(1)) - 1].update(sample)
+            alive = signals["AliveCounter"]
+            reset = signals["NodeReset"]
+            direction = signals["EdgeDirection"]
+            fault = signals["SensorFault"]
+            count = signals["EdgeCount"]
+            edge_time = signals["EdgeTime"]
+            since = signals["SinceEdge"]
+        except KeyError:
+            alive = None  # sample_from_frame names the missing signal
+        timestamp = frame.timestamp
+        if (
+            alive.__class__ is int
+            and reset.__class__ is int
+            and direction.__class__ is int
+            and fault.__class__ is int
+            and count.__class__ is int
+            and edge_time.__class__ is int
+            and since.__class__ is int
+            and timestamp.__class__ is float
+            and reset in (0, 1)
+            and direction in (0, 1)
+            and fault in (0, 1)
+        ):  # the decoder's plain ints: straight to the estimator's fields
+            try:
+                self._estimators[index].update_fields(
+                    timestamp,
+                    alive,
+                    count,
+                    edge_time,
+                    since,
+                    direction == 1,
+                    reset == 1,
+                    fault == 1,
+                )
+            except EncoderSampleError as exc:
+                raise EncoderFrameError(f"{frame.name}: {exc}") from exc
+            return
+        sample = sample_from_frame(frame)  # the exact checks: raises naming signal and value
+        try:
+            self._estimators[index].update(sample)
         except EncoderSampleError as exc:
             raise EncoderFrameError(f"{frame.name}: {exc}") from exc
 
