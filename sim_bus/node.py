@@ -63,7 +63,7 @@ from sim_bus.devices.motor_driver import (
 )
 from sim_bus.faults import FaultInjector
 from sim_bus.plant.ideal import PlantTruth
-from sim_bus.settings import SimSettings
+from sim_bus.settings import SimSettings, SimSettingsError
 from sim_bus.truth_log import TruthLog
 
 SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear their frames)
@@ -78,7 +78,8 @@ SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear t
 REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many control periods
 REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
-REALTIME_UNSAVED_TRUTH_ROWS = 65_536  # real time without sim.truth_log: rows kept (~19 MB)
+UNSAVED_TRUTH_ROWS = 65_536  # without sim.truth_log: the most recent rows kept (~19 MB)
+REALTIME_UNSAVED_TRUTH_ROWS = UNSAVED_TRUTH_ROWS  # the same bound in real time
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
 LOCALIZATION_STREAM = 2
@@ -202,6 +203,15 @@ class SimulatorNode:
         )
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
+        if settings.truth_log is not None:  # rows go to the file as they come: bounded memory
+            try:
+                self.truth_log.stream_to(settings.truth_log)
+            except OSError as exc:
+                raise SimSettingsError(
+                    f"sim.truth_log: {settings.truth_log!r}: cannot write ({exc.strerror or exc})"
+                ) from None
+        else:  # nobody will read it: keep memory bounded
+            self.truth_log.limit(UNSAVED_TRUTH_ROWS)
         self.syncs_seen = 0
         self.frames_received = 0
         self.sent: Counter[str] = Counter()
@@ -289,8 +299,6 @@ class SimulatorNode:
 
     def start_realtime(self) -> None:
         """Enter real-time mode: device time counts from the clock's now."""
-        if self.settings.truth_log is None:  # nobody will read it: keep memory bounded
-            self.truth_log.limit(REALTIME_UNSAVED_TRUTH_ROWS)
         self._realtime = True
         self._wall_start = self._clock.now()
         self._last_sync_wall = self._wall_start
@@ -329,10 +337,9 @@ class SimulatorNode:
             self._next_status = max(self._next_status + self.settings.driver.status_period_s, wall)
 
     def close(self) -> None:
-        """Write the truth log to ``sim.truth_log`` if one is configured (the bus is the
-        caller's to shut down)."""
-        if self.settings.truth_log is not None:
-            self.truth_log.write_csv(self.settings.truth_log)
+        """Finish the truth log's CSV at ``sim.truth_log`` if one is configured: its rows have
+        streamed there since the node was built (the bus is the caller's to shut down)."""
+        self.truth_log.close()
 
     # ------------------------------------------------------------------ clocks
     def _wall_s(self) -> float:

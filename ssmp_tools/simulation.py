@@ -49,7 +49,7 @@ from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
 from sim_bus.plant.physical import PhysicalPlant
-from sim_bus.settings import SimSettings
+from sim_bus.settings import SimSettings, SimSettingsError
 from ssmp_tools.direct_link import DirectIO
 from ssmp_tools.metrics import summarize
 from ssmp_tools.recorder import RunRecorder
@@ -99,17 +99,20 @@ def simulator_node(
             f"drivers.protocol: {protocol!r}: the simulator has no emulated drive for it "
             f"(it emulates: {', '.join(EMULATED_DRIVES)})"
         )
-    return SimulatorNode(
-        plant,
-        bus,
-        Codec.default(),
-        SimSettings.from_mapping(cfg["sim"]),
-        clock=clock,
-        period_s=1.0 / cfg["controller"]["rate_hz"],
-        protocol=protocol,
-        torque_limit_nm=cfg["platform"]["torque_limit"],
-        wheel_radius_m=cfg["platform"]["wheel_radius"],
-    )
+    try:
+        return SimulatorNode(
+            plant,
+            bus,
+            Codec.default(),
+            SimSettings.from_mapping(cfg["sim"]),
+            clock=clock,
+            period_s=1.0 / cfg["controller"]["rate_hz"],
+            protocol=protocol,
+            torque_limit_nm=cfg["platform"]["torque_limit"],
+            wheel_radius_m=cfg["platform"]["wheel_radius"],
+        )
+    except SimSettingsError as exc:  # e.g. a truth-log path that cannot be written
+        raise ConfigError(str(exc)) from None
 
 
 def fault_lines(sup: Supervisor, origin: float = 0.0) -> list[str]:
@@ -184,6 +187,8 @@ def run_simulation(
         finally:
             stop_safely(loop)
     finally:
+        if node is not None:
+            node.close()  # finishes the truth log's CSV (sim.truth_log)
         for closable in (writer,):
             if closable is not None:
                 closable.stop()
@@ -331,6 +336,8 @@ def run_realtime_simulation(
         stop_plant.set()
         if plant_thread is not None:
             plant_thread.join(2.0)
+        if node is not None:
+            node.close()  # finishes the truth log's CSV (sim.truth_log)
         if sim_can is not None:
             sim_can.shutdown()
         if plant_proc is not None:

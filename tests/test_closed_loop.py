@@ -89,3 +89,23 @@ def test_lockstep_runs_are_repeatable():
     b = _run("134", duration=3.0)
     assert np.array_equal(a.record.pose, b.record.pose)
     assert np.array_equal(a.record.torque, b.record.torque)
+
+
+def test_a_lockstep_run_streams_its_truth_log_to_the_configured_csv(tmp_path):
+    path = tmp_path / "logs" / "truth.csv"
+    cfg = load_config(None, {"sim": {"duration_s": 0.5, "truth_log": str(path)}})
+    outcome = run_simulation(cfg)
+    rows = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert rows.shape[0] == outcome.node.truth_log.dropped_rows + len(outcome.node.truth_log)
+    assert rows.shape[0] >= 0.5 * 500
+    assert np.array_equal(rows[-len(outcome.node.truth_log) :], outcome.node.truth_log.as_array())
+
+
+def test_an_unwritable_truth_log_is_one_config_error_naming_the_key(tmp_path):
+    from firmware_py.config import ConfigError
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    cfg = load_config(None, {"sim": {"duration_s": 0.1, "truth_log": str(blocker / "t.csv")}})
+    with pytest.raises(ConfigError, match=r"sim\.truth_log: .*t\.csv.*cannot write"):
+        run_simulation(cfg)
