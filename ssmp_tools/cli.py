@@ -107,9 +107,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench.add_argument(
-        "name", nargs="?", choices=("estimator", "codec", "plant", "loop", "all"), default="all"
+        "name",
+        nargs="?",
+        choices=("estimator", "codec", "plant", "loop", "memory", "all"),
+        default="all",
     )
     bench.add_argument("--config", type=Path, default=None)
+    bench.add_argument(
+        "--duration", type=_positive_float, default=None, help="run length of plant/loop/memory"
+    )
     bench.add_argument("--out", type=Path, default=None, help="write DIR/benchmarks.json and plots")
     return parser
 
@@ -256,7 +262,7 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ssmp_tools.benchmarks.runner import run_benchmarks
 
-    return run_benchmarks(args.name, args.out, load_config(args.config))
+    return run_benchmarks(args.name, args.out, load_config(args.config), args.duration)
 
 
 COMMANDS = {

@@ -1,14 +1,15 @@
 """Per-tick record of a simulated run: the firmware's outputs beside the plant's truth.
 
 Columnar: each controlled tick is one row of float64 cells in preallocated chunks of
-:data:`CHUNK_ROWS` rows, so a long run costs its 8 bytes per cell and nothing per tick for Python
-objects (a list of tuples per quantity cost ~700 B per tick). :meth:`RunRecorder.record` joins
-the chunks once, at the end.
+:data:`CHUNK_ROWS` rows, so a long run costs its 8 bytes per cell (128 B per tick at S = 1234)
+and nothing per tick for Python objects (a list of tuples per quantity cost ~700 B per tick).
+:meth:`RunRecorder.record` joins the chunks once, at the end, one field at a time.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -18,21 +19,21 @@ from firmware_py.control.tracking import ControlOutput
 from firmware_py.trajectory import TrajectorySample
 from ssmp_tools.metrics import RunRecord
 
-CHUNK_ROWS = 8192  # rows per preallocated chunk (~1.4 MB at the 21 columns of S = 1234)
+CHUNK_ROWS = 8192  # rows per preallocated chunk (~1.0 MB at the 16 columns of S = 1234)
 
 
 def _width(extra_dim: int) -> int:
-    """Columns of a row with ``extra_dim`` factitious inputs: 12 + k + (k + 2) + 3."""
-    return 17 + 2 * extra_dim
+    """Columns of a row with ``extra_dim`` factitious inputs: 9 + k + (k + 2) + 3."""
+    return 14 + 2 * extra_dim
 
 
 class RunRecorder:
     """Collects one row per controlled tick; errors are the TRUE pose against the desired one.
 
-    Row layout (all float64): time (s); true pose x, y (m, world), φ (rad); desired pose; the
-    tracking errors (body frame, m, m, rad); torques τ1, τ4 (N·m); the factitious input (width
-    m − 2, from the first row); the η error (width m); saturated (0/1); the estimated and the true
-    lateral slip (m/s, body frame).
+    Row layout (all float64): time (s); true pose x, y (m, world), φ (rad); desired pose;
+    torques τ1, τ4 (N·m); the factitious input (width m − 2, from the first row); the η error
+    (width m); saturated (0/1); the estimated and the true lateral slip (m/s, body frame). The
+    tracking errors (body frame) are computed from the two poses when the record is made.
     """
 
     def __init__(self, chunk_rows: int = CHUNK_ROWS) -> None:
@@ -66,7 +67,6 @@ class RunRecorder:
             desired.x,
             desired.y,
             desired.phi,
-            *tracking_errors(Pose(x, y, phi), desired),
             *out.torque,
             *factitious,
             *out.eta_error,
@@ -80,11 +80,14 @@ class RunRecorder:
     def __len__(self) -> int:
         return self._count
 
-    def _table(self, width: int) -> np.ndarray:
+    def _columns(self, start: int, stop: int) -> np.ndarray:
+        """Columns ``start:stop`` of every row, as one new array (one field at a time keeps the
+        peak memory at the chunks plus one field)."""
         if not self._chunks:
-            return np.empty((0, width), dtype=np.float64)
-        full = self._chunks[:-1]
-        return np.concatenate([*full, self._chunks[-1][: self._row]])
+            return np.empty((0, stop - start), dtype=np.float64)
+        parts = [chunk[:, start:stop] for chunk in self._chunks[:-1]]
+        parts.append(self._chunks[-1][: self._row, start:stop])
+        return np.concatenate(parts)
 
     def record(self, faults: list[str], extra_dim: int) -> RunRecord:
         """The run as arrays; ``extra_dim`` (m − 2) sizes the empty record of a run without a
@@ -92,19 +95,36 @@ class RunRecorder:
         if self._extra_dim is not None and self._extra_dim != extra_dim:
             raise ValueError(f"extra_dim: {extra_dim}, the rows have {self._extra_dim}")
         k = extra_dim
-        table = self._table(_width(k))
-        eta = 12 + k  # first η-error column; the m = k + 2 η errors end at eta + k + 2
+        eta = 9 + k  # first η-error column; the m = k + 2 η errors end at eta + k + 2
         tail = eta + k + 2
+        pose = self._columns(1, 4)
+        desired = self._columns(4, 7)
+        errors = np.array(
+            [
+                tracking_errors(Pose(x, y, phi), _Desired(dx, dy, dphi))
+                for (x, y, phi), (dx, dy, dphi) in zip(pose.tolist(), desired.tolist(), strict=True)
+            ],
+            dtype=np.float64,
+        ).reshape(len(pose), 3)
         return RunRecord(
-            time=table[:, 0].copy(),
-            pose=table[:, 1:4].copy(),
-            desired=table[:, 4:7].copy(),
-            errors=table[:, 7:10].copy(),
-            torque=table[:, 10:12].copy(),
-            factitious=table[:, 12:eta].copy(),
-            eta_error=table[:, eta:tail].copy(),
-            saturated=table[:, tail] != 0.0,
-            lateral_slip_estimate=table[:, tail + 1].copy(),
-            lateral_slip_true=table[:, tail + 2].copy(),
+            time=self._columns(0, 1)[:, 0],
+            pose=pose,
+            desired=desired,
+            errors=errors,
+            torque=self._columns(7, 9),
+            factitious=self._columns(9, eta),
+            eta_error=self._columns(eta, tail),
+            saturated=self._columns(tail, tail + 1)[:, 0] != 0.0,
+            lateral_slip_estimate=self._columns(tail + 1, tail + 2)[:, 0],
+            lateral_slip_true=self._columns(tail + 2, tail + 3)[:, 0],
             faults=list(faults),
         )
+
+
+@dataclass(frozen=True, slots=True)
+class _Desired:
+    """The desired pose as :func:`tracking_errors` reads it (m, m, rad; world frame)."""
+
+    x: float
+    y: float
+    phi: float

@@ -17,11 +17,13 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-Runner = Callable[[Mapping[str, Any]], dict[str, Any]]
+Runner = Callable[[Mapping[str, Any], float | None], dict[str, Any]]
 
 
-def _estimator(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def _estimator(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_estimator
+
+    del duration_s  # a stage benchmark: fixed sample counts
 
     return bench_estimator.run(
         counts_per_rev=cfg["estimator"]["counts_per_rev"],
@@ -30,23 +32,35 @@ def _estimator(cfg: Mapping[str, Any]) -> dict[str, Any]:
     )
 
 
-def _codec(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def _codec(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_codec
 
-    del cfg  # the codec benchmark depends only on the DBC
+    del cfg, duration_s  # the codec benchmark depends only on the DBC
     return bench_codec.run()
 
 
-def _plant(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def _plant(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_plant
 
-    return bench_plant.run(cfg["sim"]["duration_s"])
+    return bench_plant.run(cfg["sim"]["duration_s"] if duration_s is None else duration_s)
 
 
-def _loop(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def _loop(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_loop
 
-    return bench_loop.run(60.0)
+    del cfg
+    return bench_loop.run(LOOP_DEFAULT_S if duration_s is None else duration_s)
+
+
+def _memory(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
+    from ssmp_tools.benchmarks import bench_memory
+
+    del cfg
+    return bench_memory.run(MEMORY_DEFAULT_S if duration_s is None else duration_s)
+
+
+LOOP_DEFAULT_S = 60.0  # wall seconds of the real-time loop benchmark
+MEMORY_DEFAULT_S = 1000.0  # simulated seconds of the memory benchmark (its target's run)
 
 
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
@@ -54,7 +68,9 @@ BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "codec": ("ssmp_tools.benchmarks.bench_codec", _codec),
     "plant": ("ssmp_tools.benchmarks.bench_plant", _plant),
     "loop": ("ssmp_tools.benchmarks.bench_loop", _loop),
+    "memory": ("ssmp_tools.benchmarks.bench_memory", _memory),
 }
+IN_ALL = ("estimator", "codec", "plant", "loop")  # `ssmp bench all`: memory is minutes on its own
 
 
 def machine() -> dict[str, Any]:
@@ -68,16 +84,20 @@ def machine() -> dict[str, Any]:
     }
 
 
-def run_benchmarks(name: str, out_dir: Path | None, cfg: Mapping[str, Any]) -> int:
+def run_benchmarks(
+    name: str, out_dir: Path | None, cfg: Mapping[str, Any], duration_s: float | None = None
+) -> int:
+    """Run benchmark ``name`` (or every one in :data:`IN_ALL`); ``duration_s``: the run length
+    of plant (simulated s), loop (wall s) and memory (simulated s), None: each one's default."""
     import importlib
 
-    selected = list(BENCHMARKS) if name == "all" else [name]
+    selected = list(IN_ALL) if name == "all" else [name]
     results: dict[str, Any] = {"machine": machine()}
     for key in selected:
         module_name, runner = BENCHMARKS[key]
         module = importlib.import_module(module_name)
         started = time.perf_counter()
-        result = runner(cfg)
+        result = runner(cfg, duration_s)
         result["wall_time_s"] = time.perf_counter() - started
         results[key] = result
         print(f"== {key} ==")
