@@ -78,8 +78,8 @@ SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear t
 REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many control periods
 REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
-UNSAVED_TRUTH_ROWS = 65_536  # without sim.truth_log: the most recent rows kept (~19 MB)
-REALTIME_UNSAVED_TRUTH_ROWS = UNSAVED_TRUTH_ROWS  # the same bound in real time
+UNSAVED_TRUTH_ROWS = 16_384  # lockstep without sim.truth_log: recent rows kept (~5 MB)
+REALTIME_UNSAVED_TRUTH_ROWS = 65_536  # real time without sim.truth_log: rows kept (~19 MB)
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
 LOCALIZATION_STREAM = 2
@@ -299,6 +299,8 @@ class SimulatorNode:
 
     def start_realtime(self) -> None:
         """Enter real-time mode: device time counts from the clock's now."""
+        if self.settings.truth_log is None:  # nobody will read it: keep memory bounded
+            self.truth_log.limit(REALTIME_UNSAVED_TRUTH_ROWS)
         self._realtime = True
         self._wall_start = self._clock.now()
         self._last_sync_wall = self._wall_start

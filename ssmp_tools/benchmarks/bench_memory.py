@@ -36,8 +36,14 @@ def rss_bytes() -> int:
         return peak if sys.platform == "darwin" else peak * 1024
 
 
-def run(duration_s: float = 1000.0, plant: str = "physical") -> dict[str, Any]:
-    """Run ``duration_s`` simulated seconds of the default circle in lockstep and measure."""
+def run(
+    duration_s: float = 1000.0, plant: str = "physical", first_mark_s: float | None = None
+) -> dict[str, Any]:
+    """Run ``duration_s`` simulated seconds of the default circle in lockstep and measure; the
+    first RSS mark at ``first_mark_s`` (default: 10 % of the run)."""
+    first_share = FIRST_MARK if first_mark_s is None else first_mark_s / duration_s
+    if not 0.0 < first_share < 1.0:
+        raise ValueError(f"first_mark_s: {first_mark_s!r} must lie inside (0, {duration_s}) s")
     from ssmp_tools.simulation import run_simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s, "plant": plant}})
@@ -45,7 +51,7 @@ def run(duration_s: float = 1000.0, plant: str = "physical") -> dict[str, Any]:
     marks: dict[str, float] = {}
 
     def progress(fraction: float) -> None:
-        if "first" not in marks and fraction >= FIRST_MARK:
+        if "first" not in marks and fraction >= first_share:
             marks["first"] = float(rss_bytes())
             marks["first_fraction"] = fraction
         if fraction >= 1.0:  # the loop has ended; the record is not made yet
@@ -102,11 +108,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench_memory", description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=1000.0, help="simulated seconds")
     parser.add_argument("--plant", choices=("physical", "ideal"), default="physical")
+    parser.add_argument(
+        "--first-mark", type=float, default=None, help="simulated s of the first RSS mark"
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     args = parser.parse_args(argv)
     if not args.duration > 0:
         parser.error(f"--duration: must be > 0 s, got {args.duration}")
-    result = run(args.duration, args.plant)
+    if args.first_mark is not None and not 0 < args.first_mark < args.duration:
+        parser.error(f"--first-mark: must lie inside the run, got {args.first_mark}")
+    result = run(args.duration, args.plant, args.first_mark)
     print(json.dumps(result, indent=2) if args.json else format_table(result))
     return 0
 
