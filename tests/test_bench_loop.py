@@ -39,6 +39,10 @@ def test_a_short_run_reports_every_figure(
     for figure in ("lateness", "compute", "encoder_to_torque"):
         assert set(result[figure]) == {"p50_us", "p99_us", "p999_us", "max_us"}
         assert 0.0 < result[figure]["p50_us"] <= result[figure]["max_us"]
+    machine, versus = result["machine"], result["vs_machine"]  # measured right after the run
+    assert machine is not None and machine["rate_hz"] == 200.0 and machine["samples"] > 100
+    assert versus["p999_ratio"] == pytest.approx(result["lateness"]["p999_us"] / machine["p999_us"])
+    assert versus["machine_late_by_a_period"] == machine["late_by_a_period"]
     table = bench_loop.format_table(
         {"duration_s": 1.0, "runs": [result], "targets": bench_loop.TARGETS}
     )

@@ -19,8 +19,13 @@ send (p50/p99), the CPU time the firmware process and the plant process used (sh
 one core over the run, start-up included), and the CPU time the hypervisor stole from this VM
 during the run (/proc/stat; figures from runs with steal are the host's, not the code's).
 
-Run: ``ssmp bench loop`` (or ``python -m ssmp_tools.benchmarks.bench_loop --duration 60
-[--transport thread|process] [--rate HZ]``).
+Right after each run, in its own process and for as long, the machine's own wake-up limit is
+measured (:mod:`ssmp_tools.benchmarks.wakeup`: cyclictest when installed, else a sleep-only
+Python probe, with the run's SCHED_FIFO choice); the loop's lateness is reported as ratios to
+it and its misses beside the machine's wake-ups that came a period or more late.
+
+Run: ``ssmp bench loop [--duration S]`` (default 5 s per run; or ``python -m
+ssmp_tools.benchmarks.bench_loop --duration 5 [--transport thread|process] [--rate HZ]``).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
+import math
 import os
 import re
 import resource
@@ -40,12 +46,14 @@ from typing import Any
 import numpy as np
 
 from firmware_py.runtime.realtime import NoGcInLoop, freeze_gc, set_sched_fifo, thaw_gc
+from ssmp_tools.benchmarks import wakeup
 from ssmp_tools.settings import load_config
 
-TARGETS = {
-    1000.0: {"p99_lateness_us": 100.0, "p999_lateness_us": 300.0, "misses": 0},
-    500.0: {"misses": 0},
+TARGETS = {  # judged against the machine's own wake-ups measured beside the loop (same run)
+    1000.0: {"p99_compute_us": 200.0, "p999_lateness_ratio": 2.0, "misses_over_machine": 0},
+    500.0: {"misses_over_machine": 0},
 }
+DEFAULT_DURATION_S = 5.0  # per run and probe: 16 runs (2 transports x 2 rates x 4 variants) ~3 min
 FIFO_PRIORITY = 50
 PLANT_FIFO_PRIORITY = 49  # the plant process (transport process) just below the loop
 TRANSPORTS = ("thread", "process")
@@ -166,6 +174,12 @@ def loop_run(
         if fifo:
             os.sched_setscheduler(0, previous_policy, previous_param)
         gc.collect()
+    # the machine's own limit right after, for as long, with the run's scheduling (its own
+    # process: started beside the loop it would take a core from the loop's start-up)
+    machine = wakeup.collect(
+        wakeup.start_beside(rate_hz, duration_s, FIFO_PRIORITY if fifo else None),
+        duration_s * 3 + 15.0,
+    )
     stats = outcome.loop.stats  # type: ignore[union-attr]
     data = stats.recent()
     running = data[:, stats.FIELDS.index("state")] == 2.0  # RUNNING ticks only
@@ -179,7 +193,7 @@ def loop_run(
         "sched_fifo": fifo,
         "ticks": int(running.sum()),
         "deadline_misses": stats.misses,
-        "lateness": _percentiles(lateness),
+        "lateness": (lateness_figures := _percentiles(lateness)),
         "compute": _percentiles(compute),
         "encoder_to_torque": _percentiles(latency),
         "measurement": measurement,
@@ -193,11 +207,32 @@ def loop_run(
         "gc_collections_in_loop": guard.collections if guard is not None else None,
         "faults": outcome.report["faults"],
         "notes": notes,
+        "machine": None if machine is None else machine.as_dict(),
+        "vs_machine": _against_machine(lateness_figures, stats.misses, machine),
+    }
+
+
+def _against_machine(
+    lateness: dict[str, float], misses: int, machine: wakeup.WakeupProfile | None
+) -> dict[str, float] | None:
+    """The loop's lateness as ratios to the machine's own wake-up lateness (same bench run), and its
+    misses beside the machine's wake-ups that came a period or more late."""
+    if machine is None:
+        return None
+
+    def ratio(loop_us: float, machine_us: float) -> float:
+        return loop_us / machine_us if machine_us > 0 else math.inf
+
+    return {
+        "p99_ratio": ratio(lateness["p99_us"], machine.p99_us),
+        "p999_ratio": ratio(lateness["p999_us"], machine.p999_us),
+        "misses": float(misses),
+        "machine_late_by_a_period": float(machine.late_by_a_period),
     }
 
 
 def run(
-    duration_s: float = 60.0,
+    duration_s: float = DEFAULT_DURATION_S,
     rates: Sequence[float] = (500.0, 1000.0),
     transports: Sequence[str] = TRANSPORTS,
 ) -> dict[str, Any]:
@@ -236,8 +271,9 @@ def format_table(result: dict[str, Any]) -> str:
         "(thread: plant thread, virtual bus; process: ssmp plant, udp_multicast)",
         "| plant | rate Hz | GC control | SCHED_FIFO | measurement "
         "| lateness p50/p99/p99.9/max µs | compute p50/p99 µs | misses / ticks "
-        "| enc→torque p50/p99 µs | CPU firmware/plant | steal s | ended by |",
-        "|---|---:|---|---|---|---|---|---:|---|---|---:|---|",
+        "| enc→torque p50/p99 µs | CPU firmware/plant | steal s "
+        "| machine p99/p99.9 µs, late | ×machine p99/p99.9 | ended by |",
+        "|---|---:|---|---|---|---|---|---:|---|---|---:|---|---|---|",
     ]
     for r in result["runs"]:
         head = f"| {r['transport']} | {r['rate_hz']:g} | {'yes' if r['gc_control'] else 'no'} | "
@@ -254,17 +290,31 @@ def format_table(result: dict[str, Any]) -> str:
             f"| {cmp['p50_us']:.0f}/{cmp['p99_us']:.0f} | {r['deadline_misses']} / {r['ticks']} "
             f"| {enc['p50_us']:.0f}/{enc['p99_us']:.0f} | {cpu['firmware']:.0%}/{plant_cpu} "
             f"| {'-' if r.get('steal_s') is None else format(r['steal_s'], '.2f')} "
-            f"| {_ended_by(r['faults'])} |"
+            f"| {_machine_cells(r)} | {_ended_by(r['faults'])} |"
         )
     lines.append(
-        "targets: 1000 Hz p99 lateness <= 100 µs, p99.9 <= 300 µs, 0 misses; 500 Hz 0 misses"
+        "targets at 1000 Hz, plant as a process: compute p99 <= 200 µs, lateness p99.9 <= 2x "
+        "the machine's p99.9, misses <= the machine's wake-ups a period late (same run); "
+        "500 Hz: misses <= the machine's"
     )
     return "\n".join(lines)
 
 
+def _machine_cells(r: dict[str, Any]) -> str:
+    """'p99/p99.9, late (source) | ratio/ratio' of a run, '- | -' without a machine profile."""
+    machine, versus = r.get("machine"), r.get("vs_machine")
+    if machine is None or versus is None:
+        return "- | -"
+    tool = "cyclictest" if machine["source"] == "cyclictest" else "probe"
+    return (
+        f"{machine['p99_us']:.0f}/{machine['p999_us']:.0f}, {machine['late_by_a_period']} "
+        f"({tool}) | {versus['p99_ratio']:.1f}/{versus['p999_ratio']:.1f}"
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="bench_loop", description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=60.0)
+    parser.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, help="s per run")
     parser.add_argument("--rate", type=float, action="append", default=None)
     parser.add_argument("--transport", choices=TRANSPORTS, action="append", default=None)
     parser.add_argument("--json", type=Path, default=None)

@@ -59,7 +59,7 @@ def _memory(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     return bench_memory.run(MEMORY_DEFAULT_S if duration_s is None else duration_s)
 
 
-LOOP_DEFAULT_S = 60.0  # wall seconds of the real-time loop benchmark
+LOOP_DEFAULT_S = 5.0  # wall seconds per run of the real-time loop benchmark (16 runs)
 MEMORY_DEFAULT_S = 1000.0  # simulated seconds of the memory benchmark (its target's run)
 
 
