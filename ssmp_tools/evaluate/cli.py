@@ -35,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--surfaces", nargs="+", default=None, help="high medium low")
     parser.add_argument("--duration", type=float, default=None, help="s per run")
     parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument(
+        "--scheduler", default=None, help="Dask scheduler ADDRESS (tcp://host:8786): run there"
+    )
     parser.add_argument("--link", choices=LINKS, default="bus")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--run-plots", action="store_true", help="a figure per run in DIR/runs")
@@ -63,6 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             run_plots=args.run_plots,
             quick=args.quick,
+            scheduler=args.scheduler,
         )
     except (EvaluationError, ConfigError) as exc:
         print(f"ssmp evaluate: error: {exc}", file=sys.stderr)

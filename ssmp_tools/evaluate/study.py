@@ -7,13 +7,14 @@ import math
 import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
 
 from firmware_py.config import dump
 from sim_bus.physical_parameters import SURFACE_PRESETS
 from ssmp_tools.console import ProgressBar
+from ssmp_tools.evaluate.cluster import job_executor
 from ssmp_tools.evaluate.render import _bar_chart, render_markdown
 from ssmp_tools.evaluate.spec import (
     CONFIG_SNAPSHOT,
@@ -56,6 +57,7 @@ def evaluate(
     run_plots: bool = False,
     quick: bool = False,
     progress: Callable[[float], None] | None = None,
+    scheduler: str | None = None,
 ) -> EvaluationTable:
     """Run the study and write ``out_dir/evaluation.md``, ``evaluation.json`` and the figures.
 
@@ -64,7 +66,8 @@ def evaluate(
     ``duration``: s per run (default: the config's ``sim.duration_s``); ``workers``: processes
     (default ``os.cpu_count()``); ``quick``: defaults of :data:`QUICK_DURATION_S` and
     :data:`QUICK_SURFACES` instead (a smoke test); ``progress``: called with the fraction done
-    (default: a progress bar on a terminal).
+    (default: a progress bar on a terminal); ``scheduler``: the address of a Dask scheduler to
+    run the jobs on instead of the process pool (:mod:`ssmp_tools.evaluate.cluster`).
     The slip-compensated variant runs on the set with the fewest faulted runs and then the
     lowest mean RMS position error; the calibrated baseline uses, per surface, the track_scale
     of :func:`calibrate_track_scale`.
@@ -125,7 +128,7 @@ def evaluate(
     bar = progress if progress is not None else ProgressBar("ssmp evaluate")
     started = time.perf_counter()
     results: list[dict[str, Any]] = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with job_executor(workers, scheduler) as pool:
         if calibrated_baseline:
             jobs = [TrackCalibration(str(snapshot), level) for level in surfaces]
             track_scales.update(zip(surfaces, pool.map(calibrate_track_scale, jobs), strict=True))
@@ -176,7 +179,7 @@ def evaluate(
 
 
 def _run_all(
-    pool: ProcessPoolExecutor,
+    pool: Executor,
     specs: Sequence[RunSpec],
     bar: Callable[[float], None],
     done_before: int,
