@@ -18,3 +18,10 @@ def test_a_short_lockstep_run_splits_the_tick_between_simulator_and_firmware() -
     assert simulator + firmware == pytest.approx(result["us_per_tick_wall"])
     assert result["rtf_bound_with_a_free_simulator"] == pytest.approx(2000.0 / firmware)
     assert result["rtf_bound_with_a_free_simulator"] > result["real_time_factor"]
+    cpu_sim, cpu_fw = (
+        result["simulator_side_cpu_us_per_tick"],
+        result["firmware_side_cpu_us_per_tick"],
+    )
+    assert result["plant"] == "physical" and cpu_sim > 0.0 and cpu_fw > 0.0
+    assert (cpu_sim + cpu_fw) * 250 / 1e6 == pytest.approx(result["cpu_s"])
+    assert result["real_time_factor_cpu"] == pytest.approx(0.5 / result["cpu_s"])

@@ -176,23 +176,24 @@ def format_plant_period(stage: dict[str, Any]) -> str:
     )
 
 
-def lockstep_run(duration_s: float) -> dict[str, Any]:
-    """Wall and CPU time of a lockstep circle with the firmware in the loop; the simulator's
-    share is the time spent in :meth:`SimulatorNode.handle` (the node answers inside the
-    firmware's ``send``)."""
+def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
+    """Wall and CPU time of a lockstep circle with the firmware in the loop, on the bus link
+    with ``plant`` (the target's: physical, 500 Hz); the simulator's share is the time spent in
+    :meth:`SimulatorNode.handle` (the node answers inside the firmware's ``send``)."""
     from sim_bus.node import SimulatorNode
     from ssmp_tools import simulation
 
-    cfg = load_config(None, {"sim": {"duration_s": duration_s}})
-    simulator_s = [0.0]
+    cfg = load_config(None, {"sim": {"duration_s": duration_s, "plant": plant}})
+    simulator_s = [0.0, 0.0]  # wall, CPU
     original_handle = SimulatorNode.handle
 
     def timed_handle(node: SimulatorNode, msg: Any) -> None:
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         try:
             original_handle(node, msg)
         finally:
             simulator_s[0] += time.perf_counter() - start
+            simulator_s[1] += time.process_time() - start_cpu
 
     SimulatorNode.handle = timed_handle  # type: ignore[method-assign]
     try:
@@ -204,11 +205,18 @@ def lockstep_run(duration_s: float) -> dict[str, Any]:
     ticks = duration_s * cfg["controller"]["rate_hz"]
     simulator_us = simulator_s[0] / ticks * 1e6
     firmware_us = wall / ticks * 1e6 - simulator_us
+    simulator_cpu_us = simulator_s[1] / ticks * 1e6
     return {
+        # CPU time: what the code costs on a machine shared with other jobs (wall time includes
+        # the time they took); the split is the same as the wall-time one below
+        "simulator_side_cpu_us_per_tick": simulator_cpu_us,
+        "firmware_side_cpu_us_per_tick": cpu / ticks * 1e6 - simulator_cpu_us,
+        "real_time_factor_cpu": duration_s / cpu,
         "simulator_side_us_per_tick": simulator_us,
         "firmware_side_us_per_tick": firmware_us,
         "rtf_bound_with_a_free_simulator": 1e6 / cfg["controller"]["rate_hz"] / firmware_us,
         "interface": "lockstep",
+        "plant": plant,
         "simulated_s": duration_s,
         "wall_s": wall,
         "cpu_s": cpu,
@@ -328,7 +336,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"  physical {result['plant_step_us']['physical']:8.1f} µs",
         format_plant_period(result["plant_period"]),
         "",
-        "lockstep circle at 500 Hz, firmware in the loop, frames encoded/decoded for real:",
+        f"lockstep circle at 500 Hz, {ls['plant']} plant, firmware in the loop, frames "
+        "encoded/decoded for real:",
         f"  {'bus':<10} {'simulated':>9} {'wall':>8} {'µs/tick':>8} {'RTF':>6}",
     ]
     lines.append(
@@ -360,6 +369,10 @@ def format_table(result: dict[str, Any]) -> str:
         f"the run recorder included): {ls['firmware_side_us_per_tick']:.0f} µs",
         f"  -> even with a simulator that cost nothing, RTF <= "
         f"{ls['rtf_bound_with_a_free_simulator']:.1f}",
+        f"  in CPU time ({ls['plant']} plant; other jobs' time left out): simulator "
+        f"{ls['simulator_side_cpu_us_per_tick']:.0f} µs, firmware "
+        f"{ls['firmware_side_cpu_us_per_tick']:.0f} µs per tick, RTF "
+        f"{ls['real_time_factor_cpu']:.1f} (targets: 60 µs, 60 µs, 15)",
     ]
     lines += ["", "where the time goes (share of profiled self time):"]
     for name, share in sorted(result["profile_share"].items(), key=lambda kv: -kv[1]):
