@@ -63,7 +63,7 @@ from sim_bus.devices.motor_driver import (
 )
 from sim_bus.faults import FaultInjector
 from sim_bus.plant.ideal import PlantTruth
-from sim_bus.settings import SimSettings
+from sim_bus.settings import SimSettings, SimSettingsError
 from sim_bus.truth_log import TruthLog
 
 SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear their frames)
@@ -79,6 +79,7 @@ REALTIME_MAX_PERIODS = 5  # a real-time step is at most this many control period
 REALTIME_CATCH_UP = 0.25  # real time: a Sync steps what is owed only beyond this many periods
 LINK_DOWN_RETRY_S = 0.01  # s between receive attempts while the bus raises (link down)
 REALTIME_POLL_S = 0.05  # longest blocking recv in real time (how soon ``stop`` is noticed)
+UNSAVED_TRUTH_ROWS = 16_384  # lockstep without sim.truth_log: recent rows kept (~5 MB)
 REALTIME_UNSAVED_TRUTH_ROWS = 65_536  # real time without sim.truth_log: rows kept (~19 MB)
 MISSED_CYCLES_FOR_TIMEOUT = 3  # heartbeat / EStop lost after this many of their DBC cycles
 ENCODER_STREAM = 10  # RNG stream of encoder i: ENCODER_STREAM + i
@@ -203,6 +204,15 @@ class SimulatorNode:
         )
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
+        if settings.truth_log is not None:  # rows go to the file as they come: bounded memory
+            try:
+                self.truth_log.stream_to(settings.truth_log)
+            except OSError as exc:
+                raise SimSettingsError(
+                    f"sim.truth_log: {settings.truth_log!r}: cannot write ({exc.strerror or exc})"
+                ) from None
+        else:  # nobody will read it: keep memory bounded
+            self.truth_log.limit(UNSAVED_TRUTH_ROWS)
         self.syncs_seen = 0
         self.frames_received = 0
         self.sent: Counter[str] = Counter()
@@ -345,10 +355,9 @@ class SimulatorNode:
             return None
 
     def close(self) -> None:
-        """Write the truth log to ``sim.truth_log`` if one is configured (the bus is the
-        caller's to shut down)."""
-        if self.settings.truth_log is not None:
-            self.truth_log.write_csv(self.settings.truth_log)
+        """Finish the truth log's CSV at ``sim.truth_log`` if one is configured: its rows have
+        streamed there since the node was built (the bus is the caller's to shut down)."""
+        self.truth_log.close()
 
     # ------------------------------------------------------------------ clocks
     def _wall_s(self) -> float:
