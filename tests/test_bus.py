@@ -79,8 +79,8 @@ def test_virtual_bus_round_trip_with_dbc_filters(channel: str) -> None:
 
 
 def test_own_node_filters_drop_the_frames_that_node_sends(channel: str) -> None:
-    """The firmware (DBC node Controller) need not hear Sync, TorqueCommandL/R, Heartbeat; on
-    a transport that echoes a sender's frames (udp_multicast) each would cost a decode."""
+    """The firmware (DBC node Controller) need not hear Sync, TorqueCommandL/R, Heartbeat, Odometry;
+    on a transport that echoes a sender's frames (udp_multicast) each would cost a decode."""
     codec = Codec.default()
     with (
         open_bus(virtual(channel)) as tx,
@@ -92,7 +92,9 @@ def test_own_node_filters_drop_the_frames_that_node_sends(channel: str) -> None:
         assert received is not None and received.arbitration_id == 0x010  # EStop only
         assert rx.recv(timeout=0.05) is None
     ids = {f["can_id"] for f in codec.can_filters(("Controller",))}
-    assert ids == {f["can_id"] for f in codec.can_filters()} - {0x020, 0x021, 0x060, 0x080}
+    assert ids == {f["can_id"] for f in codec.can_filters()} - {
+        0x020, 0x021, 0x060, 0x080, 0x100, 0x101,
+    }  # fmt: skip
 
 
 def test_own_nodes_must_be_dbc_nodes() -> None:

@@ -19,6 +19,7 @@ from hal.busload import (
     worst_case_frame_bits,
     worst_case_stuff_bits,
 )
+from hal.dbc_markdown import frame_section, frame_table
 from hal.drivers.base import DriverFault
 from hal.errors import DbcError
 from hal.frames import DEFAULT_DBC_PATH, load_catalog
@@ -41,11 +42,14 @@ EXPECTED_FRAMES = {
     0x050: ("LocalizationPose", "Localization", "ControlCycle", 2),
     0x051: ("LocalizationTwist", "Localization", "ControlCycle", 2),
     0x060: ("ControllerHeartbeat", "Controller", "Cyclic", 10),
+    0x070: ("MotionCommand", "Planner", "Cyclic", 20),
     0x080: ("Sync", "Controller", "ControlCycle", 2),
+    0x100: ("OdometryPose", "Controller", "Cyclic", 20),
+    0x101: ("OdometryTwist", "Controller", "Cyclic", 20),
 }
 NODES = {
     "Controller", "EncoderNode1", "EncoderNode2", "EncoderNode3", "EncoderNode4",
-    "DriverL", "DriverR", "Localization", "EStopButton",
+    "DriverL", "DriverR", "Localization", "EStopButton", "Planner",
 }  # fmt: skip
 CANOPEN_RANGES = ((0x081, 0x0FF), (0x181, 0x57F), (0x581, 0x67F), (0x701, 0x77F))
 
@@ -154,6 +158,35 @@ def test_command_status_sync_and_pose_signals() -> None:
     assert pose["PositionY"][1:5] == (24, True, 0.0001, 0)
 
 
+def test_motion_command_and_odometry_signals() -> None:
+    command = _layout("MotionCommand")
+    assert command["LinearVelocity"] == (16, 16, True, 0.001, 0, "m/s")
+    assert command["YawRate"] == (32, 16, True, 0.001, 0, "rad/s")
+    mode = DB.get_message_by_name("MotionCommand").get_signal_by_name("Mode")
+    assert {int(k): str(v) for k, v in mode.choices.items()} == {0: "Stop", 1: "Velocity"}
+    pose = DB.get_message_by_name("OdometryPose")
+    localization = DB.get_message_by_name("LocalizationPose")
+    for axis in ("PositionX", "PositionY"):  # odometry can carry every pose localization sends
+        assert (
+            pose.get_signal_by_name(axis).maximum >= localization.get_signal_by_name(axis).maximum
+        )
+        assert (
+            pose.get_signal_by_name(axis).minimum <= localization.get_signal_by_name(axis).minimum
+        )
+    twist = DB.get_message_by_name("OdometryTwist")
+    heading = twist.get_signal_by_name("Heading")
+    assert heading.minimum <= -math.pi and heading.maximum >= math.pi
+    heartbeat = DB.get_message_by_name("ControllerHeartbeat").get_signal_by_name("State")
+    assert twist.get_signal_by_name("State").choices == heartbeat.choices
+    assert "geometry_msgs/Twist" in DB.get_message_by_name("MotionCommand").comment
+
+
+def test_planner_frames_rank_below_the_safety_frames() -> None:
+    ids = {name: frame_id for frame_id, (name, *_) in EXPECTED_FRAMES.items()}
+    for safety in ("EStop", "TorqueCommandL", "TorqueCommandR", "ControllerHeartbeat"):
+        assert ids[safety] < ids["MotionCommand"] < ids["OdometryPose"], safety
+
+
 def test_driver_fault_bits_match_driver_fault() -> None:
     signals = [s.name for s in DB.get_message_by_name("DriverStatusL").signals]
     fault_bits = [name for name in signals if name.startswith("Fault")]
@@ -208,10 +241,10 @@ def test_bus_load_numbers() -> None:
     assert set(rows) == {100.0, 500.0, 1000.0}
     for rate, row in rows.items():
         assert row.frames_per_cycle == 9
-        assert row.frames_per_s == pytest.approx(9 * rate + 2 * 100 + 100 + 10)
+        assert row.frames_per_s == pytest.approx(9 * rate + 2 * 100 + 100 + 10 + 50 + 2 * 50)
         assert row.nominal_bits_per_s == pytest.approx(row.frames_per_s * 111)
         assert row.worst_bits_per_s == pytest.approx(row.frames_per_s * 135)
-    assert rows[500.0].worst_load == pytest.approx(0.64935)
+    assert rows[500.0].worst_load == pytest.approx(0.6696)
     assert rows[1000.0].nominal_load > 1.0  # does not fit 1 Mbit/s classical CAN
     limit = max_control_rate_hz(CATALOG.frames, 1_000_000)
     assert bus_load(CATALOG.frames, limit, 1_000_000).worst_load == pytest.approx(1.0)
@@ -229,7 +262,7 @@ def test_busload_cli_prints_the_table() -> None:
         cwd=ROOT,
     )
     assert result.returncode == 0, result.stderr
-    assert "| 250 Hz | 9 | 2,560 |" in result.stdout
+    assert "| 250 Hz | 9 | 2,710 |" in result.stdout
 
 
 # ------------------------------------------------------------------------------------ doc
@@ -251,3 +284,10 @@ def test_doc_shows_the_reproducible_load_table_and_every_name() -> None:
     ):
         assert reason in doc
     assert "lateral slip" in doc
+
+
+def test_doc_frame_tables_are_the_generated_ones() -> None:
+    doc = DOC.read_text(encoding="utf-8")
+    assert frame_table(CATALOG.frames) in doc
+    for name in ("EStop", "ControllerHeartbeat", "MotionCommand", "OdometryPose", "OdometryTwist"):
+        assert frame_section(next(f for f in CATALOG.frames if f.name == name)) in doc, name
