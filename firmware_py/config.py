@@ -149,11 +149,16 @@ SCHEMA: dict[str, Any] = {
         "stale_after_s": Field(float, 0.02, positive, doc="no frame for this long → invalid"),
     },
     "trajectory": {
-        "kind": Field(str, "circle", choices=("circle", "square", "figure8", "file")),
+        "kind": Field(str, "circle", choices=("circle", "square", "figure8", "file", "command")),
         "circle": Field("mapping", {}),
         "square": Field("mapping", {}),
         "figure8": Field("mapping", {}),
         "file": Field(str, None, nullable=True, doc="CSV path with t,x,y"),
+        "command": Field(
+            "mapping",
+            {},
+            doc="kind command: limits of the reference unicycle (docs/commands.md)",
+        ),
         "start_ramp_s": Field(
             float, 5.0, non_negative, doc="ramp up from standstill over this time; 0: none"
         ),

@@ -12,6 +12,14 @@ from firmware_py.trajectory.base import (
     wrap_angle,
 )
 from firmware_py.trajectory.circle import Circle
+from firmware_py.trajectory.command import (
+    CommandLimits,
+    CommandMode,
+    CommandReference,
+    CommandState,
+    CommandVerdict,
+    MotionCommand,
+)
 from firmware_py.trajectory.factory import KINDS, make_trajectory
 from firmware_py.trajectory.figure8 import Figure8
 from firmware_py.trajectory.ramp import RampedStart
@@ -22,7 +30,13 @@ __all__ = [
     "CORNER_MODES",
     "KINDS",
     "Circle",
+    "CommandLimits",
+    "CommandMode",
+    "CommandReference",
+    "CommandState",
+    "CommandVerdict",
     "Figure8",
+    "MotionCommand",
     "RampedStart",
     "Square",
     "Trajectory",

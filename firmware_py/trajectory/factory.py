@@ -4,11 +4,15 @@ Section layout (every key optional except ``kind``; sub-mapping keys are the con
 argument names, lists stand for tuples)::
 
     trajectory:
-      kind: circle            # circle | square | figure8 | file
+      kind: circle            # circle | square | figure8 | file | command
       circle:  {radius: 10.0, angular_rate: 0.1, centre: [0.0, 0.0], direction: 1}
       square:  {side: 10.0, speed: 1.0, corner: jump}
       figure8: {size: 10.0, period: 120.0}
       file: paths/lap.csv     # waypoint CSV, relative to base_dir when one is given
+      command: {max_speed_m_s: 1.0, timeout_s: 0.5}   # CommandLimits fields
+
+``command`` builds a :class:`CommandReference` (driven by MotionCommand frames); it has its own
+acceleration and jerk limits, so ``start_ramp_s`` does not apply to it.
 
 Every present parametric sub-section is validated, not only the selected one, so a config check
 finds all mistakes. Errors are TrajectoryError naming the key path (``trajectory.circle.radius``).
@@ -22,6 +26,7 @@ from pathlib import Path
 
 from firmware_py.trajectory.base import Trajectory, TrajectoryError, TrajectoryParameterError
 from firmware_py.trajectory.circle import Circle
+from firmware_py.trajectory.command import CommandLimits, CommandReference
 from firmware_py.trajectory.figure8 import Figure8
 from firmware_py.trajectory.ramp import RampedStart
 from firmware_py.trajectory.square import Square
@@ -32,7 +37,7 @@ PARAMETRIC_KINDS: dict[str, type[Circle] | type[Square] | type[Figure8]] = {
     "square": Square,
     "figure8": Figure8,
 }
-KINDS: tuple[str, ...] = (*PARAMETRIC_KINDS, "file")
+KINDS: tuple[str, ...] = (*PARAMETRIC_KINDS, "file", "command")
 SECTION_KEYS: tuple[str, ...] = ("kind", *KINDS, "start_ramp_s")
 
 
@@ -60,9 +65,12 @@ def make_trajectory(
         kind: _build_parametric(kind, section[kind]) for kind in PARAMETRIC_KINDS if kind in section
     }
     configured_file = _configured_file(section, base_dir)
+    limits = _command_limits(section)
     kind, override_path = _selected_kind(section, override)
     ramp = _start_ramp(section)
     trajectory: Trajectory
+    if kind == "command":
+        return CommandReference(limits)
     if kind in PARAMETRIC_KINDS:
         trajectory = built[kind] if kind in built else PARAMETRIC_KINDS[kind]()
     else:
@@ -73,6 +81,16 @@ def make_trajectory(
             )
         trajectory = WaypointTrajectory.from_csv(path)
     return RampedStart(trajectory, ramp) if ramp > 0.0 else trajectory
+
+
+def _command_limits(section: Mapping[str, object]) -> CommandLimits:
+    """``trajectory.command``: the limits of the command reference (checked even if unused)."""
+    parameters = section.get("command") or {}
+    if not isinstance(parameters, Mapping):
+        raise TrajectoryError(
+            f"trajectory.command must be a mapping of limits, got {type(parameters).__name__}"
+        )
+    return CommandLimits.from_mapping(parameters, "trajectory.command")
 
 
 def _start_ramp(section: Mapping[str, object]) -> float:
