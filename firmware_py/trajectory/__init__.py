@@ -22,6 +22,7 @@ from firmware_py.trajectory.command import (
 )
 from firmware_py.trajectory.factory import KINDS, make_trajectory
 from firmware_py.trajectory.figure8 import Figure8
+from firmware_py.trajectory.progress import PausablePath
 from firmware_py.trajectory.ramp import RampedStart
 from firmware_py.trajectory.square import CORNER_MODES, Square
 from firmware_py.trajectory.waypoints import WaypointTrajectory, natural_cubic_coefficients
@@ -37,6 +38,7 @@ __all__ = [
     "CommandVerdict",
     "Figure8",
     "MotionCommand",
+    "PausablePath",
     "RampedStart",
     "Square",
     "Trajectory",

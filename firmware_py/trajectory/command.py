@@ -130,7 +130,7 @@ class CommandLimits:
 
 
 @dataclass
-class _Axis:
+class JerkLimitedAxis:
     """One jerk-limited velocity channel: value (m/s or rad/s) and its rate."""
 
     value: float = 0.0
@@ -228,8 +228,8 @@ class CommandReference:
         x, y, phi = (real_parameter("CommandReference", "start", c, unit="m, rad") for c in start)
         self._t = t
         self._x, self._y, self._phi = x, y, phi
-        self._speed = _Axis()
-        self._yaw = _Axis()
+        self._speed = JerkLimitedAxis()
+        self._yaw = JerkLimitedAxis()
         self._state = CommandState.HOLDING
         self._target = (0.0, 0.0)
         self._last_command_t: float | None = None
@@ -326,8 +326,8 @@ class CommandReference:
                 abs(self._speed.value) < SETTLE_SPEED_M_S
                 and abs(self._yaw.value) < SETTLE_SPEED_M_S
             ):
-                self._speed = _Axis()
-                self._yaw = _Axis()
+                self._speed = JerkLimitedAxis()
+                self._yaw = JerkLimitedAxis()
                 self._state = CommandState.HOLDING
         elif self._state is CommandState.FOLLOWING:
             v_target, omega_target = self._target
