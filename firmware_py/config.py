@@ -229,6 +229,29 @@ SCHEMA: dict[str, Any] = {
             "path": Field(str, None, nullable=True, doc="telemetry file per run; null: none"),
             "decimation": Field(int, 1, positive, doc="write every N-th tick"),
         },
+        "mission": {  # the mission socket (docs/commands.md), served off the control thread
+            "socket_path": Field(
+                str, None, nullable=True, doc="Unix socket of `ssmp ctl` (mode 0660); null: off"
+            ),
+            "socket_group": Field(
+                str, None, nullable=True, doc="group owning the socket; null: the daemon's"
+            ),
+            "max_clients": Field(int, 8, positive, doc="connections at once; more are refused"),
+            "max_line_bytes": Field(int, 65536, positive, doc="longest request line"),
+            "idle_timeout_s": Field(
+                float, 30.0, positive, doc="close a connection without a request this long"
+            ),
+            "reply_timeout_s": Field(
+                float, 1.0, positive, doc="the loop must take a request within this"
+            ),
+            "max_requests_per_s": Field(float, 50.0, positive, doc="per connection"),
+            "max_pending": Field(int, 4, positive, doc="requests in flight per connection"),
+        },
+        "odometry": {  # OdometryPose/OdometryTwist out (docs/commands.md)
+            "period_s": Field(
+                float, 0.02, positive, doc="odometry frame pair period; DBC cycle time 20 ms"
+            ),
+        },
     },
     "sim": {
         "plant": Field(

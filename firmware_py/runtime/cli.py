@@ -275,6 +275,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from firmware_py.runtime.evaluate import main as evaluate_main
 
         return evaluate_main(argv[1:])
+    if argv[:1] == ["ctl"]:  # its own parser: firmware_py.runtime.ctl (the mission socket)
+        from firmware_py.runtime.ctl import main as ctl_main
+
+        return ctl_main(argv[1:])
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)
