@@ -1,4 +1,9 @@
-"""Per-tick telemetry, written to a CSV file by a background thread, off the control loop's path.
+"""Per-tick telemetry, written to a CSV or MCAP file by a background thread, off the loop's path.
+
+The format follows the path: ``.mcap`` writes MCAP (JSON-schema channels, see
+:mod:`firmware_py.runtime.telemetry_mcap`), anything else the CSV format below. Rows are matched
+to columns by name: pass a :class:`TelemetryRow` (or a mapping) to :meth:`TelemetryWriter.record`;
+a plain sequence is taken in ``columns`` order.
 
 :meth:`TelemetryWriter.record` is O(1) and never blocks: it appends the tick's values to a bounded
 ``collections.deque``; when the writer thread falls behind and the queue is full, the tick is
@@ -30,7 +35,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, NamedTuple, Protocol, TextIO
 
 import numpy as np
 
@@ -40,6 +45,7 @@ log = logging.getLogger(__name__)
 
 FORMAT_LINE = "# ssmp telemetry v1"
 DEFAULT_QUEUE_SIZE = 4096  # rows: 8 s at 500 Hz before the first drop
+MCAP_CHUNK_DIVISOR = 4  # an MCAP writer formats chunk_rows / 4 rows between yields
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 _META_KEY = re.compile(r"[a-z][a-z0-9_]*\Z")
 
@@ -84,6 +90,66 @@ LOOP_COLUMNS: dict[str, ColumnSpec] = {
     "rejected": ColumnSpec("count", "frames rejected by E2E checks in this tick"),
 }
 LOOP_COLUMN_NAMES: tuple[str, ...] = tuple(LOOP_COLUMNS)
+
+# Further columns the writer knows (units, meanings); a loop that fills them asks for them with
+# ``columns=FULL_COLUMN_NAMES``.
+EXTRA_COLUMNS: dict[str, ColumnSpec] = {
+    "fault_reason": ColumnSpec("code", "supervisor fault reason (ControllerHeartbeat table)"),
+    "vd_m_s": ColumnSpec("m/s", "desired forward speed v_d (body frame)"),
+    "omegad_rad_s": ColumnSpec("rad/s", "desired yaw rate omega_d"),
+    "omega1_rad_s": ColumnSpec("rad/s", "estimated angular velocity, wheel 1 (front left)"),
+    "omega2_rad_s": ColumnSpec("rad/s", "estimated angular velocity, wheel 2 (rear left)"),
+    "omega3_rad_s": ColumnSpec("rad/s", "estimated angular velocity, wheel 3 (rear right)"),
+    "omega4_rad_s": ColumnSpec("rad/s", "estimated angular velocity, wheel 4 (front right)"),
+    "command_state": ColumnSpec("code", "command reference: 0 holding, 1 following, 2 stopping"),
+    "command_clipped": ColumnSpec("flag", "1 if the latest motion command was clipped"),
+}
+KNOWN_COLUMNS: dict[str, ColumnSpec] = {**LOOP_COLUMNS, **EXTRA_COLUMNS}
+_NAN = float("nan")
+
+
+class TelemetryRow(NamedTuple):
+    """One tick, every known column by name (SI units as in :data:`KNOWN_COLUMNS`).
+
+    Build it with keywords; the extra columns default to NaN (not measured).
+    """
+
+    t_s: float
+    state: float
+    x_m: float
+    y_m: float
+    phi_rad: float
+    xd_m: float
+    yd_m: float
+    phid_rad: float
+    ex_m: float
+    ey_m: float
+    ephi_rad: float
+    tau1_nm: float
+    tau4_nm: float
+    saturated: float
+    eta1: float
+    eta2: float
+    eta3: float
+    eta_err_max: float
+    slip_estimate_m_s: float
+    lateness_s: float
+    compute_s: float
+    frames_in: float
+    frames_out: float
+    rejected: float
+    fault_reason: float = _NAN
+    vd_m_s: float = _NAN
+    omegad_rad_s: float = _NAN
+    omega1_rad_s: float = _NAN
+    omega2_rad_s: float = _NAN
+    omega3_rad_s: float = _NAN
+    omega4_rad_s: float = _NAN
+    command_state: float = _NAN
+    command_clipped: float = _NAN
+
+
+FULL_COLUMN_NAMES: tuple[str, ...] = TelemetryRow._fields
 
 
 def config_digest(cfg: Mapping[str, Any]) -> str:
@@ -160,6 +226,74 @@ def _header(
     return "\n".join(lines) + "\n"
 
 
+class _Sink(Protocol):
+    """Where the writer thread puts rows: the CSV text file or the MCAP file."""
+
+    def write_rows(self, rows: Sequence[tuple[Any, ...]], first_row: int) -> None: ...
+
+    def flush(self) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class _CsvSink:
+    """Rows as CSV lines (shortest round-trip repr of each float) on a text stream."""
+
+    def __init__(self, stream: TextIO, columns: Sequence[str]) -> None:
+        self.stream = stream
+        self.columns = tuple(columns)
+        self._row_format = ",".join(["%r"] * len(self.columns)) + "\n"
+
+    def write_rows(self, rows: Sequence[tuple[Any, ...]], first_row: int) -> None:
+        text = "".join([self._format(row, first_row + k) for k, row in enumerate(rows)])
+        self.stream.write(text)
+
+    def _format(self, row: tuple[Any, ...], number: int) -> str:
+        try:
+            return self._row_format % tuple(map(float, row))
+        except (TypeError, ValueError):
+            _raise_not_a_number(self.columns, row, number)
+            raise
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+    def close(self) -> None:
+        self.stream.close()
+
+
+class _McapRows:
+    """The MCAP sink with the same number check as the CSV one."""
+
+    def __init__(self, sink: Any, columns: Sequence[str]) -> None:
+        self.sink = sink
+        self.columns = tuple(columns)
+
+    def write_rows(self, rows: Sequence[tuple[Any, ...]], first_row: int) -> None:
+        try:
+            self.sink.write_rows(rows)
+        except (TypeError, ValueError):
+            for k, row in enumerate(rows):
+                _raise_not_a_number(self.columns, row, first_row + k)
+            raise
+
+    def flush(self) -> None:
+        self.sink.flush()
+
+    def close(self) -> None:
+        self.sink.close()
+
+
+def _raise_not_a_number(columns: Sequence[str], row: tuple[Any, ...], number: int) -> None:
+    for name, value in zip(columns, row, strict=True):
+        try:
+            float(value)
+        except (TypeError, ValueError):
+            raise TelemetryError(
+                f"row {number}: column {name!r} value {value!r} is not a number"
+            ) from None
+
+
 @dataclass(frozen=True, slots=True)
 class TelemetryStats:
     """Counts since the writer was opened; ``error`` is the first write failure, if any."""
@@ -206,7 +340,7 @@ class TelemetryWriter:
             raise TelemetryError(f"telemetry poll_interval_s: must be > 0, got {poll_interval_s!r}")
         if not yield_s >= 0:
             raise TelemetryError(f"telemetry yield_s: must be >= 0, got {yield_s!r}")
-        specs = dict(LOOP_COLUMNS)
+        specs = dict(KNOWN_COLUMNS)
         for name, unit in (units or {}).items():
             known = specs.get(name)
             specs[name] = ColumnSpec(unit, known.meaning if known else "")
@@ -218,24 +352,15 @@ class TelemetryWriter:
         self._poll_interval_s = poll_interval_s
         self._chunk_rows = chunk_rows
         self._yield_s = yield_s
-        self._row_format = ",".join(["%r"] * self._width) + "\n"
-        header = _header(self.columns, specs, decimation, datetime.now(UTC), metadata or {})
+        self._picks: dict[type, tuple[int, ...]] = {}
+        started = datetime.now(UTC)
+        header = _header(self.columns, specs, decimation, started, metadata or {})
+        self.format = "mcap" if self.path.suffix.lower() == ".mcap" else "csv"
 
         rotate(self.path, keep_previous)
-        try:
-            self._sink = opener(self.path)
-        except OSError as exc:
-            raise TelemetryError(
-                f"telemetry path {self.path}: cannot open: {exc.strerror or exc}"
-            ) from None
-        try:
-            self._sink.write(header)
-            self._sink.flush()
-        except OSError as exc:
-            self._sink.close()
-            raise TelemetryError(
-                f"telemetry path {self.path}: cannot write: {exc.strerror or exc}"
-            ) from None
+        self._sink: _Sink = self._open_sink(opener, header, specs, started, metadata or {})
+        if self.format == "mcap":  # ~60 us per MCAP row against ~10 for CSV: shorter GIL holds
+            self._chunk_rows = max(1, chunk_rows // MCAP_CHUNK_DIVISOR)
 
         self._queue: deque[tuple[Any, ...]] = deque()
         self._ticks = 0
@@ -251,11 +376,47 @@ class TelemetryWriter:
         self._thread = threading.Thread(target=self._run, name="ssmp-telemetry", daemon=True)
         self._thread.start()
 
-    # -- the loop's side ---------------------------------------------------------------------
-    def record(self, tick_values: Sequence[float]) -> None:
-        """Queue one tick's values (in ``columns`` order); O(1), never blocks.
+    def _open_sink(
+        self,
+        opener: Callable[[Path], TextIO],
+        header: str,
+        specs: Mapping[str, ColumnSpec],
+        started: datetime,
+        metadata: Mapping[str, Any],
+    ) -> _Sink:
+        try:
+            if self.format == "mcap":
+                from firmware_py.runtime.telemetry_mcap import McapSink
 
-        Raises :class:`TelemetryError` for a wrong number of values or after :meth:`close`.
+                fields = {"decimation": str(self.decimation)}
+                fields["started_utc"] = started.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+                fields.update({str(k): str(v) for k, v in metadata.items()})
+                sink = McapSink(self.path, self.columns, specs, started=started, header=fields)
+                sink.flush()
+                return _McapRows(sink, self.columns)
+            stream = opener(self.path)
+        except OSError as exc:
+            raise TelemetryError(
+                f"telemetry path {self.path}: cannot open: {exc.strerror or exc}"
+            ) from None
+        try:
+            stream.write(header)
+            stream.flush()
+        except OSError as exc:
+            stream.close()
+            raise TelemetryError(
+                f"telemetry path {self.path}: cannot write: {exc.strerror or exc}"
+            ) from None
+        return _CsvSink(stream, self.columns)
+
+    # -- the loop's side ---------------------------------------------------------------------
+    def record(self, tick_values: TelemetryRow | Mapping[str, float] | Sequence[float]) -> None:
+        """Queue one tick; O(1), never blocks.
+
+        ``tick_values`` is matched to ``columns`` by name when it is a :class:`TelemetryRow`
+        (any NamedTuple) or a mapping; a plain sequence is taken in ``columns`` order. Raises
+        :class:`TelemetryError` naming a missing column, for a wrong number of values, or after
+        :meth:`close`.
         """
         if self._closed:
             raise TelemetryError(f"telemetry {self.path}: record() after close()")
@@ -264,15 +425,41 @@ class TelemetryWriter:
         if self._skip > 0:
             return
         self._skip = self.decimation
+        row = self._by_name(tick_values)
+        if self._error is not None or len(self._queue) >= self._capacity:
+            self._dropped_queue_full += 1
+            return
+        self._queue.append(row)
+        self._rows_queued += 1
+
+    def _by_name(
+        self, tick_values: TelemetryRow | Mapping[str, float] | Sequence[float]
+    ) -> tuple[Any, ...]:
+        row_type = type(tick_values)
+        pick = self._picks.get(row_type)
+        if pick is not None:  # a NamedTuple type seen before: its column positions are known
+            return tuple([tick_values[i] for i in pick])  # type: ignore[index]
+        fields = getattr(row_type, "_fields", None)
+        if isinstance(fields, tuple):
+            missing = [name for name in self.columns if name not in fields]
+            if missing:
+                raise TelemetryError(
+                    f"telemetry {self.path}: {row_type.__name__} has no column {missing[0]!r}"
+                )
+            self._picks[row_type] = tuple(fields.index(name) for name in self.columns)
+            return self._by_name(tick_values)
+        if isinstance(tick_values, Mapping):
+            try:
+                return tuple([tick_values[name] for name in self.columns])
+            except KeyError as exc:
+                raise TelemetryError(
+                    f"telemetry {self.path}: the row has no column {exc.args[0]!r}"
+                ) from None
         if len(tick_values) != self._width:
             raise TelemetryError(
                 f"telemetry {self.path}: got {len(tick_values)} values for {self._width} columns"
             )
-        if self._error is not None or len(self._queue) >= self._capacity:
-            self._dropped_queue_full += 1
-            return
-        self._queue.append(tuple(tick_values))
-        self._rows_queued += 1
+        return tuple(tick_values)
 
     @property
     def dropped(self) -> int:
@@ -312,8 +499,7 @@ class TelemetryWriter:
                 except IndexError:
                     break
             try:
-                text = "".join([self._format(row) for row in rows])
-                self._sink.write(text)
+                self._sink.write_rows(rows, self._rows_written + 1)
             except Exception as exc:  # the thread must not die silently: report and stop
                 self._fail(str(exc), len(rows))
                 return
@@ -326,20 +512,6 @@ class TelemetryWriter:
                 self._sink.flush()
             except Exception as exc:
                 self._fail(str(exc), 0)
-
-    def _format(self, row: tuple[Any, ...]) -> str:
-        try:
-            return self._row_format % tuple(map(float, row))
-        except (TypeError, ValueError):
-            for name, value in zip(self.columns, row, strict=True):
-                try:
-                    float(value)
-                except (TypeError, ValueError):
-                    raise TelemetryError(
-                        f"row {self._rows_written + 1}: column {name!r} value {value!r} "
-                        "is not a number"
-                    ) from None
-            raise
 
     def _fail(self, why: str, lost_rows: int) -> None:
         self._error = f"telemetry {self.path}: write failed: {why}"
@@ -369,9 +541,10 @@ class TelemetryWriter:
         else:
             try:
                 self._sink.close()
-            except OSError as exc:
+            except Exception as exc:  # OSError, or the MCAP library failing to finish
                 if self._error is None:
-                    self._error = f"telemetry {self.path}: close failed: {exc.strerror or exc}"
+                    why = getattr(exc, "strerror", None) or exc
+                    self._error = f"telemetry {self.path}: close failed: {why}"
                 log.error("%s", self._error)
         self._stats = self.stats()
         return self._stats
