@@ -49,11 +49,18 @@ def _loop(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return bench_loop.run(60.0)
 
 
+def _mission(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from benchmarks import bench_mission
+
+    return bench_mission.run(rate_hz=cfg["controller"]["rate_hz"])
+
+
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "estimator": ("benchmarks.bench_estimator", _estimator),
     "codec": ("benchmarks.bench_codec", _codec),
     "plant": ("benchmarks.bench_plant", _plant),
     "loop": ("benchmarks.bench_loop", _loop),
+    "mission": ("benchmarks.bench_mission", _mission),
 }
 
 

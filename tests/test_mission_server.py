@@ -7,6 +7,7 @@ hand-over; the loop's timing under socket load is measured by a benchmark, not h
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -170,22 +171,42 @@ def test_a_stalled_client_does_not_hold_up_others_and_is_closed(served, socket_p
         assert stalled.recv(100) == b""
 
 
-def test_a_flood_is_bounded_by_the_rate_limit(served, socket_path) -> None:
+def test_a_flood_is_served_no_faster_than_the_rate_limit(served, socket_path) -> None:
     server, loop = served
-    flood = 200
+    flood = 60  # 20 at once (the burst), then 20 per second
+    latencies = []
     with connect(socket_path) as sock:
         sock.sendall(b'{"verb": "reset"}\n' * flood)
         started = time.monotonic()
+        while len(latencies) < 5:  # meanwhile another client is served at once
+            latencies.append(time.monotonic())
+            assert ask(socket_path, {"verb": "status"})["ok"]
+            latencies[-1] = time.monotonic() - latencies[-1]
         replies = read_lines(sock, flood)
         elapsed = time.monotonic() - started
-    assert len(replies) == flood
-    rate_limited = [r for r in replies if "rate limit" in r.get("error", "")]
-    assert rate_limited  # the excess was refused, not queued
-    passed = flood - len(rate_limited)
-    assert passed <= LIMITS.max_requests_per_s * (1.0 + elapsed) + 1
-    assert all(r["ok"] is False for r in replies)  # reset in READY: refused by the mission
+    assert len(replies) == flood and all(r["ok"] is False for r in replies)  # refused: READY
+    rate = LIMITS.max_requests_per_s
+    assert elapsed >= 0.9 * (flood - rate) / rate  # the excess waited for its tokens
+    assert max(latencies) < 0.5
     assert loop.executed == []
     assert server.mailbox.pending <= server.mailbox.capacity
+
+
+def test_garbage_floods_cost_no_more_than_the_rate(served, socket_path) -> None:
+    server, _ = served
+    with connect(socket_path) as sock:
+        sock.settimeout(0.05)
+        sent = 0
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:  # send as fast as the socket takes it
+            with contextlib.suppress(TimeoutError):
+                sent += sock.send(b"garbage\n" * 512)
+            with contextlib.suppress(TimeoutError):
+                sock.recv(1 << 20)
+        elapsed = time.monotonic() - deadline + 1.0
+    handled = server.requests
+    assert handled <= LIMITS.max_requests_per_s * (1.0 + elapsed) + 1  # burst + rate x time
+    assert sent > 10 * handled * len(b"garbage\n")  # most of the flood was never even parsed
 
 
 def test_too_many_clients_are_refused(served, socket_path) -> None:

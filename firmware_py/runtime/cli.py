@@ -106,7 +106,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench.add_argument(
-        "name", nargs="?", choices=("estimator", "codec", "plant", "loop", "all"), default="all"
+        "name",
+        nargs="?",
+        choices=("estimator", "codec", "plant", "loop", "mission", "all"),
+        default="all",
     )
     bench.add_argument("--config", type=Path, default=None)
     bench.add_argument("--out", type=Path, default=None, help="write DIR/benchmarks.json and plots")

@@ -8,9 +8,10 @@ so no client can hold another one or the control loop up:
 - a request line longer than ``max_line_bytes`` gets an error and the connection is closed;
 - a connection that completes no request for ``idle_timeout_s`` is closed (a stalled or
   trickling client);
-- at most ``max_requests_per_s`` requests per connection (token bucket; beyond: an error reply
-  per request, nothing done) and at most ``max_pending`` requests in flight per connection
-  (reading pauses until they are answered: a flood backs up in that client's socket only);
+- at most ``max_requests_per_s`` requests per connection (token bucket, bursts of as many) and
+  at most ``max_pending`` requests in flight per connection: beyond either, the server stops
+  reading that connection until it may take the next request, so a flood backs up in that
+  client's own socket and costs the server no more than the allowed rate;
 - a client that does not read its replies is closed once ``max_output_bytes`` are queued.
 
 Requests go through :func:`~firmware_py.runtime.mission.parse_request`; a bad one gets
@@ -99,6 +100,7 @@ class _Connection:
     outbox: bytearray = field(default_factory=bytearray)
     pending: deque[_Pending] = field(default_factory=deque)
     eof: bool = False  # the client shut its sending side
+    resume_at: float = 0.0  # rate-limited: take no request before this (monotonic s)
     events: int = selectors.EVENT_READ  # what the selector watches
     registered: bool = True
 
@@ -258,7 +260,7 @@ class MissionServer:
     # ------------------------------------------------------------------------------ serving
     def _serve(self) -> None:
         while not self._stop.is_set():
-            waiting = any(conn.pending for conn in self._clients.values())
+            waiting = any(conn.pending or conn.resume_at > 0.0 for conn in self._clients.values())
             events = self._selector.select(POLL_S if waiting else IDLE_POLL_S)
             now = time.monotonic()
             for key, mask in events:
@@ -312,11 +314,19 @@ class MissionServer:
             self._fail_and_close(conn, self._line_too_long())
 
     def _take_lines(self, conn: _Connection, now: float) -> None:
-        """Handle the complete lines received, while fewer than max_pending are in flight."""
+        """Handle the complete lines received, while fewer than max_pending are in flight and
+        the connection's rate allows (token bucket: ``max_requests_per_s``, burst as many)."""
+        rate = self.limits.max_requests_per_s
         while len(conn.pending) < self.limits.max_pending:
             newline = conn.inbox.find(b"\n")
             if newline < 0:
                 return
+            conn.tokens = min(rate, conn.tokens + (now - conn.stamp) * rate)
+            conn.stamp = now
+            if conn.tokens < 1.0:  # over the rate: read nothing more until a token is due
+                conn.resume_at = now + (1.0 - conn.tokens) / rate
+                return
+            conn.tokens -= 1.0
             line = bytes(conn.inbox[:newline])
             del conn.inbox[: newline + 1]
             if len(line) > self.limits.max_line_bytes:
@@ -331,14 +341,6 @@ class MissionServer:
 
     def _handle(self, conn: _Connection, line: bytes, now: float) -> None:
         self.requests += 1
-        rate = self.limits.max_requests_per_s
-        conn.tokens = min(rate, conn.tokens + (now - conn.stamp) * rate)
-        conn.stamp = now
-        if conn.tokens < 1.0:
-            self.errors += 1
-            conn.pending.append(_Pending(_error_reply(f"rate limit: over {rate:g} requests/s")))
-            return
-        conn.tokens -= 1.0
         try:
             command = parse_request(line)
         except RequestError as exc:
@@ -404,11 +406,14 @@ class MissionServer:
         if not conn.pending and now - conn.last_request > self.limits.idle_timeout_s:
             self._fail_and_close(conn, f"idle for {self.limits.idle_timeout_s:g} s, closing")
             return
-        self._update_interest(conn)
+        self._update_interest(conn, now)
 
-    def _update_interest(self, conn: _Connection) -> None:
+    def _update_interest(self, conn: _Connection, now: float) -> None:
+        if conn.resume_at and now >= conn.resume_at:
+            conn.resume_at = 0.0
         events = 0
-        if not conn.eof and len(conn.pending) < self.limits.max_pending:
+        reading = not conn.eof and len(conn.pending) < self.limits.max_pending
+        if reading and not conn.resume_at and len(conn.inbox) <= self.limits.max_line_bytes:
             events |= selectors.EVENT_READ
         if conn.outbox:
             events |= selectors.EVENT_WRITE
