@@ -284,3 +284,19 @@ def test_ctl_resolves_a_relative_csv_path(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.setenv(ctl.SOCKET_ENV, "/tmp/x.sock")
     assert ctl.socket_path(None, None) == "/tmp/x.sock"
     assert os.environ[ctl.SOCKET_ENV] == "/tmp/x.sock"
+
+
+def test_a_reply_json_cannot_carry_is_an_error_and_the_server_lives_on(socket_path) -> None:
+    from firmware_py.runtime.mission import Decision
+
+    mailbox = MissionMailbox()
+    with MissionServer(socket_path, mailbox, LIMITS), connect(socket_path) as sock:
+        sock.sendall(b'{"verb": "start"}\n')
+        deadline = time.monotonic() + 2.0
+        taken = []
+        while not taken and time.monotonic() < deadline:
+            taken = mailbox.take()
+            time.sleep(0.001)
+        taken[0].complete(Decision(True), oddity=object())
+        assert "not JSON-serialisable" in read_lines(sock, 1)[0]["error"]
+        assert "no status yet" in ask(socket_path, {"verb": "status"})["error"]

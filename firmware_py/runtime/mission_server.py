@@ -27,6 +27,7 @@ import contextlib
 import errno
 import grp
 import json
+import logging
 import os
 import selectors
 import socket
@@ -44,6 +45,8 @@ from firmware_py.runtime.mission import (
     RequestError,
     parse_request,
 )
+
+log = logging.getLogger(__name__)
 
 RECV_BYTES = 4096
 POLL_S = 0.002  # selector timeout while replies are outstanding
@@ -270,13 +273,24 @@ class MissionServer:
                     with contextlib.suppress(OSError):
                         self._wake_r.recv(64)  # type: ignore[union-attr]
                 else:
-                    conn = key.data
-                    if mask & selectors.EVENT_READ:
-                        self._read(conn, now)
-                    if mask & selectors.EVENT_WRITE and conn.sock.fileno() >= 0:
-                        self._write(conn)
+                    self._guarded(key.data, self._on_event, mask, now)
             for conn in list(self._clients.values()):
-                self._settle(conn, now)
+                self._guarded(conn, self._settle, now)
+
+    def _on_event(self, conn: _Connection, mask: int, now: float) -> None:
+        if mask & selectors.EVENT_READ:
+            self._read(conn, now)
+        if mask & selectors.EVENT_WRITE and conn.sock.fileno() >= 0:
+            self._write(conn)
+
+    def _guarded(self, conn: _Connection, handler: Any, *args: Any) -> None:
+        """Run ``handler(conn, *args)``; a bug costs that connection, never the server."""
+        try:
+            handler(conn, *args)
+        except Exception:
+            log.exception("mission socket: dropping a connection after an internal error")
+            self.errors += 1
+            self._drop(conn)
 
     def _accept(self, now: float) -> None:
         try:
