@@ -203,3 +203,19 @@ def test_factory_rejects_bad_limits_naming_the_key(section: dict, message: str) 
     with pytest.raises(TrajectoryError, match=message) as info:
         make_trajectory(section)
     assert "\n" not in str(info.value)
+
+
+def test_a_decoded_frame_becomes_a_command() -> None:
+    from hal.codec import Codec
+
+    tx, rx = Codec.default(), Codec.default()
+    frame = rx.decode(
+        tx.encode("MotionCommand", {"Mode": 1, "LinearVelocity": 0.5, "YawRate": -0.2})
+    )
+    assert frame is not None
+    assert MotionCommand.from_signals(frame.signals) == MotionCommand(
+        0.5, -0.2, CommandMode.VELOCITY
+    )
+    stop = MotionCommand.from_signals({"Mode": 0, "LinearVelocity": 0.0, "YawRate": 0.0})
+    assert stop is not None and stop.mode is CommandMode.STOP
+    assert MotionCommand.from_signals({"Mode": 3, "LinearVelocity": 0.0, "YawRate": 0.0}) is None

@@ -82,6 +82,15 @@ class MotionCommand:
     omega: float  # rad/s, geometry_msgs/Twist angular.z
     mode: CommandMode = CommandMode.VELOCITY
 
+    @classmethod
+    def from_signals(cls, signals: Mapping[str, float]) -> MotionCommand | None:
+        """From a decoded MotionCommand frame's signals; None for a reserved Mode value."""
+        try:
+            mode = CommandMode(int(signals["Mode"]))
+        except ValueError:
+            return None
+        return cls(float(signals["LinearVelocity"]), float(signals["YawRate"]), mode)
+
 
 @dataclass(frozen=True)
 class CommandLimits:
