@@ -107,7 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench.add_argument(
-        "name", nargs="?", choices=("estimator", "codec", "plant", "loop", "all"), default="all"
+        "name",
+        nargs="?",
+        choices=("estimator", "codec", "plant", "loop", "mission", "all"),
+        default="all",
     )
     bench.add_argument("--config", type=Path, default=None)
     bench.add_argument("--out", type=Path, default=None, help="write DIR/benchmarks.json and plots")
@@ -276,6 +279,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from ssmp_tools.evaluate import main as evaluate_main
 
         return evaluate_main(argv[1:])
+    if argv[:1] == ["ctl"]:  # its own parser: firmware_py.runtime.ctl (the mission socket)
+        from firmware_py.runtime.ctl import main as ctl_main
+
+        return ctl_main(argv[1:])
     try:
         args = build_parser().parse_args(argv)
         return COMMANDS[args.command](args)

@@ -49,11 +49,18 @@ def _loop(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return bench_loop.run(60.0)
 
 
+def _mission(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from ssmp_tools.benchmarks import bench_mission
+
+    return bench_mission.run(rate_hz=cfg["controller"]["rate_hz"])
+
+
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "estimator": ("ssmp_tools.benchmarks.bench_estimator", _estimator),
     "codec": ("ssmp_tools.benchmarks.bench_codec", _codec),
     "plant": ("ssmp_tools.benchmarks.bench_plant", _plant),
     "loop": ("ssmp_tools.benchmarks.bench_loop", _loop),
+    "mission": ("ssmp_tools.benchmarks.bench_mission", _mission),
 }
 
 
