@@ -246,6 +246,12 @@ SCHEMA: dict[str, Any] = {
             ),
             "max_requests_per_s": Field(float, 50.0, positive, doc="per connection"),
             "max_pending": Field(int, 4, positive, doc="requests in flight per connection"),
+            "pause_ramp_s": Field(
+                float, 2.0, positive, doc="pause/stop: path-speed ratio from 1 to 0 in this time"
+            ),
+            "max_start_offset_m": Field(
+                float, 0.5, positive, doc="start refused when the path begins farther away"
+            ),
         },
         "odometry": {  # OdometryPose/OdometryTwist out (docs/commands.md)
             "period_s": Field(

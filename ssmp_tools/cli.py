@@ -75,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--link", choices=("bus", "direct"), help="bus: CAN frames (default); direct: core only"
     )
     sim.add_argument("--can-log", dest="can_log", type=Path, help="log frames (.asc, .blf, .log)")
+    sim.add_argument(
+        "--commands",
+        type=Path,
+        help="CSV t,v,omega: sent as MotionCommand frames (trajectory.kind command)",
+    )
+    sim.add_argument("--telemetry", type=Path, help="the daemon's telemetry: F.mcap or F.csv")
 
     plant = sub.add_parser("plant", help="the simulator alone on a bus, in real time (HIL peer)")
     plant.add_argument("--config", type=Path, default=None)
@@ -158,10 +164,39 @@ def _check_can_log(path: Path | None) -> None:
         raise UsageError(f"ssmp: --can-log: {str(path)!r} must end in .asc, .blf, .log or .csv")
 
 
+def _command_rows(args: argparse.Namespace, realtime: bool) -> Any:
+    """``--commands F.csv``: the checked rows (one line naming the file's problem), or None."""
+    if args.commands is None:
+        return None
+    if realtime or args.link == "direct" or args.trajectory is not None:
+        raise UsageError("ssmp: --commands: runs in lockstep on the bus link, without --trajectory")
+    from sim_bus.command_source import CommandFileError, read_command_csv
+
+    try:
+        return read_command_csv(args.commands)
+    except CommandFileError as exc:
+        raise UsageError(f"ssmp: --commands: {exc}") from None
+
+
+def _check_telemetry(path: Path | None, realtime: bool) -> None:
+    if path is None:
+        return
+    if path.suffix.lower() not in (".mcap", ".csv"):
+        raise UsageError(f"ssmp: --telemetry: {str(path)!r} must end in .mcap or .csv")
+    if realtime:
+        raise UsageError("ssmp: --telemetry: lockstep simulations only (ssmp run writes its own)")
+
+
 def _cmd_sim(args: argparse.Namespace) -> int:
     _check_bus_spec(args.bus)
     _check_can_log(args.can_log)
-    cfg = load_config(args.config, _overrides(args))
+    realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
+    commands = _command_rows(args, realtime)
+    _check_telemetry(args.telemetry, realtime)
+    overrides = _overrides(args)
+    if commands is not None:
+        overrides["trajectory"] = {"kind": "command"}
+    cfg = load_config(args.config, overrides)
     from firmware_py.config import trajectory_section
     from firmware_py.trajectory import make_trajectory
     from ssmp_tools.console import ProgressBar, format_summary
@@ -172,7 +207,6 @@ def _cmd_sim(args: argparse.Namespace) -> int:
         from ssmp_tools.plotting import _pyplot
 
         _pyplot()  # fail before the run, not after it
-    realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
     if realtime:
         from ssmp_tools.simulation import run_realtime_simulation
 
@@ -186,6 +220,8 @@ def _cmd_sim(args: argparse.Namespace) -> int:
             progress=ProgressBar("sim"),
             link=args.link,
             can_log=args.can_log,
+            commands=commands,
+            telemetry=args.telemetry,
         )
     print(format_summary(outcome.report))
     if args.report is not None:

@@ -26,7 +26,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -35,15 +35,19 @@ import can
 
 from firmware_py.config import ConfigError, controller_settings, dump, plant_surface
 from firmware_py.runtime.buses import bus_section, open_node_bus
-from firmware_py.runtime.firmware import build_firmware, stop_safely
+from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
+from firmware_py.runtime.mission_runtime import MissionRuntime
 from firmware_py.runtime.supervisor import State, Supervisor
-from firmware_py.trajectory import Trajectory
+from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, TelemetryWriter, config_digest
+from firmware_py.runtime.telemetry_rows import telemetry_row
+from firmware_py.trajectory import CommandReference, Trajectory
 from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
 from hal.timestamps import KernelTimestamps
+from sim_bus.command_source import CommandRow, CommandSchedule
 from sim_bus.node import EMULATED_DRIVES, SimulatorNode
 from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
@@ -131,8 +135,16 @@ def run_simulation(
     link: str | None = None,
     can_log: Path | None = None,
     node_hook: Callable[[SimulatorNode], None] | None = None,
+    commands: Sequence[CommandRow] | None = None,
+    telemetry: Path | None = None,
 ) -> SimulationOutcome:
-    """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report."""
+    """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report.
+
+    ``commands`` (``ssmp sim --commands``): the simulator side sends them as MotionCommand
+    frames at ``COMMAND_RATE_HZ`` from the start of RUNNING (row times are s from then) and
+    falls silent after the last row; the firmware must run ``trajectory.kind: command`` on the
+    bus link. ``telemetry``: the daemon's telemetry (``.mcap`` or CSV) of every tick.
+    """
     link = link if link is not None else cfg["sim"]["link"]
     settings = controller_settings(cfg)
     duration = cfg["sim"]["duration_s"]
@@ -145,6 +157,11 @@ def run_simulation(
     codec = Codec.default()
     tap = writer = None
     firmware_bus = sim_can = None
+    schedule = CommandSchedule(commands, COMMAND_RATE_HZ) if commands is not None else None
+    if schedule is not None and link == "direct":
+        raise ConfigError("--commands: needs sim.link bus (the commands travel as CAN frames)")
+    firmware: list[FirmwareLoop] = []  # the loop, once built, for the command sender
+    recorder_telemetry = _telemetry_writer(cfg, telemetry) if telemetry is not None else None
     try:
         if link == "direct":
             io: Any = DirectIO(plant)
@@ -158,14 +175,31 @@ def run_simulation(
             node = simulator_node(cfg, plant, sim_can, clock)
             if node_hook is not None:
                 node_hook(node)
-            sim_can.answer_with(node.handle)
+            handler = node.handle
+            if schedule is not None:
+                handler = _command_sender(node, sim_can, schedule, firmware, clock)
+            sim_can.answer_with(handler)
             loop = build_firmware(cfg, clock, bus=firmware_bus, codec=codec, trajectory=trajectory)
+        firmware.append(loop)
+        runtime = None
+        if schedule is not None or isinstance(loop.trajectory, CommandReference):
+            if not isinstance(loop.trajectory, CommandReference):
+                raise ConfigError("--commands: needs trajectory.kind command")
+            runtime = MissionRuntime(loop, mission_runtime_settings(cfg["runtime"]))
         # one thread, one clock: nothing can arrive while the loop would wait for its answers
         loop.settings = replace(loop.settings, collect_timeout_s=0.0, collect_poll=False)
         offset = cfg["sim"]["initial_offset"]
         plant.reset(*initial_pose(loop.trajectory, (offset[0], offset[1], offset[2])))
 
+        rejected_before = 0
+
         def observe(result: TickResult) -> None:
+            nonlocal rejected_before
+            if recorder_telemetry is not None:
+                rejected = sum(codec.rejections.values())
+                row = telemetry_row(result, loop, rejected - rejected_before, runtime)
+                recorder_telemetry.record(row)
+                rejected_before = rejected
             if result.state is State.RUNNING and result.output is not None:
                 truth = node.truth if node is not None and node.truth else plant.truth()
                 recorder.add(clock.now(), truth, result.desired, result.output)
@@ -190,6 +224,7 @@ def run_simulation(
         for bus in (tap, sim_can, firmware_bus):
             if bus is not None:
                 bus.shutdown()
+        telemetry_stats = recorder_telemetry.close() if recorder_telemetry is not None else None
     if progress is not None:
         progress(1.0)
     record = recorder.record(fault_lines(loop.supervisor), loop.controller.model.m - 2)
@@ -198,7 +233,81 @@ def run_simulation(
     report["supervisor"] = loop.fault_summary()
     if link != "direct":
         report["rejected_frames"] = rejection_counts(codec)
+    if runtime is not None:
+        report["final_speed_m_s"] = final_speed(record)
+        report["commands"] = {
+            "sent": schedule.sent if schedule is not None else 0,
+            "accepted": runtime.counters.accepted,
+            "clipped": runtime.counters.clipped,
+            "ignored": runtime.counters.ignored,
+            "rejected": runtime.counters.rejected,
+            "timeouts": runtime.commands.timeouts if runtime.commands is not None else 0,
+        }
+    if telemetry_stats is not None:
+        report["telemetry"] = {
+            "path": str(telemetry),
+            "rows": telemetry_stats.rows_written,
+            "dropped": telemetry_stats.dropped,
+        }
     return SimulationOutcome(record, report, loop, node)
+
+
+COMMAND_RATE_HZ = 50.0  # MotionCommand frames per second from ``--commands`` (DBC cycle 20 ms)
+FINAL_SPEED_WINDOW_S = 1.0
+
+
+def final_speed(record: Any) -> float:
+    """Mean speed (m/s) of the plant's true reference point over the record's last second."""
+    import numpy as np
+
+    time = np.asarray(record.time, dtype=float)
+    if len(time) < 3:
+        return math.nan
+    pose = np.asarray(record.pose, dtype=float)
+    last = time >= time[-1] - FINAL_SPEED_WINDOW_S
+    if int(last.sum()) < 3:
+        return math.nan
+    velocity = np.gradient(pose[last, :2], time[last], axis=0)
+    return float(np.mean(np.hypot(velocity[:, 0], velocity[:, 1])))
+
+
+def _command_sender(
+    node: SimulatorNode,
+    bus: can.BusABC,
+    schedule: CommandSchedule,
+    firmware: list[FirmwareLoop],
+    clock: Clock,
+) -> Callable[[can.Message], None]:
+    """The node's frame handler plus a teleop client on the simulator's side of the bus: on
+    each Sync, the MotionCommand frames due by then (row times from the start of RUNNING)."""
+    sender = Codec.default()  # the Planner node's own E2E counters
+    sync_id = sender.frame("Sync").frame_id
+
+    def handle(msg: can.Message) -> None:
+        node.handle(msg)
+        if msg.arbitration_id != sync_id or not firmware:
+            return
+        started = firmware[0].run_started_at
+        if started is None:
+            return
+        for signals in schedule.due(max(0.0, clock.now() - started)):
+            bus.send(sender.encode("MotionCommand", signals))
+
+    return handle
+
+
+def _telemetry_writer(cfg: Mapping[str, Any], path: Path) -> TelemetryWriter:
+    """The daemon's telemetry writer for a simulated run: every tick kept (the queue holds the
+    whole run, since lockstep runs faster than the writer thread)."""
+    rate = cfg["controller"]["rate_hz"]
+    ticks = (cfg["sim"]["duration_s"] + cfg["runtime"]["startup_timeout_s"] + 2.0) * rate
+    return TelemetryWriter(
+        path,
+        FULL_COLUMN_NAMES,
+        queue_size=int(ticks) + 1024,
+        metadata={"config_sha256": config_digest(cfg), "bus": "simulation"},
+        keep_previous=0,
+    )
 
 
 def _run_meta(cfg: Mapping[str, Any], loop: FirmwareLoop, link: str, record: Any) -> dict[str, Any]:

@@ -94,12 +94,16 @@ def test_a_drain_reads_past_frames_the_receive_filters_drop() -> None:
         for wheel in (1, 2):
             bus.put(
                 codec.encode(
-                    "ControllerHeartbeat", {"State": 1, "FaultReason": 0, "TickCounter": wheel}
+                    "ControllerHeartbeat",
+                    {"State": 1, "FaultReason": 0, "TickCounter": wheel, "MotionState": 0},
                 )
             )
             bus.put(_encoder_frame(codec, wheel))
         bus.put(
-            codec.encode("ControllerHeartbeat", {"State": 1, "FaultReason": 0, "TickCounter": 3})
+            codec.encode(
+                "ControllerHeartbeat",
+                {"State": 1, "FaultReason": 0, "TickCounter": 3, "MotionState": 0},
+            )
         )
         bus.put(_encoder_frame(codec, 3))
         assert io.receive(0.0) == 3

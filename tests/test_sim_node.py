@@ -476,7 +476,10 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
         drive.on_command = recording
 
         def beat_and_command() -> None:
-            rig.send("ControllerHeartbeat", {"State": 2, "FaultReason": 0, "TickCounter": 0})
+            rig.send(
+                "ControllerHeartbeat",
+                {"State": 2, "FaultReason": 0, "TickCounter": 0, "MotionState": 0},
+            )
             rig.command("L", 1.0, timeout_ms=100)
 
         beat_and_command()

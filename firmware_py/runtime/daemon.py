@@ -26,16 +26,19 @@ from firmware_py.config import (
     platform_parameters,
 )
 from firmware_py.control.factory import build_controller
-from firmware_py.control.samson import tracking_errors
 from firmware_py.runtime.buses import bus_section, open_node_bus
-from firmware_py.runtime.firmware import build_firmware, stop_safely
+from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
+from firmware_py.runtime.mission import MissionMailbox
+from firmware_py.runtime.mission_runtime import MissionRuntime
+from firmware_py.runtime.mission_server import MissionServer, MissionSocketError, ServerLimits
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
 from firmware_py.runtime.supervisor import State
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
-from firmware_py.runtime.telemetry import TelemetryWriter, config_digest
+from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, TelemetryWriter, config_digest
+from firmware_py.runtime.telemetry_rows import telemetry_row
 from hal.clock import RealClock
 from hal.codec import Codec
 from hal.errors import HalError
@@ -131,15 +134,34 @@ def _serve(
     section: Mapping[str, Any],
 ) -> int:
     """Run ``loop`` until a stop signal, with logging, telemetry and the systemd watchdog."""
-    sup, clock, io = loop.supervisor, loop.clock, loop.io
+    sup, clock = loop.supervisor, loop.clock
     telemetry_path = cfg["runtime"]["telemetry"]["path"]
     telemetry = (
         TelemetryWriter(
             telemetry_path,
+            FULL_COLUMN_NAMES,
             decimation=cfg["runtime"]["telemetry"]["decimation"],
             metadata={"config_sha256": config_digest(cfg), "bus": section.get("channel")},
         )
         if telemetry_path
+        else None
+    )
+    mission_section = cfg["runtime"]["mission"]
+    mailbox = MissionMailbox() if mission_section["socket_path"] else None
+    runtime = MissionRuntime(
+        loop,
+        mission_runtime_settings(cfg["runtime"]),
+        mailbox=mailbox,
+        reset_faults=lambda requester: explicit_reset(loop, requester),
+    )
+    server = (
+        MissionServer(
+            mission_section["socket_path"],
+            mailbox,
+            server_limits(mission_section),
+            group=mission_section["socket_group"],
+        )
+        if mailbox is not None
         else None
     )
     interval = watchdog_interval_s()
@@ -163,7 +185,7 @@ def _serve(
         now = result.time
         rejected = sum(codec.rejections.values())
         if telemetry is not None:
-            telemetry.record(_telemetry_row(result, loop, rejected - last_rejected))
+            telemetry.record(telemetry_row(result, loop, rejected - last_rejected, runtime))
         if now - last_stats >= STATS_PERIOD_S:
             last_stats = now
             event(
@@ -174,6 +196,8 @@ def _serve(
                 misses=loop.stats.misses,
                 rejected=rejected,
                 max_lateness_ms=round(loop.stats.max_lateness * 1e3, 3),
+                commands_ignored=runtime.counters.ignored,
+                commands_clipped=runtime.counters.clipped,
             )
         last_rejected = rejected
         if watchdog is not None and watchdog.due(now) and sup.state is not State.FAULT:
@@ -184,9 +208,7 @@ def _serve(
     def between_ticks() -> bool:
         if signals.reset:
             signals.reset = False
-            if sup.reset(clock.now()):
-                io.clear_latched()
-                event(logging.INFO, "reset", detail="explicit reset (SIGUSR1)")
+            explicit_reset(loop, "SIGUSR1")
         if signals.reload:
             signals.reload = False
             _reload(loop, config_path, cfg)
@@ -200,6 +222,16 @@ def _serve(
         rate_hz=cfg["controller"]["rate_hz"],
         constraint_set=cfg["controller"]["constraint_set"],
     )
+    if server is not None:
+        try:
+            server.start()
+        except MissionSocketError as exc:
+            event(logging.ERROR, "mission_socket", path=server.path, detail=str(exc))
+            stop_safely(loop)
+            if telemetry is not None:
+                telemetry.close()
+            return 1
+        event(logging.INFO, "mission_socket", path=server.path)
     notifier.ready("control loop running")
     gc_guard = NoGcInLoop() if cfg["runtime"]["realtime"]["gc_freeze"] else None
     try:
@@ -209,6 +241,8 @@ def _serve(
     finally:
         if gc_guard is not None:
             gc_guard.stop()
+        if server is not None:
+            server.close()
         notifier.stopping(f"stopping: {signals.stop or sup.detail}")
         # The SAFE tick already sent zero torque with the drivers disabled; repeat it so a
         # single lost frame cannot leave a drive enabled.
@@ -234,44 +268,26 @@ def _serve(
     return 0
 
 
-def _telemetry_row(result: TickResult, loop: FirmwareLoop, rejected: int) -> list[float]:
-    nan = math.nan
-    out, desired = result.output, result.desired
-    meas = loop.io.measurement(result.time)
-    pose = meas.pose
-    if desired is not None:
-        ex, ey, ephi = tracking_errors(pose, desired)
-        xd, yd, phid = desired.x, desired.y, desired.phi
-    else:
-        ex = ey = ephi = xd = yd = phid = nan
-    eta = out.eta if out is not None else [nan, nan, nan]
-    stats = loop.stats.data[(loop.stats.count - 1) % loop.stats.capacity]
-    return [
-        result.time,
-        float(result.state),
-        pose.x,
-        pose.y,
-        pose.phi,
-        xd,
-        yd,
-        phid,
-        ex,
-        ey,
-        ephi,
-        result.torque[0],
-        result.torque[1],
-        float(out.saturated) if out is not None else 0.0,
-        float(eta[0]),
-        float(eta[1]),
-        float(eta[2]),
-        float(max(abs(e) for e in out.eta_error)) if out is not None else nan,
-        out.lateral_slip_estimate if out is not None else nan,
-        float(stats[1]),
-        float(stats[2]),
-        float(stats[3]),
-        float(stats[4]),
-        float(rejected),
-    ]
+def explicit_reset(loop: FirmwareLoop, requester: str) -> bool:
+    """The explicit reset out of FAULT/ESTOP (SIGUSR1, the mission socket's ``reset``): the
+    supervisor back to INIT and the latched bus/driver errors forgotten. True if it reset."""
+    if not loop.supervisor.reset(loop.clock.now()):
+        return False
+    loop.io.clear_latched()
+    event(logging.INFO, "reset", detail=f"explicit reset ({requester})")
+    return True
+
+
+def server_limits(mission: Mapping[str, Any]) -> ServerLimits:
+    """The mission socket's per-connection limits from ``runtime.mission``."""
+    return ServerLimits(
+        max_clients=mission["max_clients"],
+        max_line_bytes=mission["max_line_bytes"],
+        idle_timeout_s=mission["idle_timeout_s"],
+        reply_timeout_s=mission["reply_timeout_s"],
+        max_requests_per_s=mission["max_requests_per_s"],
+        max_pending=mission["max_pending"],
+    )
 
 
 def _reload(loop: FirmwareLoop, config_path: Path | None, current: Mapping[str, Any]) -> None:

@@ -19,6 +19,7 @@ from firmware_py.config import controller_settings, platform_parameters, traject
 from firmware_py.control.factory import build_controller
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopIO, LoopSettings, TickObserver
+from firmware_py.runtime.mission_runtime import MissionRuntimeSettings
 from firmware_py.runtime.supervisor import Supervisor, SupervisorLimits
 from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.clock import Clock
@@ -54,6 +55,16 @@ def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
         measurement=rt["measurement"],
         heartbeat_period_s=rt["heartbeat_period_s"],
         tick_history=rt["tick_history"],
+    )
+
+
+def mission_runtime_settings(runtime: Mapping[str, Any]) -> MissionRuntimeSettings:
+    """The mission hook's settings (pause ramp s, start offset m, odometry period s) from the
+    ``runtime`` section."""
+    return MissionRuntimeSettings(
+        pause_ramp_s=runtime["mission"]["pause_ramp_s"],
+        max_start_offset_m=runtime["mission"]["max_start_offset_m"],
+        odometry_period_s=runtime["odometry"]["period_s"],
     )
 
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +34,8 @@ from hal.timestamps import KernelTimestamps
 CONTROLLER_NODE = "Controller"  # the firmware's DBC node: it never needs to hear its own frames
 ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))
 CYCLE_FRAMES = frozenset((*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist"))
+FrameSubscriber = Callable[[DecodedFrame, float], None]
+"""Called with a decoded frame and its arrival time (s, loop clock) on the loop's thread."""
 
 
 @dataclass
@@ -85,6 +87,14 @@ class FirmwareIO:
         self._cycle_start = -math.inf
         self._readings: tuple[Any, ...] = ()
         self._readings_at = math.nan
+        self._subscribers: dict[str, FrameSubscriber] = {}
+
+    def subscribe(self, frame_name: str, subscriber: FrameSubscriber) -> None:
+        """Route every accepted ``frame_name`` frame to ``subscriber`` (one per frame name; the
+        frames the IO handles itself cannot be taken over)."""
+        if frame_name in CYCLE_FRAMES or frame_name == "EStop":
+            raise ValueError(f"FirmwareIO.subscribe: {frame_name} is handled by the IO itself")
+        self._subscribers[frame_name] = subscriber
 
     # -- receive ------------------------------------------------------------------------------
     def begin_cycle(self, start: float = -math.inf) -> None:
@@ -192,6 +202,8 @@ class FirmwareIO:
             loc.twist_time = now
         elif name == "EStop":
             self.estop_active = bool(frame.signals["Active"])
+        elif (subscriber := self._subscribers.get(name)) is not None:
+            subscriber(frame, now)
         else:
             for driver in self.drivers.values():
                 if driver.handle_frame(frame, now):

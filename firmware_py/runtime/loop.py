@@ -97,6 +97,8 @@ class TickResult:
 
 
 TickObserver = Callable[[TickResult], None]
+TickHook = Callable[[float, State, Measurement, ControlOutput | None], None]
+"""Called once per tick after the torques went out: (now s, state, measurement, output)."""
 
 
 @dataclass
@@ -123,6 +125,8 @@ class FirmwareLoop:
     supervisor: Supervisor
     observer: TickObserver | None = None
     auto_start: bool = True
+    tick_hook: TickHook | None = None  # the mission runtime (mission_runtime.MissionRuntime)
+    motion_state: int = 0  # ControllerHeartbeat.MotionState, kept by the tick hook
     stats: TickStats = field(init=False)
     tick_index: int = 0
     run_started_at: float | None = None
@@ -233,6 +237,8 @@ class FirmwareLoop:
                 state = sup.state
         else:
             io.command(None, now, enable=state is State.READY)
+        if self.tick_hook is not None:
+            self.tick_hook(now, state, measurement, output)
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
         if scheduled - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
@@ -242,6 +248,7 @@ class FirmwareLoop:
                     "State": int(sup.state),
                     "FaultReason": int(sup.reason),
                     "TickCounter": k % (1 << 32),
+                    "MotionState": self.motion_state,
                 },
             )
         end = self.clock.now()

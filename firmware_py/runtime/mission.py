@@ -103,6 +103,9 @@ class MissionStatus:
     path_time_s: float  # reference progress: path time reached (s of the path's own time)
     progress: float | None  # fraction of a finite path done (0..1); None when periodic
     path_speed_ratio: float  # 1 = the path's own speed, 0 = stopped on it
+    motion: str = "path"  # ControllerHeartbeat.MotionState: path, following, stopping, holding
+    commands_ignored: int = 0  # MotionCommands offered while not RUNNING (or on a mission path)
+    commands_clipped: int = 0  # MotionCommands clipped to trajectory.command limits
 
     def as_json(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers become null)."""

@@ -53,6 +53,11 @@ class PausablePath:
         return self._s
 
     @property
+    def time_s(self) -> float:
+        """s: the latest time this path was advanced to (its own time base)."""
+        return self._t
+
+    @property
     def path_speed_ratio(self) -> float:
         """ṡ: 1 at the path's own speed, 0 when stopped on it."""
         return self._rate.value
