@@ -81,9 +81,10 @@ class Rig:
         assert request.done and request.reply is not None
         return request.reply
 
-    def command(self, v: float, omega: float, mode: int = 1) -> None:
+    def command(self, v: float, omega: float, mode: int = 1, late_s: float = 0.0) -> None:
+        """One MotionCommand frame, arriving ``late_s`` after the latest tick's start."""
         frame = Frame({"Mode": mode, "LinearVelocity": v, "YawRate": omega})
-        self.runtime.on_motion_command(frame, self.clock.now())
+        self.runtime.on_motion_command(frame, self.clock.now() + late_s)
 
     def speed(self) -> float:
         truth = self.plant.truth()
@@ -96,9 +97,10 @@ def test_commands_drive_the_platform_and_a_silent_sender_ends_in_a_hold() -> Non
     assert rig.runtime.counters.ignored == 1
     rig.run(0.2)
     assert rig.loop.supervisor.state is State.RUNNING
-    for _ in range(100):  # 2 s of commands at 50 Hz
-        rig.command(0.5, 0.2)
+    for _ in range(100):  # 2 s at 50 Hz, stamped later than the next tick (a skewed stamp)
+        rig.command(0.5, 0.2, late_s=0.008)
         rig.run(0.02)
+    assert rig.runtime.counters.accepted == 100
     assert rig.loop.motion_state == MotionState.FOLLOWING
     assert rig.speed() > 0.3
     rig.command(9.0, 0.0)  # above max_speed_m_s: clipped, flagged

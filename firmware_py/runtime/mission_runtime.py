@@ -48,6 +48,7 @@ from firmware_py.trajectory import (
     MotionCommand,
     PausablePath,
     Trajectory,
+    TrajectoryError,
     TrajectorySample,
 )
 
@@ -160,6 +161,7 @@ class MissionRuntime:
             else None
         )
         self._previous_state = loop.supervisor.state
+        self._tick_run_s = 0.0  # run time (s) of the latest tick
         loop.trajectory = self.reference
         loop.tick_hook = self.after_control
         subscribe = getattr(loop.io, "subscribe", None)  # FirmwareIO; a direct link has none
@@ -179,8 +181,13 @@ class MissionRuntime:
             and self.reference.source is self.commands
             and loop.run_started_at is not None
         )
-        t = now - loop.run_started_at if loop.run_started_at is not None else 0.0
-        verdict = self.commands.command(max(0.0, t), command, running=running)
+        # A frame read in a tick's collect window arrives after that tick's start, which the
+        # reference is sampled at next: the command counts from the previous tick's time.
+        t = min(now - loop.run_started_at, self._tick_run_s) if running else 0.0
+        try:
+            verdict = self.commands.command(max(0.0, t), command, running=running)
+        except TrajectoryError:  # a time the reference cannot take: refused, never a crash
+            verdict = CommandVerdict.REJECTED
         if verdict is CommandVerdict.IGNORED:
             self.counters.ignored += 1
         elif verdict is CommandVerdict.REJECTED:
@@ -199,6 +206,7 @@ class MissionRuntime:
         """The loop's hook, once per tick at ``now`` (s, loop clock), torques already sent."""
         loop = self.loop
         t_run = now - loop.run_started_at if loop.run_started_at is not None else 0.0
+        self._tick_run_s = t_run
         pose = measurement.pose
         if state is not State.RUNNING and self._previous_state is State.RUNNING:
             self.mission.controller_left_running()
@@ -212,7 +220,8 @@ class MissionRuntime:
         loop.motion_state = int(self.motion_state)
         if self.mailbox is not None:
             self.mailbox.publish(self.status(now, state, measurement))
-        if self._odometry is not None and self._odometry.due(now):
+        # half a period early counts: a tick's jitter must not skip a slot of its own rate
+        if self._odometry is not None and self._odometry.due(now + 0.5 * loop.settings.period):
             self._send_odometry(state, measurement, output)
 
     def _restart_reference(self, t_run: float, pose: tuple[float, float, float]) -> None:

@@ -1,9 +1,10 @@
-"""Does the mission socket disturb a 500 Hz loop? (``ssmp bench mission``)
+"""Does the mission socket disturb the real 500 Hz loop? (``ssmp bench mission``)
 
-A stand-in control loop runs in this process on its own thread at ``rate_hz``: each tick it
-waits for its deadline (absolute, ``time.sleep`` then a short spin), polls the mailbox
-(``take``), publishes a status snapshot and burns ``work_s`` of CPU as the control law would.
-The mission server runs on its thread as in the daemon. Three phases of ``phase_s`` each:
+The vehicle's firmware (:func:`~firmware_py.runtime.firmware.build_firmware`,
+``trajectory.kind: command``) runs on :class:`~hal.clock.RealClock` on its own thread, over an
+in-process virtual CAN bus to the simulated plant served by its own thread (as ``ssmp sim
+--realtime``), with the daemon's mission wiring: :class:`MissionRuntime` as the loop's tick hook
+and a :class:`MissionServer` thread on a socket. Three phases of ``phase_s`` each, in one run:
 
 - ``quiet``: no client but one asking ``status`` at 20 Hz (its reply latency is measured);
 - ``hostile``: the same status client plus, from a child process (so that their threads do not
@@ -11,16 +12,17 @@ The mission server runs on its thread as in the daemon. Three phases of ``phase_
   requests, three clients that stall mid-line, and a client that never reads its replies;
 - ``quiet again``: as the first, to see that nothing stays degraded.
 
-Reported per phase: tick lateness (tick start after its deadline) median / p99 / max, the
-status round-trip latency median / p99 / max, and the CPU time of this process (loop, server,
-status client) per wall-clock second. Both threads share the GIL, so this measures what
-the server costs the loop in the same process. Figures depend on the machine and its load.
+Reported per phase: tick lateness (tick start after its deadline) median / p99 / max and
+deadline misses of the real loop, the status round-trip latency median / p99 / max, and the
+CPU time of this process (loop, plant, server, status client) per wall-clock second. Figures
+depend on the machine and its load.
 """
 
 from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import socket
 import statistics
 import sys
@@ -30,8 +32,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from firmware_py.runtime.mission import Mission, MissionMailbox, MissionStatus
+import can
+
+from firmware_py.config import load_config
+from firmware_py.runtime.buses import open_node_bus
+from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
+from firmware_py.runtime.io import CONTROLLER_NODE
+from firmware_py.runtime.loop import TickResult
+from firmware_py.runtime.mission import MissionMailbox
+from firmware_py.runtime.mission_runtime import MissionRuntime
 from firmware_py.runtime.mission_server import MissionServer, ServerLimits
+from hal.clock import Clock, RealClock
+from hal.codec import Codec
+from hal.timestamps import KernelTimestamps
+from ssmp_tools.simulation import build_plant, initial_pose, simulator_node
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -41,50 +55,19 @@ def _percentile(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
 
 
-class _Loop(threading.Thread):
-    def __init__(self, mailbox: MissionMailbox, rate_hz: float, work_s: float) -> None:
-        super().__init__(daemon=True, name="bench-loop")
-        self.mailbox, self.period, self.work_s = mailbox, 1.0 / rate_hz, work_s
-        self.mission = Mission()
-        self.lateness: list[tuple[float, float]] = []  # (tick start, lateness s)
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        deadline = time.perf_counter() + self.period
-        tick = 0
-        while not self.stop.is_set():
-            remaining = deadline - time.perf_counter()
-            if remaining > 0.0002:
-                time.sleep(remaining - 0.0002)
-            while time.perf_counter() < deadline:
-                pass
-            start = time.perf_counter()
-            self.lateness.append((start, start - deadline))
-            for request in self.mailbox.take():
-                request.complete(self.mission.apply(request.command, "RUNNING"))
-            self.mailbox.publish(
-                MissionStatus(
-                    start, tick, "RUNNING", "NONE", "idle", "", (0.0, 0.0, 0.0), 0, None, 0
-                )
-            )
-            busy_until = start + self.work_s
-            while time.perf_counter() < busy_until:
-                pass
-            tick += 1
-            deadline += self.period
-
-
-def _status_client(path: Path, stop: threading.Event, out: list[tuple[float, float]]) -> None:
+def _status_client(
+    path: Path, stop: threading.Event, out: list[tuple[float, float]], clock: Clock
+) -> None:
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
         sock.settimeout(5.0)
         sock.connect(str(path))
         while not stop.is_set():
-            sent = time.perf_counter()
+            sent = clock.now()
             sock.sendall(b'{"verb":"status"}\n')
             reply = b""
             while not reply.endswith(b"\n"):
                 reply += sock.recv(65536)
-            out.append((sent, time.perf_counter() - sent))
+            out.append((sent, clock.now() - sent))
             json.loads(reply)
             stop.wait(0.05)
 
@@ -136,52 +119,97 @@ def _hostile_clients(path: str, duration_s: float, ready: Any) -> None:
         thread.join(timeout=2.0)
 
 
-def run(phase_s: float = 3.0, rate_hz: float = 500.0, work_s: float = 0.0003) -> dict[str, Any]:
-    """Run the three phases; return per-phase lateness and status latency (s)."""
-    results: dict[str, Any] = {"rate_hz": rate_hz, "work_s": work_s, "phase_s": phase_s}
+def run(phase_s: float = 3.0, rate_hz: float = 500.0) -> dict[str, Any]:
+    """Run the three phases on the real loop; per-phase lateness, misses, status latency (s)."""
+    cfg = load_config(
+        None,
+        {
+            "controller": {"rate_hz": rate_hz},
+            "trajectory": {"kind": "command"},
+            "sim": {"duration_s": 4 * phase_s},
+        },
+    )
+    results: dict[str, Any] = {"rate_hz": rate_hz, "phase_s": phase_s}
+    section = {**cfg["bus"], "interface": "virtual", "channel": f"ssmp-bench-{os.getpid()}"}
+    codec = Codec.default()
+    clock = RealClock()
+    ticks: list[tuple[float, float, int]] = []  # (tick start, lateness s, misses so far)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "mission.sock"
         mailbox = MissionMailbox()
         limits = ServerLimits(idle_timeout_s=phase_s * 10)
-        with MissionServer(path, mailbox, limits) as server:
-            loop = _Loop(mailbox, rate_hz, work_s)
-            loop.start()
-            status: list[tuple[float, float]] = []
-            stop_status = threading.Event()
-            status_thread = threading.Thread(
-                target=_status_client, args=(path, stop_status, status), daemon=True
+        with open_node_bus(cfg, section, (CONTROLLER_NODE,), codec) as firmware_bus:
+            loop = build_firmware(
+                cfg, clock, bus=firmware_bus, codec=codec, timestamps=KernelTimestamps(clock.now)
             )
-            status_thread.start()
-            bounds = []
-            for phase in ("quiet", "hostile", "quiet again"):
-                if phase == "hostile":  # in another process: its clients must not take our GIL
-                    context = multiprocessing.get_context("spawn")
-                    ready = context.Event()
-                    child = context.Process(
-                        target=_hostile_clients, args=(str(path), phase_s, ready)
-                    )
-                    child.start()  # its start-up (imports) is not part of the phase
-                    ready.wait(timeout=60.0)
-                    begin, cpu = time.perf_counter(), time.process_time()
-                    child.join(timeout=phase_s + 30.0)
-                else:
-                    begin, cpu = time.perf_counter(), time.process_time()
-                    time.sleep(phase_s)
-                bounds.append((phase, begin, time.perf_counter(), time.process_time() - cpu))
-            stop_status.set()
-            status_thread.join(timeout=2.0)
-            loop.stop.set()
-            loop.join(timeout=2.0)
-            results["server"] = {
-                "requests": server.requests,
-                "errors": server.errors,
-                "connections": server.connections,
-            }
+            MissionRuntime(loop, mission_runtime_settings(cfg["runtime"]), mailbox=mailbox)
+            plant = build_plant(cfg)
+            plant.reset(*initial_pose(loop.trajectory, (0.0, 0.0, 0.0)))
+            sim_can = can.Bus(interface="virtual", channel=section["channel"])
+            node = simulator_node(cfg, plant, sim_can, clock)
+            stop_plant, stop_loop = threading.Event(), threading.Event()
+            plant_ready = threading.Event()
+            plant_thread = threading.Thread(
+                target=node.run_realtime, args=(stop_plant, plant_ready.set), daemon=True
+            )
+            plant_thread.start()
+            plant_ready.wait(5.0)
+
+            def observe(result: TickResult) -> None:
+                stats = loop.stats
+                row = stats.data[(stats.count - 1) % stats.capacity]
+                ticks.append((result.time, float(row[1]), stats.misses))
+
+            loop.observer = observe
+            loop_thread = threading.Thread(
+                target=loop.run, kwargs={"stop": stop_loop.is_set}, daemon=True, name="ssmp-loop"
+            )
+            with MissionServer(path, mailbox, limits) as server:
+                loop_thread.start()
+                time.sleep(phase_s / 2)  # INIT -> READY -> RUNNING
+                status: list[tuple[float, float]] = []
+                stop_status = threading.Event()
+                status_thread = threading.Thread(
+                    target=_status_client, args=(path, stop_status, status, clock), daemon=True
+                )
+                status_thread.start()
+                bounds = []
+                for phase in ("quiet", "hostile", "quiet again"):
+                    if phase == "hostile":  # in another process: its clients must not take our GIL
+                        context = multiprocessing.get_context("spawn")
+                        ready = context.Event()
+                        child = context.Process(
+                            target=_hostile_clients, args=(str(path), phase_s, ready)
+                        )
+                        child.start()  # its start-up (imports) is not part of the phase
+                        ready.wait(timeout=60.0)
+                        begin, cpu = clock.now(), time.process_time()
+                        child.join(timeout=phase_s + 30.0)
+                    else:
+                        begin, cpu = clock.now(), time.process_time()
+                        time.sleep(phase_s)
+                    bounds.append((phase, begin, clock.now(), time.process_time() - cpu))
+                stop_status.set()
+                status_thread.join(timeout=2.0)
+                stop_loop.set()
+                loop_thread.join(timeout=5.0)
+                results["server"] = {
+                    "requests": server.requests,
+                    "errors": server.errors,
+                    "connections": server.connections,
+                }
+            stop_safely(loop)
+            results["state"] = loop.supervisor.state.name
+            stop_plant.set()
+            plant_thread.join(2.0)
+            sim_can.shutdown()
     for phase, begin, end, cpu_s in bounds:
-        late = [value for at, value in loop.lateness if begin <= at < end]
+        window = [(late, misses) for at, late, misses in ticks if begin <= at < end]
+        late = [value for value, _ in window]
         replies = [value for at, value in status if begin <= at < end]
         results[phase] = {
             "ticks": len(late),
+            "misses": window[-1][1] - window[0][1] if window else 0,
             "process_cpu_share": cpu_s / (end - begin),
             "lateness_median_s": statistics.median(late) if late else float("nan"),
             "lateness_p99_s": _percentile(late, 0.99),
@@ -196,17 +224,17 @@ def run(phase_s: float = 3.0, rate_hz: float = 500.0, work_s: float = 0.0003) ->
 
 def format_table(results: dict[str, Any]) -> str:
     lines = [
-        f"Stand-in loop at {results['rate_hz']:g} Hz, {results['work_s'] * 1e6:.0f} us work per "
-        f"tick, {results['phase_s']:g} s per phase",
+        f"Real firmware loop at {results['rate_hz']:g} Hz (simulated plant, virtual bus), "
+        f"{results['phase_s']:g} s per phase; loop state at the end {results['state']}",
         "",
-        "| phase | ticks | lateness median | p99 | max | status replies | status median | p99 "
-        "| max | CPU of this process |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| phase | ticks | misses | lateness median | p99 | max | status replies | status median "
+        "| p99 | max | CPU of this process |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for phase in ("quiet", "hostile", "quiet again"):
         r = results[phase]
         lines.append(
-            f"| {phase} | {r['ticks']} | {r['lateness_median_s'] * 1e6:.0f} us "
+            f"| {phase} | {r['ticks']} | {r['misses']} | {r['lateness_median_s'] * 1e6:.0f} us "
             f"| {r['lateness_p99_s'] * 1e6:.0f} us | {r['lateness_max_s'] * 1e6:.0f} us "
             f"| {r['status_replies']} | {r['status_median_s'] * 1e3:.2f} ms "
             f"| {r['status_p99_s'] * 1e3:.2f} ms | {r['status_max_s'] * 1e3:.2f} ms "

@@ -86,6 +86,8 @@ CONTROL_FRAMES = frozenset(
         "LocalizationTwist",
         "DriverStatusL",
         "DriverStatusR",
+        "OdometryPose",
+        "OdometryTwist",
     }
 )
 ANSWERED_PER_SYNC = (
@@ -655,3 +657,171 @@ def test_cia402_adapter_delivers_torque_to_the_emulated_drive_over_socketcan(
         sniffer.shutdown()
         host.disconnect()
         plant.disconnect()
+
+
+# ------------------------------------------------------------------ scenarios 7-9: mission
+
+TELEOP_DRIVE_S = 3.0  # a teleop client drives this long, then goes silent
+TELEOP_SILENT_S = 4.0  # > command timeout (0.5 s) + the stop (0.3 m/s at 0.5 m/s^2) + margin
+TELEOP_RATE_HZ = 50.0
+TELEOP_SPEED_M_S = 0.3
+AT_REST_M_S = 0.05
+MISSION_LEG_S = 3.0  # each phase of the ctl scenario (wall time)
+FLOOD_LINES = 2000
+MISS_SLACK = 2  # deadline misses a guest hiccup may add in a window
+
+
+def motion_states(log: BusLog) -> list[int]:
+    """ControllerHeartbeat.MotionState of each heartbeat, in bus order, repeats collapsed."""
+    states: list[int] = []
+    for frame in log.decoded("ControllerHeartbeat"):
+        code = int(frame.signals["MotionState"])
+        if not states or states[-1] != code:
+            states.append(code)
+    return states
+
+
+def test_teleop_client_drives_then_goes_silent_and_the_platform_stops_and_holds(
+    hil: HilRig,
+) -> None:
+    from hal.codec import Codec
+
+    config = hil.write_config("teleop", {"trajectory": {"kind": "command"}})
+    dump = hil.start_candump()
+    hil.start_plant(config)
+    daemon = hil.start_daemon(config)
+    daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
+    codec = Codec.default()
+    with can.Bus(interface="socketcan", channel=hil.channel) as teleop:
+        period = 1.0 / TELEOP_RATE_HZ
+        next_at = time.monotonic()
+        for _ in range(round(TELEOP_DRIVE_S * TELEOP_RATE_HZ)):
+            signals = {"Mode": 1, "LinearVelocity": TELEOP_SPEED_M_S, "YawRate": 0.1}
+            teleop.send(codec.encode("MotionCommand", signals))
+            next_at += period
+            time.sleep(max(0.0, next_at - time.monotonic()))
+    hil.run_for(TELEOP_SILENT_S)
+    assert daemon.terminate() == 0, daemon.tail()
+    log = dump.stop()
+    assert not [t for t in daemon.transitions() if t.get("to") in ("FAULT", "ESTOP")]
+    codes = {
+        label: choice_code("ControllerHeartbeat", "MotionState", label)
+        for label in ("Following", "Stopping", "Holding")
+    }
+    states = motion_states(log)
+    assert codes["Following"] in states, states
+    following = states.index(codes["Following"])
+    assert states[following : following + 3] == [
+        codes["Following"],
+        codes["Stopping"],
+        codes["Holding"],
+    ], states
+    twists = log.decoded("OdometryTwist")
+    driving = [t for t in twists if abs(t.signals["VelocityX"]) > 0.5 * TELEOP_SPEED_M_S]
+    assert driving, "the odometry never showed the commanded motion"
+    rest = [t for t in twists if t.timestamp > twists[-1].timestamp - 1.0]
+    running = heartbeat_state("Running")
+    assert rest and all(abs(t.signals["VelocityX"]) < AT_REST_M_S for t in rest), rest[-1]
+    assert all(t.signals["State"] == running for t in rest if t.timestamp < daemon_stop(log))
+
+
+def daemon_stop(log: BusLog) -> float:
+    """The time of the last heartbeat still RUNNING (the SIGTERM comes after it)."""
+    running = heartbeat_state("Running")
+    beats = [
+        f.timestamp for f in log.decoded("ControllerHeartbeat") if f.signals["State"] == running
+    ]
+    return beats[-1] if beats else float("inf")
+
+
+def ctl(socket_path: Path, *args: str) -> dict[str, object]:
+    """``ssmp ctl ARGS --socket PATH``: its JSON reply (exit status 0 or 1)."""
+    import json
+
+    done = subprocess.run(
+        [sys.executable, "-m", "ssmp_tools", "ctl", *args, "--socket", str(socket_path)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    assert done.returncode in (0, 1), done.stderr
+    return json.loads(done.stdout)
+
+
+def mission_config(hil: HilRig, name: str) -> tuple[Path, Path]:
+    socket_path = hil.workdir / "mission.sock"
+    overrides = {
+        "trajectory": {"kind": "command"},
+        "runtime": {"mission": {"socket_path": str(socket_path)}},
+    }
+    return hil.write_config(name, overrides), socket_path
+
+
+def test_ctl_loads_and_starts_a_path_during_a_run_then_pauses_and_resumes_it(
+    hil: HilRig,
+) -> None:
+    config, socket_path = mission_config(hil, "mission")
+    hil.start_plant(config)
+    daemon = hil.start_daemon(config)
+    daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
+    assert ctl(socket_path, "status")["mission"] == "idle"
+    loaded = ctl(socket_path, "load", '{"kind": "square", "square": {"speed": 0.5}}')
+    assert loaded["ok"] and loaded["mission"] == "loaded", loaded
+    assert ctl(socket_path, "start")["mission"] == "active"
+    hil.run_for(MISSION_LEG_S)
+    moving = ctl(socket_path, "status")
+    assert moving["path_speed_ratio"] == 1.0 and moving["path_time_s"] > 1.0, moving
+    assert ctl(socket_path, "pause")["mission"] == "paused"
+    hil.run_for(MISSION_LEG_S)
+    paused = ctl(socket_path, "status")
+    assert paused["path_speed_ratio"] == 0.0 and paused["motion"] == "holding", paused
+    refused = ctl(socket_path, "start")
+    assert refused["ok"] is False and "mission is paused" in str(refused["error"])
+    assert ctl(socket_path, "resume")["mission"] == "active"
+    hil.run_for(MISSION_LEG_S)
+    resumed = ctl(socket_path, "status")
+    assert resumed["path_speed_ratio"] == 1.0, resumed
+    assert float(resumed["path_time_s"]) > float(paused["path_time_s"]) + 1.0  # type: ignore[arg-type]
+    assert resumed["state"] == "RUNNING"
+    assert daemon.terminate() == 0, daemon.tail()
+    assert not socket_path.exists()
+
+
+def test_malformed_requests_and_a_flood_leave_the_loop_timing_unchanged(hil: HilRig) -> None:
+    import socket
+
+    config, socket_path = mission_config(hil, "flood")
+    hil.start_plant(config)
+    daemon = hil.start_daemon(config)
+    daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
+    hil.run_for(MISSION_LEG_S)
+    quiet = daemon.events("stats")
+    bad = ctl(socket_path, "load", '{"kind": "circle", "circle": {"radius": -1}}')
+    assert bad["ok"] is False and "radius" in str(bad["error"])
+    with (
+        socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as flood,
+        socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as staller,
+    ):
+        flood.connect(str(socket_path))
+        staller.connect(str(socket_path))
+        staller.sendall(b'{"verb": "sta')  # never finished
+        flood.setblocking(False)
+        lines = [b"\xff\xfe garbage\n", b'{"verb": "status"}\n', b"[1, 2, 3]\n"]
+        sent = 0
+        started = time.monotonic()
+        while sent < FLOOD_LINES and time.monotonic() - started < MISSION_LEG_S:
+            try:
+                flood.send(lines[sent % len(lines)])
+                sent += 1
+            except BlockingIOError:  # the server's backpressure: the socket is full
+                time.sleep(0.01)
+        hil.run_for(MISSION_LEG_S)
+        during = daemon.events("stats")
+        status = ctl(socket_path, "status")  # another client is still served
+    assert status["ok"] and status["state"] == "RUNNING", status
+    assert daemon.terminate() == 0, daemon.tail()
+    assert not [t for t in daemon.transitions() if t.get("to") in ("FAULT", "ESTOP")]
+    quiet_misses = quiet[-1].number("misses") - quiet[0].number("misses")
+    flood_misses = during[-1].number("misses") - quiet[-1].number("misses")
+    assert flood_misses <= quiet_misses + MISS_SLACK, (quiet_misses, flood_misses)
