@@ -39,6 +39,7 @@ runtime:
                                 # from the plant that is about to answer
   max_consecutive_misses: 10    # 200 ms of overruns in a row before FAULT deadline_misses
   startup_timeout_s: 5.0        # Python start-up in the guest is slow
+  odometry: {period_s: 0.1}     # 10 Hz: every frame costs the guest's one CPU 0.1-0.3 ms
 
 estimator:
   stale_after_s: 0.1            # an encoder reading older than this is invalid
