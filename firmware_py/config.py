@@ -149,11 +149,16 @@ SCHEMA: dict[str, Any] = {
         "stale_after_s": Field(float, 0.02, positive, doc="no frame for this long → invalid"),
     },
     "trajectory": {
-        "kind": Field(str, "circle", choices=("circle", "square", "figure8", "file")),
+        "kind": Field(str, "circle", choices=("circle", "square", "figure8", "file", "command")),
         "circle": Field("mapping", {}),
         "square": Field("mapping", {}),
         "figure8": Field("mapping", {}),
         "file": Field(str, None, nullable=True, doc="CSV path with t,x,y"),
+        "command": Field(
+            "mapping",
+            {},
+            doc="kind command: limits of the reference unicycle (docs/commands.md)",
+        ),
         "start_ramp_s": Field(
             float, 5.0, non_negative, doc="ramp up from standstill over this time; 0: none"
         ),
@@ -223,6 +228,35 @@ SCHEMA: dict[str, Any] = {
         "telemetry": {
             "path": Field(str, None, nullable=True, doc="telemetry file per run; null: none"),
             "decimation": Field(int, 1, positive, doc="write every N-th tick"),
+        },
+        "mission": {  # the mission socket (docs/commands.md), served off the control thread
+            "socket_path": Field(
+                str, None, nullable=True, doc="Unix socket of `ssmp ctl` (mode 0660); null: off"
+            ),
+            "socket_group": Field(
+                str, None, nullable=True, doc="group owning the socket; null: the daemon's"
+            ),
+            "max_clients": Field(int, 8, positive, doc="connections at once; more are refused"),
+            "max_line_bytes": Field(int, 65536, positive, doc="longest request line"),
+            "idle_timeout_s": Field(
+                float, 30.0, positive, doc="close a connection without a request this long"
+            ),
+            "reply_timeout_s": Field(
+                float, 1.0, positive, doc="the loop must take a request within this"
+            ),
+            "max_requests_per_s": Field(float, 50.0, positive, doc="per connection"),
+            "max_pending": Field(int, 4, positive, doc="requests in flight per connection"),
+            "pause_ramp_s": Field(
+                float, 2.0, positive, doc="pause/stop: path-speed ratio from 1 to 0 in this time"
+            ),
+            "max_start_offset_m": Field(
+                float, 0.5, positive, doc="start refused when the path begins farther away"
+            ),
+        },
+        "odometry": {  # OdometryPose/OdometryTwist out (docs/commands.md)
+            "period_s": Field(
+                float, 0.02, positive, doc="odometry frame pair period; DBC cycle time 20 ms"
+            ),
         },
     },
     # Issue 12, safety: E-stop and drive supervision, receive budget, fault reset (docs/deploy.md).

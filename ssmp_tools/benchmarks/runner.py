@@ -63,12 +63,19 @@ LOOP_DEFAULT_S = 5.0  # wall seconds per run of the real-time loop benchmark (16
 MEMORY_DEFAULT_S = 1000.0  # simulated seconds of the memory benchmark (its target's run)
 
 
+def _mission(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    from ssmp_tools.benchmarks import bench_mission
+
+    return bench_mission.run(rate_hz=cfg["controller"]["rate_hz"])
+
+
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "estimator": ("ssmp_tools.benchmarks.bench_estimator", _estimator),
     "codec": ("ssmp_tools.benchmarks.bench_codec", _codec),
     "plant": ("ssmp_tools.benchmarks.bench_plant", _plant),
     "loop": ("ssmp_tools.benchmarks.bench_loop", _loop),
     "memory": ("ssmp_tools.benchmarks.bench_memory", _memory),
+    "mission": ("ssmp_tools.benchmarks.bench_mission", _mission),
 }
 IN_ALL = ("estimator", "codec", "plant", "loop")  # `ssmp bench all`: memory is minutes on its own
 
