@@ -77,7 +77,8 @@ BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "memory": ("ssmp_tools.benchmarks.bench_memory", _memory),
     "mission": ("ssmp_tools.benchmarks.bench_mission", _mission),
 }
-IN_ALL = ("estimator", "codec", "plant", "loop")  # `ssmp bench all`: memory is minutes on its own
+# `ssmp bench all`: memory is minutes on its own
+IN_ALL = ("estimator", "codec", "plant", "loop", "mission")
 
 
 def machine() -> dict[str, Any]:
