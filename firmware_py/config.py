@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -23,7 +24,30 @@ DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
 
 
 class ConfigError(ValueError):
-    """Invalid configuration; the message is one line naming the key and the value."""
+    """Invalid configuration; the message is one line naming the key and the value.
+
+    ``keys`` are the dotted keys a cross-field rule involves (the first is the one the message
+    names), so that a caller that merged overrides (the CLI) can blame the one the user gave.
+    """
+
+    def __init__(self, message: str, keys: tuple[str, ...] = ()) -> None:
+        super().__init__(message)
+        self.keys = keys
+
+
+#: The longest run ``sim.duration_s`` accepts: one day of simulated time.
+MAX_DURATION_S = 86_400.0
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 as PyYAML reads it, plus exponent numbers without a dot (``1e9``) as floats."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
 
 
 Check = Callable[[Any], str | None]
@@ -241,7 +265,16 @@ SCHEMA: dict[str, Any] = {
             choices=("bus", "direct"),
             doc="bus: CAN frames on the in-process virtual bus; direct: control core only",
         ),
-        "duration_s": Field(float, 100.0, positive),
+        "duration_s": Field(
+            float,
+            100.0,
+            lambda v: (
+                None
+                if 0 < v <= MAX_DURATION_S
+                else f"must be in (0, {MAX_DURATION_S:g}] s (at most one day), got {v!r}"
+            ),
+            doc="simulated seconds, at most 86400 (one day); a CSV trajectory's length if unset",
+        ),
         "max_step_s": Field(float, 0.001, positive, doc="plant integration step"),
         "surface": Field(
             "mapping", None, nullable=True, doc="plant surface; null: platform.ground"
@@ -362,13 +395,21 @@ def _read_yaml(path: Path, seen: tuple[Path, ...] = ()) -> dict[str, Any]:
     if path in seen:
         raise ConfigError(f"{path}: 'extends' loops back to itself")
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
     try:
-        data = yaml.safe_load(text)
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}:{line}: not UTF-8 (byte 0x{raw[exc.start]:02x} at offset {exc.start}); "
+            "save the file as UTF-8"
+        ) from None
+    try:
+        data = yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: safe
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
@@ -415,7 +456,12 @@ def validate(
         raise ConfigError(f"{source}: {str(exc).lstrip('.')}") from None
     _resolve_platform(resolved["platform"])
     _check_semantics(resolved, source)
-    _check_trajectory(resolved, source, base_dir)
+    duration = _check_trajectory(resolved, source, base_dir)
+    sim_given = data.get("sim")
+    if duration is not None and not (
+        isinstance(sim_given, Mapping) and sim_given.get("duration_s") is not None
+    ):
+        resolved["sim"]["duration_s"] = min(float(duration), MAX_DURATION_S)
     for check in checks:
         check(resolved, source)
     return resolved
@@ -426,7 +472,9 @@ def trajectory_section(cfg: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in cfg["trajectory"].items() if v is not None}
 
 
-def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -> None:
+def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -> float | None:
+    """Build the trajectory once (errors name the key or FILE:line); its length in s when it
+    has one (a waypoint file), which is the run's default ``sim.duration_s``."""
     from firmware_py.trajectory import TrajectoryError, make_trajectory
 
     section = cfg["trajectory"]
@@ -434,9 +482,11 @@ def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -
         path = Path(section["file"])
         section["file"] = str(path if path.is_absolute() else (base_dir / path).resolve())
     try:
-        make_trajectory(trajectory_section(cfg))
+        trajectory = make_trajectory(trajectory_section(cfg))
     except TrajectoryError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+        key = "trajectory.file" if section["kind"] == "file" else f"trajectory.{section['kind']}"
+        raise ConfigError(f"{source}: {exc}", keys=(key,)) from None
+    return trajectory.duration_s if section["kind"] == "file" else None
 
 
 def _resolve_platform(platform: dict[str, Any]) -> None:
@@ -498,11 +548,56 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
         require_feasible(platform_parameters(cfg), constraint_set)
     except InfeasibleConstraintSet as exc:
         raise ConfigError(f"{source}: controller.constraint_set: {exc}") from None
+    _check_timing(cfg, source)
+
+
+#: Keys whose time must exceed one control period: each is refreshed once per period (the answers
+#: to every SYNC), so a window at or below the period expires between two refreshes.
+PER_PERIOD_WINDOWS: tuple[tuple[str, str, str], ...] = (
+    ("estimator", "stale_after_s", "an encoder frame is stale after it"),
+    ("runtime", "encoder_timeout_s", "the loop faults on an encoder silent this long"),
+    ("runtime", "localization_timeout_s", "the loop faults on a pose silent this long"),
+    ("drivers", "command_timeout_s", "the drives drop a torque command this old"),
+)
+
+
+def cycle_period_range_s() -> tuple[float, float]:
+    """The control periods (s) Sync.CyclePeriod can carry, from the DBC's signal range."""
+    from hal.codec import Codec  # the DBC parse is cached per process
+
+    spec = Codec.default().signal("Sync", "CyclePeriod")
+    return float(spec.minimum) * 1e-6, float(spec.maximum) * 1e-6
+
+
+def _check_timing(cfg: dict[str, Any], source: str) -> None:
+    """Cross-field rules on the control period 1/controller.rate_hz; each error names the rate
+    first and lists the other key in ``keys``."""
     rate = cfg["controller"]["rate_hz"]
-    if cfg["sim"]["max_step_s"] > 1.0 / rate:
+    period = 1.0 / rate
+    rate_key = "controller.rate_hz"
+    shortest, longest = cycle_period_range_s()
+    if not shortest <= round(period * 1e6) * 1e-6 <= longest:
         raise ConfigError(
-            f"{source}: sim.max_step_s: {cfg['sim']['max_step_s']!r} s is longer than the control "
-            f"period 1/{rate:g} s"
+            f"{source}: {rate_key}: {rate:g} Hz is a period of {period * 1e3:.4g} ms, outside "
+            f"the {shortest * 1e6:.0f}..{longest * 1e6:.0f} µs Sync.CyclePeriod of the DBC "
+            f"carries (rates {1.0 / longest:.4g}..{1.0 / shortest:.4g} Hz)",
+            keys=(rate_key,),
+        )
+    for section, name, meaning in PER_PERIOD_WINDOWS:
+        window = cfg[section][name]
+        if window <= period:
+            raise ConfigError(
+                f"{source}: {rate_key}: {rate:g} Hz is a period of {period * 1e3:.4g} ms, not "
+                f"shorter than {section}.{name} = {window:g} s ({meaning}); raise the rate "
+                f"above {1.0 / window:g} Hz or lengthen {section}.{name}",
+                keys=(rate_key, f"{section}.{name}"),
+            )
+    max_step = cfg["sim"]["max_step_s"]
+    if max_step > period:
+        raise ConfigError(
+            f"{source}: sim.max_step_s: {max_step!r} s is longer than the control period "
+            f"1/{rate:g} s ({rate_key}); the plant's integration step must fit in it",
+            keys=("sim.max_step_s", rate_key),
         )
 
 

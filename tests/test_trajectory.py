@@ -360,22 +360,22 @@ def test_spline_phi_column_is_checked(tmp_path: Path) -> None:
     forward = "t,x,y,phi\n0,0,0,0\n1,1,0,0\n2,2,0,0\n"
     assert WaypointTrajectory.from_csv(write_csv(tmp_path / "fwd.csv", forward)).sample(1).v > 0
     reverse = "t,x,y,phi\n0,0,0,0\n1,1,0,3.14159\n2,2,0,0\n"
-    with pytest.raises(TrajectoryError, match=r"line 3, column 'phi'"):
+    with pytest.raises(TrajectoryError, match=r":3: column 'phi'"):
         WaypointTrajectory.from_csv(write_csv(tmp_path / "rev.csv", reverse))
 
 
 @pytest.mark.parametrize(
     ("text", "pattern"),
     [
-        ("t,x,y\n0,0,0\n1,1,0\n1,2,0\n", r"line 4, column 't'.*not after"),
-        ("t,x,y\n0,0,0\n2,1,0\n1,2,0\n", r"line 4, column 't'.*not after"),
-        ("t,x,y\n0,0,0\n1,nan,0\n2,2,0\n", r"line 3, column 'x'.*not finite"),
-        ("t,x,y\n0,0,0\n1,1,0\n2,2,abc\n", r"line 4, column 'y'.*not a number"),
+        ("t,x,y\n0,0,0\n1,1,0\n1,2,0\n", r":4: column 't'.*not after"),
+        ("t,x,y\n0,0,0\n2,1,0\n1,2,0\n", r":4: column 't'.*not after"),
+        ("t,x,y\n0,0,0\n1,nan,0\n2,2,0\n", r":3: column 'x'.*not finite"),
+        ("t,x,y\n0,0,0\n1,1,0\n2,2,abc\n", r":4: column 'y'.*not a number"),
         ("t,x,y\n0,0,0\n1,1,0\n", r"2 waypoint rows, at least 3"),
-        ("t,x\n0,0\n1,1\n2,2\n", r"line 1: header is missing column 'y'"),
-        ("t,x,y,z\n0,0,0,0\n", r"line 1: unknown column 'z'"),
-        ("t,x,y\n0,0,0\n1,1\n2,2,0\n", r"line 3: expected 3 fields"),
-        ("# comment\n\nt,x,y\n-1,0,0\n1,1,0\n2,2,0\n", r"line 4, column 't'.*negative"),
+        ("t,x\n0,0\n1,1\n2,2\n", r":1: header is missing column 'y'"),
+        ("t,x,y,z\n0,0,0,0\n", r":1: unknown column 'z'"),
+        ("t,x,y\n0,0,0\n1,1\n2,2,0\n", r":3: expected 3 fields"),
+        ("# comment\n\nt,x,y\n-1,0,0\n1,1,0\n2,2,0\n", r":4: column 't'.*negative"),
         ("", r"file is empty"),
         ("t,x,y\n0,0,0\n1,1,0\n2,0,0\n", r"spline speed falls to .* between line 2 and line 3"),
     ],
@@ -423,7 +423,7 @@ def test_missing_waypoint_file(tmp_path: Path) -> None:
 
 
 def test_direct_waypoint_construction_names_rows() -> None:
-    with pytest.raises(TrajectoryError, match=r"row 2, column 't'"):
+    with pytest.raises(TrajectoryError, match=r"row 2: column 't'"):
         WaypointTrajectory(times=(0.0, 1.0, 0.5), xs=(0.0, 1.0, 2.0), ys=(0.0, 0.0, 0.0))
     with pytest.raises(TrajectoryError, match=r"equal lengths"):
         WaypointTrajectory(times=(0.0, 1.0, 2.0), xs=(0.0, 1.0), ys=(0.0, 0.0, 0.0))

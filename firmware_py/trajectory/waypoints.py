@@ -42,6 +42,9 @@ OPTIONAL_COLUMNS: tuple[str, ...] = ("phi",)
 MIN_ROWS = 3
 DEFAULT_MIN_SPEED = 1e-3  # m/s
 DEFAULT_PHI_TOLERANCE = math.pi / 6.0  # rad
+#: Largest |t| (s) and |x|, |y| (m) a waypoint may have: far beyond any real path, well inside
+#: what the spline's linear solve handles (1e300 overflows it).
+MAX_WAYPOINT_MAGNITUDE = 1e7
 
 
 def natural_cubic_coefficients(times: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -116,6 +119,12 @@ class WaypointTrajectory:
             return f"line {self.source_lines[row]}"
         return f"row {row}"
 
+    def _at(self, row: int) -> str:
+        """``FILE:N`` (the file line) when built from a file, else ``NAME: row i``."""
+        if self.source_lines is not None and self.name.startswith("file:"):
+            return f"{self.name.removeprefix('file:')}:{self.source_lines[row]}"
+        return f"{self.name}: {self._where(row)}"
+
     def _check_rows(self) -> None:
         lengths = {len(self.times), len(self.xs), len(self.ys)}
         if len(lengths) != 1:
@@ -136,23 +145,26 @@ class WaypointTrajectory:
             for row, value in enumerate(values):
                 if isinstance(value, bool) or not isinstance(value, int | float):
                     raise TrajectoryError(
-                        f"{self.name}: {self._where(row)}, column '{column}': "
-                        f"{value!r} is not a number"
+                        f"{self._at(row)}: column '{column}': {value!r} is not a number"
                     )
                 if not math.isfinite(value):
                     raise TrajectoryError(
-                        f"{self.name}: {self._where(row)}, column '{column}': "
-                        f"value {value!r} is not finite"
+                        f"{self._at(row)}: column '{column}': value {value!r} is not finite"
+                    )
+                if abs(value) > MAX_WAYPOINT_MAGNITUDE:
+                    raise TrajectoryError(
+                        f"{self._at(row)}: column '{column}': value {value!r} is beyond "
+                        f"±{MAX_WAYPOINT_MAGNITUDE:g} (s or m)"
                     )
         if self.times[0] < 0.0:
             raise TrajectoryError(
-                f"{self.name}: {self._where(0)}, column 't': time {self.times[0]!r} s is "
+                f"{self._at(0)}: column 't': time {self.times[0]!r} s is "
                 "negative; times are seconds from the start of the run"
             )
         for row in range(1, count):
             if not self.times[row] > self.times[row - 1]:
                 raise TrajectoryError(
-                    f"{self.name}: {self._where(row)}, column 't': time {self.times[row]!r} s "
+                    f"{self._at(row)}: column 't': time {self.times[row]!r} s "
                     f"is not after the previous time {self.times[row - 1]!r} s "
                     f"({self._where(row - 1)}); times must strictly increase"
                 )
@@ -184,7 +196,7 @@ class WaypointTrajectory:
             if speeds[slowest] < self.min_speed:
                 when = self.times[segment] + float(candidates[slowest])
                 raise TrajectoryError(
-                    f"{self.name}: spline speed falls to {speeds[slowest]:.3g} m/s "
+                    f"{self._at(segment)}: spline speed falls to {speeds[slowest]:.3g} m/s "
                     f"(< min_speed {self.min_speed:g}) at t = {when:.6g} s between "
                     f"{self._where(segment)} and {self._where(segment + 1)}; the heading is "
                     "undefined there: move or re-time the waypoints so the path keeps moving"
@@ -225,7 +237,7 @@ class WaypointTrajectory:
             error = abs(wrap_angle(phi - spline_phi))
             if error > tolerance:
                 raise TrajectoryError(
-                    f"{self.name}: {self._where(row)}, column 'phi': {phi!r} rad differs from "
+                    f"{self._at(row)}: column 'phi': {phi!r} rad differs from "
                     f"the spline heading {spline_phi:.4g} rad by {error:.3g} rad "
                     f"(> tolerance {tolerance:.3g}); a path driven in reverse cannot be tracked "
                     "with a forward heading"
@@ -305,15 +317,15 @@ def _read_table(path: Path) -> _Table:
     for name in names:
         if name not in allowed:
             raise TrajectoryError(
-                f"{path}: line {header_line}: unknown column {name!r} in header; "
+                f"{path}:{header_line}: unknown column {name!r} in header; "
                 f"expected t,x,y and optionally phi"
             )
         if names.count(name) > 1:
-            raise TrajectoryError(f"{path}: line {header_line}: column {name!r} appears twice")
+            raise TrajectoryError(f"{path}:{header_line}: column {name!r} appears twice")
     for name in REQUIRED_COLUMNS:
         if name not in names:
             raise TrajectoryError(
-                f"{path}: line {header_line}: header is missing column {name!r} "
+                f"{path}:{header_line}: header is missing column {name!r} "
                 f"(header: {','.join(names)})"
             )
     values: dict[str, list[float]] = {name: [] for name in names}
@@ -321,8 +333,7 @@ def _read_table(path: Path) -> _Table:
     for line, row in rows[1:]:
         if len(row) != len(names):
             raise TrajectoryError(
-                f"{path}: line {line}: expected {len(names)} fields ({','.join(names)}), "
-                f"got {len(row)}"
+                f"{path}:{line}: expected {len(names)} fields ({','.join(names)}), got {len(row)}"
             )
         for name, cell in zip(names, row, strict=True):
             values[name].append(_parse_number(path, line, name, cell))
@@ -351,8 +362,8 @@ def _parse_number(path: Path, line: int, column: str, cell: str) -> float:
         value = float(text)
     except ValueError:
         raise TrajectoryError(
-            f"{path}: line {line}, column {column!r}: {text!r} is not a number"
+            f"{path}:{line}: column {column!r}: {text!r} is not a number"
         ) from None
     if not math.isfinite(value):
-        raise TrajectoryError(f"{path}: line {line}, column {column!r}: value {text} is not finite")
+        raise TrajectoryError(f"{path}:{line}: column {column!r}: value {text} is not finite")
     return value
