@@ -1,17 +1,36 @@
-"""The ``ssmp`` command line.  Bad input → one line on stderr and exit code 2; nothing runs."""
+"""The ``ssmp`` command line.
+
+Bad input → one line on stderr and exit code 2, before anything runs or any bus opens; a
+runtime failure (a bus that cannot open) → one line and exit 1; a traceback only with
+``ssmp --debug …``.  SIGINT/SIGTERM during ``ssmp sim`` stop it at the next tick with the
+partial report and figure written (marked partial), exit 130/143.
+"""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import json
 import os
+import signal
 import sys
-from collections.abc import Sequence
+import threading
+import traceback
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from firmware_py.config import ConfigError, dump
+from firmware_py.config import DEFAULT_CONFIG, ConfigError, dump
+from ssmp_tools.preflight import (
+    HostError,
+    UsageError,
+    blame_cli,
+    check_bus_spec,
+    require_matplotlib,
+    writable_directory,
+    writable_output,
+)
 from ssmp_tools.settings import load_config
 
 EXIT_OK = 0
@@ -19,14 +38,13 @@ EXIT_FAILURE = 1
 EXIT_USAGE = 2
 TRAJECTORY_KINDS = ("circle", "square", "figure8")
 
-
-class UsageError(Exception):
-    """Bad command-line input."""
+#: Exit status of a run stopped by a signal: 128 + the signal number, as a shell reports it.
+EXIT_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2
-        raise UsageError(f"{self.prog}: {message}")
+        raise UsageError(f"{self.prog}: error: {message}")
 
 
 def _positive_float(text: str) -> float:
@@ -43,10 +61,20 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--config", type=Path, default=None, help="YAML file (default config/default.yaml)"
     )
-    p.add_argument("--constraint-set", dest="constraint_set", help="e.g. 1234, 124, 134, 14")
-    p.add_argument("--trajectory", help="circle | square | figure8 | a CSV file with columns t,x,y")
+    p.add_argument(
+        "--constraint-set",
+        dest="constraint_set",
+        help="wheels without longitudinal slip, e.g. 1234, 124, 134, 14",
+    )
+    p.add_argument(
+        "--trajectory",
+        help="circle | square | figure8 | a CSV file with columns t,x,y (its length is the "
+        "default --duration)",
+    )
     p.add_argument("--plant", choices=("ideal", "physical"), help="plant model")
-    p.add_argument("--duration", type=_positive_float, help="simulated seconds")
+    p.add_argument(
+        "--duration", type=_positive_float, help="simulated seconds, at most 86400 (one day)"
+    )
     p.add_argument("--rate", type=_positive_float, help="control rate in Hz")
     p.add_argument(
         "--slip-compensation",
@@ -58,7 +86,10 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="ssmp", description=__doc__)
+    parser = _Parser(prog="ssmp", description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--debug", action="store_true", help="show the traceback of an error (before the command)"
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sim = sub.add_parser("sim", help="closed-loop simulation: firmware and plant")
@@ -74,29 +105,45 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--link", choices=("bus", "direct"), help="bus: CAN frames (default); direct: core only"
     )
-    sim.add_argument("--can-log", dest="can_log", type=Path, help="log frames (.asc, .blf, .log)")
+    sim.add_argument(
+        "--can-log",
+        dest="can_log",
+        type=Path,
+        help="log frames (.asc, .blf, .log, .csv); not with --link direct (no bus)",
+    )
 
     plant = sub.add_parser("plant", help="the simulator alone on a bus, in real time (HIL peer)")
-    plant.add_argument("--config", type=Path, default=None)
+    plant.add_argument("--config", type=Path, default=None, help="YAML file (default: shipped)")
     plant.add_argument("--bus", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 (default: config)")
 
     run = sub.add_parser("run", help="the deployment daemon on a real bus")
-    run.add_argument("--config", type=Path, default=None)
+    run.add_argument("--config", type=Path, default=None, help="YAML file (default: shipped)")
     run.add_argument("--bus", help="INTERFACE:CHANNEL override of the config's bus section")
-    run.add_argument("--log-level", default="INFO", choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    run.add_argument(
+        "--log-level",
+        default="INFO",
+        choices=("DEBUG", "INFO", "WARNING", "ERROR"),
+        help="least severe log level written (default INFO)",
+    )
     run.add_argument("--log-json", action="store_true", help="JSON log lines")
 
     check = sub.add_parser("check-config", help="validate a config file and print it resolved")
-    check.add_argument("file", type=Path)
+    check.add_argument("file", type=Path, help="the YAML file to check")
 
     paper = sub.add_parser("reproduce-paper", help="the paper's section-6 study")
-    paper.add_argument("--config", type=Path, default=None)
-    paper.add_argument("--out", type=Path, default=Path("out/paper"))
-    paper.add_argument("--duration", type=_positive_float, default=None)
-    paper.add_argument("--no-plots", dest="plots", action="store_false")
+    paper.add_argument("--config", type=Path, default=None, help="YAML file (default: shipped)")
+    paper.add_argument(
+        "--out", type=Path, default=Path("out/paper"), help="output folder (default out/paper)"
+    )
+    paper.add_argument(
+        "--duration", type=_positive_float, default=None, help="simulated seconds per run"
+    )
+    paper.add_argument(
+        "--no-plots", dest="plots", action="store_false", help="tables only, no figures"
+    )
 
     feas = sub.add_parser("feasibility", help="verdict of the method for all 15 constraint sets")
-    feas.add_argument("--config", type=Path, default=None)
+    feas.add_argument("--config", type=Path, default=None, help="YAML file (default: shipped)")
     feas.add_argument("--markdown", action="store_true", help="print a Markdown table")
 
     sub.add_parser(
@@ -107,97 +154,204 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks")
     bench.add_argument(
-        "name", nargs="?", choices=("estimator", "codec", "plant", "loop", "all"), default="all"
+        "name",
+        nargs="?",
+        choices=("estimator", "codec", "plant", "loop", "all"),
+        default="all",
+        help="which benchmark (default all)",
     )
-    bench.add_argument("--config", type=Path, default=None)
+    bench.add_argument("--config", type=Path, default=None, help="YAML file (default: shipped)")
     bench.add_argument("--out", type=Path, default=None, help="write DIR/benchmarks.json and plots")
+    bench.add_argument(
+        "--no-plots", dest="plots", action="store_false", help="with --out: no figures"
+    )
     return parser
 
 
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+def _overrides(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, str]]:
+    """The config overrides the options give, and each option's text as the user typed it."""
     out: dict[str, dict[str, Any]] = {}
+    given: dict[str, str] = {}
+    argv_text = getattr(args, "typed", {})
     if getattr(args, "constraint_set", None) is not None:
         out.setdefault("controller", {})["constraint_set"] = args.constraint_set
+        given["--constraint-set"] = args.constraint_set
     if getattr(args, "rate", None) is not None:
         out.setdefault("controller", {})["rate_hz"] = args.rate
+        given["--rate"] = argv_text.get("--rate", f"{args.rate:g}")
     if getattr(args, "slip_compensation", None) is not None:
         out.setdefault("controller", {})["slip_compensation"] = args.slip_compensation
+        given["--slip-compensation"] = str(args.slip_compensation).lower()
     if getattr(args, "trajectory", None) is not None:
         text = args.trajectory
+        given["--trajectory"] = text
         if text in TRAJECTORY_KINDS:
             out["trajectory"] = {"kind": text}
         else:
             path = Path(text)
             if not path.is_file():
                 raise UsageError(
-                    f"ssmp: --trajectory: {text!r} is neither circle, square, figure8 nor a file"
+                    f"ssmp: --trajectory {text}: neither circle, square, figure8 nor a file"
                 )
             out["trajectory"] = {"kind": "file", "file": str(path.resolve())}
     if getattr(args, "plant", None) is not None:
         out.setdefault("sim", {})["plant"] = args.plant
+        given["--plant"] = args.plant
     if getattr(args, "duration", None) is not None:
         out.setdefault("sim", {})["duration_s"] = args.duration
-    return out
+        given["--duration"] = argv_text.get("--duration", f"{args.duration:g}")
+    if getattr(args, "link", None) is not None:
+        out.setdefault("sim", {})["link"] = args.link
+        given["--link"] = args.link
+    return out, given
 
 
-def _check_bus_spec(spec: str | None) -> None:
-    from firmware_py.runtime.buses import BusSpecError, parse_bus_spec
+def _config_path(args: argparse.Namespace, attribute: str = "config") -> Path:
+    path = getattr(args, attribute, None)
+    return Path(path) if path is not None else DEFAULT_CONFIG
 
-    if spec is not None:
+
+def _load(args: argparse.Namespace, attribute: str = "config") -> dict[str, Any]:
+    """The merged config: the file, then the options; an error blames an option the user gave
+    (as typed) before the file. A CSV trajectory without --duration sets the run's length."""
+    overrides, given = _overrides(args)
+    path = getattr(args, attribute, None)
+    source = str(_config_path(args, attribute))
+    try:
+        cfg = load_config(path, overrides)
+        if overrides.get("trajectory", {}).get("kind") == "file" and "--duration" not in given:
+            from firmware_py.config import trajectory_section
+            from firmware_py.trajectory import make_trajectory
+
+            length = make_trajectory(trajectory_section(cfg)).duration_s
+            if length is not None:
+                overrides.setdefault("sim", {})["duration_s"] = length
+                cfg = load_config(path, overrides)
+    except ConfigError as exc:
+        raise blame_cli(exc, source, overrides, given) from None
+    return cfg
+
+
+def _provenance(args: argparse.Namespace, attribute: str = "config") -> dict[str, Any]:
+    """Where the run's settings came from: the config file, its SHA-256 and the options."""
+    path = _config_path(args, attribute)
+    _, given = _overrides(args)
+    return {
+        "config_path": str(path),
+        "config_sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+        "options": given,
+    }
+
+
+class _StopSignal:
+    """SIGINT/SIGTERM during a run: remember which and ask the run to stop at the next tick."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.received: signal.Signals | None = None
+
+    def __call__(self, signum: int, frame: object) -> None:
+        self.received = signal.Signals(signum)
+        self.event.set()
+
+    @contextlib.contextmanager
+    def installed(self) -> Iterator[_StopSignal]:
+        previous = {sig: signal.signal(sig, self) for sig in EXIT_SIGNAL}
         try:
-            parse_bus_spec(spec)
-        except BusSpecError as exc:
-            raise UsageError(f"ssmp: {exc}") from None
+            yield self
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
-def _check_can_log(path: Path | None) -> None:
-    if path is not None and path.suffix.lower() not in (".asc", ".blf", ".log", ".csv"):
-        raise UsageError(f"ssmp: --can-log: {str(path)!r} must end in .asc, .blf, .log or .csv")
+def _check_sim_args(args: argparse.Namespace, cfg: dict[str, Any]) -> None:
+    """Everything about the outputs and the bus, before the run."""
+    check_bus_spec(args.bus)
+    if args.can_log is not None:
+        if args.can_log.suffix.lower() not in (".asc", ".blf", ".log", ".csv"):
+            raise UsageError(
+                f"ssmp: --can-log {args.can_log}: must end in .asc, .blf, .log or .csv"
+            )
+        realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
+        if cfg["sim"]["link"] == "direct" and not realtime:
+            raise UsageError(
+                f"ssmp: --can-log {args.can_log}: the direct link has no bus, so no frames to "
+                "log; drop --link direct (or the log)"
+            )
+    writable_output(args.report, "--report")
+    writable_output(args.plot, "--plot")
+    writable_output(args.can_log, "--can-log")
+    telemetry = cfg["runtime"]["telemetry"]["path"]
+    if telemetry is not None:
+        writable_output(Path(telemetry), "runtime.telemetry.path")
+    if args.plot is not None:
+        require_matplotlib("--plot")
 
 
 def _cmd_sim(args: argparse.Namespace) -> int:
-    _check_bus_spec(args.bus)
-    _check_can_log(args.can_log)
-    cfg = load_config(args.config, _overrides(args))
+    cfg = _load(args)
+    _check_sim_args(args, cfg)
     from firmware_py.config import trajectory_section
     from firmware_py.trajectory import make_trajectory
     from ssmp_tools.console import ProgressBar, format_summary
     from ssmp_tools.simulation import run_simulation
 
     trajectory = make_trajectory(trajectory_section(cfg))
-    if args.plot is not None:
-        from ssmp_tools.plotting import _pyplot
-
-        _pyplot()  # fail before the run, not after it
     realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
-    if realtime:
-        from ssmp_tools.simulation import run_realtime_simulation
+    stopper = _StopSignal()
+    with stopper.installed():
+        if realtime:
+            from ssmp_tools.simulation import run_realtime_simulation
 
-        outcome = run_realtime_simulation(
-            cfg, bus_spec=args.bus, progress=ProgressBar("sim"), can_log=args.can_log
-        )
-    else:
-        outcome = run_simulation(
-            cfg,
-            trajectory=trajectory,
-            progress=ProgressBar("sim"),
-            link=args.link,
-            can_log=args.can_log,
-        )
-    print(format_summary(outcome.report))
+            outcome = run_realtime_simulation(
+                cfg,
+                bus_spec=args.bus,
+                progress=ProgressBar("ssmp sim"),
+                can_log=args.can_log,
+                interrupt=stopper.event,
+            )
+        else:
+            outcome = run_simulation(
+                cfg,
+                trajectory=trajectory,
+                progress=ProgressBar("ssmp sim"),
+                can_log=args.can_log,
+                interrupt=stopper.event,
+            )
+    report = outcome.report
+    report["provenance"] = {**report.get("provenance", {}), **_provenance(args)}
+    if stopper.received is not None:
+        report["partial"] = True
+        report["stopped_by"] = stopper.received.name
+    print(format_summary(report))
+    written: list[Path] = []
     if args.report is not None:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(outcome.report, indent=2) + "\n", encoding="utf-8")
-    if args.plot is not None:
+        args.report.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        written.append(args.report)
+    if args.plot is not None and len(outcome.record.time):
         from ssmp_tools.plotting import plot_run
 
-        title = f"set {outcome.report['constraint_set']}, {outcome.report['trajectory']}"
+        title = f"set {report['constraint_set']}, {report['trajectory']}"
+        if stopper.received is not None:
+            title += f" (partial: stopped by {stopper.received.name})"
         plot_run(outcome.record, args.plot, title)
-    return EXIT_FAILURE if outcome.report["faults"] else EXIT_OK
+        written.append(args.plot)
+    if args.can_log is not None:
+        written.append(args.can_log)
+    for path in written:
+        print(f"wrote {path}")
+    if stopper.received is not None:
+        print(
+            f"ssmp sim: stopped by {stopper.received.name} after {report['duration_s']:.1f} s "
+            f"simulated; the report{' and figure are' if args.plot else ' is'} partial",
+            file=sys.stderr,
+        )
+        return EXIT_SIGNAL[stopper.received]
+    return EXIT_FAILURE if report["faults"] else EXIT_OK
 
 
 def _cmd_plant(args: argparse.Namespace) -> int:
-    _check_bus_spec(args.bus)
+    check_bus_spec(args.bus)
     cfg = load_config(args.config)
     from ssmp_tools.plant_process import run_plant
 
@@ -205,7 +359,13 @@ def _cmd_plant(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    _check_bus_spec(args.bus)
+    from firmware_py.runtime.buses import BusSpecError, parse_bus_spec
+
+    if args.bus is not None:
+        try:
+            parse_bus_spec(args.bus)
+        except BusSpecError as exc:
+            raise UsageError(f"ssmp: {exc}") from None
     cfg = load_config(args.config)  # before anything touches the bus
     from firmware_py.runtime.daemon import run_daemon
     from firmware_py.runtime.logs import configure_logging
@@ -247,16 +407,26 @@ def _cmd_paper(args: argparse.Namespace) -> int:
 
     cfg_path = args.config
     load_config(cfg_path)  # validate before any work
+    writable_directory(args.out, "--out")
+    if args.plots:
+        require_matplotlib("reproduce-paper (figures; --no-plots for tables only)")
     table = reproduce_paper(cfg_path, args.out, duration=args.duration, plots=args.plots)
     print(table)
-    print(f"wrote {args.out / 'results.md'}")
+    for name in ("results.md", "results.json"):
+        print(f"wrote {args.out / name}")
+    if args.plots:
+        print(f"wrote {args.out}/set*.png")
     return EXIT_OK
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
     from ssmp_tools.benchmarks.runner import run_benchmarks
 
-    return run_benchmarks(args.name, args.out, load_config(args.config))
+    cfg = load_config(args.config)
+    writable_directory(args.out, "--out")
+    if args.out is not None and args.plots:
+        require_matplotlib("bench --out (figures; --no-plots for benchmarks.json only)")
+    return run_benchmarks(args.name, args.out, cfg, plots=args.plots)
 
 
 COMMANDS = {
@@ -270,25 +440,58 @@ COMMANDS = {
 }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+def _typed_values(argv: Sequence[str]) -> dict[str, str]:
+    """``--option value`` pairs as the user typed them (``--rate 1e3`` stays ``1e3``)."""
+    typed: dict[str, str] = {}
+    for index, item in enumerate(argv):
+        if item.startswith("--") and "=" in item:
+            name, _, value = item.partition("=")
+            typed[name] = value
+        elif item.startswith("--") and index + 1 < len(argv):
+            typed[item] = argv[index + 1]
+    return typed
+
+
+def _dispatch(argv: list[str]) -> int:
     if argv[:1] == ["evaluate"]:  # its own parser: ssmp_tools.evaluate
         from ssmp_tools.evaluate import main as evaluate_main
 
         return evaluate_main(argv[1:])
+    args = build_parser().parse_args(argv)
+    args.typed = _typed_values(argv)
+    return COMMANDS[args.command](args)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if text.startswith("ssmp") else f"ssmp: error: {text}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The console script: one line per error (exit 2 bad input, 1 runtime failure)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = argv[:1] == ["--debug"]
+    if debug:
+        argv = argv[1:]
     try:
-        args = build_parser().parse_args(argv)
-        return COMMANDS[args.command](args)
+        return _dispatch(argv)
     except (UsageError, ConfigError) as exc:
-        print(f"ssmp: error: {exc}" if isinstance(exc, ConfigError) else str(exc), file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        print(_one_line(exc), file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("ssmp: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_SIGNAL[signal.SIGINT]
     except BrokenPipeError:  # e.g. `ssmp sim | head`: the reader left, nothing more to say
         with contextlib.suppress(OSError):
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep interpreter exit quiet
         return EXIT_OK
+    except (HostError, Exception) as exc:  # the boundary: a runtime failure is one line
+        if debug:
+            traceback.print_exc()
+        print(_one_line(exc), file=sys.stderr)
+        return EXIT_FAILURE
 
 
 if __name__ == "__main__":

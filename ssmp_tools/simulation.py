@@ -19,6 +19,7 @@ Errors in the report are always the plant's TRUE pose against the desired one.
 from __future__ import annotations
 
 import copy
+import importlib.metadata
 import itertools
 import math
 import os
@@ -57,6 +58,28 @@ from ssmp_tools.recorder import RunRecorder
 Plant = IdealPlant | PhysicalPlant
 Progress = Callable[[float], None]
 _CHANNELS = itertools.count()
+#: The channel name frames carry in a ``--can-log`` file: the same every run (the in-process
+#: buses have a per-run name).
+LOG_CHANNEL = "can0"
+
+
+class PlantStartError(RuntimeError):
+    """The separate ``ssmp plant`` process did not start; the message is its own error line."""
+
+
+class _StableChannel(can.Listener):
+    """A log writer that sees every frame on :data:`LOG_CHANNEL`, whatever bus it came from."""
+
+    def __init__(self, writer: can.Listener) -> None:
+        self.writer = writer
+
+    def on_message_received(self, msg: can.Message) -> None:
+        logged = copy.copy(msg)
+        logged.channel = LOG_CHANNEL
+        self.writer.on_message_received(logged)
+
+    def stop(self) -> None:
+        self.writer.stop()
 
 
 @dataclass
@@ -131,8 +154,12 @@ def run_simulation(
     link: str | None = None,
     can_log: Path | None = None,
     node_hook: Callable[[SimulatorNode], None] | None = None,
+    interrupt: threading.Event | None = None,
 ) -> SimulationOutcome:
-    """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report."""
+    """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report.
+
+    ``interrupt`` set (a signal handler's doing) ends the run at the next tick, with zero torque;
+    the record and report then cover the part that ran."""
     link = link if link is not None else cfg["sim"]["link"]
     settings = controller_settings(cfg)
     duration = cfg["sim"]["duration_s"]
@@ -175,12 +202,16 @@ def run_simulation(
                 while (msg := tap.recv(timeout=0)) is not None:
                     logged = copy.copy(msg)  # lockstep frames are shared: never mutate one
                     logged.timestamp = clock.now()
+                    logged.channel = LOG_CHANNEL
                     writer.on_message_received(logged)
 
         loop.observer = observe
         give_up = duration + cfg["runtime"]["startup_timeout_s"] + 1.0
         try:
-            loop.run(duration_s=duration, stop=_stopper(loop.supervisor, clock, give_up))
+            loop.run(
+                duration_s=duration,
+                stop=_stopper(loop.supervisor, clock, give_up, interrupt),
+            )
         finally:
             stop_safely(loop)
     finally:
@@ -201,10 +232,28 @@ def run_simulation(
     return SimulationOutcome(record, report, loop, node)
 
 
+def provenance(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """What a report needs to be re-run: the package version, the seed, the start offset, the
+    trajectory's parameters, the plant's surface and the time base of every time in it."""
+    try:
+        version = importlib.metadata.version("ssmp")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    return {
+        "ssmp_version": version,
+        "seed": cfg["sim"]["seed"],
+        "initial_offset": list(cfg["sim"]["initial_offset"]),
+        "trajectory": {k: v for k, v in cfg["trajectory"].items() if v not in (None, {})},
+        "plant_surface": plant_surface(cfg),
+        "time_base": "s from the start of the run (the first tick)",
+    }
+
+
 def _run_meta(cfg: Mapping[str, Any], loop: FirmwareLoop, link: str, record: Any) -> dict[str, Any]:
     """The report's description of a run: what ran, how long, how many missed deadlines."""
     settings = controller_settings(cfg)
     return {
+        "provenance": provenance(cfg),
         "constraint_set": settings.constraint_set.label,
         "trajectory": loop.trajectory.name,
         "plant": cfg["sim"]["plant"],
@@ -224,10 +273,15 @@ def rejection_counts(codec: Codec) -> dict[str, int]:
 FAULT_LINGER_S = 0.1  # keep simulating this long after a FAULT/ESTOP: the drives' reaction
 
 
-def _stopper(sup: Supervisor, clock: Any, give_up: float) -> Callable[[], bool]:
-    """End a simulated run shortly after a FAULT/ESTOP, or when it never got going."""
+def _stopper(
+    sup: Supervisor, clock: Any, give_up: float, interrupt: threading.Event | None = None
+) -> Callable[[], bool]:
+    """End a simulated run shortly after a FAULT/ESTOP, when it never got going, or when
+    ``interrupt`` is set."""
 
     def stop() -> bool:
+        if interrupt is not None and interrupt.is_set():
+            return True
         now = clock.now()
         if sup.state in (State.FAULT, State.ESTOP) and sup.transitions:
             return now - sup.transitions[-1].time >= FAULT_LINGER_S
@@ -242,12 +296,14 @@ def run_realtime_simulation(
     bus_spec: str | None = None,
     progress: Progress | None = None,
     can_log: Path | None = None,
+    interrupt: threading.Event | None = None,
 ) -> SimulationOutcome:
     """Wall-clock pacing: the plant serves the bus on its own (a thread on the in-process virtual
     bus, or an ``ssmp plant`` process on ``bus_spec``) and the firmware loop runs on RealClock.
 
     With a separate plant process the firmware cannot see the plant's truth; the record then uses
-    the localisation frames (the truth quantised by the DBC) as the pose.
+    the localisation frames (the truth quantised by the DBC) as the pose. Times in the record
+    and the report are seconds from the first tick, as in lockstep (RealClock counts from boot).
     """
     settings = controller_settings(cfg)
     duration = cfg["sim"]["duration_s"]
@@ -266,22 +322,31 @@ def run_realtime_simulation(
     node: SimulatorNode | None = None
     sim_can: can.BusABC | None = None
     config_file = None
+    plant_errors: Any = None
     try:
         if separate:
             with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as config_file:
                 config_file.write(dump(cfg))
+            plant_errors = tempfile.TemporaryFile("w+", encoding="utf-8")  # noqa: SIM115 - closed below
             plant_proc = subprocess.Popen(
                 [
                     *(sys.executable, "-m", "ssmp_tools", "plant"),
                     *("--config", config_file.name, "--bus", bus_spec or ""),
                 ],
                 stdout=subprocess.PIPE,
+                stderr=plant_errors,
                 text=True,
             )
             assert plant_proc.stdout is not None
             line = plant_proc.stdout.readline()
             if not line.startswith("READY plant"):
-                raise RuntimeError(f"ssmp plant did not start (said {line.strip()!r})")
+                plant_proc.wait(5.0)
+                plant_errors.seek(0)
+                said = [text.strip() for text in plant_errors if text.strip()]
+                raise PlantStartError(
+                    f"ssmp sim: the plant process on {bus_spec} did not start: "
+                    f"{said[-1] if said else f'exit status {plant_proc.returncode}'}"
+                )
         with open_node_bus(cfg, section, (CONTROLLER_NODE,), firmware_codec) as firmware_bus:
             loop = build_firmware(
                 cfg,
@@ -304,12 +369,15 @@ def run_realtime_simulation(
                 ready.wait(5.0)
             io = loop.io
             assert isinstance(io, FirmwareIO)
-            writer = can.Logger(str(can_log)) if can_log is not None else None
+            writer = _StableChannel(can.Logger(str(can_log))) if can_log is not None else None
+            origin: list[float] = []  # the first tick's time on RealClock, set by it
 
             def observe(result: TickResult) -> None:
+                if not origin:
+                    origin.append(result.time)
                 if result.state is State.RUNNING and result.output is not None:
                     truth = plant.truth() if plant is not None else _truth_from(io, result.time)
-                    recorder.add(result.time, truth, result.desired, result.output)
+                    recorder.add(result.time - origin[0], truth, result.desired, result.output)
                     if progress is not None and len(recorder) % 50 == 0:
                         progress(min(1.0, len(recorder) / (duration * settings.rate_hz)))
 
@@ -318,7 +386,10 @@ def run_realtime_simulation(
             tap_notifier = can.Notifier(tap, [writer], timeout=0.05) if tap is not None else None
             give_up = clock.now() + duration + cfg["runtime"]["startup_timeout_s"] + 1.0
             try:
-                loop.run(duration_s=duration, stop=_stopper(loop.supervisor, clock, give_up))
+                loop.run(
+                    duration_s=duration,
+                    stop=_stopper(loop.supervisor, clock, give_up, interrupt),
+                )
             finally:
                 stop_safely(loop)
                 if tap_notifier is not None:
@@ -341,9 +412,11 @@ def run_realtime_simulation(
                 plant_proc.kill()
         if config_file is not None:
             os.unlink(config_file.name)
+        if plant_errors is not None:
+            plant_errors.close()
     if progress is not None:
         progress(1.0)
-    faults = fault_lines(loop.supervisor, origin=started_at)
+    faults = fault_lines(loop.supervisor, origin=origin[0] if origin else started_at)
     record = recorder.record(faults, loop.controller.model.m - 2)
     meta = _run_meta(cfg, loop, f"realtime {section['interface']}:{section['channel']}", record)
     meta["pose_source"] = "localization frames" if plant is None else "plant truth"

@@ -68,7 +68,9 @@ def machine() -> dict[str, Any]:
     }
 
 
-def run_benchmarks(name: str, out_dir: Path | None, cfg: Mapping[str, Any]) -> int:
+def run_benchmarks(
+    name: str, out_dir: Path | None, cfg: Mapping[str, Any], *, plots: bool = True
+) -> int:
     import importlib
 
     selected = list(BENCHMARKS) if name == "all" else [name]
@@ -83,7 +85,7 @@ def run_benchmarks(name: str, out_dir: Path | None, cfg: Mapping[str, Any]) -> i
         print(f"== {key} ==")
         print(module.format_table(result))
         print()
-        if out_dir is not None and hasattr(module, "plot"):
+        if out_dir is not None and plots and hasattr(module, "plot"):
             out_dir.mkdir(parents=True, exist_ok=True)
             try:
                 module.plot(result, out_dir / f"{key}.png")
