@@ -90,7 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--debug", action="store_true", help="show the traceback of an error (before the command)"
     )
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = parser.add_subparsers(
+        dest="command", required=True, parser_class=_Parser, help="ssmp COMMAND --help for more"
+    )
 
     sim = sub.add_parser("sim", help="closed-loop simulation: firmware and plant")
     _add_config_args(sim)

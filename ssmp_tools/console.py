@@ -2,33 +2,58 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Mapping
 from typing import Any, TextIO
 
+from tqdm import tqdm
+
+#: A bar counts thousandths of the work.
+STEPS = 1000
+
+
+def _shape(stream: TextIO) -> tuple[int, int]:
+    """The terminal's (columns, lines), 80 × 24 where it reports none (a fresh pseudo-terminal
+    says 0 × 0, and tqdm draws nothing on a 0-line screen)."""
+    try:
+        columns, lines = os.get_terminal_size(stream.fileno())
+    except (OSError, ValueError, AttributeError):
+        columns, lines = 0, 0
+    return (columns if columns > 0 else 80), (lines if lines > 0 else 24)
+
 
 class ProgressBar:
-    """A single-line bar on ``stream`` when it is a terminal; does nothing otherwise."""
+    """``bar(fraction)`` with 0 <= fraction <= 1: a tqdm bar (done, rate, time left) on
+    ``stream`` (default stderr) when it is a terminal; does nothing otherwise (pipes, files,
+    CI logs). Closes itself at 1.0."""
 
-    def __init__(self, label: str, stream: TextIO | None = None, width: int = 40) -> None:
+    def __init__(self, label: str, stream: TextIO | None = None) -> None:
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = bool(getattr(self.stream, "isatty", lambda: False)())
         self.label = label
-        self.width = width
-        self._last = -1
+        self._bar: tqdm | None = None
 
     def __call__(self, fraction: float) -> None:
         if not self.enabled:
             return
-        filled = round(max(0.0, min(1.0, fraction)) * self.width)
-        if filled == self._last:
-            return
-        self._last = filled
-        bar = "#" * filled + "-" * (self.width - filled)
-        self.stream.write(f"\r{self.label} [{bar}] {fraction * 100:5.1f}%")
+        if self._bar is None:
+            self._bar = tqdm(
+                total=STEPS,
+                desc=self.label,
+                file=self.stream,
+                bar_format="{desc} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}",
+                ncols=_shape(self.stream)[0],
+                nrows=_shape(self.stream)[1],
+                leave=True,
+            )
+        done = round(max(0.0, min(1.0, fraction)) * STEPS)
+        if done > self._bar.n:
+            self._bar.update(done - self._bar.n)
         if fraction >= 1.0:
-            self.stream.write("\n")
-        self.stream.flush()
+            self._bar.close()
+            self._bar = None
+            self.enabled = False  # finished: later calls draw nothing
 
 
 SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.vcan
+# Not `vcan`: these tests need no SocketCAN on the host (the runner makes its own in a guest);
+# the ones that boot a guest are `slow`.
 
 REPO = Path(__file__).resolve().parents[1]
 RUNNER_PATH = REPO / "tools" / "vcan_run.py"
@@ -79,6 +80,7 @@ def uml_bundle(runner_ready: None):
 # ------------------------------------------------------------------ behaviour of a run
 
 
+@pytest.mark.slow
 def test_exit_code_stdout_and_stderr_come_back_exactly(runner_ready: None) -> None:
     script = r'printf "a\nb"; printf "err\r\n\000\377" >&2; exit 7'
     result = vr.run_in_vcan(["sh", "-c", script], timeout=60)
@@ -88,6 +90,7 @@ def test_exit_code_stdout_and_stderr_come_back_exactly(runner_ready: None) -> No
     assert result.timed_out is False
 
 
+@pytest.mark.slow
 def test_cwd_and_environment_reach_the_command(runner_ready: None, tmp_path: Path) -> None:
     env = {"PATH": os.environ["PATH"], "SSMP_TEST_VALUE": "a b'c\n$HOME"}
     result = vr.run_in_vcan(
@@ -101,6 +104,7 @@ def test_cwd_and_environment_reach_the_command(runner_ready: None, tmp_path: Pat
     assert result.stdout == f"{tmp_path}\na b'c\n$HOME|unset|"
 
 
+@pytest.mark.slow
 def test_vcan_links_are_up_inside(runner_ready: None) -> None:
     result = vr.run_in_vcan(
         ["sh", "-c", "ip -o link show vcan0 && ip -o link show vcan1"], timeout=60, text=True
@@ -113,12 +117,14 @@ def test_vcan_links_are_up_inside(runner_ready: None) -> None:
         assert ",UP," in line or "<UP," in line or ",UP>" in line
 
 
+@pytest.mark.slow
 def test_python_can_frame_round_trip_between_two_sockets(runner_ready: None) -> None:
     result = vr.run_in_vcan([sys.executable, "-c", CAN_PAIR_SCRIPT], timeout=60, cwd=REPO)
     assert result.returncode == 0, result.stderr.decode(errors="replace")
     assert result.stdout == b"0x123 0102fe vcan0\n"
 
 
+@pytest.mark.slow
 def test_hung_command_is_killed_at_the_timeout(runner_ready: None) -> None:
     started = time.monotonic()
     proc = subprocess.run(
@@ -137,6 +143,7 @@ def test_hung_command_is_killed_at_the_timeout(runner_ready: None) -> None:
 # ------------------------------------------------------------------ the UML path
 
 
+@pytest.mark.slow
 def test_second_run_reuses_the_cache_and_starts_fast(uml_bundle) -> None:
     manifest = uml_bundle.root / "manifest.json"
     before = manifest.stat().st_mtime_ns
@@ -157,6 +164,7 @@ def test_second_run_reuses_the_cache_and_starts_fast(uml_bundle) -> None:
     assert elapsed <= 2.0 * 1.5, f"cached start took {elapsed:.2f} s"
 
 
+@pytest.mark.slow
 def test_failed_guest_setup_raises_boot_failed_with_log_tail(uml_bundle) -> None:
     # "lo" already exists in the guest, so creating it as a vcan link fails during setup.
     with pytest.raises(vr.BootFailedError) as info:
@@ -166,6 +174,7 @@ def test_failed_guest_setup_raises_boot_failed_with_log_tail(uml_bundle) -> None
     assert "setup failed" in message and "File exists" in message
 
 
+@pytest.mark.slow
 def test_bundle_corruption_is_detected_by_hash(uml_bundle, tmp_path: Path) -> None:
     copy = tmp_path / "bundle"
     shutil.copytree(uml_bundle.root, copy, symlinks=True)
@@ -183,6 +192,7 @@ def test_bundle_corruption_is_detected_by_hash(uml_bundle, tmp_path: Path) -> No
     assert vr.bundle_file_problem(copy) == "linux.uml is missing"
 
 
+@pytest.mark.slow
 def test_cache_manifest_records_pins_and_can_modules(uml_bundle) -> None:
     manifest = json.loads((uml_bundle.root / "manifest.json").read_text())
     assert manifest["packages"] == {"user-mode-linux": "7.2um1", "libc6": "2.41-12+deb13u5"}

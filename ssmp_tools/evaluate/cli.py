@@ -1,4 +1,5 @@
-"""``ssmp evaluate``'s command line (one line on bad input, exit 2)."""
+"""``ssmp evaluate``'s command line: one line on bad input (exit 2) or on a runtime failure
+(exit 1); the outputs and the optional plotting extra are checked before any run."""
 
 from __future__ import annotations
 
@@ -9,8 +10,22 @@ from pathlib import Path
 from typing import NoReturn
 
 from firmware_py.config import ConfigError
-from ssmp_tools.evaluate.spec import LINKS, QUICK_DURATION_S, TRAJECTORIES, EvaluationError
+from ssmp_tools.evaluate.spec import (
+    CONFIG_SNAPSHOT,
+    LINKS,
+    QUICK_DURATION_S,
+    SURFACE_LEVELS,
+    TRAJECTORIES,
+    EvaluationError,
+)
 from ssmp_tools.evaluate.study import evaluate
+from ssmp_tools.preflight import UsageError, matplotlib_available, writable_directory
+
+#: ``--surfaces`` takes a level or the name of its preset (asphalt = high, …).
+LEVEL_OF_NAME: dict[str, str] = {
+    **{level: level for level in SURFACE_LEVELS},
+    **{preset: level for level, preset in SURFACE_LEVELS.items()},
+}
 
 
 class _OneLineParser(argparse.ArgumentParser):
@@ -19,6 +34,21 @@ class _OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         print(f"{self.prog}: error: {message}", file=sys.stderr)
         raise SystemExit(2)
+
+
+def surface_levels(names: Sequence[str] | None) -> list[str] | None:
+    """Levels for ``--surfaces`` names (levels or preset names); EvaluationError naming one
+    that is neither."""
+    if names is None:
+        return None
+    levels = []
+    for name in names:
+        level = LEVEL_OF_NAME.get(name.lower())
+        if level is None:
+            known = ", ".join(f"{lv} ({preset})" for lv, preset in SURFACE_LEVELS.items())
+            raise EvaluationError(f"--surfaces: {name!r} is not a surface (known: {known})")
+        levels.append(level)
+    return list(dict.fromkeys(levels))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,13 +61,40 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--sets", nargs="+", default=None, help="constraint sets (default: every solvable one)"
     )
-    parser.add_argument("--trajectories", nargs="+", default=list(TRAJECTORIES))
-    parser.add_argument("--surfaces", nargs="+", default=None, help="high medium low")
-    parser.add_argument("--duration", type=float, default=None, help="s per run")
-    parser.add_argument("--workers", type=int, default=None)
-    parser.add_argument("--link", choices=LINKS, default="bus")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--run-plots", action="store_true", help="a figure per run in DIR/runs")
+    parser.add_argument(
+        "--trajectories",
+        nargs="+",
+        default=list(TRAJECTORIES),
+        help=f"paths to drive (default: {' '.join(TRAJECTORIES)})",
+    )
+    parser.add_argument(
+        "--surfaces",
+        nargs="+",
+        default=None,
+        help="levels or their presets: high|asphalt medium|grass low|ice (default: all three)",
+    )
+    parser.add_argument(
+        "--duration", type=float, default=None, help="simulated s per run (default: config)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=None, help="processes (default: one per CPU)"
+    )
+    parser.add_argument(
+        "--link",
+        choices=LINKS,
+        default="bus",
+        help="bus: every measurement through the DBC frames (default); direct: the truth",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    parser.add_argument(
+        "--run-plots", action="store_true", help="a figure per run in DIR/runs (matplotlib)"
+    )
+    parser.add_argument(
+        "--no-plots",
+        dest="plots",
+        action="store_false",
+        help="tables only: no bar chart (without matplotlib this is the default)",
+    )
     parser.add_argument(
         "--quick",
         action="store_true",
@@ -47,25 +104,50 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``ssmp evaluate``; exit status 0, or 2 with one error line on bad arguments."""
+    """``ssmp evaluate``; exit status 0, 2 with one line on bad input, 1 on a failure."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        writable_directory(args.out, "--out")
+        plots = args.plots
+        if args.run_plots and not matplotlib_available():
+            raise UsageError(
+                "ssmp evaluate: --run-plots: plotting needs matplotlib, which is not "
+                "installed: pip install 'ssmp[plot]'"
+            )
+        if plots and not matplotlib_available():
+            print(
+                "ssmp evaluate: matplotlib is not installed: tables only "
+                "(pip install 'ssmp[plot]' for the bar chart)",
+                file=sys.stderr,
+            )
+            plots = False
         table = evaluate(
             args.config,
             args.out,
             sets=args.sets,
             trajectories=args.trajectories,
-            surfaces=args.surfaces,
+            surfaces=surface_levels(args.surfaces),
             duration=args.duration,
             workers=args.workers,
             link=args.link,
             seed=args.seed,
             run_plots=args.run_plots,
             quick=args.quick,
+            plots=plots,
         )
     except (EvaluationError, ConfigError) as exc:
         print(f"ssmp evaluate: error: {exc}", file=sys.stderr)
         return 2
-    print(f"ssmp evaluate: {len(table.runs)} runs in {table.wall_time_s:.1f} s -> {args.out}")
+    except UsageError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    print(f"ssmp evaluate: {len(table.runs)} runs in {table.wall_time_s:.1f} s")
+    names = ["evaluation.md", "evaluation.json", CONFIG_SNAPSHOT]
+    if plots and table.runs:
+        names.append("rms_position_error.png")
+    for name in names:
+        print(f"wrote {args.out / name}")
+    if args.run_plots:
+        print(f"wrote {args.out / 'runs'}/*.png")
     return 0

@@ -162,17 +162,17 @@ def _bar_chart(
                 if value is None:
                     continue
                 xs.append(i + (j - (len(surfaces) - 1) / 2) * width)
-                heights.append(max(value, 1e-4))
+                heights.append(value)
                 hatches.append("//" if r is not None and r["faulted"] else "")
             bars = ax.bar(xs, heights, width, color=f"C{j}")
             for patch, hatch in zip(bars, hatches, strict=True):
                 patch.set_hatch(hatch)
-        ax.set_yscale("log")
+        ax.set_ylim(bottom=0.0)  # linear from zero: bar heights compare as ratios
         ax.set_xticks(range(len(names)))
         ax.set_xticklabels(names, rotation=35, ha="right", fontsize=8)
         ax.set_title(trajectory)
         ax.set_ylabel("RMS position error [m]")
-        ax.grid(axis="y", alpha=0.3, which="both")
+        ax.grid(axis="y", alpha=0.3)
     from matplotlib.patches import Patch
 
     handles = [

@@ -56,6 +56,7 @@ def evaluate(
     run_plots: bool = False,
     quick: bool = False,
     progress: Callable[[float], None] | None = None,
+    plots: bool = True,
 ) -> EvaluationTable:
     """Run the study and write ``out_dir/evaluation.md``, ``evaluation.json`` and the figures.
 
@@ -64,7 +65,8 @@ def evaluate(
     ``duration``: s per run (default: the config's ``sim.duration_s``); ``workers``: processes
     (default ``os.cpu_count()``); ``quick``: defaults of :data:`QUICK_DURATION_S` and
     :data:`QUICK_SURFACES` instead (a smoke test); ``progress``: called with the fraction done
-    (default: a progress bar on a terminal).
+    (default: a progress bar on a terminal); ``plots``: False writes the tables only.
+    The tables are written before the figure, so a figure that fails loses no result.
     The slip-compensated variant runs on the set with the fewest faulted runs and then the
     lowest mean RMS position error; the calibrated baseline uses, per surface, the track_scale
     of :func:`calibrate_track_scale`.
@@ -165,13 +167,16 @@ def evaluate(
         "workers": workers,
         "run_wall_s": {r["row"]["run"]: r["wall_s"] for r in results},
     }
-    figure = _bar_chart(runs, out / "rms_position_error.png", trajectories, surfaces)
+    figure_path = out / "rms_position_error.png"
+    figure = figure_path.name if plots and runs else None
     markdown = render_markdown(runs, settings, timing, figure)
     (out / "evaluation.md").write_text(markdown, encoding="utf-8")
     payload = {"settings": settings, "runs": runs, "answer": answer(runs), "timing": timing}
     (out / "evaluation.json").write_text(
         json.dumps(payload, indent=2, allow_nan=False) + "\n", encoding="utf-8"
     )
+    if figure is not None:  # last: the tables are already safe
+        _bar_chart(runs, figure_path, trajectories, surfaces)
     return EvaluationTable(runs, markdown, wall, settings)
 
 
