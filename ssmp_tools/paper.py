@@ -7,6 +7,7 @@ Set 23 is reported as refused, with the model's reason.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from concurrent.futures import ProcessPoolExecutor
@@ -16,6 +17,7 @@ from typing import Any
 from firmware_py.config import platform_parameters
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet
 from firmware_py.model.feasibility import analyse
+from ssmp_tools.console import ProgressBar
 from ssmp_tools.settings import load_config
 
 TRAJECTORIES = ("circle", "square")
@@ -71,11 +73,17 @@ def reproduce_paper(
         for trajectory in TRAJECTORIES
     ]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            reports = list(pool.map(_run_one, jobs))
-    else:
-        reports = [_run_one(job) for job in jobs]
+    bar = ProgressBar("ssmp reproduce-paper")
+    reports: list[dict[str, Any]] = []
+    with contextlib.ExitStack() as stack:
+        if workers > 1:
+            pool = stack.enter_context(ProcessPoolExecutor(max_workers=workers))
+            done = pool.map(_run_one, jobs)
+        else:
+            done = map(_run_one, jobs)
+        for report in done:  # in job order
+            reports.append(report)
+            bar(len(reports) / len(jobs))
     table = results_table(reports, verdicts)
     header = (
         "# The paper's section-6 study, reproduced\n\n"
