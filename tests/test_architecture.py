@@ -103,6 +103,7 @@ def test_an_overrun_counts_a_miss_and_the_schedule_skips_to_the_next_future_dead
     assert loop.stats.max_lateness == 0.0  # the skipped-to deadline is in the future
 
 
+@pytest.mark.slow
 def test_the_direct_link_runs_under_the_supervisor_and_tracks_the_circle() -> None:
     outcome = run_simulation(load_config(), link="direct")
     report = outcome.report

@@ -188,6 +188,7 @@ def test_step_uses_the_driven_wheel_rates_and_reports_no_slip_estimate() -> None
     assert out.torque[0] == pytest.approx(10.0 * 1.5 + 100.0 * 1.5 * ctl.dt)
 
 
+@pytest.mark.slow
 def test_closed_loop_baseline_tracks_the_circle_on_the_ideal_plant() -> None:
     cfg = load_config(
         None,

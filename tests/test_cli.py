@@ -100,6 +100,7 @@ def test_feasibility_table_lists_all_fifteen_sets(capsys):
     assert sum("| solvable |" in row for row in rows) == 4
 
 
+@pytest.mark.slow
 def test_reproduce_paper_writes_table_and_figures(tmp_path, capsys):
     assert main(["reproduce-paper", "--out", str(tmp_path), "--duration", "1"]) == 0
     table = (tmp_path / "results.md").read_text()

@@ -37,6 +37,7 @@ METRICS = (
 )
 
 
+@pytest.mark.slow
 def test_quick_mode_writes_every_row_the_json_and_the_figure(tmp_path: Path) -> None:
     out = tmp_path / "eval"
     assert main(["--out", str(out), "--quick", "--link", "direct", "--workers", "2"]) == 0
@@ -89,6 +90,7 @@ def _metrics(payload: dict[str, Any]) -> list[tuple[Any, ...]]:
     return [(r["run"], *(r["report"][k] for k in METRICS)) for r in payload["runs"]]
 
 
+@pytest.mark.slow
 def test_same_seed_gives_the_same_results_whatever_the_worker_count(tmp_path: Path) -> None:
     kwargs: dict[str, Any] = {
         "sets": ["14"],

@@ -191,6 +191,7 @@ def test_previous_cycle_controls_on_the_answers_to_the_previous_sync(
     assert set(_accepted_vs_syncs("previous_cycle", monkeypatch)) == {-1}
 
 
+@pytest.mark.slow
 def test_previous_cycle_tracks_the_circle_in_lockstep() -> None:
     cfg = load_config(
         None, {"sim": {"duration_s": 20.0}, "runtime": {"measurement": "previous_cycle"}}
