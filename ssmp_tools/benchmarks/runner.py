@@ -73,9 +73,13 @@ def run_benchmarks(
 ) -> int:
     import importlib
 
+    from ssmp_tools.console import ProgressBar
+
     selected = list(BENCHMARKS) if name == "all" else [name]
     results: dict[str, Any] = {"machine": machine()}
-    for key in selected:
+    bar = ProgressBar("ssmp bench")
+    for done, key in enumerate(selected):
+        bar(done / len(selected))
         module_name, runner = BENCHMARKS[key]
         module = importlib.import_module(module_name)
         started = time.perf_counter()
@@ -89,8 +93,10 @@ def run_benchmarks(
             out_dir.mkdir(parents=True, exist_ok=True)
             try:
                 module.plot(result, out_dir / f"{key}.png")
+                print(f"wrote {out_dir / f'{key}.png'}")
             except ImportError:
                 print(f"({key}: plot skipped, matplotlib is not installed)")
+    bar(1.0)
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / "benchmarks.json"
