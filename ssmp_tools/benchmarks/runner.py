@@ -93,15 +93,25 @@ def machine() -> dict[str, Any]:
 
 
 def run_benchmarks(
-    name: str, out_dir: Path | None, cfg: Mapping[str, Any], duration_s: float | None = None
+    name: str,
+    out_dir: Path | None,
+    cfg: Mapping[str, Any],
+    duration_s: float | None = None,
+    *,
+    plots: bool = True,
 ) -> int:
     """Run benchmark ``name`` (or every one in :data:`IN_ALL`); ``duration_s``: the run length
-    of plant (simulated s), loop (wall s) and memory (simulated s), None: each one's default."""
+    of plant (simulated s), loop (wall s) and memory (simulated s), None: each one's default;
+    ``plots``: write the figures to ``out_dir`` (needs matplotlib)."""
     import importlib
+
+    from ssmp_tools.console import ProgressBar
 
     selected = list(IN_ALL) if name == "all" else [name]
     results: dict[str, Any] = {"machine": machine()}
-    for key in selected:
+    bar = ProgressBar("ssmp bench")
+    for done, key in enumerate(selected):
+        bar(done / len(selected))
         module_name, runner = BENCHMARKS[key]
         module = importlib.import_module(module_name)
         started = time.perf_counter()
@@ -111,12 +121,14 @@ def run_benchmarks(
         print(f"== {key} ==")
         print(module.format_table(result))
         print()
-        if out_dir is not None and hasattr(module, "plot"):
+        if out_dir is not None and plots and hasattr(module, "plot"):
             out_dir.mkdir(parents=True, exist_ok=True)
             try:
                 module.plot(result, out_dir / f"{key}.png")
+                print(f"wrote {out_dir / f'{key}.png'}")
             except ImportError:
                 print(f"({key}: plot skipped, matplotlib is not installed)")
+    bar(1.0)
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         path = out_dir / "benchmarks.json"
