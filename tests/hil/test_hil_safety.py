@@ -39,6 +39,7 @@ from tests.hil.test_hil import (
 pytestmark = pytest.mark.vcan
 
 SETTLE_S = 2.0  # of RUNNING before a fault is brought
+QUICK_SETTLE_S = 0.5  # for the one-frame faults: less exposure to the guest's own stalls
 STALL_S = 0.3  # SIGSTOP length: 3 drive command timeouts of hil.yaml
 ESTOP_FRAMES = 5
 ESTOP_PERIOD_S = 0.1  # the DBC's EStop cycle
@@ -53,7 +54,7 @@ def test_a_second_sender_on_the_daemons_torque_id_faults_it(hil: HilRig) -> None
     hil.start_plant(config)
     daemon = hil.start_daemon(config)
     running = daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
-    hil.run_for(SETTLE_S)
+    hil.run_for(QUICK_SETTLE_S)
     signals = {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 300.0, "CommandTimeout": 0}
     cansend(hil.channel, frame_id("TorqueCommandL"), e2e_payload("TorqueCommandL", signals))
     fault = daemon.wait_for_state("FAULT", timeout_s=REACTION_TIMEOUT_S, after=running.index)
@@ -70,7 +71,7 @@ def test_a_silent_estop_node_stops_the_daemon(hil: HilRig) -> None:
     hil.start_plant(config)
     daemon = hil.start_daemon(config)
     running = daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
-    hil.run_for(SETTLE_S)
+    hil.run_for(QUICK_SETTLE_S)
     estop_id = frame_id("EStop")
     with can.Bus(interface="socketcan", channel=hil.channel) as bus:  # one socket, no cansend
         for k in range(ESTOP_FRAMES):  # the E-stop node is heard, released ...
