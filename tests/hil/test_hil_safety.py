@@ -45,6 +45,7 @@ ESTOP_FRAMES = 5
 ESTOP_PERIOD_S = 0.1  # the DBC's EStop cycle
 ESTOP_WATCH_S = 2.0  # keep running after leaving RUNNING (> the 1.5 s check window)
 FLOOD_S = 2.0
+FLOOD_MIN_FRAMES = 500  # one python-can socket in the loaded guest: ~400-3000 frames/s
 FLOOD_SYNC_GAP_S = 0.5  # the longest gap between Syncs tolerated in the guest under the flood
 
 
@@ -164,7 +165,7 @@ def test_a_flood_while_running_keeps_the_syncs_coming_or_faults(hil: HilRig) -> 
     hil.run_for(AFTER_REACTION_S)
     assert daemon.terminate() == 0, daemon.tail()
     log = dump.stop()
-    assert sent > 1000, f"only {sent} flood frames sent"
+    assert sent > FLOOD_MIN_FRAMES, f"only {sent} flood frames sent"
     syncs = [f.timestamp for f in log.decoded("Sync") if started <= f.timestamp <= ended]
     commands = [c for c in log.decoded("TorqueCommandL") if started <= c.timestamp <= ended]
     gaps = [b - a for a, b in itertools.pairwise(syncs)]
