@@ -39,11 +39,13 @@ from tests.hil.test_hil import (
 pytestmark = pytest.mark.vcan
 
 SETTLE_S = 2.0  # of RUNNING before a fault is brought
+QUICK_SETTLE_S = 0.5  # for the one-frame faults: less exposure to the guest's own stalls
 STALL_S = 0.3  # SIGSTOP length: 3 drive command timeouts of hil.yaml
 ESTOP_FRAMES = 5
 ESTOP_PERIOD_S = 0.1  # the DBC's EStop cycle
 ESTOP_WATCH_S = 2.0  # keep running after leaving RUNNING (> the 1.5 s check window)
 FLOOD_S = 2.0
+FLOOD_MIN_FRAMES = 500  # one python-can socket in the loaded guest: ~400-3000 frames/s
 FLOOD_SYNC_GAP_S = 0.5  # the longest gap between Syncs tolerated in the guest under the flood
 
 
@@ -53,7 +55,7 @@ def test_a_second_sender_on_the_daemons_torque_id_faults_it(hil: HilRig) -> None
     hil.start_plant(config)
     daemon = hil.start_daemon(config)
     running = daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
-    hil.run_for(SETTLE_S)
+    hil.run_for(QUICK_SETTLE_S)
     signals = {"Enable": 1, "FaultReset": 0, "TorqueSetpoint": 300.0, "CommandTimeout": 0}
     cansend(hil.channel, frame_id("TorqueCommandL"), e2e_payload("TorqueCommandL", signals))
     fault = daemon.wait_for_state("FAULT", timeout_s=REACTION_TIMEOUT_S, after=running.index)
@@ -70,7 +72,7 @@ def test_a_silent_estop_node_stops_the_daemon(hil: HilRig) -> None:
     hil.start_plant(config)
     daemon = hil.start_daemon(config)
     running = daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
-    hil.run_for(SETTLE_S)
+    hil.run_for(QUICK_SETTLE_S)
     estop_id = frame_id("EStop")
     with can.Bus(interface="socketcan", channel=hil.channel) as bus:  # one socket, no cansend
         for k in range(ESTOP_FRAMES):  # the E-stop node is heard, released ...
@@ -163,7 +165,7 @@ def test_a_flood_while_running_keeps_the_syncs_coming_or_faults(hil: HilRig) -> 
     hil.run_for(AFTER_REACTION_S)
     assert daemon.terminate() == 0, daemon.tail()
     log = dump.stop()
-    assert sent > 1000, f"only {sent} flood frames sent"
+    assert sent > FLOOD_MIN_FRAMES, f"only {sent} flood frames sent"
     syncs = [f.timestamp for f in log.decoded("Sync") if started <= f.timestamp <= ended]
     commands = [c for c in log.decoded("TorqueCommandL") if started <= c.timestamp <= ended]
     gaps = [b - a for a, b in itertools.pairwise(syncs)]
