@@ -203,14 +203,7 @@ class SimulatorNode:
         )
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
-        if settings.truth_log is not None:  # rows go to the file as they come: bounded memory
-            try:
-                self.truth_log.stream_to(settings.truth_log)
-            except OSError as exc:
-                raise SimSettingsError(
-                    f"sim.truth_log: {settings.truth_log!r}: cannot write ({exc.strerror or exc})"
-                ) from None
-        else:  # nobody will read it: keep memory bounded
+        if settings.truth_log is None:  # nobody will read it: keep memory bounded
             self.truth_log.limit(UNSAVED_TRUTH_ROWS)
         self.syncs_seen = 0
         self.frames_received = 0
@@ -338,10 +331,28 @@ class SimulatorNode:
             self._send_statuses()
             self._next_status = max(self._next_status + self.settings.driver.status_period_s, wall)
 
+    def stream_truth_log(self) -> None:
+        """Stream the truth log's rows to ``sim.truth_log`` (if one is configured) from now on,
+        keeping a bounded tail in memory. For lockstep runs: in real time a chunk written inside
+        the Sync handling would stall the node for milliseconds, so there the log is written at
+        :meth:`close`. :class:`SimSettingsError` naming the key if the file cannot be written."""
+        path = self.settings.truth_log
+        if path is None or self.truth_log.streaming_path is not None:
+            return
+        try:
+            self.truth_log.stream_to(path)
+        except OSError as exc:
+            raise SimSettingsError(
+                f"sim.truth_log: {path!r}: cannot write ({exc.strerror or exc})"
+            ) from None
+
     def close(self) -> None:
-        """Finish the truth log's CSV at ``sim.truth_log`` if one is configured: its rows have
-        streamed there since the node was built (the bus is the caller's to shut down)."""
-        self.truth_log.close()
+        """Write the truth log to ``sim.truth_log`` if one is configured, or finish streaming
+        it there (the bus is the caller's to shut down)."""
+        if self.truth_log.streaming_path is not None:
+            self.truth_log.close()
+        elif self.settings.truth_log is not None:
+            self.truth_log.write_csv(self.settings.truth_log)
 
     # ------------------------------------------------------------------ clocks
     def _wall_s(self) -> float:

@@ -9,7 +9,7 @@ Keys (defaults in brackets; times in s, rates in Hz)::
                       yaw_rate_noise_rad_s [0]
     sim.faults:       [] (list of fault mappings, see sim_bus.faults)
     sim.seed:         [0]
-    sim.truth_log:    [null] (CSV path the truth rows stream to; finished when the node closes)
+    sim.truth_log:    [null] (CSV path: lockstep streams rows to it, real time writes it at close)
 
 Other keys of the ``sim`` section (plant, surface, duration, ...) belong to the plant and the
 runtime and are ignored here; unknown keys inside ``encoder``, ``driver``, ``localization`` and

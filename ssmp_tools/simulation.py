@@ -99,20 +99,17 @@ def simulator_node(
             f"drivers.protocol: {protocol!r}: the simulator has no emulated drive for it "
             f"(it emulates: {', '.join(EMULATED_DRIVES)})"
         )
-    try:
-        return SimulatorNode(
-            plant,
-            bus,
-            Codec.default(),
-            SimSettings.from_mapping(cfg["sim"]),
-            clock=clock,
-            period_s=1.0 / cfg["controller"]["rate_hz"],
-            protocol=protocol,
-            torque_limit_nm=cfg["platform"]["torque_limit"],
-            wheel_radius_m=cfg["platform"]["wheel_radius"],
-        )
-    except SimSettingsError as exc:  # e.g. a truth-log path that cannot be written
-        raise ConfigError(str(exc)) from None
+    return SimulatorNode(
+        plant,
+        bus,
+        Codec.default(),
+        SimSettings.from_mapping(cfg["sim"]),
+        clock=clock,
+        period_s=1.0 / cfg["controller"]["rate_hz"],
+        protocol=protocol,
+        torque_limit_nm=cfg["platform"]["torque_limit"],
+        wheel_radius_m=cfg["platform"]["wheel_radius"],
+    )
 
 
 def fault_lines(sup: Supervisor, origin: float = 0.0) -> list[str]:
@@ -159,6 +156,11 @@ def run_simulation(
                 tap = can.Bus(interface="lockstep", channel=channel)
                 writer = can.Logger(str(can_log))
             node = simulator_node(cfg, plant, sim_can, clock)
+            try:
+                node.stream_truth_log()  # lockstep: rows to sim.truth_log as they come
+            except SimSettingsError as exc:
+                node = None  # it has not run: no truth log to write at the end
+                raise ConfigError(str(exc)) from None
             if node_hook is not None:
                 node_hook(node)
             sim_can.answer_with(node.handle)
