@@ -88,6 +88,32 @@ CASES: dict[str, Case] = {
     "can-log with the direct link": Case(
         ("sim", "--link", "direct", "--can-log", "{dir}/x.asc"), "--can-log"
     ),
+    "rate whose period equals the stale window": Case(("sim", "--rate", "50"), "--rate 50"),
+    "rate written with an exponent keeps its spelling": Case(
+        ("sim", "--rate", "1e1"), "--rate 1e1"
+    ),
+    "config that is not UTF-8 names the line": Case(
+        ("check-config", "{dir}/latin1.yaml"),
+        "latin1.yaml:2",
+        setup=_write("latin1.yaml", "controller:\n  # \xb0\n  rate_hz: 500\n".encode("latin-1")),
+    ),
+    "evaluate out folder in an unwritable place": Case(
+        ("evaluate", "--out", "/proc/x", "--quick"), "--out"
+    ),
+    "reproduce-paper out folder in an unwritable place": Case(
+        ("reproduce-paper", "--out", "/proc/x"), "--out"
+    ),
+    "bench out folder in an unwritable place": Case(("bench", "--out", "/proc/x"), "--out"),
+    "telemetry path in an unwritable place": Case(
+        ("sim", "--config", "{dir}/telemetry.yaml"),
+        "runtime.telemetry.path",
+        setup=_write(
+            "telemetry.yaml",
+            "extends: "
+            + str(Path(__file__).resolve().parents[1] / "config" / "default.yaml")
+            + "\nruntime:\n  telemetry:\n    path: /proc/t.msgpack\n",
+        ),
+    ),
     "evaluate surface that does not exist": Case(
         ("evaluate", "--out", "{dir}/ev", "--surfaces", "lava"), "lava"
     ),
