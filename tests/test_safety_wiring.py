@@ -239,6 +239,37 @@ def test_item10_a_tick_later_than_the_drives_timeout_leaves_running() -> None:
     assert sup.state is State.FAULT and sup.reason is FaultReason.LOOP_STALL
 
 
+def test_item10_a_stall_inside_a_tick_after_its_sync_is_a_loop_stall_too() -> None:
+    """SIGSTOP may land after a tick's Sync, before its health check: the tick must not then
+    command torque into drives that timed out meanwhile — the stall is seen in the same tick."""
+    clock = SimClock(1.0)
+    io = _io(ScriptedBus(), clock)
+    io.begin_cycle(1.0)
+    io.command((0.0, 0.0), 1.0, enable=True)
+    clock.advance(0.002)
+    io.begin_cycle(1.002)  # this tick's Sync goes out, then the process is stopped
+    clock.advance(0.3)
+    health = io.health(1.002, 0, False)  # the tick's own time; the clock says 1.302
+    assert health.tick_gap == pytest.approx(0.302)  # since the last command frames
+    sup = _running()
+    sup.update(health)
+    assert sup.state is State.FAULT and sup.reason is FaultReason.LOOP_STALL
+
+
+def test_item2_a_drive_that_stopped_on_the_silent_estop_is_reported_as_the_estop() -> None:
+    """The drives apply the same DBC rule on their own timer and may stop a tick before the
+    daemon's check: after 2 of the 3 E-stop cycles, a stopping drive is the E-stop's doing."""
+    for age, reason in ((0.25, FaultReason.ESTOP_SILENT), (0.1, FaultReason.DRIVER_FAULT)):
+        io = _io(ScriptedBus())
+        io.bus.queue.append(CODEC.encode("EStop", {"Active": 0, "Source": 0}))  # type: ignore[attr-defined]
+        io.receive(1.0)
+        _status(io, "L", "fault", 1.0 + age)
+        _status(io, "R", "enabled", 1.0 + age)
+        sup = _running()
+        sup.update(io.health(1.0 + age, 0, False))
+        assert sup.reason is reason, (age, sup.detail)
+
+
 def test_item9_the_statistics_keep_the_longest_gap_between_syncs() -> None:
     stats = TickStats(8)
     for at in (0.0, 0.002, 0.004, 14.9, 14.902):

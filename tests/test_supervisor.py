@@ -151,7 +151,7 @@ def test_fault_lines_count_from_the_run_start() -> None:
 @pytest.mark.parametrize(
     ("changes", "reason", "words"),
     [
-        ({"tick_gap": 0.3}, FaultReason.LOOP_STALL, "300.0 ms since the previous tick"),
+        ({"tick_gap": 0.3}, FaultReason.LOOP_STALL, "no command to the drives for 300.0 ms"),
         ({"flood_ticks": 3}, FaultReason.RECEIVE_FLOOD, "3 ticks in a row"),
         (
             {"fault_reset_failure": "left drive still in FAULT 1.0 s after the reset"},

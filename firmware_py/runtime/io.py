@@ -101,6 +101,7 @@ class FirmwareIO:
         self.estop_time: float | None = None  # receive time (s) of the latest valid EStop
         self._previous_cycle_start: float | None = None
         self._tick_gap: float | None = None
+        self._last_command_sent: float | None = None  # loop clock (s) of the last command frames
         self._flood_ticks = 0
         self._commanded = (0.0, 0.0)  # torque (N·m) last sent to each drive, left, right
         self._reset_pending = False
@@ -290,6 +291,17 @@ class FirmwareIO:
         nu = np.array([loc.vx, loc.vy, loc.omega, *rates])
         return Measurement(Pose(loc.x, loc.y, loc.phi), nu)
 
+    def _command_gap(self) -> float | None:
+        """How long (s) the drives have gone without a command as of now: the longer of the gap
+        between this tick's start and the previous one and the time since the last command
+        frames went out, read on the loop clock — so a stall inside a tick (a SIGSTOP, a long GC
+        pause after the Sync) counts as much as one between ticks."""
+        gap = self._tick_gap
+        if self.clock is None or self._last_command_sent is None:
+            return gap
+        since = self.clock.now() - self._last_command_sent
+        return since if gap is None else max(gap, since)
+
     def health(self, now: float, misses: int, non_finite: bool) -> Health:
         readings = self.wheel_readings(now)
         driver_age: list[float | None] = []
@@ -337,7 +349,7 @@ class FirmwareIO:
             commanded_torque=self._commanded,
             foreign_frames=foreign_frames,
             foreign_frame=foreign_frame,
-            tick_gap=self._tick_gap,
+            tick_gap=self._command_gap(),
             flood_ticks=self._flood_ticks,
             wheel_slip=slips,
             fault_reset_failure=reset_failure,
@@ -425,6 +437,7 @@ class FirmwareIO:
             if torques is None and safety is not None:
                 safety.ramps[index].apply(0.0, now, enabled=False)
         self._commanded = (commanded[0], commanded[1])
+        self._last_command_sent = self.clock.now() if self.clock is not None else now
 
     def _fault_reset_levels(self, safety: TickSafety, now: float) -> tuple[bool, bool] | None:
         """The fault-reset level per drive while the reset sequence runs, else None."""

@@ -119,6 +119,10 @@ class EncoderCondition(enum.Enum):
 _IMMEDIATE_IN_INIT = frozenset({FaultReason.FAULT_RESET_FAILED, FaultReason.FOREIGN_SENDER})
 
 
+ESTOP_DBC_CYCLES = 3  # "no valid EStop for 3 cycles -> stop active" (DBC comment on EStop)
+ESTOP_CYCLES_BEFORE_BLAME = 2  # missed E-stop cycles after which a stopping drive is its doing
+
+
 @dataclass(frozen=True, slots=True)
 class SupervisorLimits:
     encoder_timeout_s: float = 0.02
@@ -191,7 +195,7 @@ class Health:
     commanded_torque: tuple[float, float] = (0.0, 0.0)  # in force at the drives, left, right
     foreign_frames: int = 0  # frames on the daemon's own ids it did not send (monotonic)
     foreign_frame: str = ""  # the latest of them, e.g. "TorqueCommandL (0x020)"
-    tick_gap: float | None = None  # since the previous tick's start (the drives' command gap)
+    tick_gap: float | None = None  # s the drives have had no command (between or inside ticks)
     flood_ticks: int = 0  # ticks in a row whose receive budget ran out
     wheel_slip: tuple[float, ...] | None = None  # per wheel 1..4, m/s
     fault_reset_failure: str | None = None  # the drive fault reset did not finish (why)
@@ -259,7 +263,7 @@ class Supervisor:
             return self.state
         if h.estop_age is not None:
             self._estop_heard = True
-            if h.estop_age > self.limits.estop_timeout_s:
+            if h.estop_age > self.limits.estop_timeout_s or self._drives_stopped_on_estop(h):
                 if self.state is not State.ESTOP:
                     detail = (
                         f"E-stop node silent for {h.estop_age * 1e3:.0f} ms "
@@ -294,6 +298,15 @@ class Supervisor:
         return self.state
 
     # -- checks -------------------------------------------------------------------------------
+    def _drives_stopped_on_estop(self, h: Health) -> bool:
+        """A drive that faulted or disabled itself while the E-stop node has missed
+        :data:`ESTOP_CYCLES_BEFORE_BLAME` of its cycles: the drives supervise the E-stop with the
+        same DBC rule and, checking it on their own timer, may stop one control period before this
+        tick does; the cause to report is then the silent E-stop node, not the drive."""
+        assert h.estop_age is not None
+        threshold = self.limits.estop_timeout_s * ESTOP_CYCLES_BEFORE_BLAME / ESTOP_DBC_CYCLES
+        return h.estop_age > threshold and (any(h.driver_fault) or any(h.driver_disabled))
+
     def _inputs_present(self, h: Health) -> bool:
         return (
             all(a is not None for a in h.encoder_age)
@@ -334,7 +347,7 @@ class Supervisor:
         if h.tick_gap is not None and h.tick_gap > lim.loop_stall_s:
             return (
                 FaultReason.LOOP_STALL,
-                f"loop stalled: {h.tick_gap * 1e3:.1f} ms since the previous tick "
+                f"loop stalled: no command to the drives for {h.tick_gap * 1e3:.1f} ms "
                 f"(> drive command timeout {lim.loop_stall_s * 1e3:.1f} ms)",
             )
         if h.flood_ticks >= lim.flood_ticks:
