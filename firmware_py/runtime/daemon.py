@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import signal
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,6 +85,11 @@ class Signals:
         self.reset = True
 
 
+LOOP_GIL_SWITCH_S = 0.0005
+"""CPython's thread switch interval (s) in the daemon: the longest a helper thread keeps the GIL
+from the control loop (CPython's default is 5 ms, a quarter of a 50 Hz period)."""
+
+
 def run_daemon(
     cfg: Mapping[str, Any], config_path: Path | None, bus_spec: str | None = None
 ) -> int:
@@ -136,6 +142,10 @@ def _serve(
 ) -> int:
     """Run ``loop`` until a stop signal, with logging, telemetry and the systemd watchdog."""
     sup, clock = loop.supervisor, loop.clock
+    # the telemetry writer and the mission socket run on threads of their own: hand the GIL back
+    # to the control thread within LOOP_GIL_SWITCH_S instead of CPython's default 5 ms, so a
+    # busy socket or writer cannot hold a tick past its deadline
+    sys.setswitchinterval(LOOP_GIL_SWITCH_S)
     telemetry_path = cfg["runtime"]["telemetry"]["path"]
     telemetry = (
         TelemetryWriter(
