@@ -73,6 +73,89 @@ GROUND_SCHEMA: dict[str, Field] = {
 }
 
 
+# --- issue 11: robust control (traction, governor, ground estimation, clipping feedback) ---------
+ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
+    "clip_feedback": Field(
+        bool, True, doc="feed the clipped torques back into the integrated extra references"
+    ),
+    "traction": {
+        "enabled": Field(bool, True, doc="slip limiter on the driven wheels (M/T rates)"),
+        "slip_ratio_limit": Field(
+            float, 0.2, positive, doc="allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)"
+        ),
+        "speed_floor": Field(float, 0.1, positive, doc="m/s, floor of the slip denominator"),
+        "proportional_gain": Field(
+            float, 100.0, non_negative, doc="N·m per m/s of slip above the allowed"
+        ),
+        "integral_gain": Field(float, 400.0, positive, doc="N·m/s per m/s of slip margin"),
+        "headroom": Field(
+            float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
+        ),
+    },
+    "governor": {
+        "enabled": Field(bool, True, doc="re-time the path (0 ≤ ṡ ≤ 1) while limited"),
+        "deceleration": Field(float, 0.5, positive, doc="1/s, ṡ falls this fast while limited"),
+        "acceleration": Field(float, 0.1, positive, doc="1/s, ṡ recovers this fast towards 1"),
+        "min_ratio": Field(float, 0.1, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ"),
+    },
+    "ground_estimation": {
+        "enabled": Field(bool, True, doc="adapt θ = (lateral scale, c_rr) of platform.ground"),
+        "lateral_gain": Field(float, 0.02, non_negative, doc="Γ of the lateral scale"),
+        "rolling_gain": Field(float, 0.002, non_negative, doc="Γ of c_rr"),
+        "lateral_scale_bounds": Field(
+            "floats", [0.2, 5.0], length=2, doc="[low, high] of the lateral scale (1: as given)"
+        ),
+        "rolling_bounds": Field("floats", [0.0, 0.2], length=2, doc="[low, high] of c_rr"),
+        "min_speed": Field(float, 0.2, non_negative, doc="m/s, frozen below this forward speed"),
+    },
+}
+
+
+def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
+    """The ``ControllerSettings`` fields of the block above, from the ``controller`` section."""
+    from firmware_py.control.governor import GovernorSettings
+    from firmware_py.control.ground_estimation import GroundEstimationSettings
+    from firmware_py.control.traction import TractionSettings
+
+    g, t, e = c["governor"], c["traction"], c["ground_estimation"]
+    return {
+        "clip_feedback": c["clip_feedback"],
+        "traction": TractionSettings(
+            t["enabled"],
+            t["slip_ratio_limit"],
+            t["speed_floor"],
+            t["proportional_gain"],
+            t["integral_gain"],
+            t["headroom"],
+        ),
+        "governor": GovernorSettings(
+            g["enabled"], g["deceleration"], g["acceleration"], g["min_ratio"]
+        ),
+        "ground_estimation": GroundEstimationSettings(
+            e["enabled"],
+            e["lateral_gain"],
+            e["rolling_gain"],
+            (e["lateral_scale_bounds"][0], e["lateral_scale_bounds"][1]),
+            (e["rolling_bounds"][0], e["rolling_bounds"][1]),
+            e["min_speed"],
+        ),
+    }
+
+
+def _check_robust_control(cfg: Mapping[str, Any], source: str) -> None:
+    from firmware_py.control.governor import GovernorSettingsError
+    from firmware_py.control.ground_estimation import GroundEstimationSettingsError
+    from firmware_py.control.traction import TractionSettingsError
+
+    try:
+        robust_control_settings(cfg["controller"])
+    except (GovernorSettingsError, GroundEstimationSettingsError, TractionSettingsError) as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+# -------------------------------------------------------------------------------------------------
+
+
 def _realtime_fields(what: str) -> dict[str, Field]:
     """The real-time section (runtime.realtime, sim.realtime) for the process running ``what``."""
     return {
@@ -131,6 +214,7 @@ SCHEMA: dict[str, Any] = {
             choices=("factitious", "baseline"),
             doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
         ),
+        **ROBUST_CONTROL_SCHEMA,
         "baseline": {
             "kp": Field(float, 40.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
             "ki": Field(float, 1376.0, non_negative, doc="N·m/rad, wheel-speed loop I gain"),
@@ -466,6 +550,7 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
             f"mc·|d|² = {m * (cx**2 + cy**2):.4g}: the inertia about the centre of mass "
             "would be ≤ 0"
         )
+    _check_robust_control(cfg, source)
     kd = cfg["controller"]["kd"]
     if any(k <= 0 for k in kd):
         raise ConfigError(f"{source}: controller.kd: gains must be > 0, got {kd!r}")
@@ -565,6 +650,7 @@ def controller_settings(cfg: Mapping[str, Any]):  # -> ControllerSettings
         dynamic=DynamicGains((c["kd"][0], c["kd"][1]), c["k_factitious"]),
         rate_hz=c["rate_hz"],
         slip_compensation=c["slip_compensation"],
+        **robust_control_settings(c),
     )
 
 

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from firmware_py.control.governor import SpeedGovernor
 from firmware_py.control.samson import BodyTwist, samson_law
 from firmware_py.control.tracking import (
     ControllerSettings,
@@ -173,6 +174,9 @@ class BaselineController:
         self.dt = 1.0 / settings.rate_hz
         self.model = DifferentialDriveModel(params.wheel_radius, params.half_width, track_scale)
         self.wheel_loops = WheelSpeedPI(gains, params.torque_limit, self.dt)
+        self.governor = (
+            SpeedGovernor(settings.governor, self.dt) if settings.governor.enabled else None
+        )
 
     def step(
         self, state: ControllerState, measurement: Measurement, desired: TrajectorySample

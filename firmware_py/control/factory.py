@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from typing import Any, Protocol
 
 from firmware_py.control.baseline import BaselineController, BaselineGains
+from firmware_py.control.governor import SpeedGovernor
 from firmware_py.control.tracking import (
     ControllerSettings,
     ControllerState,
@@ -42,6 +43,7 @@ class Controller(Protocol):
 
     settings: ControllerSettings
     dt: float  # s
+    governor: SpeedGovernor | None  # the feasible-speed governor; None: reference on the clock
 
     @property
     def model(self) -> VelocityCoordinates: ...

@@ -117,20 +117,31 @@ def slip_compensated_law(
     desired: TrajectorySample,
     gains: SamsonGains,
     sideslip: float,
+    sideslip_rate: float = 0.0,
 ) -> UnicycleReference:
     """Samson's law on the velocity direction ψ = φ + β instead of the heading φ.
 
     β (rad) is the estimated sideslip angle, atan2(vy, vx) of the body velocity, from the
     factitious-force estimate η3r.  A platform that slips laterally moves along ψ, not along φ;
     steering ψ onto the path's tangent removes the steady error plain Samson leaves.  The returned
-    v is the body-frame *forward* speed (the velocity magnitude times cos β), ω the yaw rate; β is
-    treated as slowly varying (β̇ ≈ 0).  Errors are reported in the platform's body frame.
+    v is the body-frame *forward* speed (the velocity magnitude times cos β), ω the yaw rate.
+    ``sideslip_rate`` β̇ (rad/s): the course turns at ψ̇ = ω + β̇, so Samson's law runs on the
+    course twist with yaw rate ω + β̇ and the yaw-rate reference is the course-rate reference
+    minus β̇ (β̇ = 0 recovers the quasi-static law).  Errors are reported in the body frame.
     """
     c, s = math.cos(sideslip), math.sin(sideslip)
     course_pose = Pose(pose.x, pose.y, pose.phi + sideslip)
-    course_twist = BodyTwist(twist.vx * c + twist.vy * s, -twist.vx * s + twist.vy * c, twist.omega)
+    course_twist = BodyTwist(
+        twist.vx * c + twist.vy * s, -twist.vx * s + twist.vy * c, twist.omega + sideslip_rate
+    )
     course = samson_law(course_pose, course_twist, desired, gains)
     ex, ey, ephi = tracking_errors(pose, desired)
     return UnicycleReference(
-        course.v * c, course.omega, course.v_dot * c, course.omega_dot, ex, ey, ephi
+        course.v * c,
+        course.omega - sideslip_rate,
+        course.v_dot * c,
+        course.omega_dot,
+        ex,
+        ey,
+        ephi,
     )

@@ -3,6 +3,13 @@
 Pure: :meth:`TrackingController.step` maps (state, measurement, desired sample) to (next state,
 output) and touches no bus and no clock.  The controller runs at ``rate_hz``; dt = 1/rate_hz is the
 integration step of the extra reference velocities.
+
+Around the paper's law, each switchable (docs/control-core.md): the traction limiter on the
+driven wheels (:mod:`~firmware_py.control.traction`), the online ground estimation
+(:mod:`~firmware_py.control.ground_estimation`), torque clipping fed back into the extra
+references, and a sideslip compensation with β̇ that fades out smoothly at low speed.  The
+feasible-speed governor (:mod:`~firmware_py.control.governor`) acts on the reference, outside
+:meth:`step`: the runtime samples ``desired`` through :attr:`TrackingController.governor`.
 """
 
 from __future__ import annotations
@@ -14,6 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.control.factitious import DynamicCommand, DynamicGains, FactitiousForceController
+from firmware_py.control.governor import GovernorSettings, SpeedGovernor
+from firmware_py.control.ground_estimation import GroundEstimationSettings, GroundEstimator
 from firmware_py.control.samson import (
     BodyTwist,
     Pose,
@@ -22,6 +31,7 @@ from firmware_py.control.samson import (
     samson_law,
     slip_compensated_law,
 )
+from firmware_py.control.traction import TractionLimiter, TractionSettings
 from firmware_py.model.constraint_set import ConstraintSet
 from firmware_py.model.parameters import PlatformParameters
 from firmware_py.model.reduced import ReducedModel
@@ -29,9 +39,15 @@ from firmware_py.trajectory.base import TrajectorySample
 
 Vector = NDArray[np.float64]
 
-# Below this forward speed (m/s) the sideslip angle is ill-defined and not compensated.
-SIDESLIP_MIN_SPEED = 0.05
+# The sideslip angle is faded in by vx²/(vx² + v0²) with v0 this speed (m/s): ill-defined at
+# standstill, fully used above a few v0, and continuous everywhere (no switch).
+SIDESLIP_FADE_SPEED = 0.05
 SIDESLIP_LIMIT = 0.5  # rad
+SIDESLIP_RATE_TIME_CONSTANT_S = 0.1  # low-pass on the finite-difference β̇
+
+TRACTION_OFF = TractionSettings(enabled=False)
+GOVERNOR_OFF = GovernorSettings(enabled=False)
+GROUND_ESTIMATION_OFF = GroundEstimationSettings(enabled=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,6 +57,10 @@ class ControllerSettings:
     dynamic: DynamicGains
     rate_hz: float = 500.0
     slip_compensation: bool = False
+    traction: TractionSettings = TRACTION_OFF
+    governor: GovernorSettings = GOVERNOR_OFF
+    ground_estimation: GroundEstimationSettings = GROUND_ESTIMATION_OFF
+    clip_feedback: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +85,10 @@ class ControllerState:
 
     extra_ref: Vector | None = None
     wheel_integral: Vector | None = None
+    traction_caps: Vector | None = None  # N·m, integral torque bounds of wheels 1 and 4
+    ground_estimate: Vector | None = None  # θ̂ = (θ_lat, c_rr), dimensionless
+    sideslip: float | None = None  # rad, β of the previous tick
+    sideslip_rate: float = 0.0  # rad/s, filtered β̇
 
 
 @dataclass(frozen=True, slots=True)
@@ -79,6 +103,8 @@ class ControlOutput:
     lateral_slip_estimate: float  # m/s, body-frame vy implied by η3r (= −r·η3r)
     sideslip: float  # rad, the β fed forward (0 without slip compensation)
     dynamic: DynamicCommand | None = None  # the factitious law's full command; None: baseline
+    traction_limited: bool = False  # a traction bound (not the motor limit) clipped a wheel
+    ground_estimate: tuple[float, float] | None = None  # θ̂ = (θ_lat, c_rr) used this tick
 
 
 class TrackingController:
@@ -87,7 +113,22 @@ class TrackingController:
         self.settings = settings
         self.model = ReducedModel(params, settings.constraint_set)
         self.dt = 1.0 / settings.rate_hz
-        self.dynamic = FactitiousForceController(self.model, settings.dynamic, self.dt)
+        self.dynamic = FactitiousForceController(
+            self.model, settings.dynamic, self.dt, clip_feedback=settings.clip_feedback
+        )
+        self.traction = (
+            TractionLimiter(params, settings.traction, self.dt)
+            if settings.traction.enabled
+            else None
+        )
+        self.ground = (
+            GroundEstimator(settings.ground_estimation, params.ground.rolling_resistance, self.dt)
+            if settings.ground_estimation.enabled
+            else None
+        )
+        self.governor = (
+            SpeedGovernor(settings.governor, self.dt) if settings.governor.enabled else None
+        )
 
     def step(
         self, state: ControllerState, measurement: Measurement, desired: TrajectorySample
@@ -101,17 +142,42 @@ class TrackingController:
             else state.extra_ref
         )
         twist = BodyTwist(float(nu[0]), float(nu[1]), float(nu[2]))
-        sideslip = 0.0
+        sideslip, sideslip_rate = 0.0, 0.0
         if self.settings.slip_compensation:
             sideslip = self._sideslip(-r * float(extra_ref[0]), twist.vx)
+            sideslip_rate = self._sideslip_rate(state, sideslip)
             kin = slip_compensated_law(
-                measurement.pose, twist, desired, self.settings.samson, sideslip
+                measurement.pose, twist, desired, self.settings.samson, sideslip, sideslip_rate
             )
         else:
             kin = samson_law(measurement.pose, twist, desired, self.settings.samson)
+        bound = caps = margin = None
+        if self.traction is not None:
+            caps = self.traction.initial() if state.traction_caps is None else state.traction_caps
+            bound, margin = self.traction.bound(caps, nu)
+        theta = regressor = resistance = None
+        if self.ground is not None:
+            theta = state.ground_estimate
+            if theta is None:
+                theta = self.ground.initial()
+            regressor = self.model.resistance_regressor(eta)
+            resistance = regressor @ theta
         command, next_extra = self.dynamic.step(
-            eta, (kin.v / r, kin.omega / r), (kin.v_dot / r, kin.omega_dot / r), extra_ref
+            eta,
+            (kin.v / r, kin.omega / r),
+            (kin.v_dot / r, kin.omega_dot / r),
+            extra_ref,
+            resistance=resistance,
+            torque_bound=bound,
         )
+        traction_limited = False
+        if self.traction is not None and caps is not None and margin is not None:
+            traction_limited = bool(np.any(np.abs(command.torque_unclipped) > bound))
+            caps = self.traction.next_caps(caps, margin, command.torque)
+        next_theta = theta
+        if self.ground is not None and theta is not None and regressor is not None:
+            excited = self.ground.excited(twist.vx, command.saturated)
+            next_theta = self.ground.update(theta, regressor, command.eta_error, excited)
         output = ControlOutput(
             torque=command.torque,
             saturated=command.saturated,
@@ -123,12 +189,29 @@ class TrackingController:
             lateral_slip_estimate=-r * float(extra_ref[0]),
             sideslip=sideslip,
             dynamic=command,
+            traction_limited=traction_limited,
+            ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
         )
-        return ControllerState(next_extra), output
+        next_state = ControllerState(
+            next_extra,
+            traction_caps=caps,
+            ground_estimate=next_theta,
+            sideslip=sideslip,
+            sideslip_rate=sideslip_rate,
+        )
+        return next_state, output
 
     @staticmethod
     def _sideslip(vy_estimate: float, vx: float) -> float:
-        if abs(vx) < SIDESLIP_MIN_SPEED:
-            return 0.0
-        beta = math.atan2(vy_estimate, abs(vx))
+        """β = atan2(vy, |vx|) faded by vx²/(vx² + v0²): continuous through vx = 0, bounded."""
+        fade = vx * vx / (vx * vx + SIDESLIP_FADE_SPEED**2)
+        beta = fade * math.atan2(vy_estimate, abs(vx))
         return max(-SIDESLIP_LIMIT, min(SIDESLIP_LIMIT, beta))
+
+    def _sideslip_rate(self, state: ControllerState, sideslip: float) -> float:
+        """β̇ (rad/s): finite difference of β, first-order low-pass (0 on the first tick)."""
+        if state.sideslip is None:
+            return 0.0
+        raw = (sideslip - state.sideslip) / self.dt
+        alpha = self.dt / (SIDESLIP_RATE_TIME_CONSTANT_S + self.dt)
+        return state.sideslip_rate + alpha * (raw - state.sideslip_rate)

@@ -85,6 +85,7 @@ class ReducedResistance:
         self._c_v = ground._c_v
         self._inv_vs = ground._inv_vs
         self._rolling = ground._rolling
+        self._load_arm = ground._loads * ground._r  # N·m per unit c_rr
         self._r = ground._r
         self._has_rolling = bool(ground._rolling.any())
         self._active = ground._active
@@ -99,3 +100,20 @@ class ReducedResistance:
             spin = self._spin @ eta
             out += self._spin_t @ (self._rolling * np.tanh(self._r * self._inv_vs * spin))
         return out
+
+    def regressor(self, eta: Vector) -> Vector:
+        """Y (m×2) with D*(η) = Y·(1, c_rr) for this model's lateral law and rolling shape.
+
+        Column 0: the lateral resistance of the model (μ, c_v, v_s as configured), so a scale
+        θ_lat on it is a scale on the whole lateral law; column 1: the rolling resistance per
+        unit coefficient c_rr (N·m).  Used by the online ground estimation.
+        """
+        y = np.zeros((eta.shape[0], 2))
+        if self._mu_n.any() or self._c_v:
+            v_lat = self._lateral @ eta
+            y[:, 0] = self._lateral_t @ (
+                self._mu_n * np.tanh(v_lat * self._inv_vs) + self._c_v * v_lat
+            )
+        spin = self._spin @ eta
+        y[:, 1] = self._spin_t @ (self._load_arm * np.tanh(self._r * self._inv_vs * spin))
+        return y

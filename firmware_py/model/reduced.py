@@ -102,6 +102,10 @@ class ReducedModel:
         """D*(η) = G_bodyᵀ D_body(G_body η)."""
         return self._reduced_resistance(eta)
 
+    def resistance_regressor(self, eta: Vector) -> Matrix:
+        """Y (m×2): D*(η) = Y·(θ_lat, c_rr) with θ_lat = 1 and c_rr the configured coefficient."""
+        return self._reduced_resistance.regressor(eta)
+
     def acceleration(self, eta: Vector, u: Vector) -> Vector:
         """η̇ of the reduced model under the real inputs u = (τ1, τ4)."""
         rhs = self.b_star @ u - self.coriolis(eta) @ eta - self.resistance(eta)

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from firmware_py.control.factory import Controller
+from firmware_py.control.governor import PathState
 from firmware_py.control.tracking import ControllerState, ControlOutput
 from firmware_py.runtime.clock import Clock
 from firmware_py.runtime.io import FirmwareIO
@@ -100,6 +101,7 @@ class FirmwareLoop:
     tick_index: int = 0
     run_started_at: float | None = None
     _controller_state: ControllerState = field(default_factory=ControllerState)
+    _path: PathState = field(default_factory=PathState)  # the governor's place on the path
     _next_deadline: float | None = None
     _frames_in_mark: int = 0  # frame counters at the end of the previous tick
     _frames_out_mark: int = 0
@@ -196,13 +198,19 @@ class FirmwareLoop:
         if state is State.RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
-            desired = self.trajectory.sample(now - self.run_started_at)
+            governor = self.controller.governor
+            if governor is None:
+                desired = self.trajectory.sample(now - self.run_started_at)
+            else:
+                desired = governor.desired(self.trajectory, self._path)
             new_state, output = self.controller.step(self._controller_state, measurement, desired)
             command = (float(output.torque[0]), float(output.torque[1]))
             if all(math.isfinite(v) for v in command) and bool(
                 np.all(np.isfinite(output.factitious))
             ):
                 self._controller_state = new_state
+                if governor is not None:
+                    self._path = governor.advance(self._path, output.saturated)
                 torque = command
                 io.command(torque, now, enable=True)
             else:

@@ -30,14 +30,70 @@ class RunRecord:
     lateral_slip_estimate: Vector  # (N,) m/s from η3r
     lateral_slip_true: Vector  # (N,) m/s plant's body vy
     faults: list[str] = field(default_factory=list)
+    path_time: Vector | None = None  # (N,) s, the path time s of each desired sample
+    wheel_slip: Vector | None = None  # (N,) max driven-wheel slip ratio (-), plant truth
 
     @property
     def position_error(self) -> Vector:
         return np.hypot(self.pose[:, 0] - self.desired[:, 0], self.pose[:, 1] - self.desired[:, 1])
 
 
-def summarize(record: RunRecord, meta: Mapping[str, Any]) -> dict[str, Any]:
-    """The report: the keys of DESIGN section 4 plus a few diagnostics."""
+GEOMETRY_SPACING_S = 0.01  # path-time step of the sampled geometry (1 cm at 1 m/s)
+WHEEL_SLIP_SPEED_FLOOR = 0.1  # m/s, the denominator floor of the wheel-slip ratio
+_CHUNK = 512
+
+
+def path_geometry(trajectory: Any, duration_s: float) -> Vector:
+    """(M, 2) world-frame points of the trajectory's path over path times [0, duration_s]."""
+    count = max(2, math.ceil(duration_s / GEOMETRY_SPACING_S) + 1)
+    times = np.linspace(0.0, max(duration_s, GEOMETRY_SPACING_S), count)
+    return np.array([(p.x, p.y) for p in map(trajectory.sample, times)], dtype=float)
+
+
+def contour_errors(positions: Vector, geometry: Vector) -> Vector:
+    """Distance (m) from each position (N, 2) to the polyline ``geometry`` (M, 2), any timing.
+
+    The nearest vertex is found by brute force in chunks, then the two segments meeting there
+    are projected on: exact for a polyline, within (spacing)²/(8·radius) of the smooth path.
+    """
+    geometry = np.asarray(geometry, dtype=float)
+    out = np.empty(len(positions))
+    for start in range(0, len(positions), _CHUNK):
+        chunk = positions[start : start + _CHUNK]
+        d2 = ((chunk[:, None, :] - geometry[None, :, :]) ** 2).sum(axis=2)
+        nearest = d2.argmin(axis=1)
+        best = np.sqrt(d2[np.arange(len(chunk)), nearest])
+        for offset in (-1, 0):
+            i0 = np.clip(nearest + offset, 0, len(geometry) - 2)
+            a, b = geometry[i0], geometry[i0 + 1]
+            ab = b - a
+            length2 = np.maximum((ab**2).sum(axis=1), 1e-18)
+            u = np.clip(((chunk - a) * ab).sum(axis=1) / length2, 0.0, 1.0)
+            foot = a + u[:, None] * ab
+            best = np.minimum(best, np.hypot(*(chunk - foot).T))
+        out[start : start + len(chunk)] = best
+    return out
+
+
+def wheel_slip_ratio(longitudinal_slip: Vector, contact_speed: Vector) -> Vector:
+    """|r·θ̇ − v_c| / max(|v_c|, 0.1 m/s) per sample and wheel (both in m/s, plant truth)."""
+    return np.abs(longitudinal_slip) / np.maximum(np.abs(contact_speed), WHEEL_SLIP_SPEED_FLOOR)
+
+
+def path_speed_ratio(time: Vector, path_time: Vector) -> Vector:
+    """ṡ per tick interval: Δs/Δt (1 everywhere when the reference runs on the clock)."""
+    if len(time) < 2:
+        return np.ones(len(time))
+    return np.diff(path_time) / np.diff(time)
+
+
+def summarize(
+    record: RunRecord, meta: Mapping[str, Any], geometry: Vector | None = None
+) -> dict[str, Any]:
+    """The report: the keys of DESIGN section 4 plus a few diagnostics.
+
+    ``geometry``: the desired path's points (:func:`path_geometry`) for the contour errors.
+    """
     pos = record.position_error
     n = len(pos)
     last = max(1, math.ceil(0.1 * n))
@@ -65,6 +121,17 @@ def summarize(record: RunRecord, meta: Mapping[str, Any]) -> dict[str, Any]:
             "faults": list(record.faults),
         }
     )
+    if geometry is not None:
+        contour = contour_errors(record.pose[:, :2], geometry)
+        report["rms_contour_error_m"] = _f(np.sqrt(np.mean(contour**2)))
+        report["max_contour_error_m"] = _f(contour.max())
+    if record.wheel_slip is not None:
+        finite = record.wheel_slip[np.isfinite(record.wheel_slip)]
+        report["max_wheel_slip"] = _f(finite.max()) if finite.size else None
+    if record.path_time is not None:
+        ratio = path_speed_ratio(record.time, record.path_time)
+        report["path_speed_ratio_mean"] = _f(ratio.mean()) if ratio.size else 1.0
+        report["path_speed_ratio_min"] = _f(ratio.min()) if ratio.size else 1.0
     return report
 
 

@@ -2,20 +2,26 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from firmware_py.control.samson import Pose, tracking_errors
 from firmware_py.control.tracking import ControlOutput
-from firmware_py.runtime.metrics import RunRecord
+from firmware_py.runtime.metrics import RunRecord, wheel_slip_ratio
 from firmware_py.trajectory import TrajectorySample
 
 
 class RunRecorder:
-    """Collects one row per controlled tick; errors are the TRUE pose against the desired one."""
+    """Collects one row per controlled tick; errors are the TRUE pose against the desired one.
 
-    def __init__(self) -> None:
+    ``wheel_radius`` (m): needed for the driven wheels' slip ratio from the plant's truth
+    (contact speed = longitudinal slip + r·θ̇); None: no wheel-slip column.
+    """
+
+    def __init__(self, wheel_radius: float | None = None) -> None:
+        self._wheel_radius = wheel_radius
         self._rows: dict[str, list[Any]] = {
             k: []
             for k in (
@@ -29,6 +35,8 @@ class RunRecorder:
                 "saturated",
                 "slip_est",
                 "slip_true",
+                "path_time",
+                "wheel_slip",
             )
         }
 
@@ -44,6 +52,18 @@ class RunRecorder:
         rows["saturated"].append(out.saturated)
         rows["slip_est"].append(out.lateral_slip_estimate)
         rows["slip_true"].append(truth.vy)
+        rows["path_time"].append(desired.t)
+        rows["wheel_slip"].append(self._wheel_slip(truth))
+
+    def _wheel_slip(self, truth: Any) -> float:
+        """Largest slip ratio of the driven wheels 1 and 4 (plant truth); NaN if not known."""
+        slip = getattr(truth, "longitudinal_slip", None)
+        if self._wheel_radius is None or slip is None:
+            return math.nan
+        rates = truth.wheel_rate
+        driven_slip = np.array((slip[0], slip[3]))
+        contact = driven_slip + self._wheel_radius * np.array((rates[0], rates[3]))
+        return float(wheel_slip_ratio(driven_slip, contact).max())
 
     def __len__(self) -> int:
         return len(self._rows["time"])
@@ -67,4 +87,6 @@ class RunRecorder:
             lateral_slip_estimate=np.asarray(r["slip_est"], dtype=float),
             lateral_slip_true=np.asarray(r["slip_true"], dtype=float),
             faults=list(faults),
+            path_time=np.asarray(r["path_time"], dtype=float),
+            wheel_slip=np.asarray(r["wheel_slip"], dtype=float),
         )

@@ -40,7 +40,7 @@ from firmware_py.control.tracking import ControllerState, Measurement
 from firmware_py.runtime.clock import SimClock
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopSettings, TickResult
-from firmware_py.runtime.metrics import summarize
+from firmware_py.runtime.metrics import path_geometry, summarize
 from firmware_py.runtime.recorder import RunRecorder
 from firmware_py.runtime.supervisor import State, Supervisor, SupervisorLimits
 from firmware_py.trajectory import Trajectory, make_trajectory
@@ -193,7 +193,10 @@ def run_simulation(
         }
     meta["duration_s"] = float(len(record.time) / settings.rate_hz)
     meta["deadline_misses"] = misses
-    report = summarize(record, meta) if len(record.time) else {**meta, "faults": record.faults}
+    geometry = path_geometry(trajectory, meta["duration_s"]) if len(record.time) else None
+    report = (
+        summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": record.faults}
+    )
     report.update(extra)
     return SimulationOutcome(record, report, loop, node)
 
@@ -227,14 +230,16 @@ def _run_direct(
 ) -> tuple[Any, int, dict[str, Any]]:
     dt = controller.dt
     ticks = round(cfg["sim"]["duration_s"] * controller.settings.rate_hz)
-    recorder = RunRecorder()
+    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
     faults: list[str] = []
     state = ControllerState()
     report_every = max(1, ticks // 200)
+    governor = controller.governor  # issue 11: the reference at path time s, not at t
+    path = governor.initial() if governor is not None else None
     for k in range(ticks):
         t = k * dt
         truth = plant.truth()
-        sample = trajectory.sample(t)
+        sample = trajectory.sample(t) if path is None else governor.desired(trajectory, path)
         nu = np.array([truth.vx, truth.vy, truth.omega, *truth.wheel_rate])
         state, out = controller.step(
             state, Measurement(Pose(truth.x, truth.y, truth.phi), nu), sample
@@ -243,6 +248,8 @@ def _run_direct(
             faults.append(f"non-finite controller output at t = {t:.3f} s: zero torque")
             break
         recorder.add(t, truth, sample, out)
+        if path is not None:
+            path = governor.advance(path, out.saturated)
         plant.step(float(out.torque[0]), float(out.torque[1]), dt)
         if progress is not None and k % report_every == 0:
             progress(k / ticks)
@@ -264,7 +271,7 @@ def _run_over_bus(
     channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
     bus_cfg = {**cfg["bus"], "interface": "lockstep", "channel": channel}
     firmware_codec = Codec.default()
-    recorder = RunRecorder()
+    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
     clock = SimClock()
     with (
         open_bus(bus_cfg, codec=firmware_codec) as firmware_bus,
@@ -348,7 +355,7 @@ def run_realtime_simulation(
     if not separate:
         section = {**section, "interface": "virtual", "channel": f"ssmp-rt-{os.getpid()}"}
     firmware_codec = Codec.default()
-    recorder = RunRecorder()
+    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
     clock = RealClock()
     started_at = clock.now()
     stop_plant = threading.Event()
@@ -452,7 +459,8 @@ def run_realtime_simulation(
         "deadline_misses": loop.stats.misses,
         "max_lateness_s": loop.stats.max_lateness,
     }
-    report = summarize(record, meta) if len(record.time) else {**meta, "faults": faults}
+    geometry = path_geometry(trajectory, meta["duration_s"]) if len(record.time) else None
+    report = summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": faults}
     report["supervisor"] = loop.fault_summary()
     return SimulationOutcome(record, report, loop, node)
 

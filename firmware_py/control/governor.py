@@ -1,0 +1,113 @@
+"""The feasible-speed governor: the reference runs along the path at s(t) with 0 ≤ ṡ ≤ 1.
+
+A trajectory is a time law p(t).  When the ground cannot give what p asks at full speed, the
+platform should follow the same geometry more slowly instead of spinning a wheel out.  The
+governor keeps the *path time* s (s) and its rate ṡ (dimensionless, the path-speed ratio) and the
+reference becomes p(s(t)).  Chain rule, with p the sample at s::
+
+    v_ref = ṡ·v(s),  ω_ref = ṡ·ω(s),  v̇_ref = s̈·v(s) + ṡ²·v̇(s),  ω̇_ref = s̈·ω(s) + ṡ²·ω̇(s)
+
+so the pose stays on the path's geometry and the kinematic law gets consistent derivatives.
+
+ṡ is driven by the controller's own report of the last tick: while the driven wheels are
+traction-limited or at the torque limit, ṡ decreases at ``deceleration`` (1/s²·s, i.e. per
+second); otherwise it rises back towards 1 at ``acceleration``.  A model cap ``ṡ ≤ ω_max/|ω(s)|``
+(the largest steady yaw rate the estimated ground allows, :mod:`firmware_py.model.steady_turn`)
+is optional.  ṡ is clamped to [``min_ratio``, 1] and s̈ is bounded, so the reference is C¹ in
+pose and its acceleration has bounded jumps.  Pure: no clock, no bus.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_py.trajectory.base import Trajectory, TrajectorySample
+
+
+class GovernorSettingsError(ValueError):
+    """A governor setting outside its admissible range (the message names the config key)."""
+
+
+@dataclass(frozen=True, slots=True)
+class GovernorSettings:
+    """``controller.governor``: rates in 1/s (ṡ per second), ``min_ratio`` dimensionless."""
+
+    enabled: bool = True
+    deceleration: float = 0.5  # 1/s, how fast ṡ falls while limited
+    acceleration: float = 0.1  # 1/s, how fast ṡ recovers towards 1
+    min_ratio: float = 0.1  # lowest ṡ, in [0, 1]
+
+    def __post_init__(self) -> None:
+        for key in ("deceleration", "acceleration"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise GovernorSettingsError(
+                    f"controller.governor.{key}: must be a positive number, got {value!r}"
+                )
+        if not (0.0 <= self.min_ratio <= 1.0):
+            raise GovernorSettingsError(
+                f"controller.governor.min_ratio: must be in [0, 1], got {self.min_ratio!r}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class PathState:
+    """Where the reference is on the path: s (s of path time), ṡ (-) and the last s̈ (1/s)."""
+
+    s: float = 0.0
+    s_dot: float = 1.0
+    s_ddot: float = 0.0
+
+
+def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) -> TrajectorySample:
+    """The desired sample at path time ``s`` moving at ``s_dot`` (chain rule, see module doc).
+
+    The returned sample's ``t`` is the path time s, not the wall time.
+    """
+    p = trajectory.sample(max(0.0, s))
+    return TrajectorySample(
+        t=p.t,
+        x=p.x,
+        y=p.y,
+        phi=p.phi,
+        v=s_dot * p.v,
+        omega=s_dot * p.omega,
+        v_dot=s_ddot * p.v + s_dot * s_dot * p.v_dot,
+        omega_dot=s_ddot * p.omega + s_dot * s_dot * p.omega_dot,
+    )
+
+
+class SpeedGovernor:
+    """The pure update of :class:`PathState`; holds the constant settings only."""
+
+    def __init__(self, settings: GovernorSettings, dt: float) -> None:
+        if not dt > 0.0:
+            raise ValueError(f"control period must be > 0 s, got {dt!r}")
+        self.settings = settings
+        self.dt = dt
+
+    def initial(self) -> PathState:
+        return PathState()
+
+    def desired(self, trajectory: Trajectory, path: PathState) -> TrajectorySample:
+        """The reference for this tick."""
+        return reference_at(trajectory, path.s, path.s_dot, path.s_ddot)
+
+    def advance(self, path: PathState, limited: bool, ratio_cap: float = 1.0) -> PathState:
+        """The path state one period later.
+
+        ``limited``: the last tick was traction-limited or saturated; ``ratio_cap``: the
+        largest ṡ the model allows at the current path point (1: no cap).
+        """
+        cfg = self.settings
+        ceiling = min(1.0, max(cfg.min_ratio, ratio_cap))
+        if limited:
+            s_dot = path.s_dot - cfg.deceleration * self.dt
+        elif path.s_dot > ceiling:
+            s_dot = max(ceiling, path.s_dot - cfg.deceleration * self.dt)
+        else:
+            s_dot = min(ceiling, path.s_dot + cfg.acceleration * self.dt)
+        s_dot = min(1.0, max(cfg.min_ratio, s_dot))
+        s_ddot = (s_dot - path.s_dot) / self.dt
+        return PathState(path.s + 0.5 * (path.s_dot + s_dot) * self.dt, s_dot, s_ddot)

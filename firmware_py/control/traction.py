@@ -1,0 +1,107 @@
+"""Traction limit on the driven wheels: a slip-velocity limiter in the style of traction control.
+
+The factitious-force law's feedback is the chassis twist; a driven wheel that loses grip spins up
+without the law noticing.  This limiter closes that gap with the wheels' own M/T rates θ̇1, θ̇4.
+For driven wheel i (body frame, y1 = +b, y4 = −b)::
+
+    v_c,i = vx − ω·y_i                          contact point's ground speed (m/s)
+    v_s,i = r·θ̇i − v_c,i                        rim speed against the ground (m/s)
+    a_i   = λ·max(|v_c,i|, v_floor)             allowed slip (m/s)
+
+Each wheel gets a torque bound c_i (N·m) with integral action on the slip margin and a
+proportional term on the excess::
+
+    bound  = clip(c_i − k_p·max(0, |v_s,i| − a_i), 0, τ_max)
+    c_i⁺   = clip(min(c_i + dt·k_i·(a_i − |v_s,i|), |τ_i| + h), 0, τ_max)
+
+so |v_s,i| settles at a_i whenever the ground cannot take the torque asked, and the bound
+returns to τ_max (the motor limit) as soon as the wheel grips again.  The integral bound never
+winds up more than the headroom h above the torque last applied |τ_i|: a slip excess then cuts
+into the applied torque at once instead of first integrating down from τ_max, while the bound
+still lets the torque rise by h per period (h/dt: a thousand N·m/s).  The mechanism needs no
+friction coefficient: it measures what the ground transmits, which the model with a default
+ground cannot know.  It acts after the dynamic law has solved ue, on the real torques only, so
+the factitious entries u_v of ue stay exactly as the law computed them (zero); the clipping is
+fed back into the extra references instead (:mod:`firmware_py.control.factitious`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from firmware_py.model.parameters import DRIVEN_WHEELS, PlatformParameters
+
+Vector = NDArray[np.float64]
+
+WHEEL_RATE_INDEX = {1: 3, 4: 6}  # index of θ̇1, θ̇4 in ν = (vx, vy, ω, θ̇1..θ̇4)
+
+
+class TractionSettingsError(ValueError):
+    """A traction setting outside its admissible range (the message names the config key)."""
+
+
+@dataclass(frozen=True, slots=True)
+class TractionSettings:
+    """``controller.traction``: λ (-), v_floor (m/s), k_p (N·m·s/m), k_i (N·m/m), h (N·m)."""
+
+    enabled: bool = True
+    slip_ratio_limit: float = 0.2
+    speed_floor: float = 0.1
+    proportional_gain: float = 100.0
+    integral_gain: float = 400.0
+    headroom: float = 2.0
+
+    def __post_init__(self) -> None:
+        for key in ("slip_ratio_limit", "speed_floor", "integral_gain", "headroom"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value > 0.0):
+                raise TractionSettingsError(
+                    f"controller.traction.{key}: must be a positive number, got {value!r}"
+                )
+        if not (math.isfinite(self.proportional_gain) and self.proportional_gain >= 0.0):
+            raise TractionSettingsError(
+                "controller.traction.proportional_gain: must be a number >= 0, "
+                f"got {self.proportional_gain!r}"
+            )
+
+
+def driven_wheel_slip(params: PlatformParameters, nu: Vector) -> tuple[Vector, Vector]:
+    """(v_s, v_c) of wheels 1 and 4 in m/s from ν = (vx, vy, ω, θ̇1..θ̇4) (body frame)."""
+    vx, omega = float(nu[0]), float(nu[2])
+    contact = np.array([vx - omega * params.wheel_y(w) for w in DRIVEN_WHEELS])
+    rim = params.wheel_radius * np.array([float(nu[WHEEL_RATE_INDEX[w]]) for w in DRIVEN_WHEELS])
+    return rim - contact, contact
+
+
+class TractionLimiter:
+    """The per-wheel torque bounds; the state is the integral bounds c (N·m, one per wheel)."""
+
+    def __init__(self, params: PlatformParameters, settings: TractionSettings, dt: float) -> None:
+        self.params = params
+        self.settings = settings
+        self.dt = dt
+        self.torque_limit = params.torque_limit
+
+    def initial(self) -> Vector:
+        return np.full(len(DRIVEN_WHEELS), self.torque_limit)
+
+    def bound(self, caps: Vector, nu: Vector) -> tuple[Vector, Vector]:
+        """(bound on |τ1|, |τ4| now in N·m, slip margin a − |v_s| in m/s) from ν and the caps."""
+        cfg = self.settings
+        slip, contact = driven_wheel_slip(self.params, nu)
+        allowed = cfg.slip_ratio_limit * np.maximum(np.abs(contact), cfg.speed_floor)
+        margin = allowed - np.abs(slip)
+        excess = np.maximum(0.0, -margin)
+        return np.clip(caps - cfg.proportional_gain * excess, 0.0, self.torque_limit), margin
+
+    def next_caps(self, caps: Vector, margin: Vector, applied: Vector) -> Vector:
+        """The integral bounds one period later, given the torques (τ1, τ4) applied now."""
+        cfg = self.settings
+        raised = np.minimum(
+            caps + self.dt * cfg.integral_gain * margin, np.abs(applied) + cfg.headroom
+        )
+        return np.clip(raised, 0.0, self.torque_limit)
