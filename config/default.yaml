@@ -14,9 +14,9 @@ platform:                 # the paper's platform (section 6)
   wheel_x: null           # wheel contact x in the body frame; null: (a/2, −a/2, −a/2, a/2)
   torque_limit: 40.0      # N·m per driven wheel
   gravity: 9.81
-  ground:                 # the controller's model of the wheel–ground contact (here: grass,
-    lateral_friction_coefficient: 0.45   # matched to sim.physical's preset: μ, and the tanh
-    lateral_viscous: 0.0                 # slope μ/v_s equal to the preset's lateral stiffness)
+  ground:                 # the controller's model of the wheel–ground contact: ONE default for
+    lateral_friction_coefficient: 0.45   # every surface (grass-like: μ, and the tanh slope μ/v_s
+    lateral_viscous: 0.0                 # of the grass preset); controller.ground_estimation adapts it
     smoothing_velocity: 0.09    # m/s
     rolling_resistance: 0.0
 
@@ -29,6 +29,29 @@ controller:
   k_factitious: 20.0      # N·m·s/rad for η3 and free-wheel slips (= their Kd entries)
   rate_hz: 500.0
   slip_compensation: false
+  # issue 11, docs/control-core.md "Robust additions": the recommended configuration
+  clip_feedback: true     # clipped torques fed back into the integrated extra references
+  traction:               # slip limiter on the driven wheels, from their M/T rates
+    enabled: true
+    slip_ratio_limit: 0.2 # allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)
+    speed_floor: 0.1      # m/s
+    proportional_gain: 100.0  # N·m per m/s of excess slip
+    integral_gain: 400.0  # N·m/s per m/s of slip margin
+    headroom: 2.0         # N·m above the last applied torque the bound may sit
+  governor:               # feasible-speed governor: path time s with 0 ≤ ṡ ≤ 1
+    enabled: true
+    deceleration: 0.5     # 1/s, fastest fall of ṡ
+    acceleration: 0.1     # 1/s, fastest rise of ṡ back towards 1
+    min_ratio: 0.1
+    target_usage: 0.8     # hold max(|τ|/τ_max, |slip|/allowed) at this
+    gain: 2.0             # 1/s per unit of usage error
+  ground_estimation:      # online θ = (lateral scale, c_rr) of platform.ground
+    enabled: true
+    lateral_gain: 0.02
+    rolling_gain: 0.002
+    lateral_scale_bounds: [0.2, 5.0]
+    rolling_bounds: [0.0, 0.2]
+    min_speed: 0.2        # m/s, frozen below
 
 trajectory:
   kind: circle

@@ -97,6 +97,10 @@ ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
         "deceleration": Field(float, 0.5, positive, doc="1/s, ṡ falls this fast while limited"),
         "acceleration": Field(float, 0.1, positive, doc="1/s, ṡ recovers this fast towards 1"),
         "min_ratio": Field(float, 0.1, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ"),
+        "target_usage": Field(
+            float, 0.8, doc="limit usage ρ* held: max(|τ|/τ_max, |slip|/allowed), in (0, 1]"
+        ),
+        "gain": Field(float, 2.0, positive, doc="1/s of s̈ per unit of usage error"),
     },
     "ground_estimation": {
         "enabled": Field(bool, True, doc="adapt θ = (lateral scale, c_rr) of platform.ground"),
@@ -129,7 +133,12 @@ def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
             t["headroom"],
         ),
         "governor": GovernorSettings(
-            g["enabled"], g["deceleration"], g["acceleration"], g["min_ratio"]
+            g["enabled"],
+            g["deceleration"],
+            g["acceleration"],
+            g["min_ratio"],
+            g["target_usage"],
+            g["gain"],
         ),
         "ground_estimation": GroundEstimationSettings(
             e["enabled"],

@@ -202,5 +202,8 @@ class BaselineController:
             lateral_slip_estimate=0.0,
             sideslip=0.0,
             dynamic=None,
+            limit_usage=1.0
+            if loop.saturated
+            else float(np.abs(loop.torque).max()) / self.params.torque_limit,
         )
         return ControllerState(wheel_integral=loop.next_integral), output

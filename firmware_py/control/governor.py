@@ -9,12 +9,16 @@ reference becomes p(s(t)).  Chain rule, with p the sample at s::
 
 so the pose stays on the path's geometry and the kinematic law gets consistent derivatives.
 
-ṡ is driven by the controller's own report of the last tick: while the driven wheels are
-traction-limited or at the torque limit, ṡ decreases at ``deceleration`` (1/s²·s, i.e. per
-second); otherwise it rises back towards 1 at ``acceleration``.  A model cap ``ṡ ≤ ω_max/|ω(s)|``
-(the largest steady yaw rate the estimated ground allows, :mod:`firmware_py.model.steady_turn`)
-is optional.  ṡ is clamped to [``min_ratio``, 1] and s̈ is bounded, so the reference is C¹ in
-pose and its acceleration has bounded jumps.  Pure: no clock, no bus.
+ṡ is driven by the controller's own report of the last tick, its *limit usage* ρ ≥ 0: the
+largest, over the driven wheels, of |τ_i|/τ_max and |v_s,i|/a_i (slip against the traction
+limiter's allowed slip; ρ ≥ 1: a limit acts).  An integral law keeps ρ at ``target_usage``::
+
+    s̈ = clip(gain·(ρ* − ρ), −deceleration, acceleration),   ṡ ∈ [min_ratio, 1]
+
+so ṡ slows before the limits bite, rises back to 1 when the ground allows (ρ < ρ*), and never
+jumps (s̈ bounded, ṡ continuous): the reference is C¹ in pose.  A continuous ρ, not an on/off
+"limited" flag, is what avoids the limit cycle an on/off rule produces (slow, recover, hit the
+limit again).  An optional cap ṡ ≤ ``ratio_cap`` comes from the caller.  Pure.
 """
 
 from __future__ import annotations
@@ -34,12 +38,18 @@ class GovernorSettings:
     """``controller.governor``: rates in 1/s (ṡ per second), ``min_ratio`` dimensionless."""
 
     enabled: bool = True
-    deceleration: float = 0.5  # 1/s, how fast ṡ falls while limited
-    acceleration: float = 0.1  # 1/s, how fast ṡ recovers towards 1
+    deceleration: float = 0.5  # 1/s, the fastest ṡ may fall
+    acceleration: float = 0.1  # 1/s, the fastest ṡ may recover towards 1
     min_ratio: float = 0.1  # lowest ṡ, in [0, 1]
+    target_usage: float = 0.8  # ρ*, the limit usage the governor holds, in (0, 1]
+    gain: float = 2.0  # 1/s per unit of usage error
 
     def __post_init__(self) -> None:
-        for key in ("deceleration", "acceleration"):
+        if not (0.0 < self.target_usage <= 1.0):
+            raise GovernorSettingsError(
+                f"controller.governor.target_usage: must be in (0, 1], got {self.target_usage!r}"
+            )
+        for key in ("deceleration", "acceleration", "gain"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise GovernorSettingsError(
@@ -94,20 +104,19 @@ class SpeedGovernor:
         """The reference for this tick."""
         return reference_at(trajectory, path.s, path.s_dot, path.s_ddot)
 
-    def advance(self, path: PathState, limited: bool, ratio_cap: float = 1.0) -> PathState:
+    def advance(self, path: PathState, usage: float, ratio_cap: float = 1.0) -> PathState:
         """The path state one period later.
 
-        ``limited``: the last tick was traction-limited or saturated; ``ratio_cap``: the
-        largest ṡ the model allows at the current path point (1: no cap).
+        ``usage``: the last tick's limit usage ρ (see the module doc; NaN counts as 1);
+        ``ratio_cap``: the largest ṡ allowed at the current path point (1: no cap).
         """
         cfg = self.settings
+        rho = usage if math.isfinite(usage) else 1.0
         ceiling = min(1.0, max(cfg.min_ratio, ratio_cap))
-        if limited:
-            s_dot = path.s_dot - cfg.deceleration * self.dt
-        elif path.s_dot > ceiling:
+        rate = min(cfg.acceleration, max(-cfg.deceleration, cfg.gain * (cfg.target_usage - rho)))
+        s_dot = path.s_dot + rate * self.dt
+        if s_dot > ceiling:
             s_dot = max(ceiling, path.s_dot - cfg.deceleration * self.dt)
-        else:
-            s_dot = min(ceiling, path.s_dot + cfg.acceleration * self.dt)
         s_dot = min(1.0, max(cfg.min_ratio, s_dot))
         s_ddot = (s_dot - path.s_dot) / self.dt
         return PathState(path.s + 0.5 * (path.s_dot + s_dot) * self.dt, s_dot, s_ddot)

@@ -104,6 +104,7 @@ class ControlOutput:
     sideslip: float  # rad, the β fed forward (0 without slip compensation)
     dynamic: DynamicCommand | None = None  # the factitious law's full command; None: baseline
     traction_limited: bool = False  # a traction bound (not the motor limit) clipped a wheel
+    limit_usage: float = 0.0  # ρ: max of |τ asked|/τ_max and |slip|/allowed (the governor's input)
     ground_estimate: tuple[float, float] | None = None  # θ̂ = (θ_lat, c_rr) used this tick
 
 
@@ -152,9 +153,10 @@ class TrackingController:
         else:
             kin = samson_law(measurement.pose, twist, desired, self.settings.samson)
         bound = caps = margin = None
+        slip_usage = 0.0
         if self.traction is not None:
             caps = self.traction.initial() if state.traction_caps is None else state.traction_caps
-            bound, margin = self.traction.bound(caps, nu)
+            bound, margin, slip_usage = self.traction.bound(caps, nu)
         theta = regressor = resistance = None
         if self.ground is not None:
             theta = state.ground_estimate
@@ -190,6 +192,9 @@ class TrackingController:
             sideslip=sideslip,
             dynamic=command,
             traction_limited=traction_limited,
+            limit_usage=max(
+                slip_usage, float(np.abs(command.torque_unclipped).max()) / self.params.torque_limit
+            ),
             ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
         )
         next_state = ControllerState(

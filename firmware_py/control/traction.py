@@ -89,14 +89,15 @@ class TractionLimiter:
     def initial(self) -> Vector:
         return np.full(len(DRIVEN_WHEELS), self.torque_limit)
 
-    def bound(self, caps: Vector, nu: Vector) -> tuple[Vector, Vector]:
-        """(bound on |τ1|, |τ4| now in N·m, slip margin a − |v_s| in m/s) from ν and the caps."""
+    def bound(self, caps: Vector, nu: Vector) -> tuple[Vector, Vector, float]:
+        """(bound on |τ1|, |τ4| in N·m, slip margin a − |v_s| in m/s, max |v_s|/a) now."""
         cfg = self.settings
         slip, contact = driven_wheel_slip(self.params, nu)
         allowed = cfg.slip_ratio_limit * np.maximum(np.abs(contact), cfg.speed_floor)
         margin = allowed - np.abs(slip)
         excess = np.maximum(0.0, -margin)
-        return np.clip(caps - cfg.proportional_gain * excess, 0.0, self.torque_limit), margin
+        bound = np.clip(caps - cfg.proportional_gain * excess, 0.0, self.torque_limit)
+        return bound, margin, float(np.max(np.abs(slip) / allowed))
 
     def next_caps(self, caps: Vector, margin: Vector, applied: Vector) -> Vector:
         """The integral bounds one period later, given the torques (τ1, τ4) applied now."""

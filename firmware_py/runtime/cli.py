@@ -97,6 +97,14 @@ def build_parser() -> argparse.ArgumentParser:
     feas = sub.add_parser("feasibility", help="verdict of the method for all 15 constraint sets")
     feas.add_argument("--config", type=Path, default=None)
     feas.add_argument("--markdown", action="store_true", help="print a Markdown table")
+    feas.add_argument(
+        "--surface",
+        help="asphalt | grass | ice | config (the config's sim.physical.surface, preset or "
+        "mapping): print the steady turns the ground allows instead",
+    )
+    feas.add_argument(
+        "--speed", type=_positive_float, action="append", help="m/s (repeatable; default 0.5 1 2)"
+    )
 
     sub.add_parser(
         "evaluate",
@@ -219,11 +227,46 @@ def _cmd_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_turn_feasibility(cfg: dict[str, Any], surface_arg: str, speeds: list[float]) -> int:
+    """``ssmp feasibility --surface``: largest steady yaw rate and smallest radius per speed."""
+    from firmware_py.config import platform_parameters
+    from firmware_py.model.steady_turn import ground_from_surface, turn_limits
+    from sim_bus.physical_parameters import TyreSurface
+
+    spec = (
+        cfg["sim"]["physical"].get("surface", "asphalt") if surface_arg == "config" else surface_arg
+    )
+    try:
+        surface = TyreSurface.from_config(spec)
+    except ValueError as exc:
+        raise UsageError(f"ssmp: --surface: {exc}") from None
+    ground = ground_from_surface(surface.mu, surface.lateral_stiffness, surface.rolling_resistance)
+    params = platform_parameters(cfg).with_ground(ground)
+    print(
+        f"surface {surface.name}: mu {surface.mu:g}, lateral stiffness "
+        f"{surface.lateral_stiffness:g} s/m, rolling {surface.rolling_resistance:g} "
+        f"(model: v_s = {ground.smoothing_velocity:.4g} m/s, static loads, set 1234)"
+    )
+    print(
+        "| speed [m/s] | max yaw rate left [rad/s] | min radius left [m] "
+        "| max yaw rate right [rad/s] | min radius right [m] |"
+    )
+    print("|---|---|---|---|---|")
+    for lim in turn_limits(params, tuple(speeds)):
+        print(
+            f"| {lim.speed:g} | {lim.max_yaw_rate_left:.4f} | {lim.min_radius_left:.2f} "
+            f"| {lim.max_yaw_rate_right:.4f} | {lim.min_radius_right:.2f} |"
+        )
+    return EXIT_OK
+
+
 def _cmd_feasibility(args: argparse.Namespace) -> int:
     from firmware_py.config import platform_parameters
     from firmware_py.model.feasibility import feasibility_table
 
     cfg = load_config(args.config)
+    if args.surface is not None:
+        return _cmd_turn_feasibility(cfg, args.surface, args.speed or [0.5, 1.0, 2.0])
     rows = feasibility_table(platform_parameters(cfg))
     if args.markdown:
         print("| set | m | factitious inputs | rank of ∂u_v/∂η̇x,r | chassis actuated | verdict |")

@@ -210,7 +210,7 @@ class FirmwareLoop:
             ):
                 self._controller_state = new_state
                 if governor is not None:
-                    self._path = governor.advance(self._path, output.saturated)
+                    self._path = governor.advance(self._path, output.limit_usage)
                 torque = command
                 io.command(torque, now, enable=True)
             else:

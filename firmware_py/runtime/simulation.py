@@ -249,7 +249,7 @@ def _run_direct(
             break
         recorder.add(t, truth, sample, out)
         if path is not None:
-            path = governor.advance(path, out.saturated)
+            path = governor.advance(path, out.limit_usage)
         plant.step(float(out.torque[0]), float(out.torque[1]), dt)
         if progress is not None and k % report_every == 0:
             progress(k / ticks)
