@@ -1,0 +1,76 @@
+"""The recommended configuration in closed loop on the physical plant, one default ground model
+for every surface: no fault, no spin-out, u_v at round-off, the governor within 0 ≤ ṡ ≤ 1."""
+
+from __future__ import annotations
+
+import pytest
+
+from firmware_py.config import load_config
+from firmware_py.runtime.simulation import run_simulation
+
+SURFACES = ("asphalt", "grass", "ice")
+BETWEEN_PRESETS = {"preset": "grass", "mu": 0.25, "lateral_stiffness": 10.0}
+
+
+def _report(surface, trajectory: str, duration: float, **controller) -> dict:
+    cfg = load_config(
+        None,
+        {
+            "trajectory": {"kind": trajectory},
+            "controller": controller,
+            "sim": {
+                "plant": "physical",
+                "physical": {"surface": surface},
+                "duration_s": duration,
+                "initial_offset": [0.0, 0.0, 0.0],
+            },
+        },
+    )
+    return run_simulation(cfg).report
+
+
+def _assert_safe(report: dict) -> None:
+    assert report["faults"] == []
+    assert report["max_wheel_slip"] <= 0.5
+    assert report["max_abs_factitious_input"] < 1e-9
+    assert 0.0 <= report["path_speed_ratio_min"] <= report["path_speed_ratio_mean"] <= 1.0
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+def test_circle_start_runs_without_fault_or_spin_on_every_surface(surface):
+    report = _report(surface, "circle", 10.0)
+    _assert_safe(report)
+    assert report["rms_contour_error_m"] < 0.4
+
+
+def test_a_surface_between_the_presets_runs():
+    _assert_safe(_report(BETWEEN_PRESETS, "figure8", 10.0))
+
+
+def test_the_governor_slows_the_asphalt_circle_and_the_traction_limit_acts():
+    """On asphalt 0.1 rad/s is more than the front wheels can hold (ssmp feasibility)."""
+    report = _report("asphalt", "circle", 12.0)
+    _assert_safe(report)
+    assert report["path_speed_ratio_min"] < 0.95
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("trajectory", ["square", "figure8"])
+def test_square_and_figure8_run_30_s_on_every_surface(surface, trajectory):
+    _assert_safe(_report(surface, trajectory, 30.0))
+
+
+@pytest.mark.slow
+def test_without_the_additions_the_asphalt_circle_spins_a_wheel():
+    """The finding the additions answer: the plain law on asphalt spins a driven wheel out."""
+    report = _report(
+        "asphalt",
+        "circle",
+        30.0,
+        traction={"enabled": False},
+        governor={"enabled": False},
+        ground_estimation={"enabled": False},
+        clip_feedback=False,
+    )
+    assert report["faults"] or report["max_wheel_slip"] > 0.5
