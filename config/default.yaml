@@ -28,13 +28,14 @@ controller:
   kd: [20.0, 20.0]        # N·m·s/rad for η1, η2
   k_factitious: 20.0      # N·m·s/rad for η3 and free-wheel slips (= their Kd entries)
   rate_hz: 500.0
-  slip_compensation: false
+  slip_compensation: true
   # issue 11, docs/control-core.md "Robust additions": the recommended configuration
   clip_feedback: true     # clipped torques fed back into the integrated extra references
+  sideslip_rate: false    # slip compensation without the β̇ feed-forward (docs: why)
   traction:               # slip limiter on the driven wheels, from their M/T rates
     enabled: true
     slip_ratio_limit: 0.2 # allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)
-    speed_floor: 0.1      # m/s
+    speed_floor: 0.25     # m/s
     proportional_gain: 100.0  # N·m per m/s of excess slip
     integral_gain: 400.0  # N·m/s per m/s of slip margin
     headroom: 2.0         # N·m above the last applied torque the bound may sit
@@ -45,10 +46,11 @@ controller:
     min_ratio: 0.1
     target_usage: 0.8     # hold max(|τ|/τ_max, |slip|/allowed) at this
     gain: 2.0             # 1/s per unit of usage error
+    count_torque_limit: false  # the usage is the driven wheels' slip only
   ground_estimation:      # online θ = (lateral scale, c_rr) of platform.ground
     enabled: true
     lateral_gain: 0.02
-    rolling_gain: 0.002
+    rolling_gain: 0.03
     lateral_scale_bounds: [0.2, 5.0]
     rolling_bounds: [0.0, 0.2]
     min_speed: 0.2        # m/s, frozen below

@@ -78,12 +78,15 @@ ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
     "clip_feedback": Field(
         bool, True, doc="feed the clipped torques back into the integrated extra references"
     ),
+    "sideslip_rate": Field(
+        bool, False, doc="slip compensation also feeds β̇ forward (off: see control-core.md)"
+    ),
     "traction": {
         "enabled": Field(bool, True, doc="slip limiter on the driven wheels (M/T rates)"),
         "slip_ratio_limit": Field(
             float, 0.2, positive, doc="allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)"
         ),
-        "speed_floor": Field(float, 0.1, positive, doc="m/s, floor of the slip denominator"),
+        "speed_floor": Field(float, 0.25, positive, doc="m/s, floor of the slip denominator"),
         "proportional_gain": Field(
             float, 100.0, non_negative, doc="N·m per m/s of slip above the allowed"
         ),
@@ -101,11 +104,14 @@ ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
             float, 0.8, doc="limit usage ρ* held: max(|τ|/τ_max, |slip|/allowed), in (0, 1]"
         ),
         "gain": Field(float, 2.0, positive, doc="1/s of s̈ per unit of usage error"),
+        "count_torque_limit": Field(
+            bool, False, doc="usage also counts |τ asked|/τ_max; false: the slip usage only"
+        ),
     },
     "ground_estimation": {
         "enabled": Field(bool, True, doc="adapt θ = (lateral scale, c_rr) of platform.ground"),
         "lateral_gain": Field(float, 0.02, non_negative, doc="Γ of the lateral scale"),
-        "rolling_gain": Field(float, 0.002, non_negative, doc="Γ of c_rr"),
+        "rolling_gain": Field(float, 0.03, non_negative, doc="Γ of c_rr"),
         "lateral_scale_bounds": Field(
             "floats", [0.2, 5.0], length=2, doc="[low, high] of the lateral scale (1: as given)"
         ),
@@ -124,6 +130,7 @@ def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
     g, t, e = c["governor"], c["traction"], c["ground_estimation"]
     return {
         "clip_feedback": c["clip_feedback"],
+        "sideslip_rate": c["sideslip_rate"],
         "traction": TractionSettings(
             t["enabled"],
             t["slip_ratio_limit"],
@@ -139,6 +146,7 @@ def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
             g["min_ratio"],
             g["target_usage"],
             g["gain"],
+            g["count_torque_limit"],
         ),
         "ground_estimation": GroundEstimationSettings(
             e["enabled"],

@@ -125,21 +125,25 @@ def test_traction_bound_cuts_a_spinning_wheel_and_recovers_when_it_grips():
     caps = limiter.initial()
     grip = _nu(1.0, 0.0, 1.0 / 0.254, 1.0 / 0.254)
     spin = _nu(1.0, 0.0, 3.0 / 0.254, 1.0 / 0.254)  # wheel 1: rim 3 m/s on ground at 1 m/s
-    bound, margin, usage = limiter.bound(caps, grip)
-    assert bound == pytest.approx([40.0, 40.0]) and usage == pytest.approx(0.0, abs=1e-12)
+    check = limiter.bound(caps, grip)
+    assert check.bound == pytest.approx([40.0, 40.0])
+    assert check.usage == pytest.approx(0.0, abs=1e-12)
     applied = np.array([20.0, 20.0])
     for _ in range(50):
-        bound, margin, usage = limiter.bound(caps, spin)
-        assert usage == pytest.approx(2.0 / 0.2)
-        applied = np.minimum(applied, bound)
-        caps = limiter.next_caps(caps, margin, applied)
-    assert bound[0] < 1.0  # the spinning wheel lost its torque within 0.1 s
-    assert bound[1] == pytest.approx(min(40.0, 20.0 + 2.0))  # the gripping one kept its own
-    for _ in range(round(2.0 / DT)):
-        bound, margin, _ = limiter.bound(caps, grip)
-        applied = np.full(2, 40.0)
-        caps = limiter.next_caps(caps, margin, np.minimum(applied, bound))
-    assert bound == pytest.approx([40.0, 40.0])
+        check = limiter.bound(caps, spin)
+        assert check.usage == pytest.approx(2.0 / 0.2)
+        applied = np.minimum(applied, check.bound)
+        caps = limiter.next_caps(caps, check, applied)
+    assert check.bound[0] < 1.0  # the spinning wheel lost its torque within 0.1 s
+    assert check.bound[1] == pytest.approx(40.0)  # the gripping one kept the motor limit
+    near = _nu(1.0, 0.0, 1.15 / 0.254, 1.0 / 0.254)  # slip 0.15 of 0.2 allowed: integrating
+    check = limiter.bound(caps, near)
+    caps = limiter.next_caps(caps, check, np.minimum(applied, check.bound))
+    assert caps[0] <= applied[0] + TractionSettings().headroom
+    for _ in range(5):
+        check = limiter.bound(caps, grip)
+        caps = limiter.next_caps(caps, check, np.minimum(np.full(2, 40.0), check.bound))
+    assert limiter.bound(caps, grip).bound == pytest.approx([40.0, 40.0])
 
 
 def test_traction_settings_name_the_key():

@@ -43,6 +43,7 @@ class GovernorSettings:
     min_ratio: float = 0.1  # lowest ṡ, in [0, 1]
     target_usage: float = 0.8  # ρ*, the limit usage the governor holds, in (0, 1]
     gain: float = 2.0  # 1/s per unit of usage error
+    count_torque_limit: bool = False  # ρ also counts |τ asked|/τ_max (not only the slip)
 
     def __post_init__(self) -> None:
         if not (0.0 < self.target_usage <= 1.0):

@@ -46,7 +46,7 @@ class GroundEstimationSettings:
 
     enabled: bool = True
     lateral_gain: float = 0.02
-    rolling_gain: float = 0.002
+    rolling_gain: float = 0.03
     lateral_scale_bounds: tuple[float, float] = (0.2, 5.0)
     rolling_bounds: tuple[float, float] = (0.0, 0.2)
     min_speed: float = 0.2

@@ -61,6 +61,7 @@ class ControllerSettings:
     governor: GovernorSettings = GOVERNOR_OFF
     ground_estimation: GroundEstimationSettings = GROUND_ESTIMATION_OFF
     clip_feedback: bool = False
+    sideslip_rate: bool = False  # feed β̇ into the slip-compensated law (docs: why it is off)
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,17 +147,19 @@ class TrackingController:
         sideslip, sideslip_rate = 0.0, 0.0
         if self.settings.slip_compensation:
             sideslip = self._sideslip(-r * float(extra_ref[0]), twist.vx)
-            sideslip_rate = self._sideslip_rate(state, sideslip)
+            if self.settings.sideslip_rate:
+                sideslip_rate = self._sideslip_rate(state, sideslip)
             kin = slip_compensated_law(
                 measurement.pose, twist, desired, self.settings.samson, sideslip, sideslip_rate
             )
         else:
             kin = samson_law(measurement.pose, twist, desired, self.settings.samson)
-        bound = caps = margin = None
+        bound = caps = check = None
         slip_usage = 0.0
         if self.traction is not None:
             caps = self.traction.initial() if state.traction_caps is None else state.traction_caps
-            bound, margin, slip_usage = self.traction.bound(caps, nu)
+            check = self.traction.bound(caps, nu)
+            bound, slip_usage = check.bound, check.usage
         theta = regressor = resistance = None
         if self.ground is not None:
             theta = state.ground_estimate
@@ -173,9 +176,9 @@ class TrackingController:
             torque_bound=bound,
         )
         traction_limited = False
-        if self.traction is not None and caps is not None and margin is not None:
-            traction_limited = bool(np.any(np.abs(command.torque_unclipped) > bound))
-            caps = self.traction.next_caps(caps, margin, command.torque)
+        if self.traction is not None and caps is not None and check is not None:
+            traction_limited = bool(np.any(np.abs(command.torque_unclipped) > check.bound))
+            caps = self.traction.next_caps(caps, check, command.torque)
         next_theta = theta
         if self.ground is not None and theta is not None and regressor is not None:
             excited = self.ground.excited(twist.vx, command.saturated)
@@ -192,9 +195,7 @@ class TrackingController:
             sideslip=sideslip,
             dynamic=command,
             traction_limited=traction_limited,
-            limit_usage=max(
-                slip_usage, float(np.abs(command.torque_unclipped).max()) / self.params.torque_limit
-            ),
+            limit_usage=self._limit_usage(slip_usage, command),
             ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
         )
         next_state = ControllerState(
@@ -205,6 +206,13 @@ class TrackingController:
             sideslip_rate=sideslip_rate,
         )
         return next_state, output
+
+    def _limit_usage(self, slip_usage: float, command: DynamicCommand) -> float:
+        """ρ for the governor: the slip usage, and |τ asked|/τ_max if the governor counts it."""
+        if not self.settings.governor.count_torque_limit:
+            return slip_usage
+        torque = float(np.abs(command.torque_unclipped).max()) / self.params.torque_limit
+        return max(slip_usage, torque)
 
     @staticmethod
     def _sideslip(vy_estimate: float, vx: float) -> float:

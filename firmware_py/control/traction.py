@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,7 +51,7 @@ class TractionSettings:
 
     enabled: bool = True
     slip_ratio_limit: float = 0.2
-    speed_floor: float = 0.1
+    speed_floor: float = 0.25
     proportional_gain: float = 100.0
     integral_gain: float = 400.0
     headroom: float = 2.0
@@ -77,6 +78,16 @@ def driven_wheel_slip(params: PlatformParameters, nu: Vector) -> tuple[Vector, V
     return rim - contact, contact
 
 
+class SlipCheck(NamedTuple):
+    """One tick of the limiter: bounds (N·m), margins a − |v_s| and allowed slips a (m/s) of
+    wheels 1 and 4, and the usage max |v_s|/a (-)."""
+
+    bound: Vector
+    margin: Vector
+    allowed: Vector
+    usage: float
+
+
 class TractionLimiter:
     """The per-wheel torque bounds; the state is the integral bounds c (N·m, one per wheel)."""
 
@@ -89,20 +100,26 @@ class TractionLimiter:
     def initial(self) -> Vector:
         return np.full(len(DRIVEN_WHEELS), self.torque_limit)
 
-    def bound(self, caps: Vector, nu: Vector) -> tuple[Vector, Vector, float]:
-        """(bound on |τ1|, |τ4| in N·m, slip margin a − |v_s| in m/s, max |v_s|/a) now."""
+    def bound(self, caps: Vector, nu: Vector) -> SlipCheck:
+        """The bounds on |τ1|, |τ4| for this tick, from ν and the integral bounds ``caps``."""
         cfg = self.settings
         slip, contact = driven_wheel_slip(self.params, nu)
         allowed = cfg.slip_ratio_limit * np.maximum(np.abs(contact), cfg.speed_floor)
         margin = allowed - np.abs(slip)
         excess = np.maximum(0.0, -margin)
         bound = np.clip(caps - cfg.proportional_gain * excess, 0.0, self.torque_limit)
-        return bound, margin, float(np.max(np.abs(slip) / allowed))
+        return SlipCheck(bound, margin, allowed, float(np.max(np.abs(slip) / allowed)))
 
-    def next_caps(self, caps: Vector, margin: Vector, applied: Vector) -> Vector:
-        """The integral bounds one period later, given the torques (τ1, τ4) applied now."""
+    def next_caps(self, caps: Vector, check: SlipCheck, applied: Vector) -> Vector:
+        """The integral bounds one period later, given the torques (τ1, τ4) applied now.
+
+        A wheel that grips well (slip under half the allowed, margin > a/2) gets the motor
+        limit back at once; near the limit the bound integrates, held within ``headroom`` of
+        the torque applied.
+        """
         cfg = self.settings
         raised = np.minimum(
-            caps + self.dt * cfg.integral_gain * margin, np.abs(applied) + cfg.headroom
+            caps + self.dt * cfg.integral_gain * check.margin, np.abs(applied) + cfg.headroom
         )
-        return np.clip(raised, 0.0, self.torque_limit)
+        gripping = check.margin > 0.5 * check.allowed
+        return np.where(gripping, self.torque_limit, np.clip(raised, 0.0, self.torque_limit))
