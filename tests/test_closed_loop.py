@@ -14,7 +14,11 @@ pytestmark = pytest.mark.slow
 
 def _run(label: str = "1234", trajectory: str = "circle", duration: float = 40.0, **extra):
     overrides = {
-        "controller": {"constraint_set": label, **extra.pop("controller", {})},
+        "controller": {
+            "constraint_set": label,
+            "slip_compensation": False,  # the paper's law; the default config compensates
+            **extra.pop("controller", {}),
+        },
         "trajectory": {"kind": trajectory},
         "sim": {"duration_s": duration},
     }

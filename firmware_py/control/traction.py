@@ -113,13 +113,11 @@ class TractionLimiter:
     def next_caps(self, caps: Vector, check: SlipCheck, applied: Vector) -> Vector:
         """The integral bounds one period later, given the torques (τ1, τ4) applied now.
 
-        A wheel that grips well (slip under half the allowed, margin > a/2) gets the motor
-        limit back at once; near the limit the bound integrates, held within ``headroom`` of
-        the torque applied.
+        The bound integrates the slip margin and is held within ``headroom`` of the torque
+        applied, so it rises with the law's torque at up to headroom per period.
         """
         cfg = self.settings
         raised = np.minimum(
             caps + self.dt * cfg.integral_gain * check.margin, np.abs(applied) + cfg.headroom
         )
-        gripping = check.margin > 0.5 * check.allowed
-        return np.where(gripping, self.torque_limit, np.clip(raised, 0.0, self.torque_limit))
+        return np.clip(raised, 0.0, self.torque_limit)
