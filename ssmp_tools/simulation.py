@@ -51,7 +51,7 @@ from sim_bus.plant.ideal import IdealPlant
 from sim_bus.plant.physical import PhysicalPlant
 from sim_bus.settings import SimSettings
 from ssmp_tools.direct_link import DirectIO
-from ssmp_tools.metrics import summarize
+from ssmp_tools.metrics import path_geometry, summarize
 from ssmp_tools.recorder import RunRecorder
 
 Plant = IdealPlant | PhysicalPlant
@@ -138,7 +138,7 @@ def run_simulation(
     duration = cfg["sim"]["duration_s"]
     plant = plant if plant is not None else build_plant(cfg)
     clock = SimClock()
-    recorder = RunRecorder()
+    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
     node: SimulatorNode | None = None
     channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
     bus_cfg = {**cfg["bus"], "interface": "lockstep", "channel": channel}
@@ -194,7 +194,10 @@ def run_simulation(
         progress(1.0)
     record = recorder.record(fault_lines(loop.supervisor), loop.controller.model.m - 2)
     meta = _run_meta(cfg, loop, link, record)
-    report = summarize(record, meta) if len(record.time) else {**meta, "faults": record.faults}
+    geometry = path_geometry(loop.trajectory, meta["duration_s"]) if len(record.time) else None
+    report = (
+        summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": record.faults}
+    )
     report["supervisor"] = loop.fault_summary()
     if link != "direct":
         report["rejected_frames"] = rejection_counts(codec)
@@ -256,7 +259,7 @@ def run_realtime_simulation(
     if not separate:
         section = {**section, "interface": "virtual", "channel": f"ssmp-rt-{os.getpid()}"}
     firmware_codec = Codec.default()
-    recorder = RunRecorder()
+    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
     clock = RealClock()
     started_at = clock.now()
     stop_plant = threading.Event()
@@ -348,7 +351,8 @@ def run_realtime_simulation(
     meta = _run_meta(cfg, loop, f"realtime {section['interface']}:{section['channel']}", record)
     meta["pose_source"] = "localization frames" if plant is None else "plant truth"
     meta["max_lateness_s"] = loop.stats.max_lateness
-    report = summarize(record, meta) if len(record.time) else {**meta, "faults": faults}
+    geometry = path_geometry(loop.trajectory, meta["duration_s"]) if len(record.time) else None
+    report = summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": faults}
     report["supervisor"] = loop.fault_summary()
     return SimulationOutcome(record, report, loop, node)
 
