@@ -9,7 +9,14 @@ from pathlib import Path
 from typing import NoReturn
 
 from firmware_py.config import ConfigError
-from ssmp_tools.evaluate.spec import LINKS, QUICK_DURATION_S, TRAJECTORIES, EvaluationError
+from ssmp_tools.evaluate.spec import (
+    CONTROLLERS,
+    GROUNDS,
+    LINKS,
+    QUICK_DURATION_S,
+    TRAJECTORIES,
+    EvaluationError,
+)
 from ssmp_tools.evaluate.study import evaluate
 
 
@@ -37,6 +44,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--link", choices=LINKS, default="bus")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--controllers", nargs="+", choices=CONTROLLERS, default=None, help="default: all"
+    )
+    parser.add_argument(
+        "--ground",
+        choices=GROUNDS,
+        default="matched",
+        help="matched: the controller's ground model from each surface; unmatched: the config's "
+        "on every surface (only the online estimation learns it)",
+    )
     parser.add_argument("--run-plots", action="store_true", help="a figure per run in DIR/runs")
     parser.add_argument(
         "--quick",
@@ -63,6 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             run_plots=args.run_plots,
             quick=args.quick,
+            controllers=args.controllers,
+            ground=args.ground,
         )
     except (EvaluationError, ConfigError) as exc:
         print(f"ssmp evaluate: error: {exc}", file=sys.stderr)

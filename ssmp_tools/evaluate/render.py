@@ -14,6 +14,9 @@ from ssmp_tools.evaluate.spec import SURFACE_LEVELS, _rms, answer
 _COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("duration_s", "ran [s]", ".1f"),
     ("rms_position_error_m", "RMS pos. [m]", ".4f"),
+    ("rms_contour_error_m", "RMS contour [m]", ".4f"),
+    ("max_wheel_slip", "max wheel slip", ".3f"),
+    ("path_speed_ratio_mean", "ṡ mean", ".2f"),
     ("max_position_error_m", "max pos. [m]", ".4f"),
     ("rms_heading_error_rad", "RMS heading [rad]", ".4f"),
     ("rms_torque_nm", "torque RMS [N·m]", ".2f"),
@@ -36,8 +39,17 @@ def render_markdown(
         "",
         f"Physical plant, link `{s['link']}`, {s['duration_s']:g} s per run, seed {s['seed']}; "
         f"start on the path at rest (offset {s['initial_offset']}) with a {s['start_ramp_s']:g} s "
-        "start ramp; the controller's ground model matched to each surface "
-        "(μ = surface μ, v_s = μ/κy, no viscous term, c_rr = surface c_rr).",
+        "start ramp; "
+        + (
+            "the controller's ground model matched to each surface "
+            "(μ = surface μ, v_s = μ/κy, no viscous term, c_rr = surface c_rr)."
+            if s.get("ground", "matched") == "matched"
+            else "the config's ground model on every surface (unmatched; only the online ground "
+            "estimation, where enabled, learns the surface)."
+        ),
+        "Rows with the feasible-speed governor (the reference re-timed, ṡ ≤ 1): "
+        + (", ".join(sorted({r["configuration"] for r in runs if r.get("governor")})) or "none")
+        + "; the baseline rows run on the clock.",
         f"Configuration file: `{s['config']}`. Slip compensation on set "
         f"{s['slip_compensated_set'] or '-'}. Wall time {timing['wall_time_s']:.1f} s with "
         f"{timing['workers']} worker(s).",

@@ -18,6 +18,17 @@ from ssmp_tools.settings import load_config
 SURFACE_LEVELS: dict[str, str] = {"high": "asphalt", "medium": "grass", "low": "ice"}
 TRAJECTORIES: tuple[str, ...] = ("circle", "square", "figure8")
 LINKS: tuple[str, ...] = ("bus", "direct")
+# --controllers: the recommended law (the config's controller section as `ssmp sim` runs it), the
+# baseline with the geometric and with the calibrated track (governor off), every --sets set of the
+# plain law, and the slip-compensated law on the best of those sets.
+CONTROLLERS: tuple[str, ...] = (
+    "factitious",
+    "baseline",
+    "baseline_calibrated",
+    "sets",
+    "slip_compensated",
+)
+GROUNDS: tuple[str, ...] = ("matched", "unmatched")  # the controller's platform.ground per surface
 START_RAMP_S = 5.0  # s, quintic ramp from standstill (firmware_py.trajectory.ramp)
 START_OFFSET: tuple[float, float, float] = (0.0, 0.0, 0.0)  # forward m, lateral m, heading rad
 QUICK_DURATION_S = 8.0  # s per run in --quick mode
@@ -37,25 +48,45 @@ class Configuration:
     constraint_set: str  # the set of the factitious law; the config's set for the baseline
     slip_compensation: bool = False
     calibrated_track: bool = False  # baseline only: track_scale from calibrate_track_scale
+    recommended: bool = False  # factitious only: the config's controller section unchanged
+
+    @property
+    def controller(self) -> str:
+        """The record's ``controller``: factitious | baseline | baseline_calibrated | set |
+        set_slip_compensated."""
+        if self.kind == "baseline":
+            return "baseline_calibrated" if self.calibrated_track else "baseline"
+        if self.recommended:
+            return "factitious"
+        return "set_slip_compensated" if self.slip_compensation else "set"
 
     @property
     def name(self) -> str:
+        if self.recommended:
+            return "factitious (recommended)"
         if self.kind == "baseline":
             return "baseline (PI, calibrated track)" if self.calibrated_track else "baseline (PI)"
         return f"set {self.constraint_set}" + (" + slip comp." if self.slip_compensation else "")
 
     @property
     def slug(self) -> str:
+        if self.recommended:
+            return "factitious"
         if self.kind == "baseline":
             return "baseline-cal" if self.calibrated_track else "baseline"
         return f"set{self.constraint_set}" + ("-slipcomp" if self.slip_compensation else "")
 
     def controller_overrides(self, track_scale: float = 1.0) -> dict[str, Any]:
+        """The run's ``controller`` overrides; the baseline rows run without the governor (the
+        reference on the clock, as the calibrated baseline was measured)."""
+        if self.recommended:
+            return {"kind": "factitious"}
         section: dict[str, Any] = {"kind": self.kind, "slip_compensation": self.slip_compensation}
         if self.kind == "factitious":
             section["constraint_set"] = self.constraint_set
         else:
             section["baseline"] = {"track_scale": track_scale if self.calibrated_track else 1.0}
+            section["governor"] = {"enabled": False}
         return section
 
 
@@ -72,6 +103,7 @@ class RunSpec:
     seed: int
     plot_path: str | None = None
     track_scale: float = 1.0  # the calibrated baseline's, on this surface
+    ground: str = "matched"  # matched: platform.ground from the surface; unmatched: the config's
 
     @property
     def run_id(self) -> str:
@@ -118,12 +150,14 @@ def run_overrides(spec: RunSpec) -> dict[str, Any]:
     }
     if spec.duration_s is not None:
         sim["duration_s"] = spec.duration_s
-    return {
+    overrides: dict[str, Any] = {
         "controller": spec.configuration.controller_overrides(spec.track_scale),
         "trajectory": {"kind": spec.trajectory, "start_ramp_s": START_RAMP_S},
-        "platform": {"ground": matched_ground(SURFACE_PRESETS[preset])},
         "sim": sim,
     }
+    if spec.ground == "matched":
+        overrides["platform"] = {"ground": matched_ground(SURFACE_PRESETS[preset])}
+    return overrides
 
 
 def run_one(spec: RunSpec) -> dict[str, Any]:
@@ -144,11 +178,18 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         preset = SURFACE_LEVELS[spec.surface_level]
         title = f"{spec.configuration.name}, {spec.trajectory}, {preset}"
         figure = plot_run(outcome.record, spec.plot_path, title).name
+    controller = cfg["controller"]
+    metrics = {k: v for k, v in report.items() if isinstance(v, int | float | bool | None)}
     row = {
+        **metrics,  # every scalar report metric, flat
         "run": spec.run_id,
+        "controller": spec.configuration.controller,
+        "constraint_set": report.get("constraint_set", controller["constraint_set"]),
         "configuration": spec.configuration.name,
         "controller_kind": spec.configuration.kind,
-        "slip_compensation": spec.configuration.slip_compensation,
+        "ground": spec.ground,
+        "governor": bool(controller["governor"]["enabled"]),
+        "slip_compensation": bool(controller["slip_compensation"]),
         "calibrated_track": spec.configuration.calibrated_track,
         "track_scale": cfg["controller"]["baseline"]["track_scale"]
         if spec.configuration.kind == "baseline"
@@ -187,7 +228,9 @@ def _finite(value: Any) -> Any:
 
 
 def best_set(rows: Sequence[dict[str, Any]], set_labels: Sequence[str]) -> str:
-    """The set with the fewest faulted runs, then the lowest mean RMS position error."""
+    """The set with the fewest faulted runs, then the lowest mean RMS position error of its runs
+    that did not fault (a run that faulted early covers less of the path: its RMS is not
+    comparable)."""
     if not set_labels:
         raise EvaluationError("sets: the slip-compensated variant needs at least one set")
 
@@ -195,11 +238,12 @@ def best_set(rows: Sequence[dict[str, Any]], set_labels: Sequence[str]) -> str:
         mine = [
             r
             for r in rows
-            if r["controller_kind"] == "factitious"
+            if r.get("controller", "set") == "set"
+            and r["controller_kind"] == "factitious"
             and not r["slip_compensation"]
             and r["report"].get("constraint_set") == label
         ]
-        errors = [_rms(r) for r in mine]
+        errors = [_rms(r) for r in mine if not r["faulted"]]
         finite = [e for e in errors if e is not None]
         mean = sum(finite) / len(finite) if finite else math.inf
         return sum(bool(r["faulted"]) for r in mine), mean

@@ -17,6 +17,8 @@ from ssmp_tools.console import ProgressBar
 from ssmp_tools.evaluate.render import _bar_chart, render_markdown
 from ssmp_tools.evaluate.spec import (
     CONFIG_SNAPSHOT,
+    CONTROLLERS,
+    GROUNDS,
     LINKS,
     QUICK_DURATION_S,
     QUICK_SURFACES,
@@ -56,6 +58,8 @@ def evaluate(
     run_plots: bool = False,
     quick: bool = False,
     progress: Callable[[float], None] | None = None,
+    controllers: Sequence[str] | None = None,
+    ground: str = "matched",
 ) -> EvaluationTable:
     """Run the study and write ``out_dir/evaluation.md``, ``evaluation.json`` and the figures.
 
@@ -68,6 +72,11 @@ def evaluate(
     The slip-compensated variant runs on the set with the fewest faulted runs and then the
     lowest mean RMS position error; the calibrated baseline uses, per surface, the track_scale
     of :func:`calibrate_track_scale`.
+    ``controllers``: names among :data:`CONTROLLERS` (default: ``factitious``, ``sets`` and
+    whichever of ``baseline``, ``baseline_calibrated``, ``slip_compensated`` the three flags
+    leave on); ``ground``: ``matched`` (the controller's ``platform.ground`` from each surface,
+    :func:`matched_ground`) or ``unmatched`` (the config's ground on every surface; the online
+    ground estimation, if enabled, is the only way the controller learns it).
     """
     cfg_text = None if cfg_path is None else str(cfg_path)
     if surfaces is None:
@@ -79,6 +88,17 @@ def evaluate(
     _check_choice("trajectories", trajectories, TRAJECTORIES)
     _check_choice("surfaces", surfaces, tuple(SURFACE_LEVELS))
     _check_choice("link", (link,), LINKS)
+    _check_choice("ground", (ground,), GROUNDS)
+    if controllers is None:
+        flags = (baseline, calibrated_baseline, slip_compensation)
+        names = ("baseline", "baseline_calibrated", "slip_compensated")
+        controllers = ["factitious", "sets", *(n for n, on in zip(names, flags, strict=True) if on)]
+    _check_choice("controllers", controllers, CONTROLLERS)
+    baseline = "baseline" in controllers
+    calibrated_baseline = "baseline_calibrated" in controllers
+    slip_compensation = "slip_compensated" in controllers
+    if slip_compensation and "sets" not in controllers:
+        raise EvaluationError("controllers: slip_compensated needs sets (it runs on the best set)")
     if duration is not None and not (math.isfinite(duration) and duration > 0.0):
         raise EvaluationError(f"duration: must be a number of seconds > 0, got {duration!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -107,6 +127,7 @@ def evaluate(
                 seed,
                 str(out / "runs" / f"{c.slug}-{trajectory}-{level}.png") if run_plots else None,
                 track_scales.get(level, 1.0) if c.calibrated_track else 1.0,
+                ground,
             )
             for c in configurations
             for trajectory in trajectories
@@ -114,7 +135,11 @@ def evaluate(
         ]
 
     default_set = resolved["controller"]["constraint_set"]
-    first = [Configuration("factitious", label) for label in set_labels]
+    first = []
+    if "factitious" in controllers:
+        first.append(Configuration("factitious", default_set, recommended=True))
+    if "sets" in controllers:
+        first += [Configuration("factitious", label) for label in set_labels]
     if baseline:
         first.append(Configuration("baseline", default_set))
     if calibrated_baseline:
@@ -150,8 +175,12 @@ def evaluate(
         "initial_offset": list(START_OFFSET),
         "plant": "physical",
         "surfaces": {level: SURFACE_LEVELS[level] for level in surfaces},
+        "ground": ground,
+        "controllers": list(controllers),
         "controller_ground": {
             SURFACE_LEVELS[level]: matched_ground(SURFACE_PRESETS[SURFACE_LEVELS[level]])
+            if ground == "matched"
+            else dict(resolved["platform"]["ground"])
             for level in surfaces
         },
         "sets": list(set_labels),
