@@ -86,7 +86,7 @@ ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
         "slip_ratio_limit": Field(
             float, 0.2, positive, doc="allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)"
         ),
-        "speed_floor": Field(float, 0.25, positive, doc="m/s, floor of the slip denominator"),
+        "speed_floor": Field(float, 0.1, positive, doc="m/s, floor of the slip denominator"),
         "proportional_gain": Field(
             float, 100.0, non_negative, doc="N·m per m/s of slip above the allowed"
         ),

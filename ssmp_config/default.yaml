@@ -35,7 +35,7 @@ controller:
   traction:               # slip limiter on the driven wheels, from their M/T rates
     enabled: true
     slip_ratio_limit: 0.2 # allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)
-    speed_floor: 0.25     # m/s
+    speed_floor: 0.1      # m/s
     proportional_gain: 100.0  # N·m per m/s of excess slip
     integral_gain: 400.0  # N·m/s per m/s of slip margin
     headroom: 2.0         # N·m above the last applied torque the bound may sit

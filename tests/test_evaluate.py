@@ -47,6 +47,7 @@ def test_quick_mode_writes_every_row_the_json_and_the_figure(tmp_path: Path) -> 
     best = payload["settings"]["slip_compensated_set"]
     assert best in sets
     expected = [
+        "factitious (recommended)",
         *(f"set {s}" for s in sets),
         "baseline (PI)",
         "baseline (PI, calibrated track)",
@@ -55,8 +56,21 @@ def test_quick_mode_writes_every_row_the_json_and_the_figure(tmp_path: Path) -> 
     assert [r["configuration"] for r in runs] == [c for c in expected for _ in TRAJECTORIES]
     assert {r["surface_level"] for r in runs} == {"medium"}
     assert [r["trajectory"] for r in runs] == list(TRAJECTORIES) * len(expected)
+    assert runs[0]["controller"] == "factitious" and runs[0]["governor"]
+    assert {r["controller"] for r in runs} == {
+        "factitious",
+        "set",
+        "baseline",
+        "baseline_calibrated",
+        "set_slip_compensated",
+    }
     for r in runs:
         report = r["report"]
+        assert r["ground"] == "matched" and r["surface"] == "grass"
+        assert r["constraint_set"] == report["constraint_set"]
+        for key in ("rms_contour_error_m", "max_wheel_slip", "path_speed_ratio_min"):
+            assert r[key] == report[key], (r["run"], key)  # every report metric, flat
+        assert not (r["controller_kind"] == "baseline" and r["governor"])
         assert report["plant"] == "physical" and report["link"] == "direct"
         assert report["duration_s"] == pytest.approx(QUICK_DURATION_S)
         assert r["completed"]
@@ -156,6 +170,35 @@ def test_best_set_prefers_no_faults_then_the_lowest_mean_error() -> None:
     assert best_set(rows, ["1234", "14", "124", "134"]) == "124"
 
 
+def test_best_set_does_not_average_in_the_rms_of_a_run_that_faulted_early() -> None:
+    rows = [
+        _row("factitious", "1234", 0.05),
+        _row("factitious", "1234", 0.001, faulted=True),  # stopped early: a small, partial RMS
+        _row("factitious", "124", 0.01),
+        _row("factitious", "124", 0.09, faulted=True),
+    ]
+    # one fault each; the unfaulted runs decide: 124 (0.01 m) before 1234 (0.05 m), although
+    # 1234's mean with its faulted run would be 0.0255 m against 124's 0.05 m
+    assert best_set(rows, ["1234", "124"]) == "124"
+
+
+def test_unmatched_ground_keeps_the_config_ground_and_baselines_run_on_the_clock() -> None:
+    from ssmp_tools.evaluate import RunSpec, run_overrides
+    from ssmp_tools.evaluate.spec import Configuration
+
+    recommended = Configuration("factitious", "1234", recommended=True)
+    calibrated = Configuration("baseline", "1234", calibrated_track=True)
+    spec = RunSpec(recommended, "circle", "low", None, 1.0, "direct", 0, ground="unmatched")
+    assert "platform" not in run_overrides(spec)
+    assert run_overrides(spec)["controller"] == {"kind": "factitious"}
+    matched = RunSpec(calibrated, "circle", "low", None, 1.0, "direct", 0, track_scale=2.5)
+    overrides = run_overrides(matched)
+    assert overrides["platform"]["ground"] == matched_ground(SURFACE_PRESETS["ice"])
+    assert overrides["controller"]["governor"] == {"enabled": False}
+    assert overrides["controller"]["baseline"]["track_scale"] == 2.5
+    assert (recommended.controller, calibrated.controller) == ("factitious", "baseline_calibrated")
+
+
 def test_answer_compares_the_best_factitious_run_with_the_baseline() -> None:
     rows = [
         _row("factitious", "1234", 0.06),
@@ -217,6 +260,9 @@ def test_tuning_rule_skips_saturated_runs_and_prefers_less_effort_when_tracking_
         ({"duration": -1.0}, r"duration: must be a number of seconds > 0"),
         ({"seed": -2}, r"seed: must be an integer >= 0"),
         ({"workers": 0}, r"workers: must be >= 1"),
+        ({"ground": "wet"}, r"ground: unknown value 'wet'"),
+        ({"controllers": ["pid"]}, r"controllers: unknown value 'pid'"),
+        ({"controllers": ["slip_compensated"]}, r"controllers: slip_compensated needs sets"),
     ],
 )
 def test_bad_arguments_are_refused_naming_them(

@@ -51,7 +51,7 @@ class TractionSettings:
 
     enabled: bool = True
     slip_ratio_limit: float = 0.2
-    speed_floor: float = 0.25
+    speed_floor: float = 0.1
     proportional_gain: float = 100.0
     integral_gain: float = 400.0
     headroom: float = 2.0
