@@ -110,8 +110,7 @@ def test_same_seed_gives_the_same_results_whatever_the_worker_count(tmp_path: Pa
         "link": "direct",
         "seed": 3,
         "quick": True,
-        "baseline": False,
-        "calibrated_baseline": False,
+        "controllers": ["sets", "slip_compensated"],
         "progress": lambda fraction: None,
     }
     first = evaluate(None, tmp_path / "a", workers=1, **kwargs)
