@@ -17,14 +17,14 @@ import numpy as np
 from firmware_py.control.samson import Pose, tracking_errors
 from firmware_py.control.tracking import ControlOutput
 from firmware_py.trajectory import TrajectorySample
-from ssmp_tools.metrics import RunRecord
+from ssmp_tools.metrics import WHEEL_SLIP_SPEED_FLOOR, RunRecord
 
 CHUNK_ROWS = 8192  # rows per preallocated chunk (~1.0 MB at the 16 columns of S = 1234)
 
 
 def _width(extra_dim: int) -> int:
-    """Columns of a row with ``extra_dim`` factitious inputs: 9 + k + (k + 2) + 3."""
-    return 14 + 2 * extra_dim
+    """Columns of a row with ``extra_dim`` factitious inputs: 9 + k + (k + 2) + 5."""
+    return 16 + 2 * extra_dim
 
 
 class RunRecorder:
@@ -32,13 +32,19 @@ class RunRecorder:
 
     Row layout (all float64): time (s); true pose x, y (m, world), φ (rad); desired pose;
     torques τ1, τ4 (N·m); the factitious input (width m − 2, from the first row); the η error
-    (width m); saturated (0/1); the estimated and the true lateral slip (m/s, body frame). The
-    tracking errors (body frame) are computed from the two poses when the record is made.
+    (width m); saturated (0/1); the estimated and the true lateral slip (m/s, body frame); the
+    reference's path time s (s; the governor's re-timed clock); the largest slip ratio of the
+    driven wheels 1 and 4 from the plant's truth (NaN without ``wheel_radius`` or that truth).
+    The tracking errors (body frame) are computed from the two poses when the record is made.
+
+    ``wheel_radius`` (m): needed for the driven wheels' slip ratio (contact speed = longitudinal
+    slip + r·θ̇).
     """
 
-    def __init__(self, chunk_rows: int = CHUNK_ROWS) -> None:
+    def __init__(self, wheel_radius: float | None = None, chunk_rows: int = CHUNK_ROWS) -> None:
         if chunk_rows < 1:
             raise ValueError(f"chunk_rows: {chunk_rows!r} must be at least 1")
+        self._wheel_radius = wheel_radius
         self._chunk_rows = chunk_rows
         self._chunks: list[np.ndarray] = []
         self._row = chunk_rows  # index into the newest chunk: full, so the first add allocates
@@ -73,9 +79,26 @@ class RunRecorder:
             1.0 if out.saturated else 0.0,
             math.nan if slip is None else slip,
             truth.vy,
+            desired.t,
+            self._wheel_slip(truth),
         )
         self._row += 1
         self._count += 1
+
+    def _wheel_slip(self, truth: Any) -> float:
+        """Largest |r·θ̇ − v_c| / max(|v_c|, 0.1 m/s) of the driven wheels 1 and 4 (plant truth;
+        :func:`ssmp_tools.metrics.wheel_slip_ratio` on two floats); NaN if not known."""
+        slip = getattr(truth, "longitudinal_slip", None)
+        radius = self._wheel_radius
+        if radius is None or slip is None:
+            return math.nan
+        rates = truth.wheel_rate
+        worst = 0.0
+        for wheel in (0, 3):
+            s = float(slip[wheel])
+            contact = s + radius * float(rates[wheel])
+            worst = max(worst, abs(s) / max(abs(contact), WHEEL_SLIP_SPEED_FLOOR))
+        return worst
 
     def __len__(self) -> int:
         return self._count
@@ -118,6 +141,8 @@ class RunRecorder:
             lateral_slip_estimate=self._columns(tail + 1, tail + 2)[:, 0],
             lateral_slip_true=self._columns(tail + 2, tail + 3)[:, 0],
             faults=list(faults),
+            path_time=self._columns(tail + 3, tail + 4)[:, 0],
+            wheel_slip=self._columns(tail + 4, tail + 5)[:, 0],
         )
 
 

@@ -12,6 +12,8 @@ from typing import NoReturn
 from firmware_py.config import ConfigError
 from ssmp_tools.evaluate.spec import (
     CONFIG_SNAPSHOT,
+    CONTROLLERS,
+    GROUNDS,
     LINKS,
     QUICK_DURATION_S,
     SURFACE_LEVELS,
@@ -92,6 +94,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     parser.add_argument(
+        "--controllers",
+        nargs="+",
+        choices=CONTROLLERS,
+        default=None,
+        help="which rows to run (default: all)",
+    )
+    parser.add_argument(
+        "--ground",
+        choices=GROUNDS,
+        default="matched",
+        help="matched: the controller's ground model from each surface; unmatched: the config's "
+        "on every surface (only the online estimation learns it)",
+    )
+    parser.add_argument(
         "--run-plots", action="store_true", help="a figure per run in DIR/runs (matplotlib)"
     )
     parser.add_argument(
@@ -141,6 +157,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             quick=args.quick,
             scheduler=args.scheduler,
             plots=plots,
+            controllers=args.controllers,
+            ground=args.ground,
         )
     except (EvaluationError, ConfigError) as exc:
         print(f"ssmp evaluate: error: {exc}", file=sys.stderr)
