@@ -43,8 +43,16 @@ WHEEL_SLIP_SPEED_FLOOR = 0.1  # m/s, the denominator floor of the wheel-slip rat
 _CHUNK = 512
 
 
-def path_geometry(trajectory: Any, duration_s: float) -> Vector:
-    """(M, 2) world-frame points of the trajectory's path over path times [0, duration_s]."""
+def path_geometry(trajectory: Any, duration_s: float, desired: Vector | None = None) -> Vector:
+    """(M, 2) world-frame points of the trajectory's path over path times [0, duration_s].
+
+    A reference that runs in real time (``retimable`` False: motion commands, a mission path)
+    cannot be sampled again after the run; its geometry is the ``desired`` poses (N, 3) the run
+    recorded, tick by tick."""
+    if not getattr(trajectory, "retimable", True):
+        if desired is None or len(desired) < 2:
+            raise ValueError("path_geometry: a real-time reference needs the recorded poses")
+        return np.asarray(desired, dtype=float)[:, :2].copy()
     count = max(2, math.ceil(duration_s / GEOMETRY_SPACING_S) + 1)
     times = np.linspace(0.0, max(duration_s, GEOMETRY_SPACING_S), count)
     return np.array([(p.x, p.y) for p in map(trajectory.sample, times)], dtype=float)

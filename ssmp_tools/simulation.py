@@ -266,7 +266,11 @@ def run_simulation(
         progress(1.0)
     record = recorder.record(fault_lines(loop.supervisor), loop.controller.model.m - 2)
     meta = _run_meta(cfg, loop, link, record)
-    geometry = path_geometry(loop.trajectory, meta["duration_s"]) if len(record.time) else None
+    geometry = (
+        path_geometry(loop.trajectory, meta["duration_s"], record.desired)
+        if len(record.time) > 1
+        else None
+    )
     report = (
         summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": record.faults}
     )
@@ -541,7 +545,11 @@ def run_realtime_simulation(
     meta = _run_meta(cfg, loop, f"realtime {section['interface']}:{section['channel']}", record)
     meta["pose_source"] = "localization frames" if plant is None else "plant truth"
     meta["max_lateness_s"] = loop.stats.max_lateness
-    geometry = path_geometry(loop.trajectory, meta["duration_s"]) if len(record.time) else None
+    geometry = (
+        path_geometry(loop.trajectory, meta["duration_s"], record.desired)
+        if len(record.time) > 1
+        else None
+    )
     report = summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": faults}
     report["supervisor"] = loop.fault_summary()
     return SimulationOutcome(record, report, loop, node)

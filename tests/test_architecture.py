@@ -12,6 +12,7 @@ import pytest
 
 from firmware_py.config import controller_settings, platform_parameters
 from firmware_py.control.factory import build_controller
+from firmware_py.control.governor import PathState
 from firmware_py.runtime.firmware import build_firmware, loop_settings, supervisor_limits
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.supervisor import State, Supervisor
@@ -132,3 +133,38 @@ def test_a_protocol_the_simulator_does_not_emulate_is_one_config_error() -> None
     plant = IdealPlant(PlantParameters.paper(), "1234")
     with pytest.raises(ConfigError, match=r"drivers.protocol: 'cia402'.*emulates: native"):
         simulator_node(cfg, plant, None, SimClock())  # type: ignore[arg-type]
+
+
+class RealTimeOnly:
+    """A stateful reference that must be sampled at monotonic run time (as CommandReference and
+    PausablePath must): it records every time it is asked for and refuses a step back."""
+
+    retimable = False
+
+    def __init__(self, base: Circle) -> None:
+        self.base, self.name, self.duration_s = base, "realtime-only", None
+        self.asked: list[float] = []
+
+    def admissible(self) -> bool:
+        return True
+
+    def sample(self, t: float):
+        assert not self.asked or t >= self.asked[-1], (t, self.asked[-1])
+        self.asked.append(t)
+        return self.base.sample(t)
+
+
+def test_the_governor_never_re_times_a_reference_that_runs_in_real_time() -> None:
+    """The governor samples a path at its own lagging path time s; a reference integrated in
+    real time would then run backwards (the HIL daemon died of exactly that): such a reference
+    is sampled at run time, tick by tick."""
+    loop, ticks = _direct_loop(lambda plant, clock: DirectIO(plant))
+    assert loop.controller.governor is not None  # the recommended configuration governs
+    reference = RealTimeOnly(Circle())
+    loop.trajectory = reference
+    loop._path = PathState(s=0.0, s_dot=0.5, s_ddot=0.0)  # a governor that has slowed the path
+    loop.run(duration_s=0.5)
+    running = [t for t in ticks if t.state is State.RUNNING]
+    assert len(reference.asked) == len(running) > 200
+    start = running[0].time
+    assert reference.asked == pytest.approx([t.time - start for t in running])

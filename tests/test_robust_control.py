@@ -292,3 +292,17 @@ def test_bad_robust_settings_are_one_line_config_errors(overrides, key):
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")) as info:
         load_config(None, {"controller": overrides})
     assert "\n" not in str(info.value)
+
+
+def test_the_geometry_of_a_real_time_reference_is_the_path_it_ran() -> None:
+    """A command or mission reference cannot be sampled again after the run (it runs forward
+    only): its contour geometry is the desired poses the run recorded."""
+    from types import SimpleNamespace
+
+    from ssmp_tools.metrics import path_geometry
+
+    realtime = SimpleNamespace(retimable=False)
+    desired = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0], [0.2, 0.01, 0.1]])
+    assert path_geometry(realtime, 5.0, desired).tolist() == desired[:, :2].tolist()
+    with pytest.raises(ValueError, match="real-time reference needs the recorded poses"):
+        path_geometry(realtime, 5.0)

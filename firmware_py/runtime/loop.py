@@ -235,6 +235,8 @@ class FirmwareLoop:
             if self.run_started_at is None:
                 self.run_started_at = now
             governor = self.controller.governor
+            if governor is not None and not getattr(self.trajectory, "retimable", True):
+                governor = None  # a real-time reference (motion commands, a mission path)
             if governor is None:
                 desired = self.trajectory.sample(now - self.run_started_at)
             else:

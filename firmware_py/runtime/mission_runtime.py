@@ -94,6 +94,14 @@ class ActiveReference:
         return self.source.name
 
     @property
+    def retimable(self) -> bool:
+        """Whether the feasible-speed governor may sample the active source at its own path
+        time: only a stateless path may be re-timed; a stateful, real-time source (a
+        CommandReference, a PausablePath with its own path-speed ratio) must be sampled at
+        monotonic run time and says so with ``retimable = False``."""
+        return bool(getattr(self.source, "retimable", True))
+
+    @property
     def duration_s(self) -> float | None:
         return None
 

@@ -176,7 +176,11 @@ class CommandReference:
     """The reference unicycle of ``trajectory.kind: command`` (a stateful Trajectory).
 
     ``start`` is the world-frame pose (x m, y m, phi rad) the reference starts from, at rest.
+    It is integrated in real time from the commands, so the feasible-speed governor must not
+    re-time it (``retimable``): sampled at a lagging path time it would run backwards.
     """
+
+    retimable = False
 
     def __init__(
         self,

@@ -25,8 +25,12 @@ from firmware_py.trajectory.command import MAX_STEP_S, JerkLimitedAxis
 class PausablePath:
     """``base`` with pause/resume; ``ramp_s`` (s): time to go from full speed to a stop.
 
-    It starts paused (ṡ = 0) at path time 0 unless ``running`` is True.
+    It starts paused (ṡ = 0) at path time 0 unless ``running`` is True. It carries its own
+    path-speed ratio and must be sampled at monotonic run time, so the feasible-speed governor
+    does not re-time it (``retimable``).
     """
+
+    retimable = False
 
     def __init__(self, base: Trajectory, ramp_s: float = 2.0, *, running: bool = False) -> None:
         self.base = base
