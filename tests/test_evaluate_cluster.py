@@ -39,7 +39,9 @@ def test_a_local_cluster_gives_what_the_process_pool_gives_for_the_same_seed(
         remote = evaluate(None, tmp_path / "dask", scheduler=cluster.scheduler_address, **kwargs)
     pool_rows, pool_settings = _rows(tmp_path / "pool")
     dask_rows, dask_settings = _rows(tmp_path / "dask")
-    assert len(pool_rows) == 3  # set 14, the calibrated baseline, set 14 + slip compensation
+    # the recommended configuration, set 14, the calibrated baseline, set 14 + slip compensation
+    assert len(pool_rows) == 4
+    assert "factitious" in {r["controller"] for r in pool_rows}
     assert [r["report"] for r in dask_rows] == [r["report"] for r in pool_rows]
     assert dask_settings == pool_settings
     assert [r["report"] for r in remote.runs] == [r["report"] for r in local.runs]
