@@ -22,3 +22,13 @@ def test_a_short_run_reports_its_marks_and_growth_per_tick() -> None:
 def test_memory_is_a_bench_name_but_not_part_of_all() -> None:
     assert "memory" in BENCHMARKS and "memory" not in IN_ALL
     assert set(IN_ALL) == set(BENCHMARKS) - {"memory"}
+
+
+def test_every_benchmark_runner_takes_the_config_and_the_duration() -> None:
+    """`ssmp bench NAME --duration S` calls each runner as runner(cfg, duration_s): a runner
+    with another signature fails only when a person runs it (mission did, after a merge)."""
+    import inspect
+
+    for name, (_, runner) in BENCHMARKS.items():
+        parameters = list(inspect.signature(runner).parameters)
+        assert len(parameters) == 2, (name, parameters)

@@ -63,10 +63,13 @@ LOOP_DEFAULT_S = 5.0  # wall seconds per run of the real-time loop benchmark (16
 MEMORY_DEFAULT_S = 1000.0  # simulated seconds of the memory benchmark (its target's run)
 
 
-def _mission(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def _mission(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_mission
 
-    return bench_mission.run(rate_hz=cfg["controller"]["rate_hz"])
+    rate = cfg["controller"]["rate_hz"]
+    if duration_s is None:
+        return bench_mission.run(rate_hz=rate)
+    return bench_mission.run(phase_s=duration_s / 4.0, rate_hz=rate)  # four phases
 
 
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
