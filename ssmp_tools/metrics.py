@@ -98,7 +98,8 @@ def path_speed_ratio(time: Vector, path_time: Vector) -> Vector:
 def summarize(
     record: RunRecord, meta: Mapping[str, Any], geometry: Vector | None = None
 ) -> dict[str, Any]:
-    """The report: the keys of DESIGN section 4 plus a few diagnostics.
+    """The run report: position, heading and contour errors (the TRUE pose against the desired),
+    torques, factitious inputs, wheel slip, the path-speed ratio and a few diagnostics.
 
     ``geometry``: the desired path's points (:func:`path_geometry`) for the contour errors.
     """
