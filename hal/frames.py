@@ -422,6 +422,40 @@ def compile_packer(frame: FrameSpec) -> Packer:
     return _function("\n".join(lines), "pack", namespace)
 
 
+def decode_signal_lines(
+    lines: list[str], index: int, sig: SignalSpec, bits: str, reject: str
+) -> str:
+    """Emit into ``lines`` the decode of signal ``index`` from the unsigned bit field expression
+    ``bits``: sign extension and a DBC range check (only where the DBC range is narrower than
+    the bits; ``reject`` is the statement run on a value out of range). Returns the expression
+    of the physical value — cantools' raw * scale + offset (identity: the raw value itself;
+    "+ 0" never changes an int product)."""
+    raw_low, raw_high = sig.raw_range
+    bit_low, bit_high = sig.bit_range
+    conditions = []
+    if raw_low > bit_low:
+        conditions.append(f"raw{index} < {raw_low}")
+    if raw_high < bit_high:
+        conditions.append(f"raw{index} > {raw_high}")
+    if sig.is_signed or conditions:
+        lines.append(f"    raw{index} = {bits}")
+        if sig.is_signed:
+            lines += [
+                f"    if raw{index} & {1 << (sig.length - 1)}:",
+                f"        raw{index} -= {1 << sig.length}",
+            ]
+        if conditions:
+            lines += [f"    if {' or '.join(conditions)}:", f"        {reject}"]
+        raw = f"raw{index}"
+    else:
+        raw = bits
+    if sig.is_identity:
+        return raw
+    if sig.offset == 0:
+        return f"{raw} * {_literal(sig.scale)}"
+    return f"{raw} * {_literal(sig.scale)} + {_literal(sig.offset)}"
+
+
 def compile_unpacker(frame: FrameSpec) -> Unpacker:
     """A function ``payload -> {signal: physical value}``, or None if a value is out of range.
 
@@ -432,32 +466,7 @@ def compile_unpacker(frame: FrameSpec) -> Unpacker:
     items = []
     for index, sig in enumerate(frame.signals):
         bits = f"((word >> {sig.start}) & {(1 << sig.length) - 1})"
-        raw_low, raw_high = sig.raw_range
-        bit_low, bit_high = sig.bit_range
-        conditions = []
-        if raw_low > bit_low:
-            conditions.append(f"raw{index} < {raw_low}")
-        if raw_high < bit_high:
-            conditions.append(f"raw{index} > {raw_high}")
-        if sig.is_signed or conditions:
-            lines.append(f"    raw{index} = {bits}")
-            if sig.is_signed:
-                lines += [
-                    f"    if raw{index} & {1 << (sig.length - 1)}:",
-                    f"        raw{index} -= {1 << sig.length}",
-                ]
-            if conditions:
-                lines += [f"    if {' or '.join(conditions)}:", "        return None"]
-            raw = f"raw{index}"
-        else:
-            raw = bits
-        # cantools: raw * scale + offset (identity: raw); "+ 0" never changes an int product
-        if sig.is_identity:
-            value = raw
-        elif sig.offset == 0:
-            value = f"{raw} * {_literal(sig.scale)}"
-        else:
-            value = f"{raw} * {_literal(sig.scale)} + {_literal(sig.offset)}"
+        value = decode_signal_lines(lines, index, sig, bits, "return None")
         items.append(f"{sig.name!r}: {value}")
     lines.append("    return {" + ", ".join(items) + "}")
     return _function("\n".join(lines), "unpack", {"_from_bytes": int.from_bytes})

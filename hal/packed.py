@@ -51,6 +51,7 @@ from hal.frames import (
     Catalog,
     FrameSpec,
     SignalSpec,
+    decode_signal_lines,
     default_catalog,
     general_raw,
     range_tolerance,
@@ -442,34 +443,8 @@ class PackedCodec:
             bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
             if shift + sig.length < 8 * size:
                 bits = f"({bits} & {(1 << sig.length) - 1})"
-            raw_low, raw_high = sig.raw_range
-            bit_low, bit_high = sig.bit_range
-            conditions = []
-            if raw_low > bit_low:
-                conditions.append(f"raw{index} < {raw_low}")
-            if raw_high < bit_high:
-                conditions.append(f"raw{index} > {raw_high}")
-            if sig.is_signed or conditions:
-                lines.append(f"    raw{index} = {bits}")
-                if sig.is_signed:
-                    lines += [
-                        f"    if raw{index} & {1 << (sig.length - 1)}:",
-                        f"        raw{index} -= {1 << sig.length}",
-                    ]
-                if conditions:
-                    lines += [
-                        f"    if {' or '.join(conditions)}:",
-                        f"        return _reject(_OUT_OF_RANGE, {name})",
-                    ]
-                raw = f"raw{index}"
-            else:
-                raw = bits
-            if sig.is_identity:
-                values.append(raw)
-            elif sig.offset == 0:
-                values.append(f"{raw} * {_literal(sig.scale)}")
-            else:
-                values.append(f"{raw} * {_literal(sig.scale)} + {_literal(sig.offset)}")
+            reject = f"return _reject(_OUT_OF_RANGE, {name})"
+            values.append(decode_signal_lines(lines, index, sig, bits, reject))
         lines += [
             f"    _LOST_BEFORE[{fid}] = lost",
             f"    _ACCEPTED[{name}] += 1",
