@@ -210,6 +210,16 @@ class Transition:
     detail: str
 
 
+def _held_for(since: dict[int, float], key: int, active: bool, now: float) -> float | None:
+    """How long (s) condition ``key`` has held without a break as of ``now`` (``since``: the
+    start times of the conditions that hold); None while it does not hold, which forgets its
+    start."""
+    if not active:
+        since.pop(key, None)
+        return None
+    return now - since.setdefault(key, now)
+
+
 @dataclass
 class Supervisor:
     limits: SupervisorLimits
@@ -365,11 +375,9 @@ class Supervisor:
         since = self._invalid_since
         found: tuple[FaultReason, str] | None = None
         for wheel, valid in enumerate(h.encoder_valid, start=1):
-            if valid:
-                since.pop(wheel, None)
+            lasted = _held_for(since, wheel, not valid, h.now)
+            if lasted is None:
                 continue
-            start = since.setdefault(wheel, h.now)
-            lasted = h.now - start
             if found is None and self.state is State.RUNNING and lasted > lim.encoder_timeout_s:
                 found = self._invalid_reason(h, wheel, lasted)
         if found is not None:
@@ -402,15 +410,13 @@ class Supervisor:
             return None
         lim = self.limits
         for wheel, slip in enumerate(h.wheel_slip, start=1):
-            if not abs(slip) > lim.spin_slip_m_s or not h.encoder_valid[wheel - 1]:
-                self._spin_since.pop(wheel, None)
-                continue
-            start = self._spin_since.setdefault(wheel, h.now)
-            if h.now - start > lim.spin_time_s:
+            spinning = abs(slip) > lim.spin_slip_m_s and h.encoder_valid[wheel - 1]
+            lasted = _held_for(self._spin_since, wheel, spinning, h.now)
+            if lasted is not None and lasted > lim.spin_time_s:
                 return (
                     FaultReason.WHEEL_SPIN,
                     f"wheel {wheel} spun out: slip {slip:+.2f} m/s for "
-                    f"{(h.now - start) * 1e3:.0f} ms (encoder valid)",
+                    f"{lasted * 1e3:.0f} ms (encoder valid)",
                 )
         return None
 
@@ -435,15 +441,13 @@ class Supervisor:
         lim = self.limits
         pairs = zip(("left", "right"), h.driver_torque, h.commanded_torque, strict=True)
         for index, (side, measured, commanded) in enumerate(pairs):
-            if measured is None or not abs(measured - commanded) > lim.torque_tolerance_nm:
-                self._implausible_since.pop(index, None)
-                continue
-            start = self._implausible_since.setdefault(index, h.now)
-            if h.now - start > lim.torque_implausible_s:
+            off = measured is not None and abs(measured - commanded) > lim.torque_tolerance_nm
+            lasted = _held_for(self._implausible_since, index, off, h.now)
+            if lasted is not None and lasted > lim.torque_implausible_s:
                 return (
                     FaultReason.TORQUE_IMPLAUSIBLE,
                     f"{side} drive applies {measured:+.1f} N·m, commanded {commanded:+.1f} N·m "
-                    f"for {(h.now - start) * 1e3:.0f} ms (tolerance {lim.torque_tolerance_nm:g})",
+                    f"for {lasted * 1e3:.0f} ms (tolerance {lim.torque_tolerance_nm:g})",
                 )
         return None
 
