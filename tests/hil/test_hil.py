@@ -749,9 +749,17 @@ def ctl(socket_path: Path, *args: str) -> dict[str, object]:
     return json.loads(done.stdout)
 
 
+MISSION_RATE_HZ = 25.0
+
+
 def mission_config(hil: HilRig, name: str) -> tuple[Path, Path]:
     socket_path = hil.workdir / "mission.sock"
     overrides = {
+        # 25 Hz: the guest's one CPU runs plant, daemon (with its mission socket, odometry and
+        # telemetry threads) and candump; at 50 Hz a mission tick took up to 31 ms of the 20 ms
+        # period there and the daemon rightly faulted on deadline misses. These scenarios test
+        # the mission interface, not the rate (the 50 Hz scenarios above test that).
+        "controller": {"rate_hz": MISSION_RATE_HZ},
         "trajectory": {"kind": "command"},
         "runtime": {"mission": {"socket_path": str(socket_path)}},
     }
