@@ -11,8 +11,10 @@ deadline — never "catching up" by bursting.
 from __future__ import annotations
 
 import math
+import traceback
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -108,7 +110,24 @@ class TickResult:
 
 TickObserver = Callable[[TickResult], None]
 TickHook = Callable[[float, State, Measurement, ControlOutput | None], None]
-"""Called once per tick after the torques went out: (now s, state, measurement, output)."""
+"""Called once per tick after the torques went out: (now s, state, measurement, output). An
+exception it raises ends in FAULT ``TickHookError`` with zero torque in the same tick; the loop
+goes on ticking (the next reset may clear it)."""
+
+
+HOOK_FAILURE_TEXT_CHARS = 200  # of the exception's message kept in the fault detail
+
+
+def hook_failure(hook: TickHook, exc: Exception) -> str:
+    """The fault detail of an exception ``exc`` raised by ``hook``: which hook, the exception's
+    type and message, and where it was raised (file:line of the innermost frame)."""
+    name = getattr(hook, "__qualname__", type(hook).__name__)
+    message = str(exc)
+    if len(message) > HOOK_FAILURE_TEXT_CHARS:
+        message = message[:HOOK_FAILURE_TEXT_CHARS] + "..."
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" at {Path(frames[-1].filename).name}:{frames[-1].lineno}" if frames else ""
+    return f"tick hook {name} raised {type(exc).__name__}: {message}{where}"
 
 
 @dataclass
@@ -258,7 +277,13 @@ class FirmwareLoop:
         else:
             io.command(None, now, enable=state is State.READY)
         if self.tick_hook is not None:
-            self.tick_hook(now, state, measurement, output)
+            try:
+                self.tick_hook(now, state, measurement, output)
+            except Exception as exc:  # a defect in the hook must not end the loop: FAULT
+                sup.fault(now, FaultReason.TICK_HOOK_ERROR, hook_failure(self.tick_hook, exc))
+                if state in (State.RUNNING, State.READY):  # torque or Enable already went out
+                    io.command(None, now, enable=False)
+                torque = (0.0, 0.0)
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
         if scheduled - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled

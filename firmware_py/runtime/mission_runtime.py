@@ -222,8 +222,7 @@ class MissionRuntime:
             self._restart_reference(t_run, (pose.x, pose.y, pose.phi))
         self._previous_state = state
         if self.mailbox is not None:
-            for request in self.mailbox.take():
-                self._handle(request, now, t_run, state, measurement)
+            self._handle_all(self.mailbox.take(), now, t_run, state, measurement)
         self._back_to_commands(t_run)
         loop.motion_state = int(self.motion_state)
         if self.mailbox is not None:
@@ -261,6 +260,27 @@ class MissionRuntime:
         self.reference.switch(commands, t_run, 0.0)
 
     # ---------------------------------------------------------------------------- requests
+    def _handle_all(
+        self,
+        requests: list[MissionRequest],
+        now: float,
+        t_run: float,
+        state: State,
+        measurement: Measurement,
+    ) -> None:
+        """Decide ``requests`` in order. If one raises (a defect), it and the rest are answered
+        with an error before the exception goes on to the loop (FAULT ``TickHookError``), so
+        no client waits for its reply timeout."""
+        for index, request in enumerate(requests):
+            try:
+                self._handle(request, now, t_run, state, measurement)
+            except Exception as exc:
+                why = f"internal error ({type(exc).__name__}): the controller faulted"
+                for pending in requests[index:]:
+                    if not pending.done:
+                        pending.complete(Decision(False, error=f"{pending.command.verb}: {why}"))
+                raise
+
     def _handle(
         self,
         request: MissionRequest,

@@ -76,6 +76,7 @@ class FaultReason(enum.IntEnum):
     WHEEL_SPIN = 22
     ENCODER_LATE = 23
     FAULT_RESET_FAILED = 24
+    TICK_HOOK_ERROR = 25
 
 
 DBC_NAMES: dict[FaultReason, str] = {
@@ -101,6 +102,7 @@ DBC_NAMES: dict[FaultReason, str] = {
     FaultReason.WHEEL_SPIN: "WheelSpin",
     FaultReason.ENCODER_LATE: "EncoderLate",
     FaultReason.FAULT_RESET_FAILED: "FaultResetFailed",
+    FaultReason.TICK_HOOK_ERROR: "TickHookError",
 }
 
 
@@ -247,6 +249,13 @@ class Supervisor:
 
     def request_stop(self, now: float, why: str = "stop requested") -> None:
         self._go(now, State.SAFE, FaultReason.STOP_REQUESTED, why)
+
+    def fault(self, now: float, reason: FaultReason, detail: str) -> None:
+        """FAULT ``reason`` from outside the health checks (at ``now``, s): the loop's own
+        machinery failed (an exception in its tick hook). A latched FAULT or ESTOP keeps its
+        first reason and SAFE stays SAFE; from INIT, READY or RUNNING it is FAULT at once."""
+        if self.state in (State.INIT, State.READY, State.RUNNING):
+            self._go(now, State.FAULT, reason, detail)
 
     def reset(self, now: float) -> bool:
         """Leave FAULT/ESTOP for INIT (an ESTOP only once released). True if it reset."""
