@@ -113,6 +113,28 @@ def can_utils(vcan_channel: str) -> None:
         _skip_or_fail(f"can-utils missing ({', '.join(missing)}): apt-get install can-utils")
 
 
+@pytest.fixture(scope="session")
+def link_admin(vcan_channel: str) -> None:
+    """Root, so that ``ip link set CHANNEL down|up`` works (as inside tools/vcan-run's guest);
+    otherwise skip (fail under SSMP_REQUIRE_VCAN=1)."""
+    if os.geteuid() != 0:
+        _skip_or_fail(f"setting {vcan_channel} down and up needs root: run inside tools/vcan-run")
+
+
+def set_link(channel: str, up: bool) -> None:
+    """``ip link set CHANNEL up|down``; HilSetupError naming the link if it fails."""
+    state = "up" if up else "down"
+    done = subprocess.run(
+        ["ip", "link", "set", channel, state],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
+    if done.returncode != 0:
+        raise HilSetupError(f"ip link set {channel} {state} failed: {done.stderr.strip()}")
+
+
 # ------------------------------------------------------------------ frames on the bus
 
 
