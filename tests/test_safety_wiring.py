@@ -340,3 +340,22 @@ def test_item6_the_cia402_drives_own_traffic_is_no_rejection_and_a_second_master
     assert sum(CODEC.rejections.values()) - before == 1  # only the foreign RPDO is decoded
     health = io.health(1.0, 0, False)
     assert health.foreign_frames == 1 and "RPDO1 node 5" in health.foreign_frame
+
+
+def test_item9_the_statistics_keep_the_longest_tick_which_the_miss_count_hides() -> None:
+    from tests.test_mission_runtime import Rig
+
+    rig = Rig(kind="circle")
+    rig.run(0.1)
+    stall_s = 14.9  # the field report's frozen tick: one miss, no late start
+    original = rig.io.receive
+
+    def stalled_receive(now: float, timeout: float = 0.0, poll_clock=None) -> int:
+        rig.clock.advance(stall_s)
+        return original(now, timeout, poll_clock)
+
+    rig.io.receive = stalled_receive  # type: ignore[method-assign]
+    rig.clock.sleep_until(rig.t)  # the tick starts on time
+    rig.loop.tick(rig.t)
+    assert rig.loop.stats.max_tick == pytest.approx(stall_s, abs=1e-6)
+    assert rig.loop.stats.max_lateness == 0.0  # the late-start figure does not see it
