@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import itertools
 import os
+import shutil
 import signal
+import subprocess
 import threading
 import time
 from collections.abc import Iterator
@@ -55,7 +57,10 @@ ESTOP_FRAMES = 5
 ESTOP_PERIOD_S = 0.1  # the DBC's EStop cycle
 ESTOP_WATCH_S = 2.0  # keep running after leaving RUNNING (> the 1.5 s check window)
 FLOOD_S = 2.0
-FLOOD_MIN_FRAMES = 500  # one python-can socket in the loaded guest: ~400-3000 frames/s
+FLOOD_MIN_FRAMES = 1500  # candump records 4 000-6 000 of cangen's flood in 2 s in the guest
+FLOOD_STOP_S = 10.0
+FLOOD_GAP_MS = "2"  # cangen's gap between bursts
+FLOOD_BURST = "16"  # frames per burst: at most 8 000 frames/s
 FLOOD_SYNC_GAP_S = 0.5  # the longest gap between Syncs tolerated in the guest under the flood
 SPOOF_S = 1.0  # the second sender's burst: the field report's 1 s of 300 N·m
 SPOOF_PERIOD_S = 0.01
@@ -187,6 +192,15 @@ def test_a_stalled_daemon_faults_and_the_reset_clears_the_drives(hil: HilRig) ->
 
 
 def test_a_flood_while_running_keeps_the_syncs_coming_or_faults(hil: HilRig) -> None:
+    """Item 1: 2 s of LocalizationPose ids with random payloads from ``cangen``, bursts of
+    FLOOD_BURST every FLOOD_GAP_MS (about the field report's 6 700 frames/s; ``-g 0`` reaches
+    ~30 000 in the guest, which starves everything on its one CPU, and shorter gaps are not
+    kept by the guest's timer). The daemon either keeps its Sync
+    cadence or leaves RUNNING with zero torque during the flood; before issue 12 its drain
+    never ended while frames kept coming: no Sync, no command for seconds."""
+    cangen = shutil.which("cangen")
+    if cangen is None:
+        pytest.fail("cangen (can-utils) is not installed", pytrace=False)
     config = hil.write_config("flood")
     dump = hil.start_candump()
     hil.start_plant(config)
@@ -194,27 +208,42 @@ def test_a_flood_while_running_keeps_the_syncs_coming_or_faults(hil: HilRig) -> 
     daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
     hil.run_for(SETTLE_S)
     flood_id = frame_id("LocalizationPose")  # a DBC id: the filters pass it to the daemon
-    payload = e2e_payload(
-        "LocalizationPose", {"PositionX": 0, "PositionY": 0, "PoseValid": 0, "PoseReset": 0}
-    )
     started = time.time()
-    sent = 0
-    with can.Bus(interface="socketcan", channel=hil.channel) as bus:
-        while time.time() - started < FLOOD_S:
-            try:
-                bus.send(can.Message(arbitration_id=flood_id, data=payload, is_extended_id=False))
-                sent += 1
-            except can.CanError:
-                time.sleep(0.0005)  # the queue is full: the bus is as busy as it gets
-    ended = time.time()
+    flood = subprocess.Popen(
+        [
+            cangen,
+            hil.channel,
+            "-g",
+            FLOOD_GAP_MS,
+            "-c",
+            FLOOD_BURST,
+            "-I",
+            f"{flood_id:03X}",
+            "-L",
+            "8",
+            "-D",
+            "r",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        time.sleep(FLOOD_S)
+        ended = time.time()  # the flood surely lasted until here (cangen may take a while to end)
+    finally:
+        flood.terminate()
+        _, flood_errors = flood.communicate(timeout=FLOOD_STOP_S)
     hil.run_for(AFTER_REACTION_S)
     assert daemon.terminate() == 0, daemon.tail()
     log = dump.stop()
-    assert sent > FLOOD_MIN_FRAMES, f"only {sent} flood frames sent"
+    flooded = [f for f in log.with_id(flood_id) if started <= f.timestamp <= ended]
+    assert len(flooded) > FLOOD_MIN_FRAMES, f"only {len(flooded)} flood frames: {flood_errors}"
     syncs = [f.timestamp for f in log.decoded("Sync") if started <= f.timestamp <= ended]
     commands = [c for c in log.decoded("TorqueCommandL") if started <= c.timestamp <= ended]
-    gaps = [b - a for a, b in itertools.pairwise(syncs)]
-    if syncs and max(gaps, default=0.0) <= FLOOD_SYNC_GAP_S:
+    # the longest time without a Sync, from the flood's start to its end
+    gaps = [b - a for a, b in itertools.pairwise([started, *syncs, ended])]
+    if max(gaps) <= FLOOD_SYNC_GAP_S:
         return  # the loop kept its cadence through the flood
     # else it must have left RUNNING with zero torque
     assert any(is_zero_command(c) for c in commands), "no Sync cadence and no zero torque"
