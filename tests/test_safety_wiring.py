@@ -268,6 +268,8 @@ def test_item2_a_drive_that_stopped_on_the_silent_estop_is_reported_as_the_estop
         sup = _running()
         sup.update(io.health(1.0 + age, 0, False))
         assert sup.reason is reason, (age, sup.detail)
+        if reason is FaultReason.ESTOP_SILENT:  # not "> 300 ms": it is 250 ms, a drive stopped
+            assert sup.detail.startswith("E-stop node silent for 250 ms (of 300 ms) and a drive")
 
 
 def test_item9_the_statistics_keep_the_longest_gap_between_syncs() -> None:

@@ -282,11 +282,16 @@ class Supervisor:
             return self.state
         if h.estop_age is not None:
             self._estop_heard = True
-            if h.estop_age > self.limits.estop_timeout_s or self._drives_stopped_on_estop(h):
+            timed_out = h.estop_age > self.limits.estop_timeout_s
+            if timed_out or self._drives_stopped_on_estop(h):
                 if self.state is not State.ESTOP:
+                    silent = f"E-stop node silent for {h.estop_age * 1e3:.0f} ms"
+                    timeout_ms = f"{self.limits.estop_timeout_s * 1e3:.0f} ms"
                     detail = (
-                        f"E-stop node silent for {h.estop_age * 1e3:.0f} ms "
-                        f"(> {self.limits.estop_timeout_s * 1e3:.0f} ms): stop treated as active"
+                        f"{silent} (> {timeout_ms}): stop treated as active"
+                        if timed_out
+                        else f"{silent} (of {timeout_ms}) and a drive stopped: the drives "
+                        "apply the E-stop timeout on their own timer"
                     )
                     self._go(h.now, State.ESTOP, FaultReason.ESTOP_SILENT, detail)
                 return self.state

@@ -40,6 +40,7 @@ from tests.hil.test_hil import (
     AFTER_REACTION_S,
     REACTION_TIMEOUT_S,
     RUNNING_TIMEOUT_S,
+    TIMING_SLACK_S,
     assert_zero_torque_after,
     e2e_payload,
     frame_id,
@@ -323,7 +324,7 @@ def test_drives_disabled_behind_the_daemons_back_fault_it_and_the_reset_ramps_fr
     hil.start_plant(plant_config)
     daemon = hil.start_daemon(daemon_config)
     running = daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
-    hil.run_for(SETTLE_S)
+    hil.run_for(QUICK_SETTLE_S)
     silent_at = estop_node.silence()
     fault = daemon.wait_for_state("FAULT", timeout_s=REACTION_TIMEOUT_S, after=running.index)
     assert fault.get("reason") == "driver_disabled", fault.line
@@ -359,7 +360,10 @@ def test_drives_disabled_behind_the_daemons_back_fault_it_and_the_reset_ramps_fr
             f for f in statuses if f.timestamp > reset_at and f.signals["State"] == 1
         ]  # DriverStatus State "Enabled"
         assert enabled, f"drive {side} never enabled again after the reset"
-        ramp_from = enabled[0].timestamp - period
+        # the tick that first saw the drive enabled started at or after the Sync before
+        # that status: its start is the ramp's (the loop clock's now, not candump's)
+        syncs = [f.timestamp for f in log.decoded("Sync") if f.timestamp <= enabled[0].timestamp]
+        ramp_from = (syncs[-1] if syncs else enabled[0].timestamp - period) - TIMING_SLACK_S
         commands = [c for c in commands if c.timestamp > reset_at]
         assert any(is_driving_command(c) for c in commands), f"{side}: not driving after reset"
         wrong = _ramp_violations(commands, "TorqueSetpoint", ramp_from, bound)
