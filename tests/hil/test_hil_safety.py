@@ -9,7 +9,8 @@ log and on candump's record of the bus.
 - the daemon stopped for 0.3 s (SIGSTOP) → FAULT ``loop_stall``; the explicit reset (SIGUSR1)
   sends FaultReset, the drives clear their command-timeout fault and the daemon is RUNNING again,
   its torque ramping from zero once RUNNING again;
-- a frame flood while running: the Syncs keep coming (or the daemon faults with zero torque);
+- a frame flood while running (cangen, random payloads at the field report's ~6 700 frames/s):
+  the Syncs keep coming or the daemon faults with zero torque (before: nothing at all);
 - the drives disabled behind the daemon's back (the E-stop node silent for the drives' 0.3 s,
   not for the daemon's 2 s) → FAULT ``driver_disabled``, no torque when the E-stop comes back,
   and after the reset the torque ramps from zero;
