@@ -17,7 +17,7 @@ log and on candump's record of the bus.
 - ``ip link set vcan0 down`` for 1 s → FAULT ``bus_error``, the plant serves on, the reset
   brings the daemon back to RUNNING.
 
-About 90 s inside tools/vcan-run. See docs/hil.md.
+About 65 s inside tools/vcan-run. See docs/hil.md.
 """
 
 from __future__ import annotations
