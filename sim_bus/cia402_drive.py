@@ -417,6 +417,22 @@ class EmulatedCia402Drive:
                 self._power_state = _S.SWITCH_ON_DISABLED
                 self._publish_state()
 
+    def next_deadline_s(self) -> float | None:
+        """The earliest ``clock()`` time (s) at which :meth:`check_timeouts` would change the
+        state with no new input (RPDO deadline while OPERATION ENABLED, E-stop silence while
+        powered); None while nothing is pending."""
+        with self._lock:
+            pending = []
+            state = self._power_state
+            timer_ms = self._value(_RPDO_COMM, 5)
+            last = self._last_rpdo_s
+            if state is _S.OPERATION_ENABLED and timer_ms and last is not None:
+                pending.append(last + timer_ms / 1000.0)
+            heard = self._last_estop_s
+            if state in _POWERED and heard is not None and not self._estop_active:
+                pending.append(heard + self.estop_timeout_s)
+            return min(pending) if pending else None
+
     def stop_heartbeat(self) -> None:
         """Stop producing heartbeats (also against later 0x1017 writes or NMT commands)."""
         with self._lock:

@@ -38,8 +38,9 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
-from typing import NamedTuple, Protocol
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
 
 import can
 import numpy as np
@@ -49,6 +50,8 @@ from hal.clock import Clock
 from hal.codec import Codec
 from hal.errors import BusError, EncodeError
 from hal.timestamps import KernelTimestamps
+from sim_bus.devices.cia402_device import Cia402DriveDevice
+from sim_bus.devices.emulated_drive import EmulatedDrive
 from sim_bus.devices.encoder_node import (
     COUNT_MODULUS,
     TIMER_MODULUS,
@@ -90,8 +93,45 @@ ESTOP_FRAME = "EStop"
 HEARTBEAT_FRAME = "ControllerHeartbeat"
 
 
-EMULATED_DRIVES = {"native": EmulatedDriver}
-"""The simulator's side of ``drivers.protocol``: the emulated drive of each protocol it runs."""
+@dataclass(frozen=True)
+class DriveLimits:
+    """What every emulated drive is built with: ``torque_limit_nm`` (N·m) clips its torque;
+    ``command_timeout_s``, ``heartbeat_timeout_s``, ``estop_timeout_s`` (s) are its timeouts
+    (the native drive's command and heartbeat supervision; the E-stop for both)."""
+
+    torque_limit_nm: float
+    command_timeout_s: float
+    heartbeat_timeout_s: float
+    estop_timeout_s: float
+
+
+DriveBuilder = Callable[[str, DriveLimits, Mapping[str, Any]], EmulatedDrive]
+"""``builder(side "L"/"R", limits, drivers section) -> the emulated drive of that side``."""
+
+
+def _native_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) -> EmulatedDrive:
+    return EmulatedDriver(
+        side,
+        torque_limit_nm=limits.torque_limit_nm,
+        command_timeout_s=limits.command_timeout_s,
+        heartbeat_timeout_s=limits.heartbeat_timeout_s,
+        estop_timeout_s=limits.estop_timeout_s,
+    )
+
+
+def _cia402_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) -> EmulatedDrive:
+    return Cia402DriveDevice(
+        side,
+        node_id=int(section.get("left_node_id" if side == "L" else "right_node_id", 1)),
+        rated_torque_nm=float(section.get("rated_torque_nm", limits.torque_limit_nm)),
+        torque_limit_nm=limits.torque_limit_nm,
+        estop_timeout_s=limits.estop_timeout_s,
+    )
+
+
+EMULATED_DRIVES: dict[str, DriveBuilder] = {"native": _native_drive, "cia402": _cia402_drive}
+"""The simulator's side of ``drivers.protocol``: the emulated drive of each protocol it runs,
+all behind :class:`sim_bus.devices.emulated_drive.EmulatedDrive`."""
 
 
 class UnsupportedProtocol(ValueError):
@@ -112,8 +152,8 @@ class Plant(Protocol):
 class DriverPair(NamedTuple):
     """The two emulated drives: ``left`` (wheel 1) and ``right`` (wheel 4)."""
 
-    left: EmulatedDriver
-    right: EmulatedDriver
+    left: EmulatedDrive
+    right: EmulatedDrive
 
 
 def _timeout_from_dbc(codec: Codec, frame: str, fallback_s: float) -> float:
@@ -128,7 +168,8 @@ class SimulatorNode:
     gives the time (s); ``period_s`` is the firmware's control period (s), which paces the
     real-time mode. ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used
     by the truth log. ``protocol`` (``drivers.protocol``) picks the emulated drives from
-    :data:`EMULATED_DRIVES`. ``stamp_clock`` is the scale of the frames' receive stamps
+    :data:`EMULATED_DRIVES`, built from ``drive_section`` (the ``drivers`` config section: the
+    CiA 402 node ids and rated torque). ``stamp_clock`` is the scale of the frames' receive stamps
     (python-can's wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four
     nodes at boot (default: drawn from ``settings.seed``). The plant is used as it is: reset it
     before the first Sync.
@@ -149,6 +190,7 @@ class SimulatorNode:
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
         stamp_clock: Callable[[], float] = time.time,
         protocol: str = "native",
+        drive_section: Mapping[str, Any] | None = None,
     ) -> None:
         if not isinstance(settings, SimSettings):
             raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
@@ -181,19 +223,22 @@ class SimulatorNode:
             )
             for wheel in (1, 2, 3, 4)
         )
-        driver_args = {
-            "torque_limit_nm": torque_limit_nm,
-            "command_timeout_s": settings.driver.command_timeout_s,
-            "heartbeat_timeout_s": _timeout_from_dbc(
+        limits = DriveLimits(
+            torque_limit_nm=torque_limit_nm,
+            command_timeout_s=settings.driver.command_timeout_s,
+            heartbeat_timeout_s=_timeout_from_dbc(
                 codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S
             ),
-            "estop_timeout_s": _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
-        }
-        self.drivers = DriverPair(drive("L", **driver_args), drive("R", **driver_args))
+            estop_timeout_s=_timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
+        )
+        section = drive_section if drive_section is not None else {}
+        self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
         self._driver_by_name = {d.name: d for d in self.drivers}
-        self._driver_by_command_id = {
-            codec.frame(d.command_frame).frame_id: d for d in self.drivers
-        }
+        by_frame_id: dict[int, list[EmulatedDrive]] = {}
+        for d in self.drivers:
+            for frame_id in d.frame_ids(codec):
+                by_frame_id.setdefault(frame_id, []).append(d)  # NMT goes to every CiA 402 drive
+        self._drivers_by_frame_id = {k: tuple(v) for k, v in by_frame_id.items()}
         ranges = {
             (frame, signal.name): signal
             for frame in (POSE_FRAME, TWIST_FRAME)
@@ -227,6 +272,8 @@ class SimulatorNode:
         self._stamps = KernelTimestamps(clock.now, wall=stamp_clock)
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
+        for driver in self.drivers:  # what the drives sent at power-on (CiA 402 boot-up)
+            self._flush(driver)
 
     @staticmethod
     def _encoder_boots(given: Sequence[EncoderBoot] | None, seed: int) -> list[EncoderBoot]:
@@ -328,6 +375,7 @@ class SimulatorNode:
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
+            self._flush(driver)
         wall = self._wall_s()
         if wall >= self._next_status:
             self._send_statuses()
@@ -408,16 +456,14 @@ class SimulatorNode:
         """Hand one frame (after the injector) to the devices that consume it."""
         now_us = self._device_now_us()
         key = None if msg.is_extended_id else msg.arbitration_id
-        driver = self._driver_by_command_id.get(key) if key is not None else None
-        if driver is not None:
-            if not self.injector.hears(driver.name, msg):
-                return
-            frame = self._codec.decode(msg)
-            if frame is None:
-                driver.on_rejected_command(now_us)
-            else:
-                driver.on_command(frame.signals, now_us)
-                if self._realtime:
+        drives = self._drivers_by_frame_id.get(key) if key is not None else None
+        if drives is not None:
+            for driver in drives:
+                if not self.injector.hears(driver.name, msg):
+                    continue
+                commanded = driver.on_frame(msg, self._codec, now_us)
+                self._flush(driver)
+                if commanded and self._realtime:
                     self._commanded.add(driver.name)
                     if len(self._commanded) == len(self.drivers):
                         self._step_ahead()
@@ -431,6 +477,7 @@ class SimulatorNode:
             for drive in self.drivers:
                 if self.injector.hears(drive.name, msg):
                     drive.on_estop(bool(frame.signals["Active"]), now_us)
+                    self._flush(drive)
         elif frame.name == HEARTBEAT_FRAME:
             for drive in self.drivers:
                 if self.injector.hears(drive.name, msg):
@@ -481,16 +528,19 @@ class SimulatorNode:
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
+            self._flush(driver)
         for event in events:
-            self._driver_by_name[event.node].inject_fault(event.fault, event.duration_s)
+            faulted = self._driver_by_name[event.node]
+            faulted.inject_fault(event.fault, event.duration_s)
+            self._flush(faulted)
         left, right = self.drivers
         self.truth_log.record(
             now_s,
             sync_counter,
             truth,
             self._applied,
-            (int(left.state), int(right.state)),
-            (left.faults.value, right.faults.value),
+            (left.state_code, right.state_code),
+            (left.fault_bits, right.fault_bits),
         )
         for released in self.injector.due("rx"):
             if self.injector.released(released, "rx", None):
@@ -529,14 +579,26 @@ class SimulatorNode:
             sample = self.localization.sample(truth)
             self._transmit(POSE_FRAME, sample.pose, self.localization.name)
             self._transmit(TWIST_FRAME, sample.twist, self.localization.name)
+        now_us = self._device_now_us()
         for driver in self.drivers:
             if self.injector.hears(driver.name, msg):
-                self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+                driver.on_sync(now_us)
+                self._flush(driver)
+                if driver.status_frame is not None:
+                    self._transmit(driver.status_frame, driver.status_signals(), driver.name)
 
     # ------------------------------------------------------------------ send
     def _send_statuses(self) -> None:
         for driver in self.drivers:
-            self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+            if driver.status_frame is not None:
+                self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+
+    def _flush(self, driver: EmulatedDrive) -> None:
+        """Send the raw frames ``driver`` produced (CiA 402: SDO answers, TPDOs, heartbeats,
+        EMCY) through the injector's send path."""
+        for msg in driver.take_outgoing():
+            for out in self.injector.outgoing(msg, driver.name):
+                self._send(out)
 
     def _transmit(self, frame: str, signals: dict[str, int | float], sender: str) -> None:
         try:

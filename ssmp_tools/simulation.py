@@ -134,6 +134,7 @@ def simulator_node(
         clock=clock,
         period_s=1.0 / cfg["controller"]["rate_hz"],
         protocol=protocol,
+        drive_section=cfg["drivers"],
         torque_limit_nm=cfg["platform"]["torque_limit"],
         wheel_radius_m=cfg["platform"]["wheel_radius"],
     )
@@ -193,7 +194,9 @@ def run_simulation(
             io: Any = DirectIO(plant)
             loop = build_firmware(cfg, clock, io=io, trajectory=trajectory)
         else:
-            firmware_bus = open_bus(bus_cfg, codec=codec)
+            # CiA 402 needs the CANopen ids too (SDO, PDO, NMT): no DBC filters then
+            native = cfg["drivers"]["protocol"] == "native"
+            firmware_bus = open_bus(bus_cfg, codec=codec, apply_filters=native)
             sim_can = can.Bus(interface="lockstep", channel=channel)
             if can_log is not None:
                 tap = can.Bus(interface="lockstep", channel=channel)

@@ -90,12 +90,39 @@ class Rig:
         assert self.drive is not None
         return self.drive
 
-    def sync_cycle(self, now: float | None = None) -> DriverStatus | None:
+    def enable(self, driver: Cia402Driver | None = None) -> DriverStatus:
+        """One enable step per SYNC cycle (the adapter never waits) until the TPDO reports
+        ENABLED; fails after eight cycles."""
+        driver = driver if driver is not None else self.adapter
+        for _ in range(8):
+            driver.enable(time.monotonic())
+            status = self.sync_cycle(driver=driver)
+            if status is not None and status.state is DriverState.ENABLED:
+                return status
+        pytest.fail("drive not ENABLED after 8 enable steps")
+
+    def reset_fault(self) -> DriverStatus | None:
+        """The fault-reset levels FaultResetSequence sends: low, high, low (one SYNC each)."""
+        status = None
+        for step in (self.adapter.disable, self.adapter.reset_fault, self.adapter.disable):
+            step(time.monotonic())
+            status = self.sync_cycle()
+        return status
+
+    def sync_cycle(
+        self, now: float | None = None, driver: Cia402Driver | None = None
+    ) -> DriverStatus | None:
         """SYNC, wait for the TPDO it triggers, return the status at ``now``."""
-        before = self.adapter.received_status_count
+        driver = driver if driver is not None else self.adapter
+        before = driver.received_status_count
         self.host.sync.transmit()
-        wait_for(lambda: self.adapter.received_status_count > before, "TPDO after SYNC")
-        return self.adapter.status(time.monotonic() if now is None else now)
+        wait_for(lambda: driver.received_status_count > before, "TPDO after SYNC")
+        return driver.status(time.monotonic() if now is None else now)
+
+
+def wait_alive(driver: Cia402Driver) -> None:
+    """Until the first OPERATIONAL heartbeat (the drive's timer thread sends it)."""
+    wait_for(lambda: driver.heartbeat_state(time.monotonic()) == "alive", "OPERATIONAL heartbeat")
 
 
 @pytest.fixture
@@ -115,7 +142,7 @@ def rig() -> Iterator[Rig]:
 def running(rig: Rig) -> Rig:
     """A rig with the emulated drive present and the adapter started."""
     rig.drive = EmulatedCia402Drive(rig.plant, NODE_ID, rated_torque_nm=RATED_NM)
-    rig.attach()
+    wait_alive(rig.attach())
     return rig
 
 
@@ -163,7 +190,7 @@ def test_absent_drive_fails_fast_with_driver_error(rig: Rig) -> None:
     assert time.monotonic() - started < 0.5
     assert NODE_ID not in rig.host  # cleaned up: a later attempt may use the id again
     rig.drive = EmulatedCia402Drive(rig.plant, NODE_ID)
-    rig.attach()
+    wait_alive(rig.attach())
     assert rig.emulated.nmt_state == "OPERATIONAL"
 
 
@@ -204,39 +231,40 @@ def test_vendor_eds_file_can_describe_the_drive(rig: Rig, tmp_path: Path) -> Non
     )
     canopen.export_od(dictionary, str(eds))
     rig.drive = EmulatedCia402Drive(rig.plant, NODE_ID)
-    rig.attach(object_dictionary=eds)
-    rig.adapter.enable(time.monotonic())
+    wait_alive(rig.attach(object_dictionary=eds))
+    rig.enable()
     assert rig.emulated.power_state is DrivePowerState.OPERATION_ENABLED
 
 
 # --- state machine ----------------------------------------------------------------------------
 
 
-def test_enable_walks_the_state_machine_to_operation_enabled(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
-    assert running.emulated.state_history[-4:] == (
-        DrivePowerState.SWITCH_ON_DISABLED,
+def test_enable_walks_the_state_machine_one_step_per_sync(running: Rig) -> None:
+    running.sync_cycle()  # the adapter steps from the state the latest TPDO reports
+    seen = []
+    for _ in range(4):
+        running.adapter.enable(time.monotonic())
+        status = running.sync_cycle()  # the step acts at the SYNC, its TPDO reports it
+        assert status is not None
+        seen.append(running.emulated.power_state)
+    assert seen == [
         DrivePowerState.READY_TO_SWITCH_ON,
         DrivePowerState.SWITCHED_ON,
         DrivePowerState.OPERATION_ENABLED,
-    )
-    status = running.sync_cycle()
-    assert status is not None
+        DrivePowerState.OPERATION_ENABLED,  # already enabled: it stays
+    ]
     assert status.state is DriverState.ENABLED and status.faults == DriverFault.NONE
-    running.adapter.enable(time.monotonic())  # already enabled: no-op
-    assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
 
 
 def test_disable_zeroes_torque_and_switches_the_power_stage_off(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.adapter.set_torque(2.0, time.monotonic())
     running.sync_cycle()
     assert running.emulated.applied_torque_nm == pytest.approx(2.0)
     running.adapter.disable(time.monotonic())
+    status = running.sync_cycle()  # the RPDO acts at this SYNC
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
-    assert running.emulated.target_torque_permille == 0
     assert running.emulated.applied_torque_nm == 0.0
-    status = running.sync_cycle()  # the cyclic RPDO waiting for this SYNC carries zero too
     assert status is not None and status.state is DriverState.DISABLED
     assert status.measured_torque_nm == 0.0
     assert running.emulated.target_torque_permille == 0
@@ -246,7 +274,7 @@ def test_disable_zeroes_torque_and_switches_the_power_stage_off(running: Rig) ->
 
 
 def test_torque_by_rpdo_acts_at_sync_with_per_mille_scaling(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.adapter.set_torque(2.5, time.monotonic())
     assert sdo_value(running, p.TARGET_TORQUE) == 0  # RPDO received, waits for SYNC (CST)
     status = running.sync_cycle()
@@ -258,8 +286,15 @@ def test_torque_by_rpdo_acts_at_sync_with_per_mille_scaling(running: Rig) -> Non
     assert running.emulated.target_torque_permille == -1
 
 
-def test_torque_is_not_applied_unless_operation_enabled(running: Rig) -> None:
+def test_torque_is_refused_unless_enabled_and_not_applied_by_the_drive(running: Rig) -> None:
+    with pytest.raises(DriverError, match="while not enabled"):
+        running.adapter.set_torque(3.0, time.monotonic())
+    running.adapter.set_torque(0.0, time.monotonic())  # zero keeps the RPDO stream alive
+    running.sync_cycle()
+    assert running.emulated.applied_torque_nm == 0.0
+    running.enable()
     running.adapter.set_torque(3.0, time.monotonic())
+    running.emulated.inject_fault(0x2310)  # the drive leaves OPERATION ENABLED
     running.sync_cycle()
     assert running.emulated.target_torque_permille == 300
     assert running.emulated.applied_torque_nm == 0.0
@@ -270,7 +305,8 @@ def test_gear_ratio_and_reversed_motor_scale_and_flip_torque(rig: Rig) -> None:
     rig.attach(
         rated_torque_nm=2 * RATED_NM, gear_ratio=2.0, reverse_direction=True, torque_limit_nm=30.0
     )
-    rig.adapter.enable(time.monotonic())
+    wait_alive(rig.adapter)
+    rig.enable()
     rig.adapter.set_torque(5.0, time.monotonic())
     status = rig.sync_cycle()
     assert rig.emulated.target_torque_permille == -250
@@ -282,7 +318,8 @@ def test_gear_ratio_and_reversed_motor_scale_and_flip_torque(rig: Rig) -> None:
 def test_torque_beyond_the_limit_is_refused_and_not_sent(rig: Rig, torque: float) -> None:
     rig.drive = EmulatedCia402Drive(rig.plant, NODE_ID, rated_torque_nm=RATED_NM)
     driver = rig.attach(torque_limit_nm=3.0)
-    driver.enable(time.monotonic())
+    wait_alive(driver)
+    rig.enable()
     driver.set_torque(3.0, time.monotonic())  # at the limit: accepted
     rig.sync_cycle()
     with pytest.raises(DriverError, match="torque"):
@@ -307,7 +344,16 @@ def test_left_and_right_drives_share_a_bus_without_crosstalk(rig: Rig) -> None:
         )
         rig.extra_drivers.append(right_driver)
         for driver in (left_driver, right_driver):
-            driver.enable(time.monotonic())
+            wait_alive(driver)
+        for _ in range(8):  # both step together: one SYNC serves both drives
+            if left.power_state is right.power_state is DrivePowerState.OPERATION_ENABLED:
+                break
+            for driver in (left_driver, right_driver):
+                driver.enable(time.monotonic())
+            seen = right_driver.received_status_count
+            rig.sync_cycle()
+            wait_for(lambda: right_driver.received_status_count > seen, "right TPDO")  # noqa: B023
+        assert left.power_state is right.power_state is DrivePowerState.OPERATION_ENABLED
         left_driver.set_torque(1.0, time.monotonic())
         right_driver.set_torque(-4.0, time.monotonic())
         before = right_driver.received_status_count
@@ -330,7 +376,7 @@ def test_left_and_right_drives_share_a_bus_without_crosstalk(rig: Rig) -> None:
 
 
 def test_injected_fault_is_reported_and_reset_fault_recovers(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.adapter.set_torque(1.0, time.monotonic())
     running.sync_cycle()
     running.emulated.inject_fault(0x2310)  # continuous over-current
@@ -342,13 +388,12 @@ def test_injected_fault_is_reported_and_reset_fault_recovers(running: Rig) -> No
     assert status.measured_torque_nm == 0.0 and running.emulated.applied_torque_nm == 0.0
     with pytest.raises(DriverError, match="0x2310"):
         running.adapter.enable(time.monotonic())
-    running.adapter.reset_fault(time.monotonic())
+    status = running.reset_fault()
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
-    status = running.sync_cycle()
     assert status is not None
     assert status.state is DriverState.DISABLED and status.faults == DriverFault.NONE
     assert status.error_code == 0
-    running.adapter.enable(time.monotonic())
+    running.enable()
     assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
 
 
@@ -356,11 +401,13 @@ def test_reset_fault_fails_while_the_cause_persists(running: Rig) -> None:
     running.emulated.inject_fault(0x4310, persistent=True)  # drive over-temperature
     status = running.sync_cycle()
     assert status is not None and status.faults == DriverFault.OVER_TEMPERATURE
-    with pytest.raises(DriverError, match=r"still faulted .*0x4310"):
-        running.adapter.reset_fault(time.monotonic())
+    status = running.reset_fault()  # the edge comes, the cause stays: still FAULT
+    assert status is not None and status.state is DriverState.FAULT
+    assert status.error_code == 0x4310
     assert running.emulated.power_state is DrivePowerState.FAULT
     running.emulated.clear_fault_cause()
-    running.adapter.reset_fault(time.monotonic())
+    status = running.reset_fault()
+    assert status is not None and status.state is DriverState.DISABLED
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
 
 
@@ -372,7 +419,10 @@ def test_emulated_fault_reset_acts_on_the_rising_edge_only(running: Rig) -> None
     running.emulated.inject_fault(0x2310)
     sdo.download(p.CONTROLWORD, 0, struct.pack("<H", 0x80))  # bit 7 stayed high: no edge
     assert running.emulated.power_state is DrivePowerState.FAULT
-    running.adapter.reset_fault(time.monotonic())  # clears bit 7 first, then the edge
+    running.adapter.reset_fault(time.monotonic())  # bit 7 still high by RPDO: no edge
+    running.sync_cycle()
+    assert running.emulated.power_state is DrivePowerState.FAULT
+    running.reset_fault()  # low, high, low: the edge
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
 
 
@@ -424,8 +474,7 @@ def test_status_is_stamped_with_the_callers_time_and_goes_stale(running: Rig) ->
 
 
 def test_lost_heartbeat_is_reported_within_the_timeout(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
-    running.sync_cycle()
+    running.enable()
     assert running.adapter.is_fresh(time.monotonic())
     period_s = running.emulated.node.sdo[0x1017].raw / 1000.0
     running.emulated.stop_heartbeat()
@@ -447,7 +496,7 @@ def test_lost_heartbeat_is_reported_within_the_timeout(running: Rig) -> None:
 
 
 def test_nmt_stop_disables_the_drive_and_counts_as_lost(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.adapter.set_torque(1.0, time.monotonic())
     running.sync_cycle()
     running.adapter.node.nmt.state = "STOPPED"
@@ -564,7 +613,7 @@ def test_emulated_drive_latches_an_rpdo_timeout_and_a_fault_reset_clears_it(runn
     clock = FakeClock()
     running.emulated.clock = clock
     running.adapter.node.sdo.download(p.RPDO1_COMMUNICATION, 5, struct.pack("<H", 50))  # 50 ms
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.adapter.set_torque(2.0, time.monotonic())
     running.sync_cycle()
     clock.t += 0.049
@@ -577,16 +626,16 @@ def test_emulated_drive_latches_an_rpdo_timeout_and_a_fault_reset_clears_it(runn
     status = running.sync_cycle()
     assert status is not None and status.state is DriverState.FAULT
     assert status.faults == DriverFault.COMMAND_TIMEOUT
-    running.adapter.reset_fault(time.monotonic())  # controlword bit 7 rising edge
+    running.reset_fault()  # controlword bit 7 rising edge
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
-    running.adapter.enable(time.monotonic())  # monitoring restarts at enable: no stale timeout
+    running.enable()  # monitoring restarts at enable: no stale timeout
     assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
 
 
 def test_emulated_drive_without_an_event_timer_never_times_out(running: Rig) -> None:
     clock = FakeClock()
     running.emulated.clock = clock
-    running.adapter.enable(time.monotonic())
+    running.enable()
     clock.t += 60.0
     running.emulated.check_timeouts()
     assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
@@ -598,7 +647,7 @@ def test_emulated_drive_switches_off_on_estop_silence_and_re_enables_after_it(
     clock = FakeClock()
     running.emulated.clock = clock
     running.emulated.on_estop(False)
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.adapter.set_torque(3.0, time.monotonic())
     running.sync_cycle()
     assert running.emulated.applied_torque_nm == pytest.approx(3.0, abs=0.01)
@@ -607,15 +656,17 @@ def test_emulated_drive_switches_off_on_estop_silence_and_re_enables_after_it(
     assert running.emulated.safe_torque_off
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
     assert running.emulated.applied_torque_nm == 0.0
-    with pytest.raises(DriverError):
-        running.adapter.enable(time.monotonic())  # the power stage stays off meanwhile
+    for _ in range(4):  # the power stage stays off meanwhile, however often enable steps
+        running.adapter.enable(time.monotonic())
+        status = running.sync_cycle()
+        assert status is not None and status.state is DriverState.DISABLED
     running.emulated.on_estop(False)  # the chain is back and released
-    running.adapter.enable(time.monotonic())
+    running.enable()
     assert running.emulated.power_state is DrivePowerState.OPERATION_ENABLED
 
 
 def test_emulated_drive_switches_off_at_once_on_an_active_estop(running: Rig) -> None:
-    running.adapter.enable(time.monotonic())
+    running.enable()
     running.emulated.on_estop(True)
     assert running.emulated.power_state is DrivePowerState.SWITCH_ON_DISABLED
     assert running.emulated.safe_torque_off

@@ -56,8 +56,15 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
         assert set(drivers.drivers) == {DriverSide.LEFT, DriverSide.RIGHT}
         assert all(isinstance(d, Cia402Driver) for d in drivers.drivers.values())
         left = drivers.drivers[DriverSide.LEFT]
-        left.enable(time.monotonic())
-        assert drives[0].power_state.name == "OPERATION_ENABLED"
+        assert isinstance(left, Cia402Driver)
+        deadline = time.monotonic() + 3.0
+        while drives[0].power_state.name != "OPERATION_ENABLED":  # one step per SYNC
+            assert time.monotonic() < deadline, f"drive still {drives[0].power_state.name}"
+            seen = left.received_status_count
+            left.enable(time.monotonic())
+            drivers._network.sync.transmit()
+            while left.received_status_count == seen and time.monotonic() < deadline:
+                time.sleep(0.002)
         # A native frame from another node reaches the runtime through the buffered source,
         # although canopen's notifier is now the bus's only reader.
         codec = Codec.default()

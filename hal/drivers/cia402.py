@@ -2,18 +2,33 @@
 
 The adapter uses canopen's SDO client, PDO maps, NMT master and heartbeat consumer, and runs
 the CiA 402 power state machine itself (not ``canopen.BaseNode402``, whose state changes poll
-the wall clock with their own fixed timeouts): every wait here is a bounded number of SDO
-round trips, each bounded by ``sdo_timeout_s``.
+the wall clock with their own fixed timeouts).
+
+SDO only at start-up: construction configures the drive by SDO (device type, mode 10, rated
+torque, heartbeat producer, PDO mapping; each round trip bounded by ``sdo_timeout_s``), then
+starts it by NMT and returns without waiting for a heartbeat. After that the adapter refuses
+SDO: everything the control loop does goes by PDO, one frame per call, and never waits.
 
 Cycle (mode 10, CST): the runtime sends SYNC at the start of each control cycle; the drive
-applies the target torque received by RPDO 1 before that SYNC and answers with TPDO 1
-(statusword, torque actual, error code). State changes (enable, disable, fault reset) are
-written by SDO, so they act at once and are confirmed, and also put in RPDO 1 so that no older
-cyclic data waiting for the next SYNC undoes them.
+applies RPDO 1 (controlword, target torque) received before that SYNC and answers with TPDO 1
+(statusword, torque actual, error code). :meth:`Cia402Driver.enable` steps the power state
+machine one transition per call, chosen from the latest TPDO statusword (shutdown, switch on,
+enable operation: OPERATION ENABLED after three cycles); :meth:`~Cia402Driver.disable` sends
+disable voltage; :meth:`~Cia402Driver.reset_fault` is the fault-reset *level* (controlword
+bit 7): the drive resets on its rising edge.
+
+Heartbeat: the latest heartbeat the network delivered decides, never a wait. Until the first
+OPERATIONAL heartbeat (at most ``heartbeat_timeout_s`` after the adapter first looks) the drive
+is *awaited*: no status, enable holds it at disable voltage; afterwards a heartbeat older than
+``heartbeat_timeout_s`` or one reporting another NMT state is *lost*: enable raises.
 
 Time: methods take ``now`` (host seconds, the runtime's clock). The adapter never reads a
 clock; a TPDO or heartbeat counts as received at the ``now`` of the first call that sees it,
 so freshness is exact to one call period (call ``status``/``is_fresh`` every cycle).
+
+Threads: in real time canopen's notifier thread feeds the network (one writer of the received
+samples); on a lockstep bus :class:`hal.drivers.canopen_feed.SynchronousFeed` feeds it from the
+runtime's own thread (:func:`build_drivers` picks).
 
 Units: torque in N·m at the wheel shaft (``gear_ratio`` = wheel torque / motor torque);
 on the bus ‰ of the motor rated torque.
@@ -28,7 +43,6 @@ from typing import Any
 
 import can
 import canopen
-from canopen.nmt import NmtError
 from canopen.objectdictionary import ObjectDictionary, ObjectDictionaryError, ODVariable
 from canopen.pdo import PdoMap, PdoVariable
 from canopen.sdo.exceptions import SdoAbortedError, SdoError
@@ -42,10 +56,15 @@ from hal.drivers.base import (
     DriverStatus,
     MotorDriver,
 )
+from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402_od import Cia402State, Controlword
-from hal.drivers.factory import BufferedSource, DriverSet
+from hal.drivers.factory import BufferedSource, DriverSet, FrameSource
+from hal.lockstep_bus import LockstepBus
 
 _NMT_OPERATIONAL = 5
+_HEARTBEAT_ALIVE = "alive"
+_HEARTBEAT_AWAITED = "awaited"
+_HEARTBEAT_LOST = "lost"
 #: Relative difference allowed between the configured rated torque and 0x6076 × gear ratio.
 RATED_TORQUE_TOLERANCE = 0.01
 #: SDO abort codes meaning "this drive has no such object" (0x6076 is optional).
@@ -106,8 +125,9 @@ class Cia402Driver(MotorDriver):
     by :meth:`set_torque` (default: the rated torque). ``status_timeout_s``: TPDO age after
     which the status is stale. ``heartbeat_timeout_s``: heartbeat silence after which the
     drive counts as lost; 0x1017 is set to a third of it unless already at most half of it.
-    ``sdo_timeout_s``: one SDO round trip. ``state_change_polls``: statusword reads allowed for
-    one state change. ``reverse_direction``: the motor turns backwards for positive torque.
+    ``sdo_timeout_s``: one SDO round trip. ``state_change_polls``: 0x6061 reads allowed to
+    confirm the mode at start-up. ``reverse_direction``: the motor turns backwards for
+    positive torque.
     ``object_dictionary``: the vendor's EDS/DCF path or an ObjectDictionary (default: the
     built-in one of :mod:`hal.drivers.cia402_od`).
     """
@@ -174,6 +194,9 @@ class Cia402Driver(MotorDriver):
         self._tpdo_stamp: float | None = None
         self._seen_heartbeats = 0
         self._heartbeat_stamp: float | None = None
+        self._watch_since: float | None = None  # host time of the first look at the drive
+        self._operational_seen = False
+        self._started = False  # start-up done: no more SDO
 
         self._node = canopen.RemoteNode(node_id, self._dictionary)
         self._node.sdo.RESPONSE_TIMEOUT = self._sdo_timeout_s
@@ -218,48 +241,58 @@ class Cia402Driver(MotorDriver):
         """True when no heartbeat came for ``heartbeat_timeout_s`` or the last one reports an
         NMT state other than OPERATIONAL (the drive rebooted or was stopped)."""
         self._observe(now)
-        return self._heartbeat_lost(now)
+        return self._heartbeat_condition(now) == _HEARTBEAT_LOST
+
+    def heartbeat_state(self, now: float) -> str:
+        """``"alive"``, ``"awaited"`` (start-up, no OPERATIONAL heartbeat yet) or ``"lost"``
+        (module doc)."""
+        self._observe(now)
+        return self._heartbeat_condition(now)
 
     # --- MotorDriver ------------------------------------------------------------------------
 
     def enable(self, now: float) -> None:
-        """Walk SWITCH ON DISABLED -> READY TO SWITCH ON -> SWITCHED ON -> OPERATION ENABLED,
-        confirming each step on the statusword. Raises DriverError in FAULT, without a
-        heartbeat, or when a step is not confirmed within ``state_change_polls`` reads."""
+        """One step towards OPERATION ENABLED, by RPDO 1 (no SDO, never waits).
+
+        The step is chosen from the latest TPDO statusword: SWITCH ON DISABLED -> shutdown,
+        READY TO SWITCH ON -> switch on, SWITCHED ON -> enable operation, QUICK STOP ACTIVE ->
+        disable voltage; the drive takes it at the next SYNC and reports the new state in that
+        SYNC's TPDO, so a drive is enabled three control cycles after the first call (call once
+        per cycle until :meth:`status` reports ENABLED). Before the first OPERATIONAL heartbeat
+        (start-up) or the first TPDO the drive is held at disable voltage. Raises DriverError in
+        FAULT (naming the error code) and when the heartbeat is lost."""
         self._observe(now)
-        if self._heartbeat_lost(now):
-            raise DriverError(f"{self._name}: cannot enable, heartbeat lost")
-        self._set_rpdo(self._commanded, 0)
-        for _ in range(len(_ENABLE_STEPS) + 2):
-            state = self._read_state()
-            if state is Cia402State.OPERATION_ENABLED:
-                return
-            if state in _FAULT_STATES:
-                code = self._sdo_read(p.ERROR_CODE)
-                raise DriverError(
-                    f"{self._name}: cannot enable in {state.value.upper()} "
-                    f"(error code 0x{code:04X}); call reset_fault first"
-                )
-            if state is Cia402State.NOT_READY_TO_SWITCH_ON:
-                self._await_state((Cia402State.SWITCH_ON_DISABLED,), "self-test")
-                continue
-            command, target = _ENABLE_STEPS[state]
-            self._command(command)
-            self._await_state((target,), f"{command.name.lower()} from {state.value}")
-        raise DriverError(f"{self._name}: OPERATION ENABLED not reached")
+        heartbeat = self._heartbeat_condition(now)
+        if heartbeat == _HEARTBEAT_LOST:
+            raise DriverError(f"{self._name}: cannot enable, {self._heartbeat_why(now)}")
+        state = self._latest_state()
+        if heartbeat == _HEARTBEAT_AWAITED or state is None:
+            self._step(Controlword.DISABLE_VOLTAGE)
+            return
+        if state in _FAULT_STATES:
+            code = self._latest_error_code()
+            raise DriverError(
+                f"{self._name}: cannot enable in {state.value.upper()} "
+                f"(error code 0x{code:04X}); call reset_fault first"
+            )
+        if state is Cia402State.OPERATION_ENABLED:
+            self._step(Controlword.ENABLE_OPERATION)
+        elif state is Cia402State.NOT_READY_TO_SWITCH_ON:
+            self._step(Controlword.DISABLE_VOLTAGE)  # self-test: SWITCH ON DISABLED follows
+        else:
+            self._step(_ENABLE_STEPS[state][0])
 
     def disable(self, now: float) -> None:
-        """Zero torque (RPDO and SDO), then disable voltage; confirm the power stage is off."""
+        """Zero torque and disable voltage by RPDO 1 (SWITCH ON DISABLED at the next SYNC,
+        seen in that SYNC's TPDO). No SDO, never waits."""
         self._observe(now)
-        self._set_rpdo(self._commanded, 0)
-        self._sdo_write(p.TARGET_TORQUE, 0)
-        self._command(Controlword.DISABLE_VOLTAGE)
-        self._await_state((Cia402State.SWITCH_ON_DISABLED, *_FAULT_STATES), "disable voltage")
+        self._step(Controlword.DISABLE_VOLTAGE)
 
     def set_torque(self, torque_nm: float, now: float) -> None:
         """Send ``torque_nm`` (wheel shaft, N·m) by RPDO 1; it acts at the next SYNC.
 
-        Raises DriverError for a non-finite value or |torque| above ``torque_limit_nm``.
+        Raises DriverError for a non-finite value, |torque| above ``torque_limit_nm``, or a
+        non-zero torque while the adapter is not commanding enable operation.
         """
         self._observe(now)
         if (
@@ -273,23 +306,20 @@ class Cia402Driver(MotorDriver):
                 f"{self._name}: torque {torque_nm:.4g} N·m exceeds torque_limit_nm "
                 f"{self._torque_limit_nm:.4g} N·m"
             )
+        if torque_nm != 0 and self._commanded != Controlword.ENABLE_OPERATION:
+            raise DriverError(
+                f"{self._name}: torque {torque_nm:.4g} N·m commanded while not enabled"
+            )
         self._set_rpdo(self._commanded, self.torque_to_permille(torque_nm))
 
     def reset_fault(self, now: float) -> None:
-        """Fault reset (controlword bit 7 rising edge), confirm SWITCH ON DISABLED, then clear
-        bit 7. Raises DriverError when the drive stays in FAULT (cause still present)."""
+        """Fault-reset level high: controlword bit 7 by RPDO 1, zero torque (no SDO, never
+        waits). The drive resets on the *rising edge* at a SYNC (FAULT -> SWITCH ON DISABLED,
+        if the cause is gone): the caller sends the level low first (:meth:`disable`), then
+        high for a few cycles, then low again, and reads the outcome from :meth:`status`
+        (``firmware_py.runtime.fault_reset`` does exactly this)."""
         self._observe(now)
-        self._command(Controlword.DISABLE_VOLTAGE)
-        self._command(Controlword.FAULT_RESET)
-        try:
-            self._await_state((Cia402State.SWITCH_ON_DISABLED,), "fault reset")
-        except DriverError:
-            code = self._sdo_read(p.ERROR_CODE)
-            raise DriverError(
-                f"{self._name}: fault reset refused, still faulted (error code 0x{code:04X})"
-            ) from None
-        finally:
-            self._command(Controlword.DISABLE_VOLTAGE)
+        self._step(Controlword.FAULT_RESET)
 
     def status(self, now: float) -> DriverStatus | None:
         """The latest TPDO decoded, or None when none arrived within ``status_timeout_s``.
@@ -301,6 +331,9 @@ class Cia402Driver(MotorDriver):
         sample = self._tpdo_sample
         if sample is None or not self._status_fresh(now):
             return None
+        heartbeat = self._heartbeat_condition(now)
+        if heartbeat == _HEARTBEAT_AWAITED:
+            return None  # start-up: the drive is not yet OPERATIONAL on the network
         _, statusword, torque_permille, error_code = sample
         try:
             state = p.driver_state_of(p.decode_statusword(statusword))
@@ -309,7 +342,7 @@ class Cia402Driver(MotorDriver):
             state, faults = DriverState.UNKNOWN, DriverFault.INTERNAL
         if state is DriverState.FAULT and faults == DriverFault.NONE:
             faults = DriverFault.INTERNAL
-        if self._heartbeat_lost(now):
+        if heartbeat == _HEARTBEAT_LOST:
             faults |= DriverFault.HEARTBEAT_LOST
         assert self._tpdo_stamp is not None
         return DriverStatus(
@@ -329,7 +362,7 @@ class Cia402Driver(MotorDriver):
     def is_fresh(self, now: float) -> bool:
         """TPDO younger than ``status_timeout_s`` and heartbeat alive in OPERATIONAL."""
         self._observe(now)
-        return self._status_fresh(now) and not self._heartbeat_lost(now)
+        return self._status_fresh(now) and self._heartbeat_condition(now) == _HEARTBEAT_ALIVE
 
     def close(self) -> None:
         """Leave the network (SDO, heartbeat, EMCY and PDO subscriptions). Idempotent; sends
@@ -384,7 +417,10 @@ class Cia402Driver(MotorDriver):
         tpdo.add_callback(self._on_tpdo)
         self._set_rpdo_data(Controlword.DISABLE_VOLTAGE, 0)
         self._nmt("OPERATIONAL")
-        self._await_operational_heartbeat()
+        # no wait for the heartbeat here: the next one may only come on a later SYNC/timer
+        # (single-threaded lockstep would deadlock); enable() and status() read the latest
+        # heartbeat state instead (awaited for heartbeat_timeout_s, then lost)
+        self._started = True
 
     def _confirm_mode(self) -> None:
         for _ in range(self._polls):
@@ -468,22 +504,6 @@ class Cia402Driver(MotorDriver):
             and mapped == [(index, 0, bits) for index, bits in layout]
         )
 
-    def _await_operational_heartbeat(self) -> None:
-        for _ in range(3):
-            try:
-                self._node.nmt.wait_for_heartbeat(timeout=self._heartbeat_timeout_s)
-            except NmtError as exc:
-                raise DriverError(
-                    f"{self._name}: no heartbeat within heartbeat_timeout_s "
-                    f"{self._heartbeat_timeout_s:g} s after NMT start"
-                ) from exc
-            if self._heartbeat_sample[1] == _NMT_OPERATIONAL:
-                return
-        raise DriverError(
-            f"{self._name}: heartbeat reports NMT state {self._heartbeat_sample[1]}, "
-            "not OPERATIONAL (5), after NMT start"
-        )
-
     # --- bus primitives ---------------------------------------------------------------------
 
     def _nmt(self, state: str) -> None:
@@ -499,6 +519,7 @@ class Cia402Driver(MotorDriver):
         return var
 
     def _sdo_read(self, index: int, subindex: int = 0) -> int:
+        self._refuse_sdo_after_start(index, subindex)
         var = self._object(index, subindex)
         try:
             return var.decode_raw(self._node.sdo.upload(index, subindex))
@@ -520,6 +541,7 @@ class Cia402Driver(MotorDriver):
             raise
 
     def _sdo_write(self, index: int, value: int, subindex: int = 0) -> None:
+        self._refuse_sdo_after_start(index, subindex)
         var = self._object(index, subindex)
         try:
             self._node.sdo.download(index, subindex, var.encode_raw(int(value)))
@@ -541,31 +563,31 @@ class Cia402Driver(MotorDriver):
         except _BUS_ERRORS as exc:
             raise DriverError(f"{self._name}: RPDO 1 not sent: {exc}") from exc
 
-    def _command(self, controlword: Controlword) -> None:
-        """Controlword by RPDO 1 (replacing cyclic data that waits for SYNC, torque 0) and by
-        SDO (acts at once, confirmed)."""
+    def _step(self, controlword: Controlword) -> None:
+        """Controlword ``controlword`` with zero torque by RPDO 1 (acts at the next SYNC)."""
         self._commanded = controlword
         self._set_rpdo(controlword, 0)
-        self._sdo_write(p.CONTROLWORD, controlword)
 
-    def _read_state(self) -> Cia402State:
-        statusword = self._sdo_read(p.STATUSWORD)
+    def _refuse_sdo_after_start(self, index: int, subindex: int) -> None:
+        if self._started:
+            raise DriverError(
+                f"{self._name}: SDO 0x{index:04X}:{subindex:02X} refused after start-up "
+                "(state changes go by RPDO; the control loop never waits on SDO)"
+            )
+
+    def _latest_state(self) -> Cia402State | None:
+        """The power state of the latest TPDO (None: none yet, or undecodable)."""
+        sample = self._tpdo_sample
+        if sample is None:
+            return None
         try:
-            return p.decode_statusword(statusword)
-        except p.InvalidStatuswordError as exc:
-            raise DriverError(f"{self._name}: {exc}") from exc
+            return p.decode_statusword(sample[1])
+        except p.InvalidStatuswordError:
+            return None
 
-    def _await_state(self, targets: tuple[Cia402State, ...], what: str) -> Cia402State:
-        state = Cia402State.NOT_READY_TO_SWITCH_ON
-        for _ in range(self._polls):
-            state = self._read_state()
-            if state in targets:
-                return state
-        wanted = " or ".join(t.value.upper() for t in targets)
-        raise DriverError(
-            f"{self._name}: {what}: still {state.value.upper()} after {self._polls} "
-            f"statusword reads, expected {wanted}"
-        )
+    def _latest_error_code(self) -> int:
+        sample = self._tpdo_sample
+        return 0 if sample is None else sample[3]
 
     # --- reception (notifier thread) and freshness (caller's thread) ------------------------
 
@@ -586,23 +608,46 @@ class Cia402Driver(MotorDriver):
     def _observe(self, now: float) -> None:
         if isinstance(now, bool) or not isinstance(now, int | float) or not math.isfinite(now):
             raise DriverError(f"{self._name}: now must be a finite number of seconds, got {now!r}")
+        if self._watch_since is None:
+            self._watch_since = now
         sample = self._tpdo_sample
         if sample is not None and sample[0] != self._seen_tpdo_sequence:
             self._seen_tpdo_sequence = sample[0]
             self._tpdo_stamp = now
-        heartbeats = self._heartbeat_sample[0]
-        if heartbeats != self._seen_heartbeats or self._heartbeat_stamp is None:
+        heartbeats, nmt_state = self._heartbeat_sample
+        if heartbeats != self._seen_heartbeats:
             self._seen_heartbeats = heartbeats
             self._heartbeat_stamp = now
+            if nmt_state == _NMT_OPERATIONAL:
+                self._operational_seen = True
 
     def _status_fresh(self, now: float) -> bool:
         return self._tpdo_stamp is not None and now - self._tpdo_stamp <= self._status_timeout_s
 
-    def _heartbeat_lost(self, now: float) -> bool:
+    def _heartbeat_condition(self, now: float) -> str:
+        """ALIVE (latest heartbeat OPERATIONAL, within ``heartbeat_timeout_s``), AWAITED
+        (start-up: no OPERATIONAL heartbeat yet, for at most ``heartbeat_timeout_s`` since the
+        adapter first looked) or LOST."""
+        stamp = self._heartbeat_stamp
+        operational = self._heartbeat_sample[1] == _NMT_OPERATIONAL
+        if operational and stamp is not None and now - stamp <= self._heartbeat_timeout_s:
+            return _HEARTBEAT_ALIVE
+        since = self._watch_since if self._watch_since is not None else now
+        if not self._operational_seen and now - since <= self._heartbeat_timeout_s:
+            return _HEARTBEAT_AWAITED
+        return _HEARTBEAT_LOST
+
+    def _heartbeat_why(self, now: float) -> str:
+        """Why the heartbeat counts as lost, in words."""
+        limit = f"heartbeat_timeout_s {self._heartbeat_timeout_s:g} s"
+        if not self._operational_seen:
+            return f"no OPERATIONAL heartbeat within {limit} after start-up"
+        nmt_state = self._heartbeat_sample[1]
+        if nmt_state != _NMT_OPERATIONAL:
+            return f"heartbeat lost: the drive reports NMT state {nmt_state}, not OPERATIONAL (5)"
         assert self._heartbeat_stamp is not None
-        if self._heartbeat_sample[1] != _NMT_OPERATIONAL:
-            return True
-        return now - self._heartbeat_stamp > self._heartbeat_timeout_s
+        silent_ms = (now - self._heartbeat_stamp) * 1e3
+        return f"heartbeat lost: none for {silent_ms:.0f} ms (> {limit})"
 
 
 def build_drivers(
@@ -614,40 +659,48 @@ def build_drivers(
     command_timeout_s: float | None = None,
 ) -> DriverSet:
     """The ``cia402`` protocol (entry point ``ssmp.drivers``): two drives on a canopen network
-    over ``bus``, whose notifier becomes the bus's only reader; the runtime reads the rest of the
-    traffic from a buffered listener on it. ``codec`` and ``command_timeout_s`` are the native
-    protocol's (CiA 402 drives supervise their RPDO by their own heartbeat consumer)."""
-    network = canopen.Network(bus)
-    reader = can.BufferedReader()
-    network.listeners.append(reader)
-    network.connect()
+    over ``bus``. On a lockstep bus (single-threaded, never blocks) the network is fed from the
+    runtime's thread by a :class:`SynchronousFeed`, which is also the runtime's frame source;
+    on any other bus canopen's notifier becomes the bus's only reader and the runtime reads the
+    rest of the traffic from a buffered listener on it. ``codec`` and ``command_timeout_s`` are
+    the native protocol's (CiA 402 drives supervise their RPDO by their own timer)."""
+    node_ids = (section["left_node_id"], section["right_node_id"])
+    consumed = consumed_cob_ids(node_ids)
+    network = canopen.Network()
+    frames: FrameSource
+    if isinstance(bus, LockstepBus):
+        feed = SynchronousFeed(bus, consumed)
+        feed.attach(network)
+        frames = feed
+    else:
+        network.bus = bus
+        reader = can.BufferedReader()
+        network.listeners.append(reader)
+        network.connect()
+        frames = BufferedSource(reader)
     try:
         drivers: dict[DriverSide, MotorDriver] = {
             side: Cia402Driver(
                 side,
                 network,
-                section[key],
+                node_id,
                 rated_torque_nm=section["rated_torque_nm"],
                 status_timeout_s=section["status_timeout_s"],
                 heartbeat_timeout_s=section["heartbeat_timeout_s"],
                 sdo_timeout_s=section["sdo_timeout_s"],
                 torque_limit_nm=torque_limit_nm,
             )
-            for side, key in (
-                (DriverSide.LEFT, "left_node_id"),
-                (DriverSide.RIGHT, "right_node_id"),
-            )
+            for side, node_id in zip((DriverSide.LEFT, DriverSide.RIGHT), node_ids, strict=True)
         }
     except Exception:
         network.disconnect()
         raise
-    node_ids = (section["left_node_id"], section["right_node_id"])
     return DriverSet(
         drivers,
-        BufferedSource(reader),
+        frames,
         "cia402",
         network,
-        consumed_ids=consumed_cob_ids(node_ids),
+        consumed_ids=consumed,
         sent_ids=sent_cob_ids(node_ids),
     )
 

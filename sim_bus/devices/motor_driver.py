@@ -29,6 +29,12 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import can
+
+    from hal.codec import Codec
 
 DEFAULT_HEARTBEAT_TIMEOUT_S = 0.03  # 3 x the 10 ms ControllerHeartbeat cycle of the DBC
 DEFAULT_ESTOP_TIMEOUT_S = 0.3  # 3 x the 100 ms EStop cycle of the DBC
@@ -163,6 +169,37 @@ class EmulatedDriver:
         if self._cause_active(DriveFault.OVER_TEMPERATURE):
             return OVER_TEMPERATURE_C
         return AMBIENT_TEMPERATURE_C
+
+    @property
+    def state_code(self) -> int:
+        """The DBC ``State`` code (truth log)."""
+        return int(self.state)
+
+    @property
+    def fault_bits(self) -> int:
+        """The latched fault bits (truth log)."""
+        return self.faults.value
+
+    # ---------------------------------------------------------------- the node's interface
+    def frame_ids(self, codec: Codec) -> frozenset[int]:
+        """The id of :attr:`command_frame` (``sim_bus.devices.emulated_drive``)."""
+        return frozenset((codec.frame(self.command_frame).frame_id,))
+
+    def on_frame(self, msg: can.Message, codec: Codec, now_us: int) -> bool:
+        """A TorqueCommand frame: decoded and E2E-checked by ``codec``; True if valid."""
+        frame = codec.decode(msg)
+        if frame is None:
+            self.on_rejected_command(now_us)
+            return False
+        self.on_command(frame.signals, now_us)
+        return True
+
+    def on_sync(self, now_us: int) -> None:
+        """Nothing: the node sends :attr:`status_frame` after the Sync."""
+
+    def take_outgoing(self) -> list[can.Message]:
+        """Nothing: the node encodes this drive's only frame (:attr:`status_frame`)."""
+        return []
 
     # ---------------------------------------------------------------- inputs
     def on_command(self, signals: Mapping[str, int | float], now_us: int) -> None:
