@@ -34,7 +34,13 @@ from typing import Any
 
 import can
 
-from firmware_py.config import ConfigError, controller_settings, dump, plant_surface
+from firmware_py.config import (
+    ConfigError,
+    controller_settings,
+    dump,
+    plant_surface,
+    trajectory_section,
+)
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
@@ -43,7 +49,7 @@ from firmware_py.runtime.mission_runtime import MissionRuntime
 from firmware_py.runtime.supervisor import State, Supervisor
 from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, TelemetryWriter, config_digest
 from firmware_py.runtime.telemetry_rows import telemetry_row
-from firmware_py.trajectory import CommandReference, Trajectory
+from firmware_py.trajectory import CommandReference, Trajectory, make_trajectory
 from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
@@ -473,17 +479,11 @@ def run_realtime_simulation(
                     f"{said[-1] if said else f'exit status {plant_proc.returncode}'}"
                 )
         with open_node_bus(cfg, section, (CONTROLLER_NODE,), firmware_codec) as firmware_bus:
-            loop = build_firmware(
-                cfg,
-                clock,
-                bus=firmware_bus,
-                codec=firmware_codec,
-                timestamps=KernelTimestamps(clock.now),
-            )
-            if not separate:
+            if not separate:  # the drives must be there for the drivers' start-up (CiA 402 SDO)
                 plant = build_plant(cfg)
                 offset = cfg["sim"]["initial_offset"]
-                plant.reset(*initial_pose(loop.trajectory, (offset[0], offset[1], offset[2])))
+                trajectory = make_trajectory(trajectory_section(cfg))
+                plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
                 sim_can = can.Bus(interface="virtual", channel=section["channel"])
                 node = simulator_node(cfg, plant, sim_can, clock)
                 ready = threading.Event()
@@ -492,6 +492,13 @@ def run_realtime_simulation(
                 )
                 plant_thread.start()
                 ready.wait(5.0)
+            loop = build_firmware(
+                cfg,
+                clock,
+                bus=firmware_bus,
+                codec=firmware_codec,
+                timestamps=KernelTimestamps(clock.now),
+            )
             io = loop.io
             assert isinstance(io, FirmwareIO)
             writer = _StableChannel(can.Logger(str(can_log))) if can_log is not None else None
