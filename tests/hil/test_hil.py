@@ -620,8 +620,15 @@ def test_cia402_adapter_delivers_torque_to_the_emulated_drive_over_socketcan(
             heartbeat_timeout_s=1.5,
             sdo_timeout_s=0.5,
         )
+        wait_until(lambda: driver.heartbeat_state(time.monotonic()) == "alive", "heartbeat")
         assert drive.nmt_state == "OPERATIONAL"
-        driver.enable(time.monotonic())
+        for _ in range(8):  # one state-machine step per SYNC: the adapter never waits
+            if drive.power_state is DrivePowerState.OPERATION_ENABLED:
+                break
+            stepped = driver.received_status_count
+            driver.enable(time.monotonic())
+            host.sync.transmit()
+            wait_until(lambda: driver.received_status_count > stepped, "TPDO 1 after SYNC")  # noqa: B023
         assert drive.power_state is DrivePowerState.OPERATION_ENABLED
         driver.set_torque(CIA402_TORQUE_NM, time.monotonic())
         before = driver.received_status_count
@@ -647,7 +654,8 @@ def test_cia402_adapter_delivers_torque_to_the_emulated_drive_over_socketcan(
         )
         assert int.from_bytes(last.data[2:4], "little", signed=True) == permille
         driver.disable(time.monotonic())
-        assert drive.power_state is DrivePowerState.SWITCH_ON_DISABLED
+        host.sync.transmit()  # the RPDO acts at the SYNC
+        wait_until(lambda: drive.power_state is DrivePowerState.SWITCH_ON_DISABLED, "disabled")
         assert drive.applied_torque_nm == 0.0
     finally:
         if driver is not None:
