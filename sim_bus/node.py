@@ -11,9 +11,16 @@ wall clock itself. Lockstep (:meth:`SimulatorNode.handle` for each frame as it i
    that are due and babble frames go out. The physics depends neither on the fault injector
    nor on the frame's content: a dropped, corrupt or bus-off Sync still advances time.
 2. The frame then passes the fault injector's receive path; what comes out reaches the
-   devices: torque commands, EStop and heartbeat go to the drivers; a Sync makes the devices
-   sample and send WheelEncoder1..4 (on_sync mode), LocalizationPose, LocalizationTwist,
-   DriverStatusL, DriverStatusR, in that order, each through the injector's send path.
+   devices: the drives' own frames (native TorqueCommand; CiA 402 NMT, RPDO, SDO request),
+   EStop and heartbeat go to the drives; a Sync makes the devices sample and send
+   WheelEncoder1..4 (on_sync mode), LocalizationPose, LocalizationTwist, then the drives
+   answer (native DriverStatusL, DriverStatusR; CiA 402 TPDO 1), in that order, each through
+   the injector's send path.
+
+The drives are protocol-neutral to the node: :data:`EMULATED_DRIVES` builds the two of
+``drivers.protocol`` behind :class:`sim_bus.devices.emulated_drive.EmulatedDrive`, and every
+raw frame a drive produces (SDO answers, TPDOs, heartbeats on the node's clock) goes out
+through the injector's send path too.
 
 Real time (:meth:`SimulatorNode.run_realtime`, one :meth:`SimulatorNode.serve_once` at a time): the
 same handling on frames from a blocking ``recv``; every frame is handled at its arrival time

@@ -171,3 +171,41 @@ def test_the_explicit_reset_clears_a_drive_fault_by_controlword_bit_7_in_the_loo
         node.close()
         node_bus.shutdown()
         firmware_bus.shutdown()
+
+
+def test_a_sim_faults_driver_fault_latches_the_cia402_drive_and_is_in_the_truth_log() -> None:
+    cfg = config(
+        "cia402",
+        duration_s=3.0,
+        faults=[
+            {
+                "kind": "driver_fault",
+                "node": "driverR",
+                "fault": "over_temperature",
+                "start_s": 1.0,
+                "end_s": 2.0,
+            }
+        ],
+    )
+    outcome = run_simulation(cfg)
+    assert outcome.node is not None
+    assert any("driver_fault" in line for line in outcome.report["faults"]), outcome.report
+    log = outcome.node.truth_log
+    times = log.column("time_s")
+    state_r, faults_r = log.column("driver_r_state"), log.column("driver_r_faults")
+    assert set(state_r[times < 0.9].tolist()) >= {1}  # enabled before the fault
+    after = times > 1.05
+    assert set(state_r[after].tolist()) == {2}  # FAULT: the loop does not reset on its own
+    assert set(faults_r[after].tolist()) == {2}  # OVER_TEMPERATURE bit (0x4310)
+    assert 2 not in set(log.column("driver_l_state").tolist())  # the other side did not fault
+
+
+def test_the_drives_heartbeats_run_on_the_simulated_clock() -> None:
+    frames: list[tuple[int, int]] = []
+    outcome = run_simulation(config("cia402", duration_s=2.0), node_hook=recording(frames))
+    assert outcome.node is not None
+    period_s = 0.15 / 3  # drivers.heartbeat_timeout_s / 3, written to 0x1017 at start-up
+    simulated_s = outcome.node.time
+    for node_id in NODE_IDS:
+        sent = outcome.node.sent[f"0x{0x700 + node_id:03X}"]
+        assert sent == pytest.approx(simulated_s / period_s, abs=2)
