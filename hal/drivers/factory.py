@@ -4,10 +4,12 @@ Protocols are plugins, as python-can's interfaces are: each is a builder registe
 ``ssmp.drivers`` entry-point group (this project registers ``native`` and ``cia402`` in
 pyproject.toml), called with the ``drivers`` section and returning a :class:`DriverSet`. The
 native adapter reads nothing itself: the runtime reads the bus and offers each frame to the
-drivers (:meth:`MotorDriver.handle_frame`). The CiA 402 adapter runs on ``canopen``, whose
-notifier thread becomes the only reader of the bus; the runtime then reads the frames it needs
-from a buffered listener on that notifier, so no frame is taken by two readers. Either way the
-runtime reads from :attr:`DriverSet.frames`.
+drivers (:meth:`MotorDriver.handle_frame`). The CiA 402 adapter runs on ``canopen``: in real
+time its notifier thread becomes the only reader of the bus and the runtime reads the frames it
+needs from a buffered listener on that notifier, so no frame is taken by two readers; on a
+lockstep bus a :class:`hal.drivers.canopen_feed.SynchronousFeed` feeds the network from the
+runtime's thread and is the runtime's frame source. Either way the runtime reads from
+:attr:`DriverSet.frames`.
 """
 
 from __future__ import annotations
