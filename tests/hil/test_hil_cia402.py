@@ -24,6 +24,7 @@ from tests.hil.test_hil import (
     TRACKING_SETTLED_S,
     desired_path,
     distance_to_polyline,
+    polyline_length,
     read_truth_log,
 )
 
@@ -90,21 +91,35 @@ def circles(
     yield runs
 
 
-def test_the_cia402_circle_runs_without_a_fault_and_ends_cleanly(
-    circles: dict[str, Circle],
-) -> None:
-    run = circles["cia402"]
+def assert_clean(run: Circle, what: str) -> None:
+    """RUNNING, never FAULT/ESTOP, both processes exit 0."""
     targets = [e.get("to") for e in run.daemon.transitions()]
-    assert "RUNNING" in targets
-    assert not {"FAULT", "ESTOP"} & set(targets), [e.line for e in run.daemon.transitions()]
+    assert "RUNNING" in targets, f"{what}: never RUNNING"
+    assert not {"FAULT", "ESTOP"} & set(targets), (
+        f"{what}: {[e.line for e in run.daemon.transitions()]}"
+    )
     assert run.daemon_exit == 0 and run.plant_exit == 0
 
 
+@pytest.mark.parametrize("protocol", ["native", "cia402"])
+def test_the_circle_runs_without_a_fault_and_ends_cleanly(
+    circles: dict[str, Circle], protocol: str
+) -> None:
+    assert_clean(circles[protocol], protocol)
+
+
 def test_the_cia402_circle_tracks_within_10_percent_of_native(circles: dict[str, Circle]) -> None:
-    native = circles["native"].settled_rms_error_m()
-    cia402 = circles["cia402"].settled_rms_error_m()
-    assert cia402 <= NATIVE_MARGIN * native, (
-        f"settled RMS path error: cia402 {cia402:.4f} m, native {native:.4f} m"
+    for protocol, run in circles.items():  # a faulted run stopped: nothing to compare
+        assert_clean(run, protocol)
+    native, cia402 = circles["native"], circles["cia402"]
+    travelled = {
+        p: polyline_length(np.column_stack((r.truth["x_m"], r.truth["y_m"])))
+        for p, r in circles.items()
+    }
+    assert travelled["cia402"] >= (2.0 - NATIVE_MARGIN) * travelled["native"], travelled
+    native_error, cia402_error = native.settled_rms_error_m(), cia402.settled_rms_error_m()
+    assert cia402_error <= NATIVE_MARGIN * native_error, (
+        f"settled RMS path error: cia402 {cia402_error:.4f} m, native {native_error:.4f} m"
     )
 
 
