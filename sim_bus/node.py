@@ -57,7 +57,6 @@ from hal.clock import Clock
 from hal.codec import Codec
 from hal.errors import BusError, EncodeError
 from hal.timestamps import KernelTimestamps
-from sim_bus.devices.cia402_device import Cia402DriveDevice
 from sim_bus.devices.emulated_drive import EmulatedDrive
 from sim_bus.devices.encoder_node import (
     COUNT_MODULUS,
@@ -126,10 +125,17 @@ def _native_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) ->
     )
 
 
+DEFAULT_CIA402_NODE_IDS = {"L": 1, "R": 2}  # drivers.left_node_id / right_node_id defaults
+
+
 def _cia402_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) -> EmulatedDrive:
+    # imported here: a native run needs no canopen
+    from sim_bus.devices.cia402_device import Cia402DriveDevice
+
+    key = "left_node_id" if side == "L" else "right_node_id"
     return Cia402DriveDevice(
         side,
-        node_id=int(section.get("left_node_id" if side == "L" else "right_node_id", 1)),
+        node_id=int(section.get(key, DEFAULT_CIA402_NODE_IDS[side])),
         rated_torque_nm=float(section.get("rated_torque_nm", limits.torque_limit_nm)),
         torque_limit_nm=limits.torque_limit_nm,
         estop_timeout_s=limits.estop_timeout_s,

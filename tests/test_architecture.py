@@ -129,9 +129,12 @@ def test_a_protocol_the_simulator_does_not_emulate_is_one_config_error() -> None
     from firmware_py.config import ConfigError
     from ssmp_tools.simulation import simulator_node
 
-    cfg = load_config(None, {"drivers": {"protocol": "cia402"}})
+    cfg = load_config(None)
+    cfg["drivers"]["protocol"] = "ethercat"  # a firmware plugin the simulator has no drive for
     plant = IdealPlant(PlantParameters.paper(), "1234")
-    with pytest.raises(ConfigError, match=r"drivers.protocol: 'cia402'.*emulates: native"):
+    with pytest.raises(
+        ConfigError, match=r"drivers.protocol: 'ethercat'.*emulates: native, cia402"
+    ):
         simulator_node(cfg, plant, None, SimClock())  # type: ignore[arg-type]
 
 

@@ -70,12 +70,13 @@ RATED_TORQUE_TOLERANCE = 0.01
 #: SDO abort codes meaning "this drive has no such object" (0x6076 is optional).
 _ABORT_NO_OBJECT = (0x06020000, 0x06090011, 0x060A0023)
 
-#: Enable path: state -> (command, state it leads to).
-_ENABLE_STEPS: dict[Cia402State, tuple[Controlword, Cia402State]] = {
-    Cia402State.SWITCH_ON_DISABLED: (Controlword.SHUTDOWN, Cia402State.READY_TO_SWITCH_ON),
-    Cia402State.READY_TO_SWITCH_ON: (Controlword.SWITCH_ON, Cia402State.SWITCHED_ON),
-    Cia402State.SWITCHED_ON: (Controlword.ENABLE_OPERATION, Cia402State.OPERATION_ENABLED),
-    Cia402State.QUICK_STOP_ACTIVE: (Controlword.DISABLE_VOLTAGE, Cia402State.SWITCH_ON_DISABLED),
+#: Enable path: the command that leads on from each state (to READY TO SWITCH ON, SWITCHED
+#: ON, OPERATION ENABLED; quick stop goes back to SWITCH ON DISABLED first).
+_ENABLE_STEPS: dict[Cia402State, Controlword] = {
+    Cia402State.SWITCH_ON_DISABLED: Controlword.SHUTDOWN,
+    Cia402State.READY_TO_SWITCH_ON: Controlword.SWITCH_ON,
+    Cia402State.SWITCHED_ON: Controlword.ENABLE_OPERATION,
+    Cia402State.QUICK_STOP_ACTIVE: Controlword.DISABLE_VOLTAGE,
 }
 _FAULT_STATES = (Cia402State.FAULT, Cia402State.FAULT_REACTION_ACTIVE)
 
@@ -280,7 +281,7 @@ class Cia402Driver(MotorDriver):
         elif state is Cia402State.NOT_READY_TO_SWITCH_ON:
             self._step(Controlword.DISABLE_VOLTAGE)  # self-test: SWITCH ON DISABLED follows
         else:
-            self._step(_ENABLE_STEPS[state][0])
+            self._step(_ENABLE_STEPS[state])
 
     def disable(self, now: float) -> None:
         """Zero torque and disable voltage by RPDO 1 (SWITCH ON DISABLED at the next SYNC,
