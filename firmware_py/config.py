@@ -12,12 +12,42 @@ import copy
 import math
 import re
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from ssmp_config.schema import (
+    MAX_DURATION_S,
+    SCHEMA,
+    ControllerSection,
+    Field,
+    GroundSection,
+    PlatformSection,
+    Settings,
+    build,
+    in_range,
+    non_negative,
+    positive,
+    schema_of,
+)
+
+__all__ = [
+    "DEFAULT_CONFIG",
+    "MAX_DURATION_S",
+    "SCHEMA",
+    "ConfigError",
+    "Field",
+    "Settings",
+    "in_range",
+    "load_config",
+    "load_settings",
+    "non_negative",
+    "positive",
+    "settings_of",
+    "validate",
+]
 
 CONFIG_DIR = Path(str(resources.files("ssmp_config")))  # config/ in a checkout, package data
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
@@ -35,10 +65,6 @@ class ConfigError(ValueError):
         self.keys = keys
 
 
-#: The longest run ``sim.duration_s`` accepts: one day of simulated time.
-MAX_DURATION_S = 86_400.0
-
-
 class _Loader(yaml.SafeLoader):
     """YAML 1.1 as PyYAML reads it, plus exponent numbers without a dot (``1e9``) as floats."""
 
@@ -50,135 +76,40 @@ _Loader.add_implicit_resolver(
 )
 
 
-Check = Callable[[Any], str | None]
-
-
-def positive(value: Any) -> str | None:
-    return None if value > 0 else f"must be > 0, got {value!r}"
-
-
-def non_negative(value: Any) -> str | None:
-    return None if value >= 0 else f"must be >= 0, got {value!r}"
-
-
-def in_range(low: float, high: float) -> Check:
-    def check(value: Any) -> str | None:
-        return None if low <= value <= high else f"must be in [{low}, {high}], got {value!r}"
-
-    return check
-
-
-@dataclass(frozen=True)
-class Field:
-    """One leaf key: ``kind`` is float, int, bool, str, 'floats' (a list) or 'any-scalar'."""
-
-    kind: Any
-    default: Any
-    check: Check | None = None
-    nullable: bool = False
-    length: int | None = None  # for 'floats'
-    choices: tuple[str, ...] | None = None  # for str
-    doc: str = ""
-
-
-Schema = Mapping[str, "Field | Schema"]
-
-GROUND_SCHEMA: dict[str, Field] = {
-    "lateral_friction_coefficient": Field(
-        float, 0.45, non_negative, doc="μ of the smoothed Coulomb lateral friction"
-    ),
-    "lateral_viscous": Field(float, 0.0, non_negative, doc="N·s/m per contact"),
-    "smoothing_velocity": Field(
-        float, 0.09, positive, doc="m/s, tanh smoothing of Coulomb friction"
-    ),
-    "rolling_resistance": Field(
-        float, 0.0, non_negative, doc="dimensionless rolling resistance coefficient"
-    ),
-}
-
-
-# --- issue 11: robust control (traction, governor, ground estimation, clipping feedback) ---------
-ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
-    "clip_feedback": Field(
-        bool, True, doc="feed the clipped torques back into the integrated extra references"
-    ),
-    "sideslip_rate": Field(
-        bool, False, doc="slip compensation also feeds β̇ forward (off: see control-core.md)"
-    ),
-    "traction": {
-        "enabled": Field(bool, True, doc="slip limiter on the driven wheels (M/T rates)"),
-        "slip_ratio_limit": Field(
-            float, 0.2, positive, doc="allowed |r·θ̇ − v_c| / max(|v_c|, speed_floor)"
-        ),
-        "speed_floor": Field(float, 0.1, positive, doc="m/s, floor of the slip denominator"),
-        "proportional_gain": Field(
-            float, 100.0, non_negative, doc="N·m per m/s of slip above the allowed"
-        ),
-        "integral_gain": Field(float, 400.0, positive, doc="N·m/s per m/s of slip margin"),
-        "headroom": Field(
-            float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
-        ),
-    },
-    "governor": {
-        "enabled": Field(bool, True, doc="re-time the path (0 ≤ ṡ ≤ 1) while limited"),
-        "deceleration": Field(float, 0.5, positive, doc="1/s, ṡ falls this fast while limited"),
-        "acceleration": Field(float, 0.1, positive, doc="1/s, ṡ recovers this fast towards 1"),
-        "min_ratio": Field(float, 0.1, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ"),
-        "target_usage": Field(
-            float, 0.8, doc="limit usage ρ* held: max(|τ|/τ_max, |slip|/allowed), in (0, 1]"
-        ),
-        "gain": Field(float, 2.0, positive, doc="1/s of s̈ per unit of usage error"),
-        "count_torque_limit": Field(
-            bool, False, doc="usage also counts |τ asked|/τ_max; false: the slip usage only"
-        ),
-    },
-    "ground_estimation": {
-        "enabled": Field(bool, True, doc="adapt θ = (lateral scale, c_rr) of platform.ground"),
-        "lateral_gain": Field(float, 0.02, non_negative, doc="Γ of the lateral scale"),
-        "rolling_gain": Field(float, 0.03, non_negative, doc="Γ of c_rr"),
-        "lateral_scale_bounds": Field(
-            "floats", [0.2, 5.0], length=2, doc="[low, high] of the lateral scale (1: as given)"
-        ),
-        "rolling_bounds": Field("floats", [0.0, 0.2], length=2, doc="[low, high] of c_rr"),
-        "min_speed": Field(float, 0.2, non_negative, doc="m/s, frozen below this forward speed"),
-    },
-}
-
-
-def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
-    """The ``ControllerSettings`` fields of the block above, from the ``controller`` section."""
+def robust_control_settings(c: ControllerSection) -> dict[str, Any]:
+    """The ``ControllerSettings`` fields of the robust additions (issue 11) of ``controller``."""
     from firmware_py.control.governor import GovernorSettings
     from firmware_py.control.ground_estimation import GroundEstimationSettings
     from firmware_py.control.traction import TractionSettings
 
-    g, t, e = c["governor"], c["traction"], c["ground_estimation"]
+    g, t, e = c.governor, c.traction, c.ground_estimation
     return {
-        "clip_feedback": c["clip_feedback"],
-        "sideslip_rate": c["sideslip_rate"],
+        "clip_feedback": c.clip_feedback,
+        "sideslip_rate": c.sideslip_rate,
         "traction": TractionSettings(
-            t["enabled"],
-            t["slip_ratio_limit"],
-            t["speed_floor"],
-            t["proportional_gain"],
-            t["integral_gain"],
-            t["headroom"],
+            t.enabled,
+            t.slip_ratio_limit,
+            t.speed_floor,
+            t.proportional_gain,
+            t.integral_gain,
+            t.headroom,
         ),
         "governor": GovernorSettings(
-            g["enabled"],
-            g["deceleration"],
-            g["acceleration"],
-            g["min_ratio"],
-            g["target_usage"],
-            g["gain"],
-            g["count_torque_limit"],
+            g.enabled,
+            g.deceleration,
+            g.acceleration,
+            g.min_ratio,
+            g.target_usage,
+            g.gain,
+            g.count_torque_limit,
         ),
         "ground_estimation": GroundEstimationSettings(
-            e["enabled"],
-            e["lateral_gain"],
-            e["rolling_gain"],
-            (e["lateral_scale_bounds"][0], e["lateral_scale_bounds"][1]),
-            (e["rolling_bounds"][0], e["rolling_bounds"][1]),
-            e["min_speed"],
+            e.enabled,
+            e.lateral_gain,
+            e.rolling_gain,
+            (e.lateral_scale_bounds[0], e.lateral_scale_bounds[1]),
+            (e.rolling_bounds[0], e.rolling_bounds[1]),
+            e.min_speed,
         ),
     }
 
@@ -189,311 +120,9 @@ def _check_robust_control(cfg: Mapping[str, Any], source: str) -> None:
     from firmware_py.control.traction import TractionSettingsError
 
     try:
-        robust_control_settings(cfg["controller"])
+        robust_control_settings(build(ControllerSection, cfg["controller"]))
     except (GovernorSettingsError, GroundEstimationSettingsError, TractionSettingsError) as exc:
         raise ConfigError(f"{source}: {exc}") from None
-
-
-# -------------------------------------------------------------------------------------------------
-
-
-def _realtime_fields(what: str) -> dict[str, Field]:
-    """The real-time section (runtime.realtime, sim.realtime) for the process running ``what``."""
-    return {
-        "sched_fifo_priority": Field(
-            int, None, in_range(1, 99), nullable=True, doc="SCHED_FIFO priority; null: off"
-        ),
-        "mlockall": Field(bool, False, doc="lock the process memory"),
-        "cpu_affinity": Field("ints", None, nullable=True, doc=f"CPUs to pin {what} to"),
-        "gc_freeze": Field(bool, True, doc="freeze the GC after start-up, none in the loop"),
-    }
-
-
-SCHEMA: dict[str, Any] = {
-    "platform": {
-        "chassis_mass": Field(float, 30.0, positive, doc="kg, wheel masses lumped in"),
-        "wheel_mass": Field(float, 3.0, positive, doc="kg"),
-        "axle_distance": Field(float, 0.8, positive, doc="a, m"),
-        "half_width": Field(float, 0.3, positive, doc="b, m"),
-        "wheel_radius": Field(float, 0.254, positive, doc="r, m"),
-        "wheel_inertia": Field(float, None, positive, nullable=True, doc="Iw kg·m²; null: ½·mw·r²"),
-        "yaw_inertia": Field(
-            float,
-            None,
-            positive,
-            nullable=True,
-            doc="Icw kg·m² about (x, y); null: 2·mw·a² + mw·r² + mc·(a² + b²)/3",
-        ),
-        "com_offset": Field(
-            "floats", None, nullable=True, length=2, doc="m body frame; null: (a/4, −b/4)"
-        ),
-        "wheel_x": Field(
-            "floats",
-            None,
-            nullable=True,
-            length=4,
-            doc="m body frame; null: (a/2, −a/2, −a/2, a/2)",
-        ),
-        "torque_limit": Field(float, 40.0, positive, doc="N·m per driven wheel"),
-        "gravity": Field(float, 9.81, positive, doc="m/s²"),
-        "ground": GROUND_SCHEMA,
-    },
-    "controller": {
-        "constraint_set": Field("constraint-set", "1234", doc="wheels without longitudinal slip"),
-        "k1": Field(float, 1.0, positive, doc="1/s"),
-        "k2": Field(float, 0.5, positive, doc="1/s"),
-        "k3": Field(float, 0.5, positive, doc="1/m², Samson's lateral-error gain"),
-        "kd": Field("floats", [20.0, 20.0], length=2, doc="N·m·s/rad for η1, η2"),
-        "k_factitious": Field(float, 20.0, positive, doc="N·m·s/rad for η3 and free-wheel slips"),
-        "rate_hz": Field(float, 500.0, positive, doc="control rate"),
-        "slip_compensation": Field(
-            bool, False, doc="feed the slip estimate η3r into the kinematic law"
-        ),
-        "kind": Field(
-            str,
-            "factitious",
-            choices=("factitious", "baseline"),
-            doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
-        ),
-        **ROBUST_CONTROL_SCHEMA,
-        "baseline": {
-            "kp": Field(float, 40.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),
-            "ki": Field(float, 1376.0, non_negative, doc="N·m/rad, wheel-speed loop I gain"),
-            "integral_limit": Field(
-                float, None, positive, nullable=True, doc="N·m; null: platform.torque_limit"
-            ),
-            "track_scale": Field(
-                float, 1.0, positive, doc="effective half track / b (skid-steer calibration)"
-            ),
-        },
-    },
-    "estimator": {
-        "counts_per_rev": Field(int, 4096, positive, doc="quadrature edges per wheel revolution"),
-        "timer_hz": Field(float, 1.0e6, positive, doc="encoder node timer"),
-        "max_edge_age_s": Field(float, 0.5, positive, doc="no edge for this long → velocity 0"),
-        "stale_after_s": Field(float, 0.02, positive, doc="no frame for this long → invalid"),
-    },
-    "trajectory": {
-        "kind": Field(str, "circle", choices=("circle", "square", "figure8", "file", "command")),
-        "circle": Field("mapping", {}),
-        "square": Field("mapping", {}),
-        "figure8": Field("mapping", {}),
-        "file": Field(str, None, nullable=True, doc="CSV path with t,x,y"),
-        "command": Field(
-            "mapping",
-            {},
-            doc="kind command: limits of the reference unicycle (docs/commands.md)",
-        ),
-        "start_ramp_s": Field(
-            float, 5.0, non_negative, doc="ramp up from standstill over this time; 0: none"
-        ),
-    },
-    "bus": {
-        "interface": Field(str, "virtual", doc="python-can interface"),
-        "channel": Field(str, "ssmp", doc="python-can channel"),
-        "bitrate": Field(int, 1_000_000, positive, doc="bit/s"),
-        "fd": Field(bool, False),
-        "receive_own_messages": Field(bool, False),
-        "port": Field(
-            int,
-            None,
-            in_range(1, 65535),
-            nullable=True,
-            doc="UDP port of interface udp_multicast; null: python-can's 43113",
-        ),
-    },
-    "drivers": {
-        "protocol": Field(str, "native", choices=("native", "cia402")),
-        "left_node_id": Field(int, 1, in_range(1, 127), doc="CANopen node id of the wheel-1 drive"),
-        "right_node_id": Field(
-            int, 2, in_range(1, 127), doc="CANopen node id of the wheel-4 drive"
-        ),
-        "status_timeout_s": Field(float, 0.05, positive),
-        "rated_torque_nm": Field(float, 40.0, positive, doc="CiA 402 0x6076 fallback"),
-        "heartbeat_timeout_s": Field(
-            float, 0.15, positive, doc="CiA 402: drive heartbeat lost after this"
-        ),
-        "sdo_timeout_s": Field(float, 0.1, positive, doc="CiA 402: one SDO request"),
-        "command_timeout_s": Field(
-            float, 0.02, positive, doc="native: timeout the drive applies to torque commands"
-        ),
-    },
-    "runtime": {
-        "encoder_timeout_s": Field(
-            float, 0.02, positive, doc="an encoder silent (or invalid) this long → FAULT"
-        ),
-        "localization_timeout_s": Field(
-            float, 0.02, positive, doc="no pose/twist frame this long → FAULT"
-        ),
-        "driver_timeout_s": Field(float, 0.05, positive, doc="no driver status this long → FAULT"),
-        "collect_timeout_s": Field(
-            float, 0.0005, non_negative, doc="bounded wait for this cycle's frames after SYNC"
-        ),
-        "collect_poll": Field(
-            bool, True, doc="poll the bus in that wait (no wake-up per frame; burns CPU there)"
-        ),
-        "measurement": Field(
-            str,
-            "current_cycle",
-            choices=("current_cycle", "previous_cycle"),
-            doc="control on the answers to this tick's SYNC (waited for) or on those to the "
-            "previous one (read while the loop waits for its deadline; one period more delay)",
-        ),
-        "max_consecutive_misses": Field(int, 5, positive, doc="deadline misses in a row → FAULT"),
-        "e2e_reject_limit": Field(
-            int, 20, positive, doc="rejected frames within e2e_reject_window_s → FAULT"
-        ),
-        "e2e_reject_window_s": Field(float, 1.0, positive),
-        "heartbeat_period_s": Field(float, 0.01, positive, doc="ControllerHeartbeat period"),
-        "startup_timeout_s": Field(
-            float, 2.0, positive, doc="READY needs fresh inputs within this"
-        ),
-        "tick_history": Field(int, 4096, positive, doc="ring buffer of per-tick figures"),
-        "realtime": _realtime_fields("the loop"),
-        "telemetry": {
-            "path": Field(str, None, nullable=True, doc="telemetry file per run; null: none"),
-            "decimation": Field(int, 1, positive, doc="write every N-th tick"),
-        },
-        "mission": {  # the mission socket (docs/commands.md), served off the control thread
-            "socket_path": Field(
-                str, None, nullable=True, doc="Unix socket of `ssmp ctl` (mode 0660); null: off"
-            ),
-            "socket_group": Field(
-                str, None, nullable=True, doc="group owning the socket; null: the daemon's"
-            ),
-            "max_clients": Field(int, 8, positive, doc="connections at once; more are refused"),
-            "max_line_bytes": Field(int, 65536, positive, doc="longest request line"),
-            "idle_timeout_s": Field(
-                float, 30.0, positive, doc="close a connection without a request this long"
-            ),
-            "reply_timeout_s": Field(
-                float, 1.0, positive, doc="the loop must take a request within this"
-            ),
-            "max_requests_per_s": Field(float, 50.0, positive, doc="per connection"),
-            "max_pending": Field(int, 4, positive, doc="requests in flight per connection"),
-            "pause_ramp_s": Field(
-                float, 2.0, positive, doc="pause/stop: path-speed ratio from 1 to 0 in this time"
-            ),
-            "max_start_offset_m": Field(
-                float, 0.5, positive, doc="start refused when the path begins farther away"
-            ),
-        },
-        "odometry": {  # OdometryPose/OdometryTwist out (docs/commands.md)
-            "period_s": Field(
-                float, 0.02, positive, doc="odometry frame pair period; DBC cycle time 20 ms"
-            ),
-        },
-    },
-    # Issue 12, safety: E-stop and drive supervision, receive budget, fault reset (docs/deploy.md).
-    "safety": {
-        "estop_timeout_s": Field(
-            float,
-            None,
-            positive,
-            nullable=True,
-            doc="no valid EStop frame this long (once heard) → ESTOP EStopTimeout; "
-            "null: from the DBC, 3 EStop cycles of 100 ms = 0.3 s",
-        ),
-        "estop_required": Field(
-            bool, False, doc="READY only once the E-stop node has been heard (vehicle: true)"
-        ),
-        "torque_ramp_s": Field(
-            float,
-            0.5,
-            non_negative,
-            doc="after any (re-)enable the torque limit ramps from 0 to platform.torque_limit "
-            "over this; 0: no ramp",
-        ),
-        "torque_tolerance_nm": Field(
-            float, 10.0, positive, doc="N·m, |reported − commanded| torque beyond this …"
-        ),
-        "torque_implausible_s": Field(
-            float, 0.1, positive, doc="… for longer than this → FAULT TorqueImplausible"
-        ),
-        "loop_stall_s": Field(
-            float,
-            None,
-            positive,
-            nullable=True,
-            doc="a tick this long after the previous one → FAULT LoopStall; "
-            "null: drivers.command_timeout_s",
-        ),
-        "receive_max_frames": Field(
-            int,
-            None,
-            positive,
-            nullable=True,
-            doc="frames one tick's drain may read; null: ceil(bitrate / 47 bit / rate_hz)",
-        ),
-        "receive_max_time_s": Field(
-            float,
-            None,
-            positive,
-            nullable=True,
-            doc="time one tick's drain may take; null: a quarter of the control period",
-        ),
-        "flood_ticks": Field(
-            int, 3, positive, doc="ticks in a row with the receive budget exhausted → FAULT"
-        ),
-        "spin_slip_m_s": Field(
-            float, 1.5, positive, doc="m/s, a wheel's longitudinal slip beyond this …"
-        ),
-        "spin_time_s": Field(float, 0.2, positive, doc="… for longer than this → FAULT WheelSpin"),
-        "fault_reset_pulse_s": Field(
-            float, 0.02, positive, doc="reset: FaultReset / controlword bit 7 held high this long"
-        ),
-        "fault_reset_timeout_s": Field(
-            float,
-            1.0,
-            positive,
-            doc="reset: drives not ready this long after it → FAULT FaultResetFailed",
-        ),
-    },
-    "sim": {
-        "plant": Field(
-            str,
-            "ideal",
-            choices=("ideal", "physical"),
-            doc="ideal: constrained model of the same S; physical: tyre friction, no constraints",
-        ),
-        "physical": Field(
-            "mapping", {}, doc="physical plant: surface preset/mapping, motor, bearings"
-        ),
-        "link": Field(
-            str,
-            "bus",
-            choices=("bus", "direct"),
-            doc="bus: CAN frames on the in-process virtual bus; direct: control core only",
-        ),
-        "duration_s": Field(
-            float,
-            100.0,
-            lambda v: (
-                None
-                if 0 < v <= MAX_DURATION_S
-                else f"must be in (0, {MAX_DURATION_S:g}] s (at most one day), got {v!r}"
-            ),
-            doc="simulated seconds, at most 86400 (one day); a CSV trajectory's length if unset",
-        ),
-        "max_step_s": Field(float, 0.001, positive, doc="plant integration step"),
-        "surface": Field(
-            "mapping", None, nullable=True, doc="plant surface; null: platform.ground"
-        ),
-        "initial_offset": Field(
-            "floats",
-            [0.0, 0.5, 0.2],
-            length=3,
-            doc="forward m, lateral m, heading rad from the path at t=0",
-        ),
-        "seed": Field(int, 0, non_negative),
-        "encoder": Field("mapping", {}, doc="encoder nodes: counts_per_rev, timer_hz, mode, …"),
-        "driver": Field("mapping", {}, doc="emulated drivers: command_timeout_s, status_period_s"),
-        "localization": Field("mapping", {}, doc="localisation node noise"),
-        "faults": Field("list", [], doc="fault injections (docs/simulator.md)"),
-        "truth_log": Field(str, None, nullable=True, doc="CSV of the plant's truth per SYNC"),
-        "realtime": _realtime_fields("the plant"),  # `ssmp plant` only (its own process)
-    },
-}
 
 
 def _type_name(kind: Any) -> str:
@@ -548,6 +177,8 @@ def _validate_leaf(key: str, field: Field, value: Any) -> Any:
     elif kind == "mapping":
         if not isinstance(value, Mapping):
             raise ConfigError(f"{key}: must be a mapping, got {value!r}")
+        if field.section is not None:
+            return _validate_section(key, schema_of(field.section), value)
         value = dict(value)
     elif kind == "constraint-set":
         if isinstance(value, bool) or not isinstance(value, str | int):
@@ -667,9 +298,13 @@ def validate(
     return resolved
 
 
-def trajectory_section(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def trajectory_section(cfg: Settings | Mapping[str, Any]) -> dict[str, Any]:
     """The ``trajectory`` section as :func:`firmware_py.trajectory.make_trajectory` takes it."""
-    return {k: v for k, v in cfg["trajectory"].items() if v is not None}
+    if isinstance(cfg, Settings):
+        section = {f: getattr(cfg.trajectory, f) for f in schema_of(type(cfg.trajectory))}
+    else:
+        section = dict(cfg["trajectory"])
+    return {k: v for k, v in section.items() if v is not None}
 
 
 def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -> float | None:
@@ -731,15 +366,6 @@ def _check_semantics(cfg: dict[str, Any], source: str) -> None:
     kd = cfg["controller"]["kd"]
     if any(k <= 0 for k in kd):
         raise ConfigError(f"{source}: controller.kd: gains must be > 0, got {kd!r}")
-    for section in ("sim",):
-        surface = cfg[section]["surface"]
-        if surface is not None:
-            try:
-                cfg[section]["surface"] = _validate_section(
-                    f"{section}.surface", GROUND_SCHEMA, surface
-                )
-            except ConfigError as exc:
-                raise ConfigError(f"{source}: {exc}") from None
     try:
         constraint_set = ConstraintSet.parse(cfg["controller"]["constraint_set"])
     except ConstraintSetError as exc:
@@ -843,58 +469,78 @@ def load_config(
 # --- typed views ---------------------------------------------------------------------------------
 
 
-def ground_model(section: Mapping[str, Any]):  # -> GroundModel (imported lazily)
+def settings_of(cfg: Settings | Mapping[str, Any]) -> Settings:
+    """The typed settings of a validated, resolved document (what :func:`load_config` and
+    :func:`validate` return); built without any further check. Settings pass through."""
+    if isinstance(cfg, Settings):
+        return cfg
+    return build(Settings, cfg)
+
+
+def load_settings(
+    path: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    checks: tuple[SectionCheck, ...] = (),
+) -> Settings:
+    """:func:`load_config`, typed: the one parse of a config file into :class:`Settings`."""
+    return settings_of(load_config(path, overrides, checks))
+
+
+def ground_model(section: GroundSection):  # -> GroundModel (imported lazily)
     from firmware_py.model.parameters import GroundModel
 
     return GroundModel(
-        lateral_friction_coefficient=section["lateral_friction_coefficient"],
-        lateral_viscous=section["lateral_viscous"],
-        smoothing_velocity=section["smoothing_velocity"],
-        rolling_resistance=section["rolling_resistance"],
+        lateral_friction_coefficient=section.lateral_friction_coefficient,
+        lateral_viscous=section.lateral_viscous,
+        smoothing_velocity=section.smoothing_velocity,
+        rolling_resistance=section.rolling_resistance,
     )
 
 
-def platform_parameters(cfg: Mapping[str, Any]):  # -> PlatformParameters
+def platform_parameters(cfg: Settings | Mapping[str, Any]):  # -> PlatformParameters
+    """The model's platform parameters (SI, body frame) of ``platform``."""
     from firmware_py.model.parameters import PlatformParameters
 
-    p = cfg["platform"]
+    p: PlatformSection = settings_of(cfg).platform
     return PlatformParameters(
-        chassis_mass=p["chassis_mass"],
-        wheel_mass=p["wheel_mass"],
-        axle_distance=p["axle_distance"],
-        half_width=p["half_width"],
-        wheel_radius=p["wheel_radius"],
-        wheel_inertia=p["wheel_inertia"],
-        yaw_inertia=p["yaw_inertia"],
-        com_offset=(p["com_offset"][0], p["com_offset"][1]),
-        wheel_x=(p["wheel_x"][0], p["wheel_x"][1], p["wheel_x"][2], p["wheel_x"][3]),
-        torque_limit=p["torque_limit"],
-        gravity=p["gravity"],
-        ground=ground_model(p["ground"]),
+        chassis_mass=p.chassis_mass,
+        wheel_mass=p.wheel_mass,
+        axle_distance=p.axle_distance,
+        half_width=p.half_width,
+        wheel_radius=p.wheel_radius,
+        wheel_inertia=p.wheel_inertia,
+        yaw_inertia=p.yaw_inertia,
+        com_offset=(p.com_offset[0], p.com_offset[1]),
+        wheel_x=(p.wheel_x[0], p.wheel_x[1], p.wheel_x[2], p.wheel_x[3]),
+        torque_limit=p.torque_limit,
+        gravity=p.gravity,
+        ground=ground_model(p.ground),
     )
 
 
-def controller_settings(cfg: Mapping[str, Any]):  # -> ControllerSettings
+def controller_settings(cfg: Settings | Mapping[str, Any]):  # -> ControllerSettings
+    """The tracking controller's settings (gains SI, rate Hz) of ``controller``."""
     from firmware_py.control.factitious import DynamicGains
     from firmware_py.control.samson import SamsonGains
     from firmware_py.control.tracking import ControllerSettings
     from firmware_py.model.constraint_set import ConstraintSet
 
-    c = cfg["controller"]
+    c = settings_of(cfg).controller
     return ControllerSettings(
-        constraint_set=ConstraintSet.parse(c["constraint_set"]),
-        samson=SamsonGains(c["k1"], c["k2"], c["k3"]),
-        dynamic=DynamicGains((c["kd"][0], c["kd"][1]), c["k_factitious"]),
-        rate_hz=c["rate_hz"],
-        slip_compensation=c["slip_compensation"],
+        constraint_set=ConstraintSet.parse(c.constraint_set),
+        samson=SamsonGains(c.k1, c.k2, c.k3),
+        dynamic=DynamicGains((c.kd[0], c.kd[1]), c.k_factitious),
+        rate_hz=c.rate_hz,
+        slip_compensation=c.slip_compensation,
         **robust_control_settings(c),
     )
 
 
-def plant_surface(cfg: Mapping[str, Any]) -> dict[str, Any]:
+def plant_surface(cfg: Settings | Mapping[str, Any]) -> GroundSection:
     """The surface the simulated plant uses: ``sim.surface`` or, when null, ``platform.ground``."""
-    surface = cfg["sim"]["surface"]
-    return dict(surface if surface is not None else cfg["platform"]["ground"])
+    settings = settings_of(cfg)
+    surface = settings.sim.surface
+    return surface if surface is not None else settings.platform.ground
 
 
 def dump(cfg: Mapping[str, Any]) -> str:

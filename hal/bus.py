@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hal.errors import BusConfigError, BusOff, BusSendError, BusUnavailable, SendBufferFull
+from ssmp_config.schema import BusSection
 
 if TYPE_CHECKING:
     from hal.codec import Codec
@@ -42,6 +43,26 @@ def _config_value(bus_config: Mapping[str, Any], key: str, kinds: tuple[type, ..
         names = " or ".join(k.__name__ for k in kinds)
         raise BusConfigError(f"bus.{key} must be {names}, got {value!r}")
     return value
+
+
+def settings_kwargs(section: BusSection) -> dict[str, Any]:
+    """python-can keyword arguments (without filters) of the typed, validated ``bus`` section:
+    no type checks again, only the one rule that spans keys a ``--bus`` value may change
+    (``port`` is for ``udp_multicast`` alone)."""
+    kwargs: dict[str, Any] = {
+        "interface": section.interface,
+        "channel": section.channel,
+        "bitrate": section.bitrate,
+        "fd": section.fd,
+        "receive_own_messages": section.receive_own_messages,
+    }
+    if section.port is not None:
+        if section.interface != "udp_multicast":
+            raise BusConfigError(
+                f"bus.port is for interface udp_multicast, not {section.interface!r}"
+            )
+        kwargs["port"] = section.port
+    return kwargs
 
 
 def bus_kwargs(bus_config: Mapping[str, Any]) -> dict[str, Any]:
@@ -114,13 +135,14 @@ def _unavailable_hint(exc: BaseException) -> str:
 
 
 def open_bus(
-    bus_config: Mapping[str, Any],
+    bus_config: BusSection | Mapping[str, Any],
     *,
     codec: Codec | None = None,
     apply_filters: bool = True,
     own_nodes: Collection[str] = (),
 ) -> can.BusABC:
-    """Open the bus described by ``bus_config`` (see :func:`bus_kwargs`).
+    """Open the bus described by ``bus_config``: the typed ``bus`` section of the settings (see
+    :func:`settings_kwargs`) or, for tools without a config, a mapping (see :func:`bus_kwargs`).
 
     Receive filters pass exactly the DBC ids (``codec.can_filters(own_nodes)``, the default codec
     if none is given), less the frames the DBC nodes ``own_nodes`` send (the caller's own);
@@ -128,7 +150,10 @@ def open_bus(
     :class:`BusConfigError` for a malformed section and :class:`BusUnavailable`, naming
     interface and channel, when the bus cannot be opened.
     """
-    kwargs = bus_kwargs(bus_config)
+    if isinstance(bus_config, BusSection):
+        kwargs = settings_kwargs(bus_config)
+    else:
+        kwargs = bus_kwargs(bus_config)
     if apply_filters:
         if codec is None:
             from hal.codec import Codec

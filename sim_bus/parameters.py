@@ -10,9 +10,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sim_bus import checks
+
+if TYPE_CHECKING:
+    from ssmp_config.schema import GroundSection, PlatformSection
 
 WHEEL_COUNT = 4
 PLATFORM_KEYS: tuple[str, ...] = (
@@ -205,6 +208,14 @@ class PlantParameters:
         return cls(
             **{key: platform[key] for key in PLATFORM_KEYS},
             surface=SurfaceParameters.from_config(surface),
+        )
+
+    @classmethod
+    def from_settings(cls, platform: PlatformSection, surface: GroundSection) -> PlantParameters:
+        """From the typed, validated ``platform`` section and the plant's surface section."""
+        return cls(
+            **{key: getattr(platform, key) for key in PLATFORM_KEYS},
+            surface=SurfaceParameters(**{key: getattr(surface, key) for key in SURFACE_KEYS}),
         )
 
     @classmethod

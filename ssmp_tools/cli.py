@@ -21,7 +21,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
-from firmware_py.config import DEFAULT_CONFIG, ConfigError, dump
+from firmware_py.config import DEFAULT_CONFIG, ConfigError, dump, settings_of
 from ssmp_tools.preflight import (
     HostError,
     UsageError,
@@ -299,7 +299,7 @@ def _check_sim_args(args: argparse.Namespace, cfg: dict[str, Any]) -> None:
                 f"ssmp: --can-log {args.can_log}: must end in .asc, .blf, .log or .csv"
             )
         realtime = args.realtime or (args.bus is not None and not args.bus.startswith("virtual"))
-        if cfg["sim"]["link"] == "direct" and not realtime:
+        if settings_of(cfg).sim.link == "direct" and not realtime:
             raise UsageError(
                 f"ssmp: --can-log {args.can_log}: the direct link has no bus, so no frames to "
                 "log; drop --link direct (or the log)"
@@ -307,7 +307,7 @@ def _check_sim_args(args: argparse.Namespace, cfg: dict[str, Any]) -> None:
     writable_output(args.report, "--report")
     writable_output(args.plot, "--plot")
     writable_output(args.can_log, "--can-log")
-    telemetry = cfg["runtime"]["telemetry"]["path"]
+    telemetry = settings_of(cfg).runtime.telemetry.path
     if telemetry is not None:
         writable_output(Path(telemetry), "runtime.telemetry.path")
     if args.plot is not None:
@@ -441,7 +441,9 @@ def _cmd_turn_feasibility(cfg: dict[str, Any], surface_arg: str, speeds: list[fl
     from sim_bus.physical_parameters import TyreSurface
 
     spec = (
-        cfg["sim"]["physical"].get("surface", "asphalt") if surface_arg == "config" else surface_arg
+        settings_of(cfg).sim.physical.get("surface", "asphalt")
+        if surface_arg == "config"
+        else surface_arg
     )
     try:
         surface = TyreSurface.from_config(spec)

@@ -13,7 +13,7 @@ import threading
 from collections.abc import Mapping
 from typing import Any
 
-from firmware_py.config import trajectory_section
+from firmware_py.config import Settings, settings_of, trajectory_section
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.realtime import apply_realtime
 from firmware_py.trajectory import make_trajectory
@@ -22,12 +22,13 @@ from sim_bus.node import SIMULATED_NODES
 from ssmp_tools.simulation import build_plant, initial_pose, simulator_node
 
 
-def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
-    plant = build_plant(cfg)
-    trajectory = make_trajectory(trajectory_section(cfg))
-    offset = cfg["sim"]["initial_offset"]
-    plant.reset(*initial_pose(trajectory, (offset[0], offset[1], offset[2])))
-    section = bus_section(cfg, bus_spec)
+def run_plant(cfg: Settings | Mapping[str, Any], bus_spec: str | None = None) -> int:
+    """Serve the plant of ``cfg`` on ``bus_spec`` (default: the config's bus) until a signal."""
+    conf = settings_of(cfg)
+    plant = build_plant(conf)
+    trajectory = make_trajectory(trajectory_section(conf))
+    plant.reset(*initial_pose(trajectory, conf.sim.initial_offset))
+    section = bus_section(conf, bus_spec)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: object) -> None:
@@ -35,14 +36,14 @@ def run_plant(cfg: Mapping[str, Any], bus_spec: str | None = None) -> int:
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
-        with open_node_bus(cfg, section, SIMULATED_NODES) as bus:
-            node = simulator_node(cfg, plant, bus, RealClock())
-            for result in apply_realtime(cfg["sim"]["realtime"], name="sim.realtime"):
+        with open_node_bus(conf, section, SIMULATED_NODES) as bus:
+            node = simulator_node(conf, plant, bus, RealClock())
+            for result in apply_realtime(conf.sim.realtime, name="sim.realtime"):
                 state = "applied" if result.applied else "not applied"
                 print(f"ssmp plant: {result.name} {state}: {result.message}", file=sys.stderr)
 
             def ready() -> None:
-                print(f"READY plant {section['channel']}", flush=True)
+                print(f"READY plant {section.channel}", flush=True)
 
             try:
                 node.run_realtime(stop, ready)

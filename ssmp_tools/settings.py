@@ -1,9 +1,12 @@
 """The whole config as the tooling reads it: the firmware's validation plus the simulator's.
 
-:func:`firmware_py.config.load_config` checks what the vehicle needs and never imports the
-simulator; :func:`load_config` here adds :func:`check_simulator`, which parses ``sim`` with
-``sim_bus``'s own settings classes (one error line naming the key, as for every other key).
-Everything that simulates, studies or benchmarks loads its config through this module.
+Every key, ``sim.*`` included, is declared once in :mod:`ssmp_config.schema` and validated by
+:func:`firmware_py.config.load_config`, which never imports the simulator. :func:`load_config`
+here adds :func:`check_simulator`: the two parts of ``sim`` whose keys depend on a choice inside
+them, the fault entries (:mod:`sim_bus.faults`) and the physical plant's presets
+(:mod:`sim_bus.physical_parameters`), parsed once with one error line naming the key.
+Everything that simulates, studies or benchmarks loads its config through this module and
+hands the simulator typed settings (:func:`sim_settings`).
 """
 
 from __future__ import annotations
@@ -13,15 +16,16 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py import config as firmware_config
-from firmware_py.config import ConfigError
+from firmware_py.config import ConfigError, Settings, settings_of
 from sim_bus.physical_parameters import PhysicalParameters
-from sim_bus.settings import SimSettings, SimSettingsError
+from sim_bus.settings import SimSettings, SimSettingsError, parse_faults
 
 
 def check_simulator(cfg: dict[str, Any], source: str) -> None:
-    """``sim.*`` as the simulator parses it; raises ConfigError naming the key."""
+    """``sim.faults`` and ``sim.physical`` as the simulator parses them; raises ConfigError
+    naming the key."""
     try:
-        SimSettings.from_mapping(cfg["sim"])
+        parse_faults(cfg["sim"]["faults"])
     except SimSettingsError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     try:
@@ -40,8 +44,20 @@ def load_config(
     return firmware_config.load_config(path, overrides, checks=CHECKS)
 
 
+def load_settings(
+    path: str | Path | None = None, overrides: Mapping[str, Any] | None = None
+) -> Settings:
+    """:func:`load_config`, typed."""
+    return settings_of(load_config(path, overrides))
+
+
 def validate(
     data: Mapping[str, Any], source: str = "config", base_dir: Path | None = None
 ) -> dict[str, Any]:
     """:func:`firmware_py.config.validate` with the simulator's checks."""
     return firmware_config.validate(data, source, base_dir, checks=CHECKS)
+
+
+def sim_settings(cfg: Settings | Mapping[str, Any]) -> SimSettings:
+    """What the simulator node takes of the (validated) config's ``sim`` section."""
+    return SimSettings.from_section(settings_of(cfg).sim)

@@ -34,7 +34,7 @@ from typing import Any
 
 import can
 
-from firmware_py.config import ConfigError, controller_settings, dump, plant_surface
+from firmware_py.config import ConfigError, controller_settings, dump, plant_surface, settings_of
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
@@ -54,10 +54,12 @@ from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
 from sim_bus.plant.physical import PhysicalPlant
-from sim_bus.settings import SimSettings, SimSettingsError
+from sim_bus.settings import SimSettingsError
+from ssmp_config.schema import to_document
 from ssmp_tools.direct_link import DirectIO
 from ssmp_tools.metrics import path_geometry, summarize
 from ssmp_tools.recorder import RunRecorder
+from ssmp_tools.settings import sim_settings
 
 Plant = IdealPlant | PhysicalPlant
 Progress = Callable[[float], None]
@@ -106,13 +108,12 @@ def initial_pose(
 
 def build_plant(cfg: Mapping[str, Any]) -> Plant:
     """The plant ``sim.plant`` names, on the platform of the config."""
-    params = PlantParameters.from_config(cfg["platform"], plant_surface(cfg))
-    if cfg["sim"]["plant"] == "physical":
-        physical = PhysicalParameters.from_config(cfg["sim"]["physical"])
-        return PhysicalPlant(params, physical, max_step_s=cfg["sim"]["max_step_s"])
-    return IdealPlant(
-        params, cfg["controller"]["constraint_set"], max_step_s=cfg["sim"]["max_step_s"]
-    )
+    conf = settings_of(cfg)
+    params = PlantParameters.from_settings(conf.platform, plant_surface(conf))
+    if conf.sim.plant == "physical":
+        physical = PhysicalParameters.from_config(conf.sim.physical)
+        return PhysicalPlant(params, physical, max_step_s=conf.sim.max_step_s)
+    return IdealPlant(params, conf.controller.constraint_set, max_step_s=conf.sim.max_step_s)
 
 
 def simulator_node(
@@ -120,7 +121,8 @@ def simulator_node(
 ) -> SimulatorNode:
     """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says, on
     the harness's ``clock``, with the emulated drives of ``drivers.protocol``."""
-    protocol = cfg["drivers"]["protocol"]
+    conf = settings_of(cfg)
+    protocol = conf.drivers.protocol
     if protocol not in EMULATED_DRIVES:
         raise ConfigError(
             f"drivers.protocol: {protocol!r}: the simulator has no emulated drive for it "
@@ -130,12 +132,12 @@ def simulator_node(
         plant,
         bus,
         Codec.default(),
-        SimSettings.from_mapping(cfg["sim"]),
+        sim_settings(conf),
         clock=clock,
-        period_s=1.0 / cfg["controller"]["rate_hz"],
+        period_s=1.0 / conf.controller.rate_hz,
         protocol=protocol,
-        torque_limit_nm=cfg["platform"]["torque_limit"],
-        wheel_radius_m=cfg["platform"]["wheel_radius"],
+        torque_limit_nm=conf.platform.torque_limit,
+        wheel_radius_m=conf.platform.wheel_radius,
     )
 
 
@@ -171,15 +173,16 @@ def run_simulation(
     ``interrupt`` set (a signal handler's doing) ends the run at the next tick, with zero torque;
     the record and report then cover the part that ran.
     """
-    link = link if link is not None else cfg["sim"]["link"]
-    settings = controller_settings(cfg)
-    duration = cfg["sim"]["duration_s"]
-    plant = plant if plant is not None else build_plant(cfg)
+    conf = settings_of(cfg)
+    link = link if link is not None else conf.sim.link
+    settings = controller_settings(conf)
+    duration = conf.sim.duration_s
+    plant = plant if plant is not None else build_plant(conf)
     clock = SimClock()
-    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
+    recorder = RunRecorder(conf.platform.wheel_radius)
     node: SimulatorNode | None = None
     channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
-    bus_cfg = {**cfg["bus"], "interface": "lockstep", "channel": channel}
+    bus_settings = replace(conf.bus, interface="lockstep", channel=channel)
     codec = Codec.default()
     tap = writer = None
     firmware_bus = sim_can = None
@@ -191,14 +194,14 @@ def run_simulation(
     try:
         if link == "direct":
             io: Any = DirectIO(plant)
-            loop = build_firmware(cfg, clock, io=io, trajectory=trajectory)
+            loop = build_firmware(conf, clock, io=io, trajectory=trajectory)
         else:
-            firmware_bus = open_bus(bus_cfg, codec=codec)
+            firmware_bus = open_bus(bus_settings, codec=codec)
             sim_can = can.Bus(interface="lockstep", channel=channel)
             if can_log is not None:
                 tap = can.Bus(interface="lockstep", channel=channel)
                 writer = can.Logger(str(can_log))
-            node = simulator_node(cfg, plant, sim_can, clock)
+            node = simulator_node(conf, plant, sim_can, clock)
             try:
                 node.stream_truth_log()  # lockstep: rows to sim.truth_log as they come
             except SimSettingsError as exc:
@@ -210,17 +213,16 @@ def run_simulation(
             if schedule is not None:
                 handler = _command_sender(node, sim_can, schedule, firmware, clock)
             sim_can.answer_with(handler)
-            loop = build_firmware(cfg, clock, bus=firmware_bus, codec=codec, trajectory=trajectory)
+            loop = build_firmware(conf, clock, bus=firmware_bus, codec=codec, trajectory=trajectory)
         firmware.append(loop)
         runtime = None
         if schedule is not None or isinstance(loop.trajectory, CommandReference):
             if not isinstance(loop.trajectory, CommandReference):
                 raise ConfigError("--commands: needs trajectory.kind command")
-            runtime = MissionRuntime(loop, mission_runtime_settings(cfg["runtime"]))
+            runtime = MissionRuntime(loop, mission_runtime_settings(conf.runtime))
         # one thread, one clock: nothing can arrive while the loop would wait for its answers
         loop.settings = replace(loop.settings, collect_timeout_s=0.0, collect_poll=False)
-        offset = cfg["sim"]["initial_offset"]
-        plant.reset(*initial_pose(loop.trajectory, (offset[0], offset[1], offset[2])))
+        plant.reset(*initial_pose(loop.trajectory, conf.sim.initial_offset))
 
         rejected_before = 0
 
@@ -244,7 +246,7 @@ def run_simulation(
                     writer.on_message_received(logged)
 
         loop.observer = observe
-        give_up = duration + cfg["runtime"]["startup_timeout_s"] + 1.0
+        give_up = duration + conf.runtime.startup_timeout_s + 1.0
         try:
             loop.run(
                 duration_s=duration,
@@ -343,8 +345,9 @@ def _command_sender(
 def _telemetry_writer(cfg: Mapping[str, Any], path: Path) -> TelemetryWriter:
     """The daemon's telemetry writer for a simulated run: every tick kept (the queue holds the
     whole run, since lockstep runs faster than the writer thread)."""
-    rate = cfg["controller"]["rate_hz"]
-    ticks = (cfg["sim"]["duration_s"] + cfg["runtime"]["startup_timeout_s"] + 2.0) * rate
+    conf = settings_of(cfg)
+    rate = conf.controller.rate_hz
+    ticks = (conf.sim.duration_s + conf.runtime.startup_timeout_s + 2.0) * rate
     return TelemetryWriter(
         path,
         FULL_COLUMN_NAMES,
@@ -361,12 +364,14 @@ def provenance(cfg: Mapping[str, Any]) -> dict[str, Any]:
         version = importlib.metadata.version("ssmp")
     except importlib.metadata.PackageNotFoundError:
         version = "unknown"
+    conf = settings_of(cfg)
+    trajectory = to_document(conf.trajectory)
     return {
         "ssmp_version": version,
-        "seed": cfg["sim"]["seed"],
-        "initial_offset": list(cfg["sim"]["initial_offset"]),
-        "trajectory": {k: v for k, v in cfg["trajectory"].items() if v not in (None, {})},
-        "plant_surface": plant_surface(cfg),
+        "seed": conf.sim.seed,
+        "initial_offset": list(conf.sim.initial_offset),
+        "trajectory": {k: v for k, v in trajectory.items() if v not in (None, {})},
+        "plant_surface": to_document(plant_surface(conf)),
         "time_base": "s from the start of the run (the first tick)",
     }
 
@@ -378,7 +383,7 @@ def _run_meta(cfg: Mapping[str, Any], loop: FirmwareLoop, link: str, record: Any
         "provenance": provenance(cfg),
         "constraint_set": settings.constraint_set.label,
         "trajectory": loop.trajectory.name,
-        "plant": cfg["sim"]["plant"],
+        "plant": settings_of(cfg).sim.plant,
         "control_rate_hz": settings.rate_hz,
         "slip_compensation": settings.slip_compensation,
         "link": link,
@@ -427,14 +432,15 @@ def run_realtime_simulation(
     the localisation frames (the truth quantised by the DBC) as the pose. Times in the record
     and the report are seconds from the first tick, as in lockstep (RealClock counts from boot).
     """
-    settings = controller_settings(cfg)
-    duration = cfg["sim"]["duration_s"]
+    conf = settings_of(cfg)
+    settings = controller_settings(conf)
+    duration = conf.sim.duration_s
     separate = bus_spec is not None and not bus_spec.startswith("virtual")
-    section = bus_section(cfg, bus_spec)
+    section = bus_section(conf, bus_spec)
     if not separate:
-        section = {**section, "interface": "virtual", "channel": f"ssmp-rt-{os.getpid()}"}
+        section = replace(section, interface="virtual", channel=f"ssmp-rt-{os.getpid()}")
     firmware_codec = Codec.default()
-    recorder = RunRecorder(cfg["platform"]["wheel_radius"])
+    recorder = RunRecorder(conf.platform.wheel_radius)
     clock = RealClock()
     started_at = clock.now()
     stop_plant = threading.Event()
@@ -469,20 +475,19 @@ def run_realtime_simulation(
                     f"ssmp sim: the plant process on {bus_spec} did not start: "
                     f"{said[-1] if said else f'exit status {plant_proc.returncode}'}"
                 )
-        with open_node_bus(cfg, section, (CONTROLLER_NODE,), firmware_codec) as firmware_bus:
+        with open_node_bus(conf, section, (CONTROLLER_NODE,), firmware_codec) as firmware_bus:
             loop = build_firmware(
-                cfg,
+                conf,
                 clock,
                 bus=firmware_bus,
                 codec=firmware_codec,
                 timestamps=KernelTimestamps(clock.now),
             )
             if not separate:
-                plant = build_plant(cfg)
-                offset = cfg["sim"]["initial_offset"]
-                plant.reset(*initial_pose(loop.trajectory, (offset[0], offset[1], offset[2])))
-                sim_can = can.Bus(interface="virtual", channel=section["channel"])
-                node = simulator_node(cfg, plant, sim_can, clock)
+                plant = build_plant(conf)
+                plant.reset(*initial_pose(loop.trajectory, conf.sim.initial_offset))
+                sim_can = can.Bus(interface="virtual", channel=section.channel)
+                node = simulator_node(conf, plant, sim_can, clock)
                 ready = threading.Event()
                 plant_thread = threading.Thread(
                     target=node.run_realtime, args=(stop_plant, ready.set), daemon=True
@@ -506,7 +511,7 @@ def run_realtime_simulation(
             loop.observer = observe
             tap = open_bus(section, apply_filters=False) if writer is not None else None
             tap_notifier = can.Notifier(tap, [writer], timeout=0.05) if tap is not None else None
-            give_up = clock.now() + duration + cfg["runtime"]["startup_timeout_s"] + 1.0
+            give_up = clock.now() + duration + conf.runtime.startup_timeout_s + 1.0
             try:
                 loop.run(
                     duration_s=duration,

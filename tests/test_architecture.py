@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from firmware_py.config import controller_settings, platform_parameters
+from firmware_py.config import controller_settings, platform_parameters, settings_of
 from firmware_py.control.factory import build_controller
 from firmware_py.control.governor import PathState
 from firmware_py.runtime.firmware import build_firmware, loop_settings, supervisor_limits
@@ -68,7 +68,9 @@ def _direct_loop(io_factory) -> tuple[FirmwareLoop, list[TickResult]]:
         loop_settings(cfg),
         io_factory(plant, clock),
         clock,
-        build_controller(cfg, platform_parameters(cfg), controller_settings(cfg)),
+        build_controller(
+            settings_of(cfg).controller, platform_parameters(cfg), controller_settings(cfg)
+        ),
         trajectory,
         Supervisor(supervisor_limits(cfg)),
         observer=ticks.append,

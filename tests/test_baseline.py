@@ -9,7 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firmware_py.config import ConfigError, controller_settings, load_config, platform_parameters
+from firmware_py.config import (
+    ConfigError,
+    controller_settings,
+    load_config,
+    platform_parameters,
+    settings_of,
+)
 from firmware_py.control.baseline import (
     BaselineController,
     BaselineGainError,
@@ -135,14 +141,20 @@ def test_config_refuses_an_unknown_controller_kind_and_bad_baseline_gains() -> N
 def test_factory_builds_the_configured_controller() -> None:
     cfg = load_config(None, {"controller": {"kind": "baseline", "baseline": {"kp": 7.0}}})
     params, settings_ = platform_parameters(cfg), controller_settings(cfg)
-    built = build_controller(cfg, params, settings_)
+    built = build_controller(settings_of(cfg).controller, params, settings_)
     assert isinstance(built, BaselineController)
     assert built.gains.kp == 7.0
     assert built.gains.integral_limit == cfg["platform"]["torque_limit"]  # null → the limit
-    assert baseline_gains(cfg).ki == cfg["controller"]["baseline"]["ki"]
+    baseline = settings_of(cfg).controller.baseline
+    assert baseline_gains(baseline, 40.0).ki == cfg["controller"]["baseline"]["ki"]
+    assert baseline_gains(baseline, 12.5).integral_limit == 12.5  # null → the given limit
     default = load_config()
     assert isinstance(
-        build_controller(default, platform_parameters(default), controller_settings(default)),
+        build_controller(
+            settings_of(default).controller,
+            platform_parameters(default),
+            controller_settings(default),
+        ),
         TrackingController,
     )
 
@@ -159,7 +171,9 @@ def _baseline() -> BaselineController:
     cfg = load_config(
         None, {"controller": {"kind": "baseline", "baseline": {"kp": 10.0, "ki": 100.0}}}
     )
-    built = build_controller(cfg, platform_parameters(cfg), controller_settings(cfg))
+    built = build_controller(
+        settings_of(cfg).controller, platform_parameters(cfg), controller_settings(cfg)
+    )
     assert isinstance(built, BaselineController)
     return built
 

@@ -8,6 +8,7 @@ import pytest
 from hal.frames import default_catalog
 from sim_bus.faults import Fault, FaultError, FaultInjector, FaultKind
 from sim_bus.settings import SimSettings
+from ssmp_tools.settings import load_config, sim_settings
 from tests.test_sim_node import FakeFirmware, by_name, lockstep
 
 ENCODERS = ["WheelEncoder1", "WheelEncoder2", "WheelEncoder3", "WheelEncoder4"]
@@ -62,7 +63,7 @@ def test_faults_parse_from_yaml_mappings_and_name_bad_keys():
 
 def test_settings_carry_faults_into_the_node():
     sim = {"faults": [{"kind": "silence", "node": "localization", "start_s": 0.004}]}
-    with lockstep(SimSettings.from_mapping(sim)) as fw:
+    with lockstep(sim_settings(load_config(None, {"sim": sim}))) as fw:
         seen = run(fw, 4)
     assert "LocalizationPose" in seen[1] and "LocalizationPose" not in seen[2]
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from firmware_py.config import load_config
+from firmware_py.config import load_config, settings_of
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings
 from firmware_py.runtime.loop import FirmwareLoop
 from firmware_py.runtime.mission import MissionMailbox, MissionRequest, parse_request
@@ -58,7 +58,7 @@ class Rig:
         self.loop: FirmwareLoop = build_firmware(cfg, self.clock, io=self.io)
         self.mailbox = MissionMailbox()
         self.resets: list[str] = []
-        settings = replace(mission_runtime_settings(cfg["runtime"]), **runtime)
+        settings = replace(mission_runtime_settings(settings_of(cfg).runtime), **runtime)
         self.runtime = MissionRuntime(
             self.loop, settings, mailbox=self.mailbox, reset_faults=self._reset
         )

@@ -7,7 +7,7 @@ import dataclasses
 import pytest
 import yaml
 
-from firmware_py.config import ConfigError, load_config
+from firmware_py.config import ConfigError, load_settings
 from firmware_py.runtime.safety_settings import (
     SafetySettingsError,
     estop_timeout_from_dbc,
@@ -24,7 +24,7 @@ ESTOP = Codec.default().frame("EStop")
 def _load(tmp_path, text: str):
     path = tmp_path / "c.yaml"
     path.write_text(text, encoding="utf-8")
-    return load_config(path)
+    return load_settings(path)
 
 
 def test_the_estop_timeout_comes_from_the_dbc_comment_and_cycle():
@@ -38,16 +38,16 @@ def test_a_dbc_without_the_sentence_asks_for_the_key():
 
 
 def test_defaults_derive_from_the_dbc_the_drives_and_the_bus():
-    cfg = load_config()
+    cfg = load_settings()
     limits = supervisor_limits(cfg, ESTOP)
     assert limits.estop_timeout_s == pytest.approx(0.3)
-    assert limits.loop_stall_s == cfg["drivers"]["command_timeout_s"]
+    assert limits.loop_stall_s == cfg.drivers.command_timeout_s
     budget = receive_budget(cfg)
     assert budget.max_frames == 43  # 500 Hz on 1 Mbit/s
     assert budget.max_time_s == pytest.approx(0.0005)
     assert fault_reset_sequence(cfg).timeout_s == 1.0
     left, right = torque_ramps(cfg)
-    assert left is not right and left.full_nm == cfg["platform"]["torque_limit"]
+    assert left is not right and left.full_nm == cfg.platform.torque_limit
 
 
 def test_configured_values_win(tmp_path):

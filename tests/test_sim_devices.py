@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_py.config import ConfigError
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node
 from hal.codec import Codec
 from sim_bus.devices.encoder_node import (
@@ -33,10 +34,9 @@ from sim_bus.settings import (
     DriverSettings,
     EncoderSettings,
     LocalizationSettings,
-    SimSettings,
-    SimSettingsError,
 )
 from sim_bus.truth_log import CHUNK_ROWS, COLUMNS, TruthLog, slip_ratio
+from ssmp_tools.settings import load_config, sim_settings
 
 CPR = 4096
 STEP_RAD = 2 * math.pi / CPR
@@ -388,7 +388,7 @@ def test_localization_noise_is_seeded_with_the_configured_spread():
 
 # --------------------------------------------------------------------------------- settings
 def test_settings_defaults_and_ignored_plant_keys():
-    settings = SimSettings.from_mapping({"plant": "ideal", "duration_s": 5.0})
+    settings = sim_settings(load_config(None, {"sim": {"plant": "ideal", "duration_s": 5.0}}))
     assert settings.encoder == EncoderSettings(4096, 1.0e6, "on_sync", 0.002, 0.0, 0.0)
     assert settings.driver == DriverSettings(0.02, 0.01)
     assert settings.localization == LocalizationSettings(0.0, 0.0, 0.0, 0.0)
@@ -415,8 +415,8 @@ def test_settings_defaults_and_ignored_plant_keys():
     ],
 )
 def test_settings_errors_name_the_key(section, message):
-    with pytest.raises(SimSettingsError, match=message):
-        SimSettings.from_mapping(section)
+    with pytest.raises(ConfigError, match=message):
+        load_config(None, {"sim": section})
 
 
 # --------------------------------------------------------------------------------- truth log

@@ -11,8 +11,7 @@ Both satisfy :class:`Controller`: the runtime loop and the simulation use only t
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any, Protocol
+from typing import Protocol
 
 from firmware_py.control.baseline import BaselineController, BaselineGains
 from firmware_py.control.governor import SpeedGovernor
@@ -25,6 +24,7 @@ from firmware_py.control.tracking import (
 )
 from firmware_py.model.parameters import PlatformParameters
 from firmware_py.trajectory.base import TrajectorySample
+from ssmp_config.schema import BaselineSection, ControllerSection
 
 CONTROLLER_KINDS: tuple[str, ...] = ("factitious", "baseline")
 
@@ -53,30 +53,30 @@ class Controller(Protocol):
     ) -> tuple[ControllerState, ControlOutput]: ...
 
 
-def baseline_gains(cfg: Mapping[str, Any]) -> BaselineGains:
+def baseline_gains(section: BaselineSection, torque_limit_nm: float) -> BaselineGains:
     """The baseline's wheel-loop gains from ``controller.baseline``.
 
-    ``integral_limit`` null means ``platform.torque_limit``.
+    ``integral_limit`` null means ``torque_limit_nm`` (``platform.torque_limit``, N·m).
     """
-    section = cfg["controller"]["baseline"]
-    limit = section["integral_limit"]
+    limit = section.integral_limit
     return BaselineGains(
-        kp=float(section["kp"]),
-        ki=float(section["ki"]),
-        integral_limit=float(cfg["platform"]["torque_limit"] if limit is None else limit),
+        kp=float(section.kp),
+        ki=float(section.ki),
+        integral_limit=float(torque_limit_nm if limit is None else limit),
     )
 
 
 def build_controller(
-    cfg: Mapping[str, Any], params: PlatformParameters, settings: ControllerSettings
+    section: ControllerSection, params: PlatformParameters, settings: ControllerSettings
 ) -> TrackingController | BaselineController:
-    """The controller ``cfg['controller']['kind']`` selects, on ``params`` with ``settings``."""
-    kind = cfg["controller"]["kind"]
+    """The controller ``controller.kind`` selects, on ``params`` with ``settings``."""
+    kind = section.kind
     if kind == "factitious":
         return TrackingController(params, settings)
     if kind == "baseline":
-        scale = cfg["controller"]["baseline"]["track_scale"]
-        return BaselineController(params, settings, baseline_gains(cfg), track_scale=scale)
+        gains = baseline_gains(section.baseline, params.torque_limit)
+        scale = section.baseline.track_scale
+        return BaselineController(params, settings, gains, track_scale=scale)
     raise ControllerKindError(
         f"controller.kind: must be one of {', '.join(CONTROLLER_KINDS)}; got {kind!r}"
     )

@@ -24,6 +24,7 @@ from firmware_py.estimation import (
     VelocityEstimate,
 )
 from firmware_py.estimation.params import EstimatorParameterError
+from ssmp_config.schema import EstimatorSection
 
 WHEEL_COUNT = 4
 _SIGNALS = (
@@ -83,6 +84,21 @@ class EncoderPortConfig:
             raise EncoderPortError(
                 f"estimator.wheel_signs must be four values of +1 or -1, got {self.wheel_signs!r}"
             )
+
+    @classmethod
+    def from_section(cls, section: EstimatorSection | Mapping[str, Any]) -> EncoderPortConfig:
+        """From the typed, validated ``estimator`` section (no checks again), or from a raw
+        mapping (:meth:`from_mapping`)."""
+        if not isinstance(section, EstimatorSection):
+            return cls.from_mapping(section)
+        return cls(
+            estimator=MTParameters(
+                counts_per_rev=section.counts_per_rev,
+                timer_hz=section.timer_hz,
+                max_edge_age_s=section.max_edge_age_s,
+                stale_after_s=section.stale_after_s,
+            )
+        )
 
     @classmethod
     def from_mapping(cls, section: Mapping[str, Any]) -> EncoderPortConfig:

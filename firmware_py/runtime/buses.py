@@ -4,12 +4,15 @@ python-can ``INTERFACE:CHANNEL``), merged over the config's ``bus`` section."""
 from __future__ import annotations
 
 from collections.abc import Collection, Mapping
+from dataclasses import replace
 from typing import Any
 
 import can
 
+from firmware_py.config import Settings, settings_of
 from hal.bus import open_bus
 from hal.codec import Codec
+from ssmp_config.schema import BusSection
 
 
 class BusSpecError(ValueError):
@@ -29,17 +32,17 @@ def parse_bus_spec(spec: str) -> dict[str, str]:
     return out
 
 
-def bus_section(cfg: Mapping[str, Any], spec: str | None) -> dict[str, Any]:
+def bus_section(cfg: Settings | Mapping[str, Any], spec: str | None) -> BusSection:
     """The config's bus section with the --bus override applied."""
-    section = dict(cfg["bus"])
+    section = settings_of(cfg).bus
     if spec is not None:
-        section.update(parse_bus_spec(spec))
+        section = replace(section, **parse_bus_spec(spec))
     return section
 
 
 def open_node_bus(
-    cfg: Mapping[str, Any],
-    section: Mapping[str, Any],
+    cfg: Settings | Mapping[str, Any],
+    section: BusSection | Mapping[str, Any],
     own_nodes: Collection[str],
     codec: Codec | None = None,
 ) -> can.BusABC:
@@ -50,6 +53,6 @@ def open_node_bus(
     return open_bus(
         section,
         codec=codec,
-        apply_filters=cfg["drivers"]["protocol"] == "native",
+        apply_filters=settings_of(cfg).drivers.protocol == "native",
         own_nodes=own_nodes,
     )

@@ -22,9 +22,11 @@ from typing import Any
 
 from firmware_py.config import (
     ConfigError,
+    Settings,
     controller_settings,
-    load_config,
+    load_settings,
     platform_parameters,
+    settings_of,
 )
 from firmware_py.control.factory import build_controller
 from firmware_py.runtime.buses import bus_section, open_node_bus
@@ -43,6 +45,7 @@ from hal.clock import RealClock
 from hal.codec import Codec
 from hal.errors import HalError
 from hal.timestamps import KernelTimestamps
+from ssmp_config.schema import BusSection, MissionSection
 
 LOG = logging.getLogger("ssmp.run")
 STATS_PERIOD_S = 1.0
@@ -91,11 +94,12 @@ from the control loop (CPython's default is 5 ms, a quarter of a 50 Hz period)."
 
 
 def run_daemon(
-    cfg: Mapping[str, Any], config_path: Path | None, bus_spec: str | None = None
+    cfg: Settings | Mapping[str, Any], config_path: Path | None, bus_spec: str | None = None
 ) -> int:
     """Run until a stop signal; 0 after a clean stop, 1 if the bus or the drivers failed."""
+    settings = settings_of(cfg)
     notifier = Notifier.from_environment()
-    for result in apply_realtime(cfg["runtime"]["realtime"]):
+    for result in apply_realtime(settings.runtime.realtime):
         event(
             logging.INFO if result.applied else logging.WARNING,
             "realtime",
@@ -103,25 +107,25 @@ def run_daemon(
             applied=result.applied,
             detail=result.message,
         )
-    section = bus_section(cfg, bus_spec)
+    section = bus_section(settings, bus_spec)
     codec = Codec.default()
     signals = Signals()
     signals.install()
     try:
         # no own nodes: the daemon's own ids pass the filters (the kernel never echoes its own
         # sends to its socket), so a second sender's frames on them are seen (ForeignSender)
-        with open_node_bus(cfg, section, (), codec) as bus:
+        with open_node_bus(settings, section, (), codec) as bus:
             clock = RealClock()
             loop = build_firmware(
-                cfg, clock, bus=bus, codec=codec, timestamps=KernelTimestamps(clock.now)
+                settings, clock, bus=bus, codec=codec, timestamps=KernelTimestamps(clock.now)
             )
-            return _serve(cfg, config_path, loop, codec, signals, notifier, section)
+            return _serve(settings, config_path, loop, codec, signals, notifier, section)
     except (HalError, OSError) as exc:
         event(
             logging.ERROR,
             "bus_error",
-            interface=section["interface"],
-            channel=section.get("channel"),
+            interface=section.interface,
+            channel=section.channel,
             detail=str(exc),
         )
         notifier.stopping(f"bus error: {exc}")
@@ -132,13 +136,13 @@ def run_daemon(
 
 
 def _serve(
-    cfg: Mapping[str, Any],
+    settings: Settings,
     config_path: Path | None,
     loop: FirmwareLoop,
     codec: Codec,
     signals: Signals,
     notifier: Notifier,
-    section: Mapping[str, Any],
+    section: BusSection,
 ) -> int:
     """Run ``loop`` until a stop signal, with logging, telemetry and the systemd watchdog."""
     sup, clock = loop.supervisor, loop.clock
@@ -146,31 +150,31 @@ def _serve(
     # to the control thread within LOOP_GIL_SWITCH_S instead of CPython's default 5 ms, so a
     # busy socket or writer cannot hold a tick past its deadline
     sys.setswitchinterval(LOOP_GIL_SWITCH_S)
-    telemetry_path = cfg["runtime"]["telemetry"]["path"]
+    telemetry_path = settings.runtime.telemetry.path
     telemetry = (
         TelemetryWriter(
             telemetry_path,
             FULL_COLUMN_NAMES,
-            decimation=cfg["runtime"]["telemetry"]["decimation"],
-            metadata={"config_sha256": config_digest(cfg), "bus": section.get("channel")},
+            decimation=settings.runtime.telemetry.decimation,
+            metadata={"config_sha256": config_digest(settings), "bus": section.channel},
         )
         if telemetry_path
         else None
     )
-    mission_section = cfg["runtime"]["mission"]
-    mailbox = MissionMailbox() if mission_section["socket_path"] else None
+    mission_section = settings.runtime.mission
+    mailbox = MissionMailbox() if mission_section.socket_path else None
     runtime = MissionRuntime(
         loop,
-        mission_runtime_settings(cfg["runtime"]),
+        mission_runtime_settings(settings.runtime),
         mailbox=mailbox,
         reset_faults=lambda requester: explicit_reset(loop, requester),
     )
     server = (
         MissionServer(
-            mission_section["socket_path"],
+            mission_section.socket_path,
             mailbox,
             server_limits(mission_section),
-            group=mission_section["socket_group"],
+            group=mission_section.socket_group,
         )
         if mailbox is not None
         else None
@@ -224,16 +228,16 @@ def _serve(
             explicit_reset(loop, "SIGUSR1")
         if signals.reload:
             signals.reload = False
-            _reload(loop, config_path, cfg)
+            _reload(loop, config_path, settings)
         return signals.stop is not None
 
     event(
         logging.INFO,
         "ready",
-        interface=section["interface"],
-        channel=section.get("channel"),
-        rate_hz=cfg["controller"]["rate_hz"],
-        constraint_set=cfg["controller"]["constraint_set"],
+        interface=section.interface,
+        channel=section.channel,
+        rate_hz=settings.controller.rate_hz,
+        constraint_set=settings.controller.constraint_set,
     )
     if server is not None:
         try:
@@ -246,7 +250,7 @@ def _serve(
             return 1
         event(logging.INFO, "mission_socket", path=server.path)
     notifier.ready("control loop running")
-    gc_guard = NoGcInLoop() if cfg["runtime"]["realtime"]["gc_freeze"] else None
+    gc_guard = NoGcInLoop() if settings.runtime.realtime.gc_freeze else None
     try:
         if gc_guard is not None:
             gc_guard.start()
@@ -293,38 +297,40 @@ def explicit_reset(loop: FirmwareLoop, requester: str) -> bool:
     return True
 
 
-def server_limits(mission: Mapping[str, Any]) -> ServerLimits:
+def server_limits(mission: MissionSection) -> ServerLimits:
     """The mission socket's per-connection limits from ``runtime.mission``."""
     return ServerLimits(
-        max_clients=mission["max_clients"],
-        max_line_bytes=mission["max_line_bytes"],
-        idle_timeout_s=mission["idle_timeout_s"],
-        reply_timeout_s=mission["reply_timeout_s"],
-        max_requests_per_s=mission["max_requests_per_s"],
-        max_pending=mission["max_pending"],
+        max_clients=mission.max_clients,
+        max_line_bytes=mission.max_line_bytes,
+        idle_timeout_s=mission.idle_timeout_s,
+        reply_timeout_s=mission.reply_timeout_s,
+        max_requests_per_s=mission.max_requests_per_s,
+        max_pending=mission.max_pending,
     )
 
 
-def _reload(loop: FirmwareLoop, config_path: Path | None, current: Mapping[str, Any]) -> None:
+def _reload(loop: FirmwareLoop, config_path: Path | None, current: Settings) -> None:
     """SIGHUP: new gains if the file validates and the structure (set, rate) is unchanged."""
     try:
-        cfg = load_config(config_path)
+        cfg = load_settings(config_path)
     except ConfigError as exc:
         event(logging.WARNING, "reload_refused", detail=str(exc))
         return
     for key in ("constraint_set", "rate_hz", "kind"):
-        if cfg["controller"][key] != current["controller"][key]:
+        if getattr(cfg.controller, key) != getattr(current.controller, key):
             event(
                 logging.WARNING,
                 "reload_refused",
                 detail=f"controller.{key} cannot change at run time",
             )
             return
-    loop.controller = build_controller(cfg, platform_parameters(cfg), controller_settings(cfg))
+    loop.controller = build_controller(
+        cfg.controller, platform_parameters(cfg), controller_settings(cfg)
+    )
     event(
         logging.INFO,
         "reloaded",
-        k1=cfg["controller"]["k1"],
-        k2=cfg["controller"]["k2"],
-        kd=cfg["controller"]["kd"],
+        k1=cfg.controller.k1,
+        k2=cfg.controller.k2,
+        kd=list(cfg.controller.kd),
     )

@@ -15,7 +15,13 @@ from typing import Any
 
 import can
 
-from firmware_py.config import controller_settings, platform_parameters, trajectory_section
+from firmware_py.config import (
+    Settings,
+    controller_settings,
+    platform_parameters,
+    settings_of,
+    trajectory_section,
+)
 from firmware_py.control.factory import build_controller
 from firmware_py.runtime import safety_settings
 from firmware_py.runtime.io import FirmwareIO
@@ -28,45 +34,49 @@ from hal.clock import Clock
 from hal.codec import Codec
 from hal.drivers.factory import make_drivers
 from hal.timestamps import KernelTimestamps
+from ssmp_config.schema import RuntimeSection, to_document
 
 ZERO_TORQUE_REPEATS = 3
 """Frames of zero torque with the drives disabled sent after the loop ends (one period apart), so
 one lost frame cannot leave a drive enabled."""
 
 
-def supervisor_limits(cfg: Mapping[str, Any], codec: Codec | None = None) -> SupervisorLimits:
+def supervisor_limits(
+    cfg: Settings | Mapping[str, Any], codec: Codec | None = None
+) -> SupervisorLimits:
     """Every supervisor timeout (s) and limit of ``cfg`` (``runtime`` and ``safety``): the
     E-stop timeout, when ``safety.estop_timeout_s`` is null, from ``codec``'s EStop frame
     (default the DBC's)."""
     estop = (codec if codec is not None else Codec.default()).frame("EStop")
-    return safety_settings.supervisor_limits(cfg, estop)
+    return safety_settings.supervisor_limits(settings_of(cfg), estop)
 
 
-def loop_settings(cfg: Mapping[str, Any]) -> LoopSettings:
+def loop_settings(cfg: Settings | Mapping[str, Any]) -> LoopSettings:
     """Rate (Hz), collect window (s), measurement cycle and heartbeat period (s) of the loop."""
-    rt = cfg["runtime"]
+    settings = settings_of(cfg)
+    rt = settings.runtime
     return LoopSettings(
-        rate_hz=cfg["controller"]["rate_hz"],
-        collect_timeout_s=rt["collect_timeout_s"],
-        collect_poll=rt["collect_poll"],
-        measurement=rt["measurement"],
-        heartbeat_period_s=rt["heartbeat_period_s"],
-        tick_history=rt["tick_history"],
+        rate_hz=settings.controller.rate_hz,
+        collect_timeout_s=rt.collect_timeout_s,
+        collect_poll=rt.collect_poll,
+        measurement=rt.measurement,
+        heartbeat_period_s=rt.heartbeat_period_s,
+        tick_history=rt.tick_history,
     )
 
 
-def mission_runtime_settings(runtime: Mapping[str, Any]) -> MissionRuntimeSettings:
+def mission_runtime_settings(runtime: RuntimeSection) -> MissionRuntimeSettings:
     """The mission hook's settings (pause ramp s, start offset m, odometry period s) from the
     ``runtime`` section."""
     return MissionRuntimeSettings(
-        pause_ramp_s=runtime["mission"]["pause_ramp_s"],
-        max_start_offset_m=runtime["mission"]["max_start_offset_m"],
-        odometry_period_s=runtime["odometry"]["period_s"],
+        pause_ramp_s=runtime.mission.pause_ramp_s,
+        max_start_offset_m=runtime.mission.max_start_offset_m,
+        odometry_period_s=runtime.odometry.period_s,
     )
 
 
 def firmware_io(
-    cfg: Mapping[str, Any],
+    cfg: Settings | Mapping[str, Any],
     bus: can.BusABC,
     codec: Codec,
     timestamps: KernelTimestamps | None = None,
@@ -76,19 +86,22 @@ def firmware_io(
     the safety objects of ``cfg`` (receive budget measured on ``clock``, torque ramps, fault
     reset, second-sender counter). ``timestamps``: map kernel receive stamps onto the loop
     clock (real time only)."""
+    settings = settings_of(cfg)
     drivers = make_drivers(
-        cfg["drivers"],
+        to_document(settings.drivers),
         bus,
         codec,
-        torque_limit_nm=cfg["platform"]["torque_limit"],
-        command_timeout_s=cfg["drivers"]["command_timeout_s"],
+        torque_limit_nm=settings.platform.torque_limit,
+        command_timeout_s=settings.drivers.command_timeout_s,
     )
-    safety = tick_safety(cfg, codec.frames, drivers.sent_ids)
-    return FirmwareIO(bus, codec, cfg["estimator"], drivers, timestamps, safety=safety, clock=clock)
+    safety = tick_safety(settings, codec.frames, drivers.sent_ids)
+    return FirmwareIO(
+        bus, codec, settings.estimator, drivers, timestamps, safety=safety, clock=clock
+    )
 
 
 def build_firmware(
-    cfg: Mapping[str, Any],
+    cfg: Settings | Mapping[str, Any],
     clock: Clock,
     *,
     bus: can.BusABC | None = None,
@@ -100,20 +113,24 @@ def build_firmware(
 ) -> FirmwareLoop:
     """The whole firmware on ``clock``: over CAN on ``bus`` (``codec``: the one the bus filters
     were built from; default the DBC's), or on a given ``io``. ``trajectory`` replaces the
-    config's; ``observer`` sees every tick's result."""
+    config's; ``observer`` sees every tick's result. ``cfg``: the typed settings (a validated
+    document is typed here, once)."""
+    settings = settings_of(cfg)
     if io is None:
         if bus is None:
             raise ValueError("build_firmware: needs a bus or an io")
         codec = codec if codec is not None else Codec.default()
-        io = firmware_io(cfg, bus, codec, timestamps, clock)
-    controller = build_controller(cfg, platform_parameters(cfg), controller_settings(cfg))
+        io = firmware_io(settings, bus, codec, timestamps, clock)
+    controller = build_controller(
+        settings.controller, platform_parameters(settings), controller_settings(settings)
+    )
     return FirmwareLoop(
-        loop_settings(cfg),
+        loop_settings(settings),
         io,
         clock,
         controller,
-        trajectory if trajectory is not None else make_trajectory(trajectory_section(cfg)),
-        Supervisor(supervisor_limits(cfg, codec)),
+        trajectory if trajectory is not None else make_trajectory(trajectory_section(settings)),
+        Supervisor(supervisor_limits(settings, codec)),
         observer=observer,
     )
 

@@ -82,7 +82,7 @@ class FirmwareIO:
         self.clock = clock
         self.timestamps = timestamps
         self.codec = codec
-        self.encoders = EncoderPort(EncoderPortConfig.from_mapping(estimator_section))
+        self.encoders = EncoderPort(EncoderPortConfig.from_section(estimator_section))
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
         self._frames = drivers.frames

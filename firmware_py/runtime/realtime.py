@@ -27,6 +27,8 @@ from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ssmp_config.schema import RealtimeSection
+
 SETTINGS = ("sched_fifo_priority", "mlockall", "cpu_affinity", "gc_freeze")
 SECTION = "runtime.realtime"
 
@@ -95,6 +97,17 @@ class RealtimeRequest:
     gc_freeze: bool = False
 
     @classmethod
+    def from_settings(cls, section: RealtimeSection) -> RealtimeRequest:
+        """From the typed, validated section (no checks again; CPUs sorted, duplicates gone)."""
+        cpus = section.cpu_affinity
+        return cls(
+            sched_fifo_priority=section.sched_fifo_priority,
+            mlockall=section.mlockall,
+            cpu_affinity=None if cpus is None else tuple(sorted(set(cpus))),
+            gc_freeze=section.gc_freeze,
+        )
+
+    @classmethod
     def from_section(cls, section: Mapping[str, Any], name: str = SECTION) -> RealtimeRequest:
         """Check a raw or resolved section (called ``name`` in errors); missing keys are not
         requested, unknown keys errors."""
@@ -149,18 +162,22 @@ class RealtimeRequest:
 
 
 def apply_realtime(
-    section: Mapping[str, Any],
+    section: RealtimeSection | Mapping[str, Any],
     *,
     required: bool | Collection[str] = False,
     os_calls: OsCalls | None = None,
     name: str = SECTION,
 ) -> list[RealtimeResult]:
-    """Apply every requested setting of ``section``; one result per request, in SETTINGS order.
+    """Apply every requested setting of ``section`` (the typed settings' section, or a raw
+    mapping, checked here); one result per request, in SETTINGS order.
 
     ``required``: True (every requested setting) or a collection of config keys.  If any required
     setting was not applied, :class:`RealtimeRequirementError` is raised after all were tried.
     """
-    request = RealtimeRequest.from_section(section, name)
+    if isinstance(section, RealtimeSection):
+        request = RealtimeRequest.from_settings(section)
+    else:
+        request = RealtimeRequest.from_section(section, name)
     calls = os_calls or OsCalls()
     if isinstance(required, bool):
         must = set(request.requested) if required else set()

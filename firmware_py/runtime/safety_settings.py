@@ -13,14 +13,13 @@ rest. Two values are derived when the config leaves them null:
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
-from typing import Any
 
 from firmware_py.runtime.fault_reset import FaultResetSequence
 from firmware_py.runtime.receive_budget import ReceiveBudget
 from firmware_py.runtime.supervisor import SupervisorLimits
 from firmware_py.runtime.torque_ramp import TorqueRamp
 from hal.frames import FrameSpec
+from ssmp_config.schema import Settings
 
 _MISSED_CYCLES = re.compile(r"for (\d+) cycles")
 
@@ -40,50 +39,50 @@ def estop_timeout_from_dbc(estop: FrameSpec) -> float:
     return int(found.group(1)) * estop.cycle_time_ms / 1000.0
 
 
-def supervisor_limits(cfg: Mapping[str, Any], estop: FrameSpec) -> SupervisorLimits:
-    """Every supervisor limit of ``cfg`` (``estop``: the DBC's EStop frame)."""
-    runtime, safety = cfg["runtime"], cfg["safety"]
-    estop_timeout = safety["estop_timeout_s"]
-    stall = safety["loop_stall_s"]
+def supervisor_limits(settings: Settings, estop: FrameSpec) -> SupervisorLimits:
+    """Every supervisor limit of ``settings`` (``estop``: the DBC's EStop frame)."""
+    runtime, safety = settings.runtime, settings.safety
+    estop_timeout = safety.estop_timeout_s
+    stall = safety.loop_stall_s
     return SupervisorLimits(
-        encoder_timeout_s=runtime["encoder_timeout_s"],
-        localization_timeout_s=runtime["localization_timeout_s"],
-        driver_timeout_s=runtime["driver_timeout_s"],
-        e2e_reject_limit=runtime["e2e_reject_limit"],
-        e2e_reject_window_s=runtime["e2e_reject_window_s"],
-        max_consecutive_misses=runtime["max_consecutive_misses"],
-        startup_timeout_s=runtime["startup_timeout_s"],
+        encoder_timeout_s=runtime.encoder_timeout_s,
+        localization_timeout_s=runtime.localization_timeout_s,
+        driver_timeout_s=runtime.driver_timeout_s,
+        e2e_reject_limit=runtime.e2e_reject_limit,
+        e2e_reject_window_s=runtime.e2e_reject_window_s,
+        max_consecutive_misses=runtime.max_consecutive_misses,
+        startup_timeout_s=runtime.startup_timeout_s,
         estop_timeout_s=estop_timeout_from_dbc(estop) if estop_timeout is None else estop_timeout,
-        estop_required=safety["estop_required"],
-        torque_tolerance_nm=safety["torque_tolerance_nm"],
-        torque_implausible_s=safety["torque_implausible_s"],
-        loop_stall_s=cfg["drivers"]["command_timeout_s"] if stall is None else stall,
-        flood_ticks=safety["flood_ticks"],
-        spin_slip_m_s=safety["spin_slip_m_s"],
-        spin_time_s=safety["spin_time_s"],
+        estop_required=safety.estop_required,
+        torque_tolerance_nm=safety.torque_tolerance_nm,
+        torque_implausible_s=safety.torque_implausible_s,
+        loop_stall_s=settings.drivers.command_timeout_s if stall is None else stall,
+        flood_ticks=safety.flood_ticks,
+        spin_slip_m_s=safety.spin_slip_m_s,
+        spin_time_s=safety.spin_time_s,
     )
 
 
-def receive_budget(cfg: Mapping[str, Any]) -> ReceiveBudget:
-    """The per-tick receive budget for ``cfg``'s rate and bit rate."""
-    safety = cfg["safety"]
+def receive_budget(settings: Settings) -> ReceiveBudget:
+    """The per-tick receive budget for the control rate and the bus bit rate."""
+    safety = settings.safety
     return ReceiveBudget.for_bus(
-        1.0 / cfg["controller"]["rate_hz"],
-        cfg["bus"]["bitrate"],
-        max_frames=safety["receive_max_frames"],
-        max_time_s=safety["receive_max_time_s"],
+        1.0 / settings.controller.rate_hz,
+        settings.bus.bitrate,
+        max_frames=safety.receive_max_frames,
+        max_time_s=safety.receive_max_time_s,
     )
 
 
-def fault_reset_sequence(cfg: Mapping[str, Any]) -> FaultResetSequence:
-    """A fault-reset sequence with ``cfg``'s pulse and timeout."""
-    safety = cfg["safety"]
+def fault_reset_sequence(settings: Settings) -> FaultResetSequence:
+    """A fault-reset sequence with the configured pulse and timeout (s)."""
+    safety = settings.safety
     return FaultResetSequence(
-        pulse_s=safety["fault_reset_pulse_s"], timeout_s=safety["fault_reset_timeout_s"]
+        pulse_s=safety.fault_reset_pulse_s, timeout_s=safety.fault_reset_timeout_s
     )
 
 
-def torque_ramps(cfg: Mapping[str, Any]) -> tuple[TorqueRamp, TorqueRamp]:
+def torque_ramps(settings: Settings) -> tuple[TorqueRamp, TorqueRamp]:
     """One torque ramp per drive (left, right) up to ``platform.torque_limit``."""
-    limit, ramp_s = cfg["platform"]["torque_limit"], cfg["safety"]["torque_ramp_s"]
+    limit, ramp_s = settings.platform.torque_limit, settings.safety.torque_ramp_s
     return TorqueRamp(limit, ramp_s), TorqueRamp(limit, ramp_s)

@@ -40,6 +40,7 @@ from typing import Any, NamedTuple, Protocol, TextIO
 import numpy as np
 
 from firmware_py.runtime.supervisor import State
+from ssmp_config.schema import Settings, to_document
 
 log = logging.getLogger(__name__)
 
@@ -152,9 +153,11 @@ class TelemetryRow(NamedTuple):
 FULL_COLUMN_NAMES: tuple[str, ...] = TelemetryRow._fields
 
 
-def config_digest(cfg: Mapping[str, Any]) -> str:
-    """SHA-256 (hex) of a resolved config, canonical JSON: equal configs give equal digests."""
-    text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), default=str)
+def config_digest(cfg: Settings | Mapping[str, Any]) -> str:
+    """SHA-256 (hex) of a resolved config (the typed settings or their document), canonical
+    JSON: equal configs give equal digests, and settings the digest of their document."""
+    document = to_document(cfg) if isinstance(cfg, Settings) else cfg
+    text = json.dumps(document, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 from firmware_py.runtime.encoder_condition import EncoderConditionTracker
 from firmware_py.runtime.fault_reset import FaultResetSequence
@@ -19,6 +18,7 @@ from firmware_py.runtime.receive_budget import FloodMonitor, ReceiveBudget
 from firmware_py.runtime.safety_settings import fault_reset_sequence, receive_budget, torque_ramps
 from firmware_py.runtime.torque_ramp import TorqueRamp
 from hal.frames import FrameSpec
+from ssmp_config.schema import Settings
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,18 +44,18 @@ class TickSafety:
 
 
 def tick_safety(
-    cfg: Mapping[str, Any],
+    settings: Settings,
     frames: tuple[FrameSpec, ...],
     extra_own_ids: Mapping[int, str] | None = None,
 ) -> TickSafety:
-    """The safety objects of ``cfg``; ``frames``: the codec's DBC frames (the daemon's own ids
+    """The safety objects of ``settings``; ``frames``: the codec's DBC frames (the daemon's own ids
     are those whose sender is ``Controller``), ``extra_own_ids``: CANopen ids it sends too."""
-    platform = cfg["platform"]
+    platform = settings.platform
     return TickSafety(
-        budget=receive_budget(cfg),
+        budget=receive_budget(settings),
         foreign=ForeignFrameCounter(own_frame_ids(frames, extra_own_ids)),
-        ramps=torque_ramps(cfg),
-        fault_reset=fault_reset_sequence(cfg),
-        encoder_conditions=EncoderConditionTracker(cfg["estimator"]["stale_after_s"]),
-        geometry=WheelGeometry(platform["wheel_radius"], platform["half_width"]),
+        ramps=torque_ramps(settings),
+        fault_reset=fault_reset_sequence(settings),
+        encoder_conditions=EncoderConditionTracker(settings.estimator.stale_after_s),
+        geometry=WheelGeometry(platform.wheel_radius, platform.half_width),
     )

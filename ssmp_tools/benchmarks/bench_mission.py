@@ -34,7 +34,7 @@ from typing import Any
 
 import can
 
-from firmware_py.config import load_config
+from firmware_py.config import load_config, settings_of
 from firmware_py.runtime.buses import open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE
@@ -142,7 +142,9 @@ def run(phase_s: float = 3.0, rate_hz: float = 500.0) -> dict[str, Any]:
             loop = build_firmware(
                 cfg, clock, bus=firmware_bus, codec=codec, timestamps=KernelTimestamps(clock.now)
             )
-            MissionRuntime(loop, mission_runtime_settings(cfg["runtime"]), mailbox=mailbox)
+            MissionRuntime(
+                loop, mission_runtime_settings(settings_of(cfg).runtime), mailbox=mailbox
+            )
             plant = build_plant(cfg)
             plant.reset(*initial_pose(loop.trajectory, (0.0, 0.0, 0.0)))
             sim_can = can.Bus(interface="virtual", channel=section["channel"])

@@ -131,6 +131,7 @@ def calibrate_track_scale(job: TrackCalibration) -> float:
     multiplier of b that makes the kinematics match.  Measured on the plant's true wheel rates
     and yaw rate (what a calibration drive with a good reference system gives).
     """
+    from firmware_py.config import settings_of
     from firmware_py.control.baseline import WheelSpeedPI
     from firmware_py.control.factory import baseline_gains
     from firmware_py.trajectory import make_trajectory
@@ -147,7 +148,10 @@ def calibrate_track_scale(job: TrackCalibration) -> float:
     platform = cfg["platform"]
     r, b = platform["wheel_radius"], platform["half_width"]
     dt = 1.0 / cfg["controller"]["rate_hz"]
-    loops = WheelSpeedPI(baseline_gains(cfg), platform["torque_limit"], dt)
+    baseline = settings_of(cfg).controller.baseline
+    loops = WheelSpeedPI(
+        baseline_gains(baseline, platform["torque_limit"]), platform["torque_limit"], dt
+    )
     plant = build_plant(cfg)
     plant.reset(0.0, 0.0, 0.0)
     target = np.array(((v - b * omega) / r, (v + b * omega) / r))

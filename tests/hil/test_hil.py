@@ -36,7 +36,7 @@ from hal.drivers.base import DriverSide, DriverState
 from hal.drivers.cia402 import Cia402Driver
 from hal.e2e import ALIVE_COUNTER_MODULUS, frame_crc
 from sim_bus.cia402_drive import DrivePowerState, EmulatedCia402Drive
-from sim_bus.settings import SimSettings
+from ssmp_tools.settings import sim_settings
 from tests.hil.conftest import (
     DBC_PATH,
     BusFrame,
@@ -377,7 +377,7 @@ def test_frame_counts_fit_the_control_rate(circle_run: CircleRun) -> None:
         assert n_sync - 2 <= count(name) <= n_sync + 5, f"{count(name)} {name} for {n_sync} Syncs"
     for name in ANSWERED_PER_SYNC:
         assert 0.97 * n_sync <= count(name) <= n_sync + 1, f"{count(name)} {name}, {n_sync} Syncs"
-    status_hz = 1.0 / SimSettings.from_mapping(cfg["sim"]).driver.status_period_s
+    status_hz = 1.0 / sim_settings(cfg).driver.status_period_s
     for name in ("DriverStatusL", "DriverStatusR"):
         most = n_sync + 1.1 * status_hz * span + 5
         assert 0.97 * n_sync <= count(name) <= most, f"{count(name)} {name}, {n_sync} Syncs"
