@@ -547,7 +547,7 @@ def run_realtime_simulation(
         progress(1.0)
     faults = fault_lines(loop.supervisor, origin=origin[0] if origin else started_at)
     record = recorder.record(faults, loop.controller.model.m - 2)
-    meta = _run_meta(cfg, loop, f"realtime {section['interface']}:{section['channel']}", record)
+    meta = _run_meta(cfg, loop, f"realtime {section.interface}:{section.channel}", record)
     meta["pose_source"] = "localization frames" if plant is None else "plant truth"
     meta["max_lateness_s"] = loop.stats.max_lateness
     geometry = (

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_py.config import ConfigError, load_config
 from firmware_py.runtime.telemetry import (
     FORMAT_LINE,
     LOOP_COLUMN_NAMES,
@@ -27,6 +28,7 @@ from firmware_py.runtime.telemetry import (
     read_telemetry,
     rotate,
 )
+from ssmp_config.schema import TelemetrySection
 
 COLUMNS = ("t_s", "x_m", "tau1_nm", "frames_in")
 SPEC_COLUMNS = [  # the brief's list, in order
@@ -347,12 +349,12 @@ def test_empty_run_reads_as_zero_rows(path: Path) -> None:
 
 
 def test_open_telemetry_from_the_config_section(path: Path) -> None:
-    assert open_telemetry({"path": None, "decimation": 1}) is None
-    writer = open_telemetry({"path": str(path), "decimation": 5}, COLUMNS)
+    assert open_telemetry(TelemetrySection(path=None, decimation=1)) is None
+    writer = open_telemetry(TelemetrySection(path=str(path), decimation=5), COLUMNS)
     assert writer is not None and writer.decimation == 5
     writer.close()
-    with pytest.raises(TelemetryError, match=r"runtime\.telemetry\.rate: unknown key"):
-        open_telemetry({"path": str(path), "rate": 5})
+    with pytest.raises(ConfigError, match=r"runtime\.telemetry\.rate: unknown key"):
+        load_config(None, {"runtime": {"telemetry": {"path": str(path), "rate": 5}}})
 
 
 def test_config_digest_is_stable_and_sensitive() -> None:

@@ -40,7 +40,7 @@ from typing import Any, NamedTuple, Protocol, TextIO
 import numpy as np
 
 from firmware_py.runtime.supervisor import State
-from ssmp_config.schema import Settings, to_document
+from ssmp_config.schema import Settings, TelemetrySection, to_document
 
 log = logging.getLogger(__name__)
 
@@ -560,23 +560,15 @@ class TelemetryWriter:
 
 
 def open_telemetry(
-    section: Mapping[str, Any],
+    section: TelemetrySection,
     columns: Sequence[str] = LOOP_COLUMN_NAMES,
     *,
     metadata: Mapping[str, Any] | None = None,
 ) -> TelemetryWriter | None:
-    """A writer for the ``runtime.telemetry`` config section, or None when ``path`` is null."""
-    unknown = [key for key in section if key not in ("path", "decimation")]
-    if unknown:
-        raise TelemetryError(
-            f"runtime.telemetry.{unknown[0]}: unknown key (known keys: path, decimation)"
-        )
-    path = section.get("path")
-    if path is None:
+    """A writer for the typed ``runtime.telemetry`` section, or None when ``path`` is null."""
+    if section.path is None:
         return None
-    return TelemetryWriter(
-        path, columns, decimation=section.get("decimation", 1), metadata=metadata
-    )
+    return TelemetryWriter(section.path, columns, decimation=section.decimation, metadata=metadata)
 
 
 def _leave_realtime_policy() -> None:
