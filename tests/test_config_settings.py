@@ -78,5 +78,5 @@ def test_the_bus_opens_from_its_typed_section() -> None:
     with open_bus(section, apply_filters=False) as bus:
         assert bus.channel_info
     wrong = dataclasses.replace(section, interface="socketcan", port=4000)
-    with pytest.raises(BusConfigError, match="bus.port is for interface udp_multicast"):
+    with pytest.raises(BusConfigError, match=r"bus\.port is for interface udp_multicast"):
         settings_kwargs(wrong)

@@ -89,10 +89,10 @@ def socket_path(explicit: str | None, config: Path | None) -> str:
     if explicit:
         return explicit
     if config is not None:
-        from firmware_py.config import ConfigError, load_config
+        from firmware_py.config import ConfigError, load_settings
 
         try:
-            configured = load_config(config)["runtime"]["mission"]["socket_path"]
+            configured = load_settings(config).runtime.mission.socket_path
         except ConfigError as exc:
             raise CtlError(f"ssmp ctl: {exc}") from None
         if configured:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import platform_parameters
+from firmware_py.config import platform_parameters, settings_of
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet, ConstraintSetError
 from firmware_py.model.feasibility import analyse
 from sim_bus.physical_parameters import SURFACE_PRESETS, TyreSurface
@@ -169,8 +169,9 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
     outcome = run_simulation(cfg, link=spec.link)
     wall = time.perf_counter() - started
     report = _finite(outcome.report)
-    requested = cfg["sim"]["duration_s"]
-    period = 1.0 / cfg["controller"]["rate_hz"]
+    settings = settings_of(cfg)
+    requested = settings.sim.duration_s
+    period = 1.0 / settings.controller.rate_hz
     figure = None
     if spec.plot_path is not None and len(outcome.record.time):
         from ssmp_tools.plotting import plot_run
@@ -178,20 +179,20 @@ def run_one(spec: RunSpec) -> dict[str, Any]:
         preset = SURFACE_LEVELS[spec.surface_level]
         title = f"{spec.configuration.name}, {spec.trajectory}, {preset}"
         figure = plot_run(outcome.record, spec.plot_path, title).name
-    controller = cfg["controller"]
+    controller = settings.controller
     metrics = {k: v for k, v in report.items() if isinstance(v, int | float | bool | None)}
     row = {
         **metrics,  # every scalar report metric, flat
         "run": spec.run_id,
         "controller": spec.configuration.controller,
-        "constraint_set": report.get("constraint_set", controller["constraint_set"]),
+        "constraint_set": report.get("constraint_set", controller.constraint_set),
         "configuration": spec.configuration.name,
         "controller_kind": spec.configuration.kind,
         "ground": spec.ground,
-        "governor": bool(controller["governor"]["enabled"]),
-        "slip_compensation": bool(controller["slip_compensation"]),
+        "governor": bool(controller.governor.enabled),
+        "slip_compensation": bool(controller.slip_compensation),
         "calibrated_track": spec.configuration.calibrated_track,
-        "track_scale": cfg["controller"]["baseline"]["track_scale"]
+        "track_scale": controller.baseline.track_scale
         if spec.configuration.kind == "baseline"
         else None,
         "trajectory": spec.trajectory,
