@@ -138,21 +138,21 @@ def calibrate_track_scale(job: TrackCalibration) -> float:
     from ssmp_tools.simulation import build_plant
 
     preset = SURFACE_LEVELS[job.surface_level]
-    cfg = load_config(
-        job.cfg_path,
-        {"sim": {"plant": "physical", "physical": {"surface": preset}}},
+    settings = settings_of(
+        load_config(
+            job.cfg_path,
+            {"sim": {"plant": "physical", "physical": {"surface": preset}}},
+        )
     )
-    circle = make_trajectory({"kind": "circle", "circle": cfg["trajectory"]["circle"]})
+    circle = make_trajectory({"kind": "circle", "circle": settings.trajectory.circle})
     nominal = circle.sample(job.ramp_s + job.settle_s)
     v, omega = nominal.v, nominal.omega
-    platform = cfg["platform"]
-    r, b = platform["wheel_radius"], platform["half_width"]
-    dt = 1.0 / cfg["controller"]["rate_hz"]
-    baseline = settings_of(cfg).controller.baseline
-    loops = WheelSpeedPI(
-        baseline_gains(baseline, platform["torque_limit"]), platform["torque_limit"], dt
-    )
-    plant = build_plant(cfg)
+    platform = settings.platform
+    r, b = platform.wheel_radius, platform.half_width
+    dt = 1.0 / settings.controller.rate_hz
+    gains = baseline_gains(settings.controller.baseline, platform.torque_limit)
+    loops = WheelSpeedPI(gains, platform.torque_limit, dt)
+    plant = build_plant(settings)
     plant.reset(0.0, 0.0, 0.0)
     target = np.array(((v - b * omega) / r, (v + b * omega) / r))
     integral = np.zeros(2)
