@@ -1,9 +1,13 @@
 """Configuration: YAML → validated, fully resolved settings, or one clear error line.
 
-Every key is declared in :data:`SCHEMA` with its type, range and default; unknown keys, wrong
-types and out-of-range values raise :class:`ConfigError` whose message names the file and the dotted
-key.  A file may start with ``extends: other.yaml`` (relative to itself) and override only what
-differs.  Nothing here opens a bus or reads a clock.
+Every key is declared once, in :mod:`ssmp_config.schema` (a frozen dataclass per section, each
+key a field with its type, range, default and doc); :func:`validate` walks that schema, so
+unknown keys, wrong types and out-of-range values raise :class:`ConfigError` whose message names
+the file and the dotted key, then checks the cross-key rules that need the model.  A file may
+start with ``extends: other.yaml`` (relative to itself) and override only what differs.
+:func:`load_config` gives the resolved document (a nested dict), :func:`settings_of` /
+:func:`load_settings` the typed :class:`~ssmp_config.schema.Settings` built from it once at the
+root.  Nothing here opens a bus or reads a clock.
 """
 
 from __future__ import annotations
@@ -27,27 +31,8 @@ from ssmp_config.schema import (
     PlatformSection,
     Settings,
     build,
-    in_range,
-    non_negative,
-    positive,
     schema_of,
 )
-
-__all__ = [
-    "DEFAULT_CONFIG",
-    "MAX_DURATION_S",
-    "SCHEMA",
-    "ConfigError",
-    "Field",
-    "Settings",
-    "in_range",
-    "load_config",
-    "load_settings",
-    "non_negative",
-    "positive",
-    "settings_of",
-    "validate",
-]
 
 CONFIG_DIR = Path(str(resources.files("ssmp_config")))  # config/ in a checkout, package data
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
