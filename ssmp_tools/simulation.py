@@ -34,7 +34,14 @@ from typing import Any
 
 import can
 
-from firmware_py.config import ConfigError, controller_settings, dump, plant_surface, settings_of
+from firmware_py.config import (
+    ConfigError,
+    Settings,
+    controller_settings,
+    dump,
+    plant_surface,
+    settings_of,
+)
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
@@ -106,7 +113,7 @@ def initial_pose(
     return d.x + c * fwd - s * lat, d.y + s * fwd + c * lat, d.phi + dphi
 
 
-def build_plant(cfg: Mapping[str, Any]) -> Plant:
+def build_plant(cfg: Settings | Mapping[str, Any]) -> Plant:
     """The plant ``sim.plant`` names, on the platform of the config."""
     conf = settings_of(cfg)
     params = PlantParameters.from_settings(conf.platform, plant_surface(conf))
@@ -117,7 +124,7 @@ def build_plant(cfg: Mapping[str, Any]) -> Plant:
 
 
 def simulator_node(
-    cfg: Mapping[str, Any], plant: Plant, bus: can.BusABC, clock: Clock
+    cfg: Settings | Mapping[str, Any], plant: Plant, bus: can.BusABC, clock: Clock
 ) -> SimulatorNode:
     """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says, on
     the harness's ``clock``, with the emulated drives of ``drivers.protocol``."""
