@@ -40,6 +40,7 @@ from typing import Any, NamedTuple, Protocol, TextIO
 import numpy as np
 
 from firmware_py.runtime.supervisor import State
+from ssmp_config.schema import Settings, TelemetrySection, to_document
 
 log = logging.getLogger(__name__)
 
@@ -152,9 +153,11 @@ class TelemetryRow(NamedTuple):
 FULL_COLUMN_NAMES: tuple[str, ...] = TelemetryRow._fields
 
 
-def config_digest(cfg: Mapping[str, Any]) -> str:
-    """SHA-256 (hex) of a resolved config, canonical JSON: equal configs give equal digests."""
-    text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), default=str)
+def config_digest(cfg: Settings | Mapping[str, Any]) -> str:
+    """SHA-256 (hex) of a resolved config (the typed settings or their document), canonical
+    JSON: equal configs give equal digests, and settings the digest of their document."""
+    document = to_document(cfg) if isinstance(cfg, Settings) else cfg
+    text = json.dumps(document, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -557,23 +560,15 @@ class TelemetryWriter:
 
 
 def open_telemetry(
-    section: Mapping[str, Any],
+    section: TelemetrySection,
     columns: Sequence[str] = LOOP_COLUMN_NAMES,
     *,
     metadata: Mapping[str, Any] | None = None,
 ) -> TelemetryWriter | None:
-    """A writer for the ``runtime.telemetry`` config section, or None when ``path`` is null."""
-    unknown = [key for key in section if key not in ("path", "decimation")]
-    if unknown:
-        raise TelemetryError(
-            f"runtime.telemetry.{unknown[0]}: unknown key (known keys: path, decimation)"
-        )
-    path = section.get("path")
-    if path is None:
+    """A writer for the typed ``runtime.telemetry`` section, or None when ``path`` is null."""
+    if section.path is None:
         return None
-    return TelemetryWriter(
-        path, columns, decimation=section.get("decimation", 1), metadata=metadata
-    )
+    return TelemetryWriter(section.path, columns, decimation=section.decimation, metadata=metadata)
 
 
 def _leave_realtime_policy() -> None:
