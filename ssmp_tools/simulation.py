@@ -41,6 +41,7 @@ from firmware_py.config import (
     dump,
     plant_surface,
     settings_of,
+    trajectory_section,
 )
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
