@@ -255,6 +255,12 @@ SCHEMA: dict[str, Any] = {
             choices=("factitious", "baseline"),
             doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
         ),
+        "law": Field(
+            str,
+            "generated",
+            choices=("generated", "general"),
+            doc="factitious law's code: generated per constraint set (fast), or the general model",
+        ),
         **ROBUST_CONTROL_SCHEMA,
         "baseline": {
             "kp": Field(float, 40.0, positive, doc="N·m·s/rad, wheel-speed loop P gain"),

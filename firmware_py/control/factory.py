@@ -1,7 +1,9 @@
 """Build the tracking controller the config selects (``controller.kind``).
 
-* ``factitious`` (default): :class:`~firmware_py.control.tracking.TrackingController`, Samson's
-  law cascaded with the model-based factitious-force law.
+* ``factitious`` (default): Samson's law cascaded with the model-based factitious-force law;
+  ``controller.law`` ``generated`` (default) runs the law generated for the constraint set
+  (:class:`~firmware_py.control.generated.GeneratedTrackingController`), ``general`` the
+  general model's :class:`~firmware_py.control.tracking.TrackingController`.
 * ``baseline``: :class:`~firmware_py.control.baseline.BaselineController`, Samson's law over
   per-wheel PI velocity loops (``controller.baseline``: kp, ki, integral_limit,
   track_scale).
@@ -15,6 +17,7 @@ from collections.abc import Mapping
 from typing import Any, Protocol
 
 from firmware_py.control.baseline import BaselineController, BaselineGains
+from firmware_py.control.generated import GeneratedTrackingController
 from firmware_py.control.governor import SpeedGovernor
 from firmware_py.control.tracking import (
     ControllerSettings,
@@ -73,7 +76,9 @@ def build_controller(
     """The controller ``cfg['controller']['kind']`` selects, on ``params`` with ``settings``."""
     kind = cfg["controller"]["kind"]
     if kind == "factitious":
-        return TrackingController(params, settings)
+        if cfg["controller"]["law"] == "general":
+            return TrackingController(params, settings)
+        return GeneratedTrackingController(params, settings)
     if kind == "baseline":
         scale = cfg["controller"]["baseline"]["track_scale"]
         return BaselineController(params, settings, baseline_gains(cfg), track_scale=scale)

@@ -1,0 +1,146 @@
+"""The tracking controller with its dynamic law generated per constraint set (the default).
+
+:class:`GeneratedTrackingController` is :class:`~firmware_py.control.tracking.TrackingController`
+with the per-tick numpy work replaced by the straight-line scalar code of
+:mod:`~firmware_py.control.generated_source`: η from ν, D*(η) (or Y(η)·θ with the ground
+estimate), the factitious-force law, the torque clip and its feedback into ηx,r.  Everything
+around the law is the general controller's own code, called as is: Samson's law (plain or
+slip-compensated, with β and β̇), the traction limiter, the ground estimator, the governor and
+the limit usage.  The general controller it is built from stays the source of truth; the tests
+step both on random states for every constraint set the config accepts and every switch of
+``ControllerSettings``.
+
+Pure, like the general controller: :meth:`step` maps (state, measurement, desired) to (next
+state, output); the output holds the same fields (numpy vectors, body-frame units as there).
+"""
+
+from __future__ import annotations
+
+from operator import itemgetter
+
+import numpy as np
+
+from firmware_py.control.factitious import DynamicCommand
+from firmware_py.control.generated_source import (
+    LawCode,
+    compile_law,
+    slot_constructor,
+    value_layout,
+)
+from firmware_py.control.samson import BodyTwist, samson_law, slip_compensated_law
+from firmware_py.control.tracking import (
+    ControllerSettings,
+    ControllerState,
+    ControlOutput,
+    Measurement,
+    TrackingController,
+)
+from firmware_py.model.parameters import PlatformParameters
+from firmware_py.trajectory.base import TrajectorySample
+
+CONTROLLER_LAWS: tuple[str, ...] = ("generated", "general")
+
+# The vectors of one tick, in the order ``step`` unpacks them from the law's flat values.
+_VECTORS = (
+    "torque",
+    "torque_unclipped",
+    "factitious",
+    "eta_ref",
+    "eta_ref_dot",
+    "eta_error",
+    "next_extra",
+    "eta",
+)
+_twist = slot_constructor(BodyTwist)
+_command = slot_constructor(DynamicCommand)
+_output = slot_constructor(ControlOutput)
+_state = slot_constructor(ControllerState)
+
+
+class GeneratedTrackingController(TrackingController):
+    """The tracking controller on the law generated for ``settings.constraint_set``."""
+
+    def __init__(self, params: PlatformParameters, settings: ControllerSettings) -> None:
+        super().__init__(params, settings)
+        self.code: LawCode = compile_law(self.dynamic, self.ground is not None)
+        layout = value_layout(self.model.m)
+        self._split = itemgetter(*(layout[name] for name in _VECTORS))
+
+    def step(
+        self, state: ControllerState, measurement: Measurement, desired: TrajectorySample
+    ) -> tuple[ControllerState, ControlOutput]:
+        settings = self.settings
+        r = self.params.wheel_radius
+        nu = measurement.body_velocity
+        nu_values = nu.tolist()
+        eta = self.code.auxiliary(nu_values)
+        extra = eta[2:] if state.extra_ref is None else state.extra_ref.tolist()
+        twist = _twist(nu_values[0], nu_values[1], nu_values[2])
+        slip_estimate = -r * extra[0]
+        sideslip, sideslip_rate = 0.0, 0.0
+        if settings.slip_compensation:
+            sideslip = self._sideslip(slip_estimate, twist.vx)
+            if settings.sideslip_rate:
+                sideslip_rate = self._sideslip_rate(state, sideslip)
+            kin = slip_compensated_law(
+                measurement.pose, twist, desired, settings.samson, sideslip, sideslip_rate
+            )
+        else:
+            kin = samson_law(measurement.pose, twist, desired, settings.samson)
+        lim1 = lim4 = self.dynamic.torque_limit
+        caps = check = None
+        slip_usage = 0.0
+        if self.traction is not None:
+            caps = self.traction.initial() if state.traction_caps is None else state.traction_caps
+            check = self.traction.bound(caps, nu)
+            slip_usage = check.usage
+            lim1 = min(lim1, float(check.bound[0]))
+            lim4 = min(lim4, float(check.bound[1]))
+        theta = None
+        if self.ground is not None:
+            theta = (
+                self.ground.initial() if state.ground_estimate is None else state.ground_estimate
+            )
+        values, clipped, y = self.code.law(
+            eta,
+            kin.v / r,
+            kin.omega / r,
+            kin.v_dot / r,
+            kin.omega_dot / r,
+            extra,
+            None if theta is None else theta.tolist(),
+            lim1,
+            lim4,
+        )
+        flat = np.array(values)
+        torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (
+            self._split(flat)
+        )
+        command = _command(torque, unclipped, clipped, factitious, eta_ref, eta_ref_dot, eta_error)
+        traction_limited = False
+        if self.traction is not None and caps is not None and check is not None:
+            bound = check.bound
+            traction_limited = bool(abs(values[2]) > bound[0] or abs(values[3]) > bound[1])
+            caps = self.traction.next_caps(caps, check, torque)
+        next_theta = theta
+        if self.ground is not None and theta is not None and y is not None:
+            excited = self.ground.excited(twist.vx, clipped)
+            next_theta = self.ground.update(theta, np.array(y).T, eta_error, excited)
+        limit_usage = self._limit_usage(slip_usage, command)
+        output = _output(
+            torque,
+            clipped,
+            factitious,
+            eta_v,
+            eta_ref,
+            eta_error,
+            kin,
+            slip_estimate,
+            sideslip,
+            command,
+            traction_limited,
+            limit_usage,
+            None if theta is None else (float(theta[0]), float(theta[1])),
+        )
+        next_state = _state(next_extra, None, caps, next_theta, sideslip, sideslip_rate)
+        return next_state, output
