@@ -27,7 +27,7 @@ from firmware_py.control.generated_source import (
     slot_constructor,
     value_layout,
 )
-from firmware_py.control.samson import BodyTwist, samson_law, slip_compensated_law
+from firmware_py.control.samson import UnicycleReference
 from firmware_py.control.tracking import (
     ControllerSettings,
     ControllerState,
@@ -51,7 +51,7 @@ _VECTORS = (
     "next_extra",
     "eta",
 )
-_twist = slot_constructor(BodyTwist)
+_kinematic = slot_constructor(UnicycleReference)
 _command = slot_constructor(DynamicCommand)
 _output = slot_constructor(ControlOutput)
 _state = slot_constructor(ControllerState)
@@ -62,7 +62,9 @@ class GeneratedTrackingController(TrackingController):
 
     def __init__(self, params: PlatformParameters, settings: ControllerSettings) -> None:
         super().__init__(params, settings)
-        self.code: LawCode = compile_law(self.dynamic, self.ground is not None)
+        self.code: LawCode = compile_law(
+            self.dynamic, settings.samson, settings.slip_compensation, self.ground is not None
+        )
         layout = value_layout(self.model.m)
         self._split = itemgetter(*(layout[name] for name in _VECTORS))
 
@@ -73,20 +75,16 @@ class GeneratedTrackingController(TrackingController):
         r = self.params.wheel_radius
         nu = measurement.body_velocity
         nu_values = nu.tolist()
-        eta = self.code.auxiliary(nu_values)
-        extra = eta[2:] if state.extra_ref is None else state.extra_ref.tolist()
-        twist = _twist(nu_values[0], nu_values[1], nu_values[2])
+        code = self.code
+        extra = (
+            code.auxiliary(nu_values)[2:] if state.extra_ref is None else state.extra_ref.tolist()
+        )
         slip_estimate = -r * extra[0]
         sideslip, sideslip_rate = 0.0, 0.0
         if settings.slip_compensation:
-            sideslip = self._sideslip(slip_estimate, twist.vx)
+            sideslip = self._sideslip(slip_estimate, nu_values[0])
             if settings.sideslip_rate:
                 sideslip_rate = self._sideslip_rate(state, sideslip)
-            kin = slip_compensated_law(
-                measurement.pose, twist, desired, settings.samson, sideslip, sideslip_rate
-            )
-        else:
-            kin = samson_law(measurement.pose, twist, desired, settings.samson)
         lim1 = lim4 = self.dynamic.torque_limit
         caps = check = None
         slip_usage = 0.0
@@ -101,17 +99,21 @@ class GeneratedTrackingController(TrackingController):
             theta = (
                 self.ground.initial() if state.ground_estimate is None else state.ground_estimate
             )
-        values, clipped, y = self.code.law(
-            eta,
-            kin.v / r,
-            kin.omega / r,
-            kin.v_dot / r,
-            kin.omega_dot / r,
+        pose = measurement.pose
+        values, kinematic, clipped, y = code.law(
+            nu_values,
+            pose.x,
+            pose.y,
+            pose.phi,
+            desired,
             extra,
+            sideslip,
+            sideslip_rate,
             None if theta is None else theta.tolist(),
             lim1,
             lim4,
         )
+        kin = _kinematic(*kinematic)
         flat = np.array(values)
         torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (
             self._split(flat)
@@ -124,7 +126,7 @@ class GeneratedTrackingController(TrackingController):
             caps = self.traction.next_caps(caps, check, torque)
         next_theta = theta
         if self.ground is not None and theta is not None and y is not None:
-            excited = self.ground.excited(twist.vx, clipped)
+            excited = self.ground.excited(nu_values[0], clipped)
             next_theta = self.ground.update(theta, np.array(y).T, eta_error, excited)
         limit_usage = self._limit_usage(slip_usage, command)
         output = _output(

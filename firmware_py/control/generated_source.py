@@ -19,18 +19,22 @@ Two functions are generated:
 
 * ``auxiliary(nu)`` — η (rad/s) from the body quasi-velocities ν = (vx, vy, ω, θ̇1..θ̇4)
   (m/s, rad/s; body frame), a tuple of m floats;
-* ``law(eta, vr, wr, vr_dot, wr_dot, extra_ref, theta, lim1, lim4)`` — one tick of the dynamic
-  law: ``eta`` η (m floats), ``vr, wr`` = η1r, η2r (rad/s) and ``vr_dot, wr_dot`` their
-  derivatives (rad/s²) from the kinematic law, ``extra_ref`` ηx,r (m − 2 floats), ``theta`` the
+* ``law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4)`` — one tick
+  of the kinematic law (Samson's, with the gains as literals; on the course φ + β when slip
+  compensation is generated in) and the dynamic law: ``nu`` as above, ``x, y, phi`` the
+  world-frame pose (m, rad), ``desired`` the trajectory sample, ``extra_ref`` ηx,r (m − 2
+  floats), ``beta, beta_rate`` the sideslip β (rad) and β̇ (rad/s) fed forward, ``theta`` the
   ground estimate (θ_lat, c_rr) or None (the model's own D*), ``lim1, lim4`` the torque bounds
-  (N·m, the motor limit already applied).  Returns ``(values, clipped, regressor)``:
-  ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``clipped`` a
-  bool, ``regressor`` the columns (Y_lat, Y_roll) of D* = Y·θ (None when ``theta`` is None).
+  (N·m, the motor limit already applied).  Returns ``(values, kinematic, clipped, regressor)``:
+  ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``kinematic`` the
+  fields of :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool,
+  ``regressor`` the columns (Y_lat, Y_roll) of D* = Y·θ (None when ``theta`` is None).
   One flat tuple lets the caller make all its output vectors from one numpy array.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -39,7 +43,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.control.factitious import FactitiousForceController
+from firmware_py.control.samson import SamsonGains, sinc, sinc_derivative
 from firmware_py.model.reduced import N_KINEMATIC
+from firmware_py.trajectory.base import wrap_angle
 
 Matrix = NDArray[np.float64]
 T = TypeVar("T")
@@ -147,11 +153,71 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
     return lines
 
 
-def law_source(dynamic: FactitiousForceController, with_ground_estimate: bool) -> str:
+def _tracking_error_lines(heading: str, out: str) -> list[str]:
+    """(ex, ey, eφ) of :func:`~firmware_py.control.samson.tracking_errors` for the heading
+    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi`` (the same expressions)."""
+    return [
+        f"    c = cos({heading})",
+        f"    s = sin({heading})",
+        "    dx, dy = desired.x - x, desired.y - y",
+        f"    {out}ex = c * dx + s * dy",
+        f"    {out}ey = -s * dx + c * dy",
+        f"    {out}ephi = wrap_angle(desired.phi - {heading})",
+    ]
+
+
+def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
+    """Samson's law (:func:`~firmware_py.control.samson.samson_law`, or its slip-compensated form
+    on the course ψ = φ + β) with the gains as literals, written as the same expressions in the
+    same order, so the floats are those of the general law.  Sets ``kv, kw, kv_dot, kw_dot,
+    kex, key, kephi`` (m/s, rad/s, m/s², rad/s², m, m, rad)."""
+    k1, k2, k3 = (_literal(g) for g in (gains.k1, gains.k2, gains.k3))
+    lines: list[str] = []
+    if slip_compensation:
+        lines += [
+            "    cb, sb = cos(beta), sin(beta)",
+            "    heading = phi + beta",
+            "    tvx = nu0 * cb + nu1 * sb",
+            "    tvy = -nu0 * sb + nu1 * cb",
+            "    tw = nu2 + beta_rate",
+        ]
+        lines += _tracking_error_lines("heading", "")
+    else:
+        lines += ["    tvx, tvy, tw = nu0, nu1, nu2"]
+        lines += _tracking_error_lines("phi", "")
+    lines += [
+        "    vd, wd = desired.v, desired.omega",
+        "    vd_dot = desired.v_dot",
+        "    sc = sinc(ephi)",
+        "    ce, se = cos(ephi), sin(ephi)",
+        f"    kv = vd * ce + {k1} * ex",
+        f"    kw = wd + {k2} * ephi + {k3} * vd * ey * sc",
+        "    ex_dot = tw * ey - tvx + vd * ce",
+        "    ey_dot = -tw * ex - tvy + vd * se",
+        "    ephi_dot = wd - tw",
+        f"    kv_dot = vd_dot * ce - vd * se * ephi_dot + {k1} * ex_dot",
+        f"    kw_dot = (desired.omega_dot + {k2} * ephi_dot + {k3}",
+        "        * (vd_dot * ey * sc + vd * ey_dot * sc"
+        " + vd * ey * sinc_derivative(ephi) * ephi_dot))",
+    ]
+    if slip_compensation:
+        lines += ["    kv, kw, kv_dot = kv * cb, kw - beta_rate, kv_dot * cb"]
+        lines += _tracking_error_lines("phi", "k")
+    else:
+        lines += ["    kex, key, kephi = ex, ey, ephi"]
+    return lines
+
+
+def law_source(
+    dynamic: FactitiousForceController,
+    gains: SamsonGains,
+    slip_compensation: bool,
+    with_ground_estimate: bool,
+) -> str:
     """The source of ``auxiliary`` and ``law`` for the general law ``dynamic`` (see module doc).
 
-    ``with_ground_estimate``: D* = Y(η)·θ with θ passed in (online ground estimation), instead
-    of the model's own D*(η).
+    ``gains``, ``slip_compensation``: the kinematic law's; ``with_ground_estimate``: D* = Y(η)·θ
+    with θ passed in (online ground estimation), instead of the model's own D*(η).
     """
     model = dynamic.model
     m = model.m
@@ -160,15 +226,23 @@ def law_source(dynamic: FactitiousForceController, with_ground_estimate: bool) -
     eta = _names("e", m)
     ref = ["vr", "wr", *_names("x", k)]
     err = _names("er", m)
+    r = _literal(dynamic._r)
+    etas = [_dot(row, nu) for row in model._eta_from_body]
     lines = [
         "def auxiliary(nu):",
         f"    {', '.join(nu)} = nu",
-        "    return " + _tuple([_dot(row, nu) for row in model._eta_from_body]),
+        "    return " + _tuple(etas),
         "",
         "",
-        "def law(eta, vr, wr, vr_dot, wr_dot, extra_ref, theta, lim1, lim4):",
-        f"    {', '.join(eta)}, = eta",
+        "def law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4):",
+        f"    {', '.join(nu)} = nu",
+        *(f"    {eta[i]} = {etas[i]}" for i in range(m)),
         f"    {', '.join(_names('x', k))}, = extra_ref",
+    ]
+    lines += _kinematic_lines(gains, slip_compensation)
+    lines += [
+        f"    vr, wr = kv / {r}, kw / {r}",
+        f"    vr_dot, wr_dot = kv_dot / {r}, kw_dot / {r}",
     ]
     if with_ground_estimate:
         lines.append("    th0, th1 = theta")
@@ -224,7 +298,8 @@ def law_source(dynamic: FactitiousForceController, with_ground_estimate: bool) -
         *_names("n", k),
         *eta,
     ]
-    lines.append(f"    return {_tuple(values)}, clipped, {regressor}")
+    kinematic = _tuple(["kv", "kw", "kv_dot", "kw_dot", "kex", "key", "kephi"])
+    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {regressor}")
     return "\n".join(lines) + "\n"
 
 
@@ -249,10 +324,22 @@ def slot_constructor(cls: type[T]) -> Callable[..., T]:
     return namespace["make"]
 
 
-def compile_law(dynamic: FactitiousForceController, with_ground_estimate: bool) -> LawCode:
+def compile_law(
+    dynamic: FactitiousForceController,
+    gains: SamsonGains,
+    slip_compensation: bool,
+    with_ground_estimate: bool,
+) -> LawCode:
     """Generate and compile the law of ``dynamic`` (see :func:`law_source`)."""
-    source = law_source(dynamic, with_ground_estimate)
+    source = law_source(dynamic, gains, slip_compensation, with_ground_estimate)
     label = dynamic.model.constraint_set.label
-    namespace: dict[str, Any] = {"tanh": __import__("math").tanh}
+    namespace: dict[str, Any] = {
+        "cos": math.cos,
+        "sin": math.sin,
+        "tanh": math.tanh,
+        "sinc": sinc,
+        "sinc_derivative": sinc_derivative,
+        "wrap_angle": wrap_angle,
+    }
     exec(compile(source, f"<factitious law, set {label}>", "exec"), namespace)
     return LawCode(source, namespace["auxiliary"], namespace["law"])
