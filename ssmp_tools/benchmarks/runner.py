@@ -39,6 +39,13 @@ def _codec(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     return bench_codec.run()
 
 
+def _controller(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
+    from ssmp_tools.benchmarks import bench_controller
+
+    del cfg, duration_s  # a stage benchmark: the shipped config per constraint set
+    return bench_controller.run()
+
+
 def _plant(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_plant
 
@@ -75,13 +82,14 @@ def _mission(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]
 BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "estimator": ("ssmp_tools.benchmarks.bench_estimator", _estimator),
     "codec": ("ssmp_tools.benchmarks.bench_codec", _codec),
+    "controller": ("ssmp_tools.benchmarks.bench_controller", _controller),
     "plant": ("ssmp_tools.benchmarks.bench_plant", _plant),
     "loop": ("ssmp_tools.benchmarks.bench_loop", _loop),
     "memory": ("ssmp_tools.benchmarks.bench_memory", _memory),
     "mission": ("ssmp_tools.benchmarks.bench_mission", _mission),
 }
 # `ssmp bench all`: memory is minutes on its own
-IN_ALL = ("estimator", "codec", "plant", "loop", "mission")
+IN_ALL = ("estimator", "codec", "controller", "plant", "loop", "mission")
 
 
 def machine() -> dict[str, Any]:
