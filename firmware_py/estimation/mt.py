@@ -262,41 +262,23 @@ class MTEstimator:
         if not self._has_ref:
             self._anchor(payload, host_time_s, trusted=not (node_reset or self._after_fault))
             return _ANCHORED
-        verdict = self._advance(
-            payload, host_time_s, alive_counter, edge_count, edge_time, since_edge_ms, forward
-        )
-        if verdict is _LATE:
-            self._prev_reset_flag = previous_flag
-        return verdict
-
-    # -- frame handling -------------------------------------------------------------------
-
-    def _advance(
-        self,
-        payload: tuple[int, int, int, int, bool, bool, bool],
-        host_time_s: float,
-        alive: int,
-        count: int,
-        edge_time: int,
-        since: int,
-        forward: bool,
-    ) -> FrameVerdict:
+        # The frame advances the window (``_advance`` of earlier versions, inlined: the hot path).
         host_dt = host_time_s - self._ref_host
-        alive_delta = (alive - self._ref_alive) % ALIVE_COUNTER_MODULUS
+        alive_delta = (alive_counter - self._ref_alive) % ALIVE_COUNTER_MODULUS
         edge_same = (
-            count == self._ref_count
+            edge_count == self._ref_count
             and edge_time == self._ref_time
             and forward == self._ref_forward
         )
-        saturated = since >= SINCE_EDGE_SATURATED
+        saturated = since_edge_ms >= SINCE_EDGE_SATURATED
         if edge_same:
             # older data; with equal (saturated) ages only the alive counter can tell
             ref_since = self._ref_since
-            if since < ref_since or (since == ref_since and alive_delta >= _BEHIND):
-                return self._older(payload, host_time_s, alive_delta >= _BEHIND)
+            if since_edge_ms < ref_since or (since_edge_ms == ref_since and alive_delta >= _BEHIND):
+                return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             # age interval of an edge already latched at the reference frame
             if not saturated:
-                age_lo = since * SINCE_EDGE_LSB_S
+                age_lo = since_edge_ms * SINCE_EDGE_LSB_S
                 age_hi = age_lo + SINCE_EDGE_LSB_S
             else:
                 age_lo = max(_SATURATED_AGE_S, self._age_lo + host_dt)
@@ -305,7 +287,7 @@ class MTEstimator:
         else:
             # age interval of an edge that arrived after the reference frame's sampling instant
             if not saturated:
-                age_lo = since * SINCE_EDGE_LSB_S
+                age_lo = since_edge_ms * SINCE_EDGE_LSB_S
                 age_hi = age_lo + SINCE_EDGE_LSB_S
             else:
                 age_lo = _SATURATED_AGE_S
@@ -323,12 +305,13 @@ class MTEstimator:
             if span_ticks < lo_ticks:
                 span_ticks += modulus * math.ceil((lo_ticks - span_ticks) / modulus)
             if span_ticks > hi_ticks:
-                return self._older(payload, host_time_s, alive_delta >= _BEHIND)
+                return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             exact = span_ticks + modulus > hi_ticks
         half = self._count_half
-        delta_count = (count - self._ref_count + half) % self._count_modulus - half
+        delta_count = (edge_count - self._ref_count + half) % self._count_modulus - half
         delta_x = delta_count + (1 if self._ref_forward else 0) - (1 if forward else 0)
-        velocity = self._step * delta_x * self._hz / span_ticks if span_ticks else 0.0
+        step = self._step
+        velocity = step * delta_x * self._hz / span_ticks if span_ticks else 0.0
         if abs(velocity) > self._max_speed:
             return self._inconsistent(payload, host_time_s)
         counts = self._counts
@@ -337,10 +320,10 @@ class MTEstimator:
         self._angle_counts += delta_count
         self._ref_payload = payload  # the new reference frame (``_set_ref``, inlined)
         self._ref_host = host_time_s
-        self._ref_alive = alive
-        self._ref_count = count
+        self._ref_alive = alive_counter
+        self._ref_count = edge_count
         self._ref_time = edge_time
-        self._ref_since = since
+        self._ref_since = since_edge_ms
         self._ref_forward = forward
         self._age_lo, self._age_hi = age_lo, age_hi
         # a long gap on the host with no frame lost is a late read (a loaded host), not lost
@@ -367,8 +350,8 @@ class MTEstimator:
                 True,
                 not exact,
                 _MT if exact else _BOUND,
-                self._step / age if age > 0.0 else _INF,
-                self._angle_counts * self._step,
+                step / age if age > 0.0 else _INF,
+                self._angle_counts * step,
                 age_lo,
                 host_time_s,
             )
@@ -380,6 +363,8 @@ class MTEstimator:
             self._held = None
             self._values = self._invalid(host_time_s, self._bound(age_lo))
         return _ACCEPTED
+
+    # -- frame handling -------------------------------------------------------------------
 
     def _set_ref(
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
@@ -395,11 +380,15 @@ class MTEstimator:
         payload: tuple[int, int, int, int, bool, bool, bool],
         host_time_s: float,
         behind: bool,
+        previous_flag: bool,
     ) -> FrameVerdict:
-        """Data older than the reference: a late frame if the alive counter agrees, else reset."""
+        """Data older than the reference: a late frame if the alive counter agrees, else reset.
+
+        A late frame leaves the node-reset flag as it was before it (``previous_flag``)."""
         if behind:
             self._counts["late"] += 1
             self._last_payload = self._ref_payload
+            self._prev_reset_flag = previous_flag
             return _LATE
         return self._inconsistent(payload, host_time_s)
 
