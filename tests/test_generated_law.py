@@ -194,3 +194,22 @@ def test_settings_fields_are_all_covered() -> None:
         "ground_estimation",
     }
     assert {f.name for f in fields(ControllerSettings)} == covered
+
+
+@pytest.mark.parametrize("heading_error", [0.0, 5e-5, -5e-5, 2e-4])
+@pytest.mark.parametrize("slip_compensation", [False, True])
+def test_small_heading_errors_take_the_same_sinc_branch(
+    heading_error: float, slip_compensation: bool
+) -> None:
+    """|eφ| < 1e-4 uses sinc's series in both laws (random states almost never reach it)."""
+    settings = _settings("1234", (slip_compensation, False, False, False, False, False))
+    general = TrackingController(BASE, settings)
+    fast = GeneratedTrackingController(BASE, settings)
+    nu = np.array([0.5, 0.0, 0.05, 2.0, 2.0, 2.0, 2.0])  # vy = 0: β = 0 on the first tick
+    measurement = Measurement(Pose(0.1, -0.02, 0.3), nu)
+    desired = TrajectorySample(0.0, 0.12, 0.0, 0.3 + heading_error, 0.6, 0.05, 0.1, 0.01)
+    _, out_g = general.step(ControllerState(), measurement, desired)
+    _, out_f = fast.step(ControllerState(), measurement, desired)
+    assert out_g.kinematic.ephi == out_f.kinematic.ephi
+    assert abs(out_f.kinematic.ephi) == pytest.approx(abs(heading_error), abs=1e-12)
+    _compare(out_g, out_f)

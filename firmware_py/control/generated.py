@@ -27,7 +27,6 @@ from firmware_py.control.generated_source import (
     slot_constructor,
     value_layout,
 )
-from firmware_py.control.samson import UnicycleReference
 from firmware_py.control.tracking import (
     ControllerSettings,
     ControllerState,
@@ -51,7 +50,6 @@ _VECTORS = (
     "next_extra",
     "eta",
 )
-_kinematic = slot_constructor(UnicycleReference)
 _command = slot_constructor(DynamicCommand)
 _output = slot_constructor(ControlOutput)
 _state = slot_constructor(ControllerState)
@@ -100,7 +98,7 @@ class GeneratedTrackingController(TrackingController):
                 self.ground.initial() if state.ground_estimate is None else state.ground_estimate
             )
         pose = measurement.pose
-        values, kinematic, clipped, y = code.law(
+        values, kin, clipped, y = code.law(
             nu_values,
             pose.x,
             pose.y,
@@ -113,7 +111,6 @@ class GeneratedTrackingController(TrackingController):
             lim1,
             lim4,
         )
-        kin = _kinematic(*kinematic)
         flat = np.array(values)
         torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (
             self._split(flat)

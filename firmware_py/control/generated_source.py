@@ -27,7 +27,7 @@ Two functions are generated:
   ground estimate (θ_lat, c_rr) or None (the model's own D*), ``lim1, lim4`` the torque bounds
   (N·m, the motor limit already applied).  Returns ``(values, kinematic, clipped, regressor)``:
   ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``kinematic`` the
-  fields of :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool,
+  :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool,
   ``regressor`` the columns (Y_lat, Y_roll) of D* = Y·θ (None when ``theta`` is None).
   One flat tuple lets the caller make all its output vectors from one numpy array.
 """
@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.control.factitious import FactitiousForceController
-from firmware_py.control.samson import SamsonGains, sinc, sinc_derivative
+from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains, UnicycleReference
 from firmware_py.model.reduced import N_KINEMATIC
 from firmware_py.trajectory.base import wrap_angle
 
@@ -188,8 +188,14 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
     lines += [
         "    vd, wd = desired.v, desired.omega",
         "    vd_dot = desired.v_dot",
-        "    sc = sinc(ephi)",
         "    ce, se = cos(ephi), sin(ephi)",
+        # sinc(eφ) and its derivative as samson.sinc / sinc_derivative (same branch at 1e-4)
+        f"    if abs(ephi) < {_literal(SINC_SERIES_BELOW)}:",
+        "        sc = 1.0 - ephi * ephi / 6.0",
+        "        scd = -ephi / 3.0",
+        "    else:",
+        "        sc = se / ephi",
+        "        scd = (ephi * ce - se) / (ephi * ephi)",
         f"    kv = vd * ce + {k1} * ex",
         f"    kw = wd + {k2} * ephi + {k3} * vd * ey * sc",
         "    ex_dot = tw * ey - tvx + vd * ce",
@@ -197,8 +203,7 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
         "    ephi_dot = wd - tw",
         f"    kv_dot = vd_dot * ce - vd * se * ephi_dot + {k1} * ex_dot",
         f"    kw_dot = (desired.omega_dot + {k2} * ephi_dot + {k3}",
-        "        * (vd_dot * ey * sc + vd * ey_dot * sc"
-        " + vd * ey * sinc_derivative(ephi) * ephi_dot))",
+        "        * (vd_dot * ey * sc + vd * ey_dot * sc + vd * ey * scd * ephi_dot))",
     ]
     if slip_compensation:
         lines += ["    kv, kw, kv_dot = kv * cb, kw - beta_rate, kv_dot * cb"]
@@ -298,7 +303,7 @@ def law_source(
         *_names("n", k),
         *eta,
     ]
-    kinematic = _tuple(["kv", "kw", "kv_dot", "kw_dot", "kex", "key", "kephi"])
+    kinematic = "_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)"
     lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {regressor}")
     return "\n".join(lines) + "\n"
 
@@ -337,8 +342,8 @@ def compile_law(
         "cos": math.cos,
         "sin": math.sin,
         "tanh": math.tanh,
-        "sinc": sinc,
-        "sinc_derivative": sinc_derivative,
+        "abs": abs,
+        "_kinematic": slot_constructor(UnicycleReference),
         "wrap_angle": wrap_angle,
     }
     exec(compile(source, f"<factitious law, set {label}>", "exec"), namespace)

@@ -67,16 +67,19 @@ class UnicycleReference:
     ephi: float  # rad
 
 
+SINC_SERIES_BELOW = 1e-4  # |e| (rad) below which sinc and its derivative use their series
+
+
 def sinc(e: float) -> float:
     """sin(e)/e, continuous at 0."""
-    if abs(e) < 1e-4:
+    if abs(e) < SINC_SERIES_BELOW:
         return 1.0 - e * e / 6.0
     return math.sin(e) / e
 
 
 def sinc_derivative(e: float) -> float:
     """d/de sinc(e) = (e·cos e − sin e)/e², continuous at 0."""
-    if abs(e) < 1e-4:
+    if abs(e) < SINC_SERIES_BELOW:
         return -e / 3.0
     return (e * math.cos(e) - math.sin(e)) / (e * e)
 
