@@ -121,6 +121,7 @@ def test_every_frame_gives_the_reference_verdict_estimate_and_counters(frames: l
             getattr(fast.estimate, f) for f in fast.estimate.__slots__
         )
         assert fast.counters == fields.counters
+        assert fast.reset_count == fast.counters.reset_count == reference.counters.reset_count
         assert fast.counters.__slots__ == reference.counters.__slots__
         assert [getattr(fast.counters, n) for n in fast.counters.__slots__] == [
             getattr(reference.counters, n) for n in reference.counters.__slots__

@@ -248,7 +248,7 @@ class EncoderPort:
             valid=valid,
             bounded=valid and est.bounded,
             age_s=age,
-            reset_count=estimator.counters.reset_count,
+            reset_count=estimator.reset_count,
         )
 
     def readings(self, now: float) -> tuple[WheelReading, WheelReading, WheelReading, WheelReading]:

@@ -180,6 +180,13 @@ class MTEstimator:
         """Snapshot of the anomaly counters."""
         return AnomalyCounters(**self._counts)
 
+    @property
+    def reset_count(self) -> int:
+        """``counters.reset_count`` without building the snapshot: node resets, flagged or
+        found from inconsistent counts and times."""
+        counts = self._counts
+        return counts["node_resets"] + counts["inconsistent"]
+
     def update(self, sample: EncoderSample) -> FrameVerdict:
         """Feed one frame; returns how it was handled. Raises EncoderSampleError on bad fields."""
         return self.update_fields(
