@@ -172,7 +172,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "name",
         nargs="?",
-        choices=("estimator", "codec", "controller", "plant", "loop", "memory", "mission", "all"),
+        choices=(
+            "estimator",
+            "codec",
+            "controller",
+            "safety",
+            "plant",
+            "loop",
+            "memory",
+            "mission",
+            "all",
+        ),
         default="all",
         help="which benchmark (default all: every one but memory)",
     )

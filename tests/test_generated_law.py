@@ -14,7 +14,6 @@ from firmware_py.config import ConfigError, controller_settings, load_config, pl
 from firmware_py.control.factitious import DynamicGains
 from firmware_py.control.factory import build_controller
 from firmware_py.control.generated import GeneratedTrackingController
-from firmware_py.control.generated_source import slot_constructor
 from firmware_py.control.governor import GovernorSettings
 from firmware_py.control.ground_estimation import GroundEstimationSettings
 from firmware_py.control.samson import Pose, SamsonGains
@@ -29,6 +28,7 @@ from firmware_py.control.traction import TractionSettings
 from firmware_py.model.constraint_set import ConstraintSet, all_constraint_sets
 from firmware_py.model.feasibility import InfeasibleConstraintSet, require_feasible
 from firmware_py.model.parameters import GroundModel
+from firmware_py.slot_constructor import slot_constructor
 from firmware_py.trajectory.base import TrajectorySample
 
 RTOL = 1e-9

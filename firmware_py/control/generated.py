@@ -21,12 +21,7 @@ from operator import itemgetter
 import numpy as np
 
 from firmware_py.control.factitious import DynamicCommand
-from firmware_py.control.generated_source import (
-    LawCode,
-    compile_law,
-    slot_constructor,
-    value_layout,
-)
+from firmware_py.control.generated_source import LawCode, compile_law, value_layout
 from firmware_py.control.tracking import (
     ControllerSettings,
     ControllerState,
@@ -35,6 +30,7 @@ from firmware_py.control.tracking import (
     TrackingController,
 )
 from firmware_py.model.parameters import PlatformParameters
+from firmware_py.slot_constructor import slot_constructor
 from firmware_py.trajectory.base import TrajectorySample
 
 CONTROLLER_LAWS: tuple[str, ...] = ("generated", "general")

@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,10 +45,10 @@ from numpy.typing import NDArray
 from firmware_py.control.factitious import FactitiousForceController
 from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains, UnicycleReference
 from firmware_py.model.reduced import N_KINEMATIC
+from firmware_py.slot_constructor import slot_constructor
 from firmware_py.trajectory.base import wrap_angle
 
 Matrix = NDArray[np.float64]
-T = TypeVar("T")
 
 
 @dataclass(frozen=True, slots=True)
@@ -306,27 +306,6 @@ def law_source(
     kinematic = "_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)"
     lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {regressor}")
     return "\n".join(lines) + "\n"
-
-
-def slot_constructor(cls: type[T]) -> Callable[..., T]:
-    """A positional constructor of the frozen slots dataclass ``cls`` that stores each field
-    through its slot descriptor.
-
-    The dataclass ``__init__`` of a frozen class stores every field with ``object.__setattr__``
-    (about twice the cost of the descriptor's own ``__set__``); for the three result objects of a
-    tick that is a few µs.  Every field is passed, in declaration order; classes with a
-    ``__post_init__`` are refused (it would be skipped).
-    """
-    names = tuple(cls.__dataclass_fields__)  # type: ignore[attr-defined]
-    if hasattr(cls, "__post_init__"):
-        raise TypeError(f"{cls.__name__} has a __post_init__: use its own constructor")
-    namespace: dict[str, Any] = {"new": object.__new__, "cls": cls}
-    namespace.update({f"set_{name}": cls.__dict__[name].__set__ for name in names})
-    body = [f"def make({', '.join(names)}):", "    obj = new(cls)"]
-    body += [f"    set_{name}(obj, {name})" for name in names]
-    body.append("    return obj")
-    exec(compile("\n".join(body) + "\n", f"<constructor of {cls.__name__}>", "exec"), namespace)
-    return namespace["make"]
 
 
 def compile_law(

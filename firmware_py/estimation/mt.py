@@ -53,6 +53,7 @@ from firmware_py.estimation.sample import (
     EncoderSample,
     check_sample,
 )
+from firmware_py.slot_constructor import slot_constructor
 
 _SATURATED_AGE_S = SINCE_EDGE_SATURATED * SINCE_EDGE_LSB_S
 _BEHIND = (ALIVE_COUNTER_MODULUS + 1) // 2  # alive deltas >= this mean "behind" (out of order)
@@ -61,6 +62,7 @@ _INF = math.inf
 _NONE, _MT, _HELD = VelocitySource.NONE, VelocitySource.MT, VelocitySource.HELD
 _BOUND, _STANDSTILL = VelocitySource.BOUND, VelocitySource.STANDSTILL
 _COUNTER_NAMES = AnomalyCounters.__slots__
+_new_counters = slot_constructor(AnomalyCounters)
 # verdicts as module constants: one global load each on the hot path
 _ACCEPTED = FrameVerdict.ACCEPTED
 _ANCHORED = FrameVerdict.ANCHORED
@@ -178,7 +180,7 @@ class MTEstimator:
     @property
     def counters(self) -> AnomalyCounters:
         """Snapshot of the anomaly counters."""
-        return AnomalyCounters(**self._counts)
+        return _new_counters(*self._counts.values())  # the dict is in field order
 
     @property
     def reset_count(self) -> int:

@@ -55,7 +55,8 @@ class EncoderConditionTracker:
         """The condition of each wheel this tick (``Health.encoder_condition``)."""
         if len(wheels) != 4:
             raise ValueError(f"wheels: expected 4 observations, got {len(wheels)}")
-        return tuple(self._one(index, wheel) for index, wheel in enumerate(wheels))
+        one = self._one
+        return (one(0, wheels[0]), one(1, wheels[1]), one(2, wheels[2]), one(3, wheels[3]))
 
     @property
     def gaps(self) -> tuple[float | None, ...]:
@@ -102,7 +103,11 @@ def wheel_slips(
     reference point and ``ω`` the yaw rate (rad/s, counter-clockwise positive)."""
     if len(wheel_rates_rad_s) != 4:
         raise ValueError(f"wheel_rates_rad_s: expected 4 rates, got {len(wheel_rates_rad_s)}")
-    return tuple(
-        wheel_radius_m * rate - (vx_m_s - yaw_rate_rad_s * side * half_width_m)
-        for rate, side in zip(wheel_rates_rad_s, WHEEL_LATERAL_SIGN, strict=True)
+    r, (w1, w2, w3, w4) = wheel_radius_m, wheel_rates_rad_s
+    s1, s2, s3, s4 = WHEEL_LATERAL_SIGN
+    return (
+        r * w1 - (vx_m_s - yaw_rate_rad_s * s1 * half_width_m),
+        r * w2 - (vx_m_s - yaw_rate_rad_s * s2 * half_width_m),
+        r * w3 - (vx_m_s - yaw_rate_rad_s * s3 * half_width_m),
+        r * w4 - (vx_m_s - yaw_rate_rad_s * s4 * half_width_m),
     )
