@@ -12,6 +12,10 @@ step both on random states for every constraint set the config accepts and every
 
 Pure, like the general controller: :meth:`step` maps (state, measurement, desired) to (next
 state, output); the output holds the same fields (numpy vectors, body-frame units as there).
+One difference by construction: a term whose coefficient is exactly zero is not evaluated, so a
+non-finite entry of ν that the set's law does not read (the wheel rate of a constrained wheel)
+does not turn every output into NaN as numpy's product does.  The loop never steps on such a
+measurement: it faults on any non-finite ν first (:mod:`firmware_py.runtime.loop`).
 """
 
 from __future__ import annotations
