@@ -13,7 +13,7 @@ import pytest
 from firmware_py.config import ConfigError, controller_settings, load_config, platform_parameters
 from firmware_py.control.factitious import DynamicGains
 from firmware_py.control.factory import build_controller
-from firmware_py.control.generated import GeneratedTrackingController
+from firmware_py.control.generated import CONTROLLER_LAWS, GeneratedTrackingController
 from firmware_py.control.governor import GovernorSettings
 from firmware_py.control.ground_estimation import GroundEstimationSettings
 from firmware_py.control.samson import Pose, SamsonGains
@@ -84,18 +84,17 @@ def _close(a: object, b: object, what: str) -> None:
 
 
 def _compare(general: ControlOutput, fast: ControlOutput) -> None:
-    for name in ("torque", "factitious", "eta", "eta_ref", "eta_error"):
-        _close(getattr(general, name), getattr(fast, name), name)
-    assert general.saturated == fast.saturated
-    assert general.traction_limited == fast.traction_limited
-    for name in ("lateral_slip_estimate", "sideslip", "limit_usage"):
-        _close(getattr(general, name), getattr(fast, name), name)
-    _close(general.ground_estimate, fast.ground_estimate, "ground_estimate")
-    for f in fields(general.kinematic):
-        _close(getattr(general.kinematic, f.name), getattr(fast.kinematic, f.name), f.name)
-    assert general.dynamic is not None and fast.dynamic is not None
-    for f in fields(general.dynamic):
-        _close(getattr(general.dynamic, f.name), getattr(fast.dynamic, f.name), f.name)
+    """Every field of the output (a field added to ControlOutput is compared too)."""
+    for f in fields(general):
+        a, b = getattr(general, f.name), getattr(fast, f.name)
+        if f.name in ("kinematic", "dynamic"):
+            assert a is not None and b is not None and type(a) is type(b)
+            for g in fields(a):
+                _close(getattr(a, g.name), getattr(b, g.name), f"{f.name}.{g.name}")
+        elif isinstance(a, bool):
+            assert a is b or a == b, f.name
+        else:
+            _close(a, b, f.name)
 
 
 def _compare_state(general: ControllerState, fast: ControllerState) -> None:
@@ -171,8 +170,17 @@ def test_slot_constructor_builds_equal_objects_and_refuses_post_init() -> None:
     state = ControllerState(np.zeros(1), None, None, None, 0.1, 0.2)
     built = make(state.extra_ref, None, None, None, 0.1, 0.2)
     assert built == state and type(built) is ControllerState
+    assert make(extra_ref=state.extra_ref, sideslip=0.1) == ControllerState(
+        state.extra_ref, sideslip=0.1
+    )  # plain defaults apply to fields left out
     with pytest.raises(TypeError, match="__post_init__"):
         slot_constructor(SamsonGains)
+
+
+def test_the_config_offers_exactly_the_laws_the_factory_knows() -> None:
+    from firmware_py.config import SCHEMA
+
+    assert SCHEMA["controller"]["law"].choices == CONTROLLER_LAWS
 
 
 def _cfg_settings(cfg: dict) -> ControllerSettings:

@@ -115,7 +115,15 @@ class GeneratedTrackingController(TrackingController):
         torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (
             self._split(flat)
         )
-        command = _command(torque, unclipped, clipped, factitious, eta_ref, eta_ref_dot, eta_error)
+        command = _command(
+            torque=torque,
+            torque_unclipped=unclipped,
+            saturated=clipped,
+            factitious=factitious,
+            eta_ref=eta_ref,
+            eta_ref_dot=eta_ref_dot,
+            eta_error=eta_error,
+        )
         traction_limited = False
         if self.traction is not None and caps is not None and check is not None:
             bound = check.bound
@@ -127,19 +135,25 @@ class GeneratedTrackingController(TrackingController):
             next_theta = self.ground.update(theta, np.array(y).T, eta_error, excited)
         limit_usage = self._limit_usage(slip_usage, command)
         output = _output(
-            torque,
-            clipped,
-            factitious,
-            eta_v,
-            eta_ref,
-            eta_error,
-            kin,
-            slip_estimate,
-            sideslip,
-            command,
-            traction_limited,
-            limit_usage,
-            None if theta is None else (float(theta[0]), float(theta[1])),
+            torque=torque,
+            saturated=clipped,
+            factitious=factitious,
+            eta=eta_v,
+            eta_ref=eta_ref,
+            eta_error=eta_error,
+            kinematic=kin,
+            lateral_slip_estimate=slip_estimate,
+            sideslip=sideslip,
+            dynamic=command,
+            traction_limited=traction_limited,
+            limit_usage=limit_usage,
+            ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
         )
-        next_state = _state(next_extra, None, caps, next_theta, sideslip, sideslip_rate)
+        next_state = _state(
+            extra_ref=next_extra,
+            traction_caps=caps,
+            ground_estimate=next_theta,
+            sideslip=sideslip,
+            sideslip_rate=sideslip_rate,
+        )
         return next_state, output
