@@ -299,6 +299,12 @@ class ControllerSection:
         choices=("factitious", "baseline"),
         doc="factitious: the model-based law; baseline: Samson + per-wheel PI speed loops",
     )
+    law: str = setting(
+        str,
+        "generated",
+        choices=("generated", "general"),
+        doc="factitious law's code: generated per constraint set (fast), or the general model",
+    )
     clip_feedback: bool = setting(
         bool, True, doc="feed the clipped torques back into the integrated extra references"
     )
