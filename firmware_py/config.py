@@ -118,18 +118,30 @@ ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
         "headroom": Field(
             float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
         ),
+        "recovery_rate": Field(
+            float, 20.0, positive, doc="N·m/s the bound climbs back while the wheel grips"
+        ),
     },
     "governor": {
         "enabled": Field(bool, True, doc="re-time the path (0 ≤ ṡ ≤ 1) while limited"),
         "deceleration": Field(float, 0.5, positive, doc="1/s, ṡ falls this fast while limited"),
         "acceleration": Field(float, 0.1, positive, doc="1/s, ṡ recovers this fast towards 1"),
-        "min_ratio": Field(float, 0.1, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ"),
+        "min_ratio": Field(float, 0.02, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ"),
         "target_usage": Field(
             float, 0.8, doc="limit usage ρ* held: max(|τ|/τ_max, |slip|/allowed), in (0, 1]"
         ),
         "gain": Field(float, 2.0, positive, doc="1/s of s̈ per unit of usage error"),
         "count_torque_limit": Field(
             bool, False, doc="usage also counts |τ asked|/τ_max; false: the slip usage only"
+        ),
+        "lookahead_s": Field(
+            float, 2.0, non_negative, doc="s of path time scanned for turns ahead (0: off)"
+        ),
+        "lookahead_step_s": Field(
+            float, 0.05, positive, doc="s of path time per look-ahead interval"
+        ),
+        "heading_tolerance": Field(
+            float, 0.5, non_negative, doc="rad: the usage also counts |φd − φ|/this (0: off)"
         ),
     },
     "ground_estimation": {
@@ -162,6 +174,7 @@ def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
             t["proportional_gain"],
             t["integral_gain"],
             t["headroom"],
+            t["recovery_rate"],
         ),
         "governor": GovernorSettings(
             g["enabled"],
@@ -171,6 +184,9 @@ def robust_control_settings(c: Mapping[str, Any]) -> dict[str, Any]:
             g["target_usage"],
             g["gain"],
             g["count_torque_limit"],
+            g["lookahead_s"],
+            g["lookahead_step_s"],
+            g["heading_tolerance"],
         ),
         "ground_estimation": GroundEstimationSettings(
             e["enabled"],

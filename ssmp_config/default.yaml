@@ -39,14 +39,18 @@ controller:
     proportional_gain: 100.0  # N·m per m/s of excess slip
     integral_gain: 400.0  # N·m/s per m/s of slip margin
     headroom: 2.0         # N·m above the last applied torque the bound may sit
+    recovery_rate: 20.0   # N·m/s, the bound climbs back this fast while the wheel grips
   governor:               # feasible-speed governor: path time s with 0 ≤ ṡ ≤ 1
     enabled: true
     deceleration: 0.5     # 1/s, fastest fall of ṡ
     acceleration: 0.1     # 1/s, fastest rise of ṡ back towards 1
-    min_ratio: 0.1
+    min_ratio: 0.02       # the look-ahead and the heading term hold ṡ this low at a corner
     target_usage: 0.8     # hold max(|τ|/τ_max, |slip|/allowed) at this
     gain: 2.0             # 1/s per unit of usage error
     count_torque_limit: false  # the usage is the driven wheels' slip only
+    lookahead_s: 2.0      # s of path time scanned for turns the ground cannot take (0: off)
+    lookahead_step_s: 0.05  # s of path time per look-ahead interval
+    heading_tolerance: 0.5  # rad: the usage also counts |φd − φ|/this (0: off)
   ground_estimation:      # online θ = (lateral scale, c_rr) of platform.ground
     enabled: true
     lateral_gain: 0.02

@@ -26,6 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from firmware_py.control.corner_lookahead import BRAKING_SHARE, CornerLookahead, turn_limit_table
+from firmware_py.model.parameters import PlatformParameters
 from firmware_py.trajectory.base import Trajectory, TrajectorySample
 
 
@@ -40,10 +42,13 @@ class GovernorSettings:
     enabled: bool = True
     deceleration: float = 0.5  # 1/s, the fastest ṡ may fall
     acceleration: float = 0.1  # 1/s, the fastest ṡ may recover towards 1
-    min_ratio: float = 0.1  # lowest ṡ, in [0, 1]
+    min_ratio: float = 0.02  # lowest ṡ, in [0, 1]
     target_usage: float = 0.8  # ρ*, the limit usage the governor holds, in (0, 1]
     gain: float = 2.0  # 1/s per unit of usage error
     count_torque_limit: bool = False  # ρ also counts |τ asked|/τ_max (not only the slip)
+    lookahead_s: float = 2.0  # s of path time the corner look-ahead scans (0: off)
+    lookahead_step_s: float = 0.05  # s of path time per look-ahead interval
+    heading_tolerance: float = 0.5  # rad: ρ also counts |φd − φ|/this (0: off)
 
     def __post_init__(self) -> None:
         if not (0.0 < self.target_usage <= 1.0):
@@ -56,6 +61,22 @@ class GovernorSettings:
                 raise GovernorSettingsError(
                     f"controller.governor.{key}: must be a positive number, got {value!r}"
                 )
+        for key in ("lookahead_s", "heading_tolerance"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise GovernorSettingsError(
+                    f"controller.governor.{key}: must be a number >= 0, got {value!r}"
+                )
+        if not (math.isfinite(self.lookahead_step_s) and self.lookahead_step_s > 0.0):
+            raise GovernorSettingsError(
+                "controller.governor.lookahead_step_s: must be a positive number, "
+                f"got {self.lookahead_step_s!r}"
+            )
+        if self.lookahead_step_s > self.lookahead_s > 0.0:
+            raise GovernorSettingsError(
+                "controller.governor.lookahead_step_s: must be <= lookahead_s "
+                f"({self.lookahead_s!r}), got {self.lookahead_step_s!r}"
+            )
         if not (0.0 <= self.min_ratio <= 1.0):
             raise GovernorSettingsError(
                 f"controller.governor.min_ratio: must be in [0, 1], got {self.min_ratio!r}"
@@ -90,13 +111,30 @@ def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) 
 
 
 class SpeedGovernor:
-    """The pure update of :class:`PathState`; holds the constant settings only."""
+    """The pure update of :class:`PathState`; holds the constant settings (and the look-ahead's
+    memo of the path's turn ratios, see :mod:`~firmware_py.control.corner_lookahead`).
 
-    def __init__(self, settings: GovernorSettings, dt: float) -> None:
+    ``params``: the platform whose steady-turn limits the look-ahead brakes for (None: no
+    look-ahead, the governor is reactive only).
+    """
+
+    def __init__(
+        self, settings: GovernorSettings, dt: float, params: PlatformParameters | None = None
+    ) -> None:
         if not dt > 0.0:
             raise ValueError(f"control period must be > 0 s, got {dt!r}")
         self.settings = settings
         self.dt = dt
+        self.lookahead = (
+            CornerLookahead(
+                turn_limit_table(params),
+                settings.lookahead_s,
+                min(settings.lookahead_step_s, settings.lookahead_s),
+                BRAKING_SHARE * settings.deceleration,
+            )
+            if params is not None and settings.lookahead_s > 0.0
+            else None
+        )
 
     def initial(self) -> PathState:
         return PathState()
@@ -105,13 +143,22 @@ class SpeedGovernor:
         """The reference for this tick."""
         return reference_at(trajectory, path.s, path.s_dot, path.s_ddot)
 
-    def advance(self, path: PathState, usage: float, ratio_cap: float = 1.0) -> PathState:
+    def advance(
+        self,
+        path: PathState,
+        usage: float,
+        ratio_cap: float = 1.0,
+        trajectory: Trajectory | None = None,
+    ) -> PathState:
         """The path state one period later.
 
         ``usage``: the last tick's limit usage ρ (see the module doc; NaN counts as 1);
-        ``ratio_cap``: the largest ṡ allowed at the current path point (1: no cap).
+        ``ratio_cap``: the largest ṡ allowed at the current path point (1: no cap);
+        ``trajectory``: the path, for the look-ahead's cap (None: no look-ahead this tick).
         """
         cfg = self.settings
+        if trajectory is not None and self.lookahead is not None:
+            ratio_cap = min(ratio_cap, self.lookahead.ratio_cap(trajectory, path.s))
         rho = usage if math.isfinite(usage) else 1.0
         ceiling = min(1.0, max(cfg.min_ratio, ratio_cap))
         rate = min(cfg.acceleration, max(-cfg.deceleration, cfg.gain * (cfg.target_usage - rho)))

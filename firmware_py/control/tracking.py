@@ -44,6 +44,9 @@ Vector = NDArray[np.float64]
 SIDESLIP_FADE_SPEED = 0.05
 SIDESLIP_LIMIT = 0.5  # rad
 SIDESLIP_RATE_TIME_CONSTANT_S = 0.1  # low-pass on the finite-difference β̇
+# Below about this forward speed (m/s) a traction bound scales both driven torques by one factor
+# (the asked yaw moment must not become a forward push); above it each wheel is bounded alone.
+DIRECTION_KEEPING_SPEED = 0.3
 
 TRACTION_OFF = TractionSettings(enabled=False)
 GOVERNOR_OFF = GovernorSettings(enabled=False)
@@ -129,7 +132,7 @@ class TrackingController:
             else None
         )
         self.governor = (
-            SpeedGovernor(settings.governor, self.dt) if settings.governor.enabled else None
+            SpeedGovernor(settings.governor, self.dt, params) if settings.governor.enabled else None
         )
 
     def step(
@@ -178,6 +181,17 @@ class TrackingController:
         traction_limited = False
         if self.traction is not None and caps is not None and check is not None:
             traction_limited = bool(np.any(np.abs(command.torque_unclipped) > check.bound))
+            if traction_limited:
+                command, next_extra = self.dynamic.step(
+                    eta,
+                    (kin.v / r, kin.omega / r),
+                    (kin.v_dot / r, kin.omega_dot / r),
+                    extra_ref,
+                    resistance=resistance,
+                    torque_bound=self._direction_keeping_bound(
+                        command.torque_unclipped, bound, twist.vx
+                    ),
+                )
             caps = self.traction.next_caps(caps, check, command.torque)
         next_theta = theta
         if self.ground is not None and theta is not None and regressor is not None:
@@ -195,7 +209,7 @@ class TrackingController:
             sideslip=sideslip,
             dynamic=command,
             traction_limited=traction_limited,
-            limit_usage=self._limit_usage(slip_usage, command),
+            limit_usage=self._limit_usage(slip_usage, command, measurement.pose.phi - desired.phi),
             ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
         )
         next_state = ControllerState(
@@ -207,12 +221,45 @@ class TrackingController:
         )
         return next_state, output
 
-    def _limit_usage(self, slip_usage: float, command: DynamicCommand) -> float:
-        """ρ for the governor: the slip usage, and |τ asked|/τ_max if the governor counts it."""
-        if not self.settings.governor.count_torque_limit:
-            return slip_usage
-        torque = float(np.abs(command.torque_unclipped).max()) / self.params.torque_limit
-        return max(slip_usage, torque)
+    def _direction_keeping_bound(
+        self, asked: Vector, bound: Vector | None, forward_speed: float
+    ) -> Vector | None:
+        """Per-wheel bounds that, at low speed, scale (τ1, τ4) by one common factor instead of
+        clipping each wheel on its own.
+
+        Clipping one wheel of the driven pair alone turns the law's yaw moment into a forward
+        force (the other wheel keeps pushing): at a corner taken almost in place the platform
+        drives off the path instead of turning.  One factor k = min(1, bound_i/|τ_i|,
+        τ_max/|τ_i|) keeps the ratio τ1 : τ4, so force and moment shrink together; the bounds
+        k·|τ_i| make the law's clip produce exactly k·τ.  At cruising speed the law's forward
+        force is what holds the speed along the path, so the per-wheel bounds apply there; the
+        two are blended by w = v0²/(vx² + v0²) (v0 = :data:`DIRECTION_KEEPING_SPEED`), continuous
+        in vx, no switch.
+        """
+        if bound is None:
+            return None
+        magnitude = np.abs(asked)
+        limit = np.minimum(bound, self.params.torque_limit)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shares = np.where(magnitude > limit, limit / magnitude, 1.0)
+        kept = float(shares.min()) * magnitude
+        weight = DIRECTION_KEEPING_SPEED**2 / (forward_speed**2 + DIRECTION_KEEPING_SPEED**2)
+        return weight * kept + (1.0 - weight) * limit
+
+    def _limit_usage(
+        self, slip_usage: float, command: DynamicCommand, heading_error: float
+    ) -> float:
+        """ρ for the governor: the slip usage, |φ − φd|/heading_tolerance (rad) if set, and
+        |τ asked|/τ_max if the governor counts it."""
+        cfg = self.settings.governor
+        usage = slip_usage
+        if cfg.heading_tolerance > 0.0:
+            heading = abs(math.remainder(heading_error, 2.0 * math.pi))
+            usage = max(usage, heading / cfg.heading_tolerance)
+        if cfg.count_torque_limit:
+            torque = float(np.abs(command.torque_unclipped).max()) / self.params.torque_limit
+            usage = max(usage, torque)
+        return usage
 
     @staticmethod
     def _sideslip(vy_estimate: float, vx: float) -> float:

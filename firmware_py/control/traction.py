@@ -12,17 +12,26 @@ Each wheel gets a torque bound c_i (N·m) with integral action on the slip margi
 proportional term on the excess::
 
     bound  = clip(c_i − k_p·max(0, |v_s,i| − a_i), 0, τ_max)
-    c_i⁺   = clip(min(c_i + dt·k_i·(a_i − |v_s,i|), |τ_i| + h), 0, τ_max)
+    c̃_i    = min(c_i + dt·k_i·(a_i − |v_s,i|), |τ_i| + h)
+    c_i⁺   = clip(c̃_i, 0, τ_max)                                    while it slips (|v_s,i| > a_i)
+    c_i⁺   = clip(min(c̃_i + dt·R, |τ_i| + h), 0, τ_max)             while it grips
 
 so |v_s,i| settles at a_i whenever the ground cannot take the torque asked, and the bound
-returns to τ_max (the motor limit) as soon as the wheel grips again.  The integral bound never
-winds up more than the headroom h above the torque last applied |τ_i|: a slip excess then cuts
-into the applied torque at once instead of first integrating down from τ_max, while the bound
-still lets the torque rise by h per period (h/dt: a thousand N·m/s).  The mechanism needs no
-friction coefficient: it measures what the ground transmits, which the model with a default
-ground cannot know.  It acts after the dynamic law has solved ue, on the real torques only, so
-the factitious entries u_v of ue stay exactly as the law computed them (zero); the clipping is
-fed back into the extra references instead (:mod:`firmware_py.control.factitious`).
+returns to τ_max (the motor limit) once the wheel grips again.  The integral bound never winds
+up more than the headroom h above the torque last applied |τ_i|: a slip excess then cuts into
+the applied torque at once instead of first integrating down from τ_max.  While the wheel grips
+the bound climbs back at the recovery rate R besides the integral (20 N·m/s: from 0 to the
+40 N·m motor limit in 2 s).  Without R it climbed by dt·k_i·a_i only (0.016 N·m per period at
+1 m/s), which rate-limited the law's torque steps at the ideal square's corners long after the
+grip had returned (ideal square 0.98 m RMS); R = 20 N·m/s gives 0.23 m there.  A faster R
+(200 N·m/s, or the bound at |τ_i| + h at once) makes the bound chatter between zero and the
+torque asked on the asphalt circle, where the ground cannot take the yaw moment the law asks
+(contour 0.83 m in 30 s against 0.17 m), and spins the wheel at a reference step on ice.
+The mechanism needs no friction coefficient: it measures what the ground transmits, which the
+model with a default ground cannot know.  It acts after the dynamic law has solved ue, on the
+real torques only, so the factitious entries u_v of ue stay exactly as the law computed them
+(zero); the clipping is fed back into the extra references instead
+(:mod:`firmware_py.control.factitious`).
 """
 
 from __future__ import annotations
@@ -47,7 +56,8 @@ class TractionSettingsError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class TractionSettings:
-    """``controller.traction``: λ (-), v_floor (m/s), k_p (N·m·s/m), k_i (N·m/m), h (N·m)."""
+    """``controller.traction``: λ (-), v_floor (m/s), k_p (N·m·s/m), k_i (N·m/m), h (N·m),
+    recovery rate R (N·m/s)."""
 
     enabled: bool = True
     slip_ratio_limit: float = 0.2
@@ -55,9 +65,11 @@ class TractionSettings:
     proportional_gain: float = 100.0
     integral_gain: float = 400.0
     headroom: float = 2.0
+    recovery_rate: float = 20.0  # N·m/s, the fastest the bound climbs back while gripping
 
     def __post_init__(self) -> None:
-        for key in ("slip_ratio_limit", "speed_floor", "integral_gain", "headroom"):
+        keys = ("slip_ratio_limit", "speed_floor", "integral_gain", "headroom", "recovery_rate")
+        for key in keys:
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0.0):
                 raise TractionSettingsError(
@@ -113,11 +125,12 @@ class TractionLimiter:
     def next_caps(self, caps: Vector, check: SlipCheck, applied: Vector) -> Vector:
         """The integral bounds one period later, given the torques (τ1, τ4) applied now.
 
-        The bound integrates the slip margin and is held within ``headroom`` of the torque
-        applied, so it rises with the law's torque at up to headroom per period.
+        The bound integrates the slip margin, never above ``headroom`` over the torque applied;
+        while the wheel grips (margin ≥ 0) it also climbs at ``recovery_rate``.
         """
         cfg = self.settings
-        raised = np.minimum(
-            caps + self.dt * cfg.integral_gain * check.margin, np.abs(applied) + cfg.headroom
-        )
+        ceiling = np.abs(applied) + cfg.headroom
+        integrated = np.minimum(caps + self.dt * cfg.integral_gain * check.margin, ceiling)
+        recovered = np.minimum(integrated + self.dt * cfg.recovery_rate, ceiling)
+        raised = np.where(check.margin >= 0.0, recovered, integrated)
         return np.clip(raised, 0.0, self.torque_limit)

@@ -248,7 +248,9 @@ class FirmwareLoop:
             ):
                 self._controller_state = new_state
                 if governor is not None:
-                    self._path = governor.advance(self._path, output.limit_usage)
+                    self._path = governor.advance(
+                        self._path, output.limit_usage, trajectory=self.trajectory
+                    )
                 torque = command
                 io.command(torque, now, enable=True)
             else:
