@@ -67,6 +67,10 @@ SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
     ("max_abs_factitious_input", "max |u_v| (factitious)", ""),
     ("final_eta_error", "final max |e_eta|", "rad/s"),
     ("rms_slip_estimate_error_m_s", "RMS lateral-slip estimate error", "m/s"),
+    ("rms_contour_error_m", "RMS contour error (distance to path)", "m"),
+    ("max_wheel_slip", "max driven-wheel slip ratio", ""),
+    ("path_speed_ratio_mean", "path-speed ratio, time mean", ""),
+    ("path_speed_ratio_min", "path-speed ratio, minimum", ""),
     ("deadline_misses", "deadline misses", ""),
 )
 

@@ -206,3 +206,20 @@ def test_the_traction_bound_climbs_back_at_the_recovery_rate_while_gripping():
 def test_bad_recovery_rate_names_the_key():
     with pytest.raises(TractionSettingsError, match=r"controller\.traction\.recovery_rate"):
         TractionSettings(recovery_rate=-1.0)
+
+
+# --- the path-speed ratio in telemetry and in the console summary -------------------------------
+def test_the_path_speed_ratio_reaches_telemetry_and_the_console_summary(tmp_path, capsys):
+    from firmware_py.runtime.telemetry import read_telemetry
+    from ssmp_tools.cli import main
+
+    telemetry, report = tmp_path / "run.csv", tmp_path / "report.json"
+    args = ["sim", "--plant", "physical", "--trajectory", "square", "--duration", "14"]
+    assert main([*args, "--telemetry", str(telemetry), "--report", str(report)]) == 0
+    ratio = read_telemetry(telemetry).column("path_speed_ratio")
+    assert ratio[0] == 1.0
+    assert np.all((ratio >= 0.0) & (ratio <= 1.0))
+    assert ratio.min() < 0.2  # braking for the first corner (at 10 m + the start ramp)
+    summary = capsys.readouterr().out
+    assert "path-speed ratio, minimum" in summary
+    assert "RMS contour error" in summary

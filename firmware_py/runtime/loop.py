@@ -147,6 +147,11 @@ class FirmwareLoop:
     _frames_out_mark: int = 0
     _last_heartbeat: float = -math.inf
 
+    @property
+    def path_speed_ratio(self) -> float:
+        """ṡ of the feasible-speed governor (-): 1 while the reference runs on the clock."""
+        return self._path.s_dot
+
     def __post_init__(self) -> None:
         self.stats = TickStats(self.settings.tick_history)
         if self.auto_start:

@@ -103,6 +103,7 @@ EXTRA_COLUMNS: dict[str, ColumnSpec] = {
     "omega4_rad_s": ColumnSpec("rad/s", "estimated angular velocity, wheel 4 (front right)"),
     "command_state": ColumnSpec("code", "command reference: 0 holding, 1 following, 2 stopping"),
     "command_clipped": ColumnSpec("flag", "1 if the latest motion command was clipped"),
+    "path_speed_ratio": ColumnSpec("ratio", "governor's path-speed ratio s-dot (1: on the clock)"),
 }
 KNOWN_COLUMNS: dict[str, ColumnSpec] = {**LOOP_COLUMNS, **EXTRA_COLUMNS}
 _NAN = float("nan")
@@ -147,6 +148,7 @@ class TelemetryRow(NamedTuple):
     omega4_rad_s: float = _NAN
     command_state: float = _NAN
     command_clipped: float = _NAN
+    path_speed_ratio: float = _NAN
 
 
 FULL_COLUMN_NAMES: tuple[str, ...] = TelemetryRow._fields

@@ -66,7 +66,18 @@ CHANNELS: tuple[Channel, ...] = (
     Channel(
         "/ssmp/reference",
         "ssmp.Reference",
-        ("t_s", "xd_m", "yd_m", "phid_rad", "vd_m_s", "omegad_rad_s", "ex_m", "ey_m", "ephi_rad"),
+        (
+            "t_s",
+            "xd_m",
+            "yd_m",
+            "phid_rad",
+            "vd_m_s",
+            "omegad_rad_s",
+            "ex_m",
+            "ey_m",
+            "ephi_rad",
+            "path_speed_ratio",
+        ),
     ),
     Channel(
         "/ssmp/wheel_velocities",

@@ -73,4 +73,5 @@ def telemetry_row(
         omega4_rad_s=float(nu[6]),
         command_state=command_state,
         command_clipped=command_clipped,
+        path_speed_ratio=loop.path_speed_ratio,
     )
