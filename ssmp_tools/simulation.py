@@ -161,6 +161,7 @@ def run_simulation(
     commands: Sequence[CommandRow] | None = None,
     telemetry: Path | None = None,
     interrupt: threading.Event | None = None,
+    on_tick: Callable[[TickResult], None] | None = None,
 ) -> SimulationOutcome:
     """Run ``sim.duration_s`` seconds of tracking in lockstep; the record and the report.
 
@@ -169,7 +170,8 @@ def run_simulation(
     falls silent after the last row; the firmware must run ``trajectory.kind: command`` on the
     bus link. ``telemetry``: the daemon's telemetry (``.mcap`` or CSV) of every tick.
     ``interrupt`` set (a signal handler's doing) ends the run at the next tick, with zero torque;
-    the record and report then cover the part that ran.
+    the record and report then cover the part that ran.  ``on_tick``: called with every tick's
+    result (the controller's full output, e.g. its ground estimate), after the recorder.
     """
     link = link if link is not None else cfg["sim"]["link"]
     settings = controller_settings(cfg)
@@ -236,6 +238,8 @@ def run_simulation(
                 recorder.add(clock.now(), truth, result.desired, result.output)
                 if progress is not None and len(recorder) % 250 == 0:
                     progress(min(1.0, len(recorder) / (duration * settings.rate_hz)))
+            if on_tick is not None:
+                on_tick(result)
             if tap is not None and writer is not None:
                 while (msg := tap.recv(timeout=0)) is not None:
                     logged = copy.copy(msg)  # lockstep frames are shared: never mutate one

@@ -23,6 +23,8 @@ from ssmp_tools.evaluate.spec import (
 from ssmp_tools.evaluate.study import evaluate
 from ssmp_tools.preflight import UsageError, matplotlib_available, writable_directory
 
+CONVERGENCE_DURATION_S = 60.0  # s per --ground-convergence run without --duration
+
 #: ``--surfaces`` takes a level or the name of its preset (asphalt = high, …).
 LEVEL_OF_NAME: dict[str, str] = {
     **{level: level for level in SURFACE_LEVELS},
@@ -117,11 +119,48 @@ def build_parser() -> argparse.ArgumentParser:
         help="tables only: no bar chart (without matplotlib this is the default)",
     )
     parser.add_argument(
+        "--ground-convergence",
+        action="store_true",
+        help="instead of the study: trace the online ground estimate against each surface's "
+        "true parameters (DIR/ground_convergence.json and a PNG per trajectory)",
+    )
+    parser.add_argument(
         "--quick",
         action="store_true",
         help=f"{QUICK_DURATION_S:g} s per run, medium friction only (a smoke test)",
     )
     return parser
+
+
+def _ground_convergence(args: argparse.Namespace, plots: bool) -> int:
+    """``--ground-convergence``: the traces of :mod:`ssmp_tools.evaluate.convergence`."""
+    from ssmp_tools.evaluate.convergence import write_convergence
+
+    levels = surface_levels(args.surfaces) or list(SURFACE_LEVELS)
+    for trajectory in args.trajectories:
+        if trajectory not in TRAJECTORIES:
+            raise EvaluationError(
+                f"--trajectories: unknown value {trajectory!r}; expected one of "
+                f"{', '.join(TRAJECTORIES)}"
+            )
+    duration = args.duration if args.duration is not None else CONVERGENCE_DURATION_S
+    if not duration > 0.0:
+        raise EvaluationError(f"--duration: must be > 0 s, got {duration!r}")
+    try:
+        written = write_convergence(
+            args.config,
+            args.out,
+            [SURFACE_LEVELS[level] for level in levels],
+            args.trajectories,
+            duration,
+            link=args.link,
+            plots=plots,
+        )
+    except ValueError as exc:
+        raise EvaluationError(str(exc)) from None
+    for path in written:
+        print(f"wrote {path}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -136,6 +175,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "ssmp evaluate: --run-plots: plotting needs matplotlib, which is not "
                 "installed: pip install 'ssmp[plot]'"
             )
+        if args.ground_convergence:
+            return _ground_convergence(args, plots and matplotlib_available())
         if plots and not matplotlib_available():
             print(
                 "ssmp evaluate: matplotlib is not installed: tables only "
