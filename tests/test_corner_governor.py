@@ -184,7 +184,7 @@ def test_at_cruising_speed_each_driven_wheel_is_bounded_nearly_on_its_own():
 # --- traction recovery ---------------------------------------------------------------------------
 def test_the_traction_bound_climbs_back_at_the_recovery_rate_while_gripping():
     p = PlatformParameters.paper()
-    cfg = TractionSettings(recovery_rate=200.0)
+    cfg = TractionSettings(recovery_rate=200.0, headroom=2.0)
     limiter = TractionLimiter(p, cfg, DT)
     grip = _nu(1.0, 0.0, 1.0 / 0.254, 1.0 / 0.254)
     caps = np.zeros(2)

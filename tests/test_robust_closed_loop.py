@@ -30,9 +30,9 @@ def _report(surface, trajectory: str, duration: float, **controller) -> dict:
 
 
 SPIN_OUT = 1.5
-"""max_wheel_slip above this is a spin-out. The issue's target is 0.5; the recommended
-configuration meets it on grass but not on every ice or square run (docs/evaluation.md,
-"Robust control"), so the safety tests hold the measured bound and the grass test the target."""
+"""max_wheel_slip above this is a spin-out. The issue's target is 0.5, which the recommended
+configuration meets in all nine 60 s cells (docs/evaluation.md, "Robust control"); the short
+safety tests hold this looser bound and the grass tests the target."""
 
 
 def _assert_safe(report: dict) -> None:
@@ -54,6 +54,17 @@ def test_grass_circle_keeps_the_wheel_slip_under_half_and_tracks_to_2_cm():
     _assert_safe(report)
     assert report["max_wheel_slip"] <= 0.5
     assert report["rms_position_error_m"] <= 0.02
+
+
+@pytest.mark.parametrize("surface", ["grass", "ice"])
+def test_the_square_corner_is_taken_on_the_path_not_round_a_loop(surface):
+    """The look-ahead brakes for the first heading jump (10 m + the start ramp), the heading
+    term holds the reference while the platform turns; before, it overshot by 3-4 m."""
+    report = _report(surface, "square", 30.0)
+    _assert_safe(report)
+    assert report["max_wheel_slip"] <= 0.5
+    assert report["max_contour_error_m"] < 0.5
+    assert report["path_speed_ratio_min"] < 0.1
 
 
 def test_a_surface_between_the_presets_runs():

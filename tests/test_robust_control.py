@@ -135,7 +135,9 @@ def test_traction_bound_cuts_a_spinning_wheel_and_recovers_when_it_grips():
         applied = np.minimum(applied, check.bound)
         caps = limiter.next_caps(caps, check, applied)
     assert check.bound[0] < 1.0  # the spinning wheel lost its torque within 0.1 s
-    assert check.bound[1] == pytest.approx(20.0 + 2.0)  # the gripping one: applied + headroom
+    assert check.bound[1] == pytest.approx(
+        20.0 + TractionSettings().headroom
+    )  # the gripping one: applied + headroom
     near = _nu(1.0, 0.0, 1.15 / 0.254, 1.0 / 0.254)  # slip 0.15 of 0.2 allowed: integrating
     check = limiter.bound(caps, near)
     caps = limiter.next_caps(caps, check, np.minimum(applied, check.bound))
