@@ -116,7 +116,7 @@ ROBUST_CONTROL_SCHEMA: dict[str, Any] = {
         ),
         "integral_gain": Field(float, 400.0, positive, doc="N·m/s per m/s of slip margin"),
         "headroom": Field(
-            float, 1.0, positive, doc="N·m the bound may sit above the torque last applied"
+            float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
         ),
         "recovery_rate": Field(
             float, 20.0, positive, doc="N·m/s the bound climbs back while the wheel grips"

@@ -64,7 +64,7 @@ class TractionSettings:
     speed_floor: float = 0.1
     proportional_gain: float = 100.0
     integral_gain: float = 400.0
-    headroom: float = 1.0
+    headroom: float = 2.0
     recovery_rate: float = 20.0  # N·m/s, the fastest the bound climbs back while gripping
 
     def __post_init__(self) -> None:
