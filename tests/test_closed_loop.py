@@ -62,13 +62,17 @@ def test_slip_compensation_removes_most_of_the_steady_error(circle_runs):
 
 
 def test_square_error_is_bounded_between_corners():
-    """The inadmissible square: a transient at each heading jump, then settling before the next."""
-    outcome = _run("124", "square", duration=43.0)
+    """The inadmissible square: a transient at each heading jump, then settling before the next.
+
+    The sides are windows of path time: the governor slows the reference at each corner."""
+    outcome = _run("124", "square", duration=60.0)
     record = outcome.record
-    side = 10.0  # s per side at the default 10 m, 1 m/s
+    side = 10.0  # s of path time per side at the default 10 m, 1 m/s
     lag = 0.5 * load_config(None)["trajectory"]["start_ramp_s"]  # the start ramp's delay
-    for k in range(1, 4):
-        window = (record.time >= k * side + lag) & (record.time < (k + 1) * side + lag)
+    path_time = record.path_time
+    assert path_time is not None and path_time[-1] > 3 * side + lag  # three corners passed
+    for k in range(1, 3):
+        window = (path_time >= k * side + lag) & (path_time < (k + 1) * side + lag)
         errors = record.position_error[window]
         assert errors.max() < 2.0
         assert errors[-1] < 0.1
