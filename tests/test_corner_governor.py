@@ -223,3 +223,14 @@ def test_the_path_speed_ratio_reaches_telemetry_and_the_console_summary(tmp_path
     summary = capsys.readouterr().out
     assert "path-speed ratio, minimum" in summary
     assert "RMS contour error" in summary
+
+
+def test_a_non_finite_path_sample_does_not_break_the_lookahead():
+    class Broken:
+        duration_s = None
+
+        def sample(self, t: float):
+            good = Square().sample(t)
+            return good if t < 1.0 else type(good)(t, *([math.nan] * 7))
+
+    assert _lookahead().ratio_cap(Broken(), 0.5) == 1.0

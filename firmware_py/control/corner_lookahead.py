@@ -39,7 +39,7 @@ import math
 
 from firmware_py.model.parameters import PlatformParameters
 from firmware_py.model.steady_turn import SteadyTurnModel
-from firmware_py.trajectory.base import Trajectory, wrap_angle
+from firmware_py.trajectory.base import Trajectory
 
 TABLE_SPEEDS: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 2.0)  # m/s
 BRAKING_SHARE = 0.8  # D = this × the governor's deceleration
@@ -125,11 +125,11 @@ class CornerLookahead:
         if end <= start:
             return 1.0
         p0, p1 = trajectory.sample(start), trajectory.sample(end)
-        turn = wrap_angle(p1.phi - p0.phi)
+        turn = math.remainder(p1.phi - p0.phi, 2.0 * math.pi)  # wrapped; NaN stays NaN
         path_yaw_rate = abs(turn) / (end - start)
-        if path_yaw_rate == 0.0:
-            return 1.0
         speed = max(abs(p0.v), abs(p1.v))
+        if path_yaw_rate == 0.0 or not (math.isfinite(path_yaw_rate) and math.isfinite(speed)):
+            return 1.0  # straight, or a broken sample: the controller's own checks fault on it
         allowed = self.limits.max_yaw_rate(speed, turn)
         if math.isinf(allowed):
             return 1.0
