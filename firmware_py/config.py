@@ -78,6 +78,7 @@ def robust_control_settings(c: ControllerSection) -> dict[str, Any]:
             t.proportional_gain,
             t.integral_gain,
             t.headroom,
+            t.recovery_rate,
         ),
         "governor": GovernorSettings(
             g.enabled,
@@ -87,6 +88,9 @@ def robust_control_settings(c: ControllerSection) -> dict[str, Any]:
             g.target_usage,
             g.gain,
             g.count_torque_limit,
+            g.lookahead_s,
+            g.lookahead_step_s,
+            g.heading_tolerance,
         ),
         "ground_estimation": GroundEstimationSettings(
             e.enabled,

@@ -228,6 +228,9 @@ class TractionSection:
     headroom: float = setting(
         float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
     )
+    recovery_rate: float = setting(
+        float, 20.0, positive, doc="N·m/s the bound climbs back while the wheel grips"
+    )
 
 
 @dataclass(frozen=True)
@@ -237,13 +240,22 @@ class GovernorSection:
     enabled: bool = setting(bool, True, doc="re-time the path (0 ≤ ṡ ≤ 1) while limited")
     deceleration: float = setting(float, 0.5, positive, doc="1/s, ṡ falls this fast while limited")
     acceleration: float = setting(float, 0.1, positive, doc="1/s, ṡ recovers this fast towards 1")
-    min_ratio: float = setting(float, 0.1, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ")
+    min_ratio: float = setting(float, 0.02, in_range(0.0, 1.0), doc="lowest path-speed ratio ṡ")
     target_usage: float = setting(
         float, 0.8, doc="limit usage ρ* held: max(|τ|/τ_max, |slip|/allowed), in (0, 1]"
     )
     gain: float = setting(float, 2.0, positive, doc="1/s of s̈ per unit of usage error")
     count_torque_limit: bool = setting(
         bool, False, doc="usage also counts |τ asked|/τ_max; false: the slip usage only"
+    )
+    lookahead_s: float = setting(
+        float, 2.0, non_negative, doc="s of path time scanned for turns ahead (0: off)"
+    )
+    lookahead_step_s: float = setting(
+        float, 0.05, positive, doc="s of path time per look-ahead interval"
+    )
+    heading_tolerance: float = setting(
+        float, 0.5, non_negative, doc="rad: the usage also counts |φd − φ|/this (0: off)"
     )
 
 

@@ -166,6 +166,11 @@ class FirmwareLoop:
     _frames_out_mark: int = 0
     _last_heartbeat: float = -math.inf
 
+    @property
+    def path_speed_ratio(self) -> float:
+        """ṡ of the feasible-speed governor (-): 1 while the reference runs on the clock."""
+        return self._path.s_dot
+
     def __post_init__(self) -> None:
         self.stats = TickStats(self.settings.tick_history)
         if self.auto_start:
@@ -267,7 +272,9 @@ class FirmwareLoop:
             ):
                 self._controller_state = new_state
                 if governor is not None:
-                    self._path = governor.advance(self._path, output.limit_usage)
+                    self._path = governor.advance(
+                        self._path, output.limit_usage, trajectory=self.trajectory
+                    )
                 torque = command
                 io.command(torque, now, enable=True)
             else:
