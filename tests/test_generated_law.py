@@ -123,6 +123,7 @@ def _random_tick(rng: np.random.Generator) -> tuple[Measurement, TrajectorySampl
 def test_generated_law_matches_the_general_law_on_random_states(label: str, ground: str) -> None:
     params = BASE.with_ground(GROUNDS[ground])
     rng = np.random.default_rng([*map(ord, label + ground)])
+    traction_limited = 0  # ticks that took the low-speed second solve of a traction bound
     for switches in SWITCHES:
         settings = _settings(label, switches)
         general = TrackingController(params, settings)
@@ -135,6 +136,8 @@ def test_generated_law_matches_the_general_law_on_random_states(label: str, grou
             _compare(out_g, out_f)
             _compare_state(next_g, next_f)
             state_g, state_f = next_g, next_f
+            traction_limited += out_g.traction_limited
+    assert traction_limited > 0
 
 
 def test_clipping_and_its_feedback_are_exercised() -> None:

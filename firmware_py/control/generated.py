@@ -98,6 +98,7 @@ class GeneratedTrackingController(TrackingController):
                 self.ground.initial() if state.ground_estimate is None else state.ground_estimate
             )
         pose = measurement.pose
+        theta_values = None if theta is None else theta.tolist()
         values, kin, clipped, y = code.law(
             nu_values,
             pose.x,
@@ -107,10 +108,33 @@ class GeneratedTrackingController(TrackingController):
             extra,
             sideslip,
             sideslip_rate,
-            None if theta is None else theta.tolist(),
+            theta_values,
             lim1,
             lim4,
         )
+        traction_limited = False
+        if check is not None:
+            bound = check.bound
+            traction_limited = bool(abs(values[2]) > bound[0] or abs(values[3]) > bound[1])
+            if traction_limited:  # the general law's second solve, with one factor at low speed
+                kept = self._direction_keeping_bound(
+                    np.array((values[2], values[3])), bound, nu_values[0]
+                )
+                assert kept is not None
+                limit = self.dynamic.torque_limit
+                values, kin, clipped, y = code.law(
+                    nu_values,
+                    pose.x,
+                    pose.y,
+                    pose.phi,
+                    desired,
+                    extra,
+                    sideslip,
+                    sideslip_rate,
+                    theta_values,
+                    min(limit, float(kept[0])),
+                    min(limit, float(kept[1])),
+                )
         flat = np.array(values)
         torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (
             self._split(flat)
@@ -124,16 +148,13 @@ class GeneratedTrackingController(TrackingController):
             eta_ref_dot=eta_ref_dot,
             eta_error=eta_error,
         )
-        traction_limited = False
         if self.traction is not None and caps is not None and check is not None:
-            bound = check.bound
-            traction_limited = bool(abs(values[2]) > bound[0] or abs(values[3]) > bound[1])
             caps = self.traction.next_caps(caps, check, torque)
         next_theta = theta
         if self.ground is not None and theta is not None and y is not None:
             excited = self.ground.excited(nu_values[0], clipped)
             next_theta = self.ground.update(theta, np.array(y).T, eta_error, excited)
-        limit_usage = self._limit_usage(slip_usage, command)
+        limit_usage = self._limit_usage(slip_usage, command, pose.phi - desired.phi)
         output = _output(
             torque=torque,
             saturated=clipped,
