@@ -20,6 +20,7 @@ measurement: it faults on any non-finite ν first (:mod:`firmware_py.runtime.loo
 
 from __future__ import annotations
 
+from functools import partial
 from operator import itemgetter
 
 import numpy as np
@@ -98,8 +99,8 @@ class GeneratedTrackingController(TrackingController):
                 self.ground.initial() if state.ground_estimate is None else state.ground_estimate
             )
         pose = measurement.pose
-        theta_values = None if theta is None else theta.tolist()
-        values, kin, clipped, y = code.law(
+        law = partial(
+            code.law,
             nu_values,
             pose.x,
             pose.y,
@@ -108,10 +109,9 @@ class GeneratedTrackingController(TrackingController):
             extra,
             sideslip,
             sideslip_rate,
-            theta_values,
-            lim1,
-            lim4,
-        )
+            None if theta is None else theta.tolist(),
+        )  # the torque bounds (N·m) of wheels 1 and 4 still to give
+        values, kin, clipped, y = law(lim1, lim4)
         traction_limited = False
         if check is not None:
             bound = check.bound
@@ -122,18 +122,8 @@ class GeneratedTrackingController(TrackingController):
                 )
                 assert kept is not None
                 limit = self.dynamic.torque_limit
-                values, kin, clipped, y = code.law(
-                    nu_values,
-                    pose.x,
-                    pose.y,
-                    pose.phi,
-                    desired,
-                    extra,
-                    sideslip,
-                    sideslip_rate,
-                    theta_values,
-                    min(limit, float(kept[0])),
-                    min(limit, float(kept[1])),
+                values, kin, clipped, y = law(
+                    min(limit, float(kept[0])), min(limit, float(kept[1]))
                 )
         flat = np.array(values)
         torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (

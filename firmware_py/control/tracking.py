@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -170,27 +171,23 @@ class TrackingController:
                 theta = self.ground.initial()
             regressor = self.model.resistance_regressor(eta)
             resistance = regressor @ theta
-        command, next_extra = self.dynamic.step(
+        solve = partial(
+            self.dynamic.step,
             eta,
             (kin.v / r, kin.omega / r),
             (kin.v_dot / r, kin.omega_dot / r),
             extra_ref,
             resistance=resistance,
-            torque_bound=bound,
-        )
+        )  # the torque bound (N·m per driven wheel) still to give
+        command, next_extra = solve(torque_bound=bound)
         traction_limited = False
         if self.traction is not None and caps is not None and check is not None:
             traction_limited = bool(np.any(np.abs(command.torque_unclipped) > check.bound))
             if traction_limited:
-                command, next_extra = self.dynamic.step(
-                    eta,
-                    (kin.v / r, kin.omega / r),
-                    (kin.v_dot / r, kin.omega_dot / r),
-                    extra_ref,
-                    resistance=resistance,
+                command, next_extra = solve(
                     torque_bound=self._direction_keeping_bound(
                         command.torque_unclipped, bound, twist.vx
-                    ),
+                    )
                 )
             caps = self.traction.next_caps(caps, check, command.torque)
         next_theta = theta
