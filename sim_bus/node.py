@@ -45,9 +45,9 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Protocol
+from typing import NamedTuple, Protocol
 
 import can
 import numpy as np
@@ -74,6 +74,7 @@ from sim_bus.faults import FaultInjector
 from sim_bus.plant.ideal import PlantTruth
 from sim_bus.settings import SimSettings, SimSettingsError
 from sim_bus.truth_log import TruthLog
+from ssmp_config.schema import DriversSection
 
 SIMULATED_NODES = (  # the DBC nodes this node stands in for (it need not hear their frames)
     "EncoderNode1",
@@ -111,11 +112,11 @@ class DriveLimits:
     estop_timeout_s: float
 
 
-DriveBuilder = Callable[[str, DriveLimits, Mapping[str, Any]], EmulatedDrive]
+DriveBuilder = Callable[[str, DriveLimits, DriversSection], EmulatedDrive]
 """``builder(side "L"/"R", limits, drivers section) -> the emulated drive of that side``."""
 
 
-def _native_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) -> EmulatedDrive:
+def _native_drive(side: str, limits: DriveLimits, section: DriversSection) -> EmulatedDrive:
     return EmulatedDriver(
         side,
         torque_limit_nm=limits.torque_limit_nm,
@@ -125,18 +126,14 @@ def _native_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) ->
     )
 
 
-DEFAULT_CIA402_NODE_IDS = {"L": 1, "R": 2}  # drivers.left_node_id / right_node_id defaults
-
-
-def _cia402_drive(side: str, limits: DriveLimits, section: Mapping[str, Any]) -> EmulatedDrive:
+def _cia402_drive(side: str, limits: DriveLimits, section: DriversSection) -> EmulatedDrive:
     # imported here: a native run needs no canopen
     from sim_bus.devices.cia402_device import Cia402DriveDevice
 
-    key = "left_node_id" if side == "L" else "right_node_id"
     return Cia402DriveDevice(
         side,
-        node_id=int(section.get(key, DEFAULT_CIA402_NODE_IDS[side])),
-        rated_torque_nm=float(section.get("rated_torque_nm", limits.torque_limit_nm)),
+        node_id=section.left_node_id if side == "L" else section.right_node_id,
+        rated_torque_nm=section.rated_torque_nm,
         torque_limit_nm=limits.torque_limit_nm,
         estop_timeout_s=limits.estop_timeout_s,
     )
@@ -181,10 +178,11 @@ class SimulatorNode:
     gives the time (s); ``period_s`` is the firmware's control period (s), which paces the
     real-time mode. ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used
     by the truth log. ``protocol`` (``drivers.protocol``) picks the emulated drives from
-    :data:`EMULATED_DRIVES`, built from ``drive_section`` (the ``drivers`` config section: the
-    CiA 402 node ids and rated torque). ``stamp_clock`` is the scale of the frames' receive stamps
-    (python-can's wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four
-    nodes at boot (default: drawn from ``settings.seed``). The plant is used as it is: reset it
+    :data:`EMULATED_DRIVES`, built from ``drive_section`` (the typed ``drivers`` section: the
+    CiA 402 node ids and rated torque; default ``DriversSection(protocol)``). ``stamp_clock`` is
+    the scale of the frames' receive stamps (python-can's wall-clock seconds). ``encoder_boot``
+    fixes the raw counters of the four nodes at boot (default: drawn from ``settings.seed``).
+    The plant is used as it is: reset it
     before the first Sync.
     """
 
@@ -203,7 +201,7 @@ class SimulatorNode:
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
         stamp_clock: Callable[[], float] = time.time,
         protocol: str = "native",
-        drive_section: Mapping[str, Any] | None = None,
+        drive_section: DriversSection | None = None,
     ) -> None:
         if not isinstance(settings, SimSettings):
             raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
@@ -244,7 +242,7 @@ class SimulatorNode:
             ),
             estop_timeout_s=_timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
         )
-        section = drive_section if drive_section is not None else {}
+        section = drive_section if drive_section is not None else DriversSection(protocol)
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}

@@ -144,7 +144,7 @@ def simulator_node(
         clock=clock,
         period_s=1.0 / conf.controller.rate_hz,
         protocol=protocol,
-        drive_section=to_document(conf.drivers),
+        drive_section=conf.drivers,
         torque_limit_nm=conf.platform.torque_limit,
         wheel_radius_m=conf.platform.wheel_radius,
     )

@@ -23,6 +23,7 @@ from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402 import Cia402Driver, build_drivers, consumed_cob_ids
 from sim_bus.cia402_drive import DrivePowerState
 from sim_bus.devices.cia402_device import Cia402DriveDevice
+from ssmp_config.schema import DriversSection
 
 NODE_ID = 3
 RATED_NM = 40.0
@@ -296,14 +297,15 @@ def test_build_drivers_on_a_lockstep_bus_feeds_the_network_without_a_notifier() 
                 drive_bus.send(out)
 
     drive_bus.answer_with(answer)
-    section = {
-        "left_node_id": 1,
-        "right_node_id": 2,
-        "rated_torque_nm": RATED_NM,
-        "status_timeout_s": 0.05,
-        "heartbeat_timeout_s": HEARTBEAT_TIMEOUT_S,
-        "sdo_timeout_s": 0.1,
-    }
+    section = DriversSection(
+        protocol="cia402",
+        left_node_id=1,
+        right_node_id=2,
+        rated_torque_nm=RATED_NM,
+        status_timeout_s=0.05,
+        heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S,
+        sdo_timeout_s=0.1,
+    )
     drivers = build_drivers(section, host_bus, None, torque_limit_nm=RATED_NM)
     try:
         assert isinstance(drivers.frames, SynchronousFeed)

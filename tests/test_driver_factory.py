@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 import uuid
+from dataclasses import replace
 
 import can
 import canopen
@@ -15,24 +16,25 @@ from hal.drivers.cia402 import Cia402Driver
 from hal.drivers.factory import QueuedBus, make_drivers
 from hal.drivers.native import NativeDriver
 from sim_bus.cia402_drive import EmulatedCia402Drive
+from ssmp_config.schema import DriversSection
 
-SECTION = {
-    "protocol": "cia402",
-    "left_node_id": 11,
-    "right_node_id": 12,
-    "status_timeout_s": 0.2,
-    "rated_torque_nm": 10.0,
-    "heartbeat_timeout_s": 0.5,
-    "sdo_timeout_s": 0.3,
-    "command_timeout_s": 0.02,
-}
+SECTION = DriversSection(
+    protocol="cia402",
+    left_node_id=11,
+    right_node_id=12,
+    status_timeout_s=0.2,
+    rated_torque_nm=10.0,
+    heartbeat_timeout_s=0.5,
+    sdo_timeout_s=0.3,
+    command_timeout_s=0.02,
+)
 
 
 def test_native_protocol_reads_frames_from_the_bus_itself():
     """The runtime reads the bus itself (past filtered frames) and offers frames to the drivers."""
     with can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus:
         drivers = make_drivers(
-            {**SECTION, "protocol": "native"}, bus, Codec.default(), torque_limit_nm=40.0
+            replace(SECTION, protocol="native"), bus, Codec.default(), torque_limit_nm=40.0
         )
         assert all(isinstance(d, NativeDriver) for d in drivers.drivers.values())
         assert isinstance(drivers.frames, QueuedBus) and drivers.frames.bus is bus
@@ -97,4 +99,4 @@ def test_an_unknown_protocol_is_one_line_naming_the_registered_ones():
         can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus,
         pytest.raises(ValueError, match=r"drivers.protocol: unknown protocol 'x' .*cia402.*native"),
     ):
-        make_drivers({**SECTION, "protocol": "x"}, bus, Codec.default(), torque_limit_nm=40.0)
+        make_drivers(replace(SECTION, protocol="x"), bus, Codec.default(), torque_limit_nm=40.0)

@@ -34,7 +34,7 @@ from hal.clock import Clock
 from hal.codec import Codec
 from hal.drivers.factory import make_drivers
 from hal.timestamps import KernelTimestamps
-from ssmp_config.schema import RuntimeSection, to_document
+from ssmp_config.schema import RuntimeSection
 
 ZERO_TORQUE_REPEATS = 3
 """Frames of zero torque with the drives disabled sent after the loop ends (one period apart), so
@@ -88,7 +88,7 @@ def firmware_io(
     clock (real time only)."""
     settings = settings_of(cfg)
     drivers = make_drivers(
-        to_document(settings.drivers),
+        settings.drivers,
         bus,
         codec,
         torque_limit_nm=settings.platform.torque_limit,

@@ -37,7 +37,6 @@ on the bus ‰ of the motor rated torque.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +59,7 @@ from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402_od import Cia402State, Controlword
 from hal.drivers.factory import BufferedSource, DriverSet, FrameSource
 from hal.lockstep_bus import LockstepBus
+from ssmp_config.schema import DriversSection
 
 _NMT_OPERATIONAL = 5
 _HEARTBEAT_ALIVE = "alive"
@@ -652,7 +652,7 @@ class Cia402Driver(MotorDriver):
 
 
 def build_drivers(
-    section: Mapping[str, Any],
+    section: DriversSection,
     bus: can.BusABC,
     codec: Any,
     *,
@@ -665,7 +665,7 @@ def build_drivers(
     on any other bus canopen's notifier becomes the bus's only reader and the runtime reads the
     rest of the traffic from a buffered listener on it. ``codec`` and ``command_timeout_s`` are
     the native protocol's (CiA 402 drives supervise their RPDO by their own timer)."""
-    node_ids = (section["left_node_id"], section["right_node_id"])
+    node_ids = (section.left_node_id, section.right_node_id)
     consumed = consumed_cob_ids(node_ids)
     network = canopen.Network()
     frames: FrameSource
@@ -685,10 +685,10 @@ def build_drivers(
                 side,
                 network,
                 node_id,
-                rated_torque_nm=section["rated_torque_nm"],
-                status_timeout_s=section["status_timeout_s"],
-                heartbeat_timeout_s=section["heartbeat_timeout_s"],
-                sdo_timeout_s=section["sdo_timeout_s"],
+                rated_torque_nm=section.rated_torque_nm,
+                status_timeout_s=section.status_timeout_s,
+                heartbeat_timeout_s=section.heartbeat_timeout_s,
+                sdo_timeout_s=section.sdo_timeout_s,
                 torque_limit_nm=torque_limit_nm,
             )
             for side, node_id in zip((DriverSide.LEFT, DriverSide.RIGHT), node_ids, strict=True)

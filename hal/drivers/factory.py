@@ -25,6 +25,7 @@ import can
 from hal.bus import recv_queued
 from hal.codec import Codec
 from hal.drivers.base import DriverSide, MotorDriver
+from ssmp_config.schema import DriversSection
 
 ENTRY_POINT_GROUP = "ssmp.drivers"
 
@@ -85,15 +86,15 @@ DriverBuilder = Callable[..., DriverSet]
 
 
 def make_drivers(
-    section: Mapping[str, Any],
+    section: DriversSection,
     bus: can.BusABC,
     codec: Codec,
     *,
     torque_limit_nm: float,
     command_timeout_s: float | None = None,
 ) -> DriverSet:
-    """Adapters for wheel 1 (LEFT) and wheel 4 (RIGHT) from the ``drivers`` config section."""
-    protocol = section["protocol"]
+    """Adapters for wheel 1 (LEFT) and wheel 4 (RIGHT) from the typed ``drivers`` section."""
+    protocol = section.protocol
     found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == protocol]
     if not found:
         known = ", ".join(sorted(ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)))

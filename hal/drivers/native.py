@@ -25,7 +25,6 @@ counts as fresh; one stamped further ahead is on another clock and does not.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
@@ -39,6 +38,7 @@ from hal.drivers.base import (
 )
 from hal.drivers.factory import DriverSet, QueuedBus
 from hal.errors import BusError, EncodeError
+from ssmp_config.schema import DriversSection
 
 if TYPE_CHECKING:
     import can
@@ -281,7 +281,7 @@ def _fault_names(faults: DriverFault) -> str:
 
 
 def build_drivers(
-    section: Mapping[str, Any],
+    section: DriversSection,
     bus: can.BusABC,
     codec: Codec,
     *,
@@ -296,7 +296,7 @@ def build_drivers(
             bus,
             codec,
             torque_limit_nm=torque_limit_nm,
-            status_timeout_s=section["status_timeout_s"],
+            status_timeout_s=section.status_timeout_s,
             command_timeout_s=command_timeout_s,
         )
         for side in (DriverSide.LEFT, DriverSide.RIGHT)
