@@ -177,9 +177,10 @@ class SimulatorNode:
     ``codec`` encodes everything the node sends and checks everything it receives. ``clock``
     gives the time (s); ``period_s`` is the firmware's control period (s), which paces the
     real-time mode. ``torque_limit_nm`` (N·m) clips the drivers; ``wheel_radius_m`` (m) is used
-    by the truth log. ``protocol`` (``drivers.protocol``) picks the emulated drives from
-    :data:`EMULATED_DRIVES`, built from ``drive_section`` (the typed ``drivers`` section: the
-    CiA 402 node ids and rated torque; default ``DriversSection(protocol)``). ``stamp_clock`` is
+    by the truth log. ``drive_section`` (the typed ``drivers`` section; default: a native one)
+    picks the emulated drives of its ``protocol`` from :data:`EMULATED_DRIVES` and gives the
+    CiA 402 node ids and rated torque (:class:`UnsupportedProtocol` if the simulator has no
+    emulated drive for the protocol). ``stamp_clock`` is
     the scale of the frames' receive stamps (python-can's wall-clock seconds). ``encoder_boot``
     fixes the raw counters of the four nodes at boot (default: drawn from ``settings.seed``).
     The plant is used as it is: reset it
@@ -200,17 +201,17 @@ class SimulatorNode:
         encoder_boot: Sequence[EncoderBoot] | None = None,
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
         stamp_clock: Callable[[], float] = time.time,
-        protocol: str = "native",
         drive_section: DriversSection | None = None,
     ) -> None:
         if not isinstance(settings, SimSettings):
             raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
         if not isinstance(codec, Codec):
             raise ValueError(f"codec: expected hal.codec.Codec, got {type(codec).__name__}")
-        drive = EMULATED_DRIVES.get(protocol)
+        section = drive_section if drive_section is not None else DriversSection()
+        drive = EMULATED_DRIVES.get(section.protocol)
         if drive is None:
             raise UnsupportedProtocol(
-                f"drivers.protocol: {protocol!r} has no emulated drive in the simulator "
+                f"drivers.protocol: {section.protocol!r} has no emulated drive in the simulator "
                 f"(it emulates: {', '.join(EMULATED_DRIVES)})"
             )
         if not (math.isfinite(period_s) and period_s > 0):
@@ -242,7 +243,6 @@ class SimulatorNode:
             ),
             estop_timeout_s=_timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
         )
-        section = drive_section if drive_section is not None else DriversSection(protocol)
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}

@@ -57,7 +57,7 @@ from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
 from hal.timestamps import KernelTimestamps
 from sim_bus.command_source import CommandRow, CommandSchedule
-from sim_bus.node import EMULATED_DRIVES, SimulatorNode
+from sim_bus.node import SimulatorNode, UnsupportedProtocol
 from sim_bus.parameters import PlantParameters
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.plant.ideal import IdealPlant
@@ -130,24 +130,20 @@ def simulator_node(
     """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says, on
     the harness's ``clock``, with the emulated drives of ``drivers.protocol``."""
     conf = settings_of(cfg)
-    protocol = conf.drivers.protocol
-    if protocol not in EMULATED_DRIVES:
-        raise ConfigError(
-            f"drivers.protocol: {protocol!r}: the simulator has no emulated drive for it "
-            f"(it emulates: {', '.join(EMULATED_DRIVES)})"
+    try:
+        return SimulatorNode(
+            plant,
+            bus,
+            Codec.default(),
+            sim_settings(conf),
+            clock=clock,
+            period_s=1.0 / conf.controller.rate_hz,
+            drive_section=conf.drivers,
+            torque_limit_nm=conf.platform.torque_limit,
+            wheel_radius_m=conf.platform.wheel_radius,
         )
-    return SimulatorNode(
-        plant,
-        bus,
-        Codec.default(),
-        sim_settings(conf),
-        clock=clock,
-        period_s=1.0 / conf.controller.rate_hz,
-        protocol=protocol,
-        drive_section=conf.drivers,
-        torque_limit_nm=conf.platform.torque_limit,
-        wheel_radius_m=conf.platform.wheel_radius,
-    )
+    except UnsupportedProtocol as exc:  # a firmware plugin the simulator has no drive for
+        raise ConfigError(str(exc)) from None
 
 
 def fault_lines(sup: Supervisor, origin: float = 0.0) -> list[str]:
