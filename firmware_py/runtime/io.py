@@ -32,6 +32,7 @@ from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
 from hal.drivers.factory import DriverSet
 from hal.errors import BusError
 from hal.timestamps import KernelTimestamps
+from ssmp_config.schema import EstimatorSection
 
 CONTROLLER_NODE = "Controller"  # the firmware's DBC node: it never needs to hear its own frames
 ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))
@@ -67,7 +68,7 @@ class FirmwareIO:
         self,
         bus: can.BusABC,
         codec: Codec,
-        estimator_section: Mapping[str, Any],
+        estimator_section: EstimatorSection | Mapping[str, Any],
         drivers: DriverSet,
         timestamps: KernelTimestamps | None = None,
         safety: TickSafety | None = None,
