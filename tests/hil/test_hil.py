@@ -782,26 +782,29 @@ def test_ctl_loads_and_starts_a_path_during_a_run_then_pauses_and_resumes_it(
     daemon = hil.start_daemon(config)
     daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
     idle = ctl(socket_path, "status")
-    assert idle.get("mission") == "idle", idle
+    assert idle.get("mission") == "idle", (idle, daemon.tail())
     loaded = ctl(socket_path, "load", '{"kind": "square", "square": {"speed": 0.5}}')
-    assert loaded["ok"] and loaded["mission"] == "loaded", loaded
+    assert loaded["ok"] and loaded["mission"] == "loaded", (loaded, daemon.tail())
     started = ctl(socket_path, "start")
-    assert started.get("mission") == "active", started
+    assert started.get("mission") == "active", (started, daemon.tail())
     hil.run_for(MISSION_LEG_S)
     moving = ctl(socket_path, "status")
-    assert moving["path_speed_ratio"] > 0.5 and moving["path_time_s"] > 1.0, moving
+    assert moving["path_speed_ratio"] > 0.5 and moving["path_time_s"] > 1.0, (moving, daemon.tail())
     pause = ctl(socket_path, "pause")
-    assert pause.get("mission") == "paused", pause
+    assert pause.get("mission") == "paused", (pause, daemon.tail())
     hil.run_for(MISSION_LEG_S)
     paused = ctl(socket_path, "status")
-    assert paused["path_speed_ratio"] == 0.0 and paused["motion"] == "holding", paused
+    assert paused["path_speed_ratio"] == 0.0 and paused["motion"] == "holding", (
+        paused,
+        daemon.tail(),
+    )
     refused = ctl(socket_path, "start")
     assert refused["ok"] is False and "mission is paused" in str(refused["error"])
     resume = ctl(socket_path, "resume")
-    assert resume.get("mission") == "active", resume
+    assert resume.get("mission") == "active", (resume, daemon.tail())
     hil.run_for(MISSION_LEG_S)
     resumed = ctl(socket_path, "status")
-    assert resumed["path_speed_ratio"] > 0.5, resumed
+    assert resumed["path_speed_ratio"] > 0.5, (resumed, daemon.tail())
     assert float(resumed["path_time_s"]) > float(paused["path_time_s"]) + 1.0  # type: ignore[arg-type]
     assert resumed["state"] == "RUNNING"
     assert daemon.terminate() == 0, daemon.tail()
