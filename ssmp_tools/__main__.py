@@ -2,6 +2,6 @@
 
 import sys
 
-from ssmp_tools.cli import main
+from ssmp_tools.entry import main
 
 sys.exit(main())

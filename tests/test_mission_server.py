@@ -300,3 +300,23 @@ def test_a_reply_json_cannot_carry_is_an_error_and_the_server_lives_on(socket_pa
         taken[0].complete(Decision(True), oddity=object())
         assert "not JSON-serialisable" in read_lines(sock, 1)[0]["error"]
         assert "no status yet" in ask(socket_path, {"verb": "status"})["error"]
+
+
+def test_ssmp_ctl_imports_neither_numpy_nor_the_simulator(tmp_path: Path) -> None:
+    """The client runs beside the daemon many times a minute: it must stay a socket client."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys\n"
+        "from ssmp_tools.entry import main\n"
+        f"status = main(['ctl', 'status', '--socket', {str(tmp_path / 'none.sock')!r}])\n"
+        "heavy = sorted(m for m in ('numpy', 'can', 'cantools', 'sim_bus', 'ssmp_tools.cli')"
+        " if m in sys.modules)\n"
+        "print(status, heavy)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True
+    )
+    assert done.stdout.strip() == "2 []", done.stdout + done.stderr
+    assert "no mission socket" in done.stderr

@@ -37,9 +37,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from firmware_py.runtime.mission_verbs import VERBS
 from firmware_py.trajectory import Trajectory, TrajectoryError, make_trajectory
 
-VERBS = ("load", "start", "pause", "resume", "stop", "status", "reset")
 LOAD_KEYS = ("path", "trajectory")
 COMMON_KEYS = ("verb", "id")
 
