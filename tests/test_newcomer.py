@@ -173,12 +173,19 @@ def test_evaluate_quick_without_matplotlib_writes_the_tables(tmp_path: Path) -> 
     assert f"wrote {out / 'evaluation.md'}" in proc.stdout
 
 
-def test_evaluate_run_plots_without_matplotlib_is_refused_before_the_run(tmp_path: Path) -> None:
-    proc, elapsed = run_ssmp(
-        ["evaluate", "--quick", "--out", str(tmp_path / "ev"), "--run-plots"],
-        env=_without_matplotlib(tmp_path),
-    )
-    assert proc.returncode == 2 and "--run-plots" in proc.stderr and elapsed < 6.0
+def test_evaluate_run_plots_without_matplotlib_is_refused_before_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from ssmp_tools.evaluate import cli as evaluate_cli
+
+    def no_study(*args: object, **kwargs: object) -> None:
+        pytest.fail("the study started although --run-plots cannot be honoured")
+
+    monkeypatch.setattr(evaluate_cli, "matplotlib_available", lambda: False)
+    monkeypatch.setattr(evaluate_cli, "evaluate", no_study)
+    status = evaluate_cli.main(["--quick", "--out", str(tmp_path / "ev"), "--run-plots"])
+    err = capsys.readouterr().err
+    assert status == 2 and "--run-plots" in err and "matplotlib" in err
 
 
 def test_every_help_option_has_a_description() -> None:
