@@ -18,7 +18,7 @@ import re
 from collections.abc import Callable, Mapping
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 
@@ -30,12 +30,15 @@ from ssmp_config.schema import (
     GroundSection,
     PlatformSection,
     Settings,
+    TrajectorySection,
     build,
     schema_of,
 )
 
 CONFIG_DIR = Path(str(resources.files("ssmp_config")))  # config/ in a checkout, package data
 DEFAULT_CONFIG = CONFIG_DIR / "default.yaml"
+
+SectionT = TypeVar("SectionT")
 
 
 class ConfigError(ValueError):
@@ -159,13 +162,22 @@ def _validate_leaf(key: str, field: Field, value: Any) -> Any:
             if isinstance(item, bool) or not isinstance(item, int) or item < 0:
                 raise ConfigError(f"{key}[{index}]: must be a CPU number >= 0, got {item!r}")
         value = list(value)
-    elif kind == "list":
-        if not isinstance(value, list | tuple):
-            raise ConfigError(f"{key}: must be a list, got {value!r}")
+    elif kind == "names":
+        if isinstance(value, str) or not isinstance(value, list | tuple) or not value:
+            raise ConfigError(f"{key}: must be a non-empty list of names, got {value!r}")
+        for index, item in enumerate(value):
+            if not isinstance(item, str) or not item:
+                raise ConfigError(f"{key}[{index}]: must be a name, got {item!r}")
         value = list(value)
-    elif kind == "mapping":
+    elif kind == "entries":
+        return _validate_entries(key, field, value)
+    elif kind == "preset-or-mapping" and isinstance(value, str):
+        if field.choices is not None and value not in field.choices:
+            raise ConfigError(f"{key}: must be one of {', '.join(field.choices)}; got {value!r}")
+    elif kind in ("mapping", "preset-or-mapping"):
         if not isinstance(value, Mapping):
-            raise ConfigError(f"{key}: must be a mapping, got {value!r}")
+            expected = "a preset name or a mapping" if kind != "mapping" else "a mapping"
+            raise ConfigError(f"{key}: must be {expected}, got {value!r}")
         if field.section is not None:
             return _validate_section(key, schema_of(field.section), value)
         value = dict(value)
@@ -178,6 +190,30 @@ def _validate_leaf(key: str, field: Field, value: Any) -> Any:
         if problem is not None:
             raise ConfigError(f"{key}: {problem}")
     return value
+
+
+def _validate_entries(key: str, field: Field, value: Any) -> list[dict[str, Any]]:
+    """A list of mappings tagged by ``kind``: each walked as the dataclass of its kind."""
+    variants = field.variants or {}
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"{key}: must be a list, got {value!r}")
+    every_key = {name for cls in variants.values() for name in schema_of(cls)}
+    entries = []
+    for index, entry in enumerate(value):
+        where = f"{key}[{index}]"
+        if not isinstance(entry, Mapping):
+            raise ConfigError(f"{where}: must be a mapping, got {entry!r}")
+        if "kind" not in entry:
+            raise ConfigError(f"{where}.kind: missing (one of {', '.join(variants)})")
+        tag = entry["kind"]
+        if not isinstance(tag, str) or tag not in variants:
+            raise ConfigError(f"{where}.kind: must be one of {', '.join(variants)}; got {tag!r}")
+        schema = schema_of(variants[tag])
+        for name in entry:
+            if name not in schema and name in every_key:
+                raise ConfigError(f"{where}.{name}: not used by kind {tag}")
+        entries.append(_validate_section(where, schema, entry))
+    return entries
 
 
 def _validate_section(prefix: str, schema: Mapping[str, Any], data: Any) -> dict[str, Any]:
@@ -193,6 +229,8 @@ def _validate_section(prefix: str, schema: Mapping[str, Any], data: Any) -> dict
     for name, spec in schema.items():
         key = f"{prefix}.{name}"
         if isinstance(spec, Field):
+            if spec.required and name not in data:
+                raise ConfigError(f"{key}: missing")
             value = data.get(name, copy.deepcopy(spec.default))
             out[name] = _validate_leaf(key, spec, value)
         else:
@@ -287,13 +325,17 @@ def validate(
     return resolved
 
 
-def trajectory_section(cfg: Settings | Mapping[str, Any]) -> dict[str, Any]:
-    """The ``trajectory`` section as :func:`firmware_py.trajectory.make_trajectory` takes it."""
-    if isinstance(cfg, Settings):
-        section = {f: getattr(cfg.trajectory, f) for f in schema_of(type(cfg.trajectory))}
-    else:
-        section = dict(cfg["trajectory"])
-    return {k: v for k, v in section.items() if v is not None}
+def parse_section(cls: type[SectionT], data: Any, prefix: str) -> SectionT:
+    """One section of the schema (``cls``) from a raw mapping, by the same walk and with the
+    same one-line errors as a config file: unknown keys, types and bounds, defaults filled.
+    The mission server parses a requested trajectory with it; raises ConfigError."""
+    return build(cls, _validate_section(prefix, schema_of(cls), data))
+
+
+def trajectory_section(cfg: Settings | Mapping[str, Any]) -> TrajectorySection:
+    """The typed ``trajectory`` section, as :func:`firmware_py.trajectory.make_trajectory`
+    takes it."""
+    return settings_of(cfg).trajectory
 
 
 def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -> float | None:
@@ -306,7 +348,7 @@ def _check_trajectory(cfg: dict[str, Any], source: str, base_dir: Path | None) -
         path = Path(section["file"])
         section["file"] = str(path if path.is_absolute() else (base_dir / path).resolve())
     try:
-        trajectory = make_trajectory(trajectory_section(cfg))
+        trajectory = make_trajectory(build(TrajectorySection, section))
     except TrajectoryError as exc:
         key = "trajectory.file" if section["kind"] == "file" else f"trajectory.{section['kind']}"
         raise ConfigError(f"{source}: {exc}", keys=(key,)) from None
@@ -549,15 +591,37 @@ def reference_markdown() -> str:
     """The key reference of docs/configuration.md, generated from :data:`SCHEMA`."""
     lines = ["| key | type | default | meaning |", "|---|---|---|---|"]
 
-    def walk(prefix: str, schema: Mapping[str, Any]) -> None:
+    def cell(text: str) -> str:
+        return text.replace("|", "\\|")  # a bar inside a table cell
+
+    def walk(prefix: str, schema: Mapping[str, Any], skip: tuple[str, ...] = ()) -> None:
         for name, spec in schema.items():
+            if name in skip:
+                continue
             key = f"{prefix}.{name}" if prefix else name
-            if isinstance(spec, Field):
+            if isinstance(spec, Field) and spec.kind == "entries":
+                variants = {tag: schema_of(cls) for tag, cls in (spec.variants or {}).items()}
+                common = [k for k in next(iter(variants.values())) if k != "kind"]
+                common = [k for k in common if all(k in v for v in variants.values())]
+                lines.append(
+                    f"| `{key}` | list | `[]` | {cell(spec.doc)}; each entry has a `kind` "
+                    f"({', '.join(variants)}), which selects its other keys: |"
+                )
+                walk(f"{key}[]", {k: next(iter(variants.values()))[k] for k in common})
+                for tag, variant in variants.items():
+                    walk(f"{key}[{tag}]", variant, skip=("kind", *common))
+            elif isinstance(spec, Field):
                 kind = spec.kind if isinstance(spec.kind, str) else _type_name(spec.kind)
                 if spec.choices:
                     kind = " \\| ".join(spec.choices)
+                if spec.kind == "preset-or-mapping":
+                    kind = f"{kind} or a mapping"
                 default = "null" if spec.default is None else json_scalar(spec.default)
-                lines.append(f"| `{key}` | {kind} | `{default}` | {spec.doc} |")
+                if spec.required:
+                    default = "required"
+                lines.append(f"| `{key}` | {kind} | `{default}` | {cell(spec.doc)} |")
+                if spec.section is not None and spec.kind == "preset-or-mapping":
+                    walk(key, schema_of(spec.section))
             elif spec:
                 walk(key, spec)
             else:

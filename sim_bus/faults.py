@@ -2,7 +2,7 @@
 
 Every frame the node sends passes :meth:`FaultInjector.outgoing` before it reaches the bus, and
 every frame it receives passes :meth:`FaultInjector.incoming` before a device sees it. Faults
-are :class:`Fault` records (from the ``sim.faults`` YAML list via :meth:`Fault.from_mapping`, or
+are :class:`Fault` records (from the typed ``sim.faults`` entries via :meth:`Fault.from_entry`, or
 built in code and passed to :meth:`FaultInjector.add`); each is active on the simulated-time
 window ``start_s <= t < end_s`` (``end_s`` None: forever). Kinds:
 
@@ -32,9 +32,10 @@ generator seeded with ``sim.seed``; every injected fault is appended to
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +43,7 @@ import can
 import numpy as np
 
 from hal.frames import FRAME_LENGTH, STANDARD_ID_MAX, Catalog, FrameSpec
+from ssmp_config.schema import FaultWindow
 
 DEVICE_NODES: dict[str, str] = {
     "encoder1": "EncoderNode1",
@@ -238,24 +240,10 @@ class Fault:
             raise FaultError("node", f"must be one of {', '.join(allowed)}; got {node!r}")
 
     @classmethod
-    def from_mapping(cls, entry: Mapping[str, Any], where: str = "sim.faults[0]") -> Fault:
-        """One ``sim.faults`` entry; :class:`FaultError` naming ``where.key`` if it is bad."""
-        if not isinstance(entry, Mapping):
-            raise FaultError(where, f"must be a mapping, got {entry!r}")
-        unknown = sorted(str(k) for k in entry if k not in _ALL_KEYS)
-        if unknown:
-            known = ", ".join(_ALL_KEYS)
-            raise FaultError(f"{where}.{unknown[0]}", f"unknown key (known: {known})")
-        if "kind" not in entry:
-            raise FaultError(f"{where}.kind", "missing")
-        values = dict(entry)
-        frames = values.get("frames")
-        if isinstance(frames, list):
-            values["frames"] = tuple(frames)
-        try:
-            return cls(**values)
-        except FaultError as exc:
-            raise FaultError(f"{where}.{exc.key}", exc.reason) from None
+    def from_entry(cls, entry: FaultWindow) -> Fault:
+        """One typed ``sim.faults`` entry (a dataclass of :data:`FAULT_KINDS`, validated key by
+        key at load); :class:`FaultError` names the key a rule between keys breaks."""
+        return cls(**{f.name: getattr(entry, f.name) for f in dataclasses.fields(entry)})
 
     def active(self, time_s: float) -> bool:
         """True on the window ``start_s <= time_s < end_s``."""

@@ -8,26 +8,18 @@ every key and the presets. This module never imports ``firmware_py``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import dataclasses
 from dataclasses import dataclass, replace
 from typing import Any
 
 from sim_bus import checks
+from ssmp_config.schema import PhysicalSection, TyreSurfaceSection
 
 SURFACE_KEYS: tuple[str, ...] = (
     "mu",
     "longitudinal_stiffness",
     "lateral_stiffness",
     "rolling_resistance",
-)
-PHYSICAL_KEYS: tuple[str, ...] = (
-    "surface",
-    "motor_time_constant_s",
-    "bearing_viscous",
-    "bearing_coulomb",
-    "smoothing_velocity",
-    "com_height",
-    "load_transfer_time_constant_s",
 )
 
 
@@ -41,15 +33,6 @@ def _positive(key: str, value: Any) -> float:
 
 def _non_negative(key: str, value: Any) -> float:
     return checks.non_negative(key, value)
-
-
-def _mapping(key: str, value: Any) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ValueError(f"{key}: expected a mapping, got {type(value).__name__}")
-    for name in value:
-        if not isinstance(name, str):
-            raise ValueError(f"{key}: keys must be strings, got {name!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -103,28 +86,21 @@ class TyreSurface:
         return SURFACE_PRESETS[name]
 
     @classmethod
-    def from_config(cls, surface: Any) -> TyreSurface:
-        """A surface from a preset name, or a mapping ``{preset: NAME, <key>: override, ...}``.
-
-        Without ``preset`` the mapping must give every key of ``SURFACE_KEYS``. Unknown or
-        missing keys raise ``ValueError`` naming ``surface.<key>``.
-        """
+    def from_section(cls, surface: str | TyreSurfaceSection) -> TyreSurface:
+        """The typed ``sim.physical.surface``: a preset name, or a mapping that overrides some
+        keys of its ``preset`` or, without one, gives every key of ``SURFACE_KEYS``
+        (``ValueError`` naming ``surface.<key>`` when one is missing)."""
         if isinstance(surface, str):
             return cls.preset(surface)
-        section = _mapping("surface", surface)
-        unknown = sorted(set(section) - {"preset", *SURFACE_KEYS})
-        if unknown:
-            raise ValueError(
-                f"surface.{unknown[0]}: unknown key; expected preset or one of "
-                f"{', '.join(SURFACE_KEYS)}"
-            )
-        overrides = {key: section[key] for key in SURFACE_KEYS if key in section}
-        if "preset" in section:
-            base = cls.preset(section["preset"])
+        overrides = {
+            key: getattr(surface, key) for key in SURFACE_KEYS if getattr(surface, key) is not None
+        }
+        if surface.preset is not None:
+            base = cls.preset(surface.preset)
             name = base.name if not overrides else f"{base.name}+overrides"
             return replace(base, name=name, **overrides)
         for key in SURFACE_KEYS:
-            if key not in section:
+            if key not in overrides:
                 raise ValueError(f"surface.{key}: missing (give it, or a preset to start from)")
         return cls(**overrides)
 
@@ -154,7 +130,6 @@ SURFACE_PRESETS: dict[str, TyreSurface] = {
 }
 """The surface presets (see docs/plant-physical.md for the reasoning behind each number)."""
 
-DEFAULT_SURFACE = "asphalt"
 DEFAULT_MOTOR_TIME_CONSTANT_S = 0.005
 DEFAULT_BEARING_VISCOUS = 0.01
 DEFAULT_BEARING_COULOMB = 0.05
@@ -203,22 +178,15 @@ class PhysicalParameters:
         return cls(surface=TyreSurface.preset(name))
 
     @classmethod
-    def from_config(cls, section: Mapping[str, Any]) -> PhysicalParameters:
-        """Build from a config mapping with keys of ``PHYSICAL_KEYS`` (all optional).
-
-        ``surface`` is a preset name or a mapping (see ``TyreSurface.from_config``); missing
-        keys take their defaults; unknown keys raise ``ValueError`` naming the key.
-        """
-        mapping = _mapping("physical", section)
-        unknown = sorted(set(mapping) - set(PHYSICAL_KEYS))
-        if unknown:
-            raise ValueError(
-                f"{unknown[0]}: unknown key of the physical plant; expected one of "
-                f"{', '.join(PHYSICAL_KEYS)}"
-            )
-        surface_value = mapping.get("surface", DEFAULT_SURFACE)
-        values = {key: mapping[key] for key in PHYSICAL_KEYS[1:] if key in mapping}
-        return cls(surface=TyreSurface.from_config(surface_value), **values)
+    def from_section(cls, section: PhysicalSection) -> PhysicalParameters:
+        """From the typed ``sim.physical`` section (keys checked at load); ``ValueError``
+        naming ``surface.<key>`` for a surface mapping that is incomplete."""
+        values = {
+            f.name: getattr(section, f.name)
+            for f in dataclasses.fields(section)
+            if f.name != "surface"
+        }
+        return cls(surface=TyreSurface.from_section(section.surface), **values)
 
     def with_surface(self, surface: TyreSurface | str) -> PhysicalParameters:
         """A copy on another surface (a ``TyreSurface`` or a preset name)."""

@@ -3,23 +3,24 @@
 The keys, their types, units and bounds are declared once, in the schema; the root (the tooling)
 validates the document and builds the typed section, so nothing is checked again here. The
 section types of the emulated encoder nodes, drivers and localization node are the schema's own
-(``EncoderSettings``, ``DriverSettings``, ``LocalizationSettings`` below). Only the fault entries
-are parsed here: each fault kind has its own keys (:mod:`sim_bus.faults`), and their frame and
-node names are checked against the DBC catalogue.
+(``EncoderSettings``, ``DriverSettings``, ``LocalizationSettings`` below). The fault entries
+arrive typed too (a dataclass per kind, ``ssmp_config.schema.FAULT_KINDS``); here they become
+the injector's :class:`~sim_bus.faults.Fault` records, whose rules between keys (a window's end
+after its start, a delay by cycles or by time) and frame names (against the DBC catalogue)
+are checked.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 from hal.frames import Catalog, default_catalog
 from sim_bus.faults import Fault, FaultError, FaultInjector
+from ssmp_config.schema import FaultWindow, SimSection
 from ssmp_config.schema import SimDriverSection as DriverSettings
 from ssmp_config.schema import SimEncoderSection as EncoderSettings
 from ssmp_config.schema import SimLocalizationSection as LocalizationSettings
-from ssmp_config.schema import SimSection
 
 __all__ = [
     "DriverSettings",
@@ -65,15 +66,16 @@ class SimSettings:
 
 
 def parse_faults(
-    entries: Sequence[Mapping[str, Any]], catalog: Catalog | None = None
+    entries: Sequence[FaultWindow], catalog: Catalog | None = None
 ) -> tuple[Fault, ...]:
-    """The ``sim.faults`` entries as :class:`Fault` records, each checked against ``catalog``."""
+    """The typed ``sim.faults`` entries as :class:`Fault` records, each checked against
+    ``catalog``; :class:`SimSettingsError` names ``sim.faults[i].<key>``."""
     checker = FaultInjector(catalog if catalog is not None else default_catalog())
     parsed = []
     for index, entry in enumerate(entries):
         where = f"sim.faults[{index}]"
         try:
-            fault = Fault.from_mapping(entry, where)
+            fault = Fault.from_entry(entry)
             checker.add(fault)
         except FaultError as exc:
             key = exc.key if exc.key.startswith("sim.") else f"{where}.{exc.key}"

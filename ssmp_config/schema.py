@@ -63,8 +63,11 @@ def _clock_drift(value: Any) -> str | None:
 @dataclass(frozen=True)
 class Field:
     """One leaf key. ``kind``: float, int, bool, str, 'floats' (a list of ``length`` numbers),
-    'ints' (CPU numbers), 'list', 'mapping' (validated as ``section`` when one is given),
-    'constraint-set'."""
+    'ints' (CPU numbers), 'names' (a non-empty list of non-empty strings), 'mapping' (validated
+    as ``section`` when one is given), 'preset-or-mapping' (one of ``choices``, or a mapping
+    validated as ``section``), 'entries' (a list of mappings tagged by their ``kind`` key, each
+    validated as ``variants[kind]``), 'constraint-set'. ``required``: the key must be given
+    (its dataclass default is only a placeholder)."""
 
     kind: Any
     default: Any
@@ -74,6 +77,8 @@ class Field:
     choices: tuple[str, ...] | None = None  # for str
     doc: str = ""
     section: type | None = None  # for 'mapping': the dataclass its keys follow
+    variants: Mapping[str, type] | None = None  # for 'entries': kind tag → dataclass
+    required: bool = False
 
 
 SPEC = "ssmp.field"
@@ -90,9 +95,11 @@ def setting(
     choices: tuple[str, ...] | None = None,
     doc: str = "",
     section: type | None = None,
+    variants: Mapping[str, type] | None = None,
+    required: bool = False,
 ) -> Any:
     """A dataclass field for one key; its typed default is the schema default made immutable."""
-    spec = Field(kind, default, check, nullable, length, choices, doc, section)
+    spec = Field(kind, default, check, nullable, length, choices, doc, section, variants, required)
     metadata = {SPEC: spec}
     if isinstance(default, Mapping):
         return dataclasses.field(default_factory=lambda: dict(default), metadata=metadata)
@@ -129,9 +136,11 @@ def build(cls: type, document: Mapping[str, Any]) -> Any:
         spec: Field = f.metadata[SPEC]
         if value is None:
             values[f.name] = None
-        elif spec.section is not None:
+        elif spec.kind == "entries" and spec.variants is not None:
+            values[f.name] = tuple(build(spec.variants[e["kind"]], e) for e in value)
+        elif spec.section is not None and isinstance(value, Mapping):
             values[f.name] = build(spec.section, value)
-        elif spec.kind in ("floats", "ints", "list"):
+        elif spec.kind in ("floats", "ints", "names"):
             values[f.name] = tuple(value)
         elif spec.kind == "mapping":
             values[f.name] = dict(value)
@@ -342,21 +351,92 @@ class EstimatorSection:
     stale_after_s: float = setting(float, 0.02, positive, doc="no frame for this long → invalid")
 
 
+def _direction(value: Any) -> str | None:
+    if value in (1, -1):
+        return None
+    return f"must be +1 (counter-clockwise) or -1 (clockwise), got {value!r}"
+
+
+#: The square's corner treatments (``firmware_py.trajectory.square`` describes each).
+CORNER_MODES: tuple[str, ...] = ("jump", "stop-and-turn", "round")
+
+
+@dataclass(frozen=True)
+class CircleSection:
+    """``trajectory.circle``: uniform motion on a circle, heading on the tangent (world frame)."""
+
+    radius: float = setting(float, 10.0, positive, doc="m")
+    angular_rate: float = setting(
+        float, 0.1, positive, doc="rad/s about the centre (the sense is direction)"
+    )
+    centre: tuple[float, float] = setting("floats", [0.0, 0.0], length=2, doc="m, world frame")
+    direction: int = setting(int, 1, _direction, doc="+1 counter-clockwise, -1 clockwise")
+    start_angle: float = setting(
+        float, 0.0, doc="rad, polar angle of the start point about the centre"
+    )
+
+
+@dataclass(frozen=True)
+class SquareSection:
+    """``trajectory.square``: the paper's square path, with its corner treatment."""
+
+    side: float = setting(float, 10.0, positive, doc="m")
+    speed: float = setting(float, 1.0, positive, doc="m/s along the sides")
+    start: tuple[float, float] = setting(
+        "floats", [0.0, 0.0], length=2, doc="m, world frame, first corner"
+    )
+    start_heading: float = setting(float, 0.0, doc="rad, heading of the first side")
+    direction: int = setting(int, 1, _direction, doc="+1 left turns, -1 right turns")
+    corner: str = setting(
+        str,
+        "jump",
+        choices=CORNER_MODES,
+        doc="jump: the paper's heading jump; stop-and-turn; round: a fillet of corner_radius",
+    )
+    turn_rate: float = setting(float, 0.5, positive, doc="rad/s, corner stop-and-turn only")
+    corner_radius: float = setting(float, 1.0, positive, doc="m, corner round only, at most side/2")
+
+
+@dataclass(frozen=True)
+class Figure8Section:
+    """``trajectory.figure8``: the lemniscate of Gerono at a uniform phase rate."""
+
+    size: float = setting(float, 10.0, positive, doc="m, half-extent along world x")
+    period: float = setting(float, 120.0, positive, doc="s for one full figure")
+    centre: tuple[float, float] = setting(
+        "floats", [0.0, 0.0], length=2, doc="m, world frame, the crossing point"
+    )
+
+
+@dataclass(frozen=True)
+class CommandSection:
+    """``trajectory.command``: limits of the reference unicycle driven by MotionCommand frames
+    (docs/commands.md); every value > 0."""
+
+    max_speed_m_s: float = setting(float, 1.0, positive, doc="m/s, |v| above is clipped")
+    max_yaw_rate_rad_s: float = setting(float, 1.0, positive, doc="rad/s, |omega| above is clipped")
+    max_accel_m_s2: float = setting(float, 0.5, positive, doc="m/s², |dv/dt|")
+    max_yaw_accel_rad_s2: float = setting(float, 1.0, positive, doc="rad/s², |domega/dt|")
+    max_jerk_m_s3: float = setting(float, 2.0, positive, doc="m/s³, |d²v/dt²|")
+    max_yaw_jerk_rad_s3: float = setting(float, 4.0, positive, doc="rad/s³, |d²omega/dt²|")
+    stop_decel_m_s2: float = setting(float, 0.5, positive, doc="m/s², |dv/dt| of a controlled stop")
+    timeout_s: float = setting(
+        float, 0.5, positive, doc="s without a valid command → controlled stop"
+    )
+
+
 @dataclass(frozen=True)
 class TrajectorySection:
-    """The reference path (world frame). The per-kind mappings are parsed by
-    ``firmware_py.trajectory.make_trajectory``; ``file`` is absolute once loaded."""
+    """The reference path (world frame), built by ``firmware_py.trajectory.make_trajectory``.
+    Every kind's parameters are checked, not only the selected one's; ``file`` is absolute
+    once loaded."""
 
     kind: str = setting(str, "circle", choices=("circle", "square", "figure8", "file", "command"))
-    circle: Mapping[str, Any] = setting("mapping", {})
-    square: Mapping[str, Any] = setting("mapping", {})
-    figure8: Mapping[str, Any] = setting("mapping", {})
+    circle: CircleSection = subsection(CircleSection)
+    square: SquareSection = subsection(SquareSection)
+    figure8: Figure8Section = subsection(Figure8Section)
     file: str | None = setting(str, None, nullable=True, doc="CSV path with t,x,y")
-    command: Mapping[str, Any] = setting(
-        "mapping",
-        {},
-        doc="kind command: limits of the reference unicycle (docs/commands.md)",
-    )
+    command: CommandSection = subsection(CommandSection)
     start_ramp_s: float = setting(
         float, 5.0, non_negative, doc="ramp up from standstill over this time; 0: none"
     )
@@ -623,11 +703,182 @@ class SimLocalizationSection:
     yaw_rate_noise_rad_s: float = setting(float, 0.0, non_negative, doc="rad/s")
 
 
+#: The physical plant's surface presets (their numbers: ``sim_bus.physical_parameters``).
+SURFACE_PRESET_NAMES: tuple[str, ...] = ("asphalt", "grass", "ice")
+
+
+@dataclass(frozen=True)
+class TyreSurfaceSection:
+    """``sim.physical.surface`` as a mapping: a preset to start from and the keys it
+    overrides, or (without ``preset``) every key."""
+
+    preset: str | None = setting(
+        str, None, nullable=True, choices=SURFACE_PRESET_NAMES, doc="the preset it starts from"
+    )
+    mu: float | None = setting(
+        float, None, positive, nullable=True, doc="friction coefficient, the tyre force ≤ μ·N"
+    )
+    longitudinal_stiffness: float | None = setting(
+        float, None, positive, nullable=True, doc="κx s/m: κx·N newton per m/s of slip"
+    )
+    lateral_stiffness: float | None = setting(
+        float, None, positive, nullable=True, doc="κy s/m: κy·N newton per m/s of slip"
+    )
+    rolling_resistance: float | None = setting(
+        float, None, non_negative, nullable=True, doc="c_rr, spin torque c_rr·N·r"
+    )
+
+
+@dataclass(frozen=True)
+class PhysicalSection:
+    """``sim.physical``: what the physical plant adds to the rigid body (docs/plant-physical.md)."""
+
+    surface: str | TyreSurfaceSection = setting(
+        "preset-or-mapping",
+        "asphalt",
+        choices=SURFACE_PRESET_NAMES,
+        section=TyreSurfaceSection,
+        doc="tyre surface: a preset name, or a mapping of the keys below",
+    )
+    motor_time_constant_s: float = setting(
+        float, 0.005, non_negative, doc="s, first-order torque response of the motors"
+    )
+    bearing_viscous: float = setting(float, 0.01, non_negative, doc="N·m·s/rad per wheel")
+    bearing_coulomb: float = setting(
+        float, 0.05, non_negative, doc="N·m, smoothed Coulomb bearing torque"
+    )
+    smoothing_velocity: float = setting(
+        float, 0.01, positive, doc="m/s, tanh scale of rolling and bearing Coulomb torques"
+    )
+    com_height: float = setting(
+        float, 0.0, non_negative, doc="m, for load transfer (0: static loads)"
+    )
+    load_transfer_time_constant_s: float = setting(
+        float, 0.02, positive, doc="s, low-pass of the acceleration driving load transfer"
+    )
+
+
+#: The simulator's device nodes a fault can silence or take off the bus (``sim_bus.faults``).
+SIM_DEVICE_NODES: tuple[str, ...] = (
+    "encoder1",
+    "encoder2",
+    "encoder3",
+    "encoder4",
+    "driverL",
+    "driverR",
+    "localization",
+)
+#: What a ``driver_fault`` entry makes its drive latch.
+DRIVER_FAULT_CAUSES: tuple[str, ...] = ("over_temperature", "over_current")
+
+
+def _standard_id(value: Any) -> str | None:
+    return None if 0 <= value <= 0x7FF else f"must be an 11-bit id 0..0x7FF, got {value!r}"
+
+
+@dataclass(frozen=True)
+class FaultWindow:
+    """What every ``sim.faults`` entry has: its kind (the tag that selects the other keys)
+    and the window of simulated time ``start_s <= t < end_s`` it is active on."""
+
+    kind: str = setting(str, "", doc="the fault kind; it selects the entry's other keys")
+    start_s: float = setting(float, 0.0, non_negative, doc="s of simulated time it begins")
+    end_s: float | None = setting(
+        float, None, nullable=True, doc="s it ends (exclusive, > start_s); null: never"
+    )
+
+
+@dataclass(frozen=True)
+class FrameFault(FaultWindow):
+    """A fault on frames named by the DBC, on whichever path they travel."""
+
+    frames: tuple[str, ...] = setting("names", None, required=True, doc="DBC frame names")
+    probability: float = setting(
+        float, 1.0, in_range(0.0, 1.0), doc="per matching frame, in [0, 1]"
+    )
+
+
+@dataclass(frozen=True)
+class DropFault(FrameFault):
+    """``drop``: the frame is discarded."""
+
+
+@dataclass(frozen=True)
+class DuplicateFault(FrameFault):
+    """``duplicate``: the frame is passed twice (same bytes)."""
+
+
+@dataclass(frozen=True)
+class ReorderFault(FrameFault):
+    """``reorder``: the frame is passed right after the next one on the same path."""
+
+
+@dataclass(frozen=True)
+class CorruptFault(FrameFault):
+    """``corrupt``: one byte is inverted, so the E2E check fails."""
+
+
+@dataclass(frozen=True)
+class DelayFault(FrameFault):
+    """``delay``: the frame is held back; exactly one of ``cycles`` and ``delay_s`` is set."""
+
+    cycles: int = setting(int, 0, non_negative, doc="Syncs to hold the frame back")
+    delay_s: float = setting(float, 0.0, non_negative, doc="s to hold the frame back")
+
+
+@dataclass(frozen=True)
+class SilenceFault(FaultWindow):
+    """``silence``: a device node sends nothing (it still receives)."""
+
+    node: str = setting(str, None, choices=SIM_DEVICE_NODES, required=True, doc="device node")
+
+
+@dataclass(frozen=True)
+class DriverFault(FaultWindow):
+    """``driver_fault``: at ``start_s`` the drive latches ``fault``; its cause lasts until
+    ``end_s`` (null: gone at once, so a FaultReset clears it)."""
+
+    node: str = setting(str, None, choices=("driverL", "driverR"), required=True, doc="the drive")
+    fault: str = setting(
+        str, None, choices=DRIVER_FAULT_CAUSES, required=True, doc="what it latches"
+    )
+
+
+@dataclass(frozen=True)
+class BabbleFault(FaultWindow):
+    """``babble``: a foreign node floods one id with random bytes."""
+
+    frame_id: int = setting(int, 0x001, _standard_id, doc="11-bit id it floods")
+    frames_per_cycle: int = setting(int, 10, positive, doc="frames per Sync")
+
+
+@dataclass(frozen=True)
+class BusOffFault(FaultWindow):
+    """``bus_off``: a device (null: the whole simulator node) neither sends nor receives."""
+
+    node: str | None = setting(
+        str, None, nullable=True, choices=SIM_DEVICE_NODES, doc="device node; null: all"
+    )
+
+
+FAULT_KINDS: dict[str, type[FaultWindow]] = {
+    "drop": DropFault,
+    "delay": DelayFault,
+    "duplicate": DuplicateFault,
+    "reorder": ReorderFault,
+    "corrupt": CorruptFault,
+    "silence": SilenceFault,
+    "driver_fault": DriverFault,
+    "babble": BabbleFault,
+    "bus_off": BusOffFault,
+}
+"""Each ``sim.faults`` entry's dataclass by its ``kind`` (docs/simulator.md)."""
+
+
 @dataclass(frozen=True)
 class SimSection:
-    """The plant, its emulated CAN nodes and the run (``ssmp sim``, ``ssmp plant``). The
-    ``physical`` mapping is parsed by ``sim_bus.physical_parameters``, the fault entries by
-    ``sim_bus.faults`` (each kind has its own keys)."""
+    """The plant, its emulated CAN nodes and the run (``ssmp sim``, ``ssmp plant``). Each
+    fault entry's keys depend on its ``kind`` (:data:`FAULT_KINDS`)."""
 
     plant: str = setting(
         str,
@@ -635,9 +886,7 @@ class SimSection:
         choices=("ideal", "physical"),
         doc="ideal: constrained model of the same S; physical: tyre friction, no constraints",
     )
-    physical: Mapping[str, Any] = setting(
-        "mapping", {}, doc="physical plant: surface preset/mapping, motor, bearings"
-    )
+    physical: PhysicalSection = subsection(PhysicalSection)
     link: str = setting(
         str,
         "bus",
@@ -668,8 +917,8 @@ class SimSection:
     encoder: SimEncoderSection = subsection(SimEncoderSection)
     driver: SimDriverSection = subsection(SimDriverSection)
     localization: SimLocalizationSection = subsection(SimLocalizationSection)
-    faults: tuple[Mapping[str, Any], ...] = setting(
-        "list", [], doc="fault injections (docs/simulator.md)"
+    faults: tuple[FaultWindow, ...] = setting(
+        "entries", [], variants=FAULT_KINDS, doc="fault injections (docs/simulator.md)"
     )
     truth_log: str | None = setting(
         str, None, _file_path, nullable=True, doc="CSV of the plant's truth per SYNC"

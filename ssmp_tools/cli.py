@@ -450,13 +450,9 @@ def _cmd_turn_feasibility(cfg: dict[str, Any], surface_arg: str, speeds: list[fl
     from firmware_py.model.steady_turn import ground_from_surface, turn_limits
     from sim_bus.physical_parameters import TyreSurface
 
-    spec = (
-        settings_of(cfg).sim.physical.get("surface", "asphalt")
-        if surface_arg == "config"
-        else surface_arg
-    )
+    spec = settings_of(cfg).sim.physical.surface if surface_arg == "config" else surface_arg
     try:
-        surface = TyreSurface.from_config(spec)
+        surface = TyreSurface.from_section(spec)
     except ValueError as exc:
         raise UsageError(f"ssmp: --surface: {exc}") from None
     ground = ground_from_surface(surface.mu, surface.lateral_stiffness, surface.rolling_resistance)

@@ -3,8 +3,9 @@
 Every key, ``sim.*`` included, is declared once in :mod:`ssmp_config.schema` and validated by
 :func:`firmware_py.config.load_config`, which never imports the simulator. :func:`load_config`
 here adds :func:`check_simulator`: the two parts of ``sim`` whose keys depend on a choice inside
-them, the fault entries (:mod:`sim_bus.faults`) and the physical plant's presets
-(:mod:`sim_bus.physical_parameters`), parsed once with one error line naming the key.
+them, the fault entries (:mod:`sim_bus.faults`) and the physical plant's surface
+(:mod:`sim_bus.physical_parameters`): their keys are the schema's, their rules between keys are
+checked by building them, with one error line naming the key.
 Everything that simulates, studies or benchmarks loads its config through this module and
 hands the simulator typed settings (:func:`sim_settings`).
 """
@@ -19,19 +20,22 @@ from firmware_py import config as firmware_config
 from firmware_py.config import ConfigError, Settings, settings_of
 from sim_bus.physical_parameters import PhysicalParameters
 from sim_bus.settings import SimSettings, SimSettingsError, parse_faults
+from ssmp_config.schema import SimSection, build
 
 
 def check_simulator(cfg: dict[str, Any], source: str) -> None:
-    """``sim.faults`` and ``sim.physical`` as the simulator parses them; raises ConfigError
-    naming the key."""
+    """The rules between keys of ``sim.faults`` and ``sim.physical`` (their keys are checked
+    by the schema walk): the fault records and the physical parameters are built once from
+    the typed section; raises ConfigError naming the key."""
+    sim = build(SimSection, cfg["sim"])
     try:
-        parse_faults(cfg["sim"]["faults"])
+        parse_faults(sim.faults)
     except SimSettingsError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     try:
-        PhysicalParameters.from_config(cfg["sim"]["physical"])
+        PhysicalParameters.from_section(sim.physical)
     except ValueError as exc:
-        raise ConfigError(f"{source}: sim.physical.{str(exc).removeprefix('physical.')}") from None
+        raise ConfigError(f"{source}: sim.physical.{exc}") from None
 
 
 CHECKS = (check_simulator,)

@@ -119,7 +119,7 @@ def build_plant(cfg: Settings | Mapping[str, Any]) -> Plant:
     conf = settings_of(cfg)
     params = PlantParameters.from_settings(conf.platform, plant_surface(conf))
     if conf.sim.plant == "physical":
-        physical = PhysicalParameters.from_config(conf.sim.physical)
+        physical = PhysicalParameters.from_section(conf.sim.physical)
         return PhysicalPlant(params, physical, max_step_s=conf.sim.max_step_s)
     return IdealPlant(params, conf.controller.constraint_set, max_step_s=conf.sim.max_step_s)
 

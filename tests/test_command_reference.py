@@ -7,6 +7,7 @@ import math
 
 import pytest
 
+from firmware_py.config import ConfigError, parse_section
 from firmware_py.trajectory import (
     CommandLimits,
     CommandMode,
@@ -17,6 +18,7 @@ from firmware_py.trajectory import (
     TrajectoryError,
     make_trajectory,
 )
+from ssmp_config.schema import TrajectorySection
 
 DT = 0.002  # s, the default control period
 LIMITS = CommandLimits(
@@ -181,27 +183,32 @@ def test_sample_times_must_not_go_back() -> None:
         reference.sample(0.5)
 
 
+def command_trajectory(raw: dict) -> object:
+    return make_trajectory(parse_section(TrajectorySection, raw, "trajectory"))
+
+
 def test_factory_builds_the_command_kind_with_its_limits() -> None:
-    reference = make_trajectory({"kind": "command", "command": {"timeout_s": 0.25}})
+    reference = command_trajectory({"kind": "command", "command": {"timeout_s": 0.25}})
     assert isinstance(reference, CommandReference)
     assert reference.limits.timeout_s == 0.25 and reference.limits.max_speed_m_s == 1.0
-    assert isinstance(make_trajectory({"kind": "circle"}, override="command"), CommandReference)
-    ramped = make_trajectory({"kind": "command", "start_ramp_s": 5.0})
+    circle = parse_section(TrajectorySection, {"kind": "circle"}, "trajectory")
+    assert isinstance(make_trajectory(circle, override="command"), CommandReference)
+    ramped = command_trajectory({"kind": "command", "start_ramp_s": 5.0})
     assert isinstance(ramped, CommandReference)  # its own limits replace the start ramp
 
 
 @pytest.mark.parametrize(
     ("section", "message"),
     [
-        ({"kind": "command", "command": {"timeout_s": 0}}, r"trajectory\.command\.timeout_s"),
-        ({"kind": "circle", "command": {"max_jerk": 1}}, r"trajectory\.command\.max_jerk:"),
-        ({"kind": "command", "command": [1]}, r"trajectory\.command must be a mapping"),
+        ({"kind": "command", "command": {"timeout_s": 0}}, r"^trajectory\.command\.timeout_s:"),
+        ({"kind": "circle", "command": {"max_jerk": 1}}, r"^trajectory\.command\.max_jerk:"),
+        ({"kind": "command", "command": [1]}, r"^trajectory\.command: must be a mapping"),
         ({"kind": "command", "command": {"max_speed_m_s": "fast"}}, "max_speed_m_s"),
     ],
 )
 def test_factory_rejects_bad_limits_naming_the_key(section: dict, message: str) -> None:
-    with pytest.raises(TrajectoryError, match=message) as info:
-        make_trajectory(section)
+    with pytest.raises(ConfigError, match=message) as info:
+        command_trajectory(section)
     assert "\n" not in str(info.value)
 
 

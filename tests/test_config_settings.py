@@ -19,9 +19,14 @@ from hal.bus import open_bus, settings_kwargs
 from hal.errors import BusConfigError
 from ssmp_config.schema import (
     SCHEMA,
+    BusOffFault,
+    CommandSection,
+    DelayFault,
     GroundSection,
     Settings,
     SimEncoderSection,
+    SquareSection,
+    TyreSurfaceSection,
     schema_of,
     to_document,
 )
@@ -47,8 +52,90 @@ def test_sections_are_frozen_and_lists_become_tuples() -> None:
 def test_the_dataclass_defaults_are_the_schema_defaults() -> None:
     built = settings_of(validate({}))
     defaults = Settings()
-    for name in ("controller", "estimator", "bus", "drivers", "runtime", "safety", "sim"):
+    for name in (
+        "controller",
+        "estimator",
+        "trajectory",
+        "bus",
+        "drivers",
+        "runtime",
+        "safety",
+        "sim",
+    ):
         assert getattr(built, name) == getattr(defaults, name), name
+
+
+def test_trajectory_kinds_surfaces_and_fault_entries_are_typed_sections() -> None:
+    document = load_config(
+        None,
+        {
+            "trajectory": {"square": {"corner": "round"}, "command": {"timeout_s": 0.25}},
+            "sim": {
+                "physical": {"surface": {"preset": "grass", "mu": 0.5}},
+                "faults": [
+                    {"kind": "delay", "frames": ["WheelEncoder1"], "cycles": 2},
+                    {"kind": "bus_off", "start_s": 1.0},
+                ],
+            },
+        },
+    )
+    settings = settings_of(document)
+    assert to_document(settings) == document  # nothing lost, every default filled in
+    assert settings.trajectory.square == SquareSection(corner="round")
+    assert settings.trajectory.command == CommandSection(timeout_s=0.25)
+    assert settings.sim.physical.surface == TyreSurfaceSection(preset="grass", mu=0.5)
+    assert settings.sim.faults == (
+        DelayFault(kind="delay", frames=("WheelEncoder1",), cycles=2),
+        BusOffFault(kind="bus_off", start_s=1.0),
+    )
+    assert load_settings(None, {"sim": {"physical": {"surface": "ice"}}}).sim.physical.surface == (
+        "ice"
+    )
+
+
+def test_every_key_of_the_schema_is_typed() -> None:
+    """No key is an opaque mapping or list: each nested mapping has its dataclass, each list
+    of entries its dataclass per kind."""
+
+    def walk(prefix: str, schema: dict) -> None:
+        for name, spec in schema.items():
+            key = f"{prefix}.{name}" if prefix else name
+            if isinstance(spec, dict):
+                walk(key, spec)
+            elif spec.kind in ("mapping", "preset-or-mapping"):
+                assert spec.section is not None, key
+                walk(key, schema_of(spec.section))
+            elif spec.kind == "entries":
+                assert spec.variants, key
+                for tag, variant in spec.variants.items():
+                    walk(f"{key}[{tag}]", schema_of(variant))
+            else:
+                assert spec.kind in (
+                    float,
+                    int,
+                    bool,
+                    str,
+                    "floats",
+                    "ints",
+                    "names",
+                    "constraint-set",
+                ), key
+
+    walk("", SCHEMA)
+
+
+def test_below_the_roots_no_code_indexes_the_config_document() -> None:
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    roots = {"firmware_py/config.py", "ssmp_tools/settings.py"}  # they check the raw document
+    readers = [
+        str(path.relative_to(repo))
+        for package in ("firmware_py", "hal", "sim_bus", "ssmp_tools")
+        for path in sorted((repo / package).rglob("*.py"))
+        if str(path.relative_to(repo)) not in roots and "cfg[" in path.read_text(encoding="utf-8")
+    ]
+    assert readers == []
 
 
 def test_sim_sections_are_checked_once_by_the_schema_and_reach_the_node_as_they_are() -> None:

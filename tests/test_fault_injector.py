@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import pytest
 
+from firmware_py.config import ConfigError
 from hal.frames import default_catalog
-from sim_bus.faults import Fault, FaultError, FaultInjector, FaultKind
+from sim_bus.faults import DEVICE_NODES, DRIVER_FAULTS, Fault, FaultError, FaultInjector, FaultKind
 from sim_bus.settings import SimSettings
 from ssmp_tools.settings import load_config, sim_settings
 from tests.test_sim_node import FakeFirmware, by_name, lockstep
@@ -37,28 +38,54 @@ def window_times(fw: FakeFirmware, kind: FaultKind) -> list[float]:
 
 
 # ------------------------------------------------------------------------------ config
+def parsed_faults(*entries: dict) -> tuple[Fault, ...]:
+    """``sim.faults`` entries through the config's load: the schema walk, then the records."""
+    return sim_settings(load_config(None, {"sim": {"faults": list(entries)}})).faults
+
+
 def test_faults_parse_from_yaml_mappings_and_name_bad_keys():
-    fault = Fault.from_mapping(
+    (fault,) = parsed_faults(
         {"kind": "drop", "frames": ["WheelEncoder2"], "probability": 0.1, "start_s": 5, "end_s": 10}
     )
     assert fault == Fault(FaultKind.DROP, ("WheelEncoder2",), 0.1, 5.0, 10.0)
+    (babble,) = parsed_faults({"kind": "babble", "start_s": 1})
+    assert babble == Fault(FaultKind.BABBLE, start_s=1.0)  # the kind's defaults filled in
     cases = [
-        ({"kind": "explode"}, r"sim.faults\[3\].kind: must be one of"),
-        ({"kind": "drop"}, r"sim.faults\[3\].frames"),
+        ({"kind": "explode"}, r"sim.faults\[1\].kind: must be one of"),
+        ({"frames": ["Sync"]}, r"sim.faults\[1\].kind: missing"),
+        ({"kind": "drop"}, r"sim.faults\[1\].frames: missing"),
+        ({"kind": "drop", "frames": []}, r"sim.faults\[1\].frames: must be a non-empty list"),
         ({"kind": "drop", "frames": ["Sync"], "node": "encoder1"}, "node: not used by kind drop"),
+        ({"kind": "drop", "frames": ["Sync"], "probability": 2}, r"probability: must be in"),
         ({"kind": "delay", "frames": ["Sync"]}, "exactly one of cycles"),
-        ({"kind": "silence", "node": "encoder9"}, r"sim.faults\[3\].node"),
+        ({"kind": "silence", "node": "encoder9"}, r"sim.faults\[1\].node: must be one of"),
         ({"kind": "driver_fault", "node": "driverL", "fault": "smoke"}, "fault: must be one of"),
         ({"kind": "babble", "frame_id": 0x800}, "11-bit"),
-        ({"kind": "bus_off", "start_s": 2, "end_s": 1}, "end_s"),
-        ({"kind": "drop", "frames": ["Sync"], "when": 3}, r"sim.faults\[3\].when: unknown key"),
+        ({"kind": "bus_off", "start_s": 2, "end_s": 1}, r"sim.faults\[1\].end_s"),
+        ({"kind": "drop", "frames": ["Sync"], "when": 3}, r"sim.faults\[1\].when: unknown key"),
+        ({"kind": "drop", "frames": ["WheelEncoder9"]}, "'WheelEncoder9' is not a frame"),
+        ("drop", r"sim.faults\[1\]: must be a mapping"),
     ]
+    good = {"kind": "silence", "node": "encoder1"}
     for entry, message in cases:
-        with pytest.raises(FaultError, match=message):
-            Fault.from_mapping(entry, "sim.faults[3]")
+        with pytest.raises(ConfigError, match=message) as info:
+            parsed_faults(good, entry)
+        assert "\n" not in str(info.value)
     injector = FaultInjector(default_catalog())
     with pytest.raises(FaultError, match="'WheelEncoder9' is not a frame"):
         injector.add(Fault("drop", frames=("WheelEncoder9",)))
+
+
+def test_the_schema_knows_the_injectors_nodes_causes_and_babble_defaults():
+    from ssmp_config import schema
+
+    assert tuple(DEVICE_NODES) == schema.SIM_DEVICE_NODES
+    assert schema.DRIVER_FAULT_CAUSES == DRIVER_FAULTS
+    assert set(schema.FAULT_KINDS) == {kind.value for kind in FaultKind}
+    assert (schema.BabbleFault().frame_id, schema.BabbleFault().frames_per_cycle) == (
+        Fault(FaultKind.BABBLE).frame_id,
+        Fault(FaultKind.BABBLE).frames_per_cycle,
+    )
 
 
 def test_settings_carry_faults_into_the_node():

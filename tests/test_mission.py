@@ -19,7 +19,7 @@ from firmware_py.runtime.mission import (
     RequestError,
     parse_request,
 )
-from firmware_py.trajectory import Circle, WaypointTrajectory
+from firmware_py.trajectory import Circle, RampedStart, Square, WaypointTrajectory
 
 
 def lap_csv(tmp_path: Path) -> Path:
@@ -44,6 +44,16 @@ def test_load_builds_the_trajectory_from_a_csv_or_a_spec(tmp_path: Path) -> None
     assert command.source == "circle"
 
 
+def test_a_requested_spec_is_the_configs_typed_section_starting_at_speed() -> None:
+    spec = {"kind": "square", "square": {"side": 4.0, "corner": "round", "corner_radius": 1.0}}
+    command = parse_request(json.dumps({"verb": "load", "trajectory": spec}))
+    assert command.trajectory == Square(side=4.0, corner="round", corner_radius=1.0)
+    ramped = parse_request(
+        json.dumps({"verb": "load", "trajectory": {"kind": "figure8", "start_ramp_s": 2.0}})
+    )
+    assert isinstance(ramped.trajectory, RampedStart)
+
+
 @pytest.mark.parametrize(
     ("line", "message"),
     [
@@ -65,6 +75,20 @@ def test_load_builds_the_trajectory_from_a_csv_or_a_spec(tmp_path: Path) -> None
         (
             '{"verb": "load", "trajectory": {"kind": "command"}}',
             "kind command is set in the config",
+        ),
+        ('{"verb": "load", "trajectory": {}}', r"load: trajectory\.kind is missing"),
+        (
+            '{"verb": "load", "trajectory": {"kind": "circle", "circle": {"radius": 1, "r": 2}}}',
+            r"^load: trajectory\.circle\.r: unknown key",
+        ),
+        (
+            '{"verb": "load", "trajectory": {"kind": "square", "square": {"corner": "bevel"}}}',
+            r"^load: trajectory\.square\.corner: must be one of jump, stop-and-turn, round",
+        ),
+        (
+            '{"verb": "load", "trajectory": {"kind": "square", '
+            '"square": {"corner": "round", "corner_radius": 9}}}',
+            r"^load: trajectory\.square\.corner_radius",
         ),
     ],
 )

@@ -11,6 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_py.config import ConfigError
 from sim_bus.parameters import PlantParameters, SurfaceParameters
 from sim_bus.physical_parameters import (
     DEFAULT_MOTOR_TIME_CONSTANT_S,
@@ -23,6 +24,8 @@ from sim_bus.plant.integrate import rk4_step
 from sim_bus.plant.physical import DEFAULT_STEP_FRACTION, PhysicalPlant
 from sim_bus.plant.physical_dynamics import BASE_STATE_SIZE, TWIST, WHEEL_RATE
 from sim_bus.plant.tyre import SERIES_LIMIT, saturation_factor, tyre_force
+from ssmp_config.schema import SURFACE_PRESET_NAMES, PhysicalSection
+from ssmp_tools.settings import load_settings
 
 DT = 0.002  # the 500 Hz control period (s)
 TorqueProfile = Callable[[float], tuple[float, float]]
@@ -65,52 +68,66 @@ def test_presets_are_ordered_by_grip_and_stiffness() -> None:
     assert physical.motor_time_constant_s == DEFAULT_MOTOR_TIME_CONSTANT_S == 0.005
 
 
-def test_from_config_preset_name_overrides_and_full_mapping() -> None:
-    assert PhysicalParameters.from_config({}).surface == SURFACE_PRESETS["asphalt"]
-    by_name = PhysicalParameters.from_config({"surface": "ice", "bearing_viscous": 0.0})
+def physical_of(section: dict) -> PhysicalParameters:
+    """``sim.physical`` through the config's load, then built as the harness builds it."""
+    return PhysicalParameters.from_section(
+        load_settings(None, {"sim": {"physical": section}}).sim.physical
+    )
+
+
+def test_from_section_preset_name_overrides_and_full_mapping() -> None:
+    assert PhysicalParameters.from_section(PhysicalSection()) == PhysicalParameters.preset(
+        "asphalt"
+    )  # the schema's defaults are the parameters' defaults
+    by_name = physical_of({"surface": "ice", "bearing_viscous": 0.0})
     assert by_name.surface == SURFACE_PRESETS["ice"] and by_name.bearing_viscous == 0.0
-    overridden = PhysicalParameters.from_config(
+    overridden = physical_of(
         {"surface": {"preset": "grass", "mu": 0.5}, "motor_time_constant_s": 0.01}
     )
     assert overridden.surface.mu == 0.5
     assert overridden.surface.lateral_stiffness == SURFACE_PRESETS["grass"].lateral_stiffness
     assert overridden.motor_time_constant_s == 0.01
     full = {"mu": 0.7, "longitudinal_stiffness": 9, "lateral_stiffness": 8, "rolling_resistance": 0}
-    custom = PhysicalParameters.from_config({"surface": full, "com_height": 0.2}).surface
+    custom = physical_of({"surface": full, "com_height": 0.2}).surface
     assert (custom.mu, custom.longitudinal_stiffness, custom.lateral_stiffness) == (0.7, 9.0, 8.0)
     assert custom.name == "custom"
+    assert set(SURFACE_PRESET_NAMES) == set(SURFACE_PRESETS)
 
 
 @pytest.mark.parametrize(
     ("section", "named"),
     [
-        ({"surface": "mud"}, r"surface\.preset: unknown surface 'mud'"),
-        ({"surface": {"preset": "sand"}}, r"surface\.preset"),
+        (
+            {"surface": "mud"},
+            r"sim\.physical\.surface: must be one of asphalt, grass, ice; got 'mud'",
+        ),
+        ({"surface": {"preset": "sand"}}, r"sim\.physical\.surface\.preset: must be one of"),
         ({"surface": {"preset": "grass", "grip": 1.0}}, r"surface\.grip: unknown key"),
         (
             {"surface": {"mu": 0.5, "longitudinal_stiffness": 5, "rolling_resistance": 0.0}},
-            r"surface\.lateral_stiffness: missing",
+            r"sim\.physical\.surface\.lateral_stiffness: missing",
         ),
         ({"surface": {"preset": "grass", "mu": 0.0}}, r"surface\.mu: must be > 0"),
-        ({"surface": {"preset": "grass", "mu": "high"}}, r"surface\.mu: expected a number"),
+        ({"surface": {"preset": "grass", "mu": "high"}}, r"surface\.mu: must be a number"),
         ({"surface": {"preset": "ice", "lateral_stiffness": -1}}, r"surface\.lateral_stiffness"),
         (
             {"surface": {"preset": "ice", "rolling_resistance": math.nan}},
             r"surface\.rolling_resistance",
         ),
-        ({"surface": 3}, r"surface: expected a mapping"),
+        ({"surface": 3}, r"surface: must be a preset name or a mapping"),
         ({"motor_time_constant_s": -0.001}, r"motor_time_constant_s: must be >= 0"),
-        ({"bearing_viscous": True}, r"bearing_viscous: expected a number"),
-        ({"bearing_coulomb": math.inf}, r"bearing_coulomb: expected a finite number"),
+        ({"bearing_viscous": True}, r"bearing_viscous: must be a number"),
+        ({"bearing_coulomb": math.inf}, r"bearing_coulomb: must be finite"),
         ({"smoothing_velocity": 0.0}, r"smoothing_velocity: must be > 0"),
         ({"com_height": -0.1}, r"com_height: must be >= 0"),
         ({"load_transfer_time_constant_s": 0}, r"load_transfer_time_constant_s: must be > 0"),
-        ({"motor_lag": 0.005}, r"motor_lag: unknown key of the physical plant"),
+        ({"motor_lag": 0.005}, r"sim\.physical\.motor_lag: unknown key"),
     ],
 )
-def test_bad_parameters_raise_value_error_naming_the_key(section: dict, named: str) -> None:
-    with pytest.raises(ValueError, match=named):
-        PhysicalParameters.from_config(section)
+def test_bad_parameters_raise_one_line_naming_the_key(section: dict, named: str) -> None:
+    with pytest.raises(ConfigError, match=named) as info:
+        physical_of(section)
+    assert "\n" not in str(info.value)
 
 
 def test_constructor_and_inputs_refuse_bad_values() -> None:

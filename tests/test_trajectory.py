@@ -11,8 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from firmware_py.config import ConfigError, parse_section
 from firmware_py.trajectory import (
     Circle,
+    CommandLimits,
     Figure8,
     Square,
     Trajectory,
@@ -23,6 +25,7 @@ from firmware_py.trajectory import (
     natural_cubic_coefficients,
     wrap_angle,
 )
+from ssmp_config.schema import TrajectorySection
 
 STEP = 1e-4  # s, central-difference step
 PROPERTY = settings(max_examples=60, deadline=None)
@@ -483,6 +486,11 @@ def test_wrap_angle_edges() -> None:
 # factory
 
 
+def trajectory_of(raw: dict[str, object], override: str | None = None, **kwargs: object):
+    """A raw ``trajectory`` section parsed as a config's is, then built."""
+    return make_trajectory(parse_section(TrajectorySection, raw, "trajectory"), override, **kwargs)
+
+
 def test_factory_builds_each_kind(tmp_path: Path) -> None:
     write_csv(tmp_path / "lap.csv", smooth_waypoint_rows())
     section = {
@@ -491,33 +499,50 @@ def test_factory_builds_each_kind(tmp_path: Path) -> None:
         "square": {"side": 4.0, "corner": "round", "corner_radius": 1.0, "start": [0, 1]},
         "figure8": {"size": 3.0, "period": 20.0},
         "file": "lap.csv",
+        "start_ramp_s": 0.0,
     }
-    circle = make_trajectory(section, base_dir=tmp_path)
+    circle = trajectory_of(section, base_dir=tmp_path)
     assert circle == Circle(radius=5.0, angular_rate=0.2, centre=(1.0, 2.0), direction=-1)
-    assert make_trajectory(section, "square", base_dir=tmp_path) == Square(
+    assert trajectory_of(section, "square", base_dir=tmp_path) == Square(
         side=4.0, corner="round", corner_radius=1.0, start=(0.0, 1.0)
     )
-    assert make_trajectory({**section, "kind": "figure8"}) == Figure8(size=3.0, period=20.0)
-    from_file = make_trajectory({**section, "kind": "file"}, base_dir=tmp_path)
+    assert trajectory_of({**section, "kind": "figure8"}) == Figure8(size=3.0, period=20.0)
+    from_file = trajectory_of({**section, "kind": "file"}, base_dir=tmp_path)
     assert isinstance(from_file, WaypointTrajectory) and from_file.duration_s == 9.0
-    override_file = make_trajectory(section, str(tmp_path / "lap.csv"))
+    override_file = trajectory_of(section, str(tmp_path / "lap.csv"))
     assert isinstance(override_file, WaypointTrajectory)
-    assert make_trajectory({"kind": "square"}) == Square()
+
+
+def test_schema_defaults_are_the_trajectory_classes_defaults() -> None:
+    unramped = {"start_ramp_s": 0.0}
+    assert trajectory_of({"kind": "circle", **unramped}) == Circle()
+    assert trajectory_of({"kind": "square", **unramped}) == Square()
+    assert trajectory_of({"kind": "figure8", **unramped}) == Figure8()
+    assert trajectory_of({"kind": "command"}).limits == CommandLimits()
 
 
 @pytest.mark.parametrize(
     ("section", "override", "pattern"),
     [
         ({"kind": "circle", "circle": {"rad": 5}}, None, r"^trajectory\.circle\.rad: unknown key"),
-        ({"kind": "square", "square": {"speed": 0}}, None, r"^trajectory\.square\.speed must be >"),
+        (
+            {"kind": "square", "square": {"speed": 0}},
+            None,
+            r"^trajectory\.square\.speed: must be >",
+        ),
         ({"kind": "circle", "figure8": {"period": "x"}}, None, r"^trajectory\.figure8\.period"),
         ({"kind": "circle", "circle": {"centre": [0, None]}}, None, r"trajectory\.circle\.centre"),
+        ({"kind": "circle", "circle": {"direction": 2}}, None, r"^trajectory\.circle\.direction"),
         ({"kind": "circle", "speed": 1}, None, r"^trajectory\.speed: unknown key"),
-        ({"kind": "helix"}, None, r"^trajectory\.kind must be one of .*'helix'"),
-        ({}, None, r"^trajectory\.kind is missing"),
+        ({"kind": "helix"}, None, r"^trajectory\.kind: must be one of .*'helix'"),
+        (
+            {"kind": "circle", "square": {"corner": "round", "corner_radius": 6.0}},
+            None,
+            r"^trajectory\.square\.corner_radius",
+        ),
         ({"kind": "file"}, None, r"^trajectory\.file is missing"),
-        ({"kind": "file", "file": 3}, None, r"^trajectory\.file must be a CSV path"),
-        ({"kind": "circle", "circle": [1, 2]}, None, r"^trajectory\.circle must be a mapping"),
+        ({"kind": "file", "file": 3}, None, r"^trajectory\.file: must be a string"),
+        ({"kind": "circle", "circle": [1, 2]}, None, r"^trajectory\.circle: must be a mapping"),
         ({"kind": "circle"}, "", r"^--trajectory must be one of"),
         ({"kind": "circle"}, "no/such/file.csv", r"no/such/file\.csv: cannot read"),
     ],
@@ -525,8 +550,9 @@ def test_factory_builds_each_kind(tmp_path: Path) -> None:
 def test_factory_errors_name_the_key(
     section: dict[str, object], override: str | None, pattern: str
 ) -> None:
-    with pytest.raises(TrajectoryError, match=pattern):
-        make_trajectory(section, override)
+    with pytest.raises((ConfigError, TrajectoryError), match=pattern) as info:
+        trajectory_of(section, override)
+    assert "\n" not in str(info.value)
 
 
 # -- ramped start -----------------------------------------------------------------------------
@@ -559,9 +585,9 @@ def test_ramped_start_is_at_rest_then_at_full_speed():
 
 
 def test_factory_wraps_with_start_ramp_and_rejects_negative():
-    from firmware_py.trajectory import RampedStart, TrajectoryError, make_trajectory
+    from firmware_py.trajectory import RampedStart
 
-    assert isinstance(make_trajectory({"kind": "circle", "start_ramp_s": 2.0}), RampedStart)
-    assert not isinstance(make_trajectory({"kind": "circle", "start_ramp_s": 0.0}), RampedStart)
-    with pytest.raises(TrajectoryError, match="start_ramp_s"):
-        make_trajectory({"kind": "circle", "start_ramp_s": -1})
+    assert isinstance(trajectory_of({"kind": "circle", "start_ramp_s": 2.0}), RampedStart)
+    assert not isinstance(trajectory_of({"kind": "circle", "start_ramp_s": 0.0}), RampedStart)
+    with pytest.raises(ConfigError, match=r"^trajectory\.start_ramp_s: must be >= 0"):
+        trajectory_of({"kind": "circle", "start_ramp_s": -1})

@@ -4,8 +4,11 @@ Three pieces, none of which touches a socket or a clock:
 
 - :func:`parse_request` turns one JSON line into a typed :class:`MissionCommand` or raises
   :class:`RequestError` with a one-line message naming the problem. ``load`` builds its
-  trajectory here (with :func:`firmware_py.trajectory.make_trajectory`), on the server's thread,
-  so a CSV is read and checked before the control loop sees anything.
+  trajectory here, on the server's thread: the requested section is parsed into the same typed
+  :class:`~ssmp_config.schema.TrajectorySection` as a config's, by the same validation
+  (:func:`firmware_py.config.parse_section`), and built with
+  :func:`firmware_py.trajectory.make_trajectory`, so a CSV is read and checked before the
+  control loop sees anything.
 - :class:`Mission` is the pure state machine of the mission (IDLE → LOADED → ACTIVE ⇄ PAUSED):
   given a command and the supervisor state it says whether the request is accepted and what the
   loop must do (:class:`Effect`). A rejected request changes nothing.
@@ -37,10 +40,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from firmware_py.config import ConfigError, parse_section
 from firmware_py.trajectory import Trajectory, TrajectoryError, make_trajectory
+from ssmp_config.schema import TrajectorySection
 
 VERBS = ("load", "start", "pause", "resume", "stop", "status", "reset")
 LOAD_KEYS = ("path", "trajectory")
+LOADABLE_KINDS = ("circle", "square", "figure8", "file")
 COMMON_KEYS = ("verb", "id")
 
 
@@ -154,20 +160,33 @@ def _load_trajectory(data: Mapping[str, Any]) -> tuple[Trajectory, str]:
     given = [key for key in LOAD_KEYS if key in data]
     if len(given) != 1:
         raise RequestError("load needs exactly one of path (a CSV) or trajectory (a spec)")
+    if given[0] == "path":
+        path = data["path"]
+        if not isinstance(path, str) or not Path(path).is_absolute():
+            raise RequestError(f"load.path must be an absolute CSV path, got {path!r}")
+        section = TrajectorySection(kind="file", file=path, start_ramp_s=0.0)
+        return _built(section), path
+    spec = data["trajectory"]
+    if not isinstance(spec, Mapping):
+        raise RequestError(
+            f"load.trajectory must be a trajectory section (a JSON object), got {spec!r}"
+        )
+    if "kind" not in spec:
+        raise RequestError(
+            f"load: trajectory.kind is missing; expected one of {', '.join(LOADABLE_KINDS)}"
+        )
+    if spec["kind"] == "command":
+        raise RequestError("load.trajectory: kind command is set in the config, not loaded")
+    try:  # a loaded path starts at speed unless the request asks for a start ramp
+        section = parse_section(TrajectorySection, {"start_ramp_s": 0.0, **spec}, "trajectory")
+    except ConfigError as exc:
+        raise RequestError(f"load: {exc}") from None
+    return _built(section), section.kind
+
+
+def _built(section: TrajectorySection) -> Trajectory:
     try:
-        if given[0] == "path":
-            path = data["path"]
-            if not isinstance(path, str) or not Path(path).is_absolute():
-                raise RequestError(f"load.path must be an absolute CSV path, got {path!r}")
-            return make_trajectory({"kind": "file", "file": path}), path
-        spec = data["trajectory"]
-        if not isinstance(spec, Mapping):
-            raise RequestError(
-                f"load.trajectory must be a trajectory section (a JSON object), got {spec!r}"
-            )
-        if spec.get("kind") == "command":
-            raise RequestError("load.trajectory: kind command is set in the config, not loaded")
-        return make_trajectory(spec), str(spec.get("kind"))
+        return make_trajectory(section)
     except TrajectoryError as exc:
         raise RequestError(f"load: {exc}") from None
 

@@ -39,7 +39,6 @@ from dataclasses import dataclass
 
 from firmware_py.trajectory.base import (
     TrajectoryError,
-    TrajectoryParameterError,
     TrajectorySample,
     check_sample_time,
     real_parameter,
@@ -122,20 +121,6 @@ class CommandLimits:
                 "CommandLimits", field.name, value, unit=units[field.name], positive=True
             )
             object.__setattr__(self, field.name, number)
-
-    @classmethod
-    def from_mapping(cls, section: Mapping[str, object], where: str) -> CommandLimits:
-        """Build from a config mapping; errors name ``where.key`` (``trajectory.command.x``)."""
-        accepted = [f.name for f in dataclasses.fields(cls)]
-        for key in section:
-            if key not in accepted:
-                raise TrajectoryError(
-                    f"{where}.{key}: unknown key; expected one of {', '.join(accepted)}"
-                )
-        try:
-            return cls(**{str(k): v for k, v in section.items()})  # type: ignore[arg-type]
-        except TrajectoryParameterError as exc:
-            raise TrajectoryError(f"{where}.{exc.key} {exc.problem}") from exc
 
 
 @dataclass

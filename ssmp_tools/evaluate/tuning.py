@@ -7,7 +7,7 @@ import os
 import tempfile
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -144,7 +144,7 @@ def calibrate_track_scale(job: TrackCalibration) -> float:
             {"sim": {"plant": "physical", "physical": {"surface": preset}}},
         )
     )
-    circle = make_trajectory({"kind": "circle", "circle": settings.trajectory.circle})
+    circle = make_trajectory(replace(settings.trajectory, kind="circle", start_ramp_s=0.0))
     nominal = circle.sample(job.ramp_s + job.settle_s)
     v, omega = nominal.v, nominal.omega
     platform = settings.platform
