@@ -14,7 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import platform_parameters
+from firmware_py.config import platform_parameters, settings_of
 from firmware_py.model.constraint_set import PAPER_SETS, ConstraintSet
 from firmware_py.model.feasibility import analyse
 from ssmp_tools.console import ProgressBar
@@ -90,7 +90,7 @@ def reproduce_paper(
         f"Ideal plant (constrained model of the same set, same wheel–ground resistance), "
         f"direct link (the control core alone, as in the paper), "
         f"{reports[0]['duration_s']:.0f} s per run at {reports[0]['control_rate_hz']:g} Hz, start "
-        f"offset {cfg['sim']['initial_offset']} (forward m, lateral m, heading rad).\n"
+        f"offset {list(settings_of(cfg).sim.initial_offset)} (forward m, lateral m, heading rad).\n"
         "Reproduce: `ssmp reproduce-paper --out DIR`.\n\n"
     )
     (out_dir / "results.md").write_text(header + table + "\n", encoding="utf-8")

@@ -19,6 +19,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from firmware_py.config import settings_of
 from ssmp_tools.settings import load_config
 
 TARGET_KB_PER_TICK = 0.2
@@ -47,7 +48,7 @@ def run(
     from ssmp_tools.simulation import run_simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s, "plant": plant}})
-    rate = cfg["controller"]["rate_hz"]
+    rate = settings_of(cfg).controller.rate_hz
     marks: dict[str, float] = {}
 
     def progress(fraction: float) -> None:

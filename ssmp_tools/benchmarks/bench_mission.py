@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +131,9 @@ def run(phase_s: float = 3.0, rate_hz: float = 500.0) -> dict[str, Any]:
         },
     )
     results: dict[str, Any] = {"rate_hz": rate_hz, "phase_s": phase_s}
-    section = {**cfg["bus"], "interface": "virtual", "channel": f"ssmp-bench-{os.getpid()}"}
+    section = replace(
+        settings_of(cfg).bus, interface="virtual", channel=f"ssmp-bench-{os.getpid()}"
+    )
     codec = Codec.default()
     clock = RealClock()
     ticks: list[tuple[float, float, int]] = []  # (tick start, lateness s, misses so far)

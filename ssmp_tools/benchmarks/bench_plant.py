@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from firmware_py.config import settings_of
 from ssmp_tools.settings import load_config
 
 TARGET_RTF = 20.0
@@ -202,7 +203,8 @@ def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     finally:
         SimulatorNode.handle = original_handle  # type: ignore[method-assign]
-    ticks = duration_s * cfg["controller"]["rate_hz"]
+    rate = settings_of(cfg).controller.rate_hz
+    ticks = duration_s * rate
     simulator_us = simulator_s[0] / ticks * 1e6
     firmware_us = wall / ticks * 1e6 - simulator_us
     simulator_cpu_us = simulator_s[1] / ticks * 1e6
@@ -214,7 +216,7 @@ def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
         "real_time_factor_cpu": duration_s / cpu,
         "simulator_side_us_per_tick": simulator_us,
         "firmware_side_us_per_tick": firmware_us,
-        "rtf_bound_with_a_free_simulator": 1e6 / cfg["controller"]["rate_hz"] / firmware_us,
+        "rtf_bound_with_a_free_simulator": 1e6 / rate / firmware_us,
         "interface": "lockstep",
         "plant": plant,
         "simulated_s": duration_s,

@@ -17,6 +17,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from firmware_py.config import settings_of
+
 Runner = Callable[[Mapping[str, Any], float | None], dict[str, Any]]
 
 
@@ -25,10 +27,11 @@ def _estimator(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, An
 
     del duration_s  # a stage benchmark: fixed sample counts
 
+    settings = settings_of(cfg)
     return bench_estimator.run(
-        counts_per_rev=cfg["estimator"]["counts_per_rev"],
-        timer_hz=cfg["estimator"]["timer_hz"],
-        sample_hz=cfg["controller"]["rate_hz"],
+        counts_per_rev=settings.estimator.counts_per_rev,
+        timer_hz=settings.estimator.timer_hz,
+        sample_hz=settings.controller.rate_hz,
     )
 
 
@@ -56,7 +59,7 @@ def _safety(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
 def _plant(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_plant
 
-    return bench_plant.run(cfg["sim"]["duration_s"] if duration_s is None else duration_s)
+    return bench_plant.run(settings_of(cfg).sim.duration_s if duration_s is None else duration_s)
 
 
 def _loop(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
@@ -80,7 +83,7 @@ MEMORY_DEFAULT_S = 1000.0  # simulated seconds of the memory benchmark (its targ
 def _mission(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_mission
 
-    rate = cfg["controller"]["rate_hz"]
+    rate = settings_of(cfg).controller.rate_hz
     if duration_s is None:
         return bench_mission.run(rate_hz=rate)
     return bench_mission.run(phase_s=duration_s / 4.0, rate_hz=rate)  # four phases

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.config import settings_of
 from firmware_py.model.parameters import GroundModel
 from firmware_py.runtime.loop import TickResult
 from sim_bus.physical_parameters import SURFACE_PRESETS, TyreSurface
@@ -95,7 +96,7 @@ def convergence_trace(
         },
     }
     cfg = load_config(cfg_path, overrides)
-    if not cfg["controller"]["ground_estimation"]["enabled"]:
+    if not settings_of(cfg).controller.ground_estimation.enabled:
         raise ValueError("controller.ground_estimation.enabled: false, there is nothing to trace")
     times: list[float] = []
     lateral: list[float] = []

@@ -11,7 +11,7 @@ from concurrent.futures import Executor, as_completed
 from pathlib import Path
 from typing import Any
 
-from firmware_py.config import dump
+from firmware_py.config import dump, settings_of
 from sim_bus.physical_parameters import SURFACE_PRESETS
 from ssmp_tools.console import ProgressBar
 from ssmp_tools.evaluate.cluster import job_executor
@@ -140,7 +140,7 @@ def evaluate(
             for level in surfaces
         ]
 
-    default_set = resolved["controller"]["constraint_set"]
+    default_set = settings_of(resolved).controller.constraint_set
     first = []
     if "factitious" in controllers:
         first.append(Configuration("factitious", default_set, recommended=True))
