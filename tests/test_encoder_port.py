@@ -20,6 +20,7 @@ from firmware_py.estimation.encoder_port import (
 )
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node, speed_profile
 from hal.e2e import ALIVE_COUNTER_MODULUS as E2E_ALIVE_MODULUS
+from ssmp_config.schema import EstimatorSection
 
 CPR = 4096
 STEP = 2.0 * math.pi / CPR
@@ -220,22 +221,14 @@ def test_bad_wheel_now_and_config_are_rejected() -> None:
 
 
 def test_config_from_the_estimator_section() -> None:
-    section = {
-        "counts_per_rev": 2048,
-        "timer_hz": 1.0e6,
-        "max_edge_age_s": 0.3,
-        "stale_after_s": 0.05,
-        "wheel_signs": [1, -1, 1, -1],
-    }
-    config = EncoderPortConfig.from_mapping(section)
-    assert config.estimator.counts_per_rev == 2048 and config.estimator.stale_after_s == 0.05
-    assert config.wheel_signs == (1, -1, 1, -1)
-    with pytest.raises(EncoderPortError, match=r"unknown key.*gain"):
-        EncoderPortConfig.from_mapping({"counts_per_rev": 2048, "gain": 2})
-    with pytest.raises(EncoderPortError, match="counts_per_rev must be >= 1"):
-        EncoderPortConfig.from_mapping({"counts_per_rev": 0})
-    with pytest.raises(EncoderPortError, match="wheel_signs must be a list of 4"):
-        EncoderPortConfig.from_mapping({"counts_per_rev": 8, "wheel_signs": "+-+-"})
+    section = EstimatorSection(
+        counts_per_rev=2048, timer_hz=1.0e6, max_edge_age_s=0.3, stale_after_s=0.05
+    )
+    config = EncoderPortConfig.from_section(section)
+    assert config.estimator == MTParameters(
+        counts_per_rev=2048, timer_hz=1.0e6, max_edge_age_s=0.3, stale_after_s=0.05
+    )
+    assert config.wheel_signs == (1, 1, 1, 1)
 
 
 def test_the_plain_int_path_gives_what_the_sample_path_gives_on_random_streams() -> None:

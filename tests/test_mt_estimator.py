@@ -516,15 +516,11 @@ def test_bad_parameters_raise_naming_the_key(changes: dict[str, object], fragmen
         MTParameters(**kwargs)  # type: ignore[arg-type]
 
 
-def test_parameters_from_mapping() -> None:
-    params = MTParameters.from_mapping({"counts_per_rev": 2048, "stale_after_s": 0.05})
+def test_parameters_derived_steps() -> None:
+    params = MTParameters(counts_per_rev=2048, stale_after_s=0.05)
     assert params.counts_per_rev == 2048 and params.stale_after_s == 0.05
     assert params.step_rad == pytest.approx(2 * math.pi / 2048)
     assert params.time_wrap_s == pytest.approx(16.777216)
-    with pytest.raises(EstimatorParameterError, match=r"unknown key.*colour"):
-        MTParameters.from_mapping({"counts_per_rev": 1, "colour": "red"})
-    with pytest.raises(EstimatorParameterError, match="counts_per_rev is required"):
-        MTParameters.from_mapping({})
 
 
 @pytest.mark.parametrize(

@@ -14,6 +14,7 @@ import can
 import numpy as np
 import pytest
 
+from firmware_py.estimation import MTParameters
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from hal.clock import SimClock
 from hal.codec import Codec, DecodedFrame
@@ -206,7 +207,7 @@ def test_encoder_frames_carry_the_plant_wheel_angles():
 
 
 def test_the_firmware_estimator_recovers_the_plant_wheel_motion():
-    port = EncoderPort(EncoderPortConfig.from_mapping({"counts_per_rev": CPR}))
+    port = EncoderPort(EncoderPortConfig(MTParameters(counts_per_rev=CPR)))
     with lockstep() as fw:
         first_angle: list[float] | None = None
         start_truth = None

@@ -23,7 +23,6 @@ from firmware_py.estimation import (
     MTParameters,
     VelocityEstimate,
 )
-from firmware_py.estimation.params import EstimatorParameterError
 from ssmp_config.schema import EstimatorSection
 
 WHEEL_COUNT = 4
@@ -86,11 +85,9 @@ class EncoderPortConfig:
             )
 
     @classmethod
-    def from_section(cls, section: EstimatorSection | Mapping[str, Any]) -> EncoderPortConfig:
-        """From the typed, validated ``estimator`` section (no checks again), or from a raw
-        mapping (:meth:`from_mapping`)."""
-        if not isinstance(section, EstimatorSection):
-            return cls.from_mapping(section)
+    def from_section(cls, section: EstimatorSection) -> EncoderPortConfig:
+        """From the typed, validated ``estimator`` section (no checks again); every wheel
+        mounted with sign +1."""
         return cls(
             estimator=MTParameters(
                 counts_per_rev=section.counts_per_rev,
@@ -99,21 +96,6 @@ class EncoderPortConfig:
                 stale_after_s=section.stale_after_s,
             )
         )
-
-    @classmethod
-    def from_mapping(cls, section: Mapping[str, Any]) -> EncoderPortConfig:
-        """From the ``estimator`` config section (MTParameters keys plus optional wheel_signs)."""
-        if not isinstance(section, Mapping):
-            raise EncoderPortError(f"estimator must be a mapping, got {type(section).__name__}")
-        rest = dict(section)
-        signs = rest.pop("wheel_signs", (1, 1, 1, 1))
-        if isinstance(signs, str) or not hasattr(signs, "__len__"):
-            raise EncoderPortError(f"estimator.wheel_signs must be a list of 4, got {signs!r}")
-        try:
-            params = MTParameters.from_mapping(rest)
-        except EstimatorParameterError as exc:
-            raise EncoderPortError(str(exc)) from exc
-        return cls(estimator=params, wheel_signs=tuple(signs))  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True, slots=True)

@@ -8,8 +8,7 @@ wheel angle.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 
@@ -75,21 +74,3 @@ class MTParameters:
     def time_wrap_s(self) -> float:
         """Node time after which ``EdgeTime`` wraps (s): 16.777216 s for 2^24 ticks at 1 MHz."""
         return self.time_modulus / self.timer_hz
-
-    @classmethod
-    def from_mapping(cls, section: Mapping[str, Any]) -> MTParameters:
-        """Build from a config section (``estimator``); unknown keys are errors."""
-        if not isinstance(section, Mapping):
-            raise EstimatorParameterError(
-                f"estimator must be a mapping, got {type(section).__name__}"
-            )
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(str(k) for k in section if k not in known)
-        if unknown:
-            raise EstimatorParameterError(
-                f"estimator: unknown key(s) {', '.join(unknown)} "
-                f"(known: {', '.join(sorted(known))})"
-            )
-        if "counts_per_rev" not in section:
-            raise EstimatorParameterError("estimator.counts_per_rev is required")
-        return cls(**dict(section))

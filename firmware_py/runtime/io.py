@@ -68,7 +68,7 @@ class FirmwareIO:
         self,
         bus: can.BusABC,
         codec: Codec,
-        estimator_section: EstimatorSection | Mapping[str, Any],
+        estimator_section: EstimatorSection,
         drivers: DriverSet,
         timestamps: KernelTimestamps | None = None,
         safety: TickSafety | None = None,
