@@ -38,7 +38,7 @@ def run_plant(cfg: Settings | Mapping[str, Any], bus_spec: str | None = None) ->
     try:
         with open_node_bus(conf, section, SIMULATED_NODES) as bus:
             node = simulator_node(conf, plant, bus, RealClock())
-            for result in apply_realtime(conf.sim.realtime, name="sim.realtime"):
+            for result in apply_realtime(conf.sim.realtime):
                 state = "applied" if result.applied else "not applied"
                 print(f"ssmp plant: {result.name} {state}: {result.message}", file=sys.stderr)
 

@@ -8,12 +8,13 @@ import os
 import re
 import resource
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from firmware_py.config import load_config
+from firmware_py.config import ConfigError, load_config, parse_section, settings_of
 from firmware_py.runtime.realtime import (
     MCL_CURRENT,
     MCL_FUTURE,
@@ -27,18 +28,17 @@ from firmware_py.runtime.realtime import (
     libc_mlockall,
     thaw_gc,
 )
+from ssmp_config.schema import RealtimeSection
 
 VEHICLE = Path(__file__).resolve().parents[1] / "config" / "vehicle.yaml"
-OFF: dict[str, Any] = {
-    "sched_fifo_priority": None,
-    "mlockall": False,
-    "cpu_affinity": None,
-    "gc_freeze": False,
-}
+OFF = RealtimeSection(sched_fifo_priority=None, mlockall=False, cpu_affinity=None, gc_freeze=False)
 
 
-def section(**changes: Any) -> dict[str, Any]:
-    return {**OFF, **changes}
+def section(**changes: Any) -> RealtimeSection:
+    """The typed section with ``changes`` (a list of CPUs becomes the settings' tuple)."""
+    if changes.get("cpu_affinity") is not None:
+        changes["cpu_affinity"] = tuple(changes["cpu_affinity"])
+    return replace(OFF, **changes)
 
 
 def refusing(code: int) -> Any:
@@ -270,7 +270,6 @@ def test_no_gc_in_loop_removes_its_callback(restore_gc: None) -> None:
 
 def test_only_requested_settings_give_results_in_a_fixed_order(restore_gc: None) -> None:
     assert apply_realtime(OFF) == []
-    assert apply_realtime({}) == []
     mask = {0, 1}
     fake = OsCalls(
         sched_setscheduler=lambda *_a: None,
@@ -325,7 +324,7 @@ def test_required_names_select_which_failures_stop_the_start() -> None:
     ("bad", "message"),
     [
         ({"sched_fifo": 80}, r"runtime\.realtime\.sched_fifo: unknown key"),
-        ({"sched_fifo_priority": 0}, r"sched_fifo_priority: must be an integer in \[1, 99\]"),
+        ({"sched_fifo_priority": 0}, r"sched_fifo_priority: must be in \[1, 99\], got 0"),
         ({"sched_fifo_priority": 100}, r"got 100"),
         ({"sched_fifo_priority": True}, r"got True"),
         ({"sched_fifo_priority": "80"}, r"got '80'"),
@@ -336,12 +335,13 @@ def test_required_names_select_which_failures_stop_the_start() -> None:
     ],
 )
 def test_malformed_sections_are_one_line_errors(bad: dict[str, Any], message: str) -> None:
-    with pytest.raises(RealtimeConfigError, match=message):
-        apply_realtime(section(**bad))
+    with pytest.raises(ConfigError, match=message) as info:
+        parse_section(RealtimeSection, bad, "runtime.realtime")
+    assert "\n" not in str(info.value)
 
 
 def test_the_vehicle_config_requests_all_four_settings() -> None:
     cfg = load_config(VEHICLE)
-    request = RealtimeRequest.from_section(cfg["runtime"]["realtime"])
+    request = RealtimeRequest.from_settings(settings_of(cfg).runtime.realtime)
     assert request.requested == ("sched_fifo_priority", "mlockall", "cpu_affinity", "gc_freeze")
     assert request.cpu_affinity == (1,)

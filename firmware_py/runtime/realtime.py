@@ -23,14 +23,13 @@ import gc
 import os
 import resource
 import time
-from collections.abc import Callable, Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass
 from typing import Any
 
 from ssmp_config.schema import RealtimeSection
 
 SETTINGS = ("sched_fifo_priority", "mlockall", "cpu_affinity", "gc_freeze")
-SECTION = "runtime.realtime"
 
 # <sys/mman.h> on Linux for x86, ARM, RISC-V (alpha, powerpc and sparc use other values).
 MCL_CURRENT = 1
@@ -44,7 +43,7 @@ _POLICY_NAMES = {
 
 
 class RealtimeConfigError(ValueError):
-    """The ``runtime.realtime`` section is malformed (message names the key and value)."""
+    """A caller asked for an unknown setting (``required``); the message names it."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,48 +106,6 @@ class RealtimeRequest:
             gc_freeze=section.gc_freeze,
         )
 
-    @classmethod
-    def from_section(cls, section: Mapping[str, Any], name: str = SECTION) -> RealtimeRequest:
-        """Check a raw or resolved section (called ``name`` in errors); missing keys are not
-        requested, unknown keys errors."""
-        unknown = [key for key in section if key not in SETTINGS]
-        if unknown:
-            raise RealtimeConfigError(
-                f"{name}.{unknown[0]}: unknown key (known keys: {', '.join(SETTINGS)})"
-            )
-        priority = section.get("sched_fifo_priority")
-        if priority is not None and (
-            isinstance(priority, bool) or not isinstance(priority, int) or not 1 <= priority <= 99
-        ):
-            raise RealtimeConfigError(
-                f"{name}.sched_fifo_priority: must be an integer in [1, 99] or null, "
-                f"got {priority!r}"
-            )
-        for key in ("mlockall", "gc_freeze"):
-            if not isinstance(section.get(key, False), bool):
-                raise RealtimeConfigError(
-                    f"{name}.{key}: must be true or false, got {section[key]!r}"
-                )
-        cpus = section.get("cpu_affinity")
-        if cpus is not None:
-            if not isinstance(cpus, list | tuple) or not cpus:
-                raise RealtimeConfigError(
-                    f"{name}.cpu_affinity: must be a non-empty list of CPU numbers or null, "
-                    f"got {cpus!r}"
-                )
-            for index, cpu in enumerate(cpus):
-                if isinstance(cpu, bool) or not isinstance(cpu, int) or cpu < 0:
-                    raise RealtimeConfigError(
-                        f"{name}.cpu_affinity[{index}]: must be a CPU number >= 0, got {cpu!r}"
-                    )
-            cpus = tuple(sorted(set(cpus)))
-        return cls(
-            sched_fifo_priority=priority,
-            mlockall=section.get("mlockall", False),
-            cpu_affinity=cpus,
-            gc_freeze=section.get("gc_freeze", False),
-        )
-
     @property
     def requested(self) -> tuple[str, ...]:
         """Config keys of the settings asked for, in the order they are applied."""
@@ -162,22 +119,18 @@ class RealtimeRequest:
 
 
 def apply_realtime(
-    section: RealtimeSection | Mapping[str, Any],
+    section: RealtimeSection,
     *,
     required: bool | Collection[str] = False,
     os_calls: OsCalls | None = None,
-    name: str = SECTION,
 ) -> list[RealtimeResult]:
-    """Apply every requested setting of ``section`` (the typed settings' section, or a raw
-    mapping, checked here); one result per request, in SETTINGS order.
+    """Apply every requested setting of the typed section (``runtime.realtime`` or
+    ``sim.realtime``, validated at load); one result per request, in SETTINGS order.
 
     ``required``: True (every requested setting) or a collection of config keys.  If any required
     setting was not applied, :class:`RealtimeRequirementError` is raised after all were tried.
     """
-    if isinstance(section, RealtimeSection):
-        request = RealtimeRequest.from_settings(section)
-    else:
-        request = RealtimeRequest.from_section(section, name)
+    request = RealtimeRequest.from_settings(section)
     calls = os_calls or OsCalls()
     if isinstance(required, bool):
         must = set(request.requested) if required else set()
