@@ -410,7 +410,11 @@ def test_settings_defaults_and_ignored_plant_keys():
         ({"faults": [{"kind": "drop", "frames": ["Nope"]}]}, r"sim.faults\[0\].frames"),
         (
             {"faults": [{"kind": "drop", "frames": ["Sync"]}, {"kind": "drop", "probability": 2}]},
-            r"sim.faults\[1\].probability",
+            r"sim.faults\[1\].frames: missing",
+        ),
+        (
+            {"faults": [{"kind": "drop", "frames": ["Sync"], "probability": 2}]},
+            r"sim.faults\[0\].probability: must be in \[0.0, 1.0\], got 2",
         ),
     ],
 )
