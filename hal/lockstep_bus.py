@@ -162,10 +162,16 @@ class FrameChannel:
 
     def _deliver(self, sender: FrameEndpoint, frame: Frame) -> None:
         frame_id = frame[0]
+        handlers = []
         for peer in self._endpoints:
             ids = peer._ids
             if (ids is None or frame_id in ids) and (peer is not sender or peer.receive_own):
-                peer._queue.append(frame)
+                if peer._handler is None:
+                    peer._queue.append(frame)
+                else:
+                    handlers.append(peer._handler)
+        for handler in handlers:
+            handler(frame)
 
 
 class FrameEndpoint:
@@ -178,8 +184,15 @@ class FrameEndpoint:
         self.receive_own = receive_own
         self._ids: frozenset[int] | None = None
         self._queue: deque[Frame] = deque()
+        self._handler: Callable[[Frame], None] | None = None
         self._open = True
         self.set_receive_ids(receive_ids)
+
+    def answer_with(self, handler: Callable[[Frame], None] | None) -> None:
+        """Hand each frame this endpoint receives to ``handler`` within the sender's ``send``
+        (after every queuing endpoint has it) instead of queuing it; None: queue again. The
+        simulator node answers a Sync this way, so the answers wait when the firmware reads."""
+        self._handler = handler
 
     @property
     def receive_ids(self) -> frozenset[int] | None:

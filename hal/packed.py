@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import struct
 from collections import Counter
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any
 
 import can
@@ -58,12 +58,27 @@ from hal.frames import (
 )
 
 Frame = tuple[int, bytes]  # (11-bit frame id, 8 payload bytes): the in-process frame
+EXTENDED_FLAG = 0x8000_0000  # received ids in SocketCAN's can_id convention: CAN_EFF_FLAG
+REMOTE_FLAG = 0x4000_0000  # CAN_RTR_FLAG
+ERROR_FLAG = 0x2000_0000  # CAN_ERR_FLAG (error class bits below it)
+ID_MASK = 0x1FFF_FFFF  # the id (or error class) without the flags
 FrameEncoder = Callable[..., Frame]
 Values = tuple[int | float, ...]
 
 _STRUCT_CODES = {1: "B", 2: "H", 4: "I", 8: "Q"}
 
-__all__ = ["Frame", "FrameEncoder", "PackedCodec", "cell_layout", "from_message", "to_message"]
+__all__ = [
+    "ERROR_FLAG",
+    "EXTENDED_FLAG",
+    "ID_MASK",
+    "REMOTE_FLAG",
+    "Frame",
+    "FrameEncoder",
+    "PackedCodec",
+    "cell_layout",
+    "from_message",
+    "to_message",
+]
 
 
 def to_message(frame: Frame, timestamp: float = 0.0) -> can.Message:
@@ -315,6 +330,51 @@ class PackedCodec:
             )
         return self._encoders[name](*values)
 
+    def encode_signals(self, name: str, signals: Mapping[str, float | int]) -> Frame:
+        """Frame ``name`` from a mapping of its payload signals (as :meth:`hal.codec.Codec.encode`:
+        :class:`EncodeError` naming the E2E, unknown or missing signals, or a bad value)."""
+        spec = self.frame(name)
+        names = spec.payload_signals
+        if len(signals) != len(names) or any(n not in signals for n in names):
+            given = set(signals)
+            e2e = sorted(given.intersection(E2E_SIGNALS))
+            if e2e:
+                raise EncodeError(
+                    f"{name}: {', '.join(e2e)} are set by the codec, do not pass them"
+                )
+            unknown = sorted(given - set(names))
+            if unknown:
+                raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
+            missing = sorted(set(names) - given)
+            raise EncodeError(f"{name}: missing signal(s) {', '.join(missing)}")
+        return self._encoders[name](*[signals[n] for n in names])
+
+    def ordered_encoder(self, name: str, fields: Sequence[str]) -> FrameEncoder:
+        """The encoder of frame ``name`` taking its payload values in ``fields`` order (the
+        frame's payload signals, each once); :class:`EncodeError` if ``fields`` differs."""
+        spec = self.frame(name)
+        payload = spec.payload_signals
+        if sorted(fields) != sorted(payload) or len(set(fields)) != len(fields):
+            raise EncodeError(
+                f"{name}: fields {', '.join(fields)} are not its payload signals "
+                f"({', '.join(payload)})"
+            )
+        encoder = self._encoders[name]
+        if tuple(fields) == tuple(payload):
+            return encoder
+        args = ", ".join(f"v{i}" for i in range(len(fields)))
+        ordered = ", ".join(f"v{list(fields).index(n)}" for n in payload)
+        source = f"def reordered({args}):\n    return _ENCODE({ordered})"
+        return _compile(source, "reordered", {"_ENCODE": encoder})
+
+    def reject_unknown(self, frame_id: int) -> None:
+        """Count a received frame no decoder takes: REMOTE_OR_ERROR_FRAME for a remote or
+        error frame (:data:`REMOTE_FLAG`, :data:`ERROR_FLAG`), else UNKNOWN_ID; returns None."""
+        where = f"0x{frame_id & ID_MASK:03X}"
+        if frame_id & (REMOTE_FLAG | ERROR_FLAG):
+            return self._reject(RejectReason.REMOTE_OR_ERROR_FRAME, where)
+        return self._reject(RejectReason.UNKNOWN_ID, where)
+
     def _compile_encoder(
         self,
         spec: FrameSpec,
@@ -365,7 +425,7 @@ class PackedCodec:
         decoder = self._decoders.get(frame_id)
         try:
             if decoder is None:
-                return self._reject(RejectReason.UNKNOWN_ID, f"0x{frame_id:03X}")
+                return self.reject_unknown(frame_id)
             return decoder(data)
         except Exception:  # a malformed object must not take the receive loop down
             return self._reject(RejectReason.MALFORMED, "?")

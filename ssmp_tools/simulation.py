@@ -238,7 +238,7 @@ def run_simulation(
         def observe(result: TickResult) -> None:
             nonlocal rejected_before
             if recorder_telemetry is not None:
-                rejected = sum(codec.rejections.values())
+                rejected = sum(loop.io.codec.rejections.values())
                 row = telemetry_row(result, loop, rejected - rejected_before, runtime)
                 recorder_telemetry.record(row)
                 rejected_before = rejected
@@ -289,7 +289,7 @@ def run_simulation(
     )
     report["supervisor"] = loop.fault_summary()
     if link != "direct":
-        report["rejected_frames"] = rejection_counts(codec)
+        report["rejected_frames"] = rejection_counts(loop.io.codec)
     if runtime is not None:
         report["final_speed_m_s"] = final_speed(record)
         report["commands"] = {

@@ -21,6 +21,7 @@ from hal.codec import Codec
 from hal.drivers.base import DriverError, DriverFault, DriverSide, DriverState, DriverStatus
 from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402 import Cia402Driver, build_drivers, consumed_cob_ids
+from hal.frame_port import MessagePort
 from sim_bus.cia402_drive import DrivePowerState
 from sim_bus.devices.cia402_device import Cia402DriveDevice
 from ssmp_config.schema import DriversSection
@@ -306,14 +307,14 @@ def test_build_drivers_on_a_lockstep_bus_feeds_the_network_without_a_notifier() 
         heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S,
         sdo_timeout_s=0.1,
     )
-    drivers = build_drivers(section, host_bus, None, torque_limit_nm=RATED_NM)
+    drivers = build_drivers(section, MessagePort(host_bus), None, torque_limit_nm=RATED_NM)
     try:
-        assert isinstance(drivers.frames, SynchronousFeed)
+        assert isinstance(drivers.frames, MessagePort)
         assert drivers._network.notifier is None
         assert all(d.drive.nmt_state == "OPERATIONAL" for d in devices.values())
         drive_bus.send(can.Message(arbitration_id=0x010, data=bytes(8), is_extended_id=False))
         other = drivers.frames.recv(0.0)  # a non-CANopen frame reaches the runtime
-        assert other is not None and other.arbitration_id == 0x010
+        assert other is not None and other[0] == 0x010
     finally:
         drivers.close()
         for device in devices.values():

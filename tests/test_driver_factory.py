@@ -13,8 +13,10 @@ import pytest
 from hal.codec import Codec
 from hal.drivers.base import DriverSide, DriverState
 from hal.drivers.cia402 import Cia402Driver
-from hal.drivers.factory import QueuedBus, make_drivers
+from hal.drivers.factory import make_drivers
 from hal.drivers.native import NativeDriver
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from sim_bus.cia402_drive import EmulatedCia402Drive
 from ssmp_config.schema import DriversSection
 
@@ -31,13 +33,14 @@ SECTION = DriversSection(
 
 
 def test_native_protocol_reads_frames_from_the_bus_itself():
-    """The runtime reads the bus itself (past filtered frames) and offers frames to the drivers."""
+    """The runtime reads the port itself and hands the drivers their frames' values."""
     with can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus:
+        port = MessagePort(bus)
         drivers = make_drivers(
-            replace(SECTION, protocol="native"), bus, Codec.default(), torque_limit_nm=40.0
+            replace(SECTION, protocol="native"), port, PackedCodec.default(), torque_limit_nm=40.0
         )
         assert all(isinstance(d, NativeDriver) for d in drivers.drivers.values())
-        assert isinstance(drivers.frames, QueuedBus) and drivers.frames.bus is bus
+        assert drivers.frames is port
         drivers.close()
 
 
@@ -52,7 +55,7 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
     ]
     bus = can.Bus(interface="virtual", channel=channel)
     other = can.Bus(interface="virtual", channel=channel)
-    drivers = make_drivers(SECTION, bus, Codec.default(), torque_limit_nm=8.0)
+    drivers = make_drivers(SECTION, MessagePort(bus), PackedCodec.default(), torque_limit_nm=8.0)
     try:
         assert drivers.protocol == "cia402"
         assert set(drivers.drivers) == {DriverSide.LEFT, DriverSide.RIGHT}
@@ -74,9 +77,9 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
         deadline = time.monotonic() + 2.0
         seen = None
         while time.monotonic() < deadline and seen is None:
-            msg = drivers.frames.recv(timeout=0.05)
-            if msg is not None and msg.arbitration_id == 0x010:
-                seen = msg
+            frame = drivers.frames.recv(timeout=0.05)
+            if frame is not None and frame[0] == 0x010:
+                seen = frame
         assert seen is not None
         drivers._network.sync.transmit()  # the drives answer SYNC with their status TPDO
         deadline = time.monotonic() + 2.0
@@ -99,4 +102,9 @@ def test_an_unknown_protocol_is_one_line_naming_the_registered_ones():
         can.Bus(interface="virtual", channel=f"f-{uuid.uuid4().hex}") as bus,
         pytest.raises(ValueError, match=r"drivers.protocol: unknown protocol 'x' .*cia402.*native"),
     ):
-        make_drivers(replace(SECTION, protocol="x"), bus, Codec.default(), torque_limit_nm=40.0)
+        make_drivers(
+            replace(SECTION, protocol="x"),
+            MessagePort(bus),
+            PackedCodec.default(),
+            torque_limit_nm=40.0,
+        )

@@ -7,6 +7,8 @@ from firmware_py.config import load_config
 from firmware_py.runtime.firmware import firmware_io
 from firmware_py.runtime.supervisor import FaultReason, State, Supervisor, SupervisorLimits
 from hal.codec import Codec
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from tests.test_frame_timestamps import ScriptedBus
 
 
@@ -14,7 +16,7 @@ def test_a_refused_torque_command_is_a_driver_fault_with_zero_torque() -> None:
     bus = ScriptedBus()
     sent: list = []
     bus.send = lambda msg, timeout=None: sent.append(msg)  # type: ignore[method-assign]
-    io = firmware_io(load_config(), bus, Codec.default())
+    io = firmware_io(load_config(), MessagePort(bus), PackedCodec.default())
     io.safety = None  # no torque ramp: the adapter itself must refuse
     io.command((19.0, 0.0), now=1.0, enable=True)  # no DriverStatus ever: not enabled
     assert io.driver_error is not None and "commanded while not enabled" in io.driver_error
@@ -39,7 +41,7 @@ def test_with_the_torque_ramp_a_drive_not_reported_enabled_gets_zero_torque() ->
     bus = ScriptedBus()
     sent: list = []
     bus.send = lambda msg, timeout=None: sent.append(msg)  # type: ignore[method-assign]
-    io = firmware_io(load_config(), bus, Codec.default())
+    io = firmware_io(load_config(), MessagePort(bus), PackedCodec.default())
     io.command((19.0, -7.0), now=1.0, enable=True)  # no DriverStatus ever: not enabled
     codec = Codec.default()
     torques = [codec.decode(m).signals["TorqueSetpoint"] for m in sent]

@@ -18,6 +18,8 @@ from firmware_py.config import load_config
 from firmware_py.runtime.firmware import firmware_io
 from hal.clock import SimClock
 from hal.codec import Codec
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from hal.timestamps import KernelTimestamps
 
 CPR = 4096
@@ -116,7 +118,7 @@ def _late_read(use_kernel_stamps: bool):
     bus, codec = ScriptedBus(), Codec.default()
     clock, wall = SimClock(10.0), FakeWall(1_000.12)
     stamps = KernelTimestamps(clock.now, wall=wall) if use_kernel_stamps else None
-    io = firmware_io(cfg, bus, codec, stamps)
+    io = firmware_io(cfg, MessagePort(bus), PackedCodec.default(), stamps)
     _queue_late_encoder_frames(bus, codec, wall_start=1_000.0)
     assert io.receive(clock.now()) == 3
     reading = io.wheel_readings(clock.now())[0]
@@ -164,7 +166,9 @@ def test_frames_that_arrived_before_the_sync_do_not_complete_the_cycle() -> None
     cfg = load_config()
     bus, codec = ScriptedBus(), Codec.default()
     clock, wall = SimClock(10.0), FakeWall(1_000.0)
-    io = firmware_io(cfg, bus, codec, KernelTimestamps(clock.now, wall=wall))
+    io = firmware_io(
+        cfg, MessagePort(bus), PackedCodec.default(), KernelTimestamps(clock.now, wall=wall)
+    )
     io.begin_cycle(10.0)
     for name in CYCLE:  # queued 1.5 ms before this tick's Sync
         bus.queue.append(_zero_frame(codec, name, 999.9985))
@@ -209,7 +213,7 @@ def test_polling_collect_waits_for_the_cycle_without_blocking() -> None:
     # every reading of this clock costs 0.1 ms, the receive budget's included: give it room
     cfg["safety"]["receive_max_time_s"] = 0.0019
     bus, codec, clock = LateBus(empty_polls=3), Codec.default(), TickingClock(10.0)
-    io = firmware_io(cfg, bus, codec)
+    io = firmware_io(cfg, MessagePort(bus), PackedCodec.default())
     io.begin_cycle(10.0)
     for name in CYCLE:
         bus.queue.append(_zero_frame(codec, name, 0.0))
@@ -221,8 +225,8 @@ def test_polling_collect_waits_for_the_cycle_without_blocking() -> None:
 
 def test_polling_collect_gives_up_at_the_collect_timeout() -> None:
     cfg = load_config()
-    bus, codec, clock = LateBus(empty_polls=10_000), Codec.default(), TickingClock(10.0)
-    io = firmware_io(cfg, bus, codec)
+    bus, clock = LateBus(empty_polls=10_000), TickingClock(10.0)
+    io = firmware_io(cfg, MessagePort(bus), PackedCodec.default())
     io.begin_cycle(10.0)
     assert io.receive(10.0, timeout=0.0005, poll_clock=clock) == 0
     assert not io.cycle_complete

@@ -15,6 +15,8 @@ from firmware_py.runtime.firmware import firmware_io
 from hal.bus import MAX_DROPPED_IN_A_ROW, readable_now, recv_queued
 from hal.clock import SimClock
 from hal.codec import Codec
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from ssmp_tools.simulation import run_simulation
 
 
@@ -90,7 +92,7 @@ def test_a_drain_reads_past_frames_the_receive_filters_drop() -> None:
     own = {"can_id": 0x030, "can_mask": 0x7F0, "extended": False}  # WheelEncoder1..4 only
     bus = SocketBackedBus(can_filters=[own])
     try:
-        io = firmware_io(load_config(), bus, codec)
+        io = firmware_io(load_config(), MessagePort(bus), PackedCodec.default())
         for wheel in (1, 2):
             bus.put(
                 codec.encode(
@@ -107,7 +109,7 @@ def test_a_drain_reads_past_frames_the_receive_filters_drop() -> None:
         )
         bus.put(_encoder_frame(codec, 3))
         assert io.receive(0.0) == 3
-        assert [codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]
+        assert [io.codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]
         assert not bus.queue
     finally:
         bus.shutdown()
@@ -149,11 +151,11 @@ class RecordingBus(SocketBackedBus):
 def test_idle_receive_dispatches_what_arrives_and_waits_no_longer_than_asked() -> None:
     codec, bus, clock = Codec.default(), RecordingBus(), SimClock(10.0)
     try:
-        io = firmware_io(load_config(), bus, codec)
+        io = firmware_io(load_config(), MessagePort(bus), PackedCodec.default())
         for wheel in (1, 2, 3):
             bus.put(_encoder_frame(codec, wheel))
         assert io.receive_until(10.0008, clock) == 3
-        assert [codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]
+        assert [io.codec.accepted[f"WheelEncoder{w}"] for w in (1, 2, 3)] == [1, 1, 1]
         assert bus.timeouts and max(bus.timeouts) == pytest.approx(0.0008)
         bus.timeouts.clear()
         assert io.receive_until(9.999, clock) == 0  # deadline already passed: no receive at all

@@ -11,9 +11,11 @@ import can
 import pytest
 
 from hal.bus import open_bus
-from hal.codec import Codec, DecodedFrame
+from hal.codec import Codec
 from hal.drivers.base import DriverError, DriverFault, DriverSide, DriverState, MotorDriver
 from hal.drivers.native import NativeDriver
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 
 LIMIT_NM = 40.0
 FAULT_SIGNALS = {
@@ -68,19 +70,23 @@ class FakeDrive:
 
 @dataclass
 class Host:
-    bus: can.BusABC
-    codec: Codec
+    port: MessagePort
+    codec: PackedCodec
     driver: NativeDriver
 
-    def pump(self, now: float) -> list[DecodedFrame]:
-        """The runtime's receive dispatcher: decode with the runtime clock, hand to driver."""
-        frames = []
-        while (msg := self.bus.recv(timeout=0)) is not None:
-            frame = self.codec.decode(msg, received_at=now)
-            if frame is not None:
-                frames.append(frame)
-                self.driver.handle_frame(frame)
-        return frames
+    def pump(self, now: float) -> int:
+        """The runtime's receive dispatcher: decode, hand the values to the driver's handler
+        for the frame's id with the runtime clock; returns how many frames were accepted."""
+        handlers = self.driver.frame_handlers()
+        accepted = 0
+        while (frame := self.port.recv(0.0)) is not None:
+            values = self.codec.decode(*frame)
+            if values is not None:
+                accepted += 1
+                handler = handlers.get(frame[0])
+                if handler is not None:
+                    handler(values, now)
+        return accepted
 
 
 @pytest.fixture
@@ -88,9 +94,9 @@ def rig() -> Iterator[tuple[Host, FakeDrive]]:
     channel = f"ssmp-native-{uuid.uuid4().hex}"
     config = {"interface": "virtual", "channel": channel, "bitrate": 1_000_000}
     with open_bus(config) as host_bus, open_bus(config) as drive_bus:
-        codec = Codec.default()
-        driver = NativeDriver(DriverSide.LEFT, host_bus, codec, torque_limit_nm=LIMIT_NM)
-        yield Host(host_bus, codec, driver), FakeDrive(drive_bus)
+        port, codec = MessagePort(host_bus), PackedCodec.default()
+        driver = NativeDriver(DriverSide.LEFT, port, codec, torque_limit_nm=LIMIT_NM)
+        yield Host(port, codec, driver), FakeDrive(drive_bus)
 
 
 def exchange(host: Host, drive: FakeDrive, now: float) -> None:
@@ -216,41 +222,28 @@ def test_fault_state_without_bits_reports_internal(rig: tuple[Host, FakeDrive]) 
     assert status is not None and status.faults == DriverFault.INTERNAL
 
 
-def test_handle_frame_consumes_only_its_own_status(rig: tuple[Host, FakeDrive]) -> None:
+def test_the_driver_handles_only_its_own_status_id(rig: tuple[Host, FakeDrive]) -> None:
     host, _ = rig
-    other = Codec.default()
-    right = other.decode(
-        other.encode(
-            "DriverStatusR",
-            {
-                **dict.fromkeys(FAULT_SIGNALS.values(), 0),
-                "State": 1,
-                "MeasuredTorque": 0.0,
-                "Temperature": 20,
-                "BusVoltage": 48.0,
-            },
-        )
-    )
-    sync = other.decode(
-        other.encode("Sync", {"ControllerTime": 0, "SyncCounter": 0, "CyclePeriod": 2000})
-    )
-    assert right is not None and sync is not None
-    assert host.driver.handle_frame(right) is False
-    assert host.driver.handle_frame(sync) is False
-    assert host.driver.status(right.timestamp) is None
+    codec = PackedCodec.default()
+    assert set(host.driver.frame_handlers()) == {codec.frame("DriverStatusL").frame_id}
+    right = NativeDriver(
+        DriverSide.RIGHT, host.port, codec, torque_limit_nm=LIMIT_NM
+    ).frame_handlers()
+    assert set(right) == {codec.frame("DriverStatusR").frame_id}
 
 
 def test_right_side_uses_the_right_frames() -> None:
     channel = f"ssmp-native-{uuid.uuid4().hex}"
     config = {"interface": "virtual", "channel": channel}
     with open_bus(config) as host_bus, open_bus(config) as drive_bus:
+        port = MessagePort(host_bus)
         host = Host(
-            host_bus,
-            Codec.default(),
+            port,
+            PackedCodec.default(),
             NativeDriver(
                 DriverSide.RIGHT,
-                host_bus,
-                Codec.default(),
+                port,
+                PackedCodec.default(),
                 torque_limit_nm=LIMIT_NM,
                 command_timeout_s=0.05,
             ),
@@ -281,7 +274,9 @@ class RefusingBus(can.BusABC):
 
 
 def test_send_failures_become_driver_errors() -> None:
-    driver = NativeDriver(DriverSide.LEFT, RefusingBus(), Codec.default(), torque_limit_nm=LIMIT_NM)
+    driver = NativeDriver(
+        DriverSide.LEFT, MessagePort(RefusingBus()), PackedCodec.default(), torque_limit_nm=LIMIT_NM
+    )
     for call in (driver.disable, driver.reset_fault):
         with pytest.raises(DriverError, match=r"command not sent.*transmit queue full"):
             call(0.0)
@@ -300,14 +295,18 @@ def test_send_failures_become_driver_errors() -> None:
         ({"torque_limit_nm": math.nan}, r"torque_limit_nm must be a finite number"),
         ({"torque_limit_nm": 10.0, "status_timeout_s": -1.0}, r"status_timeout_s must be"),
         ({"torque_limit_nm": 10.0, "command_timeout_s": 0.3}, r"command_timeout_s 0.3 s"),
-        ({"torque_limit_nm": 10.0, "send_timeout_s": 0.0}, r"send_timeout_s must be positive"),
     ],
 )
 def test_constructor_validation(kwargs: dict, message: str) -> None:
     with pytest.raises(DriverError, match=message):
-        NativeDriver(DriverSide.LEFT, RefusingBus(), Codec.default(), **kwargs)
+        NativeDriver(DriverSide.LEFT, MessagePort(RefusingBus()), PackedCodec.default(), **kwargs)
 
 
 def test_side_must_be_a_driver_side() -> None:
     with pytest.raises(DriverError, match="DriverSide"):
-        NativeDriver("left", RefusingBus(), Codec.default(), torque_limit_nm=10.0)  # type: ignore[arg-type]
+        NativeDriver(
+            "left",  # type: ignore[arg-type]
+            MessagePort(RefusingBus()),
+            PackedCodec.default(),
+            torque_limit_nm=10.0,
+        )

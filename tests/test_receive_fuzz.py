@@ -17,12 +17,20 @@ from firmware_py.estimation import MTParameters
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverSide
-from hal.drivers.native import status_from_frame
+from hal.drivers.native import status_parser
 from hal.e2e import frame_crc
+from hal.packed import PackedCodec
 
 FRAMES = 1_000_000
 CHUNK = 10_000
 SLOWDOWN_LIMIT = 25.0  # a chunk of fuzz may cost at most this many times calibrated traffic
+
+
+PACKED = PackedCodec.default()
+STATUS_PARSERS = {
+    name: (status_parser(PACKED, name), tuple(sig.name for sig in PACKED.frame(name).signals))
+    for name in ("DriverStatusL", "DriverStatusR")
+}
 
 
 def dispatch(frame: DecodedFrame, port: EncoderPort) -> None:
@@ -33,7 +41,8 @@ def dispatch(frame: DecodedFrame, port: EncoderPort) -> None:
         port.readings(frame.timestamp)
     elif name.startswith("DriverStatus"):
         side = DriverSide.LEFT if name.endswith("L") else DriverSide.RIGHT
-        status_from_frame(side, frame, frame.timestamp)
+        parse, names = STATUS_PARSERS[name]
+        parse(side, tuple(s[n] for n in names), frame.timestamp)
     elif name == "LocalizationPose":
         float(s["PositionX"]), float(s["PositionY"]), bool(s["PoseValid"])
     elif name == "LocalizationTwist":

@@ -19,6 +19,8 @@ from firmware_py.runtime.supervisor import FaultReason, State, Supervisor, Super
 from hal.clock import SimClock
 from hal.codec import Codec
 from hal.drivers.native import FAULT_SIGNALS
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from hal.timestamps import KernelTimestamps
 from tests.test_frame_timestamps import ScriptedBus
 
@@ -39,11 +41,12 @@ class RecordingBus(ScriptedBus):
 
     def commands(self, name: str = "TorqueCommandL") -> list[dict]:
         frame_id = CODEC.frame(name).frame_id
-        return [dict(CODEC.decode(m).signals) for m in self.sent if m.arbitration_id == frame_id]
+        receiver = Codec.default()  # the drive's side: its own alive-counter state
+        return [dict(receiver.decode(m).signals) for m in self.sent if m.arbitration_id == frame_id]
 
 
 def _io(bus: ScriptedBus, clock: SimClock | None = None) -> FirmwareIO:
-    return firmware_io(load_config(), bus, CODEC, clock=clock)
+    return firmware_io(load_config(), MessagePort(bus), PackedCodec.default(), clock=clock)
 
 
 def _status(io: FirmwareIO, side: str, state: str, now: float, torque: float = 0.0) -> None:
@@ -59,7 +62,7 @@ def _status(io: FirmwareIO, side: str, state: str, now: float, torque: float = 0
             **faults,
         },
     )
-    io.bus.queue.append(msg)  # type: ignore[attr-defined]
+    io.port.bus.queue.append(msg)  # type: ignore[attr-defined]
     io.receive(now)
 
 
@@ -261,7 +264,7 @@ def test_item2_a_drive_that_stopped_on_the_silent_estop_is_reported_as_the_estop
     daemon's check: after 2 of the 3 E-stop cycles, a stopping drive is the E-stop's doing."""
     for age, reason in ((0.25, FaultReason.ESTOP_SILENT), (0.1, FaultReason.DRIVER_FAULT)):
         io = _io(ScriptedBus())
-        io.bus.queue.append(CODEC.encode("EStop", {"Active": 0, "Source": 0}))  # type: ignore[attr-defined]
+        io.port.bus.queue.append(CODEC.encode("EStop", {"Active": 0, "Source": 0}))  # type: ignore[attr-defined]
         io.receive(1.0)
         _status(io, "L", "fault", 1.0 + age)
         _status(io, "R", "enabled", 1.0 + age)
@@ -322,16 +325,16 @@ def test_item6_the_cia402_drives_own_traffic_is_no_rejection_and_a_second_master
     traffic = [0x185, 0x286, 0x585, 0x705, 0x086]  # TPDO1/2, SDO answer, heartbeat, EMCY
     bus = ScriptedBus()
     io = _io(bus)
-    before = sum(CODEC.rejections.values())
     bus.queue.extend(
         can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in traffic
     )
     io.receive(1.0)
-    assert sum(CODEC.rejections.values()) - before == len(traffic)  # without: all UNKNOWN_ID
-    before = sum(CODEC.rejections.values())
+    assert sum(io.codec.rejections.values()) == len(traffic)  # without: all UNKNOWN_ID
     io = _io(bus)
-    io._consumed_ids = consumed_cob_ids(nodes)
     io.safety.foreign = ForeignFrameCounter(own_frame_ids(CODEC.frames, sent_cob_ids(nodes)))  # type: ignore[union-attr]
+    io.driver_set.consumed_ids = consumed_cob_ids(nodes)
+    io._handlers = io._dispatch_table(io.driver_set)  # the table of a CiA 402 driver set
+    before = sum(io.codec.rejections.values())
     bus.queue.extend(
         can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in traffic
     )
@@ -339,7 +342,7 @@ def test_item6_the_cia402_drives_own_traffic_is_no_rejection_and_a_second_master
         can.Message(arbitration_id=0x205, data=bytes(8), is_extended_id=False)
     )  # another master's RPDO
     io.receive(1.0)
-    assert sum(CODEC.rejections.values()) - before == 1  # only the foreign RPDO is decoded
+    assert sum(io.codec.rejections.values()) - before == 1  # only the foreign RPDO is decoded
     health = io.health(1.0, 0, False)
     assert health.foreign_frames == 1 and "RPDO1 node 5" in health.foreign_frame
 

@@ -235,6 +235,28 @@ class EncoderPort:
         except EncoderSampleError as exc:
             raise EncoderFrameError(f"{frame.name}: {exc}") from exc
 
+    def update_wheel(
+        self,
+        wheel: int,
+        timestamp: float,
+        alive: int,
+        count: int,
+        edge_time: int,
+        since: int,
+        forward: bool,
+        reset: bool,
+        fault: bool,
+    ) -> None:
+        """Feed one WheelEncoder frame of ``wheel`` (1..4) as the packed decoder's plain ints
+        (``timestamp`` s on the host clock): the estimator update :meth:`update` makes for a
+        decoded frame, without building one."""
+        try:
+            self._estimators[wheel - 1].update_fields(
+                timestamp, alive, count, edge_time, since, forward, reset, fault
+            )
+        except EncoderSampleError as exc:
+            raise EncoderFrameError(f"WheelEncoder{wheel}: {exc}") from exc
+
     def _index(self, wheel: int) -> int:
         if isinstance(wheel, bool) or not isinstance(wheel, int) or not 1 <= wheel <= WHEEL_COUNT:
             raise EncoderPortError(f"wheel must be an integer 1..{WHEEL_COUNT}, got {wheel!r}")

@@ -198,7 +198,7 @@ def _serve(
             notifier.status(f"{t.target.name}: {t.detail}")
         seen_transitions = len(sup.transitions)
         now = result.time
-        rejected = sum(codec.rejections.values())
+        rejected = sum(loop.io.codec.rejections.values())  # type: ignore[attr-defined]
         if telemetry is not None:
             telemetry.record(telemetry_row(result, loop, rejected - last_rejected, runtime))
         if now - last_stats >= STATS_PERIOD_S:

@@ -33,6 +33,8 @@ from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.clock import Clock
 from hal.codec import Codec
 from hal.drivers.factory import make_drivers
+from hal.frame_port import FramePort, MessagePort
+from hal.packed import PackedCodec
 from hal.timestamps import KernelTimestamps
 from ssmp_config.schema import RuntimeSection
 
@@ -77,26 +79,26 @@ def mission_runtime_settings(runtime: RuntimeSection) -> MissionRuntimeSettings:
 
 def firmware_io(
     cfg: Settings | Mapping[str, Any],
-    bus: can.BusABC,
-    codec: Codec,
+    port: FramePort,
+    codec: PackedCodec,
     timestamps: KernelTimestamps | None = None,
     clock: Clock | None = None,
 ) -> FirmwareIO:
-    """The firmware's CAN side: the drivers ``drivers.protocol`` names, the encoder bank and
-    the safety objects of ``cfg`` (receive budget measured on ``clock``, torque ramps, fault
-    reset, second-sender counter). ``timestamps``: map kernel receive stamps onto the loop
-    clock (real time only)."""
+    """The firmware's CAN side on ``port`` (compact frames, ``codec`` its E2E endpoint): the
+    drivers ``drivers.protocol`` names, the encoder bank and the safety objects of ``cfg``
+    (receive budget measured on ``clock``, torque ramps, fault reset, second-sender counter).
+    ``timestamps``: map kernel receive stamps onto the loop clock (real time only)."""
     settings = settings_of(cfg)
     drivers = make_drivers(
         settings.drivers,
-        bus,
+        port,
         codec,
         torque_limit_nm=settings.platform.torque_limit,
         command_timeout_s=settings.drivers.command_timeout_s,
     )
     safety = tick_safety(settings, codec.frames, drivers.sent_ids)
     return FirmwareIO(
-        bus, codec, settings.estimator, drivers, timestamps, safety=safety, clock=clock
+        port, codec, settings.estimator, drivers, timestamps, safety=safety, clock=clock
     )
 
 
@@ -105,22 +107,29 @@ def build_firmware(
     clock: Clock,
     *,
     bus: can.BusABC | None = None,
+    port: FramePort | None = None,
     codec: Codec | None = None,
     io: LoopIO | None = None,
     timestamps: KernelTimestamps | None = None,
     trajectory: Trajectory | None = None,
     observer: TickObserver | None = None,
 ) -> FirmwareLoop:
-    """The whole firmware on ``clock``: over CAN on ``bus`` (``codec``: the one the bus filters
-    were built from; default the DBC's), or on a given ``io``. ``trajectory`` replaces the
+    """The whole firmware on ``clock``: over CAN on ``bus`` (a python-can bus, the real edge)
+    or ``port`` (a :class:`hal.frame_port.FramePort`, e.g. over an in-process
+    :class:`hal.lockstep_bus.FrameChannel`), or on a given ``io``. ``codec``: the one the bus
+    filters were built from (default the DBC's); the IO's packed codec (``loop.io.codec``, its
+    rejection statistics) is built from its catalogue. ``trajectory`` replaces the
     config's; ``observer`` sees every tick's result. ``cfg``: the typed settings (a validated
     document is typed here, once)."""
     settings = settings_of(cfg)
     if io is None:
-        if bus is None:
-            raise ValueError("build_firmware: needs a bus or an io")
+        if port is None:
+            if bus is None:
+                raise ValueError("build_firmware: needs a bus, a port or an io")
+            port = MessagePort(bus)
         codec = codec if codec is not None else Codec.default()
-        io = firmware_io(settings, bus, codec, timestamps, clock)
+        packed = PackedCodec(codec.catalog, max_lost_frames=codec.max_lost_frames)
+        io = firmware_io(settings, port, packed, timestamps, clock)
     controller = build_controller(
         settings.controller, platform_parameters(settings), controller_settings(settings)
     )

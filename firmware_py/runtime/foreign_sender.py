@@ -44,7 +44,10 @@ class ForeignFrameCounter:
         """Note one received frame; True if it is on one of the daemon's own ids."""
         if msg.is_error_frame or msg.is_extended_id:
             return False
-        frame_id = msg.arbitration_id
+        return self.observe_id(msg.arbitration_id)
+
+    def observe_id(self, frame_id: int) -> bool:
+        """Note one received standard frame by its 11-bit id; True if it is one of ours."""
         name = self.own_ids.get(frame_id)
         if name is None:
             return False

@@ -1,8 +1,12 @@
 """The firmware's side of the bus: frames in → measurements and health; commands → frames out.
 
-Everything CAN-specific the loop needs sits here, on top of the HAL: the codec (E2E checks), the
-encoder port (M/T velocities), the localisation frames (pose in the world frame, twist in the
-body frame) and the motor-driver adapters.  Frames are stamped with their arrival time on the
+Everything CAN-specific the loop needs sits here, on top of the HAL: the packed codec (E2E
+checks), the encoder port (M/T velocities), the localisation frames (pose in the world frame,
+twist in the body frame) and the motor-driver adapters.  Frames are compact ``(frame_id, data)``
+tuples read from and written to one :class:`hal.frame_port.FramePort` (python-can messages only
+at a real bus's edge); each received id goes through a table of handlers built once here (the
+drivers' own, the encoders', localisation, EStop, subscribers), so a frame costs one dict
+lookup, one generated decoder and its handler.  Frames are stamped with their arrival time on the
 injected clock's scale: the kernel's receive stamp mapped by :class:`KernelTimestamps` in real
 time, the tick's ``now`` in lockstep (or without stamps), so every age compares times of one clock
 and a loop that reads the bus late does not see its frames bunched together.
@@ -25,12 +29,14 @@ from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.runtime.encoder_condition import WheelObservation, wheel_slips
 from firmware_py.runtime.supervisor import Health
 from firmware_py.runtime.tick_safety import TickSafety
-from hal.bus import send
 from hal.clock import Clock
-from hal.codec import Codec, DecodedFrame
-from hal.drivers.base import DriverError, DriverSide, DriverState, MotorDriver
+from hal.codec import DecodedFrame
+from hal.drivers.base import DriverError, DriverSide, DriverState, FrameHandler, MotorDriver
 from hal.drivers.factory import DriverSet
 from hal.errors import BusError
+from hal.frame_port import FramePort
+from hal.frames import FrameSpec
+from hal.packed import REMOTE_FLAG, Frame, PackedCodec, Values
 from hal.timestamps import KernelTimestamps
 from ssmp_config.schema import EstimatorSection
 
@@ -38,7 +44,11 @@ CONTROLLER_NODE = "Controller"  # the firmware's DBC node: it never needs to hea
 ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))
 CYCLE_FRAMES = frozenset((*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist"))
 FrameSubscriber = Callable[[DecodedFrame, float], None]
-"""Called with a decoded frame and its arrival time (s, loop clock) on the loop's thread."""
+"""Called with a decoded frame (``signals`` by name) and its arrival time (s, loop clock) on the
+loop's thread."""
+_FLAGS = 0xE000_0000  # the kind flags of a received id (hal.packed: extended, remote, error)
+RawHandler = Callable[[bytes, float], None]
+"""One entry of the dispatch table: ``handler(data, arrival time s)``."""
 
 
 @dataclass
@@ -66,19 +76,21 @@ class FirmwareIO:
 
     def __init__(
         self,
-        bus: can.BusABC,
-        codec: Codec,
+        port: FramePort,
+        codec: PackedCodec,
         estimator_section: EstimatorSection | Mapping[str, Any],
         drivers: DriverSet,
         timestamps: KernelTimestamps | None = None,
         safety: TickSafety | None = None,
         clock: Clock | None = None,
     ) -> None:
-        """``safety``: the receive budget, second-sender counter, torque ramps, fault reset and
-        encoder classification of the run (None: none of them, as before issue 12);
-        ``clock``: the loop clock the receive budget's time is measured on (None: frames only).
+        """``port``: where :meth:`send_frame` writes (the drivers send on theirs); frames are
+        read from ``drivers.frames``. ``safety``: the receive budget, second-sender counter,
+        torque ramps, fault reset and encoder classification of the run (None: none of them,
+        as before issue 12); ``clock``: the loop clock the receive budget's time is measured on
+        (None: frames only).
         """
-        self.bus = bus
+        self.port = port
         self.safety = safety
         self.clock = clock
         self.timestamps = timestamps
@@ -87,7 +99,6 @@ class FirmwareIO:
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
         self._frames = drivers.frames
-        self._consumed_ids = drivers.consumed_ids  # the adapters read these themselves
         self.localization = Localization()
         self.estop_active = False
         self.frames_in = 0
@@ -107,6 +118,7 @@ class FirmwareIO:
         self._commanded = (0.0, 0.0)  # torque (N·m) last sent to each drive, left, right
         self._reset_pending = False
         self._subscribers: dict[str, FrameSubscriber] = {}
+        self._handlers = self._dispatch_table(drivers)
 
     def subscribe(self, frame_name: str, subscriber: FrameSubscriber) -> None:
         """Route every accepted ``frame_name`` frame to ``subscriber`` (one per frame name; the
@@ -219,63 +231,178 @@ class FirmwareIO:
             count += 1
             self._route(msg, clock.now())
 
-    def _route(self, msg: can.Message, now: float) -> None:
-        """One frame read by a drain: the drive protocol's own traffic (CiA 402 TPDOs, SDO
-        answers, heartbeats: its adapters read it from their network) is skipped; anything
-        else is checked for a second sender, then decoded."""
-        if msg.arbitration_id in self._consumed_ids and not msg.is_extended_id:
+    def _route(self, frame: Frame, now: float) -> None:
+        """One frame read by a drain, to its id's handler (arrival: its kernel stamp mapped
+        onto the loop clock, else ``now``); an id without one is rejected (unknown, remote or
+        error frame: counted)."""
+        frame_id, data = frame
+        handler = self._handlers.get(frame_id)
+        if handler is None:
+            self.codec.reject_unknown(frame_id)
+            if frame_id & _FLAGS == REMOTE_FLAG and self.safety is not None:
+                self.safety.foreign.observe_id(frame_id & 0x7FF)  # a remote request on our id
             return
-        if self.safety is not None:
-            self.safety.foreign.observe(msg)
-        self._take(msg, now)
+        stamps = self.timestamps
+        handler(data, now if stamps is None else stamps.stamp(self._frames.timestamp, now))
 
-    def _next_frame(self, timeout: float) -> can.Message | None:
-        """The next frame within ``timeout`` s from the reader the drivers leave the runtime."""
+    def _next_frame(self, timeout: float) -> Frame | None:
+        """The next frame within ``timeout`` s from the port the drivers leave the runtime."""
         return self._frames.recv(timeout)
 
-    def _take(self, msg: can.Message, now: float) -> None:
-        """Decode one received frame (arrival: its kernel stamp, else ``now``) and route it."""
-        stamps = self.timestamps
-        at = now if stamps is None else stamps.stamp(msg.timestamp, now)
-        frame = self.codec.decode(msg, received_at=at)
-        if frame is not None:
-            self._dispatch(frame, at)
+    # -- the dispatch table: built once -------------------------------------------------------
+    def _dispatch_table(self, drivers: DriverSet) -> dict[int, RawHandler]:
+        """Frame id -> handler: the drive protocol's own traffic (CiA 402 TPDOs, SDO answers,
+        heartbeats: its adapters read it from their network) is skipped; the daemon's own ids
+        are counted as a second sender's, then decoded; every other DBC frame is decoded and
+        handed to what consumes it."""
+        codec = self.codec
+        driver_handlers: dict[int, FrameHandler] = {}
+        for driver in drivers.drivers.values():
+            driver_handlers.update(driver.frame_handlers())
+        table: dict[int, RawHandler] = {}
+        for spec in codec.frames:
+            decoder = codec.decoder(spec.frame_id)
+            name = spec.name
+            if name in ENCODER_FRAMES:
+                table[spec.frame_id] = self._encoder_handler(decoder, name)
+            elif name == "LocalizationPose":
+                table[spec.frame_id] = self._pose_handler(decoder, name)
+            elif name == "LocalizationTwist":
+                table[spec.frame_id] = self._twist_handler(decoder, name)
+            elif name == "EStop":
+                table[spec.frame_id] = self._estop_handler(decoder, name)
+            else:
+                driver_handler = driver_handlers.get(spec.frame_id)
+                table[spec.frame_id] = self._other_handler(decoder, spec, driver_handler)
+        if self.safety is not None:
+            for frame_id in self.safety.foreign.own_ids:
+                table[frame_id] = self._foreign_handler(frame_id, table.get(frame_id))
+        for frame_id in drivers.consumed_ids:  # the adapters read these themselves
+            table[frame_id] = _skip
+        return table
 
-    def _dispatch(self, frame: DecodedFrame, now: float) -> None:
-        """Route one frame; ``now`` is its arrival time (s, loop clock)."""
+    def _arrived(self, name: str, at: float) -> None:
         self.frames_in += 1
-        name = frame.name
-        if name in CYCLE_FRAMES and now >= self._cycle_start:
+        if at >= self._cycle_start:
             self._cycle_seen.add(name)
-        if name.startswith("WheelEncoder"):
-            self.encoders.update(frame)
+
+    def _encoder_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
+        at = self.codec.signal_positions(name)
+        wheel = ENCODER_FRAMES.index(name) + 1
+        alive_at, reset_at, direction_at = at["AliveCounter"], at["NodeReset"], at["EdgeDirection"]
+        fault_at, count_at = at["SensorFault"], at["EdgeCount"]
+        edge_at, since_at = at["EdgeTime"], at["SinceEdge"]
+        update = self.encoders.update_wheel
+
+        def handle(data: bytes, now: float) -> None:
+            values = decoder(data)
+            if values is None:
+                return
+            self._arrived(name, now)
+            update(
+                wheel,
+                float(now),
+                values[alive_at],  # type: ignore[arg-type]  # identity signals decode as int
+                values[count_at],  # type: ignore[arg-type]
+                values[edge_at],  # type: ignore[arg-type]
+                values[since_at],  # type: ignore[arg-type]
+                values[direction_at] == 1,
+                values[reset_at] == 1,
+                values[fault_at] == 1,
+            )
             self._readings_at = math.nan
             self.last_encoder_time = now
-        elif name == "LocalizationPose":
-            s = frame.signals
-            loc = self.localization
-            loc.x, loc.y = float(s["PositionX"]), float(s["PositionY"])
-            loc.pose_valid = bool(s["PoseValid"])
+
+        return handle
+
+    def _pose_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
+        at = self.codec.signal_positions(name)
+        x_at, y_at, valid_at = at["PositionX"], at["PositionY"], at["PoseValid"]
+        loc = self.localization
+
+        def handle(data: bytes, now: float) -> None:
+            values = decoder(data)
+            if values is None:
+                return
+            self._arrived(name, now)
+            loc.x, loc.y = float(values[x_at]), float(values[y_at])
+            loc.pose_valid = bool(values[valid_at])
             loc.pose_time = now
-        elif name == "LocalizationTwist":
-            s = frame.signals
-            loc = self.localization
-            loc.phi = float(s["Heading"])
-            loc.vx, loc.vy, loc.omega = (
-                float(s["VelocityX"]),
-                float(s["VelocityY"]),
-                float(s["YawRate"]),
-            )
+
+        return handle
+
+    def _twist_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
+        at = self.codec.signal_positions(name)
+        heading_at, vx_at, vy_at = at["Heading"], at["VelocityX"], at["VelocityY"]
+        rate_at = at["YawRate"]
+        loc = self.localization
+
+        def handle(data: bytes, now: float) -> None:
+            values = decoder(data)
+            if values is None:
+                return
+            self._arrived(name, now)
+            loc.phi = float(values[heading_at])
+            loc.vx, loc.vy = float(values[vx_at]), float(values[vy_at])
+            loc.omega = float(values[rate_at])
             loc.twist_time = now
-        elif name == "EStop":
-            self.estop_active = bool(frame.signals["Active"])
+
+        return handle
+
+    def _estop_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
+        active_at = self.codec.signal_positions(name)["Active"]
+
+        def handle(data: bytes, now: float) -> None:
+            values = decoder(data)
+            if values is None:
+                return
+            self.frames_in += 1
+            self.estop_active = bool(values[active_at])
             self.estop_time = now
-        elif (subscriber := self._subscribers.get(name)) is not None:
-            subscriber(frame, now)
-        else:
-            for driver in self.drivers.values():
-                if driver.handle_frame(frame, now):
-                    break
+
+        return handle
+
+    def _other_handler(
+        self,
+        decoder: Callable[[bytes], Values | None],
+        spec: FrameSpec,
+        driver_handler: FrameHandler | None,
+    ) -> RawHandler:
+        """A subscriber's frame (signals by name) or a drive's (its values), else accepted and
+        counted only."""
+        frame_id, name = spec.frame_id, spec.name
+        names = tuple(sig.name for sig in spec.signals)
+        lost_before = self.codec.lost_before
+        subscribers = self._subscribers
+
+        def handle(data: bytes, now: float) -> None:
+            values = decoder(data)
+            if values is None:
+                return
+            self.frames_in += 1
+            subscriber = subscribers.get(name)
+            if subscriber is not None:
+                signals = dict(zip(names, values, strict=True))
+                subscriber(DecodedFrame(name, frame_id, signals, now, lost_before[frame_id]), now)
+            elif driver_handler is not None:
+                driver_handler(values, now)
+
+        return handle
+
+    def _foreign_handler(self, frame_id: int, decoded: RawHandler | None) -> RawHandler:
+        """A frame on one of the daemon's own ids: a second sender's (counted), then decoded
+        as any other."""
+        foreign = self.safety.foreign  # type: ignore[union-attr]  # only built with safety
+        reject = self.codec.reject_unknown
+
+        def handle(data: bytes, now: float) -> None:
+            foreign.observe_id(frame_id)
+            if decoded is None:
+                reject(frame_id)
+            else:
+                decoded(data, now)
+
+        return handle
 
     # -- views --------------------------------------------------------------------------------
     def wheel_readings(self, now: float) -> tuple[Any, ...]:
@@ -387,8 +514,11 @@ class FirmwareIO:
 
     # -- send ---------------------------------------------------------------------------------
     def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
+        """Encode frame ``name`` from its payload ``signals`` (EncodeError if they are wrong)
+        and send it; a bus failure is latched in :attr:`bus_error`."""
+        frame = self.codec.encode_signals(name, signals)
         try:
-            send(self.bus, self.codec.encode(name, signals))
+            self.port.send(frame)
             self.frames_out += 1
         except BusError as exc:
             self.bus_error = str(exc)
@@ -465,3 +595,7 @@ class FirmwareIO:
 
     def close(self) -> None:
         self.driver_set.close()
+
+
+def _skip(data: bytes, now: float) -> None:
+    """A frame the drive adapters read from their own network."""

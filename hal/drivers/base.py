@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import abc
 import enum
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
 
 
 class DriverSide(enum.Enum):
@@ -64,6 +64,11 @@ class DriverStatus:
     error_code: int | None = None  # protocol-specific detail (e.g. CiA 402 0x603F), if any
 
 
+FrameHandler = Callable[[tuple[int | float, ...], float], None]
+"""``handler(values, now)``: one frame's decoded values (:meth:`hal.packed.PackedCodec.decode`
+order) received at ``now`` (s, the runtime's clock)."""
+
+
 class DriverError(RuntimeError):
     """A driver could not do what was asked (bus error, state machine refused, timeout)."""
 
@@ -74,8 +79,9 @@ class MotorDriver(abc.ABC):
     All methods return promptly (no blocking waits longer than the adapter's own short protocol
     timeouts) and raise :class:`DriverError` on failure; none of them may hang the control loop.
 
-    The runtime sees every driver the same way: frames it reads go through :meth:`handle_frame`
-    (an adapter that reads its own frames, like CiA 402 through canopen, ignores them), and
+    The runtime sees every driver the same way: the frames it reads for an adapter go to the
+    handlers :meth:`frame_handlers` prepares, by frame id (an adapter that reads its own frames,
+    like CiA 402 through canopen, has none), and
     :meth:`status` / :attr:`last_heard` say what supervision needs — the drive's state
     (enabled, disabled, fault), its reported torque (N·m) and when it last reported (s).
     """
@@ -111,10 +117,11 @@ class MotorDriver(abc.ABC):
     def last_heard(self) -> float | None:
         """Host time (s) of the latest status report however old it is; None before the first."""
 
-    def handle_frame(self, frame: Any, now: float) -> bool:
-        """Offer a decoded frame (``hal.codec.DecodedFrame``) received at ``now`` (s); True if
-        this adapter consumed it. Default: the adapter reads no frames through the runtime."""
-        return False
+    def frame_handlers(self) -> Mapping[int, FrameHandler]:
+        """Frame id -> handler of that frame's decoded values (:data:`FrameHandler`), asked
+        once when the runtime builds its dispatch table. Default: the adapter reads no frames
+        through the runtime."""
+        return {}
 
     def close(self) -> None:  # noqa: B027 - optional hook, most adapters own nothing to close
         """Release anything the adapter owns (listeners, PDO maps). Idempotent."""

@@ -57,7 +57,8 @@ from hal.drivers.base import (
 )
 from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402_od import Cia402State, Controlword
-from hal.drivers.factory import BufferedSource, DriverSet, FrameSource
+from hal.drivers.factory import BufferedSource, DriverSet
+from hal.frame_port import FramePort, MessagePort
 from hal.lockstep_bus import LockstepBus
 from ssmp_config.schema import DriversSection
 
@@ -653,32 +654,36 @@ class Cia402Driver(MotorDriver):
 
 def build_drivers(
     section: DriversSection,
-    bus: can.BusABC,
+    port: FramePort,
     codec: Any,
     *,
     torque_limit_nm: float,
     command_timeout_s: float | None = None,
 ) -> DriverSet:
     """The ``cia402`` protocol (entry point ``ssmp.drivers``): two drives on a canopen network
-    over ``bus``. On a lockstep bus (single-threaded, never blocks) the network is fed from the
-    runtime's thread by a :class:`SynchronousFeed`, which is also the runtime's frame source;
+    over the python-can bus under ``port`` (DriverError if it has none). On a lockstep bus
+    (single-threaded, never blocks) the network is fed from the runtime's thread by a
+    :class:`SynchronousFeed`, which is also the runtime's frame source;
     on any other bus canopen's notifier becomes the bus's only reader and the runtime reads the
     rest of the traffic from a buffered listener on it. ``codec`` and ``command_timeout_s`` are
     the native protocol's (CiA 402 drives supervise their RPDO by their own timer)."""
+    bus = port.bus
+    if bus is None:
+        raise DriverError("drivers.protocol cia402: needs a python-can bus (canopen runs on it)")
     node_ids = (section.left_node_id, section.right_node_id)
     consumed = consumed_cob_ids(node_ids)
     network = canopen.Network()
-    frames: FrameSource
+    frames: FramePort
     if isinstance(bus, LockstepBus):
         feed = SynchronousFeed(bus, consumed)
         feed.attach(network)
-        frames = feed
+        frames = MessagePort(bus, feed)
     else:
         network.bus = bus
         reader = can.BufferedReader()
         network.listeners.append(reader)
         network.connect()
-        frames = BufferedSource(reader)
+        frames = MessagePort(bus, BufferedSource(reader))
     try:
         drivers: dict[DriverSide, MotorDriver] = {
             side: Cia402Driver(

@@ -4,12 +4,14 @@ Protocols are plugins, as python-can's interfaces are: each is a builder registe
 ``ssmp.drivers`` entry-point group (this project registers ``native`` and ``cia402`` in
 pyproject.toml), called with the ``drivers`` section and returning a :class:`DriverSet`. The
 native adapter reads nothing itself: the runtime reads the bus and offers each frame to the
-drivers (:meth:`MotorDriver.handle_frame`). The CiA 402 adapter runs on ``canopen``: in real
-time its notifier thread becomes the only reader of the bus and the runtime reads the frames it
-needs from a buffered listener on that notifier, so no frame is taken by two readers; on a
-lockstep bus a :class:`hal.drivers.canopen_feed.SynchronousFeed` feeds the network from the
-runtime's thread and is the runtime's frame source. Either way the runtime reads from
-:attr:`DriverSet.frames`.
+drivers through the handlers they prepare (:meth:`MotorDriver.frame_handlers`, on the packed
+codec's values). The CiA 402 adapter runs on ``canopen`` over the port's python-can bus
+(:attr:`hal.frame_port.FramePort.bus`): in real time its notifier thread becomes the only reader
+of the bus and the runtime reads the frames it needs from a buffered listener on that notifier,
+so no frame is taken by two readers; on a lockstep bus a
+:class:`hal.drivers.canopen_feed.SynchronousFeed` feeds the network from the runtime's thread and
+is the runtime's frame source. Either way the runtime reads compact frames from
+:attr:`DriverSet.frames` (a :class:`hal.frame_port.FramePort`).
 """
 
 from __future__ import annotations
@@ -18,31 +20,16 @@ import contextlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
-from typing import Any, Protocol
+from typing import Any
 
 import can
 
-from hal.bus import recv_queued
-from hal.codec import Codec
 from hal.drivers.base import DriverSide, MotorDriver
+from hal.frame_port import FramePort
+from hal.packed import PackedCodec
 from ssmp_config.schema import DriversSection
 
 ENTRY_POINT_GROUP = "ssmp.drivers"
-
-
-class FrameSource(Protocol):
-    def recv(self, timeout: float) -> can.Message | None: ...
-
-
-class QueuedBus:
-    """The bus itself as a frame source, read past the frames its filters drop (own echoes,
-    :func:`hal.bus.recv_queued`)."""
-
-    def __init__(self, bus: can.BusABC) -> None:
-        self.bus = bus
-
-    def recv(self, timeout: float) -> can.Message | None:
-        return recv_queued(self.bus, timeout)
 
 
 class BufferedSource:
@@ -64,7 +51,7 @@ class DriverSet:
     received there is a second sender's)."""
 
     drivers: dict[DriverSide, MotorDriver]
-    frames: FrameSource
+    frames: FramePort
     protocol: str
     _network: Any = field(default=None, repr=False)
     consumed_ids: frozenset[int] = frozenset()
@@ -82,18 +69,19 @@ class DriverSet:
 
 
 DriverBuilder = Callable[..., DriverSet]
-"""``builder(section, bus, codec, *, torque_limit_nm, command_timeout_s) -> DriverSet``."""
+"""``builder(section, port, codec, *, torque_limit_nm, command_timeout_s) -> DriverSet``."""
 
 
 def make_drivers(
     section: DriversSection,
-    bus: can.BusABC,
-    codec: Codec,
+    port: FramePort,
+    codec: PackedCodec,
     *,
     torque_limit_nm: float,
     command_timeout_s: float | None = None,
 ) -> DriverSet:
-    """Adapters for wheel 1 (LEFT) and wheel 4 (RIGHT) from the typed ``drivers`` section."""
+    """Adapters for wheel 1 (LEFT) and wheel 4 (RIGHT) from the typed ``drivers`` section, on
+    ``port`` (``codec``: the firmware's packed codec, for protocols that speak the DBC)."""
     protocol = section.protocol
     found = [ep for ep in entry_points(group=ENTRY_POINT_GROUP) if ep.name == protocol]
     if not found:
@@ -101,5 +89,5 @@ def make_drivers(
         raise ValueError(f"drivers.protocol: unknown protocol {protocol!r} (known: {known})")
     builder: DriverBuilder = found[0].load()
     return builder(
-        section, bus, codec, torque_limit_nm=torque_limit_nm, command_timeout_s=command_timeout_s
+        section, port, codec, torque_limit_nm=torque_limit_nm, command_timeout_s=command_timeout_s
     )

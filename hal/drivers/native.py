@@ -1,9 +1,10 @@
 """Motor-driver adapter for the native SSMP protocol (``TorqueCommandL/R``, ``DriverStatusL/R``).
 
 The adapter is fire-and-forget on the command side: every call encodes one E2E-protected
-``TorqueCommand`` frame through the shared :class:`~hal.codec.Codec` and sends it with a bounded
-timeout; the drive's reaction shows up in its next ``DriverStatus`` frame, which the runtime's
-receive dispatcher hands to :meth:`NativeDriver.handle_frame`.
+``TorqueCommand`` frame with the shared :class:`~hal.packed.PackedCodec` and sends it on the
+:class:`~hal.frame_port.FramePort` (bounded send timeout at a real bus); the drive's reaction
+shows up in its next ``DriverStatus`` frame, whose decoded values the runtime's receive
+dispatcher hands to the handler :meth:`NativeDriver.frame_handlers` prepared for its id.
 
 Command semantics (the drive side is specified in docs/can-protocol.md):
 
@@ -16,34 +17,32 @@ Command semantics (the drive side is specified in docs/can-protocol.md):
 - ``CommandTimeout``: the timeout the drive applies, from ``command_timeout_s`` (0 = the drive's
   own setting). The drive zeroes its torque when commands stop for longer.
 
-Times: ``now`` and frame timestamps are host seconds on the runtime's clock; decode frames with
-``codec.decode(msg, received_at=now)`` (or pass ``now`` to :meth:`handle_frame`) so ages compare
-times of one clock. A status stamped after ``now`` (read later in the tick, up to 100 ms)
-counts as fresh; one stamped further ahead is on another clock and does not.
+Times: ``now`` and frame timestamps are host seconds on the runtime's clock (the handler is
+called with the frame's arrival time on it), so ages compare times of one clock. A status
+stamped after ``now`` (read later in the tick, up to 100 ms) counts as fresh; one stamped
+further ahead is on another clock and does not.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
-from hal.bus import DEFAULT_SEND_TIMEOUT_S, send
 from hal.drivers.base import (
     DriverError,
     DriverFault,
     DriverSide,
     DriverState,
     DriverStatus,
+    FrameHandler,
     MotorDriver,
 )
-from hal.drivers.factory import DriverSet, QueuedBus
+from hal.drivers.factory import DriverSet
 from hal.errors import BusError, EncodeError
+from hal.frame_port import FramePort
+from hal.packed import PackedCodec, Values
 from ssmp_config.schema import DriversSection
-
-if TYPE_CHECKING:
-    import can
-
-    from hal.codec import Codec, DecodedFrame
 
 COMMAND_FRAMES = {DriverSide.LEFT: "TorqueCommandL", DriverSide.RIGHT: "TorqueCommandR"}
 STATUS_FRAMES = {DriverSide.LEFT: "DriverStatusL", DriverSide.RIGHT: "DriverStatusR"}
@@ -60,6 +59,8 @@ FAULT_SIGNALS = (
     ("FaultCommandRejected", DriverFault.COMMAND_REJECTED),
     ("FaultInternal", DriverFault.INTERNAL),
 )
+COMMAND_FIELDS = ("Enable", "FaultReset", "TorqueSetpoint", "CommandTimeout")
+"""The order :meth:`NativeDriver._send` passes the TorqueCommand payload in."""
 
 
 def _finite_positive(name: str, value: Any) -> float:
@@ -70,62 +71,76 @@ def _finite_positive(name: str, value: Any) -> float:
     return float(value)
 
 
-def status_from_frame(side: DriverSide, frame: DecodedFrame, timestamp: float) -> DriverStatus:
-    """The :class:`DriverStatus` a ``DriverStatusL/R`` frame reports (FAULT without a bit:
-    INTERNAL)."""
-    signals = frame.signals
-    state = STATE_BY_CODE.get(int(signals["State"]), DriverState.UNKNOWN)
-    faults = DriverFault.NONE
-    for signal, flag in FAULT_SIGNALS:
-        if signals[signal]:
-            faults |= flag
-    if state is DriverState.FAULT and faults == DriverFault.NONE:
-        faults = DriverFault.INTERNAL
-    return DriverStatus(
-        side=side,
-        state=state,
-        faults=faults,
-        measured_torque_nm=float(signals["MeasuredTorque"]),
-        timestamp=timestamp,
-        temperature_c=float(signals["Temperature"]),
-        bus_voltage_v=float(signals["BusVoltage"]),
+def status_parser(
+    codec: PackedCodec, frame: str
+) -> Callable[[DriverSide, Values, float], DriverStatus]:
+    """``parse(side, values, timestamp)``: the :class:`DriverStatus` a ``DriverStatusL/R``
+    frame's decoded values (:meth:`PackedCodec.decode` order) report (FAULT without a bit:
+    INTERNAL); signal positions are resolved here, once."""
+    at = codec.signal_positions(frame)
+    state_at, torque_at = at["State"], at["MeasuredTorque"]
+    temperature_at, voltage_at = at["Temperature"], at["BusVoltage"]
+    fault_bits: Sequence[tuple[int, DriverFault]] = tuple(
+        (at[signal], flag) for signal, flag in FAULT_SIGNALS
     )
+
+    def parse(side: DriverSide, values: Values, timestamp: float) -> DriverStatus:
+        state = STATE_BY_CODE.get(int(values[state_at]), DriverState.UNKNOWN)
+        faults = DriverFault.NONE
+        for index, flag in fault_bits:
+            if values[index]:
+                faults |= flag
+        if state is DriverState.FAULT and faults == DriverFault.NONE:
+            faults = DriverFault.INTERNAL
+        return DriverStatus(
+            side=side,
+            state=state,
+            faults=faults,
+            measured_torque_nm=float(values[torque_at]),
+            timestamp=timestamp,
+            temperature_c=float(values[temperature_at]),
+            bus_voltage_v=float(values[voltage_at]),
+        )
+
+    return parse
 
 
 class NativeDriver(MotorDriver):
-    """One native-protocol drive (wheel 1 for LEFT, wheel 4 for RIGHT) on ``bus``.
+    """One native-protocol drive (wheel 1 for LEFT, wheel 4 for RIGHT) on ``port``.
 
     ``torque_limit_nm``: largest |torque| (N·m, wheel shaft) :meth:`set_torque` accepts; it
     must fit the DBC's TorqueSetpoint range. ``status_timeout_s``: status age (s) after which
     the drive counts as silent. ``command_timeout_s``: the drive's command timeout (s, sent in
     every command, 1 ms resolution, at most 0.255 s; None = the drive's own setting).
-    ``send_timeout_s``: longest wait for transmit-queue space per command.
+    The wait for transmit-queue space per command is the port's (a real bus's
+    :class:`~hal.frame_port.MessagePort` bounds it).
     """
 
     def __init__(
         self,
         side: DriverSide,
-        bus: can.BusABC,
-        codec: Codec,
+        port: FramePort,
+        codec: PackedCodec,
         *,
         torque_limit_nm: float,
         status_timeout_s: float = 0.05,
         command_timeout_s: float | None = None,
-        send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
     ) -> None:
         if not isinstance(side, DriverSide):
             raise DriverError(f"side must be a DriverSide, got {side!r}")
         self.side = side
         self._name = f"native drive {side.value}"
-        self._bus = bus
-        self._codec = codec
+        self._port = port
         self._command_frame = COMMAND_FRAMES[side]
         self._status_frame = STATUS_FRAMES[side]
         try:
-            setpoint = codec.signal(self._command_frame, "TorqueSetpoint")
-            timeout_signal = codec.signal(self._command_frame, "CommandTimeout")
-            codec.signal(self._status_frame, "State")
-        except EncodeError as exc:
+            command = codec.frame(self._command_frame)
+            setpoint = command.signal("TorqueSetpoint")
+            timeout_signal = command.signal("CommandTimeout")
+            self._encode = codec.ordered_encoder(self._command_frame, COMMAND_FIELDS)
+            self._status_id = codec.frame(self._status_frame).frame_id
+            self._parse_status = status_parser(codec, self._status_frame)
+        except (EncodeError, KeyError) as exc:
             raise DriverError(f"{self._name}: the DBC lacks the native frames: {exc}") from exc
         self._torque_limit_nm = _finite_positive("torque_limit_nm", torque_limit_nm)
         if self._torque_limit_nm > min(setpoint.maximum, -setpoint.minimum):
@@ -134,7 +149,6 @@ class NativeDriver(MotorDriver):
                 f"TorqueSetpoint range [{setpoint.minimum}, {setpoint.maximum}] N·m"
             )
         self._status_timeout_s = _finite_positive("status_timeout_s", status_timeout_s)
-        self._send_timeout_s = _finite_positive("send_timeout_s", send_timeout_s)
         if command_timeout_s is None:
             self._command_timeout_ms = 0
         else:
@@ -242,34 +256,25 @@ class NativeDriver(MotorDriver):
         self._closed = True
 
     # --- receive ----------------------------------------------------------------------------
-    def handle_frame(self, frame: DecodedFrame, now: float | None = None) -> bool:
-        """Consume this drive's ``DriverStatus`` frame; True if consumed, False if not ours.
+    def frame_handlers(self) -> Mapping[int, FrameHandler]:
+        """This drive's ``DriverStatus`` id -> :meth:`on_status`."""
+        return {self._status_id: self.on_status}
 
-        The status is stamped with ``now`` if given, else with ``frame.timestamp``.
-        """
-        if frame.name != self._status_frame:
-            return False
-        latest = status_from_frame(self.side, frame, frame.timestamp if now is None else now)
+    def on_status(self, values: Values, now: float) -> None:
+        """This drive's ``DriverStatus`` frame, decoded (packed codec order), received at
+        ``now`` (s, the runtime's clock)."""
+        latest = self._parse_status(self.side, values, now)
         self._latest = latest
         if latest.state is DriverState.FAULT:
             self._enabled = False  # a faulted drive is re-enabled only by an explicit enable()
-        return True
 
     # --- internals --------------------------------------------------------------------------
     def _send(self, *, enable: bool, torque_nm: float, fault_reset: bool) -> None:
         if self._closed:
             raise DriverError(f"{self._name}: adapter is closed")
         try:
-            msg = self._codec.encode(
-                self._command_frame,
-                {
-                    "Enable": int(enable),
-                    "FaultReset": int(fault_reset),
-                    "TorqueSetpoint": torque_nm,
-                    "CommandTimeout": self._command_timeout_ms,
-                },
-            )
-            send(self._bus, msg, self._send_timeout_s)
+            frame = self._encode(int(enable), int(fault_reset), torque_nm, self._command_timeout_ms)
+            self._port.send(frame)
         except (BusError, EncodeError) as exc:
             raise DriverError(f"{self._name}: command not sent: {exc}") from exc
         self.sent_commands += 1
@@ -282,18 +287,18 @@ def _fault_names(faults: DriverFault) -> str:
 
 def build_drivers(
     section: DriversSection,
-    bus: can.BusABC,
-    codec: Codec,
+    port: FramePort,
+    codec: PackedCodec,
     *,
     torque_limit_nm: float,
     command_timeout_s: float | None = None,
 ) -> DriverSet:
-    """The ``native`` protocol (entry point ``ssmp.drivers``): two adapters on ``bus``; the
-    runtime reads the bus itself and offers them their DriverStatus frames."""
+    """The ``native`` protocol (entry point ``ssmp.drivers``): two adapters on ``port``; the
+    runtime reads the port itself and hands them their DriverStatus frames' values."""
     drivers: dict[DriverSide, MotorDriver] = {
         side: NativeDriver(
             side,
-            bus,
+            port,
             codec,
             torque_limit_nm=torque_limit_nm,
             status_timeout_s=section.status_timeout_s,
@@ -301,4 +306,4 @@ def build_drivers(
         )
         for side in (DriverSide.LEFT, DriverSide.RIGHT)
     }
-    return DriverSet(drivers, QueuedBus(bus), "native")
+    return DriverSet(drivers, port, "native")
