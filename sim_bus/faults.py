@@ -25,7 +25,9 @@ Frames are named by the DBC (``frames``, for drop/delay/duplicate/reorder/corrup
 applies on whichever path its frames travel (received: Sync, TorqueCommandL/R, EStop,
 ControllerHeartbeat; sent: WheelEncoder1..4, DriverStatusL/R, LocalizationPose/Twist).
 Order on a path: the bus_off/silence gate, then the frame faults in the order they were added,
-then reorder. Released (delayed) frames pass the gate only. All randomness comes from one
+then reorder. Frames are the compact :data:`hal.packed.Frame` tuples ``(frame_id, data)`` (ids
+in SocketCAN's convention, :mod:`hal.frame_port`); a duplicate is the same tuple twice, a
+corrupt one a new tuple. Released (delayed) frames pass the gate only. All randomness comes from one
 generator seeded with ``sim.seed``; every injected fault is appended to
 :attr:`FaultInjector.log` with its simulated time, kind and frame.
 """
@@ -38,10 +40,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import can
 import numpy as np
 
 from hal.frames import FRAME_LENGTH, STANDARD_ID_MAX, Catalog, FrameSpec
+from hal.packed import ID_MASK, Frame
 
 DEVICE_NODES: dict[str, str] = {
     "encoder1": "EncoderNode1",
@@ -288,7 +290,7 @@ class _Delayed:
     due_sync: int  # released at the Sync with this index (0: no cycle condition)
     due_time_us: int  # ... and not before this simulated time (µs)
     path: str
-    message: can.Message
+    message: Frame
 
 
 class FaultInjector:
@@ -307,7 +309,7 @@ class FaultInjector:
         self._faults: list[Fault] = []
         self._triggered: set[int] = set()
         self._delayed: list[_Delayed] = []
-        self._held: dict[str, can.Message | None] = {"rx": None, "tx": None}
+        self._held: dict[str, Frame | None] = {"rx": None, "tx": None}
         self._time_us = 0
         self._sync_index = 0
         self.log: list[InjectedFault] = []
@@ -358,9 +360,9 @@ class FaultInjector:
                 self._record(fault.kind, node, "-", kind)
         return events
 
-    def due(self, path: str) -> list[can.Message]:
+    def due(self, path: str) -> list[Frame]:
         """Delayed frames of ``path`` (``rx``/``tx``) due at the current Sync, in order."""
-        ready: list[can.Message] = []
+        ready: list[Frame] = []
         waiting: list[_Delayed] = []
         for held in self._delayed:  # kept in the order the frames were delayed
             is_due = held.due_sync <= self._sync_index and held.due_time_us <= self._time_us
@@ -371,23 +373,16 @@ class FaultInjector:
         self._delayed = waiting
         return ready
 
-    def babble(self) -> list[can.Message]:
+    def babble(self) -> list[Frame]:
         """The babbling frames of this cycle (random payloads, DLC 8)."""
-        out: list[can.Message] = []
+        out: list[Frame] = []
         time_s = self.time_s
         for fault in self._faults:
             if fault.kind is not FaultKind.BABBLE or not fault.active(time_s):
                 continue
             payload = self._rng.integers(0, 256, size=(fault.frames_per_cycle, FRAME_LENGTH))
             for row in payload:
-                out.append(
-                    can.Message(
-                        arbitration_id=fault.frame_id,
-                        is_extended_id=False,
-                        dlc=FRAME_LENGTH,
-                        data=bytes(int(b) for b in row),
-                    )
-                )
+                out.append((fault.frame_id, bytes(int(b) for b in row)))
             self._record(
                 fault.kind, f"0x{fault.frame_id:03X}", "tx", f"{fault.frames_per_cycle} frames"
             )
@@ -406,14 +401,14 @@ class FaultInjector:
                 return True
         return False
 
-    def hears(self, node: str, message: can.Message) -> bool:
+    def hears(self, node: str, message: Frame) -> bool:
         """True if device ``node`` receives ``message`` (False while it is bus-off)."""
         if self._faults and self.node_bus_off(node):
             self._record(FaultKind.BUS_OFF, self.frame_name(message), "rx", f"{node} bus-off")
             return False
         return True
 
-    def _gate(self, message: can.Message, path: str, sender: str | None) -> bool:
+    def _gate(self, message: Frame, path: str, sender: str | None) -> bool:
         """False if the bus_off / silence gate stops ``message`` on ``path``."""
         name = self.frame_name(message)
         if self.node_bus_off(None) or (sender is not None and self.node_bus_off(sender)):
@@ -429,7 +424,7 @@ class FaultInjector:
         return True
 
     # ------------------------------------------------------------------ paths
-    def incoming(self, message: can.Message) -> list[can.Message]:
+    def incoming(self, message: Frame) -> list[Frame]:
         """Frames to hand to the devices for one received ``message`` (0, 1 or more)."""
         if not self._faults:
             return [message]
@@ -437,7 +432,7 @@ class FaultInjector:
             return []
         return self._reorder(self._frame_faults(message, "rx"), "rx")
 
-    def outgoing(self, message: can.Message, sender: str | None) -> list[can.Message]:
+    def outgoing(self, message: Frame, sender: str | None) -> list[Frame]:
         """Frames to put on the bus for one ``message`` sent by device ``sender``."""
         if not self._faults:
             return [message]
@@ -445,18 +440,18 @@ class FaultInjector:
             return []
         return self._reorder(self._frame_faults(message, "tx"), "tx")
 
-    def released(self, message: can.Message, path: str, sender: str | None) -> bool:
+    def released(self, message: Frame, path: str, sender: str | None) -> bool:
         """True if a released (delayed) frame still passes the gate."""
         return self._gate(message, path, sender)
 
-    def frame_name(self, message: can.Message) -> str:
-        """DBC name of ``message``, or its hex id."""
-        spec = None if message.is_extended_id else self._by_id.get(message.arbitration_id)
-        return spec.name if spec is not None else f"0x{message.arbitration_id:03X}"
+    def frame_name(self, message: Frame) -> str:
+        """DBC name of ``message``, or its hex id (without the kind flags)."""
+        spec = self._by_id.get(message[0])
+        return spec.name if spec is not None else f"0x{message[0] & ID_MASK:03X}"
 
-    def sender_of(self, message: can.Message) -> str | None:
+    def sender_of(self, message: Frame) -> str | None:
         """Device node that sends ``message`` according to the DBC, if any."""
-        spec = None if message.is_extended_id else self._by_id.get(message.arbitration_id)
+        spec = self._by_id.get(message[0])
         if spec is None:
             return None
         for node, dbc_node in DEVICE_NODES.items():
@@ -471,7 +466,7 @@ class FaultInjector:
             return False
         return fault.probability >= 1.0 or float(self._rng.random()) < fault.probability
 
-    def _frame_faults(self, message: can.Message, path: str) -> list[can.Message]:
+    def _frame_faults(self, message: Frame, path: str) -> list[Frame]:
         name = self.frame_name(message)
         frames = [message]
         for fault in self._faults:
@@ -479,7 +474,7 @@ class FaultInjector:
                 break
             if fault.kind is FaultKind.REORDER:
                 continue
-            result: list[can.Message] = []
+            result: list[Frame] = []
             for frame in frames:
                 if not self._hits(fault, name):
                     result.append(frame)
@@ -488,20 +483,20 @@ class FaultInjector:
             frames = result
         return frames
 
-    def _apply(self, fault: Fault, frame: can.Message, name: str, path: str) -> list[can.Message]:
+    def _apply(self, fault: Fault, frame: Frame, name: str, path: str) -> list[Frame]:
         kind = fault.kind
         if kind is FaultKind.DROP:
             self._record(kind, name, path)
             return []
         if kind is FaultKind.DUPLICATE:
             self._record(kind, name, path)
-            return [frame, _copy(frame)]
+            return [frame, frame]  # the same bytes twice: a repeated alive counter
         if kind is FaultKind.CORRUPT:
             index = int(self._rng.integers(0, FRAME_LENGTH))
-            data = bytearray(frame.data)
+            data = bytearray(frame[1])
             data[index] ^= 0xFF
             self._record(kind, name, path, f"byte {index} inverted")
-            return [_copy(frame, bytes(data))]
+            return [(frame[0], bytes(data))]
         # delay
         if fault.cycles > 0:
             due_sync, due_time = self._sync_index + fault.cycles, 0
@@ -513,8 +508,8 @@ class FaultInjector:
         self._record(kind, name, path, detail)
         return []
 
-    def _reorder(self, frames: list[can.Message], path: str) -> list[can.Message]:
-        out: list[can.Message] = []
+    def _reorder(self, frames: list[Frame], path: str) -> list[Frame]:
+        out: list[Frame] = []
         for frame in frames:
             held = self._held[path]
             if held is not None:
@@ -531,13 +526,3 @@ class FaultInjector:
 
     def _record(self, kind: FaultKind, frame: str, path: str, detail: str = "") -> None:
         self.log.append(InjectedFault(self.time_s, kind, frame, path, detail))
-
-
-def _copy(message: can.Message, data: bytes | None = None) -> can.Message:
-    return can.Message(
-        arbitration_id=message.arbitration_id,
-        is_extended_id=message.is_extended_id,
-        dlc=message.dlc,
-        data=bytes(message.data) if data is None else data,
-        timestamp=message.timestamp,
-    )

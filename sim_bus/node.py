@@ -1,8 +1,13 @@
 """The simulator node: the plant's CAN face (encoders, drivers, localization, fault injector).
 
 Time is the injected clock's (:class:`hal.clock.Clock`, the harness's): the node never reads the
-wall clock itself. Lockstep (:meth:`SimulatorNode.handle` for each frame as it is sent, see
-:meth:`hal.lockstep_bus.LockstepBus.answer_with`, or :meth:`SimulatorNode.poll` to drain a bus):
+wall clock itself. Frames are compact ``(frame_id, data)`` tuples (:data:`hal.packed.Frame`),
+encoded and checked by a :class:`hal.packed.PackedCodec`, read from and written to a
+:class:`hal.frame_port.FramePort`: a :class:`~hal.frame_port.ChannelPort` in-process, a
+:class:`~hal.frame_port.MessagePort` at a real bus (python-can ``Message`` only there).
+Lockstep (:meth:`SimulatorNode.handle` for each frame as it is sent, see
+:meth:`hal.lockstep_bus.FrameEndpoint.answer_with`, or :meth:`SimulatorNode.poll` to drain the
+port):
 
 1. A frame with the Sync's identifier advances the simulated world to the clock's time
    (:meth:`SimulatorNode.advance_to`, the first Sync sets the origin), stepping the plant with
@@ -52,10 +57,10 @@ from typing import NamedTuple, Protocol
 import can
 import numpy as np
 
-from hal.bus import DEFAULT_SEND_TIMEOUT_S, recv_queued, send
 from hal.clock import Clock
-from hal.codec import Codec
 from hal.errors import BusError, EncodeError
+from hal.frame_port import FramePort
+from hal.packed import Frame, PackedCodec
 from hal.timestamps import KernelTimestamps
 from sim_bus.devices.emulated_drive import EmulatedDrive
 from sim_bus.devices.encoder_node import (
@@ -166,13 +171,13 @@ class DriverPair(NamedTuple):
     right: EmulatedDrive
 
 
-def _timeout_from_dbc(codec: Codec, frame: str, fallback_s: float) -> float:
+def _timeout_from_dbc(codec: PackedCodec, frame: str, fallback_s: float) -> float:
     cycle_ms = codec.frame(frame).cycle_time_ms
     return MISSED_CYCLES_FOR_TIMEOUT * cycle_ms / 1e3 if cycle_ms else fallback_s
 
 
 class SimulatorNode:
-    """Encoders 1..4, drivers L/R and the localization node on ``bus`` for ``plant``.
+    """Encoders 1..4, drivers L/R and the localization node on ``port`` for ``plant``.
 
     ``codec`` encodes everything the node sends and checks everything it receives. ``clock``
     gives the time (s); ``period_s`` is the firmware's control period (s), which paces the
@@ -190,8 +195,8 @@ class SimulatorNode:
     def __init__(
         self,
         plant: Plant,
-        bus: can.BusABC,
-        codec: Codec,
+        port: FramePort,
+        codec: PackedCodec,
         settings: SimSettings,
         *,
         clock: Clock,
@@ -199,14 +204,13 @@ class SimulatorNode:
         torque_limit_nm: float,
         wheel_radius_m: float,
         encoder_boot: Sequence[EncoderBoot] | None = None,
-        send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
         stamp_clock: Callable[[], float] = time.time,
         drive_section: DriversSection | None = None,
     ) -> None:
         if not isinstance(settings, SimSettings):
             raise ValueError(f"settings: expected SimSettings, got {type(settings).__name__}")
-        if not isinstance(codec, Codec):
-            raise ValueError(f"codec: expected hal.codec.Codec, got {type(codec).__name__}")
+        if not isinstance(codec, PackedCodec):
+            raise ValueError(f"codec: expected hal.packed.PackedCodec, got {type(codec).__name__}")
         section = drive_section if drive_section is not None else DriversSection()
         drive = EMULATED_DRIVES.get(section.protocol)
         if drive is None:
@@ -220,10 +224,12 @@ class SimulatorNode:
         self._clock = clock
         self._period_s = period_s
         self._plant = plant
-        self._bus = bus
+        self._port = port
         self._codec = codec
-        self._send_timeout_s = send_timeout_s
         self._sync_id = codec.frame(SYNC_FRAME).frame_id
+        self._estop_id = codec.frame(ESTOP_FRAME).frame_id
+        self._heartbeat_id = codec.frame(HEARTBEAT_FRAME).frame_id
+        self._estop_active_at = codec.signal_positions(ESTOP_FRAME)["Active"]
         seed = settings.seed
         boots = self._encoder_boots(encoder_boot, seed)
         self.encoders: tuple[EncoderNode, ...] = tuple(
@@ -322,13 +328,13 @@ class SimulatorNode:
 
     # ------------------------------------------------------------------ run modes
     def poll(self) -> int:
-        """Lockstep: handle every frame waiting on the bus, in order; returns how many."""
+        """Lockstep: handle every frame waiting on the port, in order; returns how many."""
         handled = 0
         while True:
-            msg = self._bus.recv(timeout=0)
-            if msg is None:
+            frame = self._port.recv(0.0)
+            if frame is None:
                 return handled
-            self.handle(msg)
+            self.handle(frame)
             handled += 1
 
     def run_realtime(
@@ -370,19 +376,19 @@ class SimulatorNode:
             if deadline_us is not None:
                 wake = min(wake, deadline_us / 1e6)
         wait = min(poll_s, max(0.0, wake - self._wall_s()))
-        msg = self._receive(wait)
-        if msg is not None:
+        frame = self._receive(wait)
+        if frame is not None:
             # the whole backlog first, each frame at its arrival time; then supervise at wall
             # time, so a stalled node does not time out drives whose commands and heartbeats
             # came on time but were still queued
             self._stamps.refresh()
-            while msg is not None:
-                self._arrival_wall = self._arrival(msg)
+            while frame is not None:
+                self._arrival_wall = self._arrival(self._port.timestamp)
                 try:
-                    self.handle(msg)
+                    self.handle(frame)
                 finally:
                     self._arrival_wall = None
-                msg = self._receive(None)  # past the node's own echoes too
+                frame = self._receive(None)  # past the node's own echoes too
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
@@ -392,13 +398,13 @@ class SimulatorNode:
             self._send_statuses()
             self._next_status = max(self._next_status + self.settings.driver.status_period_s, wall)
 
-    def _receive(self, wait: float | None) -> can.Message | None:
+    def _receive(self, wait: float | None) -> Frame | None:
         """The next frame within ``wait`` s (None: only one already queued). A bus error
         (``ip link set DEV down``, bus-off) is counted in :attr:`receive_errors`, not raised:
         the node waits ``wait`` s (at least :data:`LINK_DOWN_RETRY_S`) and serves on, so it
         is there when the link comes back (issue 12 item 11)."""
         try:
-            return self._bus.recv(timeout=wait) if wait is not None else recv_queued(self._bus)
+            return self._port.recv(wait if wait is not None else 0.0)
         except (can.CanError, OSError) as exc:
             self.receive_errors += 1
             self.last_error = f"receive failed: {exc}"
@@ -433,11 +439,11 @@ class SimulatorNode:
     def _wall_s(self) -> float:
         return self._clock.now() - self._wall_start
 
-    def _arrival(self, msg: can.Message) -> float:
-        """Monotonic time (s) ``msg`` arrived, from its kernel stamp; now if the stamp is
+    def _arrival(self, stamp: float) -> float:
+        """Monotonic time (s) a frame arrived, from its kernel ``stamp``; now if the stamp is
         missing, in the future, older than 1 s, or before the previous frame's."""
         now = self._clock.now()
-        at = min(self._stamps.stamp(msg.timestamp, now), now)
+        at = min(self._stamps.stamp(stamp, now), now)
         at = max(at, self._last_arrival_wall)
         self._last_arrival_wall = at
         return at
@@ -451,47 +457,44 @@ class SimulatorNode:
         return self.time_us
 
     # ------------------------------------------------------------------ receive
-    def handle(self, msg: can.Message) -> None:
-        """Handle one frame from the bus (module doc: a Sync first moves the world to now)."""
+    def handle(self, frame: Frame) -> None:
+        """Handle one frame from the port (module doc: a Sync first moves the world to now;
+        an extended, remote or error frame's id carries its flag, so it is never a Sync)."""
         self.frames_received += 1
-        if (
-            msg.arbitration_id == self._sync_id
-            and not msg.is_extended_id
-            and not (msg.is_error_frame or msg.is_remote_frame)
-        ):
+        if frame[0] == self._sync_id:
             self._on_clock_sync()
-        for delivered in self.injector.incoming(msg):
+        for delivered in self.injector.incoming(frame):
             self._deliver(delivered)
 
-    def _deliver(self, msg: can.Message) -> None:
+    def _deliver(self, frame: Frame) -> None:
         """Hand one frame (after the injector) to the devices that consume it."""
         now_us = self._device_now_us()
-        key = None if msg.is_extended_id else msg.arbitration_id
-        drives = self._drivers_by_frame_id.get(key) if key is not None else None
+        frame_id = frame[0]
+        drives = self._drivers_by_frame_id.get(frame_id)
         if drives is not None:
             for driver in drives:
-                if not self.injector.hears(driver.name, msg):
+                if not self.injector.hears(driver.name, frame):
                     continue
-                commanded = driver.on_frame(msg, self._codec, now_us)
+                commanded = driver.on_frame(frame, self._codec, now_us)
                 self._flush(driver)
                 if commanded and self._realtime:
                     self._commanded.add(driver.name)
                     if len(self._commanded) == len(self.drivers):
                         self._step_ahead()
             return
-        frame = self._codec.decode(msg)
-        if frame is None:
+        values = self._codec.decode(frame_id, frame[1])
+        if values is None:
             return
-        if frame.name == SYNC_FRAME:
-            self._on_delivered_sync(msg)
-        elif frame.name == ESTOP_FRAME:
+        if frame_id == self._sync_id:
+            self._on_delivered_sync(frame)
+        elif frame_id == self._estop_id:
             for drive in self.drivers:
-                if self.injector.hears(drive.name, msg):
-                    drive.on_estop(bool(frame.signals["Active"]), now_us)
+                if self.injector.hears(drive.name, frame):
+                    drive.on_estop(bool(values[self._estop_active_at]), now_us)
                     self._flush(drive)
-        elif frame.name == HEARTBEAT_FRAME:
+        elif frame_id == self._heartbeat_id:
             for drive in self.drivers:
-                if self.injector.hears(drive.name, msg):
+                if self.injector.hears(drive.name, frame):
                     drive.on_heartbeat(now_us)
 
     def advance_to(self, at: float) -> None:
@@ -579,7 +582,7 @@ class SimulatorNode:
         self._advance(ahead)
         self._truth_ahead = self._plant.truth()
 
-    def _on_delivered_sync(self, msg: can.Message) -> None:
+    def _on_delivered_sync(self, msg: Frame) -> None:
         """The devices that hear this Sync sample and answer (module doc, step 2)."""
         if self.settings.encoder.mode == "on_sync":
             for encoder in self.encoders:
@@ -607,25 +610,25 @@ class SimulatorNode:
     def _flush(self, driver: EmulatedDrive) -> None:
         """Send the raw frames ``driver`` produced (CiA 402: SDO answers, TPDOs, heartbeats,
         EMCY) through the injector's send path."""
-        for msg in driver.take_outgoing():
-            for out in self.injector.outgoing(msg, driver.name):
+        for raw in driver.take_outgoing():
+            for out in self.injector.outgoing(raw, driver.name):
                 self._send(out)
 
-    def _transmit(self, frame: str, signals: dict[str, int | float], sender: str) -> None:
+    def _transmit(self, name: str, signals: dict[str, int | float], sender: str) -> None:
         try:
-            msg = self._codec.encode(frame, signals)
+            frame = self._codec.encode_signals(name, signals)
         except EncodeError as exc:
             self.encode_errors += 1
             self.last_error = str(exc)
             return
-        for out in self.injector.outgoing(msg, sender):
+        for out in self.injector.outgoing(frame, sender):
             self._send(out)
 
-    def _send(self, msg: can.Message) -> None:
+    def _send(self, frame: Frame) -> None:
         try:
-            send(self._bus, msg, self._send_timeout_s)
+            self._port.send(frame)
         except BusError as exc:
             self.send_errors += 1
             self.last_error = str(exc)
             return
-        self.sent[self.injector.frame_name(msg)] += 1
+        self.sent[self.injector.frame_name(frame)] += 1

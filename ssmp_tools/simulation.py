@@ -4,11 +4,13 @@ The firmware is the vehicle's (:func:`firmware_py.runtime.firmware.build_firmwar
 owns the time. Two links:
 
 * ``bus`` (default): the firmware loop and the ``sim_bus`` simulator node talk CAN frames of
-  ``config/ssmp.dbc`` on an in-process python-can bus (the ``lockstep`` interface of
-  :mod:`hal.lockstep_bus`), encoded and E2E-checked for real, in lockstep on one
-  :class:`~hal.clock.SimClock`: the node handles each frame as it is sent, so a SYNC advances the
-  plant to the clock's time and its answers (encoder, localisation, driver frames) are waiting
-  when the loop reads.  Deterministic, as fast as the CPU.
+  ``config/ssmp.dbc`` on an in-process lockstep channel (:class:`hal.lockstep_bus.FrameChannel`:
+  compact ``(frame_id, bytes)`` frames, no python-can ``Message``; CiA 402 drives, whose canopen
+  stack runs on python-can, on the ``lockstep`` python-can interface instead), encoded and
+  E2E-checked for real, in lockstep on one :class:`~hal.clock.SimClock`: the node handles each
+  frame as it is sent, so a SYNC advances the plant to the clock's time and its answers
+  (encoder, localisation, driver frames) are waiting when the loop reads.  Deterministic, as
+  fast as the CPU.
 * ``direct``: the same loop and supervisor on :class:`~ssmp_tools.direct_link.DirectIO` — the
   controller is handed the plant's true pose and body velocity and its torques are held for one
   period: the control core and the loop, no CAN, no estimation.
@@ -55,6 +57,9 @@ from firmware_py.trajectory import CommandReference, Trajectory, make_trajectory
 from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
+from hal.frame_port import ChannelPort, FramePort, MessagePort, frame_of
+from hal.lockstep_bus import FrameChannel
+from hal.packed import Frame, PackedCodec, to_message
 from hal.timestamps import KernelTimestamps
 from sim_bus.command_source import CommandRow, CommandSchedule
 from sim_bus.node import SimulatorNode, UnsupportedProtocol
@@ -125,16 +130,21 @@ def build_plant(cfg: Settings | Mapping[str, Any]) -> Plant:
 
 
 def simulator_node(
-    cfg: Settings | Mapping[str, Any], plant: Plant, bus: can.BusABC, clock: Clock
+    cfg: Settings | Mapping[str, Any],
+    plant: Plant,
+    link: can.BusABC | FramePort,
+    clock: Clock,
 ) -> SimulatorNode:
-    """The simulator's devices around ``plant``, on ``bus``, as the config's ``sim`` says, on
+    """The simulator's devices around ``plant``, on ``link`` (a frame port, or a python-can bus
+    behind the :class:`~hal.frame_port.MessagePort` edge), as the config's ``sim`` says, on
     the harness's ``clock``, with the emulated drives of ``drivers.protocol``."""
     conf = settings_of(cfg)
+    port = MessagePort(link) if isinstance(link, can.BusABC) else link
     try:
         return SimulatorNode(
             plant,
-            bus,
-            Codec.default(),
+            port,
+            PackedCodec.default(),
             sim_settings(conf),
             clock=clock,
             period_s=1.0 / conf.controller.rate_hz,
@@ -189,10 +199,10 @@ def run_simulation(
     recorder = RunRecorder(conf.platform.wheel_radius)
     node: SimulatorNode | None = None
     channel = f"ssmp-sim-{os.getpid()}-{next(_CHANNELS)}"
-    bus_settings = replace(conf.bus, interface="lockstep", channel=channel)
     codec = Codec.default()
-    tap = writer = None
-    firmware_bus = sim_can = None
+    tap: FramePort | None = None
+    writer = None
+    links: list[Any] = []  # buses and channel endpoints to shut down
     schedule = CommandSchedule(commands, COMMAND_RATE_HZ) if commands is not None else None
     if schedule is not None and link == "direct":
         raise ConfigError("--commands: needs sim.link bus (the commands travel as CAN frames)")
@@ -203,14 +213,12 @@ def run_simulation(
             io: Any = DirectIO(plant)
             loop = build_firmware(conf, clock, io=io, trajectory=trajectory)
         else:
-            # CiA 402 needs the CANopen ids too (SDO, PDO, NMT): no DBC filters then
-            native = conf.drivers.protocol == "native"
-            firmware_bus = open_bus(bus_settings, codec=codec, apply_filters=native)
-            sim_can = can.Bus(interface="lockstep", channel=channel)
+            firmware_port, node_port, tap, answer_with = _lockstep_link(
+                conf, channel, links, tap=can_log is not None
+            )
             if can_log is not None:
-                tap = can.Bus(interface="lockstep", channel=channel)
                 writer = can.Logger(str(can_log))
-            node = simulator_node(conf, plant, sim_can, clock)
+            node = simulator_node(conf, plant, node_port, clock)
             try:
                 node.stream_truth_log()  # lockstep: rows to sim.truth_log as they come
             except SimSettingsError as exc:
@@ -220,9 +228,11 @@ def run_simulation(
                 node_hook(node)
             handler = node.handle
             if schedule is not None:
-                handler = _command_sender(node, sim_can, schedule, firmware, clock)
-            sim_can.answer_with(handler)
-            loop = build_firmware(conf, clock, bus=firmware_bus, codec=codec, trajectory=trajectory)
+                handler = _command_sender(node, node_port, schedule, firmware, clock)
+            answer_with(handler)
+            loop = build_firmware(
+                conf, clock, port=firmware_port, codec=codec, trajectory=trajectory
+            )
         firmware.append(loop)
         runtime = None
         if schedule is not None or isinstance(loop.trajectory, CommandReference):
@@ -250,9 +260,8 @@ def run_simulation(
             if on_tick is not None:
                 on_tick(result)
             if tap is not None and writer is not None:
-                while (msg := tap.recv(timeout=0)) is not None:
-                    logged = copy.copy(msg)  # lockstep frames are shared: never mutate one
-                    logged.timestamp = clock.now()
+                while (frame := tap.recv(0.0)) is not None:
+                    logged = to_message(frame, clock.now())  # the log is a real-bus edge
                     logged.channel = LOG_CHANNEL
                     writer.on_message_received(logged)
 
@@ -271,9 +280,8 @@ def run_simulation(
         for closable in (writer,):
             if closable is not None:
                 closable.stop()
-        for bus in (tap, sim_can, firmware_bus):
-            if bus is not None:
-                bus.shutdown()
+        for link_end in links:
+            link_end.shutdown()
         telemetry_stats = recorder_telemetry.close() if recorder_telemetry is not None else None
     if progress is not None:
         progress(1.0)
@@ -328,27 +336,58 @@ def final_speed(record: Any) -> float:
     return float(np.mean(np.hypot(velocity[:, 0], velocity[:, 1])))
 
 
+def _lockstep_link(
+    conf: Settings, channel: str, links: list[Any], *, tap: bool
+) -> tuple[FramePort, FramePort, FramePort | None, Callable[[Callable[[Frame], None]], None]]:
+    """The in-process lockstep link: the firmware's port, the node's port, with ``tap`` a log
+    tap that hears everything (else None), and how to make the node answer each frame as it
+    is sent. Native drives: a
+    :class:`FrameChannel` (compact frames end to end); CiA 402 (canopen runs on python-can): the
+    ``lockstep`` python-can interface behind :class:`MessagePort` edges. Every bus and endpoint
+    opened is appended to ``links`` (to be shut down)."""
+    if conf.drivers.protocol == "native":
+        frames = FrameChannel(channel)
+        firmware_end = frames.connect(PackedCodec.default().receive_ids())  # the DBC's ids
+        node_end = frames.connect()
+        tap_end = frames.connect() if tap else None
+        links.extend(end for end in (tap_end, node_end, firmware_end) if end is not None)
+        tap_port = ChannelPort(tap_end) if tap_end is not None else None
+        return ChannelPort(firmware_end), ChannelPort(node_end), tap_port, node_end.answer_with
+    # CiA 402 needs the CANopen ids too (SDO, PDO, NMT): no DBC filters then
+    bus_settings = replace(conf.bus, interface="lockstep", channel=channel)
+    firmware_bus = open_bus(bus_settings, apply_filters=False)
+    sim_can = can.Bus(interface="lockstep", channel=channel)
+    tap_bus = can.Bus(interface="lockstep", channel=channel) if tap else None
+    links.extend(bus for bus in (tap_bus, sim_can, firmware_bus) if bus is not None)
+
+    def answer_with(handler: Callable[[Frame], None]) -> None:
+        sim_can.answer_with(lambda msg: handler(frame_of(msg)))
+
+    tap_port = MessagePort(tap_bus) if tap_bus is not None else None
+    return MessagePort(firmware_bus), MessagePort(sim_can), tap_port, answer_with
+
+
 def _command_sender(
     node: SimulatorNode,
-    bus: can.BusABC,
+    port: FramePort,
     schedule: CommandSchedule,
     firmware: list[FirmwareLoop],
     clock: Clock,
-) -> Callable[[can.Message], None]:
+) -> Callable[[Frame], None]:
     """The node's frame handler plus a teleop client on the simulator's side of the bus: on
     each Sync, the MotionCommand frames due by then (row times from the start of RUNNING)."""
-    sender = Codec.default()  # the Planner node's own E2E counters
+    sender = PackedCodec.default()  # the Planner node's own E2E counters
     sync_id = sender.frame("Sync").frame_id
 
-    def handle(msg: can.Message) -> None:
-        node.handle(msg)
-        if msg.arbitration_id != sync_id or not firmware:
+    def handle(frame: Frame) -> None:
+        node.handle(frame)
+        if frame[0] != sync_id or not firmware:
             return
         started = firmware[0].run_started_at
         if started is None:
             return
         for signals in schedule.due(max(0.0, clock.now() - started)):
-            bus.send(sender.encode("MotionCommand", signals))
+            port.send(sender.encode_signals("MotionCommand", signals))
 
     return handle
 

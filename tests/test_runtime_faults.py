@@ -6,13 +6,13 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import can
 import pytest
 
 from firmware_py.config import load_config
 from firmware_py.runtime.supervisor import FaultReason, State
 from firmware_py.trajectory import Circle
-from hal.codec import Codec
+from hal.lockstep_bus import FrameEndpoint
+from hal.packed import PackedCodec
 from ssmp_tools.simulation import run_simulation
 
 FAULT_AT = 1.0  # s of simulated time (the run starts RUNNING a few ticks after t = 0)
@@ -144,26 +144,26 @@ def test_non_finite_value_ends_in_fault_and_zero_torque():
 
 
 def test_estop_frame_ends_in_estop_and_zero_torque():
-    codec = Codec.default()
+    codec = PackedCodec.default()
     sent: list[float] = []
-    buses: list[can.BusABC] = []
+    buttons: list[FrameEndpoint] = []
 
     def estop_hook(node):
         handle = node.handle
-        bus = can.Bus(interface="lockstep", channel=node._bus.channel_id)
-        buses.append(bus)
+        button = node._port.endpoint.channel.connect(receive_ids=())  # a third node
+        buttons.append(button)
 
-        def handle_with_button(msg):
-            handle(msg)
+        def handle_with_button(frame):
+            handle(frame)
             if node.time >= FAULT_AT and not sent:
                 sent.append(node.time)
-                bus.send(codec.encode("EStop", {"Active": 1, "Source": 1}))
+                button.send(codec.encode_signals("EStop", {"Active": 1, "Source": 1}))
 
         node.handle = handle_with_button
 
     outcome, torques = _run(node_hook=estop_hook)
-    for bus in buses:
-        bus.shutdown()
+    for button in buttons:
+        button.shutdown()
     transition = _fault_transition(outcome)
     assert transition.target is State.ESTOP
     assert transition.reason is FaultReason.ESTOP

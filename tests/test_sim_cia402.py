@@ -22,6 +22,8 @@ from firmware_py.runtime.supervisor import FaultReason, State
 from hal.bus import open_bus
 from hal.clock import SimClock
 from hal.codec import Codec
+from hal.frame_port import frame_of
+from hal.packed import Frame
 from sim_bus.node import SimulatorNode
 from ssmp_tools.settings import load_config
 from ssmp_tools.simulation import (
@@ -58,9 +60,9 @@ def recording(frames: list[tuple[int, int]]) -> Callable[[SimulatorNode], None]:
     def hook(node: SimulatorNode) -> None:
         handle = node.handle
 
-        def recorded(msg: can.Message) -> None:
-            frames.append((msg.arbitration_id, node.syncs_seen))
-            handle(msg)
+        def recorded(frame: Frame) -> None:
+            frames.append((frame[0], node.syncs_seen))
+            handle(frame)
 
         node.handle = recorded  # type: ignore[method-assign]
 
@@ -136,7 +138,7 @@ def test_the_explicit_reset_clears_a_drive_fault_by_controlword_bit_7_in_the_loo
     def recorded(msg: can.Message) -> None:
         if msg.arbitration_id == 0x201:
             controlwords.append(int.from_bytes(msg.data[:2], "little"))
-        handle(msg)
+        handle(frame_of(msg))  # the node speaks compact frames
 
     node_bus.answer_with(recorded)
     loop = build_firmware(cfg, clock, bus=firmware_bus, codec=codec)

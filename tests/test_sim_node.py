@@ -17,6 +17,8 @@ import pytest
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from hal.clock import SimClock
 from hal.codec import Codec, DecodedFrame
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from sim_bus.devices.encoder_node import EncoderBoot
 from sim_bus.faults import Fault
 from sim_bus.node import REALTIME_UNSAVED_TRUTH_ROWS, SimulatorNode
@@ -108,8 +110,8 @@ def lockstep(
     ):
         node = SimulatorNode(
             plant if plant is not None else paper_plant(),
-            sim_bus,
-            Codec.default(),
+            MessagePort(sim_bus),
+            PackedCodec.default(),
             settings or SimSettings(),
             clock=clock,
             period_s=PERIOD_US / 1e6,
@@ -390,8 +392,8 @@ def realtime(plant: object | None = None) -> Iterator[RealtimeRig]:
     ):
         node = SimulatorNode(
             plant if plant is not None else paper_plant(),
-            sim_bus,
-            Codec.default(),
+            MessagePort(sim_bus),
+            PackedCodec.default(),
             SimSettings(),
             clock=clock,
             period_s=REALTIME_PERIOD_S,

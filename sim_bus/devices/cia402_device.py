@@ -24,7 +24,8 @@ import math
 import can
 import canopen
 
-from hal.codec import Codec
+from hal.frame_port import frame_of
+from hal.packed import Frame, PackedCodec
 from sim_bus.cia402_drive import DrivePowerState, EmulatedCia402Drive
 from sim_bus.devices.emulated_drive import STATE_DISABLED, STATE_ENABLED, STATE_FAULT
 from sim_bus.devices.motor_driver import SIDES, DriveFault, DriverEmulationError
@@ -175,15 +176,16 @@ class Cia402DriveDevice:
         return FAULT_BIT_OF_ERROR_CODE.get(code, DriveFault.INTERNAL).value
 
     # --- the node's interface ---------------------------------------------------------------
-    def frame_ids(self, codec: Codec) -> frozenset[int]:
+    def frame_ids(self, codec: PackedCodec) -> frozenset[int]:
         """NMT, its RPDO 1 and its SDO request id."""
         return self._ids
 
-    def on_frame(self, msg: can.Message, codec: Codec, now_us: int) -> bool:
+    def on_frame(self, frame: Frame, codec: PackedCodec, now_us: int) -> bool:
         """Into the drive's network; True for an RPDO 1 (a torque command)."""
         now_s = self._at(now_us)
-        self._network.notify(msg.arbitration_id, msg.data, now_s)
-        return msg.arbitration_id == self._rpdo_id and self.drive.nmt_state == "OPERATIONAL"
+        frame_id, data = frame
+        self._network.notify(frame_id, bytearray(data), now_s)
+        return frame_id == self._rpdo_id and self.drive.nmt_state == "OPERATIONAL"
 
     def on_sync(self, now_us: int) -> None:
         """The CANopen SYNC: pending RPDO data applies, TPDO 1 goes out."""
@@ -232,9 +234,10 @@ class Cia402DriveDevice:
         now_us = round(self._bus.now_s * 1e6)
         self._cause_until_us = now_us + round(duration_s * 1e6) if persistent else None
 
-    def take_outgoing(self) -> list[can.Message]:
+    def take_outgoing(self) -> list[Frame]:
+        """What the drive's CANopen stack sent since the last call, as compact frames."""
         out, self._bus.outbox = self._bus.outbox, []
-        return out
+        return [frame_of(msg) for msg in out]
 
     def close(self) -> None:
         self.drive.close()

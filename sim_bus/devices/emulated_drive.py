@@ -3,8 +3,9 @@
 Whatever protocol a drive speaks (native DBC frames, CiA 402 over CANopen), the node
 (:class:`sim_bus.node.SimulatorNode`) only
 
-* hands it the raw frames whose ids it names (:meth:`EmulatedDrive.frame_ids`) and the frames
-  every drive hears (the Sync, the E-stop, the controller heartbeat), each at ``now_us``;
+* hands it the raw frames (compact ``(frame_id, data)`` tuples) whose ids it names
+  (:meth:`EmulatedDrive.frame_ids`) and the frames every drive hears (the Sync, the E-stop, the
+  controller heartbeat), each at ``now_us``;
 * sends the raw frames it produced (:meth:`EmulatedDrive.take_outgoing`: SDO answers, TPDOs,
   heartbeats, EMCY) and, for a drive with a DBC status frame, that frame's signals after a Sync;
 * steps the plant with :attr:`EmulatedDrive.applied_torque_nm` and logs
@@ -20,9 +21,7 @@ from __future__ import annotations
 
 from typing import Protocol
 
-import can
-
-from hal.codec import Codec
+from hal.packed import Frame, PackedCodec
 
 STATE_DISABLED = 0
 STATE_ENABLED = 1
@@ -59,11 +58,11 @@ class EmulatedDrive(Protocol):
         """Latched fault bits in the native DriverStatus order (truth log)."""
         ...
 
-    def frame_ids(self, codec: Codec) -> frozenset[int]:
+    def frame_ids(self, codec: PackedCodec) -> frozenset[int]:
         """Standard ids of the frames it reads itself (not the Sync, E-stop or heartbeat)."""
         ...
 
-    def on_frame(self, msg: can.Message, codec: Codec, now_us: int) -> bool:
+    def on_frame(self, frame: Frame, codec: PackedCodec, now_us: int) -> bool:
         """One of its frames; True when it carried a valid torque command."""
         ...
 
@@ -96,6 +95,6 @@ class EmulatedDrive(Protocol):
         """Latch ``over_temperature`` / ``over_current`` now; the cause lasts ``duration_s``."""
         ...
 
-    def take_outgoing(self) -> list[can.Message]:
+    def take_outgoing(self) -> list[Frame]:
         """The raw frames it produced since the last call, oldest first."""
         ...

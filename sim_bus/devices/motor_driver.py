@@ -32,9 +32,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    import can
-
-    from hal.codec import Codec
+    from hal.packed import Frame, PackedCodec
 
 DEFAULT_HEARTBEAT_TIMEOUT_S = 0.03  # 3 x the 10 ms ControllerHeartbeat cycle of the DBC
 DEFAULT_ESTOP_TIMEOUT_S = 0.3  # 3 x the 100 ms EStop cycle of the DBC
@@ -129,6 +127,7 @@ class EmulatedDriver:
         self.commands_accepted = 0
         self.commands_rejected = 0
         self._now_us = 0
+        self._command_signals: tuple[str, ...] | None = None  # DBC order, from the codec
         self._timeout_us = self._own_timeout_us
         self._last_command_us: int | None = None
         self._rejected_since_valid = False
@@ -181,23 +180,28 @@ class EmulatedDriver:
         return self.faults.value
 
     # ---------------------------------------------------------------- the node's interface
-    def frame_ids(self, codec: Codec) -> frozenset[int]:
+    def frame_ids(self, codec: PackedCodec) -> frozenset[int]:
         """The id of :attr:`command_frame` (``sim_bus.devices.emulated_drive``)."""
         return frozenset((codec.frame(self.command_frame).frame_id,))
 
-    def on_frame(self, msg: can.Message, codec: Codec, now_us: int) -> bool:
+    def on_frame(self, frame: Frame, codec: PackedCodec, now_us: int) -> bool:
         """A TorqueCommand frame: decoded and E2E-checked by ``codec``; True if valid."""
-        frame = codec.decode(msg)
-        if frame is None:
+        frame_id, data = frame
+        values = codec.decode(frame_id, data)
+        if values is None:
             self.on_rejected_command(now_us)
             return False
-        self.on_command(frame.signals, now_us)
+        names = self._command_signals
+        if names is None:
+            names = tuple(sig.name for sig in codec.frame(self.command_frame).signals)
+            self._command_signals = names
+        self.on_command(dict(zip(names, values, strict=True)), now_us)
         return True
 
     def on_sync(self, now_us: int) -> None:
         """Nothing: the node sends :attr:`status_frame` after the Sync."""
 
-    def take_outgoing(self) -> list[can.Message]:
+    def take_outgoing(self) -> list[Frame]:
         """Nothing: the node encodes this drive's only frame (:attr:`status_frame`)."""
         return []
 
