@@ -65,7 +65,8 @@ ID_MASK = 0x1FFF_FFFF  # the id (or error class) without the flags
 FrameEncoder = Callable[..., Frame]
 Values = tuple[int | float, ...]
 
-_STRUCT_CODES = {1: "B", 2: "H", 4: "I", 8: "Q"}
+_STRUCT_CODES = {1: "B", 2: "H", 4: "I"}
+_CELL_SIZES = tuple(_STRUCT_CODES)
 
 __all__ = [
     "ERROR_FLAG",
@@ -103,36 +104,100 @@ def from_message(msg: can.Message) -> Frame | None:
 def cell_layout(frame: FrameSpec) -> tuple[tuple[int, int], ...]:
     """The frame's payload split into cells ``(first byte, byte count)`` covering bytes 0..7.
 
-    Cell sizes are 1, 2, 4 or 8 (a ``struct`` integer) and no signal crosses a cell boundary:
-    a boundary sits only between bytes that no signal spans, and a span of 3, 5, 6 or 7 bytes
-    is widened over the next bytes until it has a struct size.
+    Cell sizes are 1, 2 or 4 (a ``struct`` integer of at most 32 bits: Python's arithmetic on
+    them is cheaper than on a 64-bit word). Where it can, no signal crosses a cell boundary: a
+    boundary sits only between bytes that no signal spans, and a span of 3 bytes is widened
+    over the next bytes until it has a struct size. Where no such split exists (24-bit signals
+    side by side, as in the localisation and odometry frames) the cells are chosen greedily,
+    each the largest struct size that ends at a free boundary, else the largest that fits,
+    and a signal is composed from the pieces it has in the cells it spans (:func:`_pieces`).
     """
     cut_allowed = [True] * (FRAME_LENGTH + 1)  # cut_allowed[b]: a cell may start at byte b
     for sig in frame.signals:
         first, last = sig.start // 8, (sig.start + sig.length - 1) // 8
         for byte in range(first + 1, last + 1):
             cut_allowed[byte] = False
+    whole = _whole_signal_cells(cut_allowed)
+    if whole is not None:
+        return whole
+    cells = []
+    start = 0
+    while start < FRAME_LENGTH:
+        fitting = [size for size in (4, 2, 1) if start + size <= FRAME_LENGTH]
+        free = [size for size in fitting if cut_allowed[start + size]]
+        size = free[0] if free else fitting[0]
+        cells.append((start, size))
+        start += size
+    return tuple(cells)
+
+
+def _whole_signal_cells(cut_allowed: Sequence[bool]) -> tuple[tuple[int, int], ...] | None:
+    """Cells of at most 4 bytes that no signal crosses, or None if there are none."""
     cells = []
     start = 0
     while start < FRAME_LENGTH:
         end = start + 1
         while end < FRAME_LENGTH and not cut_allowed[end]:
             end += 1
-        while end - start not in _STRUCT_CODES or (end < FRAME_LENGTH and not cut_allowed[end]):
+        while end - start not in _CELL_SIZES or (end < FRAME_LENGTH and not cut_allowed[end]):
             end += 1
-        if end > FRAME_LENGTH:  # no split fits: one 64-bit cell
-            return ((0, FRAME_LENGTH),)
+            if end - start > max(_CELL_SIZES):
+                return None
         cells.append((start, end - start))
         start = end
     return tuple(cells)
 
 
 def _cell_of(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> tuple[int, int]:
-    """(cell index, bit shift inside the cell) of ``sig``."""
+    """(cell index, bit shift inside the cell) of the first bit of ``sig``."""
     for index, (first, size) in enumerate(cells):
         if first * 8 <= sig.start < (first + size) * 8:
             return index, sig.start - first * 8
     raise AssertionError(f"signal {sig.name} outside the payload")  # the DBC check forbids it
+
+
+def _pieces(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> list[tuple[int, int, int, int]]:
+    """The parts of ``sig`` in each cell it spans, lowest bits first: ``(cell index, bit shift
+    inside the cell, bit offset inside the signal, bit count)``."""
+    pieces = []
+    bit, end = sig.start, sig.start + sig.length
+    while bit < end:
+        for index, (first, size) in enumerate(cells):
+            cell_start, cell_end = first * 8, (first + size) * 8
+            if cell_start <= bit < cell_end:
+                count = min(end, cell_end) - bit
+                pieces.append((index, bit - cell_start, bit - sig.start, count))
+                bit += count
+                break
+    return pieces
+
+
+def _decoded_bits(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> str:
+    """Source of the unsigned bit field of ``sig`` from the cell variables ``c0``, ``c1`` …"""
+    terms = []
+    for cell, shift, offset, count in _pieces(cells, sig):
+        bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
+        if shift + count < 8 * cells[cell][1]:
+            bits = f"({bits} & {(1 << count) - 1})"
+        terms.append(bits if offset == 0 else f"({bits} << {offset})")
+    return terms[0] if len(terms) == 1 else "(" + " | ".join(terms) + ")"
+
+
+def _encoded_parts(
+    cells: Sequence[tuple[int, int]], sig: SignalSpec, raw: str
+) -> list[tuple[int, str]]:
+    """``(cell index, source of its bits)`` of the unsigned raw value ``raw`` of ``sig``."""
+    pieces = _pieces(cells, sig)
+    if len(pieces) == 1:
+        cell, shift, _, _ = pieces[0]
+        return [(cell, f"{raw} << {shift}" if shift else raw)]
+    parts = []
+    for cell, shift, offset, count in pieces:
+        bits = f"({raw} >> {offset})" if offset else raw
+        if offset + count < sig.length:
+            bits = f"({bits} & {(1 << count) - 1})"
+        parts.append((cell, f"{bits} << {shift}" if shift else bits))
+    return parts
 
 
 def _crc_lines(seed: int, byte_terms: Sequence[str | None]) -> list[str]:
@@ -250,6 +315,7 @@ class PackedCodec:
         self._rx_last: dict[int, int] = {f.frame_id: -1 for f in catalog.frames}  # -1: none
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
+        self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
         for spec in catalog.frames:
             cells = cell_layout(spec)
@@ -333,21 +399,25 @@ class PackedCodec:
     def encode_signals(self, name: str, signals: Mapping[str, float | int]) -> Frame:
         """Frame ``name`` from a mapping of its payload signals (as :meth:`hal.codec.Codec.encode`:
         :class:`EncodeError` naming the E2E, unknown or missing signals, or a bad value)."""
-        spec = self.frame(name)
-        names = spec.payload_signals
-        if len(signals) != len(names) or any(n not in signals for n in names):
-            given = set(signals)
-            e2e = sorted(given.intersection(E2E_SIGNALS))
-            if e2e:
-                raise EncodeError(
-                    f"{name}: {', '.join(e2e)} are set by the codec, do not pass them"
-                )
-            unknown = sorted(given - set(names))
-            if unknown:
-                raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
-            missing = sorted(set(names) - given)
-            raise EncodeError(f"{name}: missing signal(s) {', '.join(missing)}")
-        return self._encoders[name](*[signals[n] for n in names])
+        names = self._payload_names.get(name)
+        if names is None:
+            raise EncodeError(f"unknown frame {name!r} (not in the DBC)")
+        if len(signals) == len(names):
+            try:
+                values = [signals[n] for n in names]
+            except KeyError:
+                pass
+            else:
+                return self._encoders[name](*values)
+        given = set(signals)
+        e2e = sorted(given.intersection(E2E_SIGNALS))
+        if e2e:
+            raise EncodeError(f"{name}: {', '.join(e2e)} are set by the codec, do not pass them")
+        unknown = sorted(given - set(names))
+        if unknown:
+            raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
+        missing = sorted(set(names) - given)
+        raise EncodeError(f"{name}: missing signal(s) {', '.join(missing)}")
 
     def ordered_encoder(self, name: str, fields: Sequence[str]) -> FrameEncoder:
         """The encoder of frame ``name`` taking its payload values in ``fields`` order (the
@@ -399,11 +469,11 @@ class PackedCodec:
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
             lines += _raw_lines(index, sig)
-            cell, shift = _cell_of(cells, sig)
             raw = f"raw{index}"
             if sig.is_signed:
                 raw = f"({raw} & {(1 << sig.length) - 1})"
-            parts[cell].append(f"{raw} << {shift}" if shift else raw)
+            for cell, bits in _encoded_parts(cells, sig, raw):
+                parts[cell].append(bits)
         lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
         for index, terms in enumerate(parts):
             if (index or terms) and not padded[index]:  # cell 0's CRC bits are filled below
@@ -495,14 +565,10 @@ class PackedCodec:
         ]
         values = []
         for index, sig in enumerate(spec.signals):
-            cell, shift = _cell_of(cells, sig)
-            size = cells[cell][1]
             if sig.name == "AliveCounter":
                 values.append("counter")
                 continue
-            bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
-            if shift + sig.length < 8 * size:
-                bits = f"({bits} & {(1 << sig.length) - 1})"
+            bits = _decoded_bits(cells, sig)
             reject = f"return _reject(_OUT_OF_RANGE, {name})"
             values.append(decode_signal_lines(lines, index, sig, bits, reject))
         lines += [

@@ -65,9 +65,11 @@ from hal.timestamps import KernelTimestamps
 from sim_bus.devices.emulated_drive import EmulatedDrive
 from sim_bus.devices.encoder_node import (
     COUNT_MODULUS,
+    ENCODER_FIELDS,
     TIMER_MODULUS,
     EncoderBoot,
     EncoderNode,
+    EncoderReading,
 )
 from sim_bus.devices.localization import POSE_FRAME, TWIST_FRAME, LocalizationNode
 from sim_bus.devices.motor_driver import (
@@ -230,6 +232,10 @@ class SimulatorNode:
         self._estop_id = codec.frame(ESTOP_FRAME).frame_id
         self._heartbeat_id = codec.frame(HEARTBEAT_FRAME).frame_id
         self._estop_active_at = codec.signal_positions(ESTOP_FRAME)["Active"]
+        self._encoder_encoders = {  # WheelEncoder1..4 from EncoderReading.values()
+            f"WheelEncoder{wheel}": codec.ordered_encoder(f"WheelEncoder{wheel}", ENCODER_FIELDS)
+            for wheel in (1, 2, 3, 4)
+        }
         seed = settings.seed
         boots = self._encoder_boots(encoder_boot, seed)
         self.encoders: tuple[EncoderNode, ...] = tuple(
@@ -565,7 +571,7 @@ class SimulatorNode:
         for babble in self.injector.babble():
             self._send(babble)
         for reading in cyclic:
-            self._transmit(reading.frame_name, reading.signals(), f"encoder{reading.wheel}")
+            self._transmit_reading(reading, f"encoder{reading.wheel}")
 
     def _advance(self, step_s: float) -> None:
         """Real time: step the plant ``step_s`` s with the torques the drives apply now."""
@@ -587,7 +593,7 @@ class SimulatorNode:
         if self.settings.encoder.mode == "on_sync":
             for encoder in self.encoders:
                 if self.injector.hears(encoder.name, msg):
-                    self._transmit(encoder.frame_name, encoder.sample().signals(), encoder.name)
+                    self._transmit_reading(encoder.sample(), encoder.name)
         truth = self._truth
         if truth is not None and self.injector.hears(self.localization.name, msg):
             sample = self.localization.sample(truth)
@@ -617,6 +623,17 @@ class SimulatorNode:
     def _transmit(self, name: str, signals: dict[str, int | float], sender: str) -> None:
         try:
             frame = self._codec.encode_signals(name, signals)
+        except EncodeError as exc:
+            self.encode_errors += 1
+            self.last_error = str(exc)
+            return
+        for out in self.injector.outgoing(frame, sender):
+            self._send(out)
+
+    def _transmit_reading(self, reading: EncoderReading, sender: str) -> None:
+        """One encoder sample as its WheelEncoder frame (positional encoder, no dict)."""
+        try:
+            frame = self._encoder_encoders[reading.frame_name](*reading.values())
         except EncodeError as exc:
             self.encode_errors += 1
             self.last_error = str(exc)

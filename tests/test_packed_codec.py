@@ -67,15 +67,19 @@ def packed_encode(codec: PackedCodec, frame: FrameSpec, values: list) -> bytes |
 
 
 @pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
-def test_cells_are_struct_sized_and_never_split_a_signal(frame: FrameSpec) -> None:
+def test_cells_are_small_struct_integers_that_split_a_signal_only_where_they_must(
+    frame: FrameSpec,
+) -> None:
     cells = cell_layout(frame)
     assert [first for first, _ in cells] == sorted(first for first, _ in cells)
     assert sum(size for _, size in cells) == 8
-    assert all(size in (1, 2, 4, 8) for _, size in cells)
-    for signal in frame.signals:
-        last_bit = signal.start + signal.length - 1
-        holding = [c for c in cells if c[0] * 8 <= signal.start < (c[0] + c[1]) * 8]
-        assert len(holding) == 1 and last_bit < (holding[0][0] + holding[0][1]) * 8
+    assert all(size in (1, 2, 4) for _, size in cells)  # never a 64-bit word
+    boundaries = {first * 8 for first, _ in cells[1:]}
+    crossing = [
+        s for s in frame.signals if any(s.start < b < s.start + s.length for b in boundaries)
+    ]
+    # only the frames with 24-bit signals side by side (no split keeps every signal whole)
+    assert bool(crossing) == (frame.name.startswith(("Localization", "Odometry")))
 
 
 @pytest.mark.parametrize("precompiled", [True, False], ids=["compiled", "cantools"])

@@ -31,6 +31,8 @@ SINCE_EDGE_LSB_S = 1.0e-3
 SINCE_EDGE_SATURATED = 255
 NODE_RESET_FLAG_S = 0.1
 SAMPLE_TIME_TOLERANCE_S = 1.0e-9  # a cyclic sampling instant this close to a Sync belongs to it
+ENCODER_FIELDS = ("NodeReset", "EdgeDirection", "SensorFault", "EdgeCount", "EdgeTime", "SinceEdge")
+"""The WheelEncoder payload signals in the order of :meth:`EncoderReading.values`."""
 
 
 class EncoderNodeError(ValueError):
@@ -72,16 +74,21 @@ class EncoderReading:
         """The DBC frame that carries this sample."""
         return f"WheelEncoder{self.wheel}"
 
+    def values(self) -> tuple[int, ...]:
+        """Payload values of the WheelEncoder frame in :data:`ENCODER_FIELDS` order (CRC and
+        AliveCounter: the codec's)."""
+        return (
+            int(self.node_reset),
+            int(self.forward),
+            int(self.sensor_fault),
+            self.edge_count,
+            self.edge_time,
+            self.since_edge_ms,
+        )
+
     def signals(self) -> dict[str, int]:
-        """Payload signals of the WheelEncoder frame (CRC and AliveCounter: the codec's)."""
-        return {
-            "NodeReset": int(self.node_reset),
-            "EdgeDirection": int(self.forward),
-            "SensorFault": int(self.sensor_fault),
-            "EdgeCount": self.edge_count,
-            "EdgeTime": self.edge_time,
-            "SinceEdge": self.since_edge_ms,
-        }
+        """Payload signals of the WheelEncoder frame by name (:meth:`values`)."""
+        return dict(zip(ENCODER_FIELDS, self.values(), strict=True))
 
 
 class EncoderNode:
