@@ -336,24 +336,37 @@ def final_speed(record: Any) -> float:
     return float(np.mean(np.hypot(velocity[:, 0], velocity[:, 1])))
 
 
-def _lockstep_link(
-    conf: Settings, channel: str, links: list[Any], *, tap: bool
-) -> tuple[FramePort, FramePort, FramePort | None, Callable[[Callable[[Frame], None]], None]]:
-    """The in-process lockstep link: the firmware's port, the node's port, with ``tap`` a log
-    tap that hears everything (else None), and how to make the node answer each frame as it
-    is sent. Native drives: a
-    :class:`FrameChannel` (compact frames end to end); CiA 402 (canopen runs on python-can): the
-    ``lockstep`` python-can interface behind :class:`MessagePort` edges. Every bus and endpoint
-    opened is appended to ``links`` (to be shut down)."""
+LinkParts = tuple[FramePort, FramePort, FramePort | None, Callable[[Callable[[Frame], None]], None]]
+"""The firmware's port, the node's port, the log tap's (or None), and how to make the node
+answer each frame inside its sender's ``send``."""
+
+
+def _lockstep_link(conf: Settings, channel: str, links: list[Any], *, tap: bool) -> LinkParts:
+    """The in-process lockstep link of ``conf``'s drives (with ``tap``: a log tap that hears
+    everything): native drives on a :class:`FrameChannel` (compact frames end to end), CiA 402
+    (canopen runs on python-can) on the ``lockstep`` python-can interface. Every bus and
+    endpoint opened is appended to ``links`` (to be shut down)."""
     if conf.drivers.protocol == "native":
-        frames = FrameChannel(channel)
-        firmware_end = frames.connect(PackedCodec.default().receive_ids())  # the DBC's ids
-        node_end = frames.connect()
-        tap_end = frames.connect() if tap else None
-        links.extend(end for end in (tap_end, node_end, firmware_end) if end is not None)
-        tap_port = ChannelPort(tap_end) if tap_end is not None else None
-        return ChannelPort(firmware_end), ChannelPort(node_end), tap_port, node_end.answer_with
-    # CiA 402 needs the CANopen ids too (SDO, PDO, NMT): no DBC filters then
+        return frame_channel_link(channel, links, tap=tap)
+    return python_can_link(conf, channel, links, tap=tap)
+
+
+def frame_channel_link(channel: str, links: list[Any], *, tap: bool) -> LinkParts:
+    """Firmware and node as endpoints of one :class:`FrameChannel` (the firmware hears the
+    DBC's ids, the node and the tap everything)."""
+    frames = FrameChannel(channel)
+    firmware_end = frames.connect(PackedCodec.default().receive_ids())
+    node_end = frames.connect()
+    tap_end = frames.connect() if tap else None
+    links.extend(end for end in (tap_end, node_end, firmware_end) if end is not None)
+    tap_port = ChannelPort(tap_end) if tap_end is not None else None
+    return ChannelPort(firmware_end), ChannelPort(node_end), tap_port, node_end.answer_with
+
+
+def python_can_link(conf: Settings, channel: str, links: list[Any], *, tap: bool) -> LinkParts:
+    """Firmware and node on the python-can ``lockstep`` interface behind :class:`MessagePort`
+    edges (every frame a ``can.Message``): CiA 402's link, and the reference the frame channel
+    is checked against. No DBC filters: CiA 402 needs the CANopen ids too (SDO, PDO, NMT)."""
     bus_settings = replace(conf.bus, interface="lockstep", channel=channel)
     firmware_bus = open_bus(bus_settings, apply_filters=False)
     sim_can = can.Bus(interface="lockstep", channel=channel)
