@@ -3,8 +3,8 @@
 * µs per plant step (one control period of the ideal and of the physical plant, RK4 substeps
   included, median of repeated runs);
 * the lockstep real-time factor of a circle at the control rate with the firmware in the loop
-  over the in-process bus, every frame encoded, E2E-protected and decoded for real (the
-  ``lockstep`` python-can interface);
+  over the in-process link, every frame encoded, E2E-protected and decoded for real (compact
+  ``(id, bytes)`` frames on a :class:`hal.lockstep_bus.FrameChannel`, ``ssmp sim``'s link);
 * where the time goes: a profile of the same run, grouped by component.
 
 * the plant-period stage: one physical-plant period (2 ms: RK4 substeps + ``truth()``) on the
@@ -37,8 +37,11 @@ PLANT_PERIOD_TARGET_US = 30.0
 COMPONENTS: tuple[tuple[str, str], ...] = (
     ("plant physics", "sim_bus/plant/"),
     ("simulator devices + node", "sim_bus/"),
-    ("codec + E2E", "hal/codec.py|hal/e2e.py|hal/frames.py"),
-    ("python-can bus", "site-packages/can/|hal/lockstep_bus.py|hal/bus.py"),
+    ("codec + E2E", "hal/codec.py|hal/e2e.py|hal/frames.py|hal/packed.py|<ssmp packed codec"),
+    (
+        "bus (frame channel, python-can)",
+        "site-packages/can/|hal/lockstep_bus.py|hal/bus.py|hal/frame_port.py",
+    ),
     ("encoder port + M/T", "firmware_py/estimation/encoder_port.py|firmware_py/estimation/"),
     ("controller", "firmware_py/control/|firmware_py/model/|firmware_py/trajectory/"),
     ("loop, supervisor, IO", "firmware_py/runtime/"),
@@ -215,7 +218,7 @@ def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
         "simulator_side_us_per_tick": simulator_us,
         "firmware_side_us_per_tick": firmware_us,
         "rtf_bound_with_a_free_simulator": 1e6 / cfg["controller"]["rate_hz"] / firmware_us,
-        "interface": "lockstep",
+        "interface": "frame channel",
         "plant": plant,
         "simulated_s": duration_s,
         "wall_s": wall,
@@ -249,19 +252,24 @@ TICK_FRAMES: tuple[tuple[str, dict[str, float]], ...] = (
 
 
 def frame_path_floor_us(ticks: int = 5000, repeats: int = 5) -> dict[str, float]:
-    """µs per 2 ms tick of only moving a tick's frames: encode (E2E) → lockstep bus → decode.
+    """µs per 2 ms tick of only moving a tick's frames: encode (E2E) → in-process link → decode.
 
     A lockstep tick at 500 Hz moves about 12 frames (Sync, 4 encoders, 2 localisation, 2 driver
     statuses, 2 torque commands, a heartbeat every fifth tick, a status on its own 10 ms period
-    every fifth; the profile counts 11.2 encodes and 12.2 decodes per tick); this measures the
-    seven above, with every payload signal, and scales to 12: the least any firmware +
-    simulator over this bus spends per tick before a model runs.
+    every fifth); this measures the seven above, with every payload signal, and scales to 12:
+    the least any firmware + simulator over this link spends per tick before a model runs.
+    ``us_per_frame``: the packed codec over a :class:`FrameChannel` (``ssmp sim``'s link);
+    ``python_can_us_per_frame``: the dict codec over the python-can ``lockstep`` bus (the link
+    before issue 16's frame port), samples of the two interleaved.
     """
     import can
 
     from hal.codec import Codec
+    from hal.lockstep_bus import FrameChannel
+    from hal.packed import PackedCodec
 
     tx_codec, rx_codec = Codec.default(), Codec.default()
+    tx_packed, rx_packed = PackedCodec.default(), PackedCodec.default()
     frames = []
     for name, signals in TICK_FRAMES:
         payload = {
@@ -269,9 +277,13 @@ def frame_path_floor_us(ticks: int = 5000, repeats: int = 5) -> dict[str, float]
             for sig in tx_codec.catalog.message(name).signals
             if sig.name not in ("CRC", "AliveCounter")
         }
-        frames.append((name, payload))
+        values = tuple(payload[n] for n in tx_packed.frame(name).payload_signals)
+        frames.append((name, payload, tx_packed.encoder(name), values))
     channel = f"bench-floor-{time.monotonic_ns()}"
-    samples = []
+    link = FrameChannel(channel)
+    sender, receiver = link.connect(), link.connect()
+    decode = rx_packed.decode
+    samples: dict[str, list[float]] = {"packed": [], "python_can": []}
     with (
         can.Bus(interface="lockstep", channel=channel) as tx,
         can.Bus(interface="lockstep", channel=channel) as rx,
@@ -279,12 +291,25 @@ def frame_path_floor_us(ticks: int = 5000, repeats: int = 5) -> dict[str, float]
         for _ in range(repeats):
             start = time.perf_counter()
             for _ in range(ticks):
-                for name, payload in frames:
+                for _, _, encode, values in frames:
+                    sender.send(encode(*values))
+                    decode(*receiver.recv())  # type: ignore[misc]
+            samples["packed"].append((time.perf_counter() - start) / ticks * 1e6)
+            start = time.perf_counter()
+            for _ in range(ticks):
+                for name, payload, _, _ in frames:
                     tx.send(tx_codec.encode(name, payload))
                     rx_codec.decode(rx.recv(timeout=0.0))
-            samples.append((time.perf_counter() - start) / ticks * 1e6)
-    per_frame = statistics.median(samples) / len(frames)
-    return {"us_per_frame": per_frame, "us_per_tick_12_frames": 12 * per_frame}
+            samples["python_can"].append((time.perf_counter() - start) / ticks * 1e6)
+    per_frame = statistics.median(samples["packed"]) / len(frames)
+    old_per_frame = statistics.median(samples["python_can"]) / len(frames)
+    if rx_packed.rejections or rx_codec.rejections:
+        raise RuntimeError(f"frames rejected: {rx_packed.rejections} {rx_codec.rejections}")
+    return {
+        "us_per_frame": per_frame,
+        "us_per_tick_12_frames": 12 * per_frame,
+        "python_can_us_per_frame": old_per_frame,
+    }
 
 
 def profile_breakdown(duration_s: float) -> dict[str, float]:
@@ -355,7 +380,8 @@ def format_table(result: dict[str, Any]) -> str:
         f"budget per 2 ms tick at RTF {result['target_real_time_factor']:g}: "
         f"{result['tick_budget_at_target_us']:.0f} µs; spent before any estimator, controller "
         "or device model runs:",
-        f"  frames only (encode + lockstep bus + decode): {floor['us_per_frame']:.1f} µs/frame, "
+        f"  frames only (encode + frame channel + decode): {floor['us_per_frame']:.1f} µs/frame "
+        f"(python-can lockstep bus + dict codec: {floor['python_can_us_per_frame']:.1f}), "
         f"{floor['us_per_tick_12_frames']:.0f} µs for a tick's 12 frames",
         f"  + one ideal-plant period: {step:.0f} µs  ->  "
         f"{floor['us_per_tick_12_frames'] + step:.0f} µs",
