@@ -123,7 +123,7 @@ def test_one_composition_root_builds_the_same_firmware_over_any_io() -> None:
     loop = build_firmware(cfg, SimClock(), io=DirectIO(plant))
     assert loop.settings.rate_hz == cfg["controller"]["rate_hz"]
     assert loop.controller.settings.constraint_set.label == cfg["controller"]["constraint_set"]
-    with pytest.raises(ValueError, match="needs a bus or an io"):
+    with pytest.raises(ValueError, match="needs a bus, a port or an io"):
         build_firmware(cfg, SimClock())
 
 
