@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import struct
 from collections import Counter
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from typing import Any
 
 import can
@@ -58,12 +58,28 @@ from hal.frames import (
 )
 
 Frame = tuple[int, bytes]  # (11-bit frame id, 8 payload bytes): the in-process frame
+EXTENDED_FLAG = 0x8000_0000  # received ids in SocketCAN's can_id convention: CAN_EFF_FLAG
+REMOTE_FLAG = 0x4000_0000  # CAN_RTR_FLAG
+ERROR_FLAG = 0x2000_0000  # CAN_ERR_FLAG (error class bits below it)
+ID_MASK = 0x1FFF_FFFF  # the id (or error class) without the flags
 FrameEncoder = Callable[..., Frame]
 Values = tuple[int | float, ...]
 
-_STRUCT_CODES = {1: "B", 2: "H", 4: "I", 8: "Q"}
+_STRUCT_CODES = {1: "B", 2: "H", 4: "I"}
+_CELL_SIZES = tuple(_STRUCT_CODES)
 
-__all__ = ["Frame", "FrameEncoder", "PackedCodec", "cell_layout", "from_message", "to_message"]
+__all__ = [
+    "ERROR_FLAG",
+    "EXTENDED_FLAG",
+    "ID_MASK",
+    "REMOTE_FLAG",
+    "Frame",
+    "FrameEncoder",
+    "PackedCodec",
+    "cell_layout",
+    "from_message",
+    "to_message",
+]
 
 
 def to_message(frame: Frame, timestamp: float = 0.0) -> can.Message:
@@ -88,36 +104,100 @@ def from_message(msg: can.Message) -> Frame | None:
 def cell_layout(frame: FrameSpec) -> tuple[tuple[int, int], ...]:
     """The frame's payload split into cells ``(first byte, byte count)`` covering bytes 0..7.
 
-    Cell sizes are 1, 2, 4 or 8 (a ``struct`` integer) and no signal crosses a cell boundary:
-    a boundary sits only between bytes that no signal spans, and a span of 3, 5, 6 or 7 bytes
-    is widened over the next bytes until it has a struct size.
+    Cell sizes are 1, 2 or 4 (a ``struct`` integer of at most 32 bits: Python's arithmetic on
+    them is cheaper than on a 64-bit word). Where it can, no signal crosses a cell boundary: a
+    boundary sits only between bytes that no signal spans, and a span of 3 bytes is widened
+    over the next bytes until it has a struct size. Where no such split exists (24-bit signals
+    side by side, as in the localisation and odometry frames) the cells are chosen greedily,
+    each the largest struct size that ends at a free boundary, else the largest that fits,
+    and a signal is composed from the pieces it has in the cells it spans (:func:`_pieces`).
     """
     cut_allowed = [True] * (FRAME_LENGTH + 1)  # cut_allowed[b]: a cell may start at byte b
     for sig in frame.signals:
         first, last = sig.start // 8, (sig.start + sig.length - 1) // 8
         for byte in range(first + 1, last + 1):
             cut_allowed[byte] = False
+    whole = _whole_signal_cells(cut_allowed)
+    if whole is not None:
+        return whole
+    cells = []
+    start = 0
+    while start < FRAME_LENGTH:
+        fitting = [size for size in (4, 2, 1) if start + size <= FRAME_LENGTH]
+        free = [size for size in fitting if cut_allowed[start + size]]
+        size = free[0] if free else fitting[0]
+        cells.append((start, size))
+        start += size
+    return tuple(cells)
+
+
+def _whole_signal_cells(cut_allowed: Sequence[bool]) -> tuple[tuple[int, int], ...] | None:
+    """Cells of at most 4 bytes that no signal crosses, or None if there are none."""
     cells = []
     start = 0
     while start < FRAME_LENGTH:
         end = start + 1
         while end < FRAME_LENGTH and not cut_allowed[end]:
             end += 1
-        while end - start not in _STRUCT_CODES or (end < FRAME_LENGTH and not cut_allowed[end]):
+        while end - start not in _CELL_SIZES or (end < FRAME_LENGTH and not cut_allowed[end]):
             end += 1
-        if end > FRAME_LENGTH:  # no split fits: one 64-bit cell
-            return ((0, FRAME_LENGTH),)
+            if end - start > max(_CELL_SIZES):
+                return None
         cells.append((start, end - start))
         start = end
     return tuple(cells)
 
 
 def _cell_of(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> tuple[int, int]:
-    """(cell index, bit shift inside the cell) of ``sig``."""
+    """(cell index, bit shift inside the cell) of the first bit of ``sig``."""
     for index, (first, size) in enumerate(cells):
         if first * 8 <= sig.start < (first + size) * 8:
             return index, sig.start - first * 8
     raise AssertionError(f"signal {sig.name} outside the payload")  # the DBC check forbids it
+
+
+def _pieces(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> list[tuple[int, int, int, int]]:
+    """The parts of ``sig`` in each cell it spans, lowest bits first: ``(cell index, bit shift
+    inside the cell, bit offset inside the signal, bit count)``."""
+    pieces = []
+    bit, end = sig.start, sig.start + sig.length
+    while bit < end:
+        for index, (first, size) in enumerate(cells):
+            cell_start, cell_end = first * 8, (first + size) * 8
+            if cell_start <= bit < cell_end:
+                count = min(end, cell_end) - bit
+                pieces.append((index, bit - cell_start, bit - sig.start, count))
+                bit += count
+                break
+    return pieces
+
+
+def _decoded_bits(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> str:
+    """Source of the unsigned bit field of ``sig`` from the cell variables ``c0``, ``c1`` …"""
+    terms = []
+    for cell, shift, offset, count in _pieces(cells, sig):
+        bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
+        if shift + count < 8 * cells[cell][1]:
+            bits = f"({bits} & {(1 << count) - 1})"
+        terms.append(bits if offset == 0 else f"({bits} << {offset})")
+    return terms[0] if len(terms) == 1 else "(" + " | ".join(terms) + ")"
+
+
+def _encoded_parts(
+    cells: Sequence[tuple[int, int]], sig: SignalSpec, raw: str
+) -> list[tuple[int, str]]:
+    """``(cell index, source of its bits)`` of the unsigned raw value ``raw`` of ``sig``."""
+    pieces = _pieces(cells, sig)
+    if len(pieces) == 1:
+        cell, shift, _, _ = pieces[0]
+        return [(cell, f"{raw} << {shift}" if shift else raw)]
+    parts = []
+    for cell, shift, offset, count in pieces:
+        bits = f"({raw} >> {offset})" if offset else raw
+        if offset + count < sig.length:
+            bits = f"({bits} & {(1 << count) - 1})"
+        parts.append((cell, f"{bits} << {shift}" if shift else bits))
+    return parts
 
 
 def _crc_lines(seed: int, byte_terms: Sequence[str | None]) -> list[str]:
@@ -235,6 +315,7 @@ class PackedCodec:
         self._rx_last: dict[int, int] = {f.frame_id: -1 for f in catalog.frames}  # -1: none
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
+        self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
         for spec in catalog.frames:
             cells = cell_layout(spec)
@@ -315,6 +396,55 @@ class PackedCodec:
             )
         return self._encoders[name](*values)
 
+    def encode_signals(self, name: str, signals: Mapping[str, float | int]) -> Frame:
+        """Frame ``name`` from a mapping of its payload signals (as :meth:`hal.codec.Codec.encode`:
+        :class:`EncodeError` naming the E2E, unknown or missing signals, or a bad value)."""
+        names = self._payload_names.get(name)
+        if names is None:
+            raise EncodeError(f"unknown frame {name!r} (not in the DBC)")
+        if len(signals) == len(names):
+            try:
+                values = [signals[n] for n in names]
+            except KeyError:
+                pass
+            else:
+                return self._encoders[name](*values)
+        given = set(signals)
+        e2e = sorted(given.intersection(E2E_SIGNALS))
+        if e2e:
+            raise EncodeError(f"{name}: {', '.join(e2e)} are set by the codec, do not pass them")
+        unknown = sorted(given - set(names))
+        if unknown:
+            raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
+        missing = sorted(set(names) - given)
+        raise EncodeError(f"{name}: missing signal(s) {', '.join(missing)}")
+
+    def ordered_encoder(self, name: str, fields: Sequence[str]) -> FrameEncoder:
+        """The encoder of frame ``name`` taking its payload values in ``fields`` order (the
+        frame's payload signals, each once); :class:`EncodeError` if ``fields`` differs."""
+        spec = self.frame(name)
+        payload = spec.payload_signals
+        if sorted(fields) != sorted(payload) or len(set(fields)) != len(fields):
+            raise EncodeError(
+                f"{name}: fields {', '.join(fields)} are not its payload signals "
+                f"({', '.join(payload)})"
+            )
+        encoder = self._encoders[name]
+        if tuple(fields) == tuple(payload):
+            return encoder
+        args = ", ".join(f"v{i}" for i in range(len(fields)))
+        ordered = ", ".join(f"v{list(fields).index(n)}" for n in payload)
+        source = f"def reordered({args}):\n    return _ENCODE({ordered})"
+        return _compile(source, "reordered", {"_ENCODE": encoder})
+
+    def reject_unknown(self, frame_id: int) -> None:
+        """Count a received frame no decoder takes: REMOTE_OR_ERROR_FRAME for a remote or
+        error frame (:data:`REMOTE_FLAG`, :data:`ERROR_FLAG`), else UNKNOWN_ID; returns None."""
+        where = f"0x{frame_id & ID_MASK:03X}"
+        if frame_id & (REMOTE_FLAG | ERROR_FLAG):
+            return self._reject(RejectReason.REMOTE_OR_ERROR_FRAME, where)
+        return self._reject(RejectReason.UNKNOWN_ID, where)
+
     def _compile_encoder(
         self,
         spec: FrameSpec,
@@ -339,11 +469,11 @@ class PackedCodec:
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
             lines += _raw_lines(index, sig)
-            cell, shift = _cell_of(cells, sig)
             raw = f"raw{index}"
             if sig.is_signed:
                 raw = f"({raw} & {(1 << sig.length) - 1})"
-            parts[cell].append(f"{raw} << {shift}" if shift else raw)
+            for cell, bits in _encoded_parts(cells, sig, raw):
+                parts[cell].append(bits)
         lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
         for index, terms in enumerate(parts):
             if (index or terms) and not padded[index]:  # cell 0's CRC bits are filled below
@@ -365,7 +495,7 @@ class PackedCodec:
         decoder = self._decoders.get(frame_id)
         try:
             if decoder is None:
-                return self._reject(RejectReason.UNKNOWN_ID, f"0x{frame_id:03X}")
+                return self.reject_unknown(frame_id)
             return decoder(data)
         except Exception:  # a malformed object must not take the receive loop down
             return self._reject(RejectReason.MALFORMED, "?")
@@ -435,14 +565,10 @@ class PackedCodec:
         ]
         values = []
         for index, sig in enumerate(spec.signals):
-            cell, shift = _cell_of(cells, sig)
-            size = cells[cell][1]
             if sig.name == "AliveCounter":
                 values.append("counter")
                 continue
-            bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
-            if shift + sig.length < 8 * size:
-                bits = f"({bits} & {(1 << sig.length) - 1})"
+            bits = _decoded_bits(cells, sig)
             reject = f"return _reject(_OUT_OF_RANGE, {name})"
             values.append(decode_signal_lines(lines, index, sig, bits, reject))
         lines += [
