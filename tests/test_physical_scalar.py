@@ -37,9 +37,53 @@ def test_scalar_period_gives_the_reference_trajectory_float_for_float(
     assert fast.state == reference.state
     assert fast.applied_torque == reference.applied_torque
     assert fast.time == reference.time
-    light, full = fast.truth(), reference.truth()
-    assert light.kinetic_energy == pytest.approx(full.kinetic_energy, rel=1e-13)
-    assert replace(light, kinetic_energy=0.0) == replace(full, kinetic_energy=0.0)
+    _assert_truth_matches_the_reference(fast.truth(), reference.truth())
+
+
+_ROUNDED = ("longitudinal_force", "lateral_force", "rolling_torque")
+_ROUNDED_SCALARS = ("kinetic_energy", "dissipated_power")
+
+
+def _assert_truth_matches_the_reference(light, full) -> None:
+    """The scalar plant's truth reuses the RK4's last contact evaluation (the derivative's
+    operation order: -N*g*kx*v_sx against the tyre law's -mu*N*g*(kx/mu)*v_sx): its forces,
+    spin torques and energies agree with the reference to rounding; every state, slip, load and
+    torque field is the same float."""
+    for name in _ROUNDED:
+        assert getattr(light, name) == pytest.approx(getattr(full, name), rel=1e-12, abs=1e-12)
+    for name in _ROUNDED_SCALARS:
+        assert getattr(light, name) == pytest.approx(getattr(full, name), rel=1e-12, abs=1e-12)
+    exact = {name: getattr(full, name) for name in (*_ROUNDED, *_ROUNDED_SCALARS)}
+    assert replace(light, **exact) == full
+
+
+@pytest.mark.parametrize("com_height", [0.0, 0.3])
+def test_truth_right_after_a_reset_and_after_steps_matches_the_reference(com_height) -> None:
+    physical = replace(PhysicalParameters.preset("grass"), com_height=com_height)
+    fast = PhysicalPlant(PlantParameters.paper(), physical)
+    reference = PhysicalPlant(PlantParameters.paper(), physical, integrator="reference")
+    for plant in (fast, reference):
+        plant.reset(0.1, -0.2, 0.3, vx=1.2, vy=-0.1, omega=0.7)
+    _assert_truth_matches_the_reference(fast.truth(), reference.truth())
+    for k in range(50):
+        for plant in (fast, reference):
+            plant.step(30.0 - k, -20.0 + k, 0.002)
+        _assert_truth_matches_the_reference(fast.truth(), reference.truth())
+        assert fast.state == reference.state
+    assert fast.truth().lateral_force != (0.0, 0.0, 0.0, 0.0)  # the comparison has content
+
+
+def test_a_reset_between_steps_drops_the_reused_first_stage() -> None:
+    physical = PhysicalParameters.preset("asphalt")
+    fast = PhysicalPlant(PlantParameters.paper(), physical)
+    reference = PhysicalPlant(PlantParameters.paper(), physical, integrator="reference")
+    for plant in (fast, reference):
+        plant.reset(0.0, 0.0, 0.0, vx=1.0)
+        plant.step(10.0, 10.0, 0.002)
+        plant.reset(1.0, 2.0, 0.5, vx=-0.5, omega=0.3)
+        plant.step(-5.0, 12.0, 0.002)
+    assert fast.state == reference.state
+    _assert_truth_matches_the_reference(fast.truth(), reference.truth())
 
 
 def test_unknown_integrator_is_refused() -> None:

@@ -24,8 +24,7 @@ from sim_bus.plant.physical_dynamics import (
     WHEEL_RATE,
     PhysicalDynamics,
 )
-from sim_bus.plant.physical_scalar import compile_advance
-from sim_bus.plant.tyre import SERIES_LIMIT
+from sim_bus.plant.physical_scalar import compile_advance, compile_end_at, end_fields
 
 INTEGRATORS = ("scalar", "reference", "jit")
 _new_truth = object.__new__
@@ -79,6 +78,11 @@ class PhysicalPlant:
         self._physical = physical
         self._dynamics = PhysicalDynamics(params, physical)
         self.integrator = integrator
+        self._end_at = compile_end_at(self._dynamics)
+        self._contact_offset = end_fields(self._dynamics).index("slip0")
+        self._static_coulombs = self._dynamics._static_spin_coulomb
+        self._end: tuple[float, ...] | None = None  # the derivative and contacts at the state
+        self._reuses_end = integrator == "scalar"
         if integrator == "scalar":
             self._advance = compile_advance(self._dynamics)
         elif integrator == "jit":
@@ -158,6 +162,7 @@ class PhysicalPlant:
         state = [*pose, 0.0, 0.0, 0.0, 0.0, *twist, *rates]
         state += [0.0] * (self._dynamics.state_size - BASE_STATE_SIZE)
         self._state = state
+        self._end = None
         self._time = 0.0
         self._applied = (0.0, 0.0)
         self._commanded = (0.0, 0.0)
@@ -188,6 +193,25 @@ class PhysicalPlant:
         else:
             decay_half = decay_full = 0.0
             applied1, applied4 = command1, command4
+        if self._reuses_end:
+            state, applied1, applied4, self._end = self._advance(
+                self._state,
+                applied1,
+                applied4,
+                command1,
+                command4,
+                decay_half,
+                decay_full,
+                h,
+                substeps,
+                self._end,
+            )
+            self._state = state
+            self._time += duration
+            self._applied = (applied1, applied4)
+            self._commanded = (command1, command4)
+            return
+        self._end = None
         if self._advance is not None:
             state, applied1, applied4 = self._advance(
                 self._state,
@@ -285,45 +309,31 @@ class PhysicalPlant:
         return self._reference_truth()
 
     def _light_truth(self) -> PlantTruth:
+        """``truth()`` from the contact values the scalar RK4 computed at this state (the next
+        period's first stage, :func:`~sim_bus.plant.physical_scalar.end_fields`), or from the
+        same generated evaluation when no step has run since the reset (or on the jit path)."""
+        end = self._end
+        if end is None:
+            end = self._end = self._end_at(self._state)
         s = self._state
-        dynamics = self._dynamics
-        params, phys = self._params, self._physical
-        surface = phys.surface
-        r = params.wheel_radius
+        params = self._params
         vx, vy, om = s[TWIST], s[TWIST + 1], s[TWIST + 2]
         w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
-        loads = dynamics.normal_loads(s)
-        mu = surface.mu
-        cx = surface.longitudinal_stiffness / mu
-        cy = surface.lateral_stiffness / mu
-        crr, bearing = surface.rolling_resistance, phys.bearing_coulomb
-        viscous, smoothing = phys.bearing_viscous, phys.smoothing_velocity
-        limit2 = SERIES_LIMIT * SERIES_LIMIT
-        tanh, sqrt = math.tanh, math.sqrt
-        rows = []  # per wheel: slip, lateral velocity, Fx, Fy, spin resistance (all floats)
-        for wy, wx, w, n in zip(
-            params.wheel_y, params.wheel_x, (w1, w2, w3, w4), loads, strict=True
-        ):
-            sxv = vx - om * wy - r * w
-            syv = vy + om * wx
-            sx, sy = cx * sxv, cy * syv
-            m2 = sx * sx + sy * sy
-            if m2 < limit2:
-                factor = 1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0))
-            else:
-                u = sqrt(m2)
-                factor = tanh(u) / u
-            scale = -mu * n * factor
-            coulomb = crr * n * r
-            coulomb += bearing
-            spin = -(coulomb * tanh(r * w / smoothing) + viscous * w)
-            rows.append((sxv, syv, scale * sx, scale * sy, spin))
-        slip_x, slip_y, force_x, force_y, resist = zip(*rows, strict=True)
-        fx1, fx2, fx3, fx4 = force_x
-        fy1, fy2, fy3, fy4 = force_y
-        sx1, sx2, sx3, sx4 = slip_x
-        sy1, sy2, sy3, sy4 = slip_y
-        t1, t2, t3, t4 = resist
+        offset = self._contact_offset
+        sx1, sx2, sx3, sx4, sy1, sy2, sy3, sy4 = end[offset : offset + 8]
+        fx1, fx2, fx3, fx4, fy1, fy2, fy3, fy4 = end[offset + 8 : offset + 16]
+        h1, h2, h3, h4 = end[offset + 16 : offset + 20]
+        if self._dynamics.load_transfer:
+            loads = end[offset + 20 : offset + 24]
+            q1, q2, q3, q4 = end[offset + 24 : offset + 28]
+        else:
+            loads = self._dynamics.static_loads
+            q1, q2, q3, q4 = self._static_coulombs
+        viscous = self._physical.bearing_viscous
+        t1 = -(q1 * h1 + viscous * w1)
+        t2 = -(q2 * h2 + viscous * w2)
+        t3 = -(q3 * h3 + viscous * w3)
+        t4 = -(q4 * h4 + viscous * w4)
         dissipated = -(
             0.0
             + (fx1 * sx1 + fy1 * sy1)
@@ -349,15 +359,15 @@ class PhysicalPlant:
             omega=om,
             wheel_angle=(s[3], s[4], s[5], s[6]),
             wheel_rate=(w1, w2, w3, w4),
-            longitudinal_slip=slip_x,
-            lateral_velocity=slip_y,
-            lateral_force=force_y,
+            longitudinal_slip=(sx1, sx2, sx3, sx4),
+            lateral_velocity=(sy1, sy2, sy3, sy4),
+            lateral_force=(fy1, fy2, fy3, fy4),
             normal_load=loads,
             constraint_residual=0.0,
             multipliers=(),
             kinetic_energy=0.5 * chassis + 0.5 * wheels,
-            rolling_torque=resist,
-            longitudinal_force=force_x,
+            rolling_torque=(t1, t2, t3, t4),
+            longitudinal_force=(fx1, fx2, fx3, fx4),
             input_power=applied1 * w1 + applied4 * w4,
             dissipated_power=dissipated,
             torque=(applied1, applied4),

@@ -8,13 +8,25 @@ the intermediate stages. Every expression keeps the operation order of
 ``PhysicalDynamics.derivative`` and ``PhysicalPlant.step`` (the reference path), so the
 trajectory is the same float for float; ``tests/test_physical_scalar.py`` checks it.
 
+Two rewrites that change no float: a product shared by wheels (omega times a wheel's x or y,
+cy^2 * v_sy * v_sy of two wheels on one axle line) is computed once per stage, using
+om * (-c) == -(om * c) and a - (-p) == a + p, both exact in IEEE arithmetic; and the first
+stage of a substep is the derivative at the state the previous substep ended on, so the
+generated function evaluates it there, at the end of each substep, and hands the last one
+back (``end``): its torque-free part starts the next period, and its contact values are the
+plant's ``truth()`` at the end state (:data:`END_FIELDS`). A period thus evaluates the contact
+law 4 times per substep and ``truth()`` evaluates it no more.
+
 The generated function is
 
-    advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, substeps)
-        -> (new state list, applied1, applied4)
+    advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, substeps,
+            start) -> (new state list, applied1, applied4, end)
 
-with torques in N*m, ``h`` the substep (s) and the motor-lag decays exp(-h/2/T_m), exp(-h/T_m)
-(0 for an instant motor), exactly as ``PhysicalPlant.step`` prepares them.
+with torques in N*m, ``h`` the substep (s), the motor-lag decays exp(-h/2/T_m), exp(-h/T_m)
+(0 for an instant motor), exactly as ``PhysicalPlant.step`` prepares them, and ``start`` the
+``end`` of the previous call at the same state (None: evaluate it). ``tuple_state=True`` gives
+the form numba compiles (:mod:`sim_bus.plant.physical_jit`): no ``start``/``end``, the state
+returned as a tuple.
 """
 
 from __future__ import annotations
@@ -32,9 +44,26 @@ from sim_bus.plant.physical_dynamics import (
 )
 from sim_bus.plant.tyre import SERIES_LIMIT
 
-Advance = Callable[..., tuple[list[float], float, float]]
+Advance = Callable[..., tuple[Any, ...]]
 
+_DRIVEN = (WHEEL_RATE, WHEEL_RATE + 3)  # wheels 1 and 4 carry the motor torque
 _READ = (2, TWIST, TWIST + 1, TWIST + 2, *range(WHEEL_RATE, BASE_STATE_SIZE))
+
+
+def end_fields(dynamics: PhysicalDynamics) -> tuple[str, ...]:
+    """Names of the ``end`` tuple's entries, in order: the torque-free derivative components
+    ``d{i}`` the first stage computes (d0, d1 world velocity; d7..d9 twist rate; d10..d13 wheel
+    acceleration without the motor torque; d14, d15 with load transfer), then per wheel
+    ``slip{i}`` v_sx, ``lateral{i}`` v_sy (m/s), ``fx{i}``, ``fy{i}`` (N, body frame),
+    ``spin_tanh{i}`` = tanh(w_i * r / v_s) and, with load transfer, ``load{i}`` (N) and
+    ``coulomb{i}`` (N*m), the wheel's spin Coulomb torque."""
+    components = (0, 1, TWIST, TWIST + 1, TWIST + 2, *range(WHEEL_RATE, dynamics.state_size))
+    fields = [f"d{i}" for i in components]
+    per_wheel = ["slip", "lateral", "fx", "fy", "spin_tanh"]
+    if dynamics.load_transfer:
+        per_wheel += ["load", "coulomb"]
+    fields += [f"{name}{i}" for name in per_wheel for i in range(4)]
+    return tuple(fields)
 
 
 def _lit(value: float) -> str:
@@ -44,10 +73,34 @@ def _lit(value: float) -> str:
     return f"({float(value)!r})"
 
 
+class _Products:
+    """``name * |c|`` computed once per stage: returns the signed term to add (exact)."""
+
+    def __init__(self, prefix: str, lines: list[str]) -> None:
+        self._prefix, self._lines, self._names = prefix, lines, {}
+
+    def signed(self, name: str, constant: float) -> tuple[str, str]:
+        """(``+`` or ``-``, the name of ``name * |constant|``) for ``name * constant``."""
+        key = (name, abs(constant))
+        product = self._names.get(key)
+        if product is None:
+            product = f"{self._prefix}{len(self._names)}"
+            self._names[key] = product
+            self._lines.append(f"    {product} = {name} * {_lit(abs(constant))}")
+        return ("-" if constant < 0.0 else "+"), product
+
+
 def _derivative_lines(
-    dynamics: PhysicalDynamics, inputs: list[str], out: str, tau1: str, tau4: str
+    dynamics: PhysicalDynamics,
+    inputs: list[str],
+    out: str,
+    torques: tuple[str, str] | None,
+    contacts: bool = False,
 ) -> list[str]:
-    """Source computing ``{out}{i}`` = d(state)/dt component i from the names ``inputs``."""
+    """Source computing ``{out}{i}`` = d(state)/dt component i from the names ``inputs``;
+    ``torques`` None leaves the motor torques out of the wheel accelerations; ``contacts``
+    keeps each wheel's values in numbered names (``sx{i}``, ``sy{i}``, ``fx{i}``, ``fy{i}``,
+    ``th{i}``, :func:`end_fields`)."""
     (mc, r, inv_iw, dx, dy, kx, ky, cx2, cy2, viscous, r_over_vs) = dynamics._hot_constants
     p, phys = dynamics.params, dynamics.physical
     phi, vx, vy, om = inputs[2], inputs[TWIST], inputs[TWIST + 1], inputs[TWIST + 2]
@@ -76,34 +129,74 @@ def _derivative_lines(
         loads = [_lit(n) for n in dynamics.static_loads]
         coulombs = [_lit(c) for c in dynamics._static_spin_coulomb]
     limit2 = SERIES_LIMIT * SERIES_LIMIT
+    products = _Products("om_", lines)
+    lateral: dict[object, tuple[str, str]] = {}  # wheel x -> (v_sy name, cy2 * v_sy * v_sy name)
     for i, ((yi, xi), n, coulomb, w) in enumerate(
         zip(dynamics._geometry, loads, coulombs, rates, strict=True)
     ):
         first = i == 0
+        sx, fx, fy = (f"sx{i}", f"fx{i}", f"fy{i}") if contacts else ("sx", "fx", "fy")
+        if yi == 0.0:  # om * 0.0 may be -0.0: keep the reference's subtraction
+            lines.append(f"    {sx} = {vx} - {om} * {_lit(yi)} - {_lit(r)} * {w}")
+        else:
+            sign, product = products.signed(om, yi)
+            flipped = "+" if sign == "-" else "-"  # vx - om*yi
+            lines.append(f"    {sx} = {vx} {flipped} {product} - {_lit(r)} * {w}")
+        axle: object = xi if xi != 0.0 else ("on the axis", i)  # +-0.0: not shared
+        if axle not in lateral:
+            sy, square = f"sy_{len(lateral)}", f"sy2_{len(lateral)}"
+            if xi == 0.0:
+                lines.append(f"    {sy} = {vy} + {om} * {_lit(xi)}")
+            else:
+                sign, product = products.signed(om, xi)
+                lines.append(f"    {sy} = {vy} {sign} {product}")
+            lines.append(f"    {square} = {_lit(cy2)} * {sy} * {sy}")
+            lateral[axle] = (sy, square)
+        sy, square = lateral[axle]
+        if contacts:
+            lines.append(f"    sy{i} = {sy}")
+        tanh_arg = f"{w} * {_lit(r_over_vs)}"
+        spin = f"th{i}" if contacts else f"_tanh({tanh_arg})"
+        if contacts:
+            lines.append(f"    th{i} = _tanh({tanh_arg})")
         lines += [
-            f"    sx = {vx} - {om} * {_lit(yi)} - {_lit(r)} * {w}",
-            f"    sy = {vy} + {om} * {_lit(xi)}",
-            f"    m2 = {_lit(cx2)} * sx * sx + {_lit(cy2)} * sy * sy",
+            f"    m2 = {_lit(cx2)} * {sx} * {sx} + {square}",
             f"    if m2 < {_lit(limit2)}:",
             f"        gain = {n} * (1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0)))",
             "    else:",
             "        u = _sqrt(m2)",
             f"        gain = {n} * _tanh(u) / u",
-            f"    fx = -gain * {_lit(kx)} * sx",
-            f"    fy = -gain * {_lit(ky)} * sy",
-            f"    fxt = {'0.0' if first else 'fxt'} + fx",
-            f"    fyt = {'0.0' if first else 'fyt'} + fy",
-            f"    mom = {'0.0' if first else 'mom'} + ({_lit(xi)} * fy - {_lit(yi)} * fx)",
-            f"    {out}{WHEEL_RATE + i} = (-{_lit(r)} * fx - {coulomb} * _tanh({w} * "
-            f"{_lit(r_over_vs)}) - {_lit(viscous)} * {w}) * {_lit(inv_iw)}",
+            f"    {fx} = -gain * {_lit(kx)} * {sx}",
+            f"    {fy} = -gain * {_lit(ky)} * {sy}",
+            f"    fxt = {'0.0' if first else 'fxt'} + {fx}",
+            f"    fyt = {'0.0' if first else 'fyt'} + {fy}",
+            f"    mom = {'0.0' if first else 'mom'} + ({_lit(xi)} * {fy} - {_lit(yi)} * {fx})",
         ]
+        acceleration = (
+            f"(-{_lit(r)} * {fx} - {coulomb} * {spin} - {_lit(viscous)} * {w}) * {_lit(inv_iw)}"
+        )
+        torque = None
+        if torques is not None and i in (0, 3):
+            torque = torques[0] if i == 0 else torques[1]
+        if torque is None:
+            lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration}")
+        else:  # x*k + t*k: the reference's two statements, the same float
+            lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration} + {torque} * {_lit(inv_iw)}")
     m = dynamics._inverse
+    if dx == 0.0:
+        forward = f"{vy} + {om} * {_lit(dx)}"
+    else:
+        sign, product = products.signed(om, dx)
+        forward = f"{vy} {sign} {product}"
+    if dy == 0.0:
+        sideways = f"{vx} - {om} * {_lit(dy)}"
+    else:
+        sign, product = products.signed(om, dy)
+        sideways = f"{vx} {'+' if sign == '-' else '-'} {product}"
     lines += [
-        f"    {out}{WHEEL_RATE} = {out}{WHEEL_RATE} + {tau1} * {_lit(inv_iw)}",
-        f"    {out}{WHEEL_RATE + 3} = {out}{WHEEL_RATE + 3} + {tau4} * {_lit(inv_iw)}",
         f"    mc_om = {_lit(mc)} * {om}",
-        f"    rx = fxt + mc_om * ({vy} + {om} * {_lit(dx)})",
-        f"    ry = fyt - mc_om * ({vx} - {om} * {_lit(dy)})",
+        f"    rx = fxt + mc_om * ({forward})",
+        f"    ry = fyt - mc_om * ({sideways})",
         f"    rw = mom - mc_om * ({_lit(dx)} * {vx} + {_lit(dy)} * {vy})",
         f"    c = _cos({phi})",
         f"    s = _sin({phi})",
@@ -132,23 +225,41 @@ def _rate_name(out: str, inputs: list[str], index: int) -> str:
     return f"{out}{index}"
 
 
-def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> str:
-    """The source of ``advance`` for ``dynamics`` (see the module doc).
+def _end_names(dynamics: PhysicalDynamics) -> list[str]:
+    """The local names holding :func:`end_fields`, in the same order."""
+    names = [f"e{field[1:]}" for field in end_fields(dynamics) if field.startswith("d")]
+    per_wheel = ["sx", "sy", "fx", "fy", "th"]
+    if dynamics.load_transfer:
+        per_wheel += ["n", "q"]
+    return names + [f"{name}{i}" for name in per_wheel for i in range(4)]
 
-    ``tuple_state``: the new state is returned as a tuple instead of a list (the form numba
-    compiles, :mod:`sim_bus.plant.physical_jit`).
-    """
+
+def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> str:
+    """The source of ``advance`` for ``dynamics`` (see the module doc)."""
     size = dynamics.state_size
     read = [*_READ, *range(BASE_STATE_SIZE, size)]
     state = [f"s{i}" for i in range(size)]
+    reuse = not tuple_state
+    inv_iw = _lit(dynamics._hot_constants[2])
+    first_stage_args = "start" if reuse else ""
     lines = [
         "def advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, "
-        "substeps):",
+        f"substeps{', ' + first_stage_args if first_stage_args else ''}):",
         "    half = 0.5 * h",
         "    sixth = h / 6.0",
         f"    {', '.join(state)}, = state",
-        "    for _ in range(substeps):",
     ]
+    end = _end_names(dynamics)
+    derivative_count = sum(1 for name in end if name.startswith("e"))
+    free = end[:derivative_count]  # the first stage's torque-free components e{i}
+    if reuse:
+        lines.append("    if start is None:")
+        lines += [
+            "    " + line for line in _derivative_lines(dynamics, state, "e", None, contacts=True)
+        ]
+        lines.append("    else:")
+        lines.append(f"        {', '.join(free)}, = start[:{derivative_count}]")
+    lines.append("    for _ in range(substeps):")
     body = [
         "    gap1 = applied1 - command1",
         "    gap4 = applied4 - command4",
@@ -157,17 +268,28 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
         "    end1 = command1 + gap1 * decay_full",
         "    end4 = command4 + gap4 * decay_full",
     ]
+    if reuse:  # stage a is the torque-free first stage e{i}, the driven wheels + applied/Iw
+        body.append(f"    a{WHEEL_RATE} = e{WHEEL_RATE} + applied1 * {inv_iw}")
+        body.append(f"    a{WHEEL_RATE + 3} = e{WHEEL_RATE + 3} + applied4 * {inv_iw}")
+
+    def rate(out: str, inputs: list[str], index: int) -> str:
+        name = _rate_name(out, inputs, index)
+        if reuse and out == "a" and name.startswith("a") and index not in _DRIVEN:
+            return f"e{index}"
+        return name
+
     stages = (("a", "applied1", "applied4"), ("b", "mid1", "mid4"), ("c", "mid1", "mid4"))
     stages += (("d", "end1", "end4"),)
     inputs = state
     for number, (out, tau1, tau4) in enumerate(stages):
-        body += _derivative_lines(dynamics, inputs, out, tau1, tau4)
+        if not (reuse and number == 0):
+            body += _derivative_lines(dynamics, inputs, out, (tau1, tau4))
         if number == 3:
             break
         step = "h" if number == 2 else "half"
         stage = [f"t{out}{i}" for i in range(size)]
         for i in read:
-            body.append(f"    {stage[i]} = s{i} + {step} * {_rate_name(out, inputs, i)}")
+            body.append(f"    {stage[i]} = s{i} + {step} * {rate(out, inputs, i)}")
         inputs = stage
     stage_inputs = {
         "a": state,
@@ -176,17 +298,29 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
         "d": [f"tc{i}" for i in range(size)],
     }
     for i in range(size):
-        a, b, c, d = (_rate_name(k, stage_inputs[k], i) for k in "abcd")
+        a, b, c, d = (rate(k, stage_inputs[k], i) for k in "abcd")
         body.append(f"    s{i} = s{i} + sixth * ({a} + 2.0 * ({b} + {c}) + {d})")
     body += ["    applied1 = end1", "    applied4 = end4"]
+    if reuse:  # the next substep's (or period's) first stage, at the state just reached
+        body += _derivative_lines(dynamics, state, "e", None, contacts=True)
     lines += ["    " + line for line in body]
-    new_state = f"({', '.join(state)},)" if tuple_state else f"[{', '.join(state)}]"
-    lines.append(f"    return {new_state}, applied1, applied4")
+    if tuple_state:
+        lines.append(f"    return ({', '.join(state)},), applied1, applied4")
+    else:
+        lines.append(f"    return [{', '.join(state)}], applied1, applied4, ({', '.join(end)},)")
     return "\n".join(lines)
 
 
-def compile_advance(dynamics: PhysicalDynamics) -> Advance:
-    """The generated ``advance`` of ``dynamics`` (module doc)."""
+def end_source(dynamics: PhysicalDynamics) -> str:
+    """The source of ``end_at(state)``: the ``end`` tuple (:func:`end_fields`) at ``state``."""
+    state = [f"s{i}" for i in range(dynamics.state_size)]
+    lines = ["def end_at(state):", f"    {', '.join(state)}, = state"]
+    lines += _derivative_lines(dynamics, state, "e", None, contacts=True)
+    lines.append(f"    return ({', '.join(_end_names(dynamics))},)")
+    return "\n".join(lines)
+
+
+def _compiled(source: str, name: str) -> Any:
     namespace: dict[str, Any] = {
         "_tanh": math.tanh,
         "_sqrt": math.sqrt,
@@ -195,6 +329,16 @@ def compile_advance(dynamics: PhysicalDynamics) -> Advance:
         "_min": min,
         "_max": max,
     }
-    code = compile(advance_source(dynamics), "<ssmp physical plant: advance>", "exec")
+    code = compile(source, f"<ssmp physical plant: {name}>", "exec")
     exec(code, namespace)  # source built only from validated parameter floats
-    return namespace["advance"]
+    return namespace[name]
+
+
+def compile_advance(dynamics: PhysicalDynamics) -> Advance:
+    """The generated ``advance`` of ``dynamics`` (module doc)."""
+    return _compiled(advance_source(dynamics), "advance")
+
+
+def compile_end_at(dynamics: PhysicalDynamics) -> Callable[[Any], tuple[float, ...]]:
+    """The generated ``end_at(state)`` of ``dynamics`` (:func:`end_source`)."""
+    return _compiled(end_source(dynamics), "end_at")
