@@ -134,6 +134,26 @@ def test_constructor_and_inputs_refuse_bad_values() -> None:
         plant.reset(0.0, 0.0, 0.0, omega=math.inf)
 
 
+def test_inputs_are_checked_also_after_a_period_was_kept() -> None:
+    plant = PhysicalPlant(PlantParameters.paper(), PhysicalParameters.preset("asphalt"))
+    plant.step(1.0, 1.0, DT)  # the substeps of DT are kept from here on
+    state = plant.state
+    for tau1, tau4, dt, message in (
+        (math.nan, 0.0, DT, "tau1: expected a finite number"),
+        (0.0, math.inf, DT, "tau4: expected a finite number"),
+        (0.0, 0.0, math.nan, "dt: expected a finite number"),
+        (0.0, 0.0, -DT, "dt: must be > 0"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            plant.step(tau1, tau4, dt)
+    assert plant.state == state
+    limit = plant.params.torque_limit
+    plant.step(10.0 * limit, -10.0 * limit, DT)
+    assert plant.commanded_torque == (limit, -limit)
+    plant.step(1, -2, DT)  # integers are taken as floats
+    assert plant.commanded_torque == (1.0, -2.0)
+
+
 # -- tyre law -------------------------------------------------------------------------------
 
 slips = st.floats(-5.0, 5.0, allow_nan=False)

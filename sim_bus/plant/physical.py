@@ -79,6 +79,9 @@ class PhysicalPlant:
         self._dynamics = PhysicalDynamics(params, physical)
         self.integrator = integrator
         self._end_at = compile_end_at(self._dynamics)
+        self._torque_limit = params.torque_limit
+        self._lagged = physical.motor_time_constant_s > 0.0
+        self._period: tuple[float, int, float, float, float] = (math.nan, 1, 0.0, 0.0, 0.0)
         self._contact_offset = end_fields(self._dynamics).index("slip0")
         self._static_coulombs = self._dynamics._static_spin_coulomb
         self._end: tuple[float, ...] | None = None  # the derivative and contacts at the state
@@ -171,27 +174,46 @@ class PhysicalPlant:
         limit = self._params.torque_limit
         return min(limit, max(-limit, _finite(name, torque)))
 
-    def step(self, tau1: float, tau4: float, dt: float) -> None:
-        """Advance ``dt`` (s) holding the motor commands tau1, tau4 (N*m, wheels 1 and 4).
-
-        Each command is clipped to +-torque_limit; the applied torque follows it as
-        T_m*d(tau)/dt = command - tau, evaluated in closed form at every RK4 stage time, so the
-        lag is exact for a held command and sets no step bound.
-        """
-        command1, command4 = self._limit("tau1", tau1), self._limit("tau4", tau4)
+    def _period_for(self, dt: float) -> tuple[float, int, float, float, float]:
+        """(duration, substeps, substep h, decay_half, decay_full) of a period of ``dt`` (s):
+        RK4 substeps of at most ``max_step_s`` and the motor-lag decays exp(-h/2/T_m),
+        exp(-h/T_m) (0 for an instant motor); ``ValueError`` naming ``dt`` if it is not a
+        positive finite number."""
         duration = _finite("dt", dt)
         if duration <= 0.0:
             raise ValueError(f"dt: must be > 0 s, got {dt!r}")
         substeps = max(1, math.ceil(duration / self._max_step_s - 1e-9))
         h = duration / substeps
-        half, sixth = 0.5 * h, h / 6.0
         time_constant = self._physical.motor_time_constant_s
         if time_constant > 0.0:
-            decay_half = math.exp(-half / time_constant)
-            decay_full = decay_half * decay_half
+            decay_half = math.exp(-(0.5 * h) / time_constant)
+            return duration, substeps, h, decay_half, decay_half * decay_half
+        return duration, substeps, h, 0.0, 0.0
+
+    def step(self, tau1: float, tau4: float, dt: float) -> None:
+        """Advance ``dt`` (s) holding the motor commands tau1, tau4 (N*m, wheels 1 and 4).
+
+        Each command is clipped to +-torque_limit; the applied torque follows it as
+        T_m*d(tau)/dt = command - tau, evaluated in closed form at every RK4 stage time, so the
+        lag is exact for a held command and sets no step bound. The substeps and decays of the
+        last ``dt`` are kept, so a run at a fixed period computes them once.
+        """
+        limit = self._torque_limit
+        # a float inside the limits is its own clipped value (NaN fails the comparison)
+        command1 = tau1 if type(tau1) is float and -limit <= tau1 <= limit else None
+        if command1 is None:
+            command1 = self._limit("tau1", tau1)
+        command4 = tau4 if type(tau4) is float and -limit <= tau4 <= limit else None
+        if command4 is None:
+            command4 = self._limit("tau4", tau4)
+        period = self._period
+        if type(dt) is not float or dt != period[0]:
+            period = self._period = self._period_for(dt)
+        duration, substeps, h, decay_half, decay_full = period
+        half, sixth = 0.5 * h, h / 6.0
+        if self._lagged:
             applied1, applied4 = self._applied
         else:
-            decay_half = decay_full = 0.0
             applied1, applied4 = command1, command4
         if self._reuses_end:
             state, applied1, applied4, self._end = self._advance(

@@ -8,14 +8,15 @@ the intermediate stages. Every expression keeps the operation order of
 ``PhysicalDynamics.derivative`` and ``PhysicalPlant.step`` (the reference path), so the
 trajectory is the same float for float; ``tests/test_physical_scalar.py`` checks it.
 
-Two rewrites that change no float: a product shared by wheels (omega times a wheel's x or y,
+Rewrites that change no float: a product shared by wheels (omega times a wheel's x or y,
 cy^2 * v_sy * v_sy of two wheels on one axle line) is computed once per stage, using
-om * (-c) == -(om * c) and a - (-p) == a + p, both exact in IEEE arithmetic; and the first
-stage of a substep is the derivative at the state the previous substep ended on, so the
-generated function evaluates it there, at the end of each substep, and hands the last one
-back (``end``): its torque-free part starts the next period, and its contact values are the
-plant's ``truth()`` at the end state (:data:`END_FIELDS`). A period thus evaluates the contact
-law 4 times per substep and ``truth()`` evaluates it no more.
+om * (-c) == -(om * c) and a - (-p) == a + p, both exact in IEEE arithmetic; (-g) * k is
+written g * (-k); the math functions are default arguments (local names). And the first stage
+of a substep is the derivative at the state the previous substep ended on, so the generated
+function evaluates it there, at the end of each substep, and hands the last one back
+(``end``): its torque-free part starts the next period, and its contact values are the plant's
+``truth()`` at the end state (:func:`end_fields`). A period thus evaluates the contact law 4
+times per substep and ``truth()`` evaluates it no more.
 
 The generated function is
 
@@ -166,8 +167,8 @@ def _derivative_lines(
             "    else:",
             "        u = _sqrt(m2)",
             f"        gain = {n} * _tanh(u) / u",
-            f"    {fx} = -gain * {_lit(kx)} * {sx}",
-            f"    {fy} = -gain * {_lit(ky)} * {sy}",
+            f"    {fx} = gain * {_lit(-kx)} * {sx}",  # (-g)*k == g*(-k): exact
+            f"    {fy} = gain * {_lit(-ky)} * {sy}",
             f"    fxt = {'0.0' if first else 'fxt'} + {fx}",
             f"    fyt = {'0.0' if first else 'fyt'} + {fy}",
             f"    mom = {'0.0' if first else 'mom'} + ({_lit(xi)} * {fy} - {_lit(yi)} * {fx})",
@@ -242,9 +243,10 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
     reuse = not tuple_state
     inv_iw = _lit(dynamics._hot_constants[2])
     first_stage_args = "start" if reuse else ""
+    local_calls = ", _tanh=_tanh, _sqrt=_sqrt, _cos=_cos, _sin=_sin" if reuse else ""
     lines = [
         "def advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, "
-        f"substeps{', ' + first_stage_args if first_stage_args else ''}):",
+        f"substeps{', ' + first_stage_args if first_stage_args else ''}{local_calls}):",
         "    half = 0.5 * h",
         "    sixth = h / 6.0",
         f"    {', '.join(state)}, = state",
@@ -314,7 +316,10 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
 def end_source(dynamics: PhysicalDynamics) -> str:
     """The source of ``end_at(state)``: the ``end`` tuple (:func:`end_fields`) at ``state``."""
     state = [f"s{i}" for i in range(dynamics.state_size)]
-    lines = ["def end_at(state):", f"    {', '.join(state)}, = state"]
+    lines = [
+        "def end_at(state, _tanh=_tanh, _sqrt=_sqrt, _cos=_cos, _sin=_sin):",
+        f"    {', '.join(state)}, = state",
+    ]
     lines += _derivative_lines(dynamics, state, "e", None, contacts=True)
     lines.append(f"    return ({', '.join(_end_names(dynamics))},)")
     return "\n".join(lines)
