@@ -199,10 +199,17 @@ class TruthLog:
                     self._count -= CHUNK_ROWS
                     self.dropped_rows += CHUNK_ROWS
         radius = self.wheel_radius_m
-        ratios = [
-            slip_ratio(s, w, radius)
-            for s, w in zip(truth.longitudinal_slip, truth.wheel_rate, strict=True)
-        ]
+        s1, s2, s3, s4 = truth.longitudinal_slip
+        w1, w2, w3, w4 = truth.wheel_rate
+        # slip_ratio() of each wheel, written out (the same operations, no call per wheel)
+        v1, v2, v3, v4 = radius * w1, radius * w2, radius * w3, radius * w4
+        floor = SLIP_RATIO_FLOOR_M_S
+        ratios = (
+            -s1 / max(abs(v1), abs(s1 + v1), floor),
+            -s2 / max(abs(v2), abs(s2 + v2), floor),
+            -s3 / max(abs(v3), abs(s3 + v3), floor),
+            -s4 / max(abs(v4), abs(s4 + v4), floor),
+        )
         self._chunks[-1][self._fill] = (
             time_s,
             sync_counter,

@@ -93,3 +93,27 @@ def test_write_csv_to_another_path_while_streaming_writes_the_held_rows(tmp_path
     assert len(other.read_text().splitlines()) == 5
     assert log.streaming_path == tmp_path / "t.csv"
     log.close()
+
+
+def test_slip_ratio_columns_are_slip_ratio_of_each_wheel() -> None:
+    import random
+
+    from sim_bus.truth_log import slip_ratio
+
+    rng = random.Random(3)
+    log = TruthLog(wheel_radius_m=0.127)
+    cases = []
+    for k in range(200):
+        slips = tuple(
+            rng.choice([0.0, rng.uniform(-2, 2), rng.uniform(-1e-3, 1e-3)]) for _ in "1234"
+        )
+        rates = tuple(rng.choice([0.0, rng.uniform(-20, 20)]) for _ in "1234")
+        truth = _truth(k)
+        truth.longitudinal_slip, truth.wheel_rate = slips, rates
+        log.record(k * 0.002, k % 256, truth, (0.0, 0.0), (1, 1), (0, 0))
+        cases.append((slips, rates))
+    for wheel in range(4):
+        column = log.column(f"slip_ratio{wheel + 1}").tolist()
+        expected = [slip_ratio(s[wheel], w[wheel], 0.127) for s, w in cases]
+        assert column == expected
+    assert any(value != 0.0 for value in log.column("slip_ratio2"))

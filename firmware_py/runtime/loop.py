@@ -33,6 +33,15 @@ IDLE_RECEIVE_GUARD_S = 0.0003
 next deadline (one frame's handling, at worst, must not make the tick late)."""
 
 
+_isfinite = math.isfinite
+
+
+def _all_finite(values: np.ndarray) -> bool:
+    """True if every element of the float array ``values`` is finite (no NaN, no ±inf); on
+    plain floats, for the few elements of a tick's vectors numpy's isfinite + all costs more."""
+    return all(map(_isfinite, np.asarray(values).ravel().tolist()))
+
+
 class LoopIO(Protocol):
     """What the loop needs of its side of the world (:class:`~firmware_py.runtime.io.FirmwareIO`
     over CAN; a simulation's direct link). Times are s on the loop clock."""
@@ -245,8 +254,12 @@ class FirmwareLoop:
                 poll_clock=self.clock if self.settings.collect_poll else None,
             )
         measurement = io.measurement(now)
-        measured_finite = bool(np.all(np.isfinite(measurement.body_velocity))) and all(
-            math.isfinite(v) for v in (measurement.pose.x, measurement.pose.y, measurement.pose.phi)
+        pose = measurement.pose
+        measured_finite = (
+            _all_finite(measurement.body_velocity)
+            and _isfinite(pose.x)
+            and _isfinite(pose.y)
+            and _isfinite(pose.phi)
         )
         sup = self.supervisor
         misses = self.stats.consecutive_misses
@@ -267,9 +280,7 @@ class FirmwareLoop:
                 desired = governor.desired(self.trajectory, self._path)
             new_state, output = self.controller.step(self._controller_state, measurement, desired)
             command = (float(output.torque[0]), float(output.torque[1]))
-            if all(math.isfinite(v) for v in command) and bool(
-                np.all(np.isfinite(output.factitious))
-            ):
+            if _isfinite(command[0]) and _isfinite(command[1]) and _all_finite(output.factitious):
                 self._controller_state = new_state
                 if governor is not None:
                     self._path = governor.advance(

@@ -341,21 +341,18 @@ class Supervisor:
         )
 
     def _fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        checks = (
-            self._bus_fault,
-            self._foreign_fault,
-            self._loop_fault,
-            self._encoder_fault,
-            self._localization_fault,
-            self._driver_fault,
-            self._torque_fault,
-            self._traffic_fault,
+        """The first fault of the checks, in this order, or None (every check runs each tick
+        until one fires: the encoder, spin, torque and rejection checks keep time windows)."""
+        return (
+            self._bus_fault(h)
+            or self._foreign_fault(h)
+            or self._loop_fault(h)
+            or self._encoder_fault(h)
+            or self._localization_fault(h)
+            or self._driver_fault(h)
+            or self._torque_fault(h)
+            or self._traffic_fault(h)
         )
-        for check in checks:
-            fault = check(h)
-            if fault is not None:
-                return fault
-        return None
 
     def _bus_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         if h.fault_reset_failure is not None:
@@ -387,6 +384,10 @@ class Supervisor:
             if age is not None and age > lim.encoder_timeout_s:
                 return FaultReason.ENCODER_SILENT, f"encoder {wheel} silent for {age * 1e3:.1f} ms"
         since = self._invalid_since
+        if all(h.encoder_valid):  # the common tick: no invalid wheel, no window to keep
+            if since:
+                since.clear()
+            return self._spin_fault(h)
         found: tuple[FaultReason, str] | None = None
         for wheel, valid in enumerate(h.encoder_valid, start=1):
             lasted = _held_for(since, wheel, not valid, h.now)
@@ -423,6 +424,11 @@ class Supervisor:
             self._spin_since.clear()
             return None
         lim = self.limits
+        limit = lim.spin_slip_m_s
+        if max(map(abs, h.wheel_slip), default=0.0) <= limit:  # the common tick: none spins
+            if self._spin_since:
+                self._spin_since.clear()
+            return None
         for wheel, slip in enumerate(h.wheel_slip, start=1):
             spinning = abs(slip) > lim.spin_slip_m_s and h.encoder_valid[wheel - 1]
             lasted = _held_for(self._spin_since, wheel, spinning, h.now)
@@ -453,6 +459,17 @@ class Supervisor:
 
     def _torque_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         lim = self.limits
+        (measured_left, measured_right), (commanded_left, commanded_right) = (
+            h.driver_torque,
+            h.commanded_torque,
+        )
+        tolerance = lim.torque_tolerance_nm
+        if (measured_left is None or abs(measured_left - commanded_left) <= tolerance) and (
+            measured_right is None or abs(measured_right - commanded_right) <= tolerance
+        ):  # the common tick: both plausible, no window to keep
+            if self._implausible_since:
+                self._implausible_since.clear()
+            return None
         pairs = zip(("left", "right"), h.driver_torque, h.commanded_torque, strict=True)
         for index, (side, measured, commanded) in enumerate(pairs):
             off = measured is not None and abs(measured - commanded) > lim.torque_tolerance_nm

@@ -15,6 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
+from firmware_py.slot_constructor import slot_constructor
+
 TWO_PI: float = 2.0 * math.pi
 
 
@@ -55,6 +57,11 @@ class TrajectorySample:
     omega_dot: float  # rad/s^2
 
 
+new_sample = slot_constructor(TrajectorySample)
+"""Builds a :class:`TrajectorySample` (the same fields, by position or name) without the frozen
+dataclass's per-field ``object.__setattr__``: for the samplers on the per-tick path."""
+
+
 @runtime_checkable
 class Trajectory(Protocol):
     """What the kinematic controller needs from a desired trajectory."""
@@ -90,6 +97,8 @@ def wrap_angle(angle: float) -> float:
 
 def check_sample_time(owner: str, t: float) -> float:
     """Return ``t`` as a float, or raise TrajectoryError if it is not a finite time >= 0 s."""
+    if t.__class__ is float and 0.0 <= t < math.inf:  # the per-tick case (NaN fails it)
+        return t
     if isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t < 0.0:
         raise TrajectoryError(f"{owner}.sample: t must be a finite time >= 0 s, got {t!r}")
     return float(t)

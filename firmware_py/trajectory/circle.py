@@ -10,6 +10,7 @@ from firmware_py.trajectory.base import (
     TrajectorySample,
     check_sample_time,
     direction_parameter,
+    new_sample,
     point_parameter,
     real_parameter,
     wrap_angle,
@@ -65,7 +66,7 @@ class Circle:
         t = check_sample_time(type(self).__name__, t)
         yaw_rate = self.direction * self.angular_rate
         polar = self.start_angle + math.fmod(yaw_rate * t, math.tau)
-        return TrajectorySample(
+        return new_sample(
             t=t,
             x=self.centre[0] + self.radius * math.cos(polar),
             y=self.centre[1] + self.radius * math.sin(polar),

@@ -16,6 +16,7 @@ from firmware_py.trajectory.base import (
     TrajectoryParameterError,
     TrajectorySample,
     check_sample_time,
+    new_sample,
     real_parameter,
 )
 
@@ -59,7 +60,7 @@ class RampedStart:
         t = check_sample_time("RampedStart", t)
         s, rate, accel = self.progress(t)
         b = self.base.sample(s)
-        return TrajectorySample(
+        return new_sample(
             t=t,
             x=b.x,
             y=b.y,
