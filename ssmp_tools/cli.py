@@ -177,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
             "codec",
             "controller",
             "safety",
+            "glue",
             "plant",
             "loop",
             "memory",

@@ -24,6 +24,7 @@ from firmware_py.estimation import (
     VelocityEstimate,
 )
 from firmware_py.estimation.params import EstimatorParameterError
+from firmware_py.slot_constructor import slot_constructor
 from ssmp_config.schema import EstimatorSection
 
 WHEEL_COUNT = 4
@@ -171,6 +172,10 @@ def sample_from_frame(frame: EncoderFrame) -> EncoderSample:
     )
 
 
+_new_reading = slot_constructor(WheelReading)
+_INF = math.inf
+
+
 class EncoderPort:
     """Four wheel estimators fed from decoded WheelEncoder1..4 frames (wheels numbered 1..4)."""
 
@@ -179,6 +184,8 @@ class EncoderPort:
             raise EncoderPortError(f"config must be EncoderPortConfig, got {type(config).__name__}")
         self._config = config
         self._estimators = tuple(MTEstimator(config.estimator) for _ in range(WHEEL_COUNT))
+        self._signs = tuple(config.wheel_signs)
+        self._stale_after_s = config.estimator.stale_after_s
 
     @property
     def config(self) -> EncoderPortConfig:
@@ -268,10 +275,30 @@ class EncoderPort:
         )
 
     def readings(self, now: float) -> tuple[WheelReading, WheelReading, WheelReading, WheelReading]:
-        """Readings of wheels 1, 2, 3, 4 at host time ``now`` (s)."""
-        return (
-            self.reading(1, now),
-            self.reading(2, now),
-            self.reading(3, now),
-            self.reading(4, now),
+        """Readings of wheels 1, 2, 3, 4 at host time ``now`` (s) (each as :meth:`reading`)."""
+        if not (now.__class__ is float and now - now == 0.0):  # not a finite float
+            return (
+                self.reading(1, now),
+                self.reading(2, now),
+                self.reading(3, now),
+                self.reading(4, now),
+            )
+        one = self._reading_at
+        return (one(0, now), one(1, now), one(2, now), one(3, now))
+
+    def _reading_at(self, index: int, now: float) -> WheelReading:
+        """:meth:`reading` of wheel ``index + 1`` at the finite float ``now``: the same values,
+        from the estimator's plain tuple (no estimate object)."""
+        estimator = self._estimators[index]
+        velocity, valid, bounded, _, _, angle, _, host_time = estimator.estimate_values
+        sign = self._signs[index]
+        age = max(0.0, now - host_time) if host_time - host_time == 0.0 else _INF
+        valid = valid and age <= self._stale_after_s
+        return _new_reading(
+            sign * angle,
+            sign * velocity if valid else 0.0,
+            valid,
+            valid and bounded,
+            age,
+            estimator.reset_count,
         )

@@ -53,6 +53,13 @@ def _safety(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     return bench_safety.run()
 
 
+def _glue(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
+    from ssmp_tools.benchmarks import bench_glue
+
+    del cfg, duration_s  # a stage benchmark on the shipped config
+    return bench_glue.run()
+
+
 def _plant(cfg: Mapping[str, Any], duration_s: float | None) -> dict[str, Any]:
     from ssmp_tools.benchmarks import bench_plant
 
@@ -91,13 +98,14 @@ BENCHMARKS: dict[str, tuple[str, Runner]] = {
     "codec": ("ssmp_tools.benchmarks.bench_codec", _codec),
     "controller": ("ssmp_tools.benchmarks.bench_controller", _controller),
     "safety": ("ssmp_tools.benchmarks.bench_safety", _safety),
+    "glue": ("ssmp_tools.benchmarks.bench_glue", _glue),
     "plant": ("ssmp_tools.benchmarks.bench_plant", _plant),
     "loop": ("ssmp_tools.benchmarks.bench_loop", _loop),
     "memory": ("ssmp_tools.benchmarks.bench_memory", _memory),
     "mission": ("ssmp_tools.benchmarks.bench_mission", _mission),
 }
 # `ssmp bench all`: memory is minutes on its own
-IN_ALL = ("estimator", "codec", "controller", "safety", "plant", "loop", "mission")
+IN_ALL = ("estimator", "codec", "controller", "safety", "glue", "plant", "loop", "mission")
 
 
 def machine() -> dict[str, Any]:

@@ -1,0 +1,130 @@
+"""Glue benchmark: the per-tick work of a lockstep tick outside the frames, the law and the plant.
+
+A 1 s lockstep run of the shipped config (physical plant) leaves a firmware whose IO, encoder
+port, supervisor and trajectory have seen real frames and ticks. On what it leaves, each stage
+is timed as the loop (or the simulation harness) calls it once per tick:
+
+* ``supervisor``: :meth:`Supervisor.update` on the tick's :class:`Health` (a copy of the run's
+  supervisor, RUNNING, every input fresh: the common tick);
+* ``encoder_readings``: the four wheel readings of the encoder port at the tick's time;
+* ``trajectory``: the reference sample (the ramped circle of the shipped config);
+* ``recorder``: one :meth:`RunRecorder.add` row (the run record of a simulation);
+* ``truth_log``: one :meth:`TruthLog.record` row (the simulator's ground truth per Sync);
+* ``plant_truth``: the physical plant's ``truth()`` after a period.
+
+CPU time (``time.process_time``), garbage collector off, median per call over ``repeats``
+samples of ``loops`` calls, the stages interleaved sample by sample.
+
+Run: ``python -m ssmp_tools.benchmarks.bench_glue`` (or ``ssmp bench glue``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import gc
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from firmware_py.config import load_config
+from ssmp_tools.simulation import run_simulation
+
+STAGES = ("supervisor", "encoder_readings", "trajectory", "recorder", "truth_log", "plant_truth")
+
+
+def _per_call_us(call: Callable[[], Any], loops: int) -> float:
+    start = time.process_time()
+    for _ in range(loops):
+        call()
+    return (time.process_time() - start) / loops * 1e6
+
+
+def stage_calls() -> dict[str, Callable[[], Any]]:
+    """One zero-argument call per stage (:data:`STAGES`), on the state a short run left."""
+    from sim_bus.truth_log import TruthLog
+    from ssmp_tools.recorder import RunRecorder
+    from ssmp_tools.simulation import build_plant
+
+    cfg = load_config(overrides={"sim": {"duration_s": 1.0, "plant": "physical"}})
+    outcome = run_simulation(cfg)
+    loop = outcome.loop
+    if loop is None:
+        raise RuntimeError("the lockstep run returned no firmware loop")
+    io = loop.io
+    now = loop.clock.now()
+    health = io.health(now, 0, False)
+    supervisor = copy.deepcopy(loop.supervisor)
+    encoders = io.encoders
+    trajectory = loop.trajectory
+    sample_time = now - (loop.run_started_at or 0.0)
+    measurement = io.measurement(now)
+    desired = trajectory.sample(sample_time)
+    _, output = loop.controller.step(loop._controller_state, measurement, desired)
+    plant = build_plant(cfg)
+    plant.reset(0.0, 0.0, 0.0, vx=1.0, omega=0.1)
+    plant.step(3.0, 4.0, 0.002)
+    truth = plant.truth()
+    radius = float(cfg["platform"]["wheel_radius"])
+    recorder = RunRecorder(wheel_radius=radius)
+    truth_log = TruthLog(radius)
+    truth_log.limit(4096)
+    return {
+        "supervisor": lambda: supervisor.update(health),
+        "encoder_readings": lambda: encoders.readings(now),
+        "trajectory": lambda: trajectory.sample(sample_time),
+        "recorder": lambda: recorder.add(now, truth, desired, output),
+        "truth_log": lambda: truth_log.record(now, 7, truth, (3.0, 4.0), (1, 1), (0, 0)),
+        "plant_truth": plant.truth,
+    }
+
+
+def run(repeats: int = 200, loops: int = 50) -> dict[str, Any]:
+    """Median CPU µs per call of each stage (module doc)."""
+    calls = stage_calls()
+    samples: dict[str, list[float]] = {name: [] for name in STAGES}
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            for name in STAGES:
+                samples[name].append(_per_call_us(calls[name], loops))
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+    result: dict[str, Any] = {"repeats": repeats, "loops": loops}
+    result.update({f"{name}_us": statistics.median(samples[name]) for name in STAGES})
+    result["sum_us"] = sum(result[f"{name}_us"] for name in STAGES)
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    labels = {
+        "supervisor": "supervisor update (RUNNING, inputs fresh)",
+        "encoder_readings": "encoder port: four wheel readings",
+        "trajectory": "trajectory sample (ramped circle)",
+        "recorder": "run recorder: one row",
+        "truth_log": "truth log: one row",
+        "plant_truth": "physical plant truth()",
+    }
+    lines = ["per-tick glue outside frames, law and plant, CPU-time median per call (interleaved)"]
+    lines += [f"  {labels[name]:<44} {result[f'{name}_us']:7.2f} µs" for name in STAGES]
+    lines.append(f"  {'sum':<44} {result['sum_us']:7.2f} µs")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=200, help="samples per stage")
+    parser.add_argument("--loops", type=int, default=50, help="calls per sample")
+    args = parser.parse_args(argv)
+    if args.repeats < 1 or args.loops < 1:
+        parser.error(f"--repeats and --loops: must be >= 1, got {args.repeats}, {args.loops}")
+    print(format_table(run(args.repeats, args.loops)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
