@@ -42,10 +42,12 @@ def _per_call_us(call: Callable[[], Any], loops: int) -> float:
     return (time.process_time() - start) / loops * 1e6
 
 
-def stage_calls() -> dict[str, Callable[[], Any]]:
-    """One zero-argument call per stage (:data:`STAGES`), on the state a short run left."""
-    from sim_bus.truth_log import TruthLog
-    from ssmp_tools.recorder import RunRecorder
+def lockstep_state() -> dict[str, Any]:
+    """What a 1 s lockstep run of the shipped config (physical plant) leaves, as the stages
+    read it: the tick's time ``now`` (s), its ``health``, a copy of the ``supervisor``, the
+    ``encoders`` port, the ``trajectory`` and its ``sample_time`` (s), the ``desired`` sample,
+    the controller's ``output``, a physical ``plant`` one period after a reset and its
+    ``truth``, the ``wheel_radius`` (m)."""
     from ssmp_tools.simulation import build_plant
 
     cfg = load_config(overrides={"sim": {"duration_s": 1.0, "plant": "physical"}})
@@ -55,21 +57,43 @@ def stage_calls() -> dict[str, Callable[[], Any]]:
         raise RuntimeError("the lockstep run returned no firmware loop")
     io = loop.io
     now = loop.clock.now()
-    health = io.health(now, 0, False)
-    supervisor = copy.deepcopy(loop.supervisor)
-    encoders = io.encoders
-    trajectory = loop.trajectory
     sample_time = now - (loop.run_started_at or 0.0)
-    measurement = io.measurement(now)
-    desired = trajectory.sample(sample_time)
-    _, output = loop.controller.step(loop._controller_state, measurement, desired)
+    desired = loop.trajectory.sample(sample_time)
+    _, output = loop.controller.step(loop._controller_state, io.measurement(now), desired)
     plant = build_plant(cfg)
     plant.reset(0.0, 0.0, 0.0, vx=1.0, omega=0.1)
     plant.step(3.0, 4.0, 0.002)
-    truth = plant.truth()
-    radius = float(cfg["platform"]["wheel_radius"])
-    recorder = RunRecorder(wheel_radius=radius)
-    truth_log = TruthLog(radius)
+    return {
+        "now": now,
+        "health": io.health(now, 0, False),
+        "supervisor": copy.deepcopy(loop.supervisor),
+        "encoders": io.encoders,
+        "trajectory": loop.trajectory,
+        "sample_time": sample_time,
+        "desired": desired,
+        "output": output,
+        "plant": plant,
+        "truth": plant.truth(),
+        "wheel_radius": float(cfg["platform"]["wheel_radius"]),
+    }
+
+
+def stage_calls(state: dict[str, Any] | None = None) -> dict[str, Callable[[], Any]]:
+    """One zero-argument call per stage (:data:`STAGES`) on ``state`` (default: a new
+    :func:`lockstep_state`)."""
+    from sim_bus.truth_log import TruthLog
+    from ssmp_tools.recorder import RunRecorder
+
+    state = lockstep_state() if state is None else state
+    now, truth, desired, output = state["now"], state["truth"], state["desired"], state["output"]
+    supervisor, health = state["supervisor"], state["health"]
+    encoders, trajectory, sample_time = (
+        state["encoders"],
+        state["trajectory"],
+        state["sample_time"],
+    )
+    recorder = RunRecorder(wheel_radius=state["wheel_radius"])
+    truth_log = TruthLog(state["wheel_radius"])
     truth_log.limit(4096)
     return {
         "supervisor": lambda: supervisor.update(health),
@@ -77,7 +101,7 @@ def stage_calls() -> dict[str, Callable[[], Any]]:
         "trajectory": lambda: trajectory.sample(sample_time),
         "recorder": lambda: recorder.add(now, truth, desired, output),
         "truth_log": lambda: truth_log.record(now, 7, truth, (3.0, 4.0), (1, 1), (0, 0)),
-        "plant_truth": plant.truth,
+        "plant_truth": state["plant"].truth,
     }
 
 
