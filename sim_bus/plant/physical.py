@@ -24,7 +24,11 @@ from sim_bus.plant.physical_dynamics import (
     WHEEL_RATE,
     PhysicalDynamics,
 )
-from sim_bus.plant.physical_scalar import compile_advance, compile_end_at, end_fields
+from sim_bus.plant.physical_scalar import (
+    compile_advance,
+    compile_end_at,
+    compile_truth_fields,
+)
 
 INTEGRATORS = ("scalar", "reference", "jit")
 _new_truth = object.__new__
@@ -82,8 +86,7 @@ class PhysicalPlant:
         self._torque_limit = params.torque_limit
         self._lagged = physical.motor_time_constant_s > 0.0
         self._period: tuple[float, int, float, float, float] = (math.nan, 1, 0.0, 0.0, 0.0)
-        self._contact_offset = end_fields(self._dynamics).index("slip0")
-        self._static_coulombs = self._dynamics._static_spin_coulomb
+        self._truth_fields = compile_truth_fields(self._dynamics)
         self._end: tuple[float, ...] | None = None  # the derivative and contacts at the state
         self._reuses_end = integrator == "scalar"
         if integrator == "scalar":
@@ -333,67 +336,16 @@ class PhysicalPlant:
     def _light_truth(self) -> PlantTruth:
         """``truth()`` from the contact values the scalar RK4 computed at this state (the next
         period's first stage, :func:`~sim_bus.plant.physical_scalar.end_fields`), or from the
-        same generated evaluation when no step has run since the reset (or on the jit path)."""
+        same generated evaluation when no step has run since the reset (or on the jit path);
+        the fields come from the generated ``truth_fields``."""
         end = self._end
         if end is None:
             end = self._end = self._end_at(self._state)
-        s = self._state
-        params = self._params
-        vx, vy, om = s[TWIST], s[TWIST + 1], s[TWIST + 2]
-        w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
-        offset = self._contact_offset
-        sx1, sx2, sx3, sx4, sy1, sy2, sy3, sy4 = end[offset : offset + 8]
-        fx1, fx2, fx3, fx4, fy1, fy2, fy3, fy4 = end[offset + 8 : offset + 16]
-        h1, h2, h3, h4 = end[offset + 16 : offset + 20]
-        if self._dynamics.load_transfer:
-            loads = end[offset + 20 : offset + 24]
-            q1, q2, q3, q4 = end[offset + 24 : offset + 28]
-        else:
-            loads = self._dynamics.static_loads
-            q1, q2, q3, q4 = self._static_coulombs
-        viscous = self._physical.bearing_viscous
-        t1 = -(q1 * h1 + viscous * w1)
-        t2 = -(q2 * h2 + viscous * w2)
-        t3 = -(q3 * h3 + viscous * w3)
-        t4 = -(q4 * h4 + viscous * w4)
-        dissipated = -(
-            0.0
-            + (fx1 * sx1 + fy1 * sy1)
-            + (fx2 * sx2 + fy2 * sy2)
-            + (fx3 * sx3 + fy3 * sy3)
-            + (fx4 * sx4 + fy4 * sy4)
-        ) - (0.0 + t1 * w1 + t2 * w2 + t3 * w3 + t4 * w4)
-        mc, (dx, dy) = params.chassis_mass, params.com_offset
-        chassis = mc * (vx * vx + vy * vy) + params.yaw_inertia * om * om
-        chassis += 2.0 * mc * om * (dx * vy - dy * vx)
-        wheels = params.wheel_inertia * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
         applied1, applied4 = self._applied
         # the fields set straight into the instance dict: a frozen dataclass's __init__ costs
-        # one object.__setattr__ per field (a third of this method); the object is the same
+        # one object.__setattr__ per field; the object is the same
         truth = _new_truth(PlantTruth)
-        truth.__dict__.update(
-            time=self._time,
-            x=s[0],
-            y=s[1],
-            phi=s[2],
-            vx=vx,
-            vy=vy,
-            omega=om,
-            wheel_angle=(s[3], s[4], s[5], s[6]),
-            wheel_rate=(w1, w2, w3, w4),
-            longitudinal_slip=(sx1, sx2, sx3, sx4),
-            lateral_velocity=(sy1, sy2, sy3, sy4),
-            lateral_force=(fy1, fy2, fy3, fy4),
-            normal_load=loads,
-            constraint_residual=0.0,
-            multipliers=(),
-            kinetic_energy=0.5 * chassis + 0.5 * wheels,
-            rolling_torque=(t1, t2, t3, t4),
-            longitudinal_force=(fx1, fx2, fx3, fx4),
-            input_power=applied1 * w1 + applied4 * w4,
-            dissipated_power=dissipated,
-            torque=(applied1, applied4),
-        )
+        truth.__dict__.update(self._truth_fields(self._state, end, applied1, applied4, self._time))
         return truth
 
     def _reference_truth(self) -> PlantTruth:

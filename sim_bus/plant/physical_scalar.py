@@ -325,6 +325,70 @@ def end_source(dynamics: PhysicalDynamics) -> str:
     return "\n".join(lines)
 
 
+def truth_source(dynamics: PhysicalDynamics) -> str:
+    """The source of ``truth_fields(state, end, applied1, applied4, time)``: the fields of the
+    plant's ``PlantTruth`` (a dict) at ``state`` from its ``end`` tuple (:func:`end_fields`),
+    the applied torques (N*m) and the time (s); rolling torque -(C*tanh + c_b*w) (N*m),
+    dissipated power (W) and kinetic energy (J) in the reference's operation order."""
+    p, phys = dynamics.params, dynamics.physical
+    size = dynamics.state_size
+    state = [f"s{i}" for i in range(size)]
+    lines = [
+        "def truth_fields(state, end, applied1, applied4, time):",
+        f"    {', '.join(state)}, = state",
+        f"    {', '.join(_end_names(dynamics))}, = end",
+    ]
+    if dynamics.load_transfer:
+        coulombs, loads = [f"q{i}" for i in range(4)], "(n0, n1, n2, n3)"
+    else:
+        coulombs = [_lit(c) for c in dynamics._static_spin_coulomb]
+        loads = f"({', '.join(_lit(n) for n in dynamics.static_loads)})"
+    viscous = _lit(phys.bearing_viscous)
+    rates = [f"s{WHEEL_RATE + i}" for i in range(4)]
+    vx, vy, om = f"s{TWIST}", f"s{TWIST + 1}", f"s{TWIST + 2}"
+    lines += [f"    t{i} = -({coulombs[i]} * th{i} + {viscous} * {rates[i]})" for i in range(4)]
+    power = " + ".join(f"(fx{i} * sx{i} + fy{i} * sy{i})" for i in range(4))
+    spin = " + ".join(f"t{i} * {rates[i]}" for i in range(4))
+    mc, (dx, dy) = p.chassis_mass, p.com_offset
+    squares = " + ".join(f"{w} * {w}" for w in rates)
+    lines += [
+        f"    dissipated = -(0.0 + {power}) - (0.0 + {spin})",
+        f"    chassis = {_lit(mc)} * ({vx} * {vx} + {vy} * {vy}) + {_lit(p.yaw_inertia)} * {om} * "
+        f"{om}",
+        f"    chassis += 2.0 * {_lit(mc)} * {om} * ({_lit(dx)} * {vy} - {_lit(dy)} * {vx})",
+        f"    wheels = {_lit(p.wheel_inertia)} * ({squares})",
+        "    return {",
+        "        'time': time,",
+        "        'x': s0,",
+        "        'y': s1,",
+        "        'phi': s2,",
+        f"        'vx': {vx},",
+        f"        'vy': {vy},",
+        f"        'omega': {om},",
+        "        'wheel_angle': (s3, s4, s5, s6),",
+        f"        'wheel_rate': ({', '.join(rates)}),",
+        "        'longitudinal_slip': (sx0, sx1, sx2, sx3),",
+        "        'lateral_velocity': (sy0, sy1, sy2, sy3),",
+        "        'lateral_force': (fy0, fy1, fy2, fy3),",
+        f"        'normal_load': {loads},",
+        "        'constraint_residual': 0.0,",
+        "        'multipliers': (),",
+        "        'kinetic_energy': 0.5 * chassis + 0.5 * wheels,",
+        "        'rolling_torque': (t0, t1, t2, t3),",
+        "        'longitudinal_force': (fx0, fx1, fx2, fx3),",
+        f"        'input_power': applied1 * {rates[0]} + applied4 * {rates[3]},",
+        "        'dissipated_power': dissipated,",
+        "        'torque': (applied1, applied4),",
+        "    }",
+    ]
+    return "\n".join(lines)
+
+
+def compile_truth_fields(dynamics: PhysicalDynamics) -> Callable[..., dict[str, Any]]:
+    """The generated ``truth_fields`` of ``dynamics`` (:func:`truth_source`)."""
+    return _compiled(truth_source(dynamics), "truth_fields")
+
+
 def _compiled(source: str, name: str) -> Any:
     namespace: dict[str, Any] = {
         "_tanh": math.tanh,
