@@ -22,6 +22,12 @@ from ssmp_tools.metrics import WHEEL_SLIP_SPEED_FLOOR, RunRecord
 CHUNK_ROWS = 8192  # rows per preallocated chunk (~1.0 MB at the 16 columns of S = 1234)
 
 
+def _floats(values: Any) -> list[float]:
+    """The elements of a vector (array, tuple or list) as Python floats: numpy's own
+    ``tolist`` instead of one numpy scalar object per element."""
+    return np.asarray(values, dtype=np.float64).ravel().tolist()
+
+
 def _width(extra_dim: int) -> int:
     """Columns of a row with ``extra_dim`` factitious inputs: 9 + k + (k + 2) + 5."""
     return 16 + 2 * extra_dim
@@ -73,9 +79,9 @@ class RunRecorder:
             desired.x,
             desired.y,
             desired.phi,
-            *out.torque,
-            *factitious,
-            *out.eta_error,
+            *_floats(out.torque),
+            *_floats(factitious),
+            *_floats(out.eta_error),
             1.0 if out.saturated else 0.0,
             math.nan if slip is None else slip,
             truth.vy,
@@ -93,11 +99,11 @@ class RunRecorder:
         if radius is None or slip is None:
             return math.nan
         rates = truth.wheel_rate
-        worst = 0.0
-        for wheel in (0, 3):
-            s = float(slip[wheel])
-            contact = s + radius * float(rates[wheel])
-            worst = max(worst, abs(s) / max(abs(contact), WHEEL_SLIP_SPEED_FLOOR))
+        s1, s4 = float(slip[0]), float(slip[3])
+        floor = WHEEL_SLIP_SPEED_FLOOR
+        first = abs(s1) / max(abs(s1 + radius * float(rates[0])), floor)
+        second = abs(s4) / max(abs(s4 + radius * float(rates[3])), floor)
+        worst = max(max(0.0, first), second)
         return worst
 
     def __len__(self) -> int:
