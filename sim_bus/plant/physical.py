@@ -24,8 +24,11 @@ from sim_bus.plant.physical_dynamics import (
     WHEEL_RATE,
     PhysicalDynamics,
 )
-from sim_bus.plant.physical_scalar import compile_advance
-from sim_bus.plant.tyre import SERIES_LIMIT
+from sim_bus.plant.physical_scalar import (
+    compile_advance,
+    compile_end_at,
+    compile_truth_fields,
+)
 
 INTEGRATORS = ("scalar", "reference", "jit")
 _new_truth = object.__new__
@@ -79,6 +82,13 @@ class PhysicalPlant:
         self._physical = physical
         self._dynamics = PhysicalDynamics(params, physical)
         self.integrator = integrator
+        self._end_at = compile_end_at(self._dynamics)
+        self._torque_limit = params.torque_limit
+        self._lagged = physical.motor_time_constant_s > 0.0
+        self._period: tuple[float, int, float, float, float] = (math.nan, 1, 0.0, 0.0, 0.0)
+        self._truth_fields = compile_truth_fields(self._dynamics)
+        self._end: tuple[float, ...] | None = None  # the derivative and contacts at the state
+        self._reuses_end = integrator == "scalar"
         if integrator == "scalar":
             self._advance = compile_advance(self._dynamics)
         elif integrator == "jit":
@@ -158,6 +168,7 @@ class PhysicalPlant:
         state = [*pose, 0.0, 0.0, 0.0, 0.0, *twist, *rates]
         state += [0.0] * (self._dynamics.state_size - BASE_STATE_SIZE)
         self._state = state
+        self._end = None
         self._time = 0.0
         self._applied = (0.0, 0.0)
         self._commanded = (0.0, 0.0)
@@ -166,28 +177,66 @@ class PhysicalPlant:
         limit = self._params.torque_limit
         return min(limit, max(-limit, _finite(name, torque)))
 
-    def step(self, tau1: float, tau4: float, dt: float) -> None:
-        """Advance ``dt`` (s) holding the motor commands tau1, tau4 (N*m, wheels 1 and 4).
-
-        Each command is clipped to +-torque_limit; the applied torque follows it as
-        T_m*d(tau)/dt = command - tau, evaluated in closed form at every RK4 stage time, so the
-        lag is exact for a held command and sets no step bound.
-        """
-        command1, command4 = self._limit("tau1", tau1), self._limit("tau4", tau4)
+    def _period_for(self, dt: float) -> tuple[float, int, float, float, float]:
+        """(duration, substeps, substep h, decay_half, decay_full) of a period of ``dt`` (s):
+        RK4 substeps of at most ``max_step_s`` and the motor-lag decays exp(-h/2/T_m),
+        exp(-h/T_m) (0 for an instant motor); ``ValueError`` naming ``dt`` if it is not a
+        positive finite number."""
         duration = _finite("dt", dt)
         if duration <= 0.0:
             raise ValueError(f"dt: must be > 0 s, got {dt!r}")
         substeps = max(1, math.ceil(duration / self._max_step_s - 1e-9))
         h = duration / substeps
-        half, sixth = 0.5 * h, h / 6.0
         time_constant = self._physical.motor_time_constant_s
         if time_constant > 0.0:
-            decay_half = math.exp(-half / time_constant)
-            decay_full = decay_half * decay_half
+            decay_half = math.exp(-(0.5 * h) / time_constant)
+            return duration, substeps, h, decay_half, decay_half * decay_half
+        return duration, substeps, h, 0.0, 0.0
+
+    def step(self, tau1: float, tau4: float, dt: float) -> None:
+        """Advance ``dt`` (s) holding the motor commands tau1, tau4 (N*m, wheels 1 and 4).
+
+        Each command is clipped to +-torque_limit; the applied torque follows it as
+        T_m*d(tau)/dt = command - tau, evaluated in closed form at every RK4 stage time, so the
+        lag is exact for a held command and sets no step bound. The substeps and decays of the
+        last ``dt`` are kept, so a run at a fixed period computes them once.
+        """
+        limit = self._torque_limit
+        # a float inside the limits is its own clipped value (NaN fails the comparison)
+        command1 = tau1 if type(tau1) is float and -limit <= tau1 <= limit else None
+        if command1 is None:
+            command1 = self._limit("tau1", tau1)
+        command4 = tau4 if type(tau4) is float and -limit <= tau4 <= limit else None
+        if command4 is None:
+            command4 = self._limit("tau4", tau4)
+        period = self._period
+        if type(dt) is not float or dt != period[0]:
+            period = self._period = self._period_for(dt)
+        duration, substeps, h, decay_half, decay_full = period
+        half, sixth = 0.5 * h, h / 6.0
+        if self._lagged:
             applied1, applied4 = self._applied
         else:
-            decay_half = decay_full = 0.0
             applied1, applied4 = command1, command4
+        if self._reuses_end:
+            state, applied1, applied4, self._end = self._advance(
+                self._state,
+                applied1,
+                applied4,
+                command1,
+                command4,
+                decay_half,
+                decay_full,
+                h,
+                substeps,
+                self._end,
+            )
+            self._state = state
+            self._time += duration
+            self._applied = (applied1, applied4)
+            self._commanded = (command1, command4)
+            return
+        self._end = None
         if self._advance is not None:
             state, applied1, applied4 = self._advance(
                 self._state,
@@ -285,83 +334,18 @@ class PhysicalPlant:
         return self._reference_truth()
 
     def _light_truth(self) -> PlantTruth:
-        s = self._state
-        dynamics = self._dynamics
-        params, phys = self._params, self._physical
-        surface = phys.surface
-        r = params.wheel_radius
-        vx, vy, om = s[TWIST], s[TWIST + 1], s[TWIST + 2]
-        w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
-        loads = dynamics.normal_loads(s)
-        mu = surface.mu
-        cx = surface.longitudinal_stiffness / mu
-        cy = surface.lateral_stiffness / mu
-        crr, bearing = surface.rolling_resistance, phys.bearing_coulomb
-        viscous, smoothing = phys.bearing_viscous, phys.smoothing_velocity
-        limit2 = SERIES_LIMIT * SERIES_LIMIT
-        tanh, sqrt = math.tanh, math.sqrt
-        rows = []  # per wheel: slip, lateral velocity, Fx, Fy, spin resistance (all floats)
-        for wy, wx, w, n in zip(
-            params.wheel_y, params.wheel_x, (w1, w2, w3, w4), loads, strict=True
-        ):
-            sxv = vx - om * wy - r * w
-            syv = vy + om * wx
-            sx, sy = cx * sxv, cy * syv
-            m2 = sx * sx + sy * sy
-            if m2 < limit2:
-                factor = 1.0 - m2 * (1.0 / 3.0 - m2 * (2.0 / 15.0))
-            else:
-                u = sqrt(m2)
-                factor = tanh(u) / u
-            scale = -mu * n * factor
-            coulomb = crr * n * r
-            coulomb += bearing
-            spin = -(coulomb * tanh(r * w / smoothing) + viscous * w)
-            rows.append((sxv, syv, scale * sx, scale * sy, spin))
-        slip_x, slip_y, force_x, force_y, resist = zip(*rows, strict=True)
-        fx1, fx2, fx3, fx4 = force_x
-        fy1, fy2, fy3, fy4 = force_y
-        sx1, sx2, sx3, sx4 = slip_x
-        sy1, sy2, sy3, sy4 = slip_y
-        t1, t2, t3, t4 = resist
-        dissipated = -(
-            0.0
-            + (fx1 * sx1 + fy1 * sy1)
-            + (fx2 * sx2 + fy2 * sy2)
-            + (fx3 * sx3 + fy3 * sy3)
-            + (fx4 * sx4 + fy4 * sy4)
-        ) - (0.0 + t1 * w1 + t2 * w2 + t3 * w3 + t4 * w4)
-        mc, (dx, dy) = params.chassis_mass, params.com_offset
-        chassis = mc * (vx * vx + vy * vy) + params.yaw_inertia * om * om
-        chassis += 2.0 * mc * om * (dx * vy - dy * vx)
-        wheels = params.wheel_inertia * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
+        """``truth()`` from the contact values the scalar RK4 computed at this state (the next
+        period's first stage, :func:`~sim_bus.plant.physical_scalar.end_fields`), or from the
+        same generated evaluation when no step has run since the reset (or on the jit path);
+        the fields come from the generated ``truth_fields``."""
+        end = self._end
+        if end is None:
+            end = self._end = self._end_at(self._state)
         applied1, applied4 = self._applied
         # the fields set straight into the instance dict: a frozen dataclass's __init__ costs
-        # one object.__setattr__ per field (a third of this method); the object is the same
+        # one object.__setattr__ per field; the object is the same
         truth = _new_truth(PlantTruth)
-        truth.__dict__.update(
-            time=self._time,
-            x=s[0],
-            y=s[1],
-            phi=s[2],
-            vx=vx,
-            vy=vy,
-            omega=om,
-            wheel_angle=(s[3], s[4], s[5], s[6]),
-            wheel_rate=(w1, w2, w3, w4),
-            longitudinal_slip=slip_x,
-            lateral_velocity=slip_y,
-            lateral_force=force_y,
-            normal_load=loads,
-            constraint_residual=0.0,
-            multipliers=(),
-            kinetic_energy=0.5 * chassis + 0.5 * wheels,
-            rolling_torque=resist,
-            longitudinal_force=force_x,
-            input_power=applied1 * w1 + applied4 * w4,
-            dissipated_power=dissipated,
-            torque=(applied1, applied4),
-        )
+        truth.__dict__.update(self._truth_fields(self._state, end, applied1, applied4, self._time))
         return truth
 
     def _reference_truth(self) -> PlantTruth:
