@@ -20,13 +20,14 @@ measurement: it faults on any non-finite ν first (:mod:`firmware_py.runtime.loo
 
 from __future__ import annotations
 
-from functools import partial
+import struct
 from operator import itemgetter
 
 import numpy as np
 
 from firmware_py.control.factitious import DynamicCommand
-from firmware_py.control.generated_source import LawCode, compile_law, value_layout
+from firmware_py.control.generated_source import value_layout
+from firmware_py.control.generated_tick import ControllerCode, compile_controller
 from firmware_py.control.tracking import (
     ControllerSettings,
     ControllerState,
@@ -48,9 +49,9 @@ _VECTORS = (
     "eta_ref",
     "eta_ref_dot",
     "eta_error",
-    "next_extra",
     "eta",
 )
+_from_buffer = np.frombuffer
 _command = slot_constructor(DynamicCommand)
 _output = slot_constructor(ControlOutput)
 _state = slot_constructor(ControllerState)
@@ -61,74 +62,44 @@ class GeneratedTrackingController(TrackingController):
 
     def __init__(self, params: PlatformParameters, settings: ControllerSettings) -> None:
         super().__init__(params, settings)
-        self.code: LawCode = compile_law(
-            self.dynamic, settings.samson, settings.slip_compensation, self.ground is not None
+        self.code: ControllerCode = compile_controller(self)
+        self._ground_start: tuple[float, float] | None = (
+            None if self.ground is None else tuple(self.ground.initial().tolist())
         )
         layout = value_layout(self.model.m)
+        self._pack = struct.Struct(f"{sum(s.stop - s.start for s in layout.values())}d").pack
         self._split = itemgetter(*(layout[name] for name in _VECTORS))
+        self._next_extra = layout["next_extra"]
 
     def step(
         self, state: ControllerState, measurement: Measurement, desired: TrajectorySample
     ) -> tuple[ControllerState, ControlOutput]:
-        settings = self.settings
-        r = self.params.wheel_radius
-        nu = measurement.body_velocity
-        nu_values = nu.tolist()
+        nu_values = measurement.body_velocity.tolist()
         code = self.code
-        extra = (
-            code.auxiliary(nu_values)[2:] if state.extra_ref is None else state.extra_ref.tolist()
-        )
-        slip_estimate = -r * extra[0]
-        sideslip, sideslip_rate = 0.0, 0.0
-        if settings.slip_compensation:
-            sideslip = self._sideslip(slip_estimate, nu_values[0])
-            if settings.sideslip_rate:
-                sideslip_rate = self._sideslip_rate(state, sideslip)
-        lim1 = lim4 = self.dynamic.torque_limit
-        caps = check = None
-        slip_usage = 0.0
-        if self.traction is not None:
-            caps = self.traction.initial() if state.traction_caps is None else state.traction_caps
-            check = self.traction.bound(caps, nu)
-            slip_usage = check.usage
-            lim1 = min(lim1, float(check.bound[0]))
-            lim4 = min(lim4, float(check.bound[1]))
-        theta = None
-        if self.ground is not None:
-            theta = (
-                self.ground.initial() if state.ground_estimate is None else state.ground_estimate
-            )
+        extra = state.extra_ref  # this law's own state holds a tuple; a vector works as well
+        if extra is None:
+            extra = code.auxiliary(nu_values)[2:]
+        theta = state.ground_estimate
+        if theta is None:
+            theta = self._ground_start
+        elif type(theta) is not tuple:
+            theta = (float(theta[0]), float(theta[1]))
         pose = measurement.pose
-        law = partial(
-            code.law,
+        values, kin, clipped, next_theta, limited, next_caps, beta, beta_rate, usage = code.tick(
             nu_values,
             pose.x,
             pose.y,
             pose.phi,
             desired,
             extra,
-            sideslip,
-            sideslip_rate,
-            None if theta is None else theta.tolist(),
-        )  # the torque bounds (N·m) of wheels 1 and 4 still to give
-        values, kin, clipped, y = law(lim1, lim4)
-        traction_limited = False
-        if check is not None:
-            bound = check.bound
-            traction_limited = bool(abs(values[2]) > bound[0] or abs(values[3]) > bound[1])
-            if traction_limited:  # the general law's second solve, with one factor at low speed
-                kept = self._direction_keeping_bound(
-                    np.array((values[2], values[3])), bound, nu_values[0]
-                )
-                assert kept is not None
-                limit = self.dynamic.torque_limit
-                values, kin, clipped, y = law(
-                    min(limit, float(kept[0])), min(limit, float(kept[1]))
-                )
-        flat = np.array(values)
-        torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, next_extra, eta_v = (
-            self._split(flat)
+            state.traction_caps,
+            theta,
+            state.sideslip,
+            state.sideslip_rate,
         )
+        # One buffer for every vector of the tick; the vectors are views into it.
+        flat = _from_buffer(bytearray(self._pack(*values)))
+        torque, unclipped, factitious, eta_ref, eta_ref_dot, eta_error, eta_v = self._split(flat)
         command = _command(
             torque=torque,
             torque_unclipped=unclipped,
@@ -138,13 +109,6 @@ class GeneratedTrackingController(TrackingController):
             eta_ref_dot=eta_ref_dot,
             eta_error=eta_error,
         )
-        if self.traction is not None and caps is not None and check is not None:
-            caps = self.traction.next_caps(caps, check, torque)
-        next_theta = theta
-        if self.ground is not None and theta is not None and y is not None:
-            excited = self.ground.excited(nu_values[0], clipped)
-            next_theta = self.ground.update(theta, np.array(y).T, eta_error, excited)
-        limit_usage = self._limit_usage(slip_usage, command, pose.phi - desired.phi)
         output = _output(
             torque=torque,
             saturated=clipped,
@@ -153,18 +117,18 @@ class GeneratedTrackingController(TrackingController):
             eta_ref=eta_ref,
             eta_error=eta_error,
             kinematic=kin,
-            lateral_slip_estimate=slip_estimate,
-            sideslip=sideslip,
+            lateral_slip_estimate=-self.params.wheel_radius * extra[0],
+            sideslip=beta,
             dynamic=command,
-            traction_limited=traction_limited,
-            limit_usage=limit_usage,
-            ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
+            traction_limited=limited,
+            limit_usage=usage,
+            ground_estimate=theta,
         )
         next_state = _state(
-            extra_ref=next_extra,
-            traction_caps=caps,
+            extra_ref=values[self._next_extra],
+            traction_caps=next_caps,
             ground_estimate=next_theta,
-            sideslip=sideslip,
-            sideslip_rate=sideslip_rate,
+            sideslip=beta,
+            sideslip_rate=beta_rate,
         )
         return next_state, output

@@ -25,39 +25,30 @@ Two functions are generated:
   world-frame pose (m, rad), ``desired`` the trajectory sample, ``extra_ref`` ηx,r (m − 2
   floats), ``beta, beta_rate`` the sideslip β (rad) and β̇ (rad/s) fed forward, ``theta`` the
   ground estimate (θ_lat, c_rr) or None (the model's own D*), ``lim1, lim4`` the torque bounds
-  (N·m, the motor limit already applied).  Returns ``(values, kinematic, clipped, regressor)``:
+  (N·m, the motor limit already applied).  Returns ``(values, kinematic, clipped, theta_next)``:
   ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``kinematic`` the
-  :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool,
-  ``regressor`` the columns (Y_lat, Y_roll) of D* = Y·θ (None when ``theta`` is None).
-  One flat tuple lets the caller make all its output vectors from one numpy array.
+  :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool, ``theta_next``
+  the ground estimate one period later (the estimator's update, generated in; None when
+  ``theta`` is None).  One flat tuple lets the caller make all its output vectors from one
+  numpy array.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.control.factitious import FactitiousForceController
-from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains, UnicycleReference
+from firmware_py.control.generated_traction import larger, smaller
+from firmware_py.control.ground_estimation import GroundEstimator
+from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains
 from firmware_py.model.reduced import N_KINEMATIC
-from firmware_py.slot_constructor import slot_constructor
-from firmware_py.trajectory.base import wrap_angle
+from firmware_py.trajectory.base import TWO_PI
 
 Matrix = NDArray[np.float64]
-
-
-@dataclass(frozen=True, slots=True)
-class LawCode:
-    """The compiled law of one constraint set and the source it was compiled from."""
-
-    source: str
-    auxiliary: Callable[[Sequence[float]], tuple[float, ...]]
-    law: Callable[..., tuple[Any, ...]]
 
 
 def value_layout(m: int) -> dict[str, slice]:
@@ -122,12 +113,18 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
         return [f"    d{j} = 0.0" for j in range(m)]
     has_lateral = (not with_regressor) or bool(resistance._mu_n.any() or c_v)
     has_rolling = with_regressor or resistance._has_rolling
+    # Contacts with the same velocity expression share it and its tanh (the same floats).
+    shared: dict[str, str] = {}
     if has_lateral:
         for i in range(lateral.shape[0]):
-            lines.append(f"    vl{i} = {_dot(lateral[i], eta)}")
-            force = f"{_literal(resistance._mu_n[i])} * tanh(vl{i} * {_literal(inv_vs)})"
+            velocity = _dot(lateral[i], eta)
+            first = shared.setdefault(f"vl:{velocity}", str(i))
+            if first == str(i):
+                lines.append(f"    vl{i} = {velocity}")
+                lines.append(f"    tl{i} = tanh(vl{i} * {_literal(inv_vs)})")
+            force = f"{_literal(resistance._mu_n[i])} * tl{first}"
             if c_v != 0.0:
-                force += f" + {_literal(c_v)} * vl{i}"
+                force += f" + {_literal(c_v)} * vl{first}"
             lines.append(f"    fl{i} = {force}")
         forces = _names("fl", lateral.shape[0])
         lateral_t = resistance._lateral_t
@@ -138,8 +135,12 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
     if has_rolling:
         scale = resistance._load_arm if with_regressor else resistance._rolling
         for i in range(spin.shape[0]):
-            lines.append(f"    sp{i} = {_dot(spin[i], eta)}")
-            lines.append(f"    fr{i} = {_literal(scale[i])} * tanh({_literal(r * inv_vs)} * sp{i})")
+            velocity = _dot(spin[i], eta)
+            first = shared.setdefault(f"sp:{velocity}", str(i))
+            if first == str(i):
+                lines.append(f"    sp{i} = {velocity}")
+                lines.append(f"    ts{i} = tanh({_literal(r * inv_vs)} * sp{i})")
+            lines.append(f"    fr{i} = {_literal(scale[i])} * ts{first}")
         spins = _names("fr", spin.shape[0])
         for j in range(m):
             lines.append(f"    yr{j} = {_dot(resistance._spin_t[j], spins)}")
@@ -162,7 +163,14 @@ def _tracking_error_lines(heading: str, out: str) -> list[str]:
         "    dx, dy = desired.x - x, desired.y - y",
         f"    {out}ex = c * dx + s * dy",
         f"    {out}ey = -s * dx + c * dy",
-        f"    {out}ephi = wrap_angle(desired.phi - {heading})",
+        # wrap_angle inlined: the same IEEE remainder and fix-up; a non-finite angle still
+        # goes to wrap_angle, which raises
+        f"    {out}ephi = desired.phi - {heading}",
+        f"    if {out}ephi - {out}ephi != 0.0:",
+        f"        wrap_angle({out}ephi)",
+        f"    {out}ephi = remainder({out}ephi, {_literal(TWO_PI)})",
+        f"    if {out}ephi <= {_literal(-math.pi)}:",
+        f"        {out}ephi += {_literal(TWO_PI)}",
     ]
 
 
@@ -213,17 +221,40 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
     return lines
 
 
+def _ground_update_lines(ground: GroundEstimator, m: int) -> list[str]:
+    """θ̂ one period later into ``nt0, nt1``: :meth:`GroundEstimator.excited` and
+    :meth:`GroundEstimator.update` transcribed (θ̂ − dt·Γ·Yᵀe projected, unchanged while |vx| is
+    below ``min_speed`` or the torque is clipped), dt·Γ as literals."""
+    err = _names("er", m)
+    lines = [
+        f"    if abs(nu0) >= {_literal(ground.settings.min_speed)} and not clipped:",
+    ]
+    for j, column in enumerate(("yl", "yr")):
+        dot = " + ".join(f"{column}{i} * {err[i]}" for i in range(m))
+        rate = _literal(ground.dt * ground._gamma[j])
+        low, high = _literal(ground._low[j]), _literal(ground._high[j])
+        lines += [
+            f"        nt{j} = th{j} - {rate} * ({dot})",
+            f"        nt{j} = {larger(f'nt{j}', low)}",
+            f"        nt{j} = {smaller(f'nt{j}', high)}",
+        ]
+    lines += ["    else:", "        nt0, nt1 = th0, th1"]
+    return lines
+
+
 def law_source(
     dynamic: FactitiousForceController,
     gains: SamsonGains,
     slip_compensation: bool,
-    with_ground_estimate: bool,
+    ground: GroundEstimator | None,
 ) -> str:
     """The source of ``auxiliary`` and ``law`` for the general law ``dynamic`` (see module doc).
 
-    ``gains``, ``slip_compensation``: the kinematic law's; ``with_ground_estimate``: D* = Y(η)·θ
-    with θ passed in (online ground estimation), instead of the model's own D*(η).
+    ``gains``, ``slip_compensation``: the kinematic law's; ``ground``: the online ground
+    estimator (D* = Y(η)·θ with θ passed in, and θ's update generated in), or None for the
+    model's own D*(η).
     """
+    with_ground_estimate = ground is not None
     model = dynamic.model
     m = model.m
     k = m - N_KINEMATIC
@@ -270,9 +301,13 @@ def law_source(
     g = _names("g", m)
     for i in range(m):
         lines.append(f"    u{i} = {_dot(dynamic._b_inv[i], g)}")
+    # min(lim, max(-lim, u)) as conditional expressions (the builtins' values, no calls)
     lines += [
-        "    c1 = min(lim1, max(-lim1, u0))",
-        "    c4 = min(lim4, max(-lim4, u1))",
+        "    low1, low4 = -lim1, -lim4",
+        f"    c1 = {larger('low1', 'u0')}",
+        f"    c1 = {smaller('lim1', 'c1')}",
+        f"    c4 = {larger('low4', 'u1')}",
+        f"    c4 = {smaller('lim4', 'c4')}",
         "    clipped = (c1 != u0) or (c4 != u1)",
     ]
     if dynamic.clip_feedback:
@@ -286,9 +321,10 @@ def law_source(
             lines.append(f"        xd{j} = ({applied}) - ({rest})")
     for j in range(k):
         lines.append(f"    n{j} = x{j} + ({_dot(dynamic._step_matrix[j], xd)})")
-    regressor = "None"
-    if with_ground_estimate:
-        regressor = f"({_tuple(_names('yl', m))}, {_tuple(_names('yr', m))})"
+    next_theta = "None"
+    if ground is not None:
+        lines += _ground_update_lines(ground, m)
+        next_theta = "(nt0, nt1)"
     values = [
         "c1",
         "c4",
@@ -304,26 +340,5 @@ def law_source(
         *eta,
     ]
     kinematic = "_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)"
-    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {regressor}")
+    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {next_theta}")
     return "\n".join(lines) + "\n"
-
-
-def compile_law(
-    dynamic: FactitiousForceController,
-    gains: SamsonGains,
-    slip_compensation: bool,
-    with_ground_estimate: bool,
-) -> LawCode:
-    """Generate and compile the law of ``dynamic`` (see :func:`law_source`)."""
-    source = law_source(dynamic, gains, slip_compensation, with_ground_estimate)
-    label = dynamic.model.constraint_set.label
-    namespace: dict[str, Any] = {
-        "cos": math.cos,
-        "sin": math.sin,
-        "tanh": math.tanh,
-        "abs": abs,
-        "_kinematic": slot_constructor(UnicycleReference),
-        "wrap_angle": wrap_angle,
-    }
-    exec(compile(source, f"<factitious law, set {label}>", "exec"), namespace)
-    return LawCode(source, namespace["auxiliary"], namespace["law"])
