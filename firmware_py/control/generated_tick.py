@@ -1,35 +1,38 @@
-"""Python source of one whole controller tick, generated from a built general controller.
+"""Python source of one whole controller step, generated from a built general controller.
 
 :mod:`~firmware_py.control.generated_source` generates the law (kinematic + dynamic, with the
-ground estimator's update); this module wraps it in ``tick``, the rest of
+ground estimator's update); this module wraps it in ``step``, the rest of
 :meth:`~firmware_py.control.tracking.TrackingController.step` as straight-line scalar code with
-the settings as literals, so a tick is two calls (``tick`` and ``law``) instead of a dozen:
+the settings as literals, so a tick is two calls (``step`` and ``law``, a third for the
+traction bound's second solve) instead of a few dozen:
 
 * the sideslip β and its filtered rate β̇ — transcribes ``TrackingController._sideslip`` and
   ``_sideslip_rate``;
 * the traction limiter's bound, the second solve with the direction-keeping bounds, and the
   integral bounds one period later — the blocks of :mod:`~firmware_py.control.generated_traction`
   (which says what each mirrors);
-* the governor's limit usage ρ — transcribes ``TrackingController._limit_usage``.
+* the governor's limit usage ρ — transcribes ``TrackingController._limit_usage``;
+* the output objects: every vector of the tick is a view into one float64 buffer packed from
+  the law's flat values (one allocation instead of eight arrays); the state keeps plain tuples
+  (ηx,r, the traction bounds, θ̂), which the next step reads without converting.
 
-``tick(nu, x, y, phi, desired, extra_ref, caps, theta, previous_beta, previous_beta_rate)``:
-``nu`` = ν (body frame, m/s, rad/s) as a list, ``x, y, phi`` the world-frame pose (m, rad),
-``desired`` the trajectory sample, ``extra_ref`` ηx,r (rad/s), ``caps`` the traction limiter's
-integral bounds (N·m; None: the motor limit), ``theta`` the ground estimate or None, and the
-state's β (rad, None before the first tick) and β̇ (rad/s).  Returns ``(values, kinematic,
-clipped, theta_next, traction_limited, caps_next, beta, beta_rate, limit_usage)``: the first four
-as ``law`` returns them (after the second solve if there was one), ``caps_next`` None without the
-limiter.
+``step(state, measurement, desired)`` has the signature, the arguments and the result of
+:meth:`TrackingController.step` (it is :meth:`GeneratedTrackingController.step
+<firmware_py.control.generated.GeneratedTrackingController.step>`).
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
-from firmware_py.control.generated_source import law_source
+import numpy as np
+
+from firmware_py.control.factitious import DynamicCommand
+from firmware_py.control.generated_source import law_source, value_layout
 from firmware_py.control.generated_traction import (
     bound_lines,
     direction_keeping_lines,
@@ -42,10 +45,13 @@ from firmware_py.control.tracking import (
     SIDESLIP_FADE_SPEED,
     SIDESLIP_LIMIT,
     SIDESLIP_RATE_TIME_CONSTANT_S,
+    ControllerState,
+    ControlOutput,
     TrackingController,
 )
 from firmware_py.control.traction import WHEEL_RATE_INDEX
 from firmware_py.model.parameters import DRIVEN_WHEELS
+from firmware_py.model.reduced import N_KINEMATIC
 from firmware_py.slot_constructor import slot_constructor
 from firmware_py.trajectory.base import wrap_angle
 
@@ -57,7 +63,7 @@ class ControllerCode:
     source: str
     auxiliary: Callable[[Sequence[float]], tuple[float, ...]]
     law: Callable[..., tuple[Any, ...]]
-    tick: Callable[..., tuple[Any, ...]]
+    step: Callable[..., tuple[ControllerState, ControlOutput]]
 
 
 def _literal(value: float) -> str:
@@ -84,11 +90,13 @@ def _sideslip_lines(controller: TrackingController) -> list[str]:
     alpha = _literal(dt / (SIDESLIP_RATE_TIME_CONSTANT_S + dt))
     return [
         *lines,
+        "    previous_beta = state.sideslip",
         "    if previous_beta is None:",
         "        beta_rate = 0.0",
         "    else:",
+        "        previous_rate = state.sideslip_rate",
         f"        raw = (beta - previous_beta) / {_literal(dt)}",
-        f"        beta_rate = previous_beta_rate + {alpha} * (raw - previous_beta_rate)",
+        f"        beta_rate = previous_rate + {alpha} * (raw - previous_rate)",
     ]
 
 
@@ -112,14 +120,45 @@ def _usage_lines(controller: TrackingController) -> list[str]:
     return lines
 
 
-def tick_source(controller: TrackingController) -> str:
-    """The source of ``tick`` for the general controller ``controller`` (see module doc)."""
+def _construct(maker: str, cls: type, arguments: dict[str, str]) -> str:
+    """``maker(…)`` with ``arguments`` (field name → expression) in the field order of the
+    dataclass ``cls``: positional (cheaper than keywords), and a field of ``cls`` that is not
+    given, or a name that is not a field, fails the generation instead of shifting the rest."""
+    names = [f.name for f in fields(cls)]
+    if sorted(names) != sorted(arguments):
+        raise ValueError(f"{cls.__name__}: fields {names}, given {sorted(arguments)}")
+    return f"{maker}({', '.join(arguments[name] for name in names)})"
+
+
+def _slice(part: slice) -> str:
+    return f"values[{part.start}:{part.stop}]"
+
+
+def step_source(controller: TrackingController) -> str:
+    """The source of ``step`` for the general controller ``controller`` (see module doc)."""
     limit = _literal(controller.dynamic.torque_limit)
     lines = [
-        "def tick(nu, x, y, phi, desired, extra_ref, caps, theta, previous_beta,"
-        " previous_beta_rate):",
-        *_sideslip_lines(controller),
+        "def step(state, measurement, desired):",
+        "    nu = measurement.body_velocity.tolist()",
+        "    pose = measurement.pose",
+        "    x, y, phi = pose.x, pose.y, pose.phi",
+        "    extra_ref = state.extra_ref  # this law's own state holds a tuple; a vector works too",
+        "    if extra_ref is None:",
+        f"        extra_ref = auxiliary(nu)[{N_KINEMATIC}:]",
     ]
+    ground = controller.ground
+    if ground is None:
+        lines.append("    theta = None")
+    else:
+        start = tuple(float(v) for v in ground.initial())
+        lines += [
+            "    theta = state.ground_estimate",
+            "    if theta is None:",
+            f"        theta = {start!r}",
+            "    elif type(theta) is not tuple:",
+            "        theta = (float(theta[0]), float(theta[1]))",
+        ]
+    lines += _sideslip_lines(controller)
     call = "law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, {}, {})"
     result = "values, kinematic, clipped, theta_next"
     limiter = controller.traction
@@ -136,6 +175,7 @@ def tick_source(controller: TrackingController) -> str:
         lines += [
             "    vx, omega = nu[0], nu[2]",
             f"    w1, w4 = {rates}",
+            "    caps = state.traction_caps",
             f"    c1, c4 = ({limit}, {limit}) if caps is None else caps",
             *bound_lines(limiter),
             f"    lim1 = {smaller(limit, 'b1')}",
@@ -153,22 +193,78 @@ def tick_source(controller: TrackingController) -> str:
             "    caps_next = (n1, n4)",
         ]
     lines += _usage_lines(controller)
-    lines.append(
-        f"    return {result}, limited, caps_next, beta, beta_rate, usage",
-    )
+    layout = value_layout(controller.model.m)
+    minus_radius = _literal(-controller.params.wheel_radius)
+    views = {name: f"flat[{part.start}:{part.stop}]" for name, part in layout.items()}
+    lines += [
+        "    # one buffer for every vector of the tick; the vectors are views into it",
+        "    flat = from_buffer(bytearray(pack(*values)))",
+        f"    torque, eta_ref, eta_error = {views['torque']}, {views['eta_ref']},"
+        f" {views['eta_error']}",
+        f"    factitious = {views['factitious']}",
+        "    command = "
+        + _construct(
+            "make_command",
+            DynamicCommand,
+            {
+                "torque": "torque",
+                "torque_unclipped": views["torque_unclipped"],
+                "saturated": "clipped",
+                "factitious": "factitious",
+                "eta_ref": "eta_ref",
+                "eta_ref_dot": views["eta_ref_dot"],
+                "eta_error": "eta_error",
+            },
+        ),
+        "    output = "
+        + _construct(
+            "make_output",
+            ControlOutput,
+            {
+                "torque": "torque",
+                "saturated": "clipped",
+                "factitious": "factitious",
+                "eta": views["eta"],
+                "eta_ref": "eta_ref",
+                "eta_error": "eta_error",
+                "kinematic": "kinematic",
+                "lateral_slip_estimate": f"{minus_radius} * extra_ref[0]",
+                "sideslip": "beta",
+                "dynamic": "command",
+                "traction_limited": "limited",
+                "limit_usage": "usage",
+                "ground_estimate": "theta",
+            },
+        ),
+        "    following = "
+        + _construct(
+            "make_state",
+            ControllerState,
+            {
+                "extra_ref": _slice(layout["next_extra"]),
+                "wheel_integral": "None",
+                "traction_caps": "caps_next",
+                "ground_estimate": "theta_next",
+                "sideslip": "beta",
+                "sideslip_rate": "beta_rate",
+            },
+        ),
+        "    return following, output",
+    ]
     return "\n".join(lines) + "\n"
 
 
 def compile_controller(controller: TrackingController) -> ControllerCode:
-    """Generate and compile ``auxiliary``, ``law`` and ``tick`` for ``controller``'s settings."""
+    """Generate and compile ``auxiliary``, ``law`` and ``step`` for ``controller``'s settings."""
     settings = controller.settings
     source = (
         law_source(
             controller.dynamic, settings.samson, settings.slip_compensation, controller.ground
         )
         + "\n\n"
-        + tick_source(controller)
+        + step_source(controller)
     )
+    size = max(part.stop for part in value_layout(controller.model.m).values())
     label = controller.model.constraint_set.label
     namespace: dict[str, Any] = {
         "cos": math.cos,
@@ -177,8 +273,16 @@ def compile_controller(controller: TrackingController) -> ControllerCode:
         "atan2": math.atan2,
         "remainder": math.remainder,
         "abs": abs,
-        "_kinematic": slot_constructor(UnicycleReference),
+        "float": float,
+        "tuple": tuple,
+        "type": type,
         "wrap_angle": wrap_angle,
+        "from_buffer": np.frombuffer,
+        "pack": struct.Struct(f"{size}d").pack,
+        "_kinematic": slot_constructor(UnicycleReference),
+        "make_command": slot_constructor(DynamicCommand),
+        "make_output": slot_constructor(ControlOutput),
+        "make_state": slot_constructor(ControllerState),
     }
     exec(compile(source, f"<controller, set {label}>", "exec"), namespace)
-    return ControllerCode(source, namespace["auxiliary"], namespace["law"], namespace["tick"])
+    return ControllerCode(source, namespace["auxiliary"], namespace["law"], namespace["step"])
