@@ -4,8 +4,11 @@ constraint set the config accepts and every switch of ControllerSettings that ch
 from __future__ import annotations
 
 import itertools
+import math
 import re
+from collections.abc import Callable
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,10 +23,17 @@ from firmware_py.config import (
 from firmware_py.control.factitious import DynamicGains
 from firmware_py.control.factory import build_controller
 from firmware_py.control.generated import CONTROLLER_LAWS, GeneratedTrackingController
+from firmware_py.control.generated_tick import _construct
+from firmware_py.control.generated_traction import (
+    bound_lines,
+    direction_keeping_lines,
+    next_caps_lines,
+)
 from firmware_py.control.governor import GovernorSettings
 from firmware_py.control.ground_estimation import GroundEstimationSettings
 from firmware_py.control.samson import Pose, SamsonGains
 from firmware_py.control.tracking import (
+    DIRECTION_KEEPING_SPEED,
     ControllerSettings,
     ControllerState,
     ControlOutput,
@@ -118,26 +128,52 @@ def _random_tick(rng: np.random.Generator) -> tuple[Measurement, TrajectorySampl
     return Measurement(pose, nu), desired
 
 
+def _gentle_tick(rng: np.random.Generator) -> tuple[Measurement, TrajectorySample]:
+    """Driving at about 0.6 m/s close to the reference: torques below the limit, so the ground
+    estimator updates (on the wild ticks of :func:`_random_tick` the torque is mostly clipped)."""
+    pose = Pose(*(float(v) for v in rng.normal(0.0, 0.01, 3)))
+    nu = rng.normal(0.0, 0.01, 7)
+    nu[0] += 0.6
+    nu[3:] = nu[0] / 0.254 + rng.normal(0.0, 0.05, 4)
+    desired = TrajectorySample(
+        0.0, *(float(v) for v in rng.normal(0.0, 0.01, 3)), 0.6, *rng.normal(0, 0.01, 3)
+    )
+    return Measurement(pose, nu), desired
+
+
 @pytest.mark.parametrize("label", FEASIBLE)
 @pytest.mark.parametrize("ground", sorted(GROUNDS))
 def test_generated_law_matches_the_general_law_on_random_states(label: str, ground: str) -> None:
     params = BASE.with_ground(GROUNDS[ground])
     rng = np.random.default_rng([*map(ord, label + ground)])
-    traction_limited = 0  # ticks that took the low-speed second solve of a traction bound
+    # Branches the random ticks must reach (else a switch's generated code would go untested):
+    # the traction bound's second solve at low speed (mostly one factor) and at speed (mostly
+    # per wheel), the ground update both done and frozen, the heading term of the usage deciding.
+    reached = dict.fromkeys(
+        ("second solve slow", "second solve fast", "ground updated", "ground frozen", "heading"), 0
+    )
     for switches in SWITCHES:
         settings = _settings(label, switches)
         general = TrackingController(params, settings)
         fast = GeneratedTrackingController(params, settings)
         state_g = state_f = ControllerState()
-        for _ in range(6):
-            measurement, desired = _random_tick(rng)
+        for tick in range(6):
+            measurement, desired = (_gentle_tick if tick % 3 == 2 else _random_tick)(rng)
             next_g, out_g = general.step(state_g, measurement, desired)
             next_f, out_f = fast.step(state_f, measurement, desired)
             _compare(out_g, out_f)
             _compare_state(next_g, next_f)
+            vx = float(measurement.body_velocity[0])
+            if out_g.traction_limited:
+                slow = abs(vx) < DIRECTION_KEEPING_SPEED
+                reached["second solve slow" if slow else "second solve fast"] += 1
+            if next_g.ground_estimate is not None:
+                frozen = tuple(next_g.ground_estimate.tolist()) == out_g.ground_estimate
+                reached["ground frozen" if frozen else "ground updated"] += 1
+            heading = abs(math.remainder(measurement.pose.phi - desired.phi, 2.0 * math.pi))
+            reached["heading"] += out_g.limit_usage == heading / settings.governor.heading_tolerance
             state_g, state_f = next_g, next_f
-            traction_limited += out_g.traction_limited
-    assert traction_limited > 0
+    assert all(reached.values()), reached
 
 
 def test_clipping_and_its_feedback_are_exercised() -> None:
@@ -231,3 +267,81 @@ def test_small_heading_errors_take_the_same_sinc_branch(
     assert out_g.kinematic.ephi == out_f.kinematic.ephi
     assert abs(out_f.kinematic.ephi) == pytest.approx(abs(heading_error), abs=1e-12)
     _compare(out_g, out_f)
+
+
+def _block(arguments: str, lines: list[str], results: str) -> Callable[..., tuple[float, ...]]:
+    namespace: dict[str, Any] = {}
+    source = f"def block({arguments}):\n" + "\n".join(lines) + f"\n    return {results}\n"
+    exec(compile(source, "<traction block>", "exec"), namespace)
+    return namespace["block"]
+
+
+def test_the_generated_traction_blocks_are_the_general_limiter_to_the_last_digit() -> None:
+    """Bound, next bounds and direction-keeping bounds equal (==, not approximately) the numpy
+    limiter's and the controller's: the blocks transcribe traction.py's operations in order."""
+    settings = _settings("1234", (False, False, False, True, False, False))
+    controller = TrackingController(BASE, settings)
+    limiter = controller.traction
+    assert limiter is not None
+    bound = _block("vx, omega, w1, w4, c1, c4", bound_lines(limiter), "b1, b4, m1, m4, slip_usage")
+    next_caps = _block("c1, c4, m1, m4, t1, t4", next_caps_lines(limiter, ("t1", "t4")), "n1, n4")
+    keeping = _block("t1, t4, b1, b4, vx", direction_keeping_lines(limiter, ("t1", "t4")), "d1, d4")
+    rng = np.random.default_rng(16)
+    for _ in range(300):
+        nu = rng.normal(0.0, 1.0, 7)
+        nu[3:] = nu[0] / 0.254 + rng.normal(0.0, 1.0, 4)
+        caps = rng.uniform(-5.0, 45.0, 2)
+        applied = rng.normal(0.0, 30.0, 2)
+        check = limiter.bound(caps, nu)
+        b1, b4, m1, m4, usage = bound(nu[0], nu[2], nu[3], nu[6], *caps.tolist())
+        assert (b1, b4, m1, m4, usage) == (*check.bound, *check.margin, check.usage)
+        assert next_caps(*caps, m1, m4, *applied) == tuple(limiter.next_caps(caps, check, applied))
+        kept = controller._direction_keeping_bound(applied, check.bound, float(nu[0]))
+        assert kept is not None
+        assert keeping(*applied, b1, b4, nu[0]) == tuple(kept)
+
+
+def test_the_generated_step_reads_the_general_laws_state() -> None:
+    """A state holding vectors (as the general law and callers build it) gives exactly what the
+    generated law's own tuple state gives."""
+    settings = _settings("14", (True, True, True, True, True, False))
+    fast = GeneratedTrackingController(BASE, settings)
+    rng = np.random.default_rng(7)
+    state = ControllerState()
+    for _ in range(3):
+        state, _ = fast.step(state, *_gentle_tick(rng))
+    assert isinstance(state.extra_ref, tuple) and isinstance(state.traction_caps, tuple)
+    as_vectors = ControllerState(
+        np.array(state.extra_ref),
+        traction_caps=np.array(state.traction_caps),
+        ground_estimate=np.array(state.ground_estimate),
+        sideslip=state.sideslip,
+        sideslip_rate=state.sideslip_rate,
+    )
+    tick = _gentle_tick(rng)
+    own_state, own = fast.step(state, *tick)
+    read_state, read = fast.step(as_vectors, *tick)
+    for f in fields(ControlOutput):
+        a, b = getattr(own, f.name), getattr(read, f.name)
+        if isinstance(a, np.ndarray):
+            assert a.tolist() == b.tolist(), f.name
+        elif f.name != "dynamic":
+            assert a == b, f.name
+    for f in fields(ControllerState):
+        a, b = getattr(own_state, f.name), getattr(read_state, f.name)
+        if isinstance(a, tuple):
+            a, b = a, tuple(b)
+        assert a == b, f.name
+
+
+def test_the_generated_objects_follow_the_dataclass_fields() -> None:
+    """The step builds its outputs positionally from a name → expression map checked against the
+    dataclass's fields: a field added to ControlOutput must be given there (or generation fails)."""
+    assert _construct("make", SamsonGains, {"k1": "a", "k2": "b", "k3": "c"}) == "make(a, b, c)"
+    with pytest.raises(ValueError, match="SamsonGains"):
+        _construct("make", SamsonGains, {"k1": "a", "k2": "b"})
+    output = GeneratedTrackingController(BASE, _settings("1234", (False,) * 6)).step(
+        ControllerState(), *_gentle_tick(np.random.default_rng(1))
+    )[1]
+    assert output.torque.base is output.eta.base  # one buffer for the tick's vectors
+    assert output.torque.flags.writeable
