@@ -3,6 +3,13 @@ exists, and the bench name wired into `ssmp bench`."""
 
 from __future__ import annotations
 
+import inspect
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+
 from ssmp_tools.benchmarks import bench_controller
 from ssmp_tools.benchmarks.runner import BENCHMARKS, IN_ALL
 
@@ -12,16 +19,45 @@ def test_a_short_run_reports_both_laws_for_each_configuration() -> None:
     rows = result["rows"]
     assert [(r["constraint_set"], r["configuration"]) for r in rows] == [
         ("1234", "paper"),
-        ("1234", "default"),
+        ("1234", "shipped"),
         ("14", "paper"),
-        ("14", "default"),
+        ("14", "shipped"),
     ]
     for row in rows:
         assert row["general_us"] > 0.0 and row["generated_us"] > 0.0
         assert abs(row["ratio"] - row["general_us"] / row["generated_us"]) < 1e-12
-    assert [r["target_us"] for r in rows] == [10.0, None, 12.0, None]
+        assert "against_us" not in row
+    assert [r["target_us"] for r in rows] == [10.0, 15.0, 12.0, 15.0]
     table = bench_controller.format_table(result)
     assert table.count("| 1234 |") == 2 and "≤ 10:" in table and "≤ 12:" in table
+    assert table.count("≤ 15:") == 2
+
+
+def test_the_shipped_row_steps_the_shipped_config() -> None:
+    """The shipped configuration is the default config's controller: every robust addition on."""
+    shipped = bench_controller._controller("14", "shipped", "generated")
+    settings = shipped.settings
+    assert settings.slip_compensation and settings.clip_feedback
+    assert shipped.traction is not None and shipped.ground is not None
+    assert shipped.governor is not None
+
+
+def test_against_another_tree_adds_its_generated_law_as_a_column(tmp_path: Path) -> None:
+    """--against imports a second source tree in the same process (here a copy of this one) and
+    leaves this tree's modules in place afterwards."""
+    root = Path(__file__).resolve().parent.parent
+    tree = tmp_path / "old"
+    for package in bench_controller.TREE_PACKAGES:
+        shutil.copytree(root / package, tree / package, ignore=shutil.ignore_patterns("*.pyc"))
+    before = sys.modules["firmware_py.control.tracking"]
+    result = bench_controller.run(sets=("14",), repeats=2, loops=1, against=tree)
+    assert sys.modules["firmware_py.control.tracking"] is before
+    assert all(row["against_us"] > 0.0 for row in result["rows"])
+    assert "--against" in bench_controller.format_table(result)
+    [(controller, _)] = bench_controller._tree_controllers(tree, [("14", "paper")])
+    assert Path(inspect.getfile(type(controller))).is_relative_to(tree)  # the other tree's code
+    with pytest.raises(SystemExit, match="no firmware_py"):
+        bench_controller.run(sets=("14",), repeats=1, loops=1, against=tmp_path / "missing")
 
 
 def test_the_benchmark_steps_the_law_it_names() -> None:

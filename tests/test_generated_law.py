@@ -7,7 +7,7 @@ import itertools
 import math
 import re
 from collections.abc import Callable
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
@@ -345,3 +345,23 @@ def test_the_generated_objects_follow_the_dataclass_fields() -> None:
     )[1]
     assert output.torque.base is output.eta.base  # one buffer for the tick's vectors
     assert output.torque.flags.writeable
+
+
+@pytest.mark.parametrize("slip_compensation", [False, True])
+def test_kinematic_gains_other_than_one_are_generated_as_literals(slip_compensation: bool) -> None:
+    """k1 = 1 drops its product (1.0·e = e); other gains stay literal factors."""
+    settings = replace(
+        _settings("14", (slip_compensation, True, True, True, True, True)),
+        samson=SamsonGains(1.3, 0.7, 0.4),
+    )
+    general = TrackingController(BASE, settings)
+    fast = GeneratedTrackingController(BASE, settings)
+    assert "1.3 * ex" in fast.code.source
+    rng = np.random.default_rng(13)
+    state_g = state_f = ControllerState()
+    for tick in range(6):
+        measurement, desired = (_gentle_tick if tick % 2 else _random_tick)(rng)
+        state_g, out_g = general.step(state_g, measurement, desired)
+        state_f, out_f = fast.step(state_f, measurement, desired)
+        _compare(out_g, out_f)
+        _compare_state(state_g, state_f)

@@ -101,8 +101,11 @@ def _tuple(names: Sequence[str]) -> str:
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
 
 
-def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) -> list[str]:
-    """Lines that set ``d0..`` = D*(η) (and ``yl0.., yr0..``, the regressor, if asked)."""
+def _resistance_lines(
+    dynamic: FactitiousForceController, with_regressor: bool, zeros: set[str]
+) -> list[str]:
+    """Lines that set ``d0..`` = D*(η) (and ``yl0.., yr0..``, the regressor, if asked); the
+    names of regressor entries that are exactly 0.0 are added to ``zeros``."""
     resistance = dynamic.model._reduced_resistance
     m = dynamic.model.m
     eta = _names("e", m)
@@ -128,10 +131,13 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
             lines.append(f"    fl{i} = {force}")
         forces = _names("fl", lateral.shape[0])
         lateral_t = resistance._lateral_t
-        for j in range(m):
-            lines.append(f"    yl{j} = {_dot(lateral_t[j], forces)}")
+        entries = [_dot(lateral_t[j], forces) for j in range(m)]
     else:
-        lines += [f"    yl{j} = 0.0" for j in range(m)]
+        entries = ["0.0"] * m
+    for j, entry in enumerate(entries):
+        lines.append(f"    yl{j} = {entry}")
+        if entry == "0.0":
+            zeros.add(f"yl{j}")
     if has_rolling:
         scale = resistance._load_arm if with_regressor else resistance._rolling
         for i in range(spin.shape[0]):
@@ -143,10 +149,23 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
             lines.append(f"    fr{i} = {_literal(scale[i])} * ts{first}")
         spins = _names("fr", spin.shape[0])
         for j in range(m):
-            lines.append(f"    yr{j} = {_dot(resistance._spin_t[j], spins)}")
+            entry = _dot(resistance._spin_t[j], spins)
+            lines.append(f"    yr{j} = {entry}")
+            if entry == "0.0":
+                zeros.add(f"yr{j}")
     if with_regressor:
-        # D* = Y·θ with Y = [yl | yr] (numpy's regressor @ theta: yl·θ0 + yr·θ1).
-        lines += [f"    d{j} = yl{j} * th0 + yr{j} * th1" for j in range(m)]
+        # D* = Y·θ with Y = [yl | yr] (numpy's regressor @ theta: yl·θ0 + yr·θ1).  An entry of
+        # Y that is exactly 0.0 gives the product +0.0 (θ ≥ 0 by the projection), so
+        # "0.0·θ0 + p" is written as the same float "p + 0.0".
+        for j in range(m):
+            terms = [
+                f"{column}{j} * th{k}"
+                for k, column in enumerate(("yl", "yr"))
+                if f"{column}{j}" not in zeros
+            ]
+            if len(terms) < 2:
+                terms.append("0.0")
+            lines.append(f"    d{j} = {' + '.join(terms)}")
     elif has_rolling:
         lines += [f"    d{j} = yl{j} + yr{j}" for j in range(m)]
     else:
@@ -154,13 +173,14 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
     return lines
 
 
-def _tracking_error_lines(heading: str, out: str) -> list[str]:
+def _tracking_error_lines(heading: str, out: str, offsets: bool = True) -> list[str]:
     """(ex, ey, eφ) of :func:`~firmware_py.control.samson.tracking_errors` for the heading
-    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi`` (the same expressions)."""
+    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi`` (the same expressions);
+    ``offsets``: compute the world-frame offsets ``dx, dy`` (False: already computed)."""
     return [
         f"    c = cos({heading})",
         f"    s = sin({heading})",
-        "    dx, dy = desired.x - x, desired.y - y",
+        *(["    dx, dy = desired.x - x, desired.y - y"] if offsets else []),
         f"    {out}ex = c * dx + s * dy",
         f"    {out}ey = -s * dx + c * dy",
         # wrap_angle inlined: the same IEEE remainder and fix-up; a non-finite angle still
@@ -180,6 +200,8 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
     same order, so the floats are those of the general law.  Sets ``kv, kw, kv_dot, kw_dot,
     kex, key, kephi`` (m/s, rad/s, m/s², rad/s², m, m, rad)."""
     k1, k2, k3 = (_literal(g) for g in (gains.k1, gains.k2, gains.k3))
+    # k1·e as e when k1 = 1 (the same float: 1.0·e = e for every e)
+    k1_ex, k1_ex_dot = ("ex", "ex_dot") if gains.k1 == 1.0 else (f"{k1} * ex", f"{k1} * ex_dot")
     lines: list[str] = []
     if slip_compensation:
         lines += [
@@ -204,24 +226,24 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
         "    else:",
         "        sc = se / ephi",
         "        scd = (ephi * ce - se) / (ephi * ephi)",
-        f"    kv = vd * ce + {k1} * ex",
+        f"    kv = vd * ce + {k1_ex}",
         f"    kw = wd + {k2} * ephi + {k3} * vd * ey * sc",
         "    ex_dot = tw * ey - tvx + vd * ce",
         "    ey_dot = -tw * ex - tvy + vd * se",
         "    ephi_dot = wd - tw",
-        f"    kv_dot = vd_dot * ce - vd * se * ephi_dot + {k1} * ex_dot",
+        f"    kv_dot = vd_dot * ce - vd * se * ephi_dot + {k1_ex_dot}",
         f"    kw_dot = (desired.omega_dot + {k2} * ephi_dot + {k3}",
         "        * (vd_dot * ey * sc + vd * ey_dot * sc + vd * ey * scd * ephi_dot))",
     ]
     if slip_compensation:
         lines += ["    kv, kw, kv_dot = kv * cb, kw - beta_rate, kv_dot * cb"]
-        lines += _tracking_error_lines("phi", "k")
+        lines += _tracking_error_lines("phi", "k", offsets=False)
     else:
         lines += ["    kex, key, kephi = ex, ey, ephi"]
     return lines
 
 
-def _ground_update_lines(ground: GroundEstimator, m: int) -> list[str]:
+def _ground_update_lines(ground: GroundEstimator, m: int, zeros: set[str]) -> list[str]:
     """θ̂ one period later into ``nt0, nt1``: :meth:`GroundEstimator.excited` and
     :meth:`GroundEstimator.update` transcribed (θ̂ − dt·Γ·Yᵀe projected, unchanged while |vx| is
     below ``min_speed`` or the torque is clipped), dt·Γ as literals."""
@@ -230,7 +252,10 @@ def _ground_update_lines(ground: GroundEstimator, m: int) -> list[str]:
         f"    if abs(nu0) >= {_literal(ground.settings.min_speed)} and not clipped:",
     ]
     for j, column in enumerate(("yl", "yr")):
-        dot = " + ".join(f"{column}{i} * {err[i]}" for i in range(m))
+        # Yᵀe without the entries of Y that are exactly 0.0: a ±0 term changes no sum that is
+        # not zero, and a zero sum leaves θ̂ as it is either way (θ̂ − rate·(±0) = θ̂).
+        dot = " + ".join(f"{column}{i} * {err[i]}" for i in range(m) if f"{column}{i}" not in zeros)
+        dot = dot or "0.0"
         rate = _literal(ground.dt * ground._gamma[j])
         low, high = _literal(ground._low[j]), _literal(ground._high[j])
         lines += [
@@ -283,7 +308,8 @@ def law_source(
     if with_ground_estimate:
         lines.append("    th0, th1 = theta")
     lines += [f"    {err[i]} = {eta[i]} - {ref[i]}" for i in range(m)]
-    lines += _resistance_lines(dynamic, with_ground_estimate)
+    zeros: set[str] = set()  # regressor entries that are exactly 0.0
+    lines += _resistance_lines(dynamic, with_ground_estimate, zeros)
     lines.append(f"    w = {_literal(dynamic._r)} * e1")
     kd = dynamic.kd
     for i in range(m):
@@ -323,7 +349,7 @@ def law_source(
         lines.append(f"    n{j} = x{j} + ({_dot(dynamic._step_matrix[j], xd)})")
     next_theta = "None"
     if ground is not None:
-        lines += _ground_update_lines(ground, m)
+        lines += _ground_update_lines(ground, m, zeros)
         next_theta = "(nt0, nt1)"
     values = [
         "c1",

@@ -71,16 +71,16 @@ def _literal(value: float) -> str:
 
 
 def _sideslip_lines(controller: TrackingController) -> list[str]:
-    """β into ``beta`` and β̇ into ``beta_rate`` (both 0.0 without slip compensation)."""
+    """β into ``beta`` and β̇ into ``beta_rate`` (both 0.0 without slip compensation) from
+    ``slip_estimate`` (m/s) and ν."""
     settings = controller.settings
     if not settings.slip_compensation:
         return ["    beta = beta_rate = 0.0"]
     limit, low = _literal(SIDESLIP_LIMIT), _literal(-SIDESLIP_LIMIT)
     lines = [
-        f"    vy_estimate = {_literal(-controller.params.wheel_radius)} * extra_ref[0]",
         "    vx = nu[0]",
         f"    fade = vx * vx / (vx * vx + {_literal(SIDESLIP_FADE_SPEED**2)})",
-        "    beta = fade * atan2(vy_estimate, abs(vx))",
+        "    beta = fade * atan2(slip_estimate, abs(vx))",
         f"    beta = {smaller(limit, 'beta')}",
         f"    beta = {larger(low, 'beta')}",
     ]
@@ -145,6 +145,8 @@ def step_source(controller: TrackingController) -> str:
         "    extra_ref = state.extra_ref  # this law's own state holds a tuple; a vector works too",
         "    if extra_ref is None:",
         f"        extra_ref = auxiliary(nu)[{N_KINEMATIC}:]",
+        # m/s, the body-frame vy implied by η3r
+        f"    slip_estimate = {_literal(-controller.params.wheel_radius)} * extra_ref[0]",
     ]
     ground = controller.ground
     if ground is None:
@@ -194,7 +196,6 @@ def step_source(controller: TrackingController) -> str:
         ]
     lines += _usage_lines(controller)
     layout = value_layout(controller.model.m)
-    minus_radius = _literal(-controller.params.wheel_radius)
     views = {name: f"flat[{part.start}:{part.stop}]" for name, part in layout.items()}
     lines += [
         "    # one buffer for every vector of the tick; the vectors are views into it",
@@ -228,7 +229,7 @@ def step_source(controller: TrackingController) -> str:
                 "eta_ref": "eta_ref",
                 "eta_error": "eta_error",
                 "kinematic": "kinematic",
-                "lateral_slip_estimate": f"{minus_radius} * extra_ref[0]",
+                "lateral_slip_estimate": "slip_estimate",
                 "sideslip": "beta",
                 "dynamic": "command",
                 "traction_limited": "limited",
