@@ -3,7 +3,6 @@ exists, and the bench name wired into `ssmp bench`."""
 
 from __future__ import annotations
 
-import inspect
 import shutil
 import sys
 from pathlib import Path
@@ -55,7 +54,8 @@ def test_against_another_tree_adds_its_generated_law_as_a_column(tmp_path: Path)
     assert all(row["against_us"] > 0.0 for row in result["rows"])
     assert "--against" in bench_controller.format_table(result)
     [(controller, _)] = bench_controller._tree_controllers(tree, [("14", "paper")])
-    assert Path(inspect.getfile(type(controller))).is_relative_to(tree)  # the other tree's code
+    code = type(controller).__init__.__code__  # the other tree's code, not this one's
+    assert Path(code.co_filename).is_relative_to(tree)
     with pytest.raises(SystemExit, match="no firmware_py"):
         bench_controller.run(sets=("14",), repeats=1, loops=1, against=tmp_path / "missing")
 
