@@ -107,7 +107,9 @@ def _usage_lines(controller: TrackingController) -> list[str]:
     lines = ["    usage = slip_usage"]
     if cfg.heading_tolerance > 0.0:
         lines += [
-            f"    heading = abs(remainder(phi - desired.phi, {_literal(2.0 * math.pi)}))",
+            # |remainder(φ − φd, 2π)| is |eφ| of the kinematic law (wrap(φd − φ)): the IEEE
+            # remainder is exact and odd, and wrap's fix-up only turns −π into π
+            "    heading = abs(kinematic.ephi)",
             f"    ratio = heading / {_literal(cfg.heading_tolerance)}",
             f"    usage = {larger('usage', 'ratio')}",
         ]
@@ -196,7 +198,7 @@ def step_source(controller: TrackingController) -> str:
         ]
     lines += _usage_lines(controller)
     layout = value_layout(controller.model.m)
-    views = {name: f"flat[{part.start}:{part.stop}]" for name, part in layout.items()}
+    views = {name: f"flat[{name.upper()}]" for name in layout}  # slices bound at compile
     lines += [
         "    # one buffer for every vector of the tick; the vectors are views into it",
         "    flat = from_buffer(bytearray(pack(*values)))",
@@ -265,7 +267,8 @@ def compile_controller(controller: TrackingController) -> ControllerCode:
         + "\n\n"
         + step_source(controller)
     )
-    size = max(part.stop for part in value_layout(controller.model.m).values())
+    layout = value_layout(controller.model.m)
+    size = max(part.stop for part in layout.values())
     label = controller.model.constraint_set.label
     namespace: dict[str, Any] = {
         "cos": math.cos,
@@ -284,6 +287,7 @@ def compile_controller(controller: TrackingController) -> ControllerCode:
         "make_command": slot_constructor(DynamicCommand),
         "make_output": slot_constructor(ControlOutput),
         "make_state": slot_constructor(ControllerState),
+        **{name.upper(): part for name, part in layout.items()},
     }
     exec(compile(source, f"<controller, set {label}>", "exec"), namespace)
     return ControllerCode(source, namespace["auxiliary"], namespace["law"], namespace["step"])
