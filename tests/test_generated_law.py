@@ -285,7 +285,9 @@ def test_the_generated_traction_blocks_are_the_general_limiter_to_the_last_digit
     assert limiter is not None
     bound = _block("vx, omega, w1, w4, c1, c4", bound_lines(limiter), "b1, b4, m1, m4, slip_usage")
     next_caps = _block("c1, c4, m1, m4, t1, t4", next_caps_lines(limiter, ("t1", "t4")), "n1, n4")
-    keeping = _block("t1, t4, b1, b4, vx", direction_keeping_lines(limiter, ("t1", "t4")), "d1, d4")
+    keeping = _block(
+        "t1, t4, b1, b4, vx", direction_keeping_lines(limiter, ("t1", "t4"), "vx"), "dk1, dk4"
+    )
     rng = np.random.default_rng(16)
     for _ in range(300):
         nu = rng.normal(0.0, 1.0, 7)

@@ -19,18 +19,22 @@ Two functions are generated:
 
 * ``auxiliary(nu)`` — η (rad/s) from the body quasi-velocities ν = (vx, vy, ω, θ̇1..θ̇4)
   (m/s, rad/s; body frame), a tuple of m floats;
-* ``law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4)`` — one tick
-  of the kinematic law (Samson's, with the gains as literals; on the course φ + β when slip
-  compensation is generated in) and the dynamic law: ``nu`` as above, ``x, y, phi`` the
+* ``law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4, b1, b4)`` —
+  one tick of the kinematic law (Samson's, with the gains as literals; on the course φ + β when
+  slip compensation is generated in) and the dynamic law: ``nu`` as above, ``x, y, phi`` the
   world-frame pose (m, rad), ``desired`` the trajectory sample, ``extra_ref`` ηx,r (m − 2
   floats), ``beta, beta_rate`` the sideslip β (rad) and β̇ (rad/s) fed forward, ``theta`` the
   ground estimate (θ_lat, c_rr) or None (the model's own D*), ``lim1, lim4`` the torque bounds
-  (N·m, the motor limit already applied).  Returns ``(values, kinematic, clipped, theta_next)``:
+  (N·m, the motor limit already applied), ``b1, b4`` the traction limiter's bounds (N·m; read
+  only when the limiter is generated in).  With the limiter, a torque asked above its bound
+  takes the general controller's second solve: the same ue (nothing before the clip depends on
+  the bounds, so the general law's second solve recomputes the same floats), clipped by the
+  direction-keeping bounds.  Returns ``(values, kinematic, clipped, theta_next, limited)``:
   ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``kinematic`` the
   :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool, ``theta_next``
   the ground estimate one period later (the estimator's update, generated in; None when
-  ``theta`` is None).  One flat tuple lets the caller make all its output vectors from one
-  numpy array.
+  ``theta`` is None), ``limited`` whether the traction bound took the second solve.  One flat
+  tuple lets the caller make all its output vectors from one numpy array.
 """
 
 from __future__ import annotations
@@ -42,9 +46,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.control.factitious import FactitiousForceController
-from firmware_py.control.generated_traction import larger, smaller
+from firmware_py.control.generated_traction import direction_keeping_lines, larger, smaller
 from firmware_py.control.ground_estimation import GroundEstimator
 from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains
+from firmware_py.control.traction import TractionLimiter
 from firmware_py.model.reduced import N_KINEMATIC
 from firmware_py.trajectory.base import TWO_PI
 
@@ -272,12 +277,14 @@ def law_source(
     gains: SamsonGains,
     slip_compensation: bool,
     ground: GroundEstimator | None,
+    traction: TractionLimiter | None = None,
 ) -> str:
     """The source of ``auxiliary`` and ``law`` for the general law ``dynamic`` (see module doc).
 
     ``gains``, ``slip_compensation``: the kinematic law's; ``ground``: the online ground
     estimator (D* = Y(η)·θ with θ passed in, and θ's update generated in), or None for the
-    model's own D*(η).
+    model's own D*(η); ``traction``: the traction limiter whose second solve is generated in
+    (None: no limiter).
     """
     with_ground_estimate = ground is not None
     model = dynamic.model
@@ -295,7 +302,7 @@ def law_source(
         "    return " + _tuple(etas),
         "",
         "",
-        "def law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4):",
+        "def law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4, b1, b4):",
         f"    {', '.join(nu)} = nu",
         *(f"    {eta[i]} = {etas[i]}" for i in range(m)),
         f"    {', '.join(_names('x', k))}, = extra_ref",
@@ -327,6 +334,17 @@ def law_source(
     g = _names("g", m)
     for i in range(m):
         lines.append(f"    u{i} = {_dot(dynamic._b_inv[i], g)}")
+    if traction is None:
+        lines.append("    limited = False")
+    else:
+        limit = _literal(traction.torque_limit)
+        lines += [
+            "    limited = abs(u0) > b1 or abs(u1) > b4",
+            "    if limited:  # the second solve: the same ue, the direction-keeping bounds",
+            *direction_keeping_lines(traction, ("u0", "u1"), "nu0", indent="        "),
+            f"        lim1 = {smaller(limit, 'dk1')}",
+            f"        lim4 = {smaller(limit, 'dk4')}",
+        ]
     # min(lim, max(-lim, u)) as conditional expressions (the builtins' values, no calls)
     lines += [
         "    low1, low4 = -lim1, -lim4",
@@ -366,5 +384,5 @@ def law_source(
         *eta,
     ]
     kinematic = "_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)"
-    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {next_theta}")
+    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {next_theta}, limited")
     return "\n".join(lines) + "\n"

@@ -3,14 +3,15 @@
 :mod:`~firmware_py.control.generated_source` generates the law (kinematic + dynamic, with the
 ground estimator's update); this module wraps it in ``step``, the rest of
 :meth:`~firmware_py.control.tracking.TrackingController.step` as straight-line scalar code with
-the settings as literals, so a tick is two calls (``step`` and ``law``, a third for the
-traction bound's second solve) instead of a few dozen:
+the settings as literals, so a tick is two calls (``step`` and ``law``) instead of a few
+dozen:
 
 * the sideslip β and its filtered rate β̇ — transcribes ``TrackingController._sideslip`` and
   ``_sideslip_rate``;
-* the traction limiter's bound, the second solve with the direction-keeping bounds, and the
-  integral bounds one period later — the blocks of :mod:`~firmware_py.control.generated_traction`
-  (which says what each mirrors);
+* the traction limiter's bound and the integral bounds one period later — the blocks of
+  :mod:`~firmware_py.control.generated_traction` (which says what each mirrors); the second
+  solve with the direction-keeping bounds runs inside ``law``, as a second clip of the same ue
+  (what the general law's second solve recomputes);
 * the governor's limit usage ρ — transcribes ``TrackingController._limit_usage``;
 * the output objects: every vector of the tick is a view into one float64 buffer packed from
   the law's flat values (one allocation instead of eight arrays); the state keeps plain tuples
@@ -35,7 +36,6 @@ from firmware_py.control.factitious import DynamicCommand
 from firmware_py.control.generated_source import law_source, value_layout
 from firmware_py.control.generated_traction import (
     bound_lines,
-    direction_keeping_lines,
     larger,
     next_caps_lines,
     smaller,
@@ -163,16 +163,14 @@ def step_source(controller: TrackingController) -> str:
             "        theta = (float(theta[0]), float(theta[1]))",
         ]
     lines += _sideslip_lines(controller)
-    call = "law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, {}, {})"
-    result = "values, kinematic, clipped, theta_next"
+    call = "law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, {0}, {1}, {2}, {3})"
+    result = "values, kinematic, clipped, theta_next, limited"
     limiter = controller.traction
     if limiter is None:
         lines += [
-            f"    {result} = {call.format(limit, limit)}",
+            f"    {result} = {call.format(limit, limit, limit, limit)}",
             "    slip_usage = 0.0",
-            "    limited = False",
             "    caps_next = None",
-            "    t1, t4 = values[2], values[3]",
         ]
     else:
         rates = ", ".join(f"nu[{WHEEL_RATE_INDEX[w]}]" for w in DRIVEN_WHEELS)
@@ -184,18 +182,12 @@ def step_source(controller: TrackingController) -> str:
             *bound_lines(limiter),
             f"    lim1 = {smaller(limit, 'b1')}",
             f"    lim4 = {smaller(limit, 'b4')}",
-            f"    {result} = {call.format('lim1', 'lim4')}",
-            "    t1, t4 = values[2], values[3]",
-            "    limited = abs(t1) > b1 or abs(t4) > b4",
-            "    if limited:  # the second solve, with one factor at low speed",
-            *direction_keeping_lines(limiter, ("t1", "t4"), indent="        "),
-            f"        lim1 = {smaller(limit, 'd1')}",
-            f"        lim4 = {smaller(limit, 'd4')}",
-            f"        {result} = {call.format('lim1', 'lim4')}",
-            "        t1, t4 = values[2], values[3]",
+            # the law takes the traction bound's second solve itself (see generated_source)
+            f"    {result} = {call.format('lim1', 'lim4', 'b1', 'b4')}",
             *next_caps_lines(limiter, ("values[0]", "values[1]")),
             "    caps_next = (n1, n4)",
         ]
+    lines.append("    t1, t4 = values[2], values[3]")
     lines += _usage_lines(controller)
     layout = value_layout(controller.model.m)
     views = {name: f"flat[{name.upper()}]" for name in layout}  # slices bound at compile
@@ -262,7 +254,11 @@ def compile_controller(controller: TrackingController) -> ControllerCode:
     settings = controller.settings
     source = (
         law_source(
-            controller.dynamic, settings.samson, settings.slip_compensation, controller.ground
+            controller.dynamic,
+            settings.samson,
+            settings.slip_compensation,
+            controller.ground,
+            controller.traction,
         )
         + "\n\n"
         + step_source(controller)

@@ -23,8 +23,8 @@ the two on random states for every switch):
   one period later;
 * :func:`direction_keeping_lines` — the controller's
   :meth:`~firmware_py.control.tracking.TrackingController._direction_keeping_bound`: from the
-  torques asked t1, t4 (N·m, names given), ``b1, b4`` and ``vx`` into ``d1, d4``, the bounds of the
-  traction bound's second solve (N·m).
+  torques asked t1, t4 (N·m), ``b1, b4`` and vx (m/s; names given) into ``dk1, dk4``, the
+  bounds of the traction bound's second solve (N·m).
 
 The lines use only these names and their own temporaries (one letter and the wheel number).
 """
@@ -104,23 +104,24 @@ def next_caps_lines(
 
 
 def direction_keeping_lines(
-    limiter: TractionLimiter, asked: tuple[str, str], indent: str = "    "
+    limiter: TractionLimiter, asked: tuple[str, str], speed: str, indent: str = "    "
 ) -> list[str]:
-    """Lines that set ``d1, d4`` (see module doc); ``asked``: the names of t1, t4."""
+    """Lines that set ``dk1, dk4`` (see module doc); ``asked``, ``speed``: the names of t1, t4
+    and vx.  Its temporaries are ``dk_…`` names (it runs inside the law)."""
     limit = _literal(limiter.torque_limit)
     lines: list[str] = []
     for w, torque in zip(WHEELS, asked, strict=True):
         lines += [
-            f"g{w} = abs({torque})",
-            f"l{w} = {smaller(f'b{w}', limit)}",
-            f"f{w} = l{w} / g{w} if g{w} > l{w} else 1.0",
+            f"dk_g{w} = abs({torque})",
+            f"dk_l{w} = {smaller(f'b{w}', limit)}",
+            f"dk_f{w} = dk_l{w} / dk_g{w} if dk_g{w} > dk_l{w} else 1.0",
         ]
     speed2 = _literal(DIRECTION_KEEPING_SPEED**2)
     lines += [
-        f"k = {smaller('f1', 'f4')}",
-        f"weight = {speed2} / (vx**2 + {speed2})",
-        "rest = 1.0 - weight",
-        "d1 = weight * (k * g1) + rest * l1",
-        "d4 = weight * (k * g4) + rest * l4",
+        f"dk_k = {smaller('dk_f1', 'dk_f4')}",
+        f"dk_weight = {speed2} / ({speed}**2 + {speed2})",
+        "dk_rest = 1.0 - dk_weight",
+        "dk1 = dk_weight * (dk_k * dk_g1) + dk_rest * dk_l1",
+        "dk4 = dk_weight * (dk_k * dk_g4) + dk_rest * dk_l4",
     ]
     return [indent + line for line in lines]
