@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from firmware_py.control.tracking import ControllerState
 from ssmp_tools.benchmarks import bench_controller
 from ssmp_tools.benchmarks.runner import BENCHMARKS, IN_ALL
 
@@ -19,16 +20,18 @@ def test_a_short_run_reports_both_laws_for_each_configuration() -> None:
     assert [(r["constraint_set"], r["configuration"]) for r in rows] == [
         ("1234", "paper"),
         ("1234", "shipped"),
+        ("1234", "shipped, bound reached"),
         ("14", "paper"),
         ("14", "shipped"),
+        ("14", "shipped, bound reached"),
     ]
     for row in rows:
         assert row["general_us"] > 0.0 and row["generated_us"] > 0.0
         assert abs(row["ratio"] - row["general_us"] / row["generated_us"]) < 1e-12
         assert "against_us" not in row
-    assert [r["target_us"] for r in rows] == [10.0, 15.0, 12.0, 15.0]
+    assert [r["target_us"] for r in rows] == [10.0, 15.0, None, 12.0, 15.0, None]
     table = bench_controller.format_table(result)
-    assert table.count("| 1234 |") == 2 and "≤ 10:" in table and "≤ 12:" in table
+    assert table.count("| 1234 |") == 3 and "≤ 10:" in table and "≤ 12:" in table
     assert table.count("≤ 15:") == 2
 
 
@@ -39,6 +42,15 @@ def test_the_shipped_row_steps_the_shipped_config() -> None:
     assert settings.slip_compensation and settings.clip_feedback
     assert shipped.traction is not None and shipped.ground is not None
     assert shipped.governor is not None
+
+
+def test_the_bound_reached_row_takes_the_second_solve_in_both_laws() -> None:
+    tick = bench_controller._tick()
+    for law in bench_controller.LAWS:
+        controller = bench_controller._controller("1234", "shipped", law)
+        for configuration, limited in (("shipped", False), ("shipped, bound reached", True)):
+            state = bench_controller._first_state(controller, tick, configuration, ControllerState)
+            assert controller.step(state, *tick)[1].traction_limited is limited, (law, limited)
 
 
 def test_against_another_tree_adds_its_generated_law_as_a_column(tmp_path: Path) -> None:

@@ -1,13 +1,15 @@
 """Controller benchmark: one tracking-controller step, general law against generated law.
 
-For each constraint set (default 1234 and 14) and two configurations — ``paper`` (the paper's
-law alone: no slip compensation, clip feedback, traction limiter, governor or ground estimation)
-and ``shipped`` (the shipped config, ``ssmp_config/default.yaml``: every robust addition on) —
+For each constraint set (default 1234 and 14) and three configurations — ``paper`` (the paper's
+law alone: no slip compensation, clip feedback, traction limiter, governor or ground estimation),
+``shipped`` (the shipped config, ``ssmp_config/default.yaml``: every robust addition on) and
+``shipped, bound reached`` (the same with the traction bounds below the torques asked, so the
+step takes the traction bound's second solve) —
 both controllers are built from the same settings (``controller.law: general`` →
 :class:`~firmware_py.control.tracking.TrackingController`, ``generated`` →
 :class:`~firmware_py.control.generated.GeneratedTrackingController`) and stepped from the same
 state: the platform at 0.9 m/s in a gentle turn, a few cm off the reference, wheels slipping a
-little (the law unclipped and no traction bound reached, as on a tracked circle).  A sample is
+little (the law unclipped and, but in the third row, no traction bound reached).  A sample is
 ``loops`` steps of one controller (CPU time, ``time.process_time``, garbage collector off);
 samples of the controllers alternate, so machine load hits them alike; the median per step over
 ``repeats`` samples is reported with the ratio.  Targets: ≤ 10 µs (S = 1234) and ≤ 12 µs
@@ -29,6 +31,7 @@ import statistics
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -55,10 +58,26 @@ PAPER_LAW = {
     "governor": {"enabled": False},
     "ground_estimation": {"enabled": False},
 }
-CONFIGURATIONS = ("paper", "shipped")
+CONFIGURATIONS = ("paper", "shipped", "shipped, bound reached")
+# The traction limiter's integral bounds (N·m) of the "bound reached" row: below the torques the
+# law asks at the benchmark's state, so the step takes the traction bound's second solve (most
+# ticks of a lockstep run on the physical plant do).
+REACHED_CAPS = (1.0, 1.0)
 # top-level packages a controller is built from: swapped out while another tree is imported
 TREE_PACKAGES = ("firmware_py", "ssmp_config")
 LAWS = ("general", "generated")
+
+
+def _first_state(controller: Any, tick: tuple, configuration: str, state_type: Any) -> Any:
+    """The state after one step from ``state_type()``; for the "bound reached" row with the
+    traction bounds at :data:`REACHED_CAPS` (a vector for the general law, a tuple for the
+    generated one, as each keeps them)."""
+    state = controller.step(state_type(), *tick)[0]
+    if configuration != "shipped, bound reached":
+        return state
+    caps = state.traction_caps
+    low = np.array(REACHED_CAPS) if isinstance(caps, np.ndarray) else REACHED_CAPS
+    return replace(state, traction_caps=low)
 
 
 def _overrides(label: str, configuration: str, law: str) -> dict[str, Any]:
@@ -105,7 +124,8 @@ def _tree_controllers(tree: Path, specs: Sequence[tuple[str, str]]) -> list[tupl
                 config.platform_parameters(cfg),
                 config.controller_settings(cfg),
             )
-            built.append((controller, controller.step(tracking.ControllerState(), *_tick())[0]))
+            state = _first_state(controller, _tick(), configuration, tracking.ControllerState)
+            built.append((controller, state))
         return built
     finally:
         sys.path.remove(str(tree))
@@ -136,7 +156,7 @@ def run(
     rows = []
     for index, (label, configuration) in enumerate(specs):
         controllers = [_controller(label, configuration, law) for law in LAWS]
-        states = [c.step(ControllerState(), *tick)[0] for c in controllers]
+        states = [_first_state(c, tick, configuration, ControllerState) for c in controllers]
         if others is not None:
             controllers.append(others[index][0])
             states.append(others[index][1])
