@@ -19,45 +19,41 @@ Two functions are generated:
 
 * ``auxiliary(nu)`` — η (rad/s) from the body quasi-velocities ν = (vx, vy, ω, θ̇1..θ̇4)
   (m/s, rad/s; body frame), a tuple of m floats;
-* ``law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4)`` — one tick
-  of the kinematic law (Samson's, with the gains as literals; on the course φ + β when slip
-  compensation is generated in) and the dynamic law: ``nu`` as above, ``x, y, phi`` the
+* ``law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4, b1, b4)`` —
+  one tick of the kinematic law (Samson's, with the gains as literals; on the course φ + β when
+  slip compensation is generated in) and the dynamic law: ``nu`` as above, ``x, y, phi`` the
   world-frame pose (m, rad), ``desired`` the trajectory sample, ``extra_ref`` ηx,r (m − 2
   floats), ``beta, beta_rate`` the sideslip β (rad) and β̇ (rad/s) fed forward, ``theta`` the
   ground estimate (θ_lat, c_rr) or None (the model's own D*), ``lim1, lim4`` the torque bounds
-  (N·m, the motor limit already applied).  Returns ``(values, kinematic, clipped, regressor)``:
+  (N·m, the motor limit already applied), ``b1, b4`` the traction limiter's bounds (N·m; read
+  only when the limiter is generated in).  With the limiter, a torque asked above its bound
+  takes the general controller's second solve: the same ue (nothing before the clip depends on
+  the bounds, so the general law's second solve recomputes the same floats), clipped by the
+  direction-keeping bounds.  Returns ``(values, kinematic, clipped, theta_next, limited)``:
   ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``kinematic`` the
-  :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool,
-  ``regressor`` the columns (Y_lat, Y_roll) of D* = Y·θ (None when ``theta`` is None).
-  One flat tuple lets the caller make all its output vectors from one numpy array.
+  :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool, ``theta_next``
+  the ground estimate one period later (the estimator's update, generated in; None when
+  ``theta`` is None), ``limited`` whether the traction bound took the second solve.  One flat
+  tuple lets the caller make all its output vectors from one numpy array.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from firmware_py.control.factitious import FactitiousForceController
-from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains, UnicycleReference
+from firmware_py.control.generated_traction import direction_keeping_lines, larger, smaller
+from firmware_py.control.ground_estimation import GroundEstimator
+from firmware_py.control.samson import SINC_SERIES_BELOW, SamsonGains
+from firmware_py.control.traction import TractionLimiter
 from firmware_py.model.reduced import N_KINEMATIC
-from firmware_py.slot_constructor import slot_constructor
-from firmware_py.trajectory.base import wrap_angle
+from firmware_py.trajectory.base import TWO_PI
 
 Matrix = NDArray[np.float64]
-
-
-@dataclass(frozen=True, slots=True)
-class LawCode:
-    """The compiled law of one constraint set and the source it was compiled from."""
-
-    source: str
-    auxiliary: Callable[[Sequence[float]], tuple[float, ...]]
-    law: Callable[..., tuple[Any, ...]]
 
 
 def value_layout(m: int) -> dict[str, slice]:
@@ -110,8 +106,11 @@ def _tuple(names: Sequence[str]) -> str:
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
 
 
-def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) -> list[str]:
-    """Lines that set ``d0..`` = D*(η) (and ``yl0.., yr0..``, the regressor, if asked)."""
+def _resistance_lines(
+    dynamic: FactitiousForceController, with_regressor: bool, zeros: set[str]
+) -> list[str]:
+    """Lines that set ``d0..`` = D*(η) (and ``yl0.., yr0..``, the regressor, if asked); the
+    names of regressor entries that are exactly 0.0 are added to ``zeros``."""
     resistance = dynamic.model._reduced_resistance
     m = dynamic.model.m
     eta = _names("e", m)
@@ -122,30 +121,56 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
         return [f"    d{j} = 0.0" for j in range(m)]
     has_lateral = (not with_regressor) or bool(resistance._mu_n.any() or c_v)
     has_rolling = with_regressor or resistance._has_rolling
+    # Contacts with the same velocity expression share it and its tanh (the same floats).
+    shared: dict[str, str] = {}
     if has_lateral:
         for i in range(lateral.shape[0]):
-            lines.append(f"    vl{i} = {_dot(lateral[i], eta)}")
-            force = f"{_literal(resistance._mu_n[i])} * tanh(vl{i} * {_literal(inv_vs)})"
+            velocity = _dot(lateral[i], eta)
+            first = shared.setdefault(f"vl:{velocity}", str(i))
+            if first == str(i):
+                lines.append(f"    vl{i} = {velocity}")
+                lines.append(f"    tl{i} = tanh(vl{i} * {_literal(inv_vs)})")
+            force = f"{_literal(resistance._mu_n[i])} * tl{first}"
             if c_v != 0.0:
-                force += f" + {_literal(c_v)} * vl{i}"
+                force += f" + {_literal(c_v)} * vl{first}"
             lines.append(f"    fl{i} = {force}")
         forces = _names("fl", lateral.shape[0])
         lateral_t = resistance._lateral_t
-        for j in range(m):
-            lines.append(f"    yl{j} = {_dot(lateral_t[j], forces)}")
+        entries = [_dot(lateral_t[j], forces) for j in range(m)]
     else:
-        lines += [f"    yl{j} = 0.0" for j in range(m)]
+        entries = ["0.0"] * m
+    for j, entry in enumerate(entries):
+        lines.append(f"    yl{j} = {entry}")
+        if entry == "0.0":
+            zeros.add(f"yl{j}")
     if has_rolling:
         scale = resistance._load_arm if with_regressor else resistance._rolling
         for i in range(spin.shape[0]):
-            lines.append(f"    sp{i} = {_dot(spin[i], eta)}")
-            lines.append(f"    fr{i} = {_literal(scale[i])} * tanh({_literal(r * inv_vs)} * sp{i})")
+            velocity = _dot(spin[i], eta)
+            first = shared.setdefault(f"sp:{velocity}", str(i))
+            if first == str(i):
+                lines.append(f"    sp{i} = {velocity}")
+                lines.append(f"    ts{i} = tanh({_literal(r * inv_vs)} * sp{i})")
+            lines.append(f"    fr{i} = {_literal(scale[i])} * ts{first}")
         spins = _names("fr", spin.shape[0])
         for j in range(m):
-            lines.append(f"    yr{j} = {_dot(resistance._spin_t[j], spins)}")
+            entry = _dot(resistance._spin_t[j], spins)
+            lines.append(f"    yr{j} = {entry}")
+            if entry == "0.0":
+                zeros.add(f"yr{j}")
     if with_regressor:
-        # D* = Y·θ with Y = [yl | yr] (numpy's regressor @ theta: yl·θ0 + yr·θ1).
-        lines += [f"    d{j} = yl{j} * th0 + yr{j} * th1" for j in range(m)]
+        # D* = Y·θ with Y = [yl | yr] (numpy's regressor @ theta: yl·θ0 + yr·θ1).  An entry of
+        # Y that is exactly 0.0 gives the product +0.0 (θ ≥ 0 by the projection), so
+        # "0.0·θ0 + p" is written as the same float "p + 0.0".
+        for j in range(m):
+            terms = [
+                f"{column}{j} * th{k}"
+                for k, column in enumerate(("yl", "yr"))
+                if f"{column}{j}" not in zeros
+            ]
+            if len(terms) < 2:
+                terms.append("0.0")
+            lines.append(f"    d{j} = {' + '.join(terms)}")
     elif has_rolling:
         lines += [f"    d{j} = yl{j} + yr{j}" for j in range(m)]
     else:
@@ -153,16 +178,24 @@ def _resistance_lines(dynamic: FactitiousForceController, with_regressor: bool) 
     return lines
 
 
-def _tracking_error_lines(heading: str, out: str) -> list[str]:
+def _tracking_error_lines(heading: str, out: str, offsets: bool = True) -> list[str]:
     """(ex, ey, eφ) of :func:`~firmware_py.control.samson.tracking_errors` for the heading
-    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi`` (the same expressions)."""
+    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi`` (the same expressions);
+    ``offsets``: compute the world-frame offsets ``dx, dy`` (False: already computed)."""
     return [
         f"    c = cos({heading})",
         f"    s = sin({heading})",
-        "    dx, dy = desired.x - x, desired.y - y",
+        *(["    dx, dy = desired.x - x, desired.y - y"] if offsets else []),
         f"    {out}ex = c * dx + s * dy",
         f"    {out}ey = -s * dx + c * dy",
-        f"    {out}ephi = wrap_angle(desired.phi - {heading})",
+        # wrap_angle inlined: the same IEEE remainder and fix-up; a non-finite angle still
+        # goes to wrap_angle, which raises
+        f"    {out}ephi = desired.phi - {heading}",
+        f"    if {out}ephi - {out}ephi != 0.0:",
+        f"        wrap_angle({out}ephi)",
+        f"    {out}ephi = remainder({out}ephi, {_literal(TWO_PI)})",
+        f"    if {out}ephi <= {_literal(-math.pi)}:",
+        f"        {out}ephi += {_literal(TWO_PI)}",
     ]
 
 
@@ -172,6 +205,8 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
     same order, so the floats are those of the general law.  Sets ``kv, kw, kv_dot, kw_dot,
     kex, key, kephi`` (m/s, rad/s, m/s², rad/s², m, m, rad)."""
     k1, k2, k3 = (_literal(g) for g in (gains.k1, gains.k2, gains.k3))
+    # k1·e as e when k1 = 1 (the same float: 1.0·e = e for every e)
+    k1_ex, k1_ex_dot = ("ex", "ex_dot") if gains.k1 == 1.0 else (f"{k1} * ex", f"{k1} * ex_dot")
     lines: list[str] = []
     if slip_compensation:
         lines += [
@@ -196,20 +231,44 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
         "    else:",
         "        sc = se / ephi",
         "        scd = (ephi * ce - se) / (ephi * ephi)",
-        f"    kv = vd * ce + {k1} * ex",
+        f"    kv = vd * ce + {k1_ex}",
         f"    kw = wd + {k2} * ephi + {k3} * vd * ey * sc",
         "    ex_dot = tw * ey - tvx + vd * ce",
         "    ey_dot = -tw * ex - tvy + vd * se",
         "    ephi_dot = wd - tw",
-        f"    kv_dot = vd_dot * ce - vd * se * ephi_dot + {k1} * ex_dot",
+        f"    kv_dot = vd_dot * ce - vd * se * ephi_dot + {k1_ex_dot}",
         f"    kw_dot = (desired.omega_dot + {k2} * ephi_dot + {k3}",
         "        * (vd_dot * ey * sc + vd * ey_dot * sc + vd * ey * scd * ephi_dot))",
     ]
     if slip_compensation:
         lines += ["    kv, kw, kv_dot = kv * cb, kw - beta_rate, kv_dot * cb"]
-        lines += _tracking_error_lines("phi", "k")
+        lines += _tracking_error_lines("phi", "k", offsets=False)
     else:
         lines += ["    kex, key, kephi = ex, ey, ephi"]
+    return lines
+
+
+def _ground_update_lines(ground: GroundEstimator, m: int, zeros: set[str]) -> list[str]:
+    """θ̂ one period later into ``nt0, nt1``: :meth:`GroundEstimator.excited` and
+    :meth:`GroundEstimator.update` transcribed (θ̂ − dt·Γ·Yᵀe projected, unchanged while |vx| is
+    below ``min_speed`` or the torque is clipped), dt·Γ as literals."""
+    err = _names("er", m)
+    lines = [
+        f"    if abs(nu0) >= {_literal(ground.settings.min_speed)} and not clipped:",
+    ]
+    for j, column in enumerate(("yl", "yr")):
+        # Yᵀe without the entries of Y that are exactly 0.0: a ±0 term changes no sum that is
+        # not zero, and a zero sum leaves θ̂ as it is either way (θ̂ − rate·(±0) = θ̂).
+        dot = " + ".join(f"{column}{i} * {err[i]}" for i in range(m) if f"{column}{i}" not in zeros)
+        dot = dot or "0.0"
+        rate = _literal(ground.dt * ground._gamma[j])
+        low, high = _literal(ground._low[j]), _literal(ground._high[j])
+        lines += [
+            f"        nt{j} = th{j} - {rate} * ({dot})",
+            f"        nt{j} = {larger(f'nt{j}', low)}",
+            f"        nt{j} = {smaller(f'nt{j}', high)}",
+        ]
+    lines += ["    else:", "        nt0, nt1 = th0, th1"]
     return lines
 
 
@@ -217,13 +276,17 @@ def law_source(
     dynamic: FactitiousForceController,
     gains: SamsonGains,
     slip_compensation: bool,
-    with_ground_estimate: bool,
+    ground: GroundEstimator | None,
+    traction: TractionLimiter | None = None,
 ) -> str:
     """The source of ``auxiliary`` and ``law`` for the general law ``dynamic`` (see module doc).
 
-    ``gains``, ``slip_compensation``: the kinematic law's; ``with_ground_estimate``: D* = Y(η)·θ
-    with θ passed in (online ground estimation), instead of the model's own D*(η).
+    ``gains``, ``slip_compensation``: the kinematic law's; ``ground``: the online ground
+    estimator (D* = Y(η)·θ with θ passed in, and θ's update generated in), or None for the
+    model's own D*(η); ``traction``: the traction limiter whose second solve is generated in
+    (None: no limiter).
     """
+    with_ground_estimate = ground is not None
     model = dynamic.model
     m = model.m
     k = m - N_KINEMATIC
@@ -239,7 +302,7 @@ def law_source(
         "    return " + _tuple(etas),
         "",
         "",
-        "def law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4):",
+        "def law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4, b1, b4):",
         f"    {', '.join(nu)} = nu",
         *(f"    {eta[i]} = {etas[i]}" for i in range(m)),
         f"    {', '.join(_names('x', k))}, = extra_ref",
@@ -252,7 +315,8 @@ def law_source(
     if with_ground_estimate:
         lines.append("    th0, th1 = theta")
     lines += [f"    {err[i]} = {eta[i]} - {ref[i]}" for i in range(m)]
-    lines += _resistance_lines(dynamic, with_ground_estimate)
+    zeros: set[str] = set()  # regressor entries that are exactly 0.0
+    lines += _resistance_lines(dynamic, with_ground_estimate, zeros)
     lines.append(f"    w = {_literal(dynamic._r)} * e1")
     kd = dynamic.kd
     for i in range(m):
@@ -270,9 +334,24 @@ def law_source(
     g = _names("g", m)
     for i in range(m):
         lines.append(f"    u{i} = {_dot(dynamic._b_inv[i], g)}")
+    if traction is None:
+        lines.append("    limited = False")
+    else:
+        limit = _literal(traction.torque_limit)
+        lines += [
+            "    limited = abs(u0) > b1 or abs(u1) > b4",
+            "    if limited:  # the second solve: the same ue, the direction-keeping bounds",
+            *direction_keeping_lines(traction, ("u0", "u1"), "nu0", indent="        "),
+            f"        lim1 = {smaller(limit, 'dk1')}",
+            f"        lim4 = {smaller(limit, 'dk4')}",
+        ]
+    # min(lim, max(-lim, u)) as conditional expressions (the builtins' values, no calls)
     lines += [
-        "    c1 = min(lim1, max(-lim1, u0))",
-        "    c4 = min(lim4, max(-lim4, u1))",
+        "    low1, low4 = -lim1, -lim4",
+        f"    c1 = {larger('low1', 'u0')}",
+        f"    c1 = {smaller('lim1', 'c1')}",
+        f"    c4 = {larger('low4', 'u1')}",
+        f"    c4 = {smaller('lim4', 'c4')}",
         "    clipped = (c1 != u0) or (c4 != u1)",
     ]
     if dynamic.clip_feedback:
@@ -286,9 +365,10 @@ def law_source(
             lines.append(f"        xd{j} = ({applied}) - ({rest})")
     for j in range(k):
         lines.append(f"    n{j} = x{j} + ({_dot(dynamic._step_matrix[j], xd)})")
-    regressor = "None"
-    if with_ground_estimate:
-        regressor = f"({_tuple(_names('yl', m))}, {_tuple(_names('yr', m))})"
+    next_theta = "None"
+    if ground is not None:
+        lines += _ground_update_lines(ground, m, zeros)
+        next_theta = "(nt0, nt1)"
     values = [
         "c1",
         "c4",
@@ -304,26 +384,5 @@ def law_source(
         *eta,
     ]
     kinematic = "_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)"
-    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {regressor}")
+    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {next_theta}, limited")
     return "\n".join(lines) + "\n"
-
-
-def compile_law(
-    dynamic: FactitiousForceController,
-    gains: SamsonGains,
-    slip_compensation: bool,
-    with_ground_estimate: bool,
-) -> LawCode:
-    """Generate and compile the law of ``dynamic`` (see :func:`law_source`)."""
-    source = law_source(dynamic, gains, slip_compensation, with_ground_estimate)
-    label = dynamic.model.constraint_set.label
-    namespace: dict[str, Any] = {
-        "cos": math.cos,
-        "sin": math.sin,
-        "tanh": math.tanh,
-        "abs": abs,
-        "_kinematic": slot_constructor(UnicycleReference),
-        "wrap_angle": wrap_angle,
-    }
-    exec(compile(source, f"<factitious law, set {label}>", "exec"), namespace)
-    return LawCode(source, namespace["auxiliary"], namespace["law"])
