@@ -112,7 +112,7 @@ def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) 
 
 class SpeedGovernor:
     """The pure update of :class:`PathState`; holds the constant settings (and the look-ahead's
-    memo of the path's turn ratios, see :mod:`~firmware_py.control.corner_lookahead`).
+    window over the path's turn ratios, see :mod:`~firmware_py.control.corner_lookahead`).
 
     ``params``: the platform whose steady-turn limits the look-ahead brakes for (None: no
     look-ahead, the governor is reactive only).
