@@ -91,6 +91,7 @@ def robust_control_settings(c: ControllerSection) -> dict[str, Any]:
             g.lookahead_s,
             g.lookahead_step_s,
             g.heading_tolerance,
+            g.corner_yaw_acceleration,
         ),
         "ground_estimation": GroundEstimationSettings(
             e.enabled,

@@ -51,6 +51,7 @@ controller:
     lookahead_s: 2.0      # s of path time scanned for turns the ground cannot take (0: off)
     lookahead_step_s: 0.05  # s of path time per look-ahead interval
     heading_tolerance: 0.5  # rad: the usage also counts |φd − φ|/this (0: off)
+    corner_yaw_acceleration: 0.5  # rad/s²: a heading jump of the path is turned through (0: off)
   ground_estimation:      # online θ = (lateral scale, c_rr) of platform.ground
     enabled: true
     lateral_gain: 0.02

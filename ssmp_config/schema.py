@@ -257,6 +257,9 @@ class GovernorSection:
     heading_tolerance: float = setting(
         float, 0.5, non_negative, doc="rad: the usage also counts |φd − φ|/this (0: off)"
     )
+    corner_yaw_acceleration: float = setting(
+        float, 0.5, non_negative, doc="rad/s²: a path heading jump is turned through (0: off)"
+    )
 
 
 @dataclass(frozen=True)

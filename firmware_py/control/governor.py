@@ -49,6 +49,7 @@ class GovernorSettings:
     lookahead_s: float = 2.0  # s of path time the corner look-ahead scans (0: off)
     lookahead_step_s: float = 0.05  # s of path time per look-ahead interval
     heading_tolerance: float = 0.5  # rad: ρ also counts |φd − φ|/this (0: off)
+    corner_yaw_acceleration: float = 0.5  # rad/s²: a heading jump is turned through (0: off)
 
     def __post_init__(self) -> None:
         if not (0.0 < self.target_usage <= 1.0):
@@ -61,7 +62,7 @@ class GovernorSettings:
                 raise GovernorSettingsError(
                     f"controller.governor.{key}: must be a positive number, got {value!r}"
                 )
-        for key in ("lookahead_s", "heading_tolerance"):
+        for key in ("lookahead_s", "heading_tolerance", "corner_yaw_acceleration"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value >= 0.0):
                 raise GovernorSettingsError(
@@ -85,11 +86,21 @@ class GovernorSettings:
 
 @dataclass(frozen=True, slots=True)
 class PathState:
-    """Where the reference is on the path: s (s of path time), ṡ (-) and the last s̈ (1/s)."""
+    """Where the reference is on the path: s (s of path time), ṡ (-) and the last s̈ (1/s);
+    the heading jump still to turn through (see :class:`HeadingShaper`): the offset of the
+    reference heading from the path's (rad, world frame), its rate (rad/s) and acceleration
+    (rad/s²) in wall time; and the path's own heading (rad) and yaw rate (rad per s of path
+    time) at s, to spot the next jump (NaN: not known yet)."""
 
     s: float = 0.0
     s_dot: float = 1.0
     s_ddot: float = 0.0
+    heading_offset: float = 0.0
+    heading_rate: float = 0.0
+    heading_accel: float = 0.0
+    path_phi: float = math.nan
+    path_omega: float = 0.0
+    turn_ratio: float = 1.0
 
 
 def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) -> TrajectorySample:
@@ -108,6 +119,48 @@ def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) 
         v_dot=s_ddot * p.v + s_dot * s_dot * p.v_dot,
         omega_dot=s_ddot * p.omega + s_dot * s_dot * p.omega_dot,
     )
+
+
+HEADING_JUMP_RAD = 0.01  # rad: a heading change per tick beyond ω·Δs larger than this is a jump
+TURN_RATIO_RATE = 0.5  # 1/s: the fastest the turn's ratio q may fall or rise
+
+
+class HeadingShaper:
+    """Turns a heading jump of the path into a turn with bounded yaw acceleration.
+
+    A jump of the path heading by Δ (the paper's square: ±π/2 at each corner, ω = 0) is moved
+    into an offset o of the reference heading: φ_ref = φ(s) + o with o ← o − Δ at the jump, so
+    φ_ref stays continuous; o then returns to 0 along the time-optimal profile of a bounded yaw
+    acceleration A (wall time), slowed by the turn's own ratio q ∈ [0, 1]::
+
+        r* = −sign(o)·q·sqrt(2·A·|o|),   ȯ = r,   r moves towards r* by at most A·dt
+
+    so the reference's yaw rate ω_ref = ṡ·ω(s) + r is continuous and its acceleration bounded by
+    A: the law's torque rises with the yaw acceleration instead of stepping.  q follows the
+    controller's limit usage like ṡ does (:meth:`SpeedGovernor.advance`): the turn waits while a
+    driven wheel slips or the platform lags the turning reference.  A =
+    ``corner_yaw_acceleration``.
+    """
+
+    def __init__(self, acceleration: float) -> None:
+        self.acceleration = acceleration
+
+    def step(
+        self, offset: float, rate: float, dt: float, ratio: float = 1.0
+    ) -> tuple[float, float, float]:
+        """(offset rad, rate rad/s, acceleration rad/s²) one period ``dt`` (s) later;
+        ``ratio`` ∈ [0, 1] is the turn's ratio q."""
+        if offset == 0.0 and rate == 0.0:
+            return 0.0, 0.0, 0.0
+        a = self.acceleration
+        half = 0.5 * dt  # the braking rate of the discrete profile (trapezoidal steps)
+        braking = a * (math.sqrt(half * half + 2.0 * abs(offset) / a) - half)
+        wanted = math.copysign(ratio * braking, -offset)
+        new_rate = rate + min(a * dt, max(-a * dt, wanted - rate))
+        new_offset = offset + 0.5 * (rate + new_rate) * dt
+        if (new_offset * offset <= 0.0 or abs(new_offset) < a * dt * dt) and abs(rate) <= a * dt:
+            return 0.0, 0.0, -rate / dt  # arrived: the last step stops the turn (|ṙ| ≤ A)
+        return new_offset, new_rate, (new_rate - rate) / dt
 
 
 class SpeedGovernor:
@@ -135,13 +188,40 @@ class SpeedGovernor:
             if params is not None and settings.lookahead_s > 0.0
             else None
         )
+        self.heading_shaper = (
+            HeadingShaper(settings.corner_yaw_acceleration)
+            if settings.corner_yaw_acceleration > 0.0
+            else None
+        )
 
     def initial(self) -> PathState:
         return PathState()
 
-    def desired(self, trajectory: Trajectory, path: PathState) -> TrajectorySample:
-        """The reference for this tick."""
-        return reference_at(trajectory, path.s, path.s_dot, path.s_ddot)
+    def desired(
+        self, trajectory: Trajectory, path: PathState, scale: float = 1.0, scale_rate: float = 0.0
+    ) -> TrajectorySample:
+        """The reference for this tick (the heading offset of a jump being turned through
+        added to the path's heading, its rate and acceleration to ω and ω̇).
+
+        ``scale`` (-) and ``scale_rate`` (1/s): a second path-speed ratio the path runs at on
+        top of the governor's, e.g. a mission's pause ramp: the path then moves at scale·ṡ
+        (chain rule: s̈ → scale_rate·ṡ + scale·s̈)."""
+        s_dot, s_ddot = path.s_dot, path.s_ddot
+        if scale != 1.0 or scale_rate != 0.0:
+            s_dot, s_ddot = scale * s_dot, scale_rate * s_dot + scale * s_ddot
+        sample = reference_at(trajectory, path.s, s_dot, s_ddot)
+        if path.heading_offset == 0.0 and path.heading_rate == 0.0:
+            return sample
+        return TrajectorySample(
+            t=sample.t,
+            x=sample.x,
+            y=sample.y,
+            phi=math.remainder(sample.phi + path.heading_offset, 2.0 * math.pi),
+            v=sample.v,
+            omega=sample.omega + path.heading_rate,
+            v_dot=sample.v_dot,
+            omega_dot=sample.omega_dot + path.heading_accel,
+        )
 
     def advance(
         self,
@@ -149,17 +229,21 @@ class SpeedGovernor:
         usage: float,
         ratio_cap: float = 1.0,
         trajectory: Trajectory | None = None,
+        scale: float = 1.0,
     ) -> PathState:
         """The path state one period later.
 
         ``usage``: the last tick's limit usage ρ (see the module doc; NaN counts as 1);
         ``ratio_cap``: the largest ṡ allowed at the current path point (1: no cap);
-        ``trajectory``: the path, for the look-ahead's cap (None: no look-ahead this tick).
+        ``trajectory``: the path, for the look-ahead's cap (None: no look-ahead this tick);
+        ``scale``: the second path-speed ratio of :meth:`desired` (s advances at scale·ṡ).
         """
         cfg = self.settings
         if trajectory is not None and self.lookahead is not None:
             ratio_cap = min(ratio_cap, self.lookahead.ratio_cap(trajectory, path.s))
         rho = usage if math.isfinite(usage) else 1.0
+        if cfg.heading_tolerance > 0.0 and path.heading_offset != 0.0:
+            rho = max(rho, abs(path.heading_offset) / cfg.heading_tolerance)
         ceiling = min(1.0, max(cfg.min_ratio, ratio_cap))
         rate = min(cfg.acceleration, max(-cfg.deceleration, cfg.gain * (cfg.target_usage - rho)))
         s_dot = path.s_dot + rate * self.dt
@@ -167,4 +251,39 @@ class SpeedGovernor:
             s_dot = max(ceiling, path.s_dot - cfg.deceleration * self.dt)
         s_dot = min(1.0, max(cfg.min_ratio, s_dot))
         s_ddot = (s_dot - path.s_dot) / self.dt
-        return PathState(path.s + 0.5 * (path.s_dot + s_dot) * self.dt, s_dot, s_ddot)
+        s_next = path.s + 0.5 * (path.s_dot + s_dot) * self.dt * scale
+        if self.heading_shaper is None or trajectory is None:
+            return PathState(s_next, s_dot, s_ddot)
+        return self._shape_heading(trajectory, path, s_next, s_dot, s_ddot, usage)
+
+    def _shape_heading(
+        self,
+        trajectory: Trajectory,
+        path: PathState,
+        s_next: float,
+        s_dot: float,
+        s_ddot: float,
+        usage: float,
+    ) -> PathState:
+        """The next path state with a heading jump between s and s_next moved into the offset
+        (:class:`HeadingShaper`) and the offset turned on by one period."""
+        shaper = self.heading_shaper
+        assert shaper is not None
+        phi, omega = path.path_phi, path.path_omega
+        if math.isnan(phi):
+            here = trajectory.sample(max(0.0, path.s))
+            phi, omega = here.phi, here.omega
+        ahead = trajectory.sample(max(0.0, s_next))
+        turned = math.remainder(ahead.phi - phi, 2.0 * math.pi)
+        jump = turned - 0.5 * (omega + ahead.omega) * (s_next - path.s)
+        offset = path.heading_offset
+        if abs(jump) > HEADING_JUMP_RAD:  # NaN (a broken sample) is no jump
+            offset = math.remainder(offset - jump, 2.0 * math.pi)
+        cfg = self.settings
+        rho = usage if math.isfinite(usage) else 1.0
+        turn_rate = min(TURN_RATIO_RATE, max(-TURN_RATIO_RATE, cfg.gain * (cfg.target_usage - rho)))
+        turn_ratio = min(1.0, max(0.0, path.turn_ratio + turn_rate * self.dt))
+        offset, rate, accel = shaper.step(offset, path.heading_rate, self.dt, turn_ratio)
+        return PathState(
+            s_next, s_dot, s_ddot, offset, rate, accel, ahead.phi, ahead.omega, turn_ratio
+        )

@@ -23,12 +23,14 @@ daemon and in ``ssmp sim --commands`` alike. Times handed to the references are 
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from firmware_py.control.governor import PathState, SpeedGovernor
 from firmware_py.control.tracking import ControlOutput, Measurement
 from firmware_py.runtime.mission import (
     Decision,
@@ -95,10 +97,12 @@ class ActiveReference:
 
     @property
     def retimable(self) -> bool:
-        """Whether the feasible-speed governor may sample the active source at its own path
-        time: only a stateless path may be re-timed; a stateful, real-time source (a
-        CommandReference, a PausablePath with its own path-speed ratio) must be sampled at
-        monotonic run time and says so with ``retimable = False``."""
+        """Whether the loop's feasible-speed governor may sample the active source at its own
+        path time: only a stateless path may be re-timed; a stateful source sampled at
+        monotonic run time says so with ``retimable = False`` — a CommandReference (never
+        re-timed: integrated from the operator's commands) and a mission path (a
+        :class:`GovernedPath` is governed by this hook instead, a plain PausablePath only when
+        there is no governor)."""
         return bool(getattr(self.source, "retimable", True))
 
     @property
@@ -129,6 +133,71 @@ class ActiveReference:
 
 
 @dataclass
+class GovernedPath(PausablePath):
+    """A mission path under the feasible-speed governor, paused and resumed in wall time.
+
+    The path runs at the product of two path-speed ratios: the operator's pause ramp ṗ(t)
+    (:class:`PausablePath`, jerk-limited in wall time, 0 when paused) and the governor's ṡ_g
+    (``controller.governor``: slows where the ground cannot give what the path asks, brakes
+    before its turns, turns a heading jump through).  So the path time advances at ṗ·ṡ_g and
+    the reference is the governor's sample with that product (chain rule in
+    :meth:`SpeedGovernor.desired`).  A pause still stops in the pause ramp's wall time (ṡ_g
+    only slows the path further), and ṗ·ṡ_g ≤ 1.  The governor sees the controller's limit
+    usage through :meth:`govern`, once per RUNNING tick (the mission hook calls it).  The
+    loop's own governor leaves it alone (``retimable`` False: it is governed here).
+    """
+
+    def __init__(self, base: Trajectory, governor: SpeedGovernor, ramp_s: float = 2.0) -> None:
+        super().__init__(base, ramp_s)
+        self.governor = governor
+        self._governed: PathState = governor.initial()
+
+    @property
+    def path_time_s(self) -> float:
+        return self._governed.s
+
+    @property
+    def path_speed_ratio(self) -> float:
+        """ṗ·ṡ_g: the pause ramp's ratio times the governor's (0 when stopped on the path)."""
+        return self._rate.value * self._governed.s_dot
+
+    @property
+    def governor_ratio(self) -> float:
+        """ṡ_g, the governor's share of the path-speed ratio (-)."""
+        return self._governed.s_dot
+
+    @property
+    def progress(self) -> float | None:
+        duration = self.base.duration_s
+        return None if duration is None else min(1.0, self._governed.s / duration)
+
+    def sample(self, t: float) -> TrajectorySample:
+        """The desired state at ``t`` (s of this path's own time, >= the last time fed in)."""
+        self._advance(t)
+        sample = self.governor.desired(self.base, self._governed, self._rate.value, self._rate.rate)
+        return TrajectorySample(
+            t=self._t,
+            x=sample.x,
+            y=sample.y,
+            phi=sample.phi,
+            v=sample.v,
+            omega=sample.omega,
+            v_dot=sample.v_dot,
+            omega_dot=sample.omega_dot,
+        )
+
+    def govern(self, usage: float) -> None:
+        """One governor period on the controller's limit usage ρ of this tick (see
+        :meth:`SpeedGovernor.advance`); the path time moves on by ṗ·ṡ_g·dt."""
+        governed = self.governor.advance(
+            self._governed, usage, trajectory=self.base, scale=self._rate.value
+        )
+        duration = self.base.duration_s
+        if duration is not None and governed.s > duration:
+            governed = dataclasses.replace(governed, s=duration)
+        self._governed = governed
+
+
 class CommandCounters:
     """Motion commands seen by the hook, by verdict (reserved Mode values count as rejected)."""
 
@@ -221,6 +290,9 @@ class MissionRuntime:
         if state is State.READY:
             self._restart_reference(t_run, (pose.x, pose.y, pose.phi))
         self._previous_state = state
+        source = self.reference.source
+        if state is State.RUNNING and output is not None and isinstance(source, GovernedPath):
+            source.govern(output.limit_usage)
         if self.mailbox is not None:
             self._handle_all(self.mailbox.take(), now, t_run, state, measurement)
         self._back_to_commands(t_run)
@@ -320,7 +392,12 @@ class MissionRuntime:
         effect = decision.effect
         path = self.path
         if effect is Effect.START and decision.trajectory is not None:
-            self.path = PausablePath(decision.trajectory, self.settings.pause_ramp_s)
+            governor = getattr(self.loop.controller, "governor", None)
+            self.path = (
+                GovernedPath(decision.trajectory, governor, self.settings.pause_ramp_s)
+                if governor is not None
+                else PausablePath(decision.trajectory, self.settings.pause_ramp_s)
+            )
             self.path.resume(0.0)
             self.reference.switch(self.path, t_run)
             if state is State.READY:
