@@ -39,7 +39,7 @@ controller:
     proportional_gain: 100.0  # N·m per m/s of excess slip
     integral_gain: 400.0  # N·m/s per m/s of slip margin
     headroom: 2.0         # N·m above the last applied torque the bound may sit
-    recovery_rate: 20.0   # N·m/s, the bound climbs back this fast while the wheel grips
+    recovery_rate: 5.0    # N·m/s, the bound climbs back this fast while the wheel grips
   governor:               # feasible-speed governor: path time s with 0 ≤ ṡ ≤ 1
     enabled: true
     deceleration: 0.5     # 1/s, fastest fall of ṡ

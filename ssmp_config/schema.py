@@ -229,7 +229,7 @@ class TractionSection:
         float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
     )
     recovery_rate: float = setting(
-        float, 20.0, positive, doc="N·m/s the bound climbs back while the wheel grips"
+        float, 5.0, positive, doc="N·m/s the bound climbs back while the wheel grips"
     )
 
 

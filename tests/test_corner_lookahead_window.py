@@ -67,5 +67,5 @@ def test_the_window_restarts_when_s_goes_back_or_the_path_changes():
 def test_the_governor_bench_reports_a_cost_per_tick():
     result = bench_governor.run(("square",), repeats=2, ticks=200)
     (row,) = result["rows"]
-    assert row["trajectory"] == "square" and 0.0 < row["advance_us"] < 10_000.0
+    assert row["trajectory"] == "square" and 0.0 < row["tick_us"] < 10_000.0
     assert "| square |" in bench_governor.format_table(result)

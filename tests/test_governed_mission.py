@@ -3,6 +3,7 @@ pause ramp's times the governor's, a pause still stops in wall time, ṡ never e
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -71,7 +72,7 @@ def test_a_governed_square_brakes_before_its_corner_and_turns_the_heading_jump_t
         headings.append(path.sample(t).phi)
         assert t < 200.0
     assert path.governor_ratio < 0.2  # at the corner: braked by the look-ahead
-    steps = [abs(math.remainder(b - a, 2 * math.pi)) for a, b in zip(headings, headings[1:])]
+    steps = [abs(math.remainder(b - a, 2 * math.pi)) for a, b in itertools.pairwise(headings)]
     assert max(steps) < 0.2  # 0.1 s apart: turned through, no 90° jump
 
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from firmware_py.control.corner_lookahead import BRAKING_SHARE, CornerLookahead, turn_limit_table
 from firmware_py.model.parameters import PlatformParameters
@@ -84,13 +85,13 @@ class GovernorSettings:
             )
 
 
-@dataclass(frozen=True, slots=True)
-class PathState:
+class PathState(NamedTuple):
     """Where the reference is on the path: s (s of path time), ṡ (-) and the last s̈ (1/s);
     the heading jump still to turn through (see :class:`HeadingShaper`): the offset of the
     reference heading from the path's (rad, world frame), its rate (rad/s) and acceleration
-    (rad/s²) in wall time; and the path's own heading (rad) and yaw rate (rad per s of path
-    time) at s, to spot the next jump (NaN: not known yet)."""
+    (rad/s²) in wall time, and the turn's ratio q (-); and the path's own heading (rad) and yaw
+    rate (rad per s of path time) at the previous tick's path time ``path_s`` (s), to spot a
+    jump between that tick and this one (NaN: not known yet)."""
 
     s: float = 0.0
     s_dot: float = 1.0
@@ -98,9 +99,10 @@ class PathState:
     heading_offset: float = 0.0
     heading_rate: float = 0.0
     heading_accel: float = 0.0
+    turn_ratio: float = 1.0
     path_phi: float = math.nan
     path_omega: float = 0.0
-    turn_ratio: float = 1.0
+    path_s: float = 0.0
 
 
 def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) -> TrajectorySample:
@@ -108,7 +110,10 @@ def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) 
 
     The returned sample's ``t`` is the path time s, not the wall time.
     """
-    p = trajectory.sample(max(0.0, s))
+    return _chain_rule(trajectory.sample(max(0.0, s)), s_dot, s_ddot)
+
+
+def _chain_rule(p: TrajectorySample, s_dot: float, s_ddot: float) -> TrajectorySample:
     return TrajectorySample(
         t=p.t,
         x=p.x,
@@ -193,6 +198,9 @@ class SpeedGovernor:
             if settings.corner_yaw_acceleration > 0.0
             else None
         )
+        # the path sample desired() took (trajectory, s, φ, ω): advance() of the same tick
+        # reuses it instead of sampling the path again (a memo; it changes no result)
+        self._seen: tuple[Trajectory, float, float, float] | None = None
 
     def initial(self) -> PathState:
         return PathState()
@@ -209,14 +217,19 @@ class SpeedGovernor:
         s_dot, s_ddot = path.s_dot, path.s_ddot
         if scale != 1.0 or scale_rate != 0.0:
             s_dot, s_ddot = scale * s_dot, scale_rate * s_dot + scale * s_ddot
-        sample = reference_at(trajectory, path.s, s_dot, s_ddot)
-        if path.heading_offset == 0.0 and path.heading_rate == 0.0:
+        p = trajectory.sample(max(0.0, path.s))
+        sample = _chain_rule(p, s_dot, s_ddot)
+        if self.heading_shaper is None:
+            return sample
+        self._seen = (trajectory, path.s, p.phi, p.omega)
+        offset = _absorb_jump(path, p.phi, p.omega)
+        if offset == 0.0 and path.heading_rate == 0.0:
             return sample
         return TrajectorySample(
             t=sample.t,
             x=sample.x,
             y=sample.y,
-            phi=math.remainder(sample.phi + path.heading_offset, 2.0 * math.pi),
+            phi=math.remainder(sample.phi + offset, 2.0 * math.pi),
             v=sample.v,
             omega=sample.omega + path.heading_rate,
             v_dot=sample.v_dot,
@@ -239,11 +252,17 @@ class SpeedGovernor:
         ``scale``: the second path-speed ratio of :meth:`desired` (s advances at scale·ṡ).
         """
         cfg = self.settings
+        shaping = self.heading_shaper is not None and trajectory is not None
+        offset, phi, omega = path.heading_offset, math.nan, 0.0
+        if shaping:
+            assert trajectory is not None
+            phi, omega = self._path_heading(trajectory, path.s)
+            offset = _absorb_jump(path, phi, omega)
         if trajectory is not None and self.lookahead is not None:
             ratio_cap = min(ratio_cap, self.lookahead.ratio_cap(trajectory, path.s))
         rho = usage if math.isfinite(usage) else 1.0
-        if cfg.heading_tolerance > 0.0 and path.heading_offset != 0.0:
-            rho = max(rho, abs(path.heading_offset) / cfg.heading_tolerance)
+        if cfg.heading_tolerance > 0.0 and offset != 0.0:
+            rho = max(rho, abs(offset) / cfg.heading_tolerance)
         ceiling = min(1.0, max(cfg.min_ratio, ratio_cap))
         rate = min(cfg.acceleration, max(-cfg.deceleration, cfg.gain * (cfg.target_usage - rho)))
         s_dot = path.s_dot + rate * self.dt
@@ -252,38 +271,37 @@ class SpeedGovernor:
         s_dot = min(1.0, max(cfg.min_ratio, s_dot))
         s_ddot = (s_dot - path.s_dot) / self.dt
         s_next = path.s + 0.5 * (path.s_dot + s_dot) * self.dt * scale
-        if self.heading_shaper is None or trajectory is None:
+        if not shaping:
             return PathState(s_next, s_dot, s_ddot)
-        return self._shape_heading(trajectory, path, s_next, s_dot, s_ddot, usage)
-
-    def _shape_heading(
-        self,
-        trajectory: Trajectory,
-        path: PathState,
-        s_next: float,
-        s_dot: float,
-        s_ddot: float,
-        usage: float,
-    ) -> PathState:
-        """The next path state with a heading jump between s and s_next moved into the offset
-        (:class:`HeadingShaper`) and the offset turned on by one period."""
         shaper = self.heading_shaper
         assert shaper is not None
-        phi, omega = path.path_phi, path.path_omega
-        if math.isnan(phi):
-            here = trajectory.sample(max(0.0, path.s))
-            phi, omega = here.phi, here.omega
-        ahead = trajectory.sample(max(0.0, s_next))
-        turned = math.remainder(ahead.phi - phi, 2.0 * math.pi)
-        jump = turned - 0.5 * (omega + ahead.omega) * (s_next - path.s)
-        offset = path.heading_offset
-        if abs(jump) > HEADING_JUMP_RAD:  # NaN (a broken sample) is no jump
-            offset = math.remainder(offset - jump, 2.0 * math.pi)
-        cfg = self.settings
-        rho = usage if math.isfinite(usage) else 1.0
-        turn_rate = min(TURN_RATIO_RATE, max(-TURN_RATIO_RATE, cfg.gain * (cfg.target_usage - rho)))
-        turn_ratio = min(1.0, max(0.0, path.turn_ratio + turn_rate * self.dt))
-        offset, rate, accel = shaper.step(offset, path.heading_rate, self.dt, turn_ratio)
-        return PathState(
-            s_next, s_dot, s_ddot, offset, rate, accel, ahead.phi, ahead.omega, turn_ratio
-        )
+        turn_usage = usage if math.isfinite(usage) else 1.0
+        q_rate = cfg.gain * (cfg.target_usage - turn_usage)
+        q_rate = min(TURN_RATIO_RATE, max(-TURN_RATIO_RATE, q_rate))
+        q = min(1.0, max(0.0, path.turn_ratio + q_rate * self.dt))
+        offset, turn, turn_accel = shaper.step(offset, path.heading_rate, self.dt, q)
+        return PathState(s_next, s_dot, s_ddot, offset, turn, turn_accel, q, phi, omega, path.s)
+
+    def _path_heading(self, trajectory: Trajectory, s: float) -> tuple[float, float]:
+        """The path's heading (rad) and yaw rate (rad per s of path time) at ``s``: from the
+        sample :meth:`desired` took this tick, or sampled."""
+        seen = self._seen
+        if seen is not None and seen[0] is trajectory and seen[1] == s:
+            return seen[2], seen[3]
+        p = trajectory.sample(max(0.0, s))
+        return p.phi, p.omega
+
+
+def _absorb_jump(path: PathState, phi: float, omega: float) -> float:
+    """The heading offset (rad) with a jump of the path heading between the previous tick's
+    path time and ``path.s`` moved into it: the heading change there beyond what the path's own
+    yaw rate explains, ``wrap(φ − φ_prev) − ½(ω_prev + ω)·(s − s_prev)``, if above
+    :data:`HEADING_JUMP_RAD` (see :class:`HeadingShaper`)."""
+    offset = path.heading_offset
+    if math.isnan(path.path_phi):
+        return offset
+    turned = math.remainder(phi - path.path_phi, 2.0 * math.pi)
+    jump = turned - 0.5 * (path.path_omega + omega) * (path.s - path.path_s)
+    if abs(jump) > HEADING_JUMP_RAD:  # NaN (a broken sample) is no jump
+        offset = math.remainder(offset - jump, 2.0 * math.pi)
+    return offset

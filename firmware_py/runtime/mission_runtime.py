@@ -23,7 +23,6 @@ daemon and in ``ssmp sim --commands`` alike. Times handed to the references are 
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from collections.abc import Callable
@@ -194,7 +193,7 @@ class GovernedPath(PausablePath):
         )
         duration = self.base.duration_s
         if duration is not None and governed.s > duration:
-            governed = dataclasses.replace(governed, s=duration)
+            governed = governed._replace(s=duration)
         self._governed = governed
 
 

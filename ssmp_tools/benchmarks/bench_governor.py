@@ -1,9 +1,11 @@
-"""Governor benchmark: one ``SpeedGovernor.advance`` (the corner look-ahead included) per tick.
+"""Governor benchmark: the governor's work in one tick, ``desired`` then ``advance``.
 
 The governor is built as the shipped config builds it (``controller.governor`` with the
 platform of ``platform.*``, so the look-ahead's turn limits are the default ground's) and
-advanced along each trajectory from its start, as the loop does once per control period: the
-path state of one tick feeds the next, with a constant limit usage (0.5, below the target, so ṡ
+run along each trajectory from its start as the loop runs it once per control period — the
+reference ``desired(trajectory, path)``, then ``advance(path, usage, trajectory=trajectory)``
+(the corner look-ahead and the heading shaper included); the path state of one tick feeds the
+next, with a constant limit usage (0.5, below the target, so ṡ
 stays near 1 and s moves on as fast as it can — every tick reaches new path intervals).  The
 path intervals' turn ratios are memoised on first use, so a first pass over ``ticks`` periods
 warms the memo and the samples then time the steady per-tick cost.  A sample is ``ticks``
@@ -49,10 +51,11 @@ def _governor_and_paths(names: Sequence[str]) -> tuple[SpeedGovernor, dict[str, 
 
 
 def _sample(governor: SpeedGovernor, trajectory: Trajectory, ticks: int) -> float:
-    advance = governor.advance
+    desired, advance = governor.desired, governor.advance
     path = PathState()
     start = time.process_time()
     for _ in range(ticks):
+        desired(trajectory, path)
         path = advance(path, USAGE, trajectory=trajectory)
     return (time.process_time() - start) / ticks
 
@@ -60,7 +63,7 @@ def _sample(governor: SpeedGovernor, trajectory: Trajectory, ticks: int) -> floa
 def run(
     trajectories: Sequence[str] = TRAJECTORIES, repeats: int = 30, ticks: int = 2000
 ) -> dict[str, Any]:
-    """Median µs per ``advance`` on each trajectory (see the module doc)."""
+    """Median µs per tick (``desired`` + ``advance``) on each trajectory (see the module doc)."""
     governor, paths = _governor_and_paths(trajectories)
     rows = []
     for name, trajectory in paths.items():
@@ -74,17 +77,17 @@ def run(
         finally:
             if gc_was_enabled:
                 gc.enable()
-        rows.append({"trajectory": name, "advance_us": statistics.median(samples) * 1e6})
+        rows.append({"trajectory": name, "tick_us": statistics.median(samples) * 1e6})
     return {"repeats": repeats, "ticks": ticks, "rows": rows}
 
 
 def format_table(result: dict[str, Any]) -> str:
     lines = [
-        f"governor advance, CPU-time median per tick ({result['ticks']} ticks per sample)",
+        f"governor desired + advance, CPU-time median per tick ({result['ticks']} ticks a sample)",
         "| trajectory | µs per tick |",
         "|---|---:|",
     ]
-    lines += [f"| {row['trajectory']} | {row['advance_us']:.2f} |" for row in result["rows"]]
+    lines += [f"| {row['trajectory']} | {row['tick_us']:.2f} |" for row in result["rows"]]
     return "\n".join(lines)
 
 
@@ -92,7 +95,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trajectories", nargs="+", default=list(TRAJECTORIES))
     parser.add_argument("--repeats", type=int, default=30, help="samples per trajectory")
-    parser.add_argument("--ticks", type=int, default=2000, help="advance calls per sample")
+    parser.add_argument("--ticks", type=int, default=2000, help="ticks per sample")
     args = parser.parse_args(argv)
     print(format_table(run(args.trajectories, args.repeats, args.ticks)))
     return 0
