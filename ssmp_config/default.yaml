@@ -39,7 +39,7 @@ controller:
     proportional_gain: 100.0  # N·m per m/s of excess slip
     integral_gain: 400.0  # N·m/s per m/s of slip margin
     headroom: 2.0         # N·m above the last applied torque the bound may sit
-    recovery_rate: 20.0   # N·m/s, the bound climbs back this fast while the wheel grips
+    recovery_rate: 5.0    # N·m/s, the bound climbs back this fast while the wheel grips
   governor:               # feasible-speed governor: path time s with 0 ≤ ṡ ≤ 1
     enabled: true
     deceleration: 0.5     # 1/s, fastest fall of ṡ
@@ -51,6 +51,7 @@ controller:
     lookahead_s: 2.0      # s of path time scanned for turns the ground cannot take (0: off)
     lookahead_step_s: 0.05  # s of path time per look-ahead interval
     heading_tolerance: 0.5  # rad: the usage also counts |φd − φ|/this (0: off)
+    corner_yaw_acceleration: 0.5  # rad/s²: a heading jump of the path is turned through (0: off)
   ground_estimation:      # online θ = (lateral scale, c_rr) of platform.ground
     enabled: true
     lateral_gain: 0.02

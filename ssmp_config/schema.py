@@ -238,7 +238,7 @@ class TractionSection:
         float, 2.0, positive, doc="N·m the bound may sit above the torque last applied"
     )
     recovery_rate: float = setting(
-        float, 20.0, positive, doc="N·m/s the bound climbs back while the wheel grips"
+        float, 5.0, positive, doc="N·m/s the bound climbs back while the wheel grips"
     )
 
 
@@ -265,6 +265,9 @@ class GovernorSection:
     )
     heading_tolerance: float = setting(
         float, 0.5, non_negative, doc="rad: the usage also counts |φd − φ|/this (0: off)"
+    )
+    corner_yaw_acceleration: float = setting(
+        float, 0.5, non_negative, doc="rad/s²: a path heading jump is turned through (0: off)"
     )
 
 
