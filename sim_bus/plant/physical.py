@@ -324,10 +324,11 @@ class PhysicalPlant:
         applied motor torques; constraint_residual 0.0 and multipliers () (no constraint);
         dissipated_power = -(sum Fx*v_sx + Fy*v_sy + sum tau_res*w) >= 0 (W).
 
-        The scalar integrator evaluates the reference contact law (``tyre``) inline on plain
-        floats, in the same operation order (the same values), and the kinetic energy without
-        numpy (equal to ``kinetic_energy()`` to rounding); the reference integrator calls
-        ``PhysicalDynamics.contacts`` and ``kinetic_energy``.
+        The scalar integrator reads the contact values its RK4 evaluated at this state (the
+        next period's first stage: the derivative's operation order, so forces, spin torques
+        and energies equal the reference ``tyre`` law's to rounding; slips, loads and the state
+        are the same floats); the jit path evaluates that stage in Python; the reference
+        integrator calls ``PhysicalDynamics.contacts`` and ``kinetic_energy``.
         """
         if self._advance is not None:
             return self._light_truth()
