@@ -37,3 +37,17 @@ def test_scalar_period_gives_the_reference_trajectory_float_for_float(
 def test_unknown_integrator_is_refused() -> None:
     with pytest.raises(ValueError, match="integrator: must be one of"):
         IdealPlant(PlantParameters.paper(), "1234", integrator="euler")
+
+
+@pytest.mark.parametrize("constraint_set", ["1234", "124", "14", "23"])
+def test_generated_derivative_is_the_reference_derivative_on_random_states(constraint_set) -> None:
+    from sim_bus.plant.ideal_scalar import compile_derivative
+
+    plant = IdealPlant(PlantParameters.paper(), constraint_set, integrator="reference")
+    dynamics = plant._dynamics
+    derivative = compile_derivative(dynamics)
+    rng = random.Random(9)
+    for _ in range(200):
+        state = [rng.uniform(-3.0, 3.0) for _ in plant._state]
+        tau1, tau4 = rng.uniform(-40, 40), rng.uniform(-40, 40)
+        assert derivative(state, tau1, tau4) == dynamics.derivative(state, tau1, tau4)

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from sim_bus.parameters import PlantParameters
 from sim_bus.plant.body_dynamics import STATE_SIZE, TWIST, WHEEL_RATE, BodyFrameDynamics
 from sim_bus.plant.constraint_set import constraint_set_name, parse_constraint_set
-from sim_bus.plant.ideal_scalar import compile_advance
+from sim_bus.plant.ideal_scalar import compile_advance, compile_derivative
 from sim_bus.plant.integrate import rk4_step
 
 INTEGRATORS = ("scalar", "reference")
@@ -112,6 +112,7 @@ class IdealPlant:
         self._dynamics = BodyFrameDynamics(params, self._wheels, rate)
         self.integrator = integrator
         self._advance = compile_advance(self._dynamics) if integrator == "scalar" else None
+        self._derivative = compile_derivative(self._dynamics) if integrator == "scalar" else None
         self._stable_step_limit_s = self._dynamics.stable_step_limit()
         if self._max_step_s > self._stable_step_limit_s:
             raise ValueError(
@@ -252,7 +253,8 @@ class IdealPlant:
         r, vs = p.wheel_radius, surface.smoothing_velocity
         cv = surface.lateral_viscous
         torque1, torque4 = self._torque
-        rate = dynamics.derivative(s, torque1, torque4)
+        assert self._derivative is not None  # the scalar integrator's truth
+        rate = self._derivative(s, torque1, torque4)  # BodyFrameDynamics.derivative, generated
         vx, vy, omega = s[TWIST], s[TWIST + 1], s[TWIST + 2]
         w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
         rates = (w1, w2, w3, w4)

@@ -132,13 +132,37 @@ def advance_source(dynamics: BodyFrameDynamics) -> str:
     return "\n".join(lines)
 
 
-def compile_advance(dynamics: BodyFrameDynamics) -> IdealAdvance:
-    """The generated ``advance`` of ``dynamics`` (module doc)."""
+def derivative_source(dynamics: BodyFrameDynamics) -> str:
+    """The source of ``derivative(state, tau1, tau4)``: d(state)/dt as a list, the same floats
+    as ``BodyFrameDynamics.derivative`` (the plant's ``truth()`` reads the wheel accelerations
+    of the constrained wheels from it)."""
+    state = [f"s{i}" for i in range(STATE_SIZE)]
+    rates = [_rate_name("a", state, i) for i in range(STATE_SIZE)]
+    lines = [
+        "def derivative(state, tau1, tau4):",
+        f"    {', '.join(state)}, = state",
+        *_derivative_lines(dynamics, state, "a"),
+        f"    return [{', '.join(rates)}]",
+    ]
+    return "\n".join(lines)
+
+
+def _compiled(source: str, name: str) -> Any:
     namespace: dict[str, Any] = {
         "_tanh": math.tanh,
         "_cos": math.cos,
         "_sin": math.sin,
     }
-    code = compile(advance_source(dynamics), "<ssmp ideal plant: advance>", "exec")
+    code = compile(source, f"<ssmp ideal plant: {name}>", "exec")
     exec(code, namespace)  # source built only from validated parameter floats
-    return namespace["advance"]
+    return namespace[name]
+
+
+def compile_advance(dynamics: BodyFrameDynamics) -> IdealAdvance:
+    """The generated ``advance`` of ``dynamics`` (module doc)."""
+    return _compiled(advance_source(dynamics), "advance")
+
+
+def compile_derivative(dynamics: BodyFrameDynamics) -> Callable[..., list[float]]:
+    """The generated ``derivative`` of ``dynamics`` (:func:`derivative_source`)."""
+    return _compiled(derivative_source(dynamics), "derivative")
