@@ -29,7 +29,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from firmware_py.config import load_config
+from firmware_py.config import load_config, settings_of
 from ssmp_tools.simulation import run_simulation
 
 STAGES = ("supervisor", "encoder_readings", "trajectory", "recorder", "truth_log", "plant_truth")
@@ -74,7 +74,7 @@ def lockstep_state() -> dict[str, Any]:
         "output": output,
         "plant": plant,
         "truth": plant.truth(),
-        "wheel_radius": float(cfg["platform"]["wheel_radius"]),
+        "wheel_radius": settings_of(cfg).platform.wheel_radius,
     }
 
 
