@@ -13,7 +13,8 @@ numpy's: results agree to a few ulp (the tests bound them at 1e-9 relative).
 Source compiled once with :func:`compile` rather than closures over folded floats: a closure still
 has to loop over its matrices (or index tuples) at run time, while generated source lets CPython
 fold the constants into ``LOAD_CONST`` and skip the zero entries altogether — the saving this
-module exists for.  The source is kept on the result (``LawCode.source``) for inspection.
+module exists for.  :func:`~firmware_py.control.generated_tick.compile_controller` compiles it
+together with the step around it and keeps the source (``ControllerCode.source``).
 
 Two functions are generated:
 
