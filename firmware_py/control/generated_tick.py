@@ -101,8 +101,8 @@ def _sideslip_lines(controller: TrackingController) -> list[str]:
 
 
 def _usage_lines(controller: TrackingController) -> list[str]:
-    """ρ into ``usage`` from ``slip_usage`` and the torques asked ``t1, t4`` (N·m), as
-    ``TrackingController._limit_usage`` computes it."""
+    """ρ into ``usage`` from ``slip_usage``, the kinematic law's eφ and the torques asked
+    (``values[2], values[3]``, N·m), as ``TrackingController._limit_usage`` computes it."""
     cfg = controller.settings.governor
     lines = ["    usage = slip_usage"]
     if cfg.heading_tolerance > 0.0:
@@ -115,7 +115,7 @@ def _usage_lines(controller: TrackingController) -> list[str]:
         ]
     if cfg.count_torque_limit:
         lines += [
-            "    r1, r4 = abs(t1), abs(t4)",
+            "    r1, r4 = abs(values[2]), abs(values[3])",  # the torques asked, N·m
             f"    ratio = {larger('r1', 'r4')} / {_literal(controller.params.torque_limit)}",
             f"    usage = {larger('usage', 'ratio')}",
         ]
@@ -175,7 +175,7 @@ def step_source(controller: TrackingController) -> str:
     else:
         rates = ", ".join(f"nu[{WHEEL_RATE_INDEX[w]}]" for w in DRIVEN_WHEELS)
         lines += [
-            "    vx, omega = nu[0], nu[2]",
+            "    vx, omega = nu[0], nu[2]",  # m/s, rad/s (body frame)
             f"    w1, w4 = {rates}",
             "    caps = state.traction_caps",
             f"    c1, c4 = ({limit}, {limit}) if caps is None else caps",
@@ -187,7 +187,6 @@ def step_source(controller: TrackingController) -> str:
             *next_caps_lines(limiter, ("values[0]", "values[1]")),
             "    caps_next = (n1, n4)",
         ]
-    lines.append("    t1, t4 = values[2], values[3]")
     lines += _usage_lines(controller)
     layout = value_layout(controller.model.m)
     views = {name: f"flat[{name.upper()}]" for name in layout}  # slices bound at compile
