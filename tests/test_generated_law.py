@@ -367,3 +367,27 @@ def test_kinematic_gains_other_than_one_are_generated_as_literals(slip_compensat
         state_f, out_f = fast.step(state_f, measurement, desired)
         _compare(out_g, out_f)
         _compare_state(state_g, state_f)
+
+
+def test_the_general_law_reads_the_generated_laws_tuple_state() -> None:
+    """The other direction: a state made by the generated law (tuples) steps the general law
+    exactly like the same state as vectors."""
+    settings = _settings("14", (True, True, True, True, True, False))
+    fast = GeneratedTrackingController(BASE, settings)
+    general = TrackingController(BASE, settings)
+    rng = np.random.default_rng(8)
+    state = ControllerState()
+    for _ in range(3):
+        state, _ = fast.step(state, *_gentle_tick(rng))
+    as_vectors = replace(
+        state,
+        extra_ref=np.array(state.extra_ref),
+        traction_caps=np.array(state.traction_caps),
+        ground_estimate=np.array(state.ground_estimate),
+    )
+    tick = _gentle_tick(rng)
+    _, from_tuples = general.step(state, *tick)
+    _, from_vectors = general.step(as_vectors, *tick)
+    assert from_tuples.torque.tolist() == from_vectors.torque.tolist()
+    assert from_tuples.eta_error.tolist() == from_vectors.eta_error.tolist()
+    assert from_tuples.ground_estimate == from_vectors.ground_estimate

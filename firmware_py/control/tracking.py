@@ -208,12 +208,7 @@ class TrackingController:
             sideslip=sideslip,
             dynamic=command,
             traction_limited=traction_limited,
-            limit_usage=self._limit_usage(
-                slip_usage,
-                float(command.torque_unclipped[0]),
-                float(command.torque_unclipped[1]),
-                measurement.pose.phi - desired.phi,
-            ),
+            limit_usage=self._limit_usage(slip_usage, command, measurement.pose.phi - desired.phi),
             ground_estimate=None if theta is None else (float(theta[0]), float(theta[1])),
         )
         next_state = ControllerState(
@@ -251,17 +246,17 @@ class TrackingController:
         return weight * kept + (1.0 - weight) * limit
 
     def _limit_usage(
-        self, slip_usage: float, asked1: float, asked4: float, heading_error: float
+        self, slip_usage: float, command: DynamicCommand, heading_error: float
     ) -> float:
         """ρ for the governor: the slip usage, |φ − φd|/heading_tolerance (rad) if set, and
-        |τ asked|/τ_max (τ1, τ4 as the law asked them, N·m) if the governor counts it."""
+        |τ asked|/τ_max if the governor counts it."""
         cfg = self.settings.governor
         usage = slip_usage
         if cfg.heading_tolerance > 0.0:
             heading = abs(math.remainder(heading_error, 2.0 * math.pi))
             usage = max(usage, heading / cfg.heading_tolerance)
         if cfg.count_torque_limit:
-            torque = max(abs(asked1), abs(asked4)) / self.params.torque_limit
+            torque = float(np.abs(command.torque_unclipped).max()) / self.params.torque_limit
             usage = max(usage, torque)
         return usage
 
