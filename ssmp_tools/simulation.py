@@ -234,6 +234,7 @@ def run_simulation(
                 conf, clock, port=firmware_port, codec=codec, trajectory=trajectory
             )
         firmware.append(loop)
+        frame_codec = getattr(loop.io, "codec", None)  # FirmwareIO's; the direct link has none
         runtime = None
         if schedule is not None or isinstance(loop.trajectory, CommandReference):
             if not isinstance(loop.trajectory, CommandReference):
@@ -248,7 +249,7 @@ def run_simulation(
         def observe(result: TickResult) -> None:
             nonlocal rejected_before
             if recorder_telemetry is not None:
-                rejected = sum(loop.io.codec.rejections.values())
+                rejected = sum(frame_codec.rejections.values()) if frame_codec else 0
                 row = telemetry_row(result, loop, rejected - rejected_before, runtime)
                 recorder_telemetry.record(row)
                 rejected_before = rejected
