@@ -456,7 +456,7 @@ def _run_meta(cfg: Mapping[str, Any], loop: FirmwareLoop, link: str, record: Any
     }
 
 
-def rejection_counts(codec: Codec) -> dict[str, int]:
+def rejection_counts(codec: PackedCodec | Codec) -> dict[str, int]:
     """Frames the codec rejected, per reason (lower-case names), for reports."""
     return {str(reason.value).lower(): int(n) for reason, n in codec.rejections.items() if n}
 
