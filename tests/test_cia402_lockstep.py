@@ -17,11 +17,11 @@ import canopen
 import pytest
 
 from firmware_py.runtime.fault_reset import FaultResetSequence, ResetPhase
-from hal.codec import Codec
 from hal.drivers.base import DriverError, DriverFault, DriverSide, DriverState, DriverStatus
 from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402 import Cia402Driver, build_drivers, consumed_cob_ids
-from hal.frame_port import MessagePort
+from hal.frame_port import MessagePort, frame_of
+from hal.packed import PackedCodec, to_message
 from sim_bus.cia402_drive import DrivePowerState
 from sim_bus.devices.cia402_device import Cia402DriveDevice
 from ssmp_config.schema import DriversSection
@@ -33,7 +33,7 @@ HEARTBEAT_TIMEOUT_S = 0.15
 SDO_REQUEST = 0x600 + NODE_ID
 RPDO1 = 0x200 + NODE_ID
 _CHANNELS = itertools.count()
-CODEC = Codec.default()  # what the node would pass; the CiA 402 device reads raw frames
+CODEC = PackedCodec.default()  # what the node would pass; the CiA 402 device reads raw frames
 
 
 @dataclass
@@ -55,12 +55,12 @@ class Rig:
         if msg.arbitration_id == 0x080:
             self.device.on_sync(now_us)
         elif msg.arbitration_id in self.device.frame_ids(CODEC):
-            self.device.on_frame(msg, CODEC, now_us)
+            self.device.on_frame(frame_of(msg), CODEC, now_us)
         self.flush()
 
     def flush(self) -> None:
         for out in self.device.take_outgoing():
-            self.drive_bus.send(out)
+            self.drive_bus.send(to_message(out))
 
     def attach(self) -> Cia402Driver:
         network = canopen.Network()
@@ -293,9 +293,9 @@ def test_build_drivers_on_a_lockstep_bus_feeds_the_network_without_a_notifier() 
     def answer(msg: can.Message) -> None:
         for device in devices.values():
             if msg.arbitration_id in device.frame_ids(CODEC):
-                device.on_frame(msg, CODEC, 0)
+                device.on_frame(frame_of(msg), CODEC, 0)
             for out in device.take_outgoing():
-                drive_bus.send(out)
+                drive_bus.send(to_message(out))
 
     drive_bus.answer_with(answer)
     section = DriversSection(
