@@ -11,9 +11,10 @@ from collections.abc import Iterator
 import pytest
 
 from hal.bus import open_bus
-from hal.codec import Codec
 from hal.drivers.base import DriverError, DriverSide
 from hal.drivers.native import NativeDriver
+from hal.frame_port import MessagePort
+from hal.packed import PackedCodec
 from tests.test_native_driver import LIMIT_NM, FakeDrive, Host, exchange
 
 TICK_START_S = 1.0
@@ -26,9 +27,9 @@ def drive_rig() -> Iterator[tuple[Host, FakeDrive]]:
     channel = f"ssmp-item7-{uuid.uuid4().hex}"
     config = {"interface": "virtual", "channel": channel, "bitrate": 1_000_000}
     with open_bus(config) as host_bus, open_bus(config) as drive_bus:
-        codec = Codec.default()
-        driver = NativeDriver(DriverSide.LEFT, host_bus, codec, torque_limit_nm=LIMIT_NM)
-        yield Host(host_bus, codec, driver), FakeDrive(drive_bus)
+        port, codec = MessagePort(host_bus), PackedCodec.default()
+        driver = NativeDriver(DriverSide.LEFT, port, codec, torque_limit_nm=LIMIT_NM)
+        yield Host(port, codec, driver), FakeDrive(drive_bus)
 
 
 def test_item7_a_status_read_later_in_the_tick_is_fresh_enough_to_enable(
