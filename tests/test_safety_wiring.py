@@ -295,7 +295,7 @@ def test_item11_the_simulator_node_serves_on_through_a_link_down() -> None:
     from tests.test_sim_node import REALTIME_PERIOD_S, realtime
 
     with realtime() as rig:
-        bus = rig.node._bus
+        bus = rig.node._port.bus  # the python-can bus under its MessagePort
         real_recv = bus.recv
         down = {"calls": 5}
 
