@@ -56,14 +56,15 @@ def test_grass_circle_keeps_the_wheel_slip_under_half_and_tracks_to_2_cm():
     assert report["rms_position_error_m"] <= 0.02
 
 
-@pytest.mark.parametrize(("surface", "slip_bound"), [("grass", 0.5), ("ice", SPIN_OUT)])
-def test_the_square_corner_is_taken_on_the_path_not_round_a_loop(surface, slip_bound):
+@pytest.mark.parametrize("surface", ["grass", "ice"])
+def test_the_square_corner_is_taken_on_the_path_not_round_a_loop(surface):
     """The look-ahead brakes for the first heading jump (10 m + the start ramp), the heading
-    term holds the reference while the platform turns; before, it overshot by 3-4 m. On ice the
-    jump's torque step slips a wheel to 0.74 for a moment (docs/control-core.md, traction)."""
+    shaper turns the jump through and the heading term holds the reference while the platform
+    turns; before, it overshot by 3-4 m. On ice the jump's torque step slipped a wheel to 0.74
+    before the shaper and the slower traction recovery (docs/control-core.md, traction)."""
     report = _report(surface, "square", 30.0)
     _assert_safe(report)
-    assert report["max_wheel_slip"] <= slip_bound
+    assert report["max_wheel_slip"] <= 0.5
     assert report["max_contour_error_m"] < 0.5
     assert report["path_speed_ratio_min"] < 0.1
 
