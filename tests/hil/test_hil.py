@@ -806,7 +806,7 @@ def test_ctl_loads_and_starts_a_path_during_a_run_then_pauses_and_resumes_it(
     resumed = ctl(socket_path, "status")
     assert resumed["path_speed_ratio"] > 0.5, (resumed, daemon.tail())
     assert float(resumed["path_time_s"]) > float(paused["path_time_s"]) + 1.0  # type: ignore[arg-type]
-    assert resumed["state"] == "RUNNING"
+    assert resumed["state"] == "RUNNING", (resumed, daemon.tail())
     assert daemon.terminate() == 0, daemon.tail()
     assert not socket_path.exists()
 
