@@ -65,7 +65,9 @@ class TractionSettings:
     proportional_gain: float = 100.0
     integral_gain: float = 400.0
     headroom: float = 2.0
-    recovery_rate: float = 20.0  # N·m/s, the fastest the bound climbs back while gripping
+    recovery_rate: float = (
+        5.0  # N·m/s (the config's default), the fastest the bound climbs back while gripping
+    )
 
     def __post_init__(self) -> None:
         keys = ("slip_ratio_limit", "speed_floor", "integral_gain", "headroom", "recovery_rate")

@@ -273,7 +273,7 @@ class FirmwareLoop:
                 self.run_started_at = now
             governor = self.controller.governor
             if governor is not None and not getattr(self.trajectory, "retimable", True):
-                governor = None  # a real-time reference (motion commands, a mission path)
+                governor = None  # motion commands (a mission path governs itself: GovernedPath)
             if governor is None:
                 desired = self.trajectory.sample(now - self.run_started_at)
             else:
