@@ -1,12 +1,12 @@
 """HIL: the circle with ``drivers.protocol: cia402`` over real SocketCAN, against native.
 
 ``ssmp plant`` (its emulated CiA 402 drives, node ids 1 and 2) and the daemon ``ssmp run`` run
-as two processes on vcan0 from config/hil.yaml (physical plant on grass, 50 Hz), once with
-native drives and once with CiA 402 drives, each for CIRCLE_RUN_S s of RUNNING. Checked on the
-plant's truth log (tracking within 10 % of native), the daemon's structured log (no fault, no
+as two processes on vcan0 from config/hil.yaml (physical plant on grass, 50 Hz), with native
+and with CiA 402 drives, alternated, CIRCLE_REPEATS times each, each for CIRCLE_RUN_S s of
+RUNNING. Checked on the plant's truth log (mean tracking error within 10 % of native's), the daemon's structured log (no fault, no
 frame of its own CANopen traffic counted as a rejection) and the frames candump saw (SDO only
 before the first Sync; RPDO and TPDO every cycle; heartbeats). See docs/hil.md and
-docs/cia402.md. About 60 s inside tools/vcan-run.
+docs/cia402.md. About 2 min inside tools/vcan-run.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ pytestmark = pytest.mark.vcan
 
 CIRCLE_RUN_S = 20.0
 NATIVE_MARGIN = 1.10  # "as well as native": within 10 %
+CIRCLE_REPEATS = 2  # circles per protocol, alternated: the comparison is of their means
 NODE_IDS = (1, 2)  # drivers.left_node_id / right_node_id of the default config
 SYNC_ID = 0x080
 SDO_REQUESTS = frozenset(0x600 + n for n in NODE_IDS)
@@ -82,13 +83,21 @@ def run_circle(workdir: Path, channel: str, protocol: str) -> Circle:
 
 
 @pytest.fixture(scope="module")
-def circles(
+def circle_runs(
     vcan_channel: str, can_utils: None, tmp_path_factory: pytest.TempPathFactory
-) -> Iterator[dict[str, Circle]]:
-    runs = {}
-    for protocol in ("native", "cia402"):
-        runs[protocol] = run_circle(tmp_path_factory.mktemp(protocol), vcan_channel, protocol)
+) -> Iterator[dict[str, list[Circle]]]:
+    """CIRCLE_REPEATS circles per protocol, alternated native, cia402, native, …"""
+    runs: dict[str, list[Circle]] = {"native": [], "cia402": []}
+    for _ in range(CIRCLE_REPEATS):
+        for protocol, done in runs.items():
+            done.append(run_circle(tmp_path_factory.mktemp(protocol), vcan_channel, protocol))
     yield runs
+
+
+@pytest.fixture(scope="module")
+def circles(circle_runs: dict[str, list[Circle]]) -> dict[str, Circle]:
+    """The first circle of each protocol."""
+    return {protocol: runs[0] for protocol, runs in circle_runs.items()}
 
 
 def assert_clean(run: Circle, what: str) -> None:
@@ -103,23 +112,31 @@ def assert_clean(run: Circle, what: str) -> None:
 
 @pytest.mark.parametrize("protocol", ["native", "cia402"])
 def test_the_circle_runs_without_a_fault_and_ends_cleanly(
-    circles: dict[str, Circle], protocol: str
+    circle_runs: dict[str, list[Circle]], protocol: str
 ) -> None:
-    assert_clean(circles[protocol], protocol)
+    for index, run in enumerate(circle_runs[protocol]):
+        assert_clean(run, f"{protocol} run {index + 1}")
 
 
-def test_the_cia402_circle_tracks_within_10_percent_of_native(circles: dict[str, Circle]) -> None:
-    for protocol, run in circles.items():  # a faulted run stopped: nothing to compare
-        assert_clean(run, protocol)
-    native, cia402 = circles["native"], circles["cia402"]
+def test_the_cia402_circle_tracks_within_10_percent_of_native(
+    circle_runs: dict[str, list[Circle]],
+) -> None:
+    """Each protocol's settled RMS error is the mean over its CIRCLE_REPEATS runs: one
+    real-time run in the one-CPU guest varies by ~15 % on its own (0.0100–0.0117 m native on
+    the same tree), more than the 10 % the comparison allows."""
+    for protocol, runs in circle_runs.items():  # a faulted run stopped: nothing to compare
+        for index, run in enumerate(runs):
+            assert_clean(run, f"{protocol} run {index + 1}")
     travelled = {
-        p: polyline_length(np.column_stack((r.truth["x_m"], r.truth["y_m"])))
-        for p, r in circles.items()
+        p: [polyline_length(np.column_stack((r.truth["x_m"], r.truth["y_m"]))) for r in runs]
+        for p, runs in circle_runs.items()
     }
-    assert travelled["cia402"] >= (2.0 - NATIVE_MARGIN) * travelled["native"], travelled
-    native_error, cia402_error = native.settled_rms_error_m(), cia402.settled_rms_error_m()
+    assert min(travelled["cia402"]) >= (2.0 - NATIVE_MARGIN) * min(travelled["native"]), travelled
+    errors = {p: [r.settled_rms_error_m() for r in runs] for p, runs in circle_runs.items()}
+    native_error, cia402_error = (float(np.mean(errors[p])) for p in ("native", "cia402"))
     assert cia402_error <= NATIVE_MARGIN * native_error, (
-        f"settled RMS path error: cia402 {cia402_error:.4f} m, native {native_error:.4f} m"
+        f"settled RMS path error (mean of {CIRCLE_REPEATS} runs): cia402 {cia402_error:.4f} m, "
+        f"native {native_error:.4f} m; runs {errors}"
     )
 
 
