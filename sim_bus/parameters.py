@@ -8,7 +8,7 @@ never imports ``firmware_py``.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
@@ -58,14 +58,6 @@ def _vector(section: str, key: str, value: Any, length: int) -> tuple[float, ...
     return tuple(_real(section, f"{key}[{index}]", item) for index, item in enumerate(value))
 
 
-def _require(section: str, mapping: Mapping[str, Any], keys: Sequence[str]) -> None:
-    if not isinstance(mapping, Mapping):
-        raise ValueError(f"{section}: expected a mapping, got {type(mapping).__name__}")
-    for key in keys:
-        if key not in mapping or mapping[key] is None:
-            raise ValueError(f"{section}.{key}: missing (every plant parameter must be resolved)")
-
-
 @dataclass(frozen=True)
 class SurfaceParameters:
     """Wheel-ground resistance law, identical at the four contacts.
@@ -89,12 +81,6 @@ class SurfaceParameters:
             "smoothing_velocity",
             _positive("surface", "smoothing_velocity", self.smoothing_velocity),
         )
-
-    @classmethod
-    def from_config(cls, surface: Mapping[str, Any]) -> SurfaceParameters:
-        """Build from a mapping holding every key of ``SURFACE_KEYS`` (extra keys ignored)."""
-        _require("surface", surface, SURFACE_KEYS)
-        return cls(**{key: surface[key] for key in SURFACE_KEYS})
 
     @classmethod
     def paper_default(cls) -> SurfaceParameters:
@@ -193,22 +179,6 @@ class PlantParameters:
                 f"platform.yaw_inertia: {self.yaw_inertia!r} kg*m^2 about (x, y) must exceed "
                 f"chassis_mass*|com_offset|^2 = {self.yaw_inertia - centroidal_yaw_inertia!r}"
             )
-
-    @classmethod
-    def from_config(
-        cls, platform: Mapping[str, Any], surface: Mapping[str, Any]
-    ) -> PlantParameters:
-        """Build from the resolved ``platform`` and ``surface`` config mappings.
-
-        Every key of ``PLATFORM_KEYS`` / ``SURFACE_KEYS`` is required (no None); other keys are
-        ignored here (the config loader rejects unknown ones). Raises ``ValueError`` naming the
-        offending key.
-        """
-        _require("platform", platform, PLATFORM_KEYS)
-        return cls(
-            **{key: platform[key] for key in PLATFORM_KEYS},
-            surface=SurfaceParameters.from_config(surface),
-        )
 
     @classmethod
     def from_settings(cls, platform: PlatformSection, surface: GroundSection) -> PlantParameters:

@@ -93,16 +93,17 @@ def paper_config() -> tuple[dict, dict]:
     return platform, surface
 
 
-def test_from_config_matches_paper() -> None:
-    platform, surface = paper_config()
-    params = PlantParameters.from_config(platform, surface)
-    assert params == PlantParameters.paper()
+def build(platform: dict[str, object], surface: dict[str, object]) -> PlantParameters:
+    return PlantParameters(**platform, surface=SurfaceParameters(**surface))  # type: ignore[arg-type]
+
+
+def test_the_paper_values_build_the_paper_platform() -> None:
+    assert build(*paper_config()) == PlantParameters.paper()
 
 
 @pytest.mark.parametrize(
     ("section", "key", "value", "named"),
     [
-        ("platform", "chassis_mass", None, "platform.chassis_mass"),
         ("platform", "chassis_mass", -1.0, "platform.chassis_mass"),
         ("platform", "wheel_radius", "0.25", "platform.wheel_radius"),
         ("platform", "gravity", float("nan"), "platform.gravity"),
@@ -117,7 +118,6 @@ def test_from_config_matches_paper() -> None:
         ("platform", "yaw_inertia", 0.5, "platform.yaw_inertia"),
         ("platform", "torque_limit", 0.0, "platform.torque_limit"),
         ("surface", "lateral_friction_coefficient", -0.1, "surface.lateral_friction_coefficient"),
-        ("surface", "lateral_viscous", None, "surface.lateral_viscous"),
         ("surface", "smoothing_velocity", 0.0, "surface.smoothing_velocity"),
         ("surface", "rolling_resistance", float("inf"), "surface.rolling_resistance"),
     ],
@@ -126,13 +126,9 @@ def test_bad_parameters_raise_value_error_naming_the_key(
     section: str, key: str, value: object, named: str
 ) -> None:
     platform, surface = paper_config()
-    target = platform if section == "platform" else surface
-    if value is None:
-        del target[key]
-    else:
-        target[key] = value
+    (platform if section == "platform" else surface)[key] = value
     with pytest.raises(ValueError, match=named.replace("[", r"\[").replace("]", r"\]")):
-        PlantParameters.from_config(platform, surface)
+        build(platform, surface)
 
 
 @pytest.mark.parametrize("bad", ["", "15", "112", "ab", [0, 1], [1.0, 2.0], 14])
