@@ -3,10 +3,10 @@
 ``ssmp plant`` (its emulated CiA 402 drives, node ids 1 and 2) and the daemon ``ssmp run`` run
 as two processes on vcan0 from config/hil.yaml (physical plant on grass, 50 Hz), with native
 and with CiA 402 drives, alternated, CIRCLE_REPEATS times each, each for CIRCLE_RUN_S s of
-RUNNING. Checked on the plant's truth log (mean tracking error within 10 % of native's), the daemon's structured log (no fault, no
-frame of its own CANopen traffic counted as a rejection) and the frames candump saw (SDO only
-before the first Sync; RPDO and TPDO every cycle; heartbeats). See docs/hil.md and
-docs/cia402.md. About 2 min inside tools/vcan-run.
+RUNNING. Checked on the plant's truth log (mean tracking error within 10 % of native's), the
+daemon's structured log (no fault, no frame of its own CANopen traffic counted as a rejection)
+and the frames candump saw (SDO only before the first Sync; RPDO and TPDO every cycle;
+heartbeats). See docs/hil.md and docs/cia402.md. About 2 min inside tools/vcan-run.
 """
 
 from __future__ import annotations
