@@ -231,13 +231,8 @@ class PhysicalPlant:
                 substeps,
                 self._end,
             )
-            self._state = state
-            self._time += duration
-            self._applied = (applied1, applied4)
-            self._commanded = (command1, command4)
-            return
-        self._end = None
-        if self._advance is not None:
+        elif self._advance is not None:
+            self._end = None
             state, applied1, applied4 = self._advance(
                 self._state,
                 applied1,
@@ -249,26 +244,23 @@ class PhysicalPlant:
                 h,
                 substeps,
             )
-            self._state = state
-            self._time += duration
-            self._applied = (applied1, applied4)
-            self._commanded = (command1, command4)
-            return
-        derivative = self._dynamics.derivative
-        state = self._state
-        for _ in range(substeps):
-            gap1, gap4 = applied1 - command1, applied4 - command4
-            mid1, mid4 = command1 + gap1 * decay_half, command4 + gap4 * decay_half
-            end1, end4 = command1 + gap1 * decay_full, command4 + gap4 * decay_full
-            k1 = derivative(state, applied1, applied4)
-            k2 = derivative([s + half * d for s, d in zip(state, k1, strict=True)], mid1, mid4)
-            k3 = derivative([s + half * d for s, d in zip(state, k2, strict=True)], mid1, mid4)
-            k4 = derivative([s + h * d for s, d in zip(state, k3, strict=True)], end1, end4)
-            state = [
-                s + sixth * (a + 2.0 * (b + c) + d)
-                for s, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-            ]
-            applied1, applied4 = end1, end4
+        else:
+            self._end = None
+            derivative = self._dynamics.derivative
+            state = self._state
+            for _ in range(substeps):
+                gap1, gap4 = applied1 - command1, applied4 - command4
+                mid1, mid4 = command1 + gap1 * decay_half, command4 + gap4 * decay_half
+                end1, end4 = command1 + gap1 * decay_full, command4 + gap4 * decay_full
+                k1 = derivative(state, applied1, applied4)
+                k2 = derivative([s + half * d for s, d in zip(state, k1, strict=True)], mid1, mid4)
+                k3 = derivative([s + half * d for s, d in zip(state, k2, strict=True)], mid1, mid4)
+                k4 = derivative([s + h * d for s, d in zip(state, k3, strict=True)], end1, end4)
+                state = [
+                    s + sixth * (a + 2.0 * (b + c) + d)
+                    for s, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+                ]
+                applied1, applied4 = end1, end4
         self._state = state
         self._time += duration
         self._applied = (applied1, applied4)
