@@ -67,7 +67,7 @@ class Field:
     as ``section`` when one is given), 'preset-or-mapping' (one of ``choices``, or a mapping
     validated as ``section``), 'entries' (a list of mappings tagged by their ``kind`` key, each
     validated as ``variants[kind]``), 'constraint-set'. ``required``: the key must be given
-    (its dataclass default is only a placeholder)."""
+    (its dataclass default is never used: a document without it is refused)."""
 
     kind: Any
     default: Any
