@@ -19,6 +19,7 @@ from hal.frame_port import (
 )
 from hal.lockstep_bus import FrameChannel
 from hal.packed import PackedCodec, to_message
+from tests.test_native_driver import RefusingBus
 
 
 def _sync(codec: PackedCodec, counter: int = 0) -> tuple[int, bytes]:
@@ -58,18 +59,6 @@ def test_message_port_marks_extended_remote_and_error_frames_in_the_id() -> None
     assert codec.decode(*extended) is None and codec.decode(*remote) is None
     assert codec.decode(*error) is None
     assert codec.rejections == {"UNKNOWN_ID": 1, "REMOTE_OR_ERROR_FRAME": 2}
-
-
-class RefusingBus(can.BusABC):
-    def __init__(self) -> None:
-        super().__init__(channel="refusing0")
-        self.channel_info = "refusing0"
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        raise can.CanOperationError("Transmit buffer full")
-
-    def _recv_internal(self, timeout: float | None) -> tuple[None, bool]:
-        return None, False
 
 
 def test_message_port_maps_send_errors_and_checks_its_timeout() -> None:
