@@ -4,14 +4,15 @@ from __future__ import annotations
 
 import pytest
 
+from firmware_py.runtime.loop import FirmwareLoop
 from sim_bus.node import SimulatorNode
 from ssmp_tools.benchmarks import bench_plant
 
 
 def test_a_short_lockstep_run_splits_the_tick_between_simulator_and_firmware() -> None:
-    handle = SimulatorNode.handle
+    handle, run = SimulatorNode.handle, FirmwareLoop.run
     result = bench_plant.lockstep_run(0.5)
-    assert SimulatorNode.handle is handle  # the timing wrapper is removed again
+    assert SimulatorNode.handle is handle and FirmwareLoop.run is run  # the wrappers are gone
     assert result["faults"] == []
     simulator, firmware = result["simulator_side_us_per_tick"], result["firmware_side_us_per_tick"]
     assert simulator > 0.0 and firmware > 0.0
@@ -25,3 +26,9 @@ def test_a_short_lockstep_run_splits_the_tick_between_simulator_and_firmware() -
     assert result["plant"] == "physical" and cpu_sim > 0.0 and cpu_fw > 0.0
     assert (cpu_sim + cpu_fw) * 250 / 1e6 == pytest.approx(result["cpu_s"])
     assert result["real_time_factor_cpu"] == pytest.approx(0.5 / result["cpu_s"])
+    # the one-time build and the report are outside the tick loop's figures, not dropped
+    assert result["setup_and_report_s"] > 0.0
+    assert result["whole_run_wall_s"] == pytest.approx(
+        result["wall_s"] + result["setup_and_report_s"]
+    )
+    assert result["whole_run_real_time_factor_cpu"] < result["real_time_factor_cpu"]

@@ -182,14 +182,23 @@ def format_plant_period(stage: dict[str, Any]) -> str:
 
 def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
     """Wall and CPU time of a lockstep circle with the firmware in the loop, on the bus link
-    with ``plant`` (the target's: physical, 500 Hz); the simulator's share is the time spent in
-    :meth:`SimulatorNode.handle` (the node answers inside the firmware's ``send``)."""
+    with ``plant`` (the target's: physical, 500 Hz).
+
+    The per-tick figures and the real-time factors are of the tick loop
+    (:meth:`FirmwareLoop.run`, start-up ticks included); building the firmware and the
+    simulator (DBC, generated code) and summarising the record are one-time costs, reported
+    apart as ``setup_and_report_s`` (``whole_run_*``: the same run with them). The
+    simulator's share is the time spent in :meth:`SimulatorNode.handle` (the node answers
+    inside the firmware's ``send``); the firmware's is the rest of the tick loop.
+    """
+    from firmware_py.runtime.loop import FirmwareLoop
     from sim_bus.node import SimulatorNode
     from ssmp_tools import simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s, "plant": plant}})
     simulator_s = [0.0, 0.0]  # wall, CPU
-    original_handle = SimulatorNode.handle
+    loop_s = [0.0, 0.0]
+    original_handle, original_run = SimulatorNode.handle, FirmwareLoop.run
 
     def timed_handle(node: SimulatorNode, msg: Any) -> None:
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -199,34 +208,47 @@ def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
             simulator_s[0] += time.perf_counter() - start
             simulator_s[1] += time.process_time() - start_cpu
 
+    def timed_run(loop: FirmwareLoop, *args: Any, **kwargs: Any) -> Any:
+        start, start_cpu = time.perf_counter(), time.process_time()
+        try:
+            return original_run(loop, *args, **kwargs)
+        finally:
+            loop_s[0] += time.perf_counter() - start
+            loop_s[1] += time.process_time() - start_cpu
+
     SimulatorNode.handle = timed_handle  # type: ignore[method-assign]
+    FirmwareLoop.run = timed_run  # type: ignore[method-assign]
     try:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         outcome = simulation.run_simulation(cfg)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     finally:
         SimulatorNode.handle = original_handle  # type: ignore[method-assign]
+        FirmwareLoop.run = original_run  # type: ignore[method-assign]
     rate = settings_of(cfg).controller.rate_hz
     ticks = duration_s * rate
     simulator_us = simulator_s[0] / ticks * 1e6
-    firmware_us = wall / ticks * 1e6 - simulator_us
+    firmware_us = loop_s[0] / ticks * 1e6 - simulator_us
     simulator_cpu_us = simulator_s[1] / ticks * 1e6
     return {
         # CPU time: what the code costs on a machine shared with other jobs (wall time includes
         # the time they took); the split is the same as the wall-time one below
         "simulator_side_cpu_us_per_tick": simulator_cpu_us,
-        "firmware_side_cpu_us_per_tick": cpu / ticks * 1e6 - simulator_cpu_us,
-        "real_time_factor_cpu": duration_s / cpu,
+        "firmware_side_cpu_us_per_tick": loop_s[1] / ticks * 1e6 - simulator_cpu_us,
+        "real_time_factor_cpu": duration_s / loop_s[1],
         "simulator_side_us_per_tick": simulator_us,
         "firmware_side_us_per_tick": firmware_us,
         "rtf_bound_with_a_free_simulator": 1e6 / rate / firmware_us,
         "interface": "frame channel",
         "plant": plant,
         "simulated_s": duration_s,
-        "wall_s": wall,
-        "cpu_s": cpu,
-        "real_time_factor": duration_s / wall,
-        "us_per_tick_wall": wall / ticks * 1e6,
+        "wall_s": loop_s[0],
+        "cpu_s": loop_s[1],
+        "real_time_factor": duration_s / loop_s[0],
+        "us_per_tick_wall": loop_s[0] / ticks * 1e6,
+        "setup_and_report_s": wall - loop_s[0],
+        "whole_run_wall_s": wall,
+        "whole_run_real_time_factor_cpu": duration_s / cpu,
         "final_position_error_m": outcome.report["final_position_error_m"],
         "faults": outcome.report["faults"],
     }
@@ -401,6 +423,9 @@ def format_table(result: dict[str, Any]) -> str:
         f"{ls['simulator_side_cpu_us_per_tick']:.0f} µs, firmware "
         f"{ls['firmware_side_cpu_us_per_tick']:.0f} µs per tick, RTF "
         f"{ls['real_time_factor_cpu']:.1f} (targets: 60 µs, 60 µs, 15)",
+        f"  not in the figures above: building the firmware and simulator and summarising the "
+        f"record, {ls['setup_and_report_s']:.2f} s once per run (whole run: RTF "
+        f"{ls['whole_run_real_time_factor_cpu']:.1f} in CPU time)",
     ]
     lines += ["", "where the time goes (share of profiled self time):"]
     for name, share in sorted(result["profile_share"].items(), key=lambda kv: -kv[1]):
