@@ -71,3 +71,17 @@ def test_steal_time_is_read_from_proc_stat_or_reported_missing(tmp_path) -> None
     assert bench_loop.steal_s(tmp_path / "missing") is None
     stat.write_text("cpu  100 0 50\n", encoding="ascii")  # an old kernel: no steal field
     assert bench_loop.steal_s(stat) is None
+
+
+def test_the_transport_floor_times_both_sides_of_a_tick_of_frames(
+    udp_multicast_bus: Callable[[str, int], can.BusABC],
+) -> None:
+    udp_multicast_bus(bench_loop.UDP_GROUP, 43998)  # skips where multicast cannot open
+    floor = bench_loop.transport_floor(ticks=50, port=43997)
+    assert floor["frames_out"] == len(bench_loop.FIRMWARE_FRAMES_OUT) == 4
+    assert floor["frames_in"] == len(bench_loop.FIRMWARE_FRAMES_IN) == 7
+    assert floor["firmware_us_per_tick"] > 0.0 and floor["plant_us_per_tick"] > 0.0
+    table = bench_loop.format_table(
+        {"duration_s": 1.0, "runs": [], "targets": {}, "transport_floor": floor}
+    )
+    assert f"firmware {floor['firmware_us_per_tick']:.0f} µs" in table

@@ -22,7 +22,9 @@ during the run (/proc/stat; figures from runs with steal are the host's, not the
 Right after each run, in its own process and for as long, the machine's own wake-up limit is
 measured (:mod:`ssmp_tools.benchmarks.wakeup`: cyclictest when installed, else a sleep-only
 Python probe, with the run's SCHED_FIFO choice); the loop's lateness is reported as ratios to
-it and its misses beside the machine's wake-ups that came a period or more late.
+it and its misses beside the machine's wake-ups that came a period or more late. With the
+``process`` transport it also measures that transport's floor (:func:`transport_floor`): the CPU
+time a tick's frames alone cost each process, with no firmware and no plant.
 
 Run: ``ssmp bench loop [--duration S]`` (default 5 s per run; or ``python -m
 ssmp_tools.benchmarks.bench_loop --duration 5 [--transport thread|process] [--rate HZ]``).
@@ -37,6 +39,7 @@ import math
 import os
 import re
 import resource
+import statistics
 import sys
 import time
 from collections.abc import Sequence
@@ -212,6 +215,98 @@ def loop_run(
     }
 
 
+FIRMWARE_FRAMES_OUT = ("Sync", "TorqueCommandL", "TorqueCommandR", "ControllerHeartbeat")
+FIRMWARE_FRAMES_IN = (
+    "WheelEncoder1",
+    "WheelEncoder2",
+    "WheelEncoder3",
+    "WheelEncoder4",
+    "LocalizationPose",
+    "LocalizationTwist",
+    "DriverStatusL",
+)
+
+
+def transport_floor(ticks: int = 2000, port: int | None = None) -> dict[str, Any]:
+    """CPU µs per tick that only moving a tick's frames costs the firmware process on the
+    ``process`` transport (python-can ``udp_multicast``, the project's receive filters and
+    drain rule, no codec, no firmware): send :data:`FIRMWARE_FRAMES_OUT`, then drain until
+    :data:`FIRMWARE_FRAMES_IN` have arrived from a peer bus; the peer's side (send the
+    firmware's inputs, drain its outputs) is timed apart. On this transport every frame a bus
+    sends comes back to it as an echo its filters drop, so each side reads every frame of the
+    tick: the floor under the loop's compute time on this machine (SocketCAN sends no echoes
+    and reads a frame for less). Medians over ``ticks`` ticks; ``{"skipped": reason}`` where
+    multicast cannot be opened."""
+    import can
+
+    from hal.bus import recv_queued
+    from hal.codec import Codec
+    from sim_bus.node import SIMULATED_NODES
+
+    codec = Codec.default()
+    port = port if port is not None else UDP_PORT_BASE + 500 + os.getpid() % 400
+
+    def frames(names: Sequence[str]) -> list[can.Message]:
+        return [
+            can.Message(arbitration_id=codec.frame(n).frame_id, data=bytes(8), is_extended_id=False)
+            for n in names
+        ]
+
+    def open_side(own: Sequence[str]) -> can.BusABC:
+        return can.Bus(
+            interface="udp_multicast",
+            channel=UDP_GROUP,
+            port=port,
+            fd=False,
+            can_filters=codec.can_filters(own),
+        )
+
+    try:
+        firmware, peer = open_side(("Controller",)), open_side(SIMULATED_NODES)
+    except (can.CanInitializationError, OSError) as exc:
+        return {"skipped": f"udp_multicast unavailable here: {exc}"}
+    out, inputs = frames(FIRMWARE_FRAMES_OUT), frames(FIRMWARE_FRAMES_IN)
+
+    def send_all(bus: can.BusABC, sent: list[can.Message]) -> float:
+        start = time.thread_time()
+        for msg in sent:
+            bus.send(msg)
+        return time.thread_time() - start
+
+    def drain(bus: can.BusABC, count: int) -> float:
+        start = time.thread_time()
+        got = 0
+        deadline = time.monotonic() + 0.5
+        while got < count and time.monotonic() < deadline:
+            if recv_queued(bus, 0.01) is not None:
+                got += 1
+        while recv_queued(bus, 0.0) is not None:  # stray frames (none expected)
+            pass
+        return time.thread_time() - start
+
+    firmware_s: list[float] = []
+    peer_s: list[float] = []
+    try:
+        for _ in range(ticks):
+            fw = send_all(firmware, out)
+            pe = send_all(peer, inputs)
+            fw += drain(firmware, len(inputs))
+            pe += drain(peer, len(out))
+            firmware_s.append(fw)
+            peer_s.append(pe)
+    finally:
+        firmware.shutdown()
+        peer.shutdown()
+    return {
+        "transport": "process (udp_multicast)",
+        "frames_out": len(out),
+        "frames_in": len(inputs),
+        "firmware_us_per_tick": statistics.median(firmware_s) * 1e6,
+        "plant_us_per_tick": statistics.median(peer_s) * 1e6,
+        "ticks": ticks,
+    }
+
+
 def _against_machine(
     lateness: dict[str, float], misses: int, machine: wakeup.WakeupProfile | None
 ) -> dict[str, float] | None:
@@ -254,6 +349,7 @@ def run(
         "duration_s": duration_s,
         "runs": runs,
         "targets": {str(k): v for k, v in TARGETS.items()},
+        "transport_floor": transport_floor() if "process" in transports else None,
     }
 
 
@@ -297,6 +393,14 @@ def format_table(result: dict[str, Any]) -> str:
         "the machine's p99.9, misses <= the machine's wake-ups a period late (same run); "
         "500 Hz: misses <= the machine's"
     )
+    floor = result.get("transport_floor")
+    if floor is not None and not floor.get("skipped"):
+        lines.append(
+            f"floor of the process transport (frames only, {floor['frames_out']} out + "
+            f"{floor['frames_in']} in per tick, no firmware): firmware "
+            f"{floor['firmware_us_per_tick']:.0f} µs, plant {floor['plant_us_per_tick']:.0f} µs "
+            "CPU per tick (median); the compute figures above include it"
+        )
     return "\n".join(lines)
 
 
