@@ -39,7 +39,7 @@ from firmware_py.runtime.mission_server import MissionServer, MissionSocketError
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
 from firmware_py.runtime.supervisor import State
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
-from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, TelemetryWriter, config_digest
+from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, config_digest, open_telemetry
 from firmware_py.runtime.telemetry_rows import telemetry_row
 from hal.clock import RealClock
 from hal.codec import Codec
@@ -119,7 +119,7 @@ def run_daemon(
             loop = build_firmware(
                 settings, clock, bus=bus, codec=codec, timestamps=KernelTimestamps(clock.now)
             )
-            return _serve(settings, config_path, loop, codec, signals, notifier, section)
+            return _serve(settings, config_path, loop, signals, notifier, section)
     except (HalError, OSError) as exc:
         event(
             logging.ERROR,
@@ -139,7 +139,6 @@ def _serve(
     settings: Settings,
     config_path: Path | None,
     loop: FirmwareLoop,
-    codec: Codec,
     signals: Signals,
     notifier: Notifier,
     section: BusSection,
@@ -150,16 +149,10 @@ def _serve(
     # to the control thread within LOOP_GIL_SWITCH_S instead of CPython's default 5 ms, so a
     # busy socket or writer cannot hold a tick past its deadline
     sys.setswitchinterval(LOOP_GIL_SWITCH_S)
-    telemetry_path = settings.runtime.telemetry.path
-    telemetry = (
-        TelemetryWriter(
-            telemetry_path,
-            FULL_COLUMN_NAMES,
-            decimation=settings.runtime.telemetry.decimation,
-            metadata={"config_sha256": config_digest(settings), "bus": section.channel},
-        )
-        if telemetry_path
-        else None
+    telemetry = open_telemetry(
+        settings.runtime.telemetry,
+        FULL_COLUMN_NAMES,
+        metadata={"config_sha256": config_digest(settings), "bus": section.channel},
     )
     mission_section = settings.runtime.mission
     mailbox = MissionMailbox() if mission_section.socket_path else None
@@ -270,7 +263,7 @@ def _serve(
             event(
                 logging.INFO,
                 "telemetry",
-                path=telemetry_path,
+                path=settings.runtime.telemetry.path,
                 rows=stats.rows_written,
                 dropped=stats.dropped,
             )

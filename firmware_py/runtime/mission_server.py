@@ -59,7 +59,9 @@ class MissionSocketError(OSError):
 
 @dataclass(frozen=True)
 class ServerLimits:
-    """Per-connection limits of the mission socket (runtime.mission)."""
+    """Per-connection limits of the mission socket (runtime.mission, validated there: all > 0).
+
+    Times in s, sizes in bytes; ``max_output_bytes`` is not configurable."""
 
     max_clients: int = 8
     max_line_bytes: int = 65536
@@ -68,20 +70,6 @@ class ServerLimits:
     max_requests_per_s: float = 50.0
     max_pending: int = 4
     max_output_bytes: int = 1 << 20
-
-    def __post_init__(self) -> None:
-        for name in (
-            "max_clients",
-            "max_line_bytes",
-            "idle_timeout_s",
-            "reply_timeout_s",
-            "max_requests_per_s",
-            "max_pending",
-            "max_output_bytes",
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
-                raise ValueError(f"runtime.mission.{name} must be > 0, got {value!r}")
 
 
 @dataclass

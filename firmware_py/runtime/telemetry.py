@@ -30,12 +30,12 @@ import os
 import re
 import threading
 import time
-from collections import deque
+from collections import deque, namedtuple
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol, TextIO
+from typing import Any, Protocol, TextIO
 
 import numpy as np
 
@@ -110,47 +110,9 @@ KNOWN_COLUMNS: dict[str, ColumnSpec] = {**LOOP_COLUMNS, **EXTRA_COLUMNS}
 _NAN = float("nan")
 
 
-class TelemetryRow(NamedTuple):
-    """One tick, every known column by name (SI units as in :data:`KNOWN_COLUMNS`).
-
-    Build it with keywords; the extra columns default to NaN (not measured).
-    """
-
-    t_s: float
-    state: float
-    x_m: float
-    y_m: float
-    phi_rad: float
-    xd_m: float
-    yd_m: float
-    phid_rad: float
-    ex_m: float
-    ey_m: float
-    ephi_rad: float
-    tau1_nm: float
-    tau4_nm: float
-    saturated: float
-    eta1: float
-    eta2: float
-    eta3: float
-    eta_err_max: float
-    slip_estimate_m_s: float
-    lateness_s: float
-    compute_s: float
-    frames_in: float
-    frames_out: float
-    rejected: float
-    fault_reason: float = _NAN
-    vd_m_s: float = _NAN
-    omegad_rad_s: float = _NAN
-    omega1_rad_s: float = _NAN
-    omega2_rad_s: float = _NAN
-    omega3_rad_s: float = _NAN
-    omega4_rad_s: float = _NAN
-    command_state: float = _NAN
-    command_clipped: float = _NAN
-    path_speed_ratio: float = _NAN
-
+TelemetryRow = namedtuple("TelemetryRow", KNOWN_COLUMNS, defaults=(_NAN,) * len(EXTRA_COLUMNS))
+TelemetryRow.__doc__ = """One tick, every known column by name, in :data:`KNOWN_COLUMNS` order (SI
+units as stated there). Build it with keywords; the extra columns default to NaN (not measured)."""
 
 FULL_COLUMN_NAMES: tuple[str, ...] = TelemetryRow._fields
 
@@ -232,9 +194,9 @@ def _header(
 
 
 class _Sink(Protocol):
-    """Where the writer thread puts rows: the CSV text file or the MCAP file."""
+    """Where the writer thread puts rows: the CSV text file or the MCAP file (``McapSink``)."""
 
-    def write_rows(self, rows: Sequence[tuple[Any, ...]], first_row: int) -> None: ...
+    def write_rows(self, rows: Sequence[tuple[Any, ...]]) -> None: ...
 
     def flush(self) -> None: ...
 
@@ -244,21 +206,13 @@ class _Sink(Protocol):
 class _CsvSink:
     """Rows as CSV lines (shortest round-trip repr of each float) on a text stream."""
 
-    def __init__(self, stream: TextIO, columns: Sequence[str]) -> None:
+    def __init__(self, stream: TextIO, width: int) -> None:
         self.stream = stream
-        self.columns = tuple(columns)
-        self._row_format = ",".join(["%r"] * len(self.columns)) + "\n"
+        self._row_format = ",".join(["%r"] * width) + "\n"
 
-    def write_rows(self, rows: Sequence[tuple[Any, ...]], first_row: int) -> None:
-        text = "".join([self._format(row, first_row + k) for k, row in enumerate(rows)])
-        self.stream.write(text)
-
-    def _format(self, row: tuple[Any, ...], number: int) -> str:
-        try:
-            return self._row_format % tuple(map(float, row))
-        except (TypeError, ValueError):
-            _raise_not_a_number(self.columns, row, number)
-            raise
+    def write_rows(self, rows: Sequence[tuple[Any, ...]]) -> None:
+        row_format = self._row_format
+        self.stream.write("".join([row_format % tuple(map(float, row)) for row in rows]))
 
     def flush(self) -> None:
         self.stream.flush()
@@ -267,36 +221,17 @@ class _CsvSink:
         self.stream.close()
 
 
-class _McapRows:
-    """The MCAP sink with the same number check as the CSV one."""
-
-    def __init__(self, sink: Any, columns: Sequence[str]) -> None:
-        self.sink = sink
-        self.columns = tuple(columns)
-
-    def write_rows(self, rows: Sequence[tuple[Any, ...]], first_row: int) -> None:
-        try:
-            self.sink.write_rows(rows)
-        except (TypeError, ValueError):
-            for k, row in enumerate(rows):
-                _raise_not_a_number(self.columns, row, first_row + k)
-            raise
-
-    def flush(self) -> None:
-        self.sink.flush()
-
-    def close(self) -> None:
-        self.sink.close()
-
-
-def _raise_not_a_number(columns: Sequence[str], row: tuple[Any, ...], number: int) -> None:
-    for name, value in zip(columns, row, strict=True):
-        try:
-            float(value)
-        except (TypeError, ValueError):
-            raise TelemetryError(
-                f"row {number}: column {name!r} value {value!r} is not a number"
-            ) from None
+def _first_non_number(
+    columns: Sequence[str], rows: Sequence[tuple[Any, ...]], first_row: int
+) -> str | None:
+    """``row N: column 'NAME' value V is not a number`` for the first such value, else None."""
+    for number, row in enumerate(rows, first_row):
+        for name, value in zip(columns, row, strict=True):
+            try:
+                float(value)
+            except (TypeError, ValueError):
+                return f"row {number}: column {name!r} value {value!r} is not a number"
+    return None
 
 
 @dataclass(frozen=True, slots=True)
@@ -398,7 +333,7 @@ class TelemetryWriter:
                 fields.update({str(k): str(v) for k, v in metadata.items()})
                 sink = McapSink(self.path, self.columns, specs, started=started, header=fields)
                 sink.flush()
-                return _McapRows(sink, self.columns)
+                return sink
             stream = opener(self.path)
         except OSError as exc:
             raise TelemetryError(
@@ -412,7 +347,7 @@ class TelemetryWriter:
             raise TelemetryError(
                 f"telemetry path {self.path}: cannot write: {exc.strerror or exc}"
             ) from None
-        return _CsvSink(stream, self.columns)
+        return _CsvSink(stream, len(self.columns))
 
     # -- the loop's side ---------------------------------------------------------------------
     def record(self, tick_values: TelemetryRow | Mapping[str, float] | Sequence[float]) -> None:
@@ -504,9 +439,10 @@ class TelemetryWriter:
                 except IndexError:
                     break
             try:
-                self._sink.write_rows(rows, self._rows_written + 1)
+                self._sink.write_rows(rows)
             except Exception as exc:  # the thread must not die silently: report and stop
-                self._fail(str(exc), len(rows))
+                bad = _first_non_number(self.columns, rows, self._rows_written + 1)
+                self._fail(bad or str(exc), len(rows))
                 return
             self._rows_written += len(rows)
             wrote = True
