@@ -11,7 +11,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -85,36 +84,6 @@ def test_abstract_namespace_socket(abstract_receiver) -> None:
     notifier.close()
 
 
-def test_reloading_sends_monotonic_usec(receiver) -> None:
-    sock, path = receiver
-    notifier = Notifier.from_environment({"NOTIFY_SOCKET": path}, monotonic_usec=lambda: 123456789)
-    assert notifier.reloading(status="reloading config")
-    assert lines(sock) == ["RELOADING=1", "MONOTONIC_USEC=123456789", "STATUS=reloading config"]
-    notifier.close()
-
-
-def test_reloading_timestamp_is_clock_monotonic_in_microseconds(receiver) -> None:
-    sock, path = receiver
-    notifier = Notifier.from_environment({"NOTIFY_SOCKET": path})
-    before = time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000
-    notifier.reloading()
-    after = time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000
-    received = dict(line.split("=", 1) for line in lines(sock))
-    assert received["RELOADING"] == "1"
-    assert before <= int(received["MONOTONIC_USEC"]) <= after
-    notifier.close()
-
-
-def test_extend_timeout_in_microseconds(receiver) -> None:
-    sock, path = receiver
-    notifier = Notifier.from_environment({"NOTIFY_SOCKET": path})
-    assert notifier.extend_timeout(2.5)
-    assert lines(sock) == ["EXTEND_TIMEOUT_USEC=2500000"]
-    with pytest.raises(ValueError, match="seconds must be > 0"):
-        notifier.extend_timeout(0.0)
-    notifier.close()
-
-
 def test_a_newline_in_a_status_cannot_inject_an_assignment(receiver) -> None:
     sock, path = receiver
     notifier = Notifier.from_environment({"NOTIFY_SOCKET": path})
@@ -135,10 +104,8 @@ def test_unset_notify_socket_makes_every_call_a_no_op() -> None:
             notifier.watchdog(),
             notifier.stopping(),
             notifier.status("x"),
-            notifier.reloading(),
-            notifier.extend_timeout(1.0),
         ]
-        assert results == [False] * 6
+        assert results == [False] * 4
         assert notifier.sent == 0 and notifier.send_errors == 0
 
 

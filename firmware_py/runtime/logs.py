@@ -29,29 +29,22 @@ class LogConfigError(ValueError):
     """Bad logging set-up (the message names the level or variable)."""
 
 
+_PRIORITIES = ((logging.CRITICAL, 2), (logging.ERROR, 3), (logging.WARNING, 4), (logging.INFO, 6))
+
+
 def syslog_priority(levelno: int) -> int:
     """The sd-daemon(3) / syslog priority for a logging level: 2 crit ... 7 debug."""
-    if levelno >= logging.CRITICAL:
-        return 2
-    if levelno >= logging.ERROR:
-        return 3
-    if levelno >= logging.WARNING:
-        return 4
-    if levelno >= logging.INFO:
-        return 6
-    return 7
+    return next((priority for level, priority in _PRIORITIES if levelno >= level), 7)
 
 
 def parse_level(level: int | str) -> int:
     """A logging level from a number or a name (any case); raises :class:`LogConfigError`."""
-    if isinstance(level, bool):
-        raise LogConfigError(f"log level {level!r}: expected one of {', '.join(LEVELS)}")
-    if isinstance(level, int):
+    if isinstance(level, int) and not isinstance(level, bool):
         if level < 0:
             raise LogConfigError(f"log level {level!r}: must be >= 0")
         return level
     if isinstance(level, str) and level.upper() in LEVELS:
-        return int(logging.getLevelName(level.upper()))
+        return logging.getLevelNamesMapping()[level.upper()]
     raise LogConfigError(f"log level {level!r}: expected one of {', '.join(LEVELS)}")
 
 
@@ -196,8 +189,6 @@ def log_event(logger: logging.Logger, level: int | str, event: str, /, **fields:
 
     Cheap when the level is disabled; the record points at the caller's line.
     """
-    levelno = level if isinstance(level, int) and not isinstance(level, bool) else None
-    if levelno is None:
-        levelno = parse_level(level)
+    levelno = level if type(level) is int else parse_level(level)
     if logger.isEnabledFor(levelno):
         logger.log(levelno, event, extra={FIELDS_ATTR: fields}, stacklevel=2)

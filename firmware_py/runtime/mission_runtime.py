@@ -52,6 +52,7 @@ from firmware_py.trajectory import (
     TrajectoryError,
     TrajectorySample,
 )
+from firmware_py.trajectory.base import new_sample
 
 if TYPE_CHECKING:
     from firmware_py.runtime.loop import FirmwareLoop
@@ -112,17 +113,8 @@ class ActiveReference:
         return self.source.admissible()
 
     def sample(self, t: float) -> TrajectorySample:
-        local = self.source.sample(max(0.0, t - self.offset_s))
-        return TrajectorySample(
-            t=t,
-            x=local.x,
-            y=local.y,
-            phi=local.phi,
-            v=local.v,
-            omega=local.omega,
-            v_dot=local.v_dot,
-            omega_dot=local.omega_dot,
-        )
+        s = self.source.sample(max(0.0, t - self.offset_s))
+        return new_sample(t, s.x, s.y, s.phi, s.v, s.omega, s.v_dot, s.omega_dot)
 
     def switch(self, source: Trajectory, t: float, offset_s: float | None = None) -> None:
         """Follow ``source`` from run time ``t`` (s); its own time is ``t - offset_s``
@@ -173,17 +165,8 @@ class GovernedPath(PausablePath):
     def sample(self, t: float) -> TrajectorySample:
         """The desired state at ``t`` (s of this path's own time, >= the last time fed in)."""
         self._advance(t)
-        sample = self.governor.desired(self.base, self._governed, self._rate.value, self._rate.rate)
-        return TrajectorySample(
-            t=self._t,
-            x=sample.x,
-            y=sample.y,
-            phi=sample.phi,
-            v=sample.v,
-            omega=sample.omega,
-            v_dot=sample.v_dot,
-            omega_dot=sample.omega_dot,
-        )
+        s = self.governor.desired(self.base, self._governed, self._rate.value, self._rate.rate)
+        return new_sample(self._t, s.x, s.y, s.phi, s.v, s.omega, s.v_dot, s.omega_dot)
 
     def govern(self, usage: float) -> None:
         """One governor period on the controller's limit usage ρ of this tick (see

@@ -19,7 +19,6 @@ from __future__ import annotations
 import logging
 import os
 import socket
-import time
 from collections.abc import Callable, Mapping
 
 log = logging.getLogger(__name__)
@@ -65,10 +64,6 @@ def _one_line(text: str) -> str:
     return text.replace("\r", " ").replace("\n", " ")
 
 
-def _monotonic_usec() -> int:
-    return time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000
-
-
 class Notifier:
     """Sends sd_notify messages to ``address``; every method is a no-op when it is ``None``.
 
@@ -81,13 +76,11 @@ class Notifier:
         address: str | bytes | None,
         *,
         socket_factory: SocketFactory = _datagram_socket,
-        monotonic_usec: Callable[[], int] = _monotonic_usec,
     ) -> None:
         self.address = address
         self.sent = 0
         self.send_errors = 0
         self.last_error: OSError | None = None
-        self._monotonic_usec = monotonic_usec
         self._socket: socket.socket | None = None
         self._failing = False
         if address is not None:
@@ -102,7 +95,6 @@ class Notifier:
         env: Mapping[str, str] = os.environ,
         *,
         socket_factory: SocketFactory = _datagram_socket,
-        monotonic_usec: Callable[[], int] = _monotonic_usec,
     ) -> Notifier:
         """A notifier for ``env['NOTIFY_SOCKET']``, disabled when the variable is unset or empty.
 
@@ -110,7 +102,7 @@ class Notifier:
         """
         value = env.get(NOTIFY_SOCKET_VAR, "")
         address = notify_address(value) if value else None
-        return cls(address, socket_factory=socket_factory, monotonic_usec=monotonic_usec)
+        return cls(address, socket_factory=socket_factory)
 
     @property
     def enabled(self) -> bool:
@@ -118,7 +110,7 @@ class Notifier:
 
     # -- the messages the daemon sends ---------------------------------------------------------
     def ready(self, status: str | None = None) -> bool:
-        """Start-up finished (Type=notify leaves 'activating'); also ends a reload."""
+        """Start-up finished (Type=notify leaves 'activating')."""
         return self.notify(READY="1", STATUS=status)
 
     def watchdog(self) -> bool:
@@ -132,19 +124,6 @@ class Notifier:
     def status(self, text: str) -> bool:
         """Free-form one-line status shown by ``systemctl status``."""
         return self.notify(STATUS=text)
-
-    def reloading(self, status: str | None = None) -> bool:
-        """A reload has begun: ``RELOADING=1`` with ``MONOTONIC_USEC`` (CLOCK_MONOTONIC, µs).
-
-        systemd >= 253 (Type=notify-reload) needs the timestamp; send :meth:`ready` when done.
-        """
-        return self.notify(RELOADING="1", MONOTONIC_USEC=str(self._monotonic_usec()), STATUS=status)
-
-    def extend_timeout(self, seconds: float) -> bool:
-        """Ask for ``seconds`` more before the current start/stop timeout (EXTEND_TIMEOUT_USEC)."""
-        if not seconds > 0:
-            raise ValueError(f"extend_timeout: seconds must be > 0, got {seconds!r}")
-        return self.notify(EXTEND_TIMEOUT_USEC=str(round(seconds * 1e6)))
 
     # -- transport -----------------------------------------------------------------------------
     def notify(self, **assignments: str | None) -> bool:
