@@ -21,11 +21,11 @@ from firmware_py.runtime.realtime import (
     NoGcInLoop,
     OsCalls,
     RealtimeConfigError,
-    RealtimeRequest,
     RealtimeRequirementError,
     apply_realtime,
     freeze_gc,
     libc_mlockall,
+    requested_settings,
     thaw_gc,
 )
 from ssmp_config.schema import RealtimeSection
@@ -342,6 +342,11 @@ def test_malformed_sections_are_one_line_errors(bad: dict[str, Any], message: st
 
 def test_the_vehicle_config_requests_all_four_settings() -> None:
     cfg = load_config(VEHICLE)
-    request = RealtimeRequest.from_settings(settings_of(cfg).runtime.realtime)
-    assert request.requested == ("sched_fifo_priority", "mlockall", "cpu_affinity", "gc_freeze")
-    assert request.cpu_affinity == (1,)
+    section = settings_of(cfg).runtime.realtime
+    assert requested_settings(section) == (
+        "sched_fifo_priority",
+        "mlockall",
+        "cpu_affinity",
+        "gc_freeze",
+    )
+    assert section.cpu_affinity == (1,)

@@ -24,7 +24,7 @@ import os
 import resource
 import time
 from collections.abc import Callable, Collection, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from ssmp_config.schema import RealtimeSection
@@ -86,36 +86,15 @@ class OsCalls:
     getrlimit: Callable[[int], tuple[int, int]] = resource.getrlimit
 
 
-@dataclass(frozen=True, slots=True)
-class RealtimeRequest:
-    """A validated ``runtime.realtime`` section (None / False: not requested)."""
-
-    sched_fifo_priority: int | None = None
-    mlockall: bool = False
-    cpu_affinity: tuple[int, ...] | None = None
-    gc_freeze: bool = False
-
-    @classmethod
-    def from_settings(cls, section: RealtimeSection) -> RealtimeRequest:
-        """From the typed, validated section (no checks again; CPUs sorted, duplicates gone)."""
-        cpus = section.cpu_affinity
-        return cls(
-            sched_fifo_priority=section.sched_fifo_priority,
-            mlockall=section.mlockall,
-            cpu_affinity=None if cpus is None else tuple(sorted(set(cpus))),
-            gc_freeze=section.gc_freeze,
-        )
-
-    @property
-    def requested(self) -> tuple[str, ...]:
-        """Config keys of the settings asked for, in the order they are applied."""
-        asked = {
-            "sched_fifo_priority": self.sched_fifo_priority is not None,
-            "mlockall": self.mlockall,
-            "cpu_affinity": self.cpu_affinity is not None,
-            "gc_freeze": self.gc_freeze,
-        }
-        return tuple(name for name in SETTINGS if asked[name])
+def requested_settings(section: RealtimeSection) -> tuple[str, ...]:
+    """Config keys of the settings ``section`` asks for (None / False: not), in SETTINGS order."""
+    asked = {
+        "sched_fifo_priority": section.sched_fifo_priority is not None,
+        "mlockall": section.mlockall,
+        "cpu_affinity": section.cpu_affinity is not None,
+        "gc_freeze": section.gc_freeze,
+    }
+    return tuple(name for name in SETTINGS if asked[name])
 
 
 def apply_realtime(
@@ -130,10 +109,10 @@ def apply_realtime(
     ``required``: True (every requested setting) or a collection of config keys.  If any required
     setting was not applied, :class:`RealtimeRequirementError` is raised after all were tried.
     """
-    request = RealtimeRequest.from_settings(section)
+    requested = requested_settings(section)
     calls = os_calls or OsCalls()
     if isinstance(required, bool):
-        must = set(request.requested) if required else set()
+        must = set(requested) if required else set()
     else:
         must = set(required)
         unknown = sorted(must - set(SETTINGS))
@@ -143,18 +122,18 @@ def apply_realtime(
                 f"(known: {', '.join(SETTINGS)})"
             )
     results: list[RealtimeResult] = []
-    for name in request.requested:
+    for name in requested:
         if name == "sched_fifo_priority":
-            assert request.sched_fifo_priority is not None
-            outcome = set_sched_fifo(request.sched_fifo_priority, calls)
+            assert section.sched_fifo_priority is not None
+            outcome = set_sched_fifo(section.sched_fifo_priority, calls)
         elif name == "mlockall":
             outcome = lock_memory(calls)
         elif name == "cpu_affinity":
-            assert request.cpu_affinity is not None
-            outcome = set_cpu_affinity(request.cpu_affinity, calls)
+            assert section.cpu_affinity is not None
+            outcome = set_cpu_affinity(section.cpu_affinity, calls)
         else:
             outcome = freeze_gc()
-        results.append(RealtimeResult(outcome.name, outcome.applied, outcome.message, name in must))
+        results.append(replace(outcome, required=name in must))
     if any(r.required and not r.applied for r in results):
         raise RealtimeRequirementError(results)
     return results

@@ -116,23 +116,13 @@ def _json_number(value: float) -> str:
     return repr(value) if math.isfinite(value) else "null"
 
 
-def _template(fields: Sequence[str]) -> str:
-    """A %-format string of one message: ``{"t_s":%s,"state":%s,"state_name":%s,...}``."""
-    parts = []
-    for name in fields:
-        parts.append(f'"{name}":%s')
-        if name in NAMED_CODES:
-            parts.append(f'"{name}_name":%s')
-    return "{" + ",".join(parts) + "}"
-
-
 def _schema(title: str, columns: Sequence[str], specs: Mapping[str, ColumnInfo]) -> bytes:
     properties: dict[str, Any] = {}
     for name in columns:
         spec = specs[name]
         described = f"{spec.meaning} [{spec.unit}]" if spec.meaning else f"[{spec.unit}]"
         properties[name] = {"type": ["number", "null"], "description": described}
-        if name in ("state", "fault_reason"):
+        if name in NAMED_CODES:
             properties[f"{name}_name"] = {"type": ["string", "null"]}
     schema = {"title": title, "type": "object", "properties": properties}
     return json.dumps(schema).encode()
@@ -165,11 +155,12 @@ class McapSink:
                 self._channels.append(
                     self._register(channel.topic, channel.title, present, index, specs)
                 )
-        self._fault_channel: _ChannelPlan | None = None
+        self._with_fault = self._channels  # the plans of a tick on which the state changed
         self._state_index = index.get("state")
         if self._state_index is not None:
             present = tuple(name for name in FAULT_COLUMNS if name in index)
-            self._fault_channel = self._register(FAULT_TOPIC, "ssmp.Fault", present, index, specs)
+            fault = self._register(FAULT_TOPIC, "ssmp.Fault", present, index, specs)
+            self._with_fault = [*self._channels, fault]
         self._start_ns = int(started.timestamp() * 1e9)
         self._t0: float | None = None
         self._last_ns = self._start_ns
@@ -183,18 +174,20 @@ class McapSink:
             log_ns = self._log_time(values)
             texts = [_json_number(v) for v in values]
             self._sequence += 1
-            for channel_id, template, picks in self._channels:
+            plans = self._with_fault if self._state_changed(values) else self._channels
+            for channel_id, template, picks in plans:
                 data = template % tuple([self._text(texts, values, i, named) for i, named in picks])
                 add(channel_id, log_ns, data.encode(), log_ns, self._sequence)
-            if self._fault_channel is not None and self._state_index is not None:
-                state = values[self._state_index]
-                if state != self._last_state and not (
-                    math.isnan(state) and self._last_state is not None
-                ):
-                    self._last_state = state
-                    channel_id, template, picks = self._fault_channel
-                    data = template % tuple([self._text(texts, values, i, n) for i, n in picks])
-                    add(channel_id, log_ns, data.encode(), log_ns, self._sequence)
+
+    def _state_changed(self, values: Sequence[float]) -> bool:
+        """True on the first tick and on each change of the state (NaN after a state is none)."""
+        if self._state_index is None:
+            return False
+        state = values[self._state_index]
+        if state == self._last_state or (math.isnan(state) and self._last_state is not None):
+            return False
+        self._last_state = state
+        return True
 
     @staticmethod
     def _text(
@@ -229,12 +222,16 @@ class McapSink:
             title, "jsonschema", _schema(title, present, specs)
         )
         channel_id = self._writer.register_channel(topic, "json", schema_id)
+        # the message is a %-format string: {"t_s":%s,"state":%s,"state_name":%s,...}
+        slots: list[str] = []
         picks: list[tuple[int, dict[float, str] | None]] = []
         for name in present:
+            slots.append(f'"{name}":%s')
             picks.append((index[name], None))
             if name in NAMED_CODES:
+                slots.append(f'"{name}_name":%s')
                 picks.append((index[name], NAMED_CODES[name]))
-        return channel_id, _template(present), tuple(picks)
+        return channel_id, "{" + ",".join(slots) + "}", tuple(picks)
 
     def flush(self) -> None:
         self._stream.flush()
