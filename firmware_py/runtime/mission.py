@@ -213,11 +213,8 @@ class Mission:
         if verb == "load":
             if phase in (MissionPhase.ACTIVE, MissionPhase.PAUSED):
                 return _reject(f"load: a mission is {phase}; stop it first")
-            self.phase, self.trajectory, self.source = (
-                MissionPhase.LOADED,
-                command.trajectory,
-                command.source,
-            )
+            self.phase = MissionPhase.LOADED
+            self.trajectory, self.source = command.trajectory, command.source
             return Decision(True, Effect.USE_TRAJECTORY, trajectory=command.trajectory)
         if verb == "start":
             if phase is not MissionPhase.LOADED:
