@@ -188,6 +188,10 @@ class CommandCounters:
     ignored: int = 0
     rejected: int = 0
 
+    def count(self, verdict: CommandVerdict) -> None:
+        """One more command with ``verdict`` (each counter is named as its verdict's value)."""
+        setattr(self, verdict.value, getattr(self, verdict.value) + 1)
+
 
 class MissionRuntime:
     """The tick hook of one loop (see the module docstring)."""
@@ -247,14 +251,7 @@ class MissionRuntime:
             verdict = self.commands.command(max(0.0, t), command, running=running)
         except TrajectoryError:  # a time the reference cannot take: refused, never a crash
             verdict = CommandVerdict.REJECTED
-        if verdict is CommandVerdict.IGNORED:
-            self.counters.ignored += 1
-        elif verdict is CommandVerdict.REJECTED:
-            self.counters.rejected += 1
-        elif verdict is CommandVerdict.CLIPPED:
-            self.counters.clipped += 1
-        else:
-            self.counters.accepted += 1
+        self.counters.count(verdict)
         if verdict in (CommandVerdict.ACCEPTED, CommandVerdict.CLIPPED):
             self.last_command_clipped = verdict is CommandVerdict.CLIPPED
 
@@ -276,7 +273,7 @@ class MissionRuntime:
         if state is State.RUNNING and output is not None and isinstance(source, GovernedPath):
             source.govern(output.limit_usage)
         if self.mailbox is not None:
-            self._handle_all(self.mailbox.take(), now, t_run, state, measurement)
+            self._handle_all(self.mailbox.take(), t_run, state, measurement)
         self._back_to_commands(t_run)
         loop.motion_state = int(self.motion_state)
         if self.mailbox is not None:
@@ -315,19 +312,14 @@ class MissionRuntime:
 
     # ---------------------------------------------------------------------------- requests
     def _handle_all(
-        self,
-        requests: list[MissionRequest],
-        now: float,
-        t_run: float,
-        state: State,
-        measurement: Measurement,
+        self, requests: list[MissionRequest], t_run: float, state: State, measurement: Measurement
     ) -> None:
         """Decide ``requests`` in order. If one raises (a defect), it and the rest are answered
         with an error before the exception goes on to the loop (FAULT ``TickHookError``), so
         no client waits for its reply timeout."""
         for index, request in enumerate(requests):
             try:
-                self._handle(request, now, t_run, state, measurement)
+                self._handle(request, t_run, state, measurement)
             except Exception as exc:
                 why = f"internal error ({type(exc).__name__}): the controller faulted"
                 for pending in requests[index:]:
@@ -336,12 +328,7 @@ class MissionRuntime:
                 raise
 
     def _handle(
-        self,
-        request: MissionRequest,
-        now: float,
-        t_run: float,
-        state: State,
-        measurement: Measurement,
+        self, request: MissionRequest, t_run: float, state: State, measurement: Measurement
     ) -> None:
         command = request.command
         if command.verb == "start" and self.mission.phase is MissionPhase.LOADED:
