@@ -17,7 +17,7 @@ as the shortest round-trip repr of a float (``nan``/``inf`` as such), so
 ``pandas.read_csv(path, comment="#")`` and :func:`read_telemetry` load it exactly.
 
 A write error (disk full, a value that is not a number) stops the writing, is logged once and
-reported by :attr:`TelemetryWriter.error` and :meth:`TelemetryWriter.close`; the loop is never
+reported in :meth:`TelemetryWriter.stats` and by :meth:`TelemetryWriter.close`; the loop is never
 interrupted by it.  Ticks recorded after that are counted as dropped.
 """
 
@@ -150,13 +150,11 @@ def _check_columns(columns: Sequence[str], units: Mapping[str, str]) -> tuple[st
     names = tuple(columns)
     if not names:
         raise TelemetryError("telemetry columns: at least one column is needed")
-    seen: set[str] = set()
     for name in names:
         if not isinstance(name, str) or not _NAME.match(name):
             raise TelemetryError(f"telemetry column {name!r}: must be an identifier")
-        if name in seen:
+        if names.count(name) > 1:
             raise TelemetryError(f"telemetry column {name!r}: appears twice")
-        seen.add(name)
         if name not in units:
             raise TelemetryError(
                 f"telemetry column {name!r}: no unit known; pass units={{{name!r}: ...}}"
@@ -405,14 +403,6 @@ class TelemetryWriter:
     def dropped(self) -> int:
         """Recorded ticks (after decimation) that were not written: queue full or writer failed."""
         return self._dropped_queue_full + self._lost_on_failure
-
-    @property
-    def rows_written(self) -> int:
-        return self._rows_written
-
-    @property
-    def error(self) -> str | None:
-        return self._error
 
     def stats(self) -> TelemetryStats:
         return TelemetryStats(
