@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import can
-
 from firmware_py.runtime.foreign_sender import ForeignFrameCounter, own_frame_ids
 from firmware_py.runtime.supervisor import FaultReason, Health, State, Supervisor, SupervisorLimits
 from hal.codec import Codec
@@ -30,9 +28,8 @@ def test_a_spoofed_torque_command_ends_running_with_foreign_sender():
     status = Codec.default().encode(
         "EStop", {"Active": 0, "Source": 0}
     )  # someone else's frame: fine
-    assert not counter.observe(status)
-    assert not counter.observe(can.Message(is_error_frame=True))
-    assert counter.observe(spoof)
+    assert not counter.observe_id(status.arbitration_id)
+    assert counter.observe_id(spoof.arbitration_id)
     assert (counter.count, counter.latest) == (1, "TorqueCommandL (0x020)")
 
     sup = Supervisor(SupervisorLimits())

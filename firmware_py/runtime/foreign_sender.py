@@ -15,8 +15,6 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-import can
-
 from hal.frames import FrameSpec
 
 CONTROLLER_NODE = "Controller"
@@ -33,18 +31,12 @@ def own_frame_ids(
 
 @dataclass
 class ForeignFrameCounter:
-    """Counts received frames on ``own_ids`` (id -> name); error frames never count."""
+    """Counts received frames on ``own_ids`` (11-bit id -> name), as FirmwareIO routes them."""
 
     own_ids: Mapping[int, str]
     count: int = 0
     latest: str = ""
     by_id: dict[int, int] = field(default_factory=dict)
-
-    def observe(self, msg: can.Message) -> bool:
-        """Note one received frame; True if it is on one of the daemon's own ids."""
-        if msg.is_error_frame or msg.is_extended_id:
-            return False
-        return self.observe_id(msg.arbitration_id)
 
     def observe_id(self, frame_id: int) -> bool:
         """Note one received standard frame by its 11-bit id; True if it is one of ours."""
