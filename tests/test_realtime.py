@@ -229,18 +229,13 @@ def test_thaw_can_leave_the_gc_disabled(restore_gc: None) -> None:
     assert not gc.isenabled() and gc.get_freeze_count() == 0
 
 
-def test_no_gc_in_loop_counts_collections_and_pauses(restore_gc: None) -> None:
-    ticks = iter(float(i) * 0.001 for i in range(100))
-    guard = NoGcInLoop(clock=lambda: next(ticks))
+def test_no_gc_in_loop_counts_collections_while_active(restore_gc: None) -> None:
+    guard = NoGcInLoop()
     with guard:
         gc.collect()
         gc.collect(0)
     gc.collect()  # after the guard: not counted
-    stats = guard.stats()
-    assert stats.collections == guard.collections == 2
-    assert stats.by_generation == (1, 0, 1)
-    assert stats.total_pause_s == pytest.approx(0.002)
-    assert stats.max_pause_s == pytest.approx(0.001)
+    assert guard.collections == 2
     assert not guard.active
 
 

@@ -22,7 +22,6 @@ import errno
 import gc
 import os
 import resource
-import time
 from collections.abc import Callable, Collection, Iterable
 from dataclasses import dataclass, replace
 from typing import Any
@@ -288,50 +287,21 @@ def thaw_gc(enable: bool = True) -> None:
 # -- watching for collections in the loop ---------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class GcStats:
-    """Collections seen by a :class:`NoGcInLoop` (process-wide, any thread)."""
-
-    collections: int
-    by_generation: tuple[int, int, int]
-    collected: int
-    uncollectable: int
-    total_pause_s: float
-    max_pause_s: float
-
-
 class NoGcInLoop:
-    """Counts garbage collections (and their pauses, s) while active, through ``gc.callbacks``.
+    """Counts garbage collections (process-wide, any thread) while active, via ``gc.callbacks``.
 
     With :func:`freeze_gc` applied there should be none; any that happen (an explicit
-    ``gc.collect()``, a library re-enabling the GC) show in :meth:`stats`.  Use as a context
-    manager around the loop, or call :meth:`start` / :meth:`stop`.  ``clock`` measures the
-    pauses (s, default ``time.perf_counter``).
+    ``gc.collect()``, a library re-enabling the GC) show in :attr:`collections`.  Use as a
+    context manager around the loop, or call :meth:`start` / :meth:`stop`.
     """
 
-    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
-        self._clock = clock
-        self._counts = [0, 0, 0]
-        self._collected = 0
-        self._uncollectable = 0
-        self._total_pause_s = 0.0
-        self._max_pause_s = 0.0
-        self._started_at: float | None = None
+    def __init__(self) -> None:
+        self.collections = 0  # collections seen so far, all generations
         self._active = False
 
     def _callback(self, phase: str, info: dict[str, int]) -> None:
-        if phase == "start":
-            self._started_at = self._clock()
-            return
-        generation = info.get("generation", 2)
-        self._counts[min(max(generation, 0), 2)] += 1
-        self._collected += info.get("collected", 0)
-        self._uncollectable += info.get("uncollectable", 0)
-        if self._started_at is not None:
-            pause = self._clock() - self._started_at
-            self._total_pause_s += pause
-            self._max_pause_s = max(self._max_pause_s, pause)
-            self._started_at = None
+        if phase == "stop":
+            self.collections += 1
 
     @property
     def active(self) -> bool:
@@ -345,25 +315,10 @@ class NoGcInLoop:
         return self
 
     def stop(self) -> None:
-        """Stop counting; the figures so far stay readable (idempotent)."""
+        """Stop counting; the count so far stays readable (idempotent)."""
         if self._active:
             gc.callbacks.remove(self._callback)
             self._active = False
-
-    @property
-    def collections(self) -> int:
-        """Collections seen so far, all generations."""
-        return sum(self._counts)
-
-    def stats(self) -> GcStats:
-        return GcStats(
-            collections=sum(self._counts),
-            by_generation=(self._counts[0], self._counts[1], self._counts[2]),
-            collected=self._collected,
-            uncollectable=self._uncollectable,
-            total_pause_s=self._total_pause_s,
-            max_pause_s=self._max_pause_s,
-        )
 
     def __enter__(self) -> NoGcInLoop:
         return self.start()
