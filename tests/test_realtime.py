@@ -21,11 +21,11 @@ from firmware_py.runtime.realtime import (
     NoGcInLoop,
     OsCalls,
     RealtimeConfigError,
-    RealtimeRequest,
     RealtimeRequirementError,
     apply_realtime,
     freeze_gc,
     libc_mlockall,
+    requested_settings,
     thaw_gc,
 )
 from ssmp_config.schema import RealtimeSection
@@ -229,18 +229,13 @@ def test_thaw_can_leave_the_gc_disabled(restore_gc: None) -> None:
     assert not gc.isenabled() and gc.get_freeze_count() == 0
 
 
-def test_no_gc_in_loop_counts_collections_and_pauses(restore_gc: None) -> None:
-    ticks = iter(float(i) * 0.001 for i in range(100))
-    guard = NoGcInLoop(clock=lambda: next(ticks))
+def test_no_gc_in_loop_counts_collections_while_active(restore_gc: None) -> None:
+    guard = NoGcInLoop()
     with guard:
         gc.collect()
         gc.collect(0)
     gc.collect()  # after the guard: not counted
-    stats = guard.stats()
-    assert stats.collections == guard.collections == 2
-    assert stats.by_generation == (1, 0, 1)
-    assert stats.total_pause_s == pytest.approx(0.002)
-    assert stats.max_pause_s == pytest.approx(0.001)
+    assert guard.collections == 2
     assert not guard.active
 
 
@@ -342,6 +337,11 @@ def test_malformed_sections_are_one_line_errors(bad: dict[str, Any], message: st
 
 def test_the_vehicle_config_requests_all_four_settings() -> None:
     cfg = load_config(VEHICLE)
-    request = RealtimeRequest.from_settings(settings_of(cfg).runtime.realtime)
-    assert request.requested == ("sched_fifo_priority", "mlockall", "cpu_affinity", "gc_freeze")
-    assert request.cpu_affinity == (1,)
+    section = settings_of(cfg).runtime.realtime
+    assert requested_settings(section) == (
+        "sched_fifo_priority",
+        "mlockall",
+        "cpu_affinity",
+        "gc_freeze",
+    )
+    assert section.cpu_affinity == (1,)

@@ -52,6 +52,7 @@ from firmware_py.trajectory import (
     TrajectoryError,
     TrajectorySample,
 )
+from firmware_py.trajectory.base import new_sample
 
 if TYPE_CHECKING:
     from firmware_py.runtime.loop import FirmwareLoop
@@ -112,17 +113,8 @@ class ActiveReference:
         return self.source.admissible()
 
     def sample(self, t: float) -> TrajectorySample:
-        local = self.source.sample(max(0.0, t - self.offset_s))
-        return TrajectorySample(
-            t=t,
-            x=local.x,
-            y=local.y,
-            phi=local.phi,
-            v=local.v,
-            omega=local.omega,
-            v_dot=local.v_dot,
-            omega_dot=local.omega_dot,
-        )
+        s = self.source.sample(max(0.0, t - self.offset_s))
+        return new_sample(t, s.x, s.y, s.phi, s.v, s.omega, s.v_dot, s.omega_dot)
 
     def switch(self, source: Trajectory, t: float, offset_s: float | None = None) -> None:
         """Follow ``source`` from run time ``t`` (s); its own time is ``t - offset_s``
@@ -173,17 +165,8 @@ class GovernedPath(PausablePath):
     def sample(self, t: float) -> TrajectorySample:
         """The desired state at ``t`` (s of this path's own time, >= the last time fed in)."""
         self._advance(t)
-        sample = self.governor.desired(self.base, self._governed, self._rate.value, self._rate.rate)
-        return TrajectorySample(
-            t=self._t,
-            x=sample.x,
-            y=sample.y,
-            phi=sample.phi,
-            v=sample.v,
-            omega=sample.omega,
-            v_dot=sample.v_dot,
-            omega_dot=sample.omega_dot,
-        )
+        s = self.governor.desired(self.base, self._governed, self._rate.value, self._rate.rate)
+        return new_sample(self._t, s.x, s.y, s.phi, s.v, s.omega, s.v_dot, s.omega_dot)
 
     def govern(self, usage: float) -> None:
         """One governor period on the controller's limit usage ρ of this tick (see
@@ -204,6 +187,10 @@ class CommandCounters:
     clipped: int = 0
     ignored: int = 0
     rejected: int = 0
+
+    def count(self, verdict: CommandVerdict) -> None:
+        """One more command with ``verdict`` (each counter is named as its verdict's value)."""
+        setattr(self, verdict.value, getattr(self, verdict.value) + 1)
 
 
 class MissionRuntime:
@@ -264,14 +251,7 @@ class MissionRuntime:
             verdict = self.commands.command(max(0.0, t), command, running=running)
         except TrajectoryError:  # a time the reference cannot take: refused, never a crash
             verdict = CommandVerdict.REJECTED
-        if verdict is CommandVerdict.IGNORED:
-            self.counters.ignored += 1
-        elif verdict is CommandVerdict.REJECTED:
-            self.counters.rejected += 1
-        elif verdict is CommandVerdict.CLIPPED:
-            self.counters.clipped += 1
-        else:
-            self.counters.accepted += 1
+        self.counters.count(verdict)
         if verdict in (CommandVerdict.ACCEPTED, CommandVerdict.CLIPPED):
             self.last_command_clipped = verdict is CommandVerdict.CLIPPED
 
@@ -293,7 +273,7 @@ class MissionRuntime:
         if state is State.RUNNING and output is not None and isinstance(source, GovernedPath):
             source.govern(output.limit_usage)
         if self.mailbox is not None:
-            self._handle_all(self.mailbox.take(), now, t_run, state, measurement)
+            self._handle_all(self.mailbox.take(), t_run, state, measurement)
         self._back_to_commands(t_run)
         loop.motion_state = int(self.motion_state)
         if self.mailbox is not None:
@@ -332,19 +312,14 @@ class MissionRuntime:
 
     # ---------------------------------------------------------------------------- requests
     def _handle_all(
-        self,
-        requests: list[MissionRequest],
-        now: float,
-        t_run: float,
-        state: State,
-        measurement: Measurement,
+        self, requests: list[MissionRequest], t_run: float, state: State, measurement: Measurement
     ) -> None:
         """Decide ``requests`` in order. If one raises (a defect), it and the rest are answered
         with an error before the exception goes on to the loop (FAULT ``TickHookError``), so
         no client waits for its reply timeout."""
         for index, request in enumerate(requests):
             try:
-                self._handle(request, now, t_run, state, measurement)
+                self._handle(request, t_run, state, measurement)
             except Exception as exc:
                 why = f"internal error ({type(exc).__name__}): the controller faulted"
                 for pending in requests[index:]:
@@ -353,12 +328,7 @@ class MissionRuntime:
                 raise
 
     def _handle(
-        self,
-        request: MissionRequest,
-        now: float,
-        t_run: float,
-        state: State,
-        measurement: Measurement,
+        self, request: MissionRequest, t_run: float, state: State, measurement: Measurement
     ) -> None:
         command = request.command
         if command.verb == "start" and self.mission.phase is MissionPhase.LOADED:

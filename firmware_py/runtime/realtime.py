@@ -22,9 +22,8 @@ import errno
 import gc
 import os
 import resource
-import time
 from collections.abc import Callable, Collection, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from ssmp_config.schema import RealtimeSection
@@ -86,36 +85,15 @@ class OsCalls:
     getrlimit: Callable[[int], tuple[int, int]] = resource.getrlimit
 
 
-@dataclass(frozen=True, slots=True)
-class RealtimeRequest:
-    """A validated ``runtime.realtime`` section (None / False: not requested)."""
-
-    sched_fifo_priority: int | None = None
-    mlockall: bool = False
-    cpu_affinity: tuple[int, ...] | None = None
-    gc_freeze: bool = False
-
-    @classmethod
-    def from_settings(cls, section: RealtimeSection) -> RealtimeRequest:
-        """From the typed, validated section (no checks again; CPUs sorted, duplicates gone)."""
-        cpus = section.cpu_affinity
-        return cls(
-            sched_fifo_priority=section.sched_fifo_priority,
-            mlockall=section.mlockall,
-            cpu_affinity=None if cpus is None else tuple(sorted(set(cpus))),
-            gc_freeze=section.gc_freeze,
-        )
-
-    @property
-    def requested(self) -> tuple[str, ...]:
-        """Config keys of the settings asked for, in the order they are applied."""
-        asked = {
-            "sched_fifo_priority": self.sched_fifo_priority is not None,
-            "mlockall": self.mlockall,
-            "cpu_affinity": self.cpu_affinity is not None,
-            "gc_freeze": self.gc_freeze,
-        }
-        return tuple(name for name in SETTINGS if asked[name])
+def requested_settings(section: RealtimeSection) -> tuple[str, ...]:
+    """Config keys of the settings ``section`` asks for (None / False: not), in SETTINGS order."""
+    asked = {
+        "sched_fifo_priority": section.sched_fifo_priority is not None,
+        "mlockall": section.mlockall,
+        "cpu_affinity": section.cpu_affinity is not None,
+        "gc_freeze": section.gc_freeze,
+    }
+    return tuple(name for name in SETTINGS if asked[name])
 
 
 def apply_realtime(
@@ -130,10 +108,10 @@ def apply_realtime(
     ``required``: True (every requested setting) or a collection of config keys.  If any required
     setting was not applied, :class:`RealtimeRequirementError` is raised after all were tried.
     """
-    request = RealtimeRequest.from_settings(section)
+    requested = requested_settings(section)
     calls = os_calls or OsCalls()
     if isinstance(required, bool):
-        must = set(request.requested) if required else set()
+        must = set(requested) if required else set()
     else:
         must = set(required)
         unknown = sorted(must - set(SETTINGS))
@@ -143,18 +121,18 @@ def apply_realtime(
                 f"(known: {', '.join(SETTINGS)})"
             )
     results: list[RealtimeResult] = []
-    for name in request.requested:
+    for name in requested:
         if name == "sched_fifo_priority":
-            assert request.sched_fifo_priority is not None
-            outcome = set_sched_fifo(request.sched_fifo_priority, calls)
+            assert section.sched_fifo_priority is not None
+            outcome = set_sched_fifo(section.sched_fifo_priority, calls)
         elif name == "mlockall":
             outcome = lock_memory(calls)
         elif name == "cpu_affinity":
-            assert request.cpu_affinity is not None
-            outcome = set_cpu_affinity(request.cpu_affinity, calls)
+            assert section.cpu_affinity is not None
+            outcome = set_cpu_affinity(section.cpu_affinity, calls)
         else:
             outcome = freeze_gc()
-        results.append(RealtimeResult(outcome.name, outcome.applied, outcome.message, name in must))
+        results.append(replace(outcome, required=name in must))
     if any(r.required and not r.applied for r in results):
         raise RealtimeRequirementError(results)
     return results
@@ -309,50 +287,21 @@ def thaw_gc(enable: bool = True) -> None:
 # -- watching for collections in the loop ---------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
-class GcStats:
-    """Collections seen by a :class:`NoGcInLoop` (process-wide, any thread)."""
-
-    collections: int
-    by_generation: tuple[int, int, int]
-    collected: int
-    uncollectable: int
-    total_pause_s: float
-    max_pause_s: float
-
-
 class NoGcInLoop:
-    """Counts garbage collections (and their pauses, s) while active, through ``gc.callbacks``.
+    """Counts garbage collections (process-wide, any thread) while active, via ``gc.callbacks``.
 
     With :func:`freeze_gc` applied there should be none; any that happen (an explicit
-    ``gc.collect()``, a library re-enabling the GC) show in :meth:`stats`.  Use as a context
-    manager around the loop, or call :meth:`start` / :meth:`stop`.  ``clock`` measures the
-    pauses (s, default ``time.perf_counter``).
+    ``gc.collect()``, a library re-enabling the GC) show in :attr:`collections`.  Use as a
+    context manager around the loop, or call :meth:`start` / :meth:`stop`.
     """
 
-    def __init__(self, clock: Callable[[], float] = time.perf_counter) -> None:
-        self._clock = clock
-        self._counts = [0, 0, 0]
-        self._collected = 0
-        self._uncollectable = 0
-        self._total_pause_s = 0.0
-        self._max_pause_s = 0.0
-        self._started_at: float | None = None
+    def __init__(self) -> None:
+        self.collections = 0  # collections seen so far, all generations
         self._active = False
 
     def _callback(self, phase: str, info: dict[str, int]) -> None:
-        if phase == "start":
-            self._started_at = self._clock()
-            return
-        generation = info.get("generation", 2)
-        self._counts[min(max(generation, 0), 2)] += 1
-        self._collected += info.get("collected", 0)
-        self._uncollectable += info.get("uncollectable", 0)
-        if self._started_at is not None:
-            pause = self._clock() - self._started_at
-            self._total_pause_s += pause
-            self._max_pause_s = max(self._max_pause_s, pause)
-            self._started_at = None
+        if phase == "stop":
+            self.collections += 1
 
     @property
     def active(self) -> bool:
@@ -366,25 +315,10 @@ class NoGcInLoop:
         return self
 
     def stop(self) -> None:
-        """Stop counting; the figures so far stay readable (idempotent)."""
+        """Stop counting; the count so far stays readable (idempotent)."""
         if self._active:
             gc.callbacks.remove(self._callback)
             self._active = False
-
-    @property
-    def collections(self) -> int:
-        """Collections seen so far, all generations."""
-        return sum(self._counts)
-
-    def stats(self) -> GcStats:
-        return GcStats(
-            collections=sum(self._counts),
-            by_generation=(self._counts[0], self._counts[1], self._counts[2]),
-            collected=self._collected,
-            uncollectable=self._uncollectable,
-            total_pause_s=self._total_pause_s,
-            max_pause_s=self._max_pause_s,
-        )
 
     def __enter__(self) -> NoGcInLoop:
         return self.start()
