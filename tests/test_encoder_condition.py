@@ -17,11 +17,7 @@ import pytest
 from firmware_py.estimation import EncoderSample, MTParameters
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node, speed_profile
-from firmware_py.runtime.encoder_condition import (
-    EncoderConditionTracker,
-    WheelObservation,
-    wheel_slips,
-)
+from firmware_py.runtime.encoder_condition import EncoderConditionTracker, wheel_slips
 from firmware_py.runtime.supervisor import (
     EncoderCondition,
     FaultReason,
@@ -62,16 +58,16 @@ def _frame(wheel: int, s: EncoderSample) -> Frame:
     return Frame(f"WheelEncoder{wheel}", signals, s.host_time_s)
 
 
-def observe(port: EncoderPort, now: float) -> list[WheelObservation]:
-    return [
-        WheelObservation(
-            valid=port.reading(w, now).valid,
-            age_s=port.reading(w, now).age_s,
-            frame_time_s=port.estimate(w).host_time_s,
-            counters=port.anomalies(w),
-        )
-        for w in (1, 2, 3, 4)
-    ]
+def observe(port: EncoderPort, now: float) -> tuple[tuple[bool, ...], tuple[float, ...], list]:
+    """What the IO hands the tracker: valid flags and ages of the readings at ``now``, and
+    each wheel's (fault_frames, reset_count, stale_gaps) from its anomaly counters."""
+    readings = [port.reading(w, now) for w in (1, 2, 3, 4)]
+    counters = [port.anomalies(w) for w in (1, 2, 3, 4)]
+    return (
+        tuple(r.valid for r in readings),
+        tuple(r.age_s for r in readings),
+        [(c.fault_frames, c.reset_count, c.stale_gaps) for c in counters],
+    )
 
 
 def health(now: float, valid: Sequence[bool], **fields) -> Health:
@@ -106,9 +102,9 @@ def run(period: float, *, sensor_fault_from: float | None = None) -> Supervisor:
     for k, now in enumerate(sync_times.tolist()):
         for stream in streams:
             port.update(stream[k])
-        wheels = observe(port, now + 0.0005)  # the tick reads right after its frames
-        conditions = tracker.classify(wheels)
-        valid = [w.valid for w in wheels]
+        valid, ages, counts = observe(port, now + 0.0005)  # the tick reads after its frames
+        assert counts == list(port.condition_counts())
+        conditions = tracker.classify(now + 0.0005, valid, ages, counts)
         fields = {"encoder_condition": conditions, "encoder_gap": tracker.gaps}
         h = health(now, valid, **fields)
         if k >= 3:  # the estimator's first windows are invalid by design
@@ -136,18 +132,32 @@ def test_valid_frames_30_ms_apart_under_load_are_late_not_an_encoder_fault():
 
 
 def test_a_stale_gap_or_an_old_frame_is_late():
-    from firmware_py.estimation import AnomalyCounters
-
     tracker = EncoderConditionTracker(stale_after_s=0.02)
-    ok = WheelObservation(valid=True, age_s=0.001, frame_time_s=1.0, counters=AnomalyCounters())
-    tracker.classify([ok] * 4)
-    gap = WheelObservation(
-        valid=False, age_s=0.001, frame_time_s=1.03, counters=AnomalyCounters(stale_gaps=1)
+    none = (0, 0, 0)
+    tracker.classify(1.001, (True,) * 4, (0.001,) * 4, [none] * 4)
+    # wheel 1: a new frame 30 ms later after a stale gap; wheel 2: no new frame, now 50 ms old
+    conditions = tracker.classify(
+        1.031, (False, False, True, True), (0.001, 0.031, 0.001, 0.001), [(0, 0, 1), *[none] * 3]
     )
-    old = WheelObservation(valid=False, age_s=0.05, frame_time_s=1.0, counters=AnomalyCounters())
-    conditions = tracker.classify([gap, old, ok, ok])
-    assert conditions[:2] == (EncoderCondition.LATE, EncoderCondition.LATE)
+    assert conditions == (EncoderCondition.LATE, EncoderCondition.LATE, *[EncoderCondition.OK] * 2)
     assert tracker.gaps[0] == pytest.approx(0.03)
+    assert tracker.gaps[1] is None  # the same frame again: no gap yet
+
+
+def test_the_first_cause_seen_is_kept_while_the_reading_stays_invalid():
+    tracker = EncoderConditionTracker(stale_after_s=0.02)
+    tracker.classify(1.0, (True,) * 4, (0.001,) * 4, [(0, 0, 0)] * 4)
+    faulted = [(1, 0, 0), (0, 1, 0), (0, 0, 0), (0, 0, 0)]
+    first = tracker.classify(1.002, (False, False, True, True), (0.001,) * 4, faulted)
+    assert first[:2] == (EncoderCondition.SENSOR_FAULT, EncoderCondition.REINITIALISING)
+    again = tracker.classify(1.004, (False, False, True, True), (0.001,) * 4, faulted)
+    assert again == first
+    assert tracker.classify(1.006, (True,) * 4, (0.001,) * 4, faulted) == (EncoderCondition.OK,) * 4
+
+
+def test_classify_wants_four_of_each():
+    with pytest.raises(ValueError, match="expected 4 of each"):
+        EncoderConditionTracker(stale_after_s=0.02).classify(1.0, (True,) * 3, (0.0,) * 4, [])
 
 
 def test_a_sensor_fault_is_still_an_encoder_fault():
@@ -158,10 +168,8 @@ def test_a_sensor_fault_is_still_an_encoder_fault():
 
 def test_an_unexplained_invalid_reading_is_reinitialising():
     tracker = EncoderConditionTracker(stale_after_s=0.02)
-    from firmware_py.estimation import AnomalyCounters
-
-    fresh = WheelObservation(valid=False, age_s=0.001, frame_time_s=1.0, counters=AnomalyCounters())
-    assert tracker.classify([fresh] * 4) == (EncoderCondition.REINITIALISING,) * 4
+    fresh = tracker.classify(1.001, (False,) * 4, (0.001,) * 4, [(0, 0, 0)] * 4)
+    assert fresh == (EncoderCondition.REINITIALISING,) * 4
 
 
 def test_slips_are_zero_when_wheels_roll_with_the_platform():

@@ -261,10 +261,13 @@ def test_the_plain_int_path_gives_what_the_sample_path_gives_on_random_streams()
         assert fast.readings(t) == slow.readings(t)
     for wheel in range(1, 5):
         assert fast.anomalies(wheel) == slow.anomalies(wheel)
+        counters = fast.anomalies(wheel)
+        expected = (counters.fault_frames, counters.reset_count, counters.stale_gaps)
+        assert fast.condition_counts()[wheel - 1] == expected
 
 
 @pytest.mark.parametrize("signs", [(1, 1, 1, 1), (1, 1, -1, -1)])
-def test_readings_are_the_four_single_readings_fresh_stale_and_unfed(signs) -> None:
+def test_readings_and_columns_are_the_four_single_readings_fresh_stale_and_unfed(signs) -> None:
     port = EncoderPort(EncoderPortConfig(MTParameters(counts_per_rev=CPR), wheel_signs=signs))
     streams = {1: wheel_samples(3.0), 3: wheel_samples(-7.0, count_at_boot=500)}
     for k in range(len(streams[1])):
@@ -273,9 +276,17 @@ def test_readings_are_the_four_single_readings_fresh_stale_and_unfed(signs) -> N
         now = streams[1][k].host_time_s
         stale = CONFIG.estimator.stale_after_s
         for at in (now, now + 0.5 * stale, now + 2.0 * stale, now - 1.0, int(now)):
-            assert port.readings(at) == tuple(port.reading(w, at) for w in (1, 2, 3, 4))
+            readings = tuple(port.reading(w, at) for w in (1, 2, 3, 4))
+            assert port.readings(at) == readings
+            assert port.columns(at) == (
+                tuple(r.velocity_rad_s for r in readings),
+                tuple(r.valid for r in readings),
+                tuple(r.age_s for r in readings),
+            )
     last = port.readings(streams[1][-1].host_time_s)
     assert last[0].valid and last[2].valid and not last[1].valid
     assert last[2].velocity_rad_s == pytest.approx(-7.0 * signs[2], rel=1e-3)
     with pytest.raises(EncoderPortError, match="now must be a finite time"):
         port.readings(math.nan)
+    with pytest.raises(EncoderPortError, match="now must be a finite time"):
+        port.columns(math.inf)

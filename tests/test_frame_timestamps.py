@@ -121,7 +121,7 @@ def _late_read(use_kernel_stamps: bool):
     io = firmware_io(cfg, MessagePort(bus), PackedCodec.default(), stamps)
     _queue_late_encoder_frames(bus, codec, wall_start=1_000.0)
     assert io.receive(clock.now()) == 3
-    reading = io.wheel_readings(clock.now())[0]
+    reading = io.encoders.readings(clock.now())[0]
     bus.shutdown()
     return reading, io
 

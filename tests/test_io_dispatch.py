@@ -68,7 +68,7 @@ def test_encoders_and_localisation_complete_the_cycle(rig) -> None:
     for wheel in (1, 2, 3, 4):
         bus.send(_encoder(codec, wheel, 12))  # two counts per ms later: a velocity
     io.receive(1.002)
-    readings = io.wheel_readings(1.002)
+    readings = io.encoders.readings(1.002)
     assert all(math.isfinite(r.velocity_rad_s) and r.velocity_rad_s != 0.0 for r in readings)
     assert io.codec.accepted["WheelEncoder3"] == 2
 

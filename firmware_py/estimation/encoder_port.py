@@ -11,7 +11,7 @@ positive when it drives the platform forward (per-wheel ``wheel_signs`` fix mirr
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -19,11 +19,11 @@ from firmware_py.estimation import (
     AnomalyCounters,
     EncoderSample,
     EncoderSampleError,
+    FrameVerdict,
     MTEstimator,
     MTParameters,
     VelocityEstimate,
 )
-from firmware_py.slot_constructor import slot_constructor
 from ssmp_config.schema import EstimatorSection
 
 WHEEL_COUNT = 4
@@ -154,8 +154,9 @@ def sample_from_frame(frame: EncoderFrame) -> EncoderSample:
     )
 
 
-_new_reading = slot_constructor(WheelReading)
 _INF = math.inf
+WheelColumns = tuple[tuple[float, ...], tuple[bool, ...], tuple[float, ...]]
+"""Four wheels' ``(velocities rad/s, valid flags, ages s)`` (:meth:`EncoderPort.columns`)."""
 
 
 class EncoderPort:
@@ -166,7 +167,7 @@ class EncoderPort:
             raise EncoderPortError(f"config must be EncoderPortConfig, got {type(config).__name__}")
         self._config = config
         self._estimators = tuple(MTEstimator(config.estimator) for _ in range(WHEEL_COUNT))
-        self._signs = tuple(config.wheel_signs)
+        self._wheels = tuple(zip(self._estimators, config.wheel_signs, strict=True))
         self._stale_after_s = config.estimator.stale_after_s
 
     @property
@@ -224,27 +225,12 @@ class EncoderPort:
         except EncoderSampleError as exc:
             raise EncoderFrameError(f"{frame.name}: {exc}") from exc
 
-    def update_wheel(
-        self,
-        wheel: int,
-        timestamp: float,
-        alive: int,
-        count: int,
-        edge_time: int,
-        since: int,
-        forward: bool,
-        reset: bool,
-        fault: bool,
-    ) -> None:
-        """Feed one WheelEncoder frame of ``wheel`` (1..4) as the packed decoder's plain ints
-        (``timestamp`` s on the host clock): the estimator update :meth:`update` makes for a
-        decoded frame, without building one."""
-        try:
-            self._estimators[wheel - 1].update_fields(
-                timestamp, alive, count, edge_time, since, forward, reset, fault
-            )
-        except EncoderSampleError as exc:
-            raise EncoderFrameError(f"WheelEncoder{wheel}: {exc}") from exc
+    def updater(self, wheel: int) -> Callable[..., FrameVerdict]:
+        """The estimator update of ``wheel`` (1..4) on a frame's plain values:
+        ``update(timestamp s, alive, count, edge_time, since, forward, reset, fault)``
+        (:meth:`MTEstimator.update_fields`, bound once; it raises ``EncoderSampleError`` on a
+        bad field), what :meth:`update` does for a decoded frame without building one."""
+        return self._estimators[self._index(wheel)].update_fields
 
     def _index(self, wheel: int) -> int:
         if isinstance(wheel, bool) or not isinstance(wheel, int) or not 1 <= wheel <= WHEEL_COUNT:
@@ -258,6 +244,17 @@ class EncoderPort:
     def anomalies(self, wheel: int) -> AnomalyCounters:
         """Anomaly counters of ``wheel``: missing, repeated, late, faults, resets, gaps."""
         return self._estimators[self._index(wheel)].counters
+
+    def condition_counts(self) -> tuple[tuple[int, int, int], ...]:
+        """Wheels 1..4: ``(fault_frames, reset_count, stale_gaps)`` of each :meth:`anomalies`
+        (:attr:`MTEstimator.condition_counts`, no snapshot objects)."""
+        first, second, third, fourth = self._estimators
+        return (
+            first.condition_counts,
+            second.condition_counts,
+            third.condition_counts,
+            fourth.condition_counts,
+        )
 
     def reading(self, wheel: int, now: float) -> WheelReading:
         """Angle, velocity, validity and age of ``wheel`` (1..4) at host time ``now`` (s)."""
@@ -280,29 +277,38 @@ class EncoderPort:
 
     def readings(self, now: float) -> tuple[WheelReading, WheelReading, WheelReading, WheelReading]:
         """Readings of wheels 1, 2, 3, 4 at host time ``now`` (s) (each as :meth:`reading`)."""
-        if not (now.__class__ is float and now - now == 0.0):  # not a finite float
-            return (
-                self.reading(1, now),
-                self.reading(2, now),
-                self.reading(3, now),
-                self.reading(4, now),
-            )
-        one = self._reading_at
-        return (one(0, now), one(1, now), one(2, now), one(3, now))
+        reading = self.reading
+        return (reading(1, now), reading(2, now), reading(3, now), reading(4, now))
 
-    def _reading_at(self, index: int, now: float) -> WheelReading:
-        """:meth:`reading` of wheel ``index + 1`` at the finite float ``now``: the same values,
-        from the estimator's plain tuple (no estimate object)."""
-        estimator = self._estimators[index]
-        velocity, valid, bounded, _, _, angle, _, host_time = estimator.estimate_values
-        sign = self._signs[index]
-        age = max(0.0, now - host_time) if host_time - host_time == 0.0 else _INF
-        valid = valid and age <= self._stale_after_s
-        return _new_reading(
-            sign * angle,
-            sign * velocity if valid else 0.0,
-            valid,
-            valid and bounded,
-            age,
-            estimator.reset_count,
-        )
+    def columns(self, now: float) -> WheelColumns:
+        """What a tick needs of the four wheels at host time ``now`` (s), as plain tuples in
+        wheel order 1..4: ``(velocities rad/s, valid flags, ages s)`` — each the same value as
+        the :meth:`reading`'s ``velocity_rad_s``, ``valid`` and ``age_s``, without building
+        readings (the loop's hot path: :class:`~firmware_py.runtime.io.FirmwareIO`)."""
+        if not (now.__class__ is float and now - now == 0.0):
+            return _columns_of(self.readings(now))  # checks ``now``; ints as :meth:`reading`
+        stale = self._stale_after_s
+        velocities: list[float] = []
+        valids: list[bool] = []
+        ages: list[float] = []
+        for estimator, sign in self._wheels:
+            velocity, valid, _, _, _, _, _, host_time = estimator.estimate_values
+            if host_time - host_time == 0.0:
+                age = now - host_time
+                if not age > 0.0:
+                    age = 0.0
+            else:
+                age = _INF
+            valid = valid and age <= stale
+            velocities.append(sign * velocity if valid else 0.0)
+            valids.append(valid)
+            ages.append(age)
+        return tuple(velocities), tuple(valids), tuple(ages)
+
+
+def _columns_of(readings: tuple[WheelReading, ...]) -> WheelColumns:
+    return (
+        tuple(r.velocity_rad_s for r in readings),
+        tuple(r.valid for r in readings),
+        tuple(r.age_s for r in readings),
+    )

@@ -189,6 +189,17 @@ class MTEstimator:
         counts = self._counts
         return counts["node_resets"] + counts["inconsistent"]
 
+    @property
+    def condition_counts(self) -> tuple[int, int, int]:
+        """``(fault_frames, reset_count, stale_gaps)`` of :attr:`counters` without building the
+        snapshot: the counts that tell why a reading turned invalid."""
+        counts = self._counts
+        return (
+            counts["fault_frames"],
+            counts["node_resets"] + counts["inconsistent"],
+            counts["stale_gaps"],
+        )
+
     def update(self, sample: EncoderSample) -> FrameVerdict:
         """Feed one frame; returns how it was handled. Raises EncoderSampleError on bad fields."""
         return self.update_fields(

@@ -24,21 +24,13 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from firmware_py.estimation import AnomalyCounters
 from firmware_py.runtime.supervisor import EncoderCondition
 
 WHEEL_LATERAL_SIGN = (1.0, 1.0, -1.0, -1.0)  # wheels 1, 2 on the left (+y), 3, 4 on the right
 
 
-@dataclass(frozen=True, slots=True)
-class WheelObservation:
-    """What the tick knows of one wheel: the port's reading validity and age (s), the host
-    receive time (s) of the estimator's latest frame, and the estimator's anomaly counters."""
-
-    valid: bool
-    age_s: float
-    frame_time_s: float
-    counters: AnomalyCounters
+_OK, _LATE = EncoderCondition.OK, EncoderCondition.LATE
+_FAULT, _REINIT = EncoderCondition.SENSOR_FAULT, EncoderCondition.REINITIALISING
 
 
 @dataclass
@@ -46,49 +38,65 @@ class EncoderConditionTracker:
     """Classifies the four wheels tick by tick (see the module doc)."""
 
     stale_after_s: float
-    _counters: list[AnomalyCounters | None] = field(default_factory=lambda: [None] * 4)
+    _counts: list[tuple[int, int, int] | None] = field(default_factory=lambda: [None] * 4)
     _cause: list[EncoderCondition] = field(default_factory=lambda: [EncoderCondition.OK] * 4)
     _frame_time: list[float] = field(default_factory=lambda: [math.nan] * 4)
     _gap: list[float | None] = field(default_factory=lambda: [None] * 4)
 
-    def classify(self, wheels: Sequence[WheelObservation]) -> tuple[EncoderCondition, ...]:
-        """The condition of each wheel this tick (``Health.encoder_condition``)."""
-        if len(wheels) != 4:
-            raise ValueError(f"wheels: expected 4 observations, got {len(wheels)}")
-        one = self._one
-        return (one(0, wheels[0]), one(1, wheels[1]), one(2, wheels[2]), one(3, wheels[3]))
+    def classify(
+        self,
+        now: float,
+        valid: Sequence[bool],
+        ages: Sequence[float],
+        counts: Sequence[tuple[int, int, int]],
+    ) -> tuple[EncoderCondition, ...]:
+        """The condition of each wheel 1..4 this tick (``Health.encoder_condition``) from the
+        encoder port's ``valid`` flags and reading ages (s, inf: no frame yet) at ``now`` (s)
+        and each estimator's ``(fault_frames, reset_count, stale_gaps)``; the frame behind a
+        reading was received at ``now - age``."""
+        if not len(valid) == len(ages) == len(counts) == 4:
+            raise ValueError(
+                f"wheels: expected 4 of each, got {len(valid)} valid flags, {len(ages)} ages "
+                f"and {len(counts)} counts"
+            )
+        stale = self.stale_after_s
+        previous_counts, causes, frame_times = self._counts, self._cause, self._frame_time
+        conditions: list[EncoderCondition] = []
+        for index in range(4):
+            before = previous_counts[index]
+            current = previous_counts[index] = counts[index]
+            age = ages[index]
+            if age - age == 0.0:  # a frame behind the reading: its receive time
+                frame_time, last_time = now - age, frame_times[index]
+                if frame_time != last_time and frame_time - frame_time == 0.0:
+                    if last_time - last_time == 0.0:
+                        self._gap[index] = frame_time - last_time
+                    frame_times[index] = frame_time
+            if valid[index]:
+                causes[index] = _OK
+                conditions.append(_OK)
+                continue
+            cause = None
+            if before is not None:
+                if current[0] > before[0]:
+                    cause = _FAULT
+                elif current[1] > before[1]:
+                    cause = _REINIT
+                elif current[2] > before[2]:
+                    cause = _LATE
+            if cause is None and age > stale:
+                cause = _LATE
+            if cause is None:
+                previous = causes[index]
+                cause = _REINIT if previous is _OK else previous
+            causes[index] = cause
+            conditions.append(cause)
+        return tuple(conditions)
 
     @property
     def gaps(self) -> tuple[float | None, ...]:
         """The latest gap (s) between two frames of each wheel (``Health.encoder_gap``)."""
         return tuple(self._gap)
-
-    def _one(self, index: int, wheel: WheelObservation) -> EncoderCondition:
-        before, self._counters[index] = self._counters[index], wheel.counters
-        last_time = self._frame_time[index]
-        if math.isfinite(wheel.frame_time_s) and wheel.frame_time_s != last_time:
-            if math.isfinite(last_time):
-                self._gap[index] = wheel.frame_time_s - last_time
-            self._frame_time[index] = wheel.frame_time_s
-        if wheel.valid:
-            self._cause[index] = EncoderCondition.OK
-            return EncoderCondition.OK
-        now = wheel.counters
-        cause = None
-        if before is not None:
-            if now.fault_frames > before.fault_frames:
-                cause = EncoderCondition.SENSOR_FAULT
-            elif now.reset_count > before.reset_count:
-                cause = EncoderCondition.REINITIALISING
-            elif now.stale_gaps > before.stale_gaps:
-                cause = EncoderCondition.LATE
-        if cause is None and wheel.age_s > self.stale_after_s:
-            cause = EncoderCondition.LATE
-        if cause is None:
-            previous = self._cause[index]
-            cause = EncoderCondition.REINITIALISING if previous is EncoderCondition.OK else previous
-        self._cause[index] = cause
-        return cause
 
 
 def wheel_slips(

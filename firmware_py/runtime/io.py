@@ -18,17 +18,23 @@ import contextlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import can
 import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
-from firmware_py.runtime.encoder_condition import WheelObservation, wheel_slips
+from firmware_py.estimation import EncoderSampleError
+from firmware_py.estimation.encoder_port import (
+    EncoderFrameError,
+    EncoderPort,
+    EncoderPortConfig,
+    WheelColumns,
+)
+from firmware_py.runtime.encoder_condition import wheel_slips
 from firmware_py.runtime.supervisor import Health
 from firmware_py.runtime.tick_safety import TickSafety
+from firmware_py.slot_constructor import slot_constructor
 from hal.clock import Clock
 from hal.codec import DecodedFrame
 from hal.drivers.base import DriverError, DriverSide, DriverState, FrameHandler, MotorDriver
@@ -43,12 +49,17 @@ from ssmp_config.schema import EstimatorSection
 CONTROLLER_NODE = "Controller"  # the firmware's DBC node: it never needs to hear its own frames
 ENCODER_FRAMES = tuple(f"WheelEncoder{w}" for w in (1, 2, 3, 4))
 CYCLE_FRAMES = frozenset((*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist"))
+_CYCLE_BIT = {name: 1 << index for index, name in enumerate(sorted(CYCLE_FRAMES))}
+_WHOLE_CYCLE = (1 << len(CYCLE_FRAMES)) - 1  # every cycle frame's bit: the cycle is complete
 FrameSubscriber = Callable[[DecodedFrame, float], None]
 """Called with a decoded frame (``signals`` by name) and its arrival time (s, loop clock) on the
 loop's thread."""
 _FLAGS = 0xE000_0000  # the kind flags of a received id (hal.packed: extended, remote, error)
 RawHandler = Callable[[bytes, float], None]
 """One entry of the dispatch table: ``handler(data, arrival time s)``."""
+_new_health = slot_constructor(Health)  # one per tick: the supervisor's input, never mutated
+_INF = math.inf
+_FAULT, _ENABLED, _DISABLED = DriverState.FAULT, DriverState.ENABLED, DriverState.DISABLED
 
 
 @dataclass
@@ -98,6 +109,10 @@ class FirmwareIO:
         self.encoders = EncoderPort(EncoderPortConfig.from_section(estimator_section))
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
+        self._sides = tuple(
+            (index, side, drivers.drivers[side])
+            for index, side in enumerate((DriverSide.LEFT, DriverSide.RIGHT))
+        )
         self._frames = drivers.frames
         self.localization = Localization()
         self.estop_active = False
@@ -106,10 +121,10 @@ class FirmwareIO:
         self.last_encoder_time: float | None = None
         self.bus_error: str | None = None
         self.driver_error: str | None = None
-        self._cycle_seen: set[str] = set()
+        self._cycle_seen = 0  # bits (_CYCLE_BIT) of the cycle frames seen since begin_cycle
         self._cycle_start = -math.inf
-        self._readings: tuple[Any, ...] = ()
-        self._readings_at = math.nan
+        self._wheels: WheelColumns = ((), (), ())
+        self._wheels_at = math.nan  # the ``now`` _wheels was computed for (nan: recompute)
         self.estop_time: float | None = None  # receive time (s) of the latest valid EStop
         self._previous_cycle_start: float | None = None
         self._tick_gap: float | None = None
@@ -131,7 +146,7 @@ class FirmwareIO:
     def begin_cycle(self, start: float = -math.inf) -> None:
         """A new cycle whose Sync goes out at ``start`` (s, loop clock): only frames that arrive
         from then on count towards :attr:`cycle_complete`."""
-        self._cycle_seen.clear()
+        self._cycle_seen = 0
         self._cycle_start = start
         previous = self._previous_cycle_start
         self._tick_gap = None if previous is None else start - previous
@@ -141,7 +156,7 @@ class FirmwareIO:
     def cycle_complete(self) -> bool:
         """Every encoder and localisation frame of this cycle has arrived (frames that arrived
         before the cycle's Sync answer an earlier one: used, but not counted)."""
-        return self._cycle_seen >= CYCLE_FRAMES
+        return self._cycle_seen == _WHOLE_CYCLE
 
     def receive(self, now: float, timeout: float = 0.0, poll_clock: Clock | None = None) -> int:
         """Read and dispatch frames until the bus is empty or the tick's receive budget is
@@ -175,6 +190,7 @@ class FirmwareIO:
         # the collect window the config asks for is always honoured
         max_time = max(budget.max_time_s, timeout) if budget is not None else math.inf
         exhausted = False
+        recv, handlers, frames = self._frames.recv, self._handlers, self._frames
         while True:
             frame_wait = wait
             if budget is not None:
@@ -187,20 +203,24 @@ class FirmwareIO:
                     break
                 frame_wait = min(wait, max_time - elapsed)
             try:
-                msg = self._next_frame(frame_wait)
+                frame = recv(frame_wait)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 break
-            if msg is None:
-                if poll_clock is None or self.cycle_complete:
+            if frame is None:
+                if poll_clock is None or self._cycle_seen == _WHOLE_CYCLE:
                     break
                 clock_now = poll_clock.now()
                 if clock_now >= deadline or clock_now - started >= max_time:
                     break  # out of time while the bus is idle: not a flood
                 continue
             count += 1
-            self._route(msg, now)
-            if wait and self.cycle_complete:
+            handler = handlers.get(frame[0])  # _route, inlined: the hot path
+            if handler is None:
+                self._unhandled(frame[0])
+            else:
+                handler(frame[1], now if stamps is None else stamps.stamp(frames.timestamp, now))
+            if wait and self._cycle_seen == _WHOLE_CYCLE:
                 wait = 0.0
             if timed:
                 clock_now = budget_clock.now()  # type: ignore[union-attr]
@@ -222,14 +242,14 @@ class FirmwareIO:
             if remaining <= 0.0:
                 return count
             try:
-                msg = self._next_frame(remaining)
+                frame = self._frames.recv(remaining)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 return count
-            if msg is None:
+            if frame is None:
                 return count
             count += 1
-            self._route(msg, clock.now())
+            self._route(frame, clock.now())
 
     def _route(self, frame: Frame, now: float) -> None:
         """One frame read by a drain, to its id's handler (arrival: its kernel stamp mapped
@@ -238,16 +258,17 @@ class FirmwareIO:
         frame_id, data = frame
         handler = self._handlers.get(frame_id)
         if handler is None:
-            self.codec.reject_unknown(frame_id)
-            if frame_id & _FLAGS == REMOTE_FLAG and self.safety is not None:
-                self.safety.foreign.observe_id(frame_id & 0x7FF)  # a remote request on our id
+            self._unhandled(frame_id)
             return
         stamps = self.timestamps
         handler(data, now if stamps is None else stamps.stamp(self._frames.timestamp, now))
 
-    def _next_frame(self, timeout: float) -> Frame | None:
-        """The next frame within ``timeout`` s from the port the drivers leave the runtime."""
-        return self._frames.recv(timeout)
+    def _unhandled(self, frame_id: int) -> None:
+        """A received id without a handler: rejected (unknown, remote or error frame: counted);
+        a remote request on one of the daemon's own ids is a second sender's."""
+        self.codec.reject_unknown(frame_id)
+        if frame_id & _FLAGS == REMOTE_FLAG and self.safety is not None:
+            self.safety.foreign.observe_id(frame_id & 0x7FF)
 
     # -- the dispatch table: built once -------------------------------------------------------
     def _dispatch_table(self, drivers: DriverSet) -> dict[int, RawHandler]:
@@ -281,36 +302,35 @@ class FirmwareIO:
             table[frame_id] = _skip
         return table
 
-    def _arrived(self, name: str, at: float) -> None:
-        self.frames_in += 1
-        if at >= self._cycle_start:
-            self._cycle_seen.add(name)
-
     def _encoder_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
         at = self.codec.signal_positions(name)
-        wheel = ENCODER_FRAMES.index(name) + 1
+        bit = _CYCLE_BIT[name]
         alive_at, reset_at, direction_at = at["AliveCounter"], at["NodeReset"], at["EdgeDirection"]
         fault_at, count_at = at["SensorFault"], at["EdgeCount"]
         edge_at, since_at = at["EdgeTime"], at["SinceEdge"]
-        update = self.encoders.update_wheel
+        update = self.encoders.updater(ENCODER_FRAMES.index(name) + 1)
 
         def handle(data: bytes, now: float) -> None:
             values = decoder(data)
             if values is None:
                 return
-            self._arrived(name, now)
-            update(
-                wheel,
-                float(now),
-                values[alive_at],  # type: ignore[arg-type]  # identity signals decode as int
-                values[count_at],  # type: ignore[arg-type]
-                values[edge_at],  # type: ignore[arg-type]
-                values[since_at],  # type: ignore[arg-type]
-                values[direction_at] == 1,
-                values[reset_at] == 1,
-                values[fault_at] == 1,
-            )
-            self._readings_at = math.nan
+            self.frames_in += 1
+            if now >= self._cycle_start:
+                self._cycle_seen |= bit
+            try:
+                update(
+                    now,
+                    values[alive_at],
+                    values[count_at],
+                    values[edge_at],
+                    values[since_at],
+                    values[direction_at] == 1,
+                    values[reset_at] == 1,
+                    values[fault_at] == 1,
+                )
+            except EncoderSampleError as exc:
+                raise EncoderFrameError(f"{name}: {exc}") from exc
+            self._wheels_at = math.nan
             self.last_encoder_time = now
 
         return handle
@@ -318,13 +338,16 @@ class FirmwareIO:
     def _pose_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
         at = self.codec.signal_positions(name)
         x_at, y_at, valid_at = at["PositionX"], at["PositionY"], at["PoseValid"]
+        bit = _CYCLE_BIT[name]
         loc = self.localization
 
         def handle(data: bytes, now: float) -> None:
             values = decoder(data)
             if values is None:
                 return
-            self._arrived(name, now)
+            self.frames_in += 1
+            if now >= self._cycle_start:
+                self._cycle_seen |= bit
             loc.x, loc.y = float(values[x_at]), float(values[y_at])
             loc.pose_valid = bool(values[valid_at])
             loc.pose_time = now
@@ -335,13 +358,16 @@ class FirmwareIO:
         at = self.codec.signal_positions(name)
         heading_at, vx_at, vy_at = at["Heading"], at["VelocityX"], at["VelocityY"]
         rate_at = at["YawRate"]
+        bit = _CYCLE_BIT[name]
         loc = self.localization
 
         def handle(data: bytes, now: float) -> None:
             values = decoder(data)
             if values is None:
                 return
-            self._arrived(name, now)
+            self.frames_in += 1
+            if now >= self._cycle_start:
+                self._cycle_seen |= bit
             loc.phi = float(values[heading_at])
             loc.vx, loc.vy = float(values[vx_at]), float(values[vy_at])
             loc.omega = float(values[rate_at])
@@ -405,18 +431,18 @@ class FirmwareIO:
         return handle
 
     # -- views --------------------------------------------------------------------------------
-    def wheel_readings(self, now: float) -> tuple[Any, ...]:
-        """The four encoder readings at ``now``, computed once per tick."""
-        if self._readings_at != now:
-            self._readings = self.encoders.readings(now)
-            self._readings_at = now
-        return self._readings
+    def _wheel_columns(self, now: float) -> WheelColumns:
+        """The encoder port's four wheels at ``now`` (:meth:`EncoderPort.columns`), computed
+        once per tick (a new encoder frame makes the next call compute them again)."""
+        if self._wheels_at != now:
+            self._wheels = self.encoders.columns(now)
+            self._wheels_at = now
+        return self._wheels
 
     def measurement(self, now: float) -> Measurement:
         """Pose and ν = (vx, vy, ω, θ̇1..θ̇4) from localisation and the encoder port."""
         loc = self.localization
-        rates = [r.velocity_rad_s for r in self.wheel_readings(now)]
-        nu = np.array([loc.vx, loc.vy, loc.omega, *rates])
+        nu = np.array((loc.vx, loc.vy, loc.omega, *self._wheel_columns(now)[0]))
         return Measurement(Pose(loc.x, loc.y, loc.phi), nu)
 
     def _command_gap(self) -> float | None:
@@ -431,38 +457,45 @@ class FirmwareIO:
         return since if gap is None else max(gap, since)
 
     def health(self, now: float, misses: int, non_finite: bool) -> Health:
-        readings = self.wheel_readings(now)
-        driver_age: list[float | None] = []
-        driver_fault: list[bool] = []
-        driver_enabled: list[bool] = []
-        driver_disabled: list[bool] = []
-        driver_torque: list[float | None] = []
-        for side in (DriverSide.LEFT, DriverSide.RIGHT):
-            driver = self.drivers[side]
-            status = driver.status(now)
-            heard = driver.last_heard
-            driver_age.append(None if heard is None else now - heard)
-            driver_fault.append(status is not None and status.state is DriverState.FAULT)
-            driver_enabled.append(status is not None and status.state is DriverState.ENABLED)
-            driver_disabled.append(status is not None and status.state is DriverState.DISABLED)
-            driver_torque.append(None if status is None else status.measured_torque_nm)
+        """What the supervisor judges this tick at ``now`` (s): a new :class:`Health`."""
+        velocities, valid, ages = self._wheel_columns(now)
+        (_, _, left), (_, _, right) = self._sides
+        left_status, right_status = left.status(now), right.status(now)
+        left_state = None if left_status is None else left_status.state
+        right_state = None if right_status is None else right_status.state
+        left_heard, right_heard = left.last_heard, right.last_heard
+        loc = self.localization
         safety = self.safety
         conditions = gaps = slips = None
         foreign_frames, foreign_frame, reset_failure = 0, "", None
         if safety is not None:
-            conditions, gaps, slips = self._encoder_views(safety, readings, now)
+            tracker = safety.encoder_conditions
+            conditions = tracker.classify(now, valid, ages, self.encoders.condition_counts())
+            gaps = tracker.gaps
+            if loc.twist_time is not None and math.isfinite(loc.vx) and math.isfinite(loc.omega):
+                geometry = safety.geometry
+                slips = wheel_slips(
+                    velocities, loc.vx, loc.omega, geometry.wheel_radius_m, geometry.half_width_m
+                )
             foreign_frames, foreign_frame = safety.foreign.count, safety.foreign.latest
             reset_failure = safety.fault_reset.failure
-        return Health(
+        first, second, third, fourth = ages
+        return _new_health(
             now=now,
-            encoder_age=tuple(
-                None if r.age_s is None or math.isinf(r.age_s) else r.age_s for r in readings
+            encoder_age=(
+                None if first == _INF else first,
+                None if second == _INF else second,
+                None if third == _INF else third,
+                None if fourth == _INF else fourth,
             ),
-            encoder_valid=tuple(r.valid for r in readings),
-            localization_age=self.localization.age(now),
-            driver_age=(driver_age[0], driver_age[1]),
-            driver_fault=(driver_fault[0], driver_fault[1]),
-            driver_enabled=(driver_enabled[0], driver_enabled[1]),
+            encoder_valid=valid,
+            localization_age=loc.age(now),
+            driver_age=(
+                None if left_heard is None else now - left_heard,
+                None if right_heard is None else now - right_heard,
+            ),
+            driver_fault=(left_state is _FAULT, right_state is _FAULT),
+            driver_enabled=(left_state is _ENABLED, right_state is _ENABLED),
             rejected_frames=sum(self.codec.rejections.values()),
             consecutive_misses=misses,
             non_finite=non_finite,
@@ -470,10 +503,13 @@ class FirmwareIO:
             estop_active=self.estop_active,
             driver_error=self.driver_error,
             estop_age=None if self.estop_time is None else now - self.estop_time,
-            driver_disabled=(driver_disabled[0], driver_disabled[1]),
+            driver_disabled=(left_state is _DISABLED, right_state is _DISABLED),
             encoder_condition=conditions,
             encoder_gap=gaps,
-            driver_torque=(driver_torque[0], driver_torque[1]),
+            driver_torque=(
+                None if left_status is None else left_status.measured_torque_nm,
+                None if right_status is None else right_status.measured_torque_nm,
+            ),
             commanded_torque=self._commanded,
             foreign_frames=foreign_frames,
             foreign_frame=foreign_frame,
@@ -482,35 +518,6 @@ class FirmwareIO:
             wheel_slip=slips,
             fault_reset_failure=reset_failure,
         )
-
-    def _encoder_views(
-        self, safety: TickSafety, readings: tuple[Any, ...], now: float
-    ) -> tuple[Any, tuple[float | None, ...], tuple[float, ...] | None]:
-        """Each wheel's condition and latest frame gap (s), and its slip (m/s) when the
-        localisation twist is known."""
-        tracker = safety.encoder_conditions
-        observations = [
-            WheelObservation(
-                valid=r.valid,
-                age_s=r.age_s,
-                frame_time_s=now - r.age_s if math.isfinite(r.age_s) else math.nan,
-                counters=self.encoders.anomalies(wheel),
-            )
-            for wheel, r in enumerate(readings, start=1)
-        ]
-        conditions = tracker.classify(observations)
-        loc = self.localization
-        slips = None
-        if loc.twist_time is not None and math.isfinite(loc.vx) and math.isfinite(loc.omega):
-            geometry = safety.geometry
-            slips = wheel_slips(
-                [r.velocity_rad_s for r in readings],
-                loc.vx,
-                loc.omega,
-                geometry.wheel_radius_m,
-                geometry.half_width_m,
-            )
-        return conditions, tracker.gaps, slips
 
     # -- send ---------------------------------------------------------------------------------
     def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
@@ -532,11 +539,10 @@ class FirmwareIO:
         torque meanwhile, whatever was asked."""
         safety = self.safety
         levels: tuple[bool, bool] | None = None
-        if safety is not None:
+        if safety is not None and (self._reset_pending or safety.fault_reset.active):
             levels = self._fault_reset_levels(safety, now)
         commanded = [0.0, 0.0]
-        for index, side in enumerate((DriverSide.LEFT, DriverSide.RIGHT)):
-            driver = self.drivers[side]
+        for index, side, driver in self._sides:
             try:
                 if levels is not None:
                     if levels[index]:
@@ -578,7 +584,7 @@ class FirmwareIO:
             sequence.begin(now)
         if not sequence.active:
             return None
-        statuses = [self.drivers[side].status(now) for side in (DriverSide.LEFT, DriverSide.RIGHT)]
+        statuses = [driver.status(now) for _, _, driver in self._sides]
         faulted = tuple(s is not None and s.state is DriverState.FAULT for s in statuses)
         fresh = tuple(s is not None for s in statuses)
         levels = sequence.step(now, (faulted[0], faulted[1]), (fresh[0], fresh[1]))
