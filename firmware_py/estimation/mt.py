@@ -101,13 +101,8 @@ class MTEstimator:
         "_max_speed",
         "_p",
         "_prev_reset_flag",
-        "_ref_alive",
-        "_ref_count",
-        "_ref_forward",
         "_ref_host",
         "_ref_payload",
-        "_ref_since",
-        "_ref_time",
         "_slack_s",
         "_stale_after",
         "_step",
@@ -142,11 +137,6 @@ class MTEstimator:
         self._has_ref = False
         self._ref_payload: tuple[int, int, int, int, bool, bool, bool] | None = None
         self._ref_host = 0.0
-        self._ref_alive = 0
-        self._ref_count = 0
-        self._ref_time = 0
-        self._ref_since = 0
-        self._ref_forward = False
         self._prev_reset_flag = False
         self._had_data = False
         self._after_fault = False
@@ -284,16 +274,12 @@ class MTEstimator:
             return _ANCHORED
         # The frame advances the window (``_advance`` of earlier versions, inlined: the hot path).
         host_dt = host_time_s - self._ref_host
-        alive_delta = (alive_counter - self._ref_alive) % ALIVE_COUNTER_MODULUS
-        edge_same = (
-            edge_count == self._ref_count
-            and edge_time == self._ref_time
-            and forward == self._ref_forward
-        )
+        ref_alive, ref_count, ref_time, ref_since, ref_forward, _, _ = self._ref_payload  # type: ignore[misc]
+        alive_delta = (alive_counter - ref_alive) % ALIVE_COUNTER_MODULUS
+        edge_same = edge_count == ref_count and edge_time == ref_time and forward == ref_forward
         saturated = since_edge_ms >= SINCE_EDGE_SATURATED
         if edge_same:
             # older data; with equal (saturated) ages only the alive counter can tell
-            ref_since = self._ref_since
             if since_edge_ms < ref_since or (since_edge_ms == ref_since and alive_delta >= _BEHIND):
                 return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             # age interval of an edge already latched at the reference frame
@@ -318,21 +304,24 @@ class MTEstimator:
             # consistent span; none fits: older data, or a node whose counters restarted.
             tol = self._tolerance
             hz = self._hz
-            lo_ticks = max((host_dt - tol + self._age_lo - age_hi) * hz - _SLACK_TICKS, 1.0)
+            lo_ticks = (host_dt - tol + self._age_lo - age_hi) * hz - _SLACK_TICKS
+            if lo_ticks < 1.0:  # max(lo_ticks, 1.0)
+                lo_ticks = 1.0
             hi_ticks = (host_dt + tol + self._age_hi - age_lo) * hz + _SLACK_TICKS
             modulus = self._time_modulus
-            span_ticks = (edge_time - self._ref_time) % modulus
+            span_ticks = (edge_time - ref_time) % modulus
             if span_ticks < lo_ticks:
                 span_ticks += modulus * math.ceil((lo_ticks - span_ticks) / modulus)
             if span_ticks > hi_ticks:
                 return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             exact = span_ticks + modulus > hi_ticks
         half = self._count_half
-        delta_count = (edge_count - self._ref_count + half) % self._count_modulus - half
-        delta_x = delta_count + (1 if self._ref_forward else 0) - (1 if forward else 0)
+        delta_count = (edge_count - ref_count + half) % self._count_modulus - half
+        delta_x = delta_count + (1 if ref_forward else 0) - (1 if forward else 0)
         step = self._step
         velocity = step * delta_x * self._hz / span_ticks if span_ticks else 0.0
-        if abs(velocity) > self._max_speed:
+        max_speed = self._max_speed
+        if velocity > max_speed or velocity < -max_speed:
             return self._inconsistent(payload, host_time_s)
         counts = self._counts
         if alive_delta > 1:
@@ -340,11 +329,6 @@ class MTEstimator:
         self._angle_counts += delta_count
         self._ref_payload = payload  # the new reference frame (``_set_ref``, inlined)
         self._ref_host = host_time_s
-        self._ref_alive = alive_counter
-        self._ref_count = edge_count
-        self._ref_time = edge_time
-        self._ref_since = since_edge_ms
-        self._ref_forward = forward
         self._age_lo, self._age_hi = age_lo, age_hi
         # a long gap on the host with no frame lost is a late read (a loaded host), not lost
         # data: the node's times still make the window exact (issue 12 item 8)
@@ -356,7 +340,29 @@ class MTEstimator:
             return _STALE_GAP
         counts["accepted"] += 1
         if edge_same:
-            self._values = self._no_edge_estimate(host_time_s, forward, age_lo)
+            # no new edge: hold the last M/T value under the decaying bound, 0 after max age
+            age = age_lo - self._slack_s
+            bound = step / age if age > 0.0 else _INF
+            angle = self._angle_counts * step
+            held = self._held
+            if age_lo >= self._max_age:
+                self._values = (0.0, True, True, _STANDSTILL, bound, angle, age_lo, host_time_s)
+            elif held is None:
+                if bound == _INF:
+                    self._values = (0.0, False, False, _NONE, bound, angle, age_lo, host_time_s)
+                else:
+                    velocity = bound if forward else -bound
+                    self._values = (velocity, True, True, _BOUND, bound, angle, age_lo, host_time_s)
+            else:
+                sign = 1.0 if forward else -1.0
+                held_sign = self._held_sign
+                if held <= bound and self._held_exact and (held_sign == 0 or held_sign == sign):
+                    velocity = held_sign * held
+                    self._values = (velocity, True, False, _HELD, bound, angle, age_lo, host_time_s)
+                else:
+                    magnitude = bound if bound < held else held  # min(held, bound)
+                    velocity = sign * magnitude if magnitude > 0.0 else 0.0
+                    self._values = (velocity, True, True, _BOUND, bound, angle, age_lo, host_time_s)
         elif self._window_trusted:
             # new edges: the exact mean over the window (MT), or, when the node-time span is
             # only known from below (the reference edge's age had saturated before the
@@ -392,8 +398,6 @@ class MTEstimator:
         self._has_ref = True
         self._ref_payload = payload
         self._ref_host = host_time_s
-        self._ref_alive, self._ref_count, self._ref_time, self._ref_since = payload[:4]
-        self._ref_forward = payload[4]
 
     def _older(
         self,
@@ -457,35 +461,3 @@ class MTEstimator:
             self._age_lo,
             host_time_s,
         )
-
-    def _make(
-        self, host_time_s: float, velocity: float, source: VelocitySource, age_lo: float
-    ) -> EstimateValues:
-        return (
-            velocity,
-            True,
-            source is _BOUND or source is _STANDSTILL,
-            source,
-            self._bound(age_lo),
-            self._angle_counts * self._step,
-            age_lo,
-            host_time_s,
-        )
-
-    def _no_edge_estimate(self, host_time_s: float, forward: bool, age_lo: float) -> EstimateValues:
-        """No new edge: hold the last M/T value under the decaying bound, 0 after max age."""
-        if age_lo >= self._max_age:
-            return self._make(host_time_s, 0.0, _STANDSTILL, age_lo)
-        bound = self._bound(age_lo)
-        sign = 1.0 if forward else -1.0
-        held = self._held
-        if held is None:
-            if math.isinf(bound):
-                return self._invalid(host_time_s, bound)
-            return self._make(host_time_s, sign * bound, _BOUND, age_lo)
-        same_sign = self._held_sign == 0 or self._held_sign == sign
-        if held <= bound and self._held_exact and same_sign:
-            return self._make(host_time_s, self._held_sign * held, _HELD, age_lo)
-        magnitude = min(held, bound)
-        velocity = sign * magnitude if magnitude > 0.0 else 0.0
-        return self._make(host_time_s, velocity, _BOUND, age_lo)

@@ -47,7 +47,7 @@ class DriverFault(enum.Flag):
     INTERNAL = enum.auto()  # anything else the drive reports (CiA 402 error code kept apart)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class DriverStatus:
     """One status report from a driver.
 

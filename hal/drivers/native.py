@@ -26,7 +26,8 @@ further ahead is on another clock and does not.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
+from operator import itemgetter
 from typing import Any
 
 from hal.drivers.base import (
@@ -76,30 +77,31 @@ def status_parser(
 ) -> Callable[[DriverSide, Values, float], DriverStatus]:
     """``parse(side, values, timestamp)``: the :class:`DriverStatus` a ``DriverStatusL/R``
     frame's decoded values (:meth:`PackedCodec.decode` order) report (FAULT without a bit:
-    INTERNAL); signal positions are resolved here, once."""
+    INTERNAL); signal positions are resolved here, once, into one getter of the values used."""
     at = codec.signal_positions(frame)
-    state_at, torque_at = at["State"], at["MeasuredTorque"]
-    temperature_at, voltage_at = at["Temperature"], at["BusVoltage"]
-    fault_bits: Sequence[tuple[int, DriverFault]] = tuple(
-        (at[signal], flag) for signal, flag in FAULT_SIGNALS
+    fields = itemgetter(
+        at["State"],
+        at["MeasuredTorque"],
+        at["Temperature"],
+        at["BusVoltage"],
+        *(at[signal] for signal, _ in FAULT_SIGNALS),
     )
+    flags = tuple(flag for _, flag in FAULT_SIGNALS)
+    state_of, unknown, fault = STATE_BY_CODE.get, DriverState.UNKNOWN, DriverState.FAULT
+    no_fault = DriverFault.NONE
 
     def parse(side: DriverSide, values: Values, timestamp: float) -> DriverStatus:
-        state = STATE_BY_CODE.get(int(values[state_at]), DriverState.UNKNOWN)
-        faults = DriverFault.NONE
-        for index, flag in fault_bits:
-            if values[index]:
-                faults |= flag
-        if state is DriverState.FAULT and faults == DriverFault.NONE:
+        code, torque, temperature, voltage, *bits = fields(values)
+        state = state_of(code, unknown)
+        faults = no_fault
+        if any(bits):
+            for bit, flag in zip(bits, flags, strict=True):
+                if bit:
+                    faults |= flag
+        if state is fault and faults is no_fault:
             faults = DriverFault.INTERNAL
         return DriverStatus(
-            side=side,
-            state=state,
-            faults=faults,
-            measured_torque_nm=float(values[torque_at]),
-            timestamp=timestamp,
-            temperature_c=float(values[temperature_at]),
-            bus_voltage_v=float(values[voltage_at]),
+            side, state, faults, float(torque), timestamp, float(temperature), float(voltage)
         )
 
     return parse
@@ -196,13 +198,13 @@ class NativeDriver(MotorDriver):
                 f"{self._name}: cannot enable in FAULT ({_fault_names(latest.faults)}); "
                 "call reset_fault first"
             )
-        self._send(enable=True, torque_nm=0.0, fault_reset=False)
+        self._send(1, 0.0, 0)
         self._enabled = True
 
     def disable(self, now: float) -> None:
         """Send Enable = 0 with zero torque."""
         self._enabled = False
-        self._send(enable=False, torque_nm=0.0, fault_reset=False)
+        self._send(0, 0.0, 0)
 
     def set_torque(self, torque_nm: float, now: float) -> None:
         """Send ``torque_nm`` (N·m, wheel shaft, positive forward) with the current Enable flag.
@@ -210,28 +212,35 @@ class NativeDriver(MotorDriver):
         DriverError for a non-finite value, |torque| above ``torque_limit_nm``, or a non-zero
         torque while the adapter is not enabled (zero keeps the command stream alive).
         """
-        if (
-            isinstance(torque_nm, bool)
-            or not isinstance(torque_nm, int | float)
-            or not math.isfinite(torque_nm)
-        ):
-            raise DriverError(f"{self._name}: torque {torque_nm!r} N·m is not a finite number")
-        if abs(torque_nm) > self._torque_limit_nm:
-            raise DriverError(
-                f"{self._name}: torque {torque_nm:.4g} N·m exceeds torque_limit_nm "
-                f"{self._torque_limit_nm:.4g} N·m"
-            )
-        if torque_nm != 0 and not self._enabled:
-            raise DriverError(
-                f"{self._name}: torque {torque_nm:.4g} N·m commanded while not enabled"
-            )
-        self._send(enable=self._enabled, torque_nm=float(torque_nm), fault_reset=False)
+        limit, enabled = self._torque_limit_nm, self._enabled
+        if not (
+            torque_nm.__class__ is float
+            and -limit <= torque_nm <= limit
+            and (enabled or torque_nm == 0.0)
+        ):  # not a plain float the drive takes now: the exact checks, naming what is wrong
+            if (
+                isinstance(torque_nm, bool)
+                or not isinstance(torque_nm, int | float)
+                or not math.isfinite(torque_nm)
+            ):
+                raise DriverError(f"{self._name}: torque {torque_nm!r} N·m is not a finite number")
+            if abs(torque_nm) > limit:
+                raise DriverError(
+                    f"{self._name}: torque {torque_nm:.4g} N·m exceeds torque_limit_nm "
+                    f"{limit:.4g} N·m"
+                )
+            if torque_nm != 0 and not enabled:
+                raise DriverError(
+                    f"{self._name}: torque {torque_nm:.4g} N·m commanded while not enabled"
+                )
+            torque_nm = float(torque_nm)
+        self._send(1 if enabled else 0, torque_nm, 0)
 
     def reset_fault(self, now: float) -> None:
         """Send FaultReset = 1 with Enable = 0 and zero torque; the drive reports DISABLED if
         the cause is gone (seen in a later status)."""
         self._enabled = False
-        self._send(enable=False, torque_nm=0.0, fault_reset=True)
+        self._send(0, 0.0, 1)
 
     def status(self, now: float) -> DriverStatus | None:
         """The latest status, or None when it is older than ``status_timeout_s`` (or none)."""
@@ -269,12 +278,13 @@ class NativeDriver(MotorDriver):
             self._enabled = False  # a faulted drive is re-enabled only by an explicit enable()
 
     # --- internals --------------------------------------------------------------------------
-    def _send(self, *, enable: bool, torque_nm: float, fault_reset: bool) -> None:
+    def _send(self, enable: int, torque_nm: float, fault_reset: int) -> None:
+        """One TorqueCommand: ``enable`` and ``fault_reset`` 0 or 1, ``torque_nm`` a checked
+        float (N·m); one encoder call (the frame's payload order, bound at construction)."""
         if self._closed:
             raise DriverError(f"{self._name}: adapter is closed")
         try:
-            frame = self._encode(int(enable), int(fault_reset), torque_nm, self._command_timeout_ms)
-            self._port.send(frame)
+            self._port.send(self._encode(enable, fault_reset, torque_nm, self._command_timeout_ms))
         except (BusError, EncodeError) as exc:
             raise DriverError(f"{self._name}: command not sent: {exc}") from exc
         self.sent_commands += 1
