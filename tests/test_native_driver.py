@@ -12,7 +12,15 @@ import pytest
 
 from hal.bus import open_bus
 from hal.codec import Codec
-from hal.drivers.base import DriverError, DriverFault, DriverSide, DriverState, MotorDriver
+from hal.drivers.base import (
+    DriverError,
+    DriverFault,
+    DriverSide,
+    DriverState,
+    DriverStatus,
+    MotorDriver,
+    driver_status,
+)
 from hal.drivers.native import NativeDriver
 from hal.frame_port import MessagePort
 from hal.packed import PackedCodec
@@ -310,3 +318,12 @@ def test_side_must_be_a_driver_side() -> None:
             PackedCodec.default(),
             torque_limit_nm=10.0,
         )
+
+
+def test_driver_status_builds_the_same_frozen_status_as_the_dataclass() -> None:
+    args = (DriverSide.RIGHT, DriverState.FAULT, DriverFault.OVER_CURRENT, -2.5, 3.25)
+    fast, slow = driver_status(*args, 41.0, 48.5, 0x2310), DriverStatus(*args, 41.0, 48.5, 0x2310)
+    assert fast == slow and repr(fast) == repr(slow)
+    assert driver_status(*args) == DriverStatus(*args)  # the optional fields' defaults
+    with pytest.raises(AttributeError):
+        fast.state = DriverState.ENABLED  # type: ignore[misc]

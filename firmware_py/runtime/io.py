@@ -189,19 +189,21 @@ class FirmwareIO:
         wait = timeout if poll_clock is None else 0.0
         # the collect window the config asks for is always honoured
         max_time = max(budget.max_time_s, timeout) if budget is not None else math.inf
+        max_frames = budget.max_frames if budget is not None else 0
         exhausted = False
         recv, handlers, frames = self._frames.recv, self._handlers, self._frames
         while True:
             frame_wait = wait
             if budget is not None:
                 elapsed = clock_now - started if timed and clock_now is not None else 0.0
-                if count >= budget.max_frames or elapsed >= max_time:
+                if count >= max_frames or elapsed >= max_time:
                     # more frames than the bus can legitimately carry in a period: a flood.
                     # Out of time only bounds the tick (a slow host, a backlog): the frames
                     # left are read next tick, and frames that grow old fault on their own
-                    exhausted = count >= budget.max_frames
+                    exhausted = count >= max_frames
                     break
-                frame_wait = min(wait, max_time - elapsed)
+                left = max_time - elapsed
+                frame_wait = left if left < wait else wait  # min(wait, left)
             try:
                 frame = recv(frame_wait)
             except can.CanError as exc:

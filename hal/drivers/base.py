@@ -64,6 +64,44 @@ class DriverStatus:
     error_code: int | None = None  # protocol-specific detail (e.g. CiA 402 0x603F), if any
 
 
+_new = object.__new__
+(
+    _set_side,
+    _set_state,
+    _set_faults,
+    _set_torque,
+    _set_timestamp,
+    _set_temperature,
+    _set_voltage,
+    _set_error_code,
+) = (DriverStatus.__dict__[name].__set__ for name in DriverStatus.__slots__)
+
+
+def driver_status(
+    side: DriverSide,
+    state: DriverState,
+    faults: DriverFault,
+    measured_torque_nm: float,
+    timestamp: float,
+    temperature_c: float | None = None,
+    bus_voltage_v: float | None = None,
+    error_code: int | None = None,
+) -> DriverStatus:
+    """``DriverStatus(...)`` for an adapter that builds one per status frame: the same object,
+    its fields stored through the slot descriptors (a frozen dataclass's ``__init__`` stores
+    each with ``object.__setattr__``, twice the cost: ~1.1 against ~2.5 µs here)."""
+    status = _new(DriverStatus)
+    _set_side(status, side)
+    _set_state(status, state)
+    _set_faults(status, faults)
+    _set_torque(status, measured_torque_nm)
+    _set_timestamp(status, timestamp)
+    _set_temperature(status, temperature_c)
+    _set_voltage(status, bus_voltage_v)
+    _set_error_code(status, error_code)
+    return status
+
+
 FrameHandler = Callable[[tuple[int | float, ...], float], None]
 """``handler(values, now)``: one frame's decoded values (:meth:`hal.packed.PackedCodec.decode`
 order) received at ``now`` (s, the runtime's clock)."""

@@ -38,6 +38,7 @@ from hal.drivers.base import (
     DriverStatus,
     FrameHandler,
     MotorDriver,
+    driver_status,
 )
 from hal.drivers.factory import DriverSet
 from hal.errors import BusError, EncodeError
@@ -100,7 +101,7 @@ def status_parser(
                     faults |= flag
         if state is fault and faults is no_fault:
             faults = DriverFault.INTERNAL
-        return DriverStatus(
+        return driver_status(
             side, state, faults, float(torque), timestamp, float(temperature), float(voltage)
         )
 
