@@ -61,7 +61,6 @@ _SLACK_TICKS = 2  # node rounding of EdgeTime / SinceEdge, in timer ticks
 _INF = math.inf
 _NONE, _MT, _HELD = VelocitySource.NONE, VelocitySource.MT, VelocitySource.HELD
 _BOUND, _STANDSTILL = VelocitySource.BOUND, VelocitySource.STANDSTILL
-_COUNTER_NAMES = AnomalyCounters.__slots__
 _new_counters = slot_constructor(AnomalyCounters)
 # verdicts as module constants: one global load each on the hot path
 _ACCEPTED = FrameVerdict.ACCEPTED
@@ -88,7 +87,6 @@ class MTEstimator:
         "_angle_counts",
         "_count_half",
         "_count_modulus",
-        "_counts",
         "_estimate",
         "_had_data",
         "_has_ref",
@@ -99,6 +97,14 @@ class MTEstimator:
         "_last_payload",
         "_max_age",
         "_max_speed",
+        "_n_accepted",
+        "_n_fault_frames",
+        "_n_inconsistent",
+        "_n_late",
+        "_n_missing",
+        "_n_node_resets",
+        "_n_repeated",
+        "_n_stale_gaps",
         "_p",
         "_prev_reset_flag",
         "_ref_host",
@@ -128,7 +134,9 @@ class MTEstimator:
         self._stale_after = params.stale_after_s
         self._max_age = params.max_edge_age_s
         self._tolerance = params.clock_tolerance_s
-        self._counts: dict[str, int] = dict.fromkeys(_COUNTER_NAMES, 0)
+        # the anomaly counters (AnomalyCounters' fields, in its order)
+        self._n_accepted = self._n_missing = self._n_repeated = self._n_late = 0
+        self._n_fault_frames = self._n_node_resets = self._n_inconsistent = self._n_stale_gaps = 0
         self._angle_counts = 0
         # node-side fields of the last received frame (alive, count, time, since, forward,
         # reset, fault), None before the first
@@ -170,24 +178,31 @@ class MTEstimator:
     @property
     def counters(self) -> AnomalyCounters:
         """Snapshot of the anomaly counters."""
-        return _new_counters(*self._counts.values())  # the dict is in field order
+        return _new_counters(
+            self._n_accepted,
+            self._n_missing,
+            self._n_repeated,
+            self._n_late,
+            self._n_fault_frames,
+            self._n_node_resets,
+            self._n_inconsistent,
+            self._n_stale_gaps,
+        )
 
     @property
     def reset_count(self) -> int:
         """``counters.reset_count`` without building the snapshot: node resets, flagged or
         found from inconsistent counts and times."""
-        counts = self._counts
-        return counts["node_resets"] + counts["inconsistent"]
+        return self._n_node_resets + self._n_inconsistent
 
     @property
     def condition_counts(self) -> tuple[int, int, int]:
         """``(fault_frames, reset_count, stale_gaps)`` of :attr:`counters` without building the
         snapshot: the counts that tell why a reading turned invalid."""
-        counts = self._counts
         return (
-            counts["fault_frames"],
-            counts["node_resets"] + counts["inconsistent"],
-            counts["stale_gaps"],
+            self._n_fault_frames,
+            self._n_node_resets + self._n_inconsistent,
+            self._n_stale_gaps,
         )
 
     def update(self, sample: EncoderSample) -> FrameVerdict:
@@ -251,14 +266,14 @@ class MTEstimator:
             sensor_fault,
         )
         if payload == self._last_payload:
-            self._counts["repeated"] += 1
+            self._n_repeated += 1
             return _REPEATED
         self._last_payload = payload
         self._estimate = None
         previous_flag = self._prev_reset_flag
         self._prev_reset_flag = node_reset
         if sensor_fault:
-            self._counts["fault_frames"] += 1
+            self._n_fault_frames += 1
             self._has_ref = False
             self._after_fault = True
             self._values = self._invalid(host_time_s, _INF)
@@ -266,7 +281,7 @@ class MTEstimator:
         if node_reset and not previous_flag:
             counted = self._had_data
             if counted:
-                self._counts["node_resets"] += 1
+                self._n_node_resets += 1
             self._anchor(payload, host_time_s, trusted=False)
             return _NODE_RESET if counted else _ANCHORED
         if not self._has_ref:
@@ -289,7 +304,7 @@ class MTEstimator:
             else:
                 age_lo = max(_SATURATED_AGE_S, self._age_lo + host_dt)
                 age_hi = self._age_hi + max(host_dt, 0.0)
-            span_ticks, exact = 0, True
+            step = self._step  # no step between the two latched edges: no velocity, no angle
         else:
             # age interval of an edge that arrived after the reference frame's sampling instant
             if not saturated:
@@ -315,30 +330,29 @@ class MTEstimator:
             if span_ticks > hi_ticks:
                 return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             exact = span_ticks + modulus > hi_ticks
-        half = self._count_half
-        delta_count = (edge_count - ref_count + half) % self._count_modulus - half
-        delta_x = delta_count + (1 if ref_forward else 0) - (1 if forward else 0)
-        step = self._step
-        velocity = step * delta_x * self._hz / span_ticks if span_ticks else 0.0
-        max_speed = self._max_speed
-        if velocity > max_speed or velocity < -max_speed:
-            return self._inconsistent(payload, host_time_s)
-        counts = self._counts
+            half = self._count_half
+            delta_count = (edge_count - ref_count + half) % self._count_modulus - half
+            delta_x = delta_count + (1 if ref_forward else 0) - (1 if forward else 0)
+            step = self._step
+            velocity = step * delta_x * hz / span_ticks if span_ticks else 0.0
+            max_speed = self._max_speed
+            if velocity > max_speed or velocity < -max_speed:
+                return self._inconsistent(payload, host_time_s)
+            self._angle_counts += delta_count
         if alive_delta > 1:
-            counts["missing"] += alive_delta - 1
-        self._angle_counts += delta_count
+            self._n_missing += alive_delta - 1
         self._ref_payload = payload  # the new reference frame (``_set_ref``, inlined)
         self._ref_host = host_time_s
         self._age_lo, self._age_hi = age_lo, age_hi
         # a long gap on the host with no frame lost is a late read (a loaded host), not lost
         # data: the node's times still make the window exact (issue 12 item 8)
         if host_dt > self._stale_after and alive_delta > 1:
-            counts["stale_gaps"] += 1
+            self._n_stale_gaps += 1
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None
             self._values = self._invalid(host_time_s, self._bound(age_lo))
             return _STALE_GAP
-        counts["accepted"] += 1
+        self._n_accepted += 1
         if edge_same:
             # no new edge: hold the last M/T value under the decaying bound, 0 after max age
             age = age_lo - self._slack_s
@@ -410,7 +424,7 @@ class MTEstimator:
 
         A late frame leaves the node-reset flag as it was before it (``previous_flag``)."""
         if behind:
-            self._counts["late"] += 1
+            self._n_late += 1
             self._last_payload = self._ref_payload
             self._prev_reset_flag = previous_flag
             return _LATE
@@ -419,7 +433,7 @@ class MTEstimator:
     def _inconsistent(
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
     ) -> FrameVerdict:
-        self._counts["inconsistent"] += 1
+        self._n_inconsistent += 1
         self._anchor(payload, host_time_s, trusted=False)
         return _INCONSISTENT
 
