@@ -229,7 +229,8 @@ class MTEstimator:
         node_reset: bool = False,
         sensor_fault: bool = False,
     ) -> FrameVerdict:
-        """:meth:`update` on the frame's values (the fields of :class:`EncoderSample`)."""
+        """:meth:`update` on the frame's values (the fields of :class:`EncoderSample`); the
+        three flags may be the frame's 0/1 signals as they decode (the same as False/True)."""
         if not (
             host_time_s.__class__ is float
             and host_time_s - host_time_s == 0.0

@@ -31,6 +31,7 @@ WHEEL_LATERAL_SIGN = (1.0, 1.0, -1.0, -1.0)  # wheels 1, 2 on the left (+y), 3, 
 
 _OK, _LATE = EncoderCondition.OK, EncoderCondition.LATE
 _FAULT, _REINIT = EncoderCondition.SENSOR_FAULT, EncoderCondition.REINITIALISING
+_ALL_VALID, _ALL_OK = (True,) * 4, (_OK,) * 4
 
 
 @dataclass
@@ -59,19 +60,25 @@ class EncoderConditionTracker:
                 f"wheels: expected 4 of each, got {len(valid)} valid flags, {len(ages)} ages "
                 f"and {len(counts)} counts"
             )
+        frame_times, gaps = self._frame_time, self._gap
+        for index, age in enumerate(ages):
+            if age - age == 0.0:  # a frame behind the reading: its receive time
+                frame_time, last_time = now - age, frame_times[index]
+                if frame_time != last_time and frame_time - frame_time == 0.0:
+                    if last_time - last_time == 0.0:
+                        gaps[index] = frame_time - last_time
+                    frame_times[index] = frame_time
+        previous_counts, causes = self._counts, self._cause
+        if valid == _ALL_VALID:  # the common tick
+            previous_counts[:] = counts
+            causes[:] = _ALL_OK
+            return _ALL_OK
         stale = self.stale_after_s
-        previous_counts, causes, frame_times = self._counts, self._cause, self._frame_time
         conditions: list[EncoderCondition] = []
         for index in range(4):
             before = previous_counts[index]
             current = previous_counts[index] = counts[index]
             age = ages[index]
-            if age - age == 0.0:  # a frame behind the reading: its receive time
-                frame_time, last_time = now - age, frame_times[index]
-                if frame_time != last_time and frame_time - frame_time == 0.0:
-                    if last_time - last_time == 0.0:
-                        self._gap[index] = frame_time - last_time
-                    frame_times[index] = frame_time
             if valid[index]:
                 causes[index] = _OK
                 conditions.append(_OK)

@@ -18,6 +18,7 @@ import contextlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from operator import itemgetter
 
 import can
 import numpy as np
@@ -57,7 +58,9 @@ loop's thread."""
 _FLAGS = 0xE000_0000  # the kind flags of a received id (hal.packed: extended, remote, error)
 RawHandler = Callable[[bytes, float], None]
 """One entry of the dispatch table: ``handler(data, arrival time s)``."""
-_new_health = slot_constructor(Health)  # one per tick: the supervisor's input, never mutated
+# one of each per tick, never mutated: the supervisor's and the controller's inputs
+_new_health = slot_constructor(Health)
+_new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
 _INF = math.inf
 _FAULT, _ENABLED, _DISABLED = DriverState.FAULT, DriverState.ENABLED, DriverState.DISABLED
 
@@ -307,9 +310,11 @@ class FirmwareIO:
     def _encoder_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
         at = self.codec.signal_positions(name)
         bit = _CYCLE_BIT[name]
-        alive_at, reset_at, direction_at = at["AliveCounter"], at["NodeReset"], at["EdgeDirection"]
-        fault_at, count_at = at["SensorFault"], at["EdgeCount"]
-        edge_at, since_at = at["EdgeTime"], at["SinceEdge"]
+        # the estimator's argument order: alive, count, edge time, since, forward, reset, fault
+        fields = itemgetter(
+            *(at[signal] for signal in ("AliveCounter", "EdgeCount", "EdgeTime", "SinceEdge")),
+            *(at[flag] for flag in ("EdgeDirection", "NodeReset", "SensorFault")),  # 0/1
+        )
         update = self.encoders.updater(ENCODER_FRAMES.index(name) + 1)
 
         def handle(data: bytes, now: float) -> None:
@@ -320,16 +325,7 @@ class FirmwareIO:
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
             try:
-                update(
-                    now,
-                    values[alive_at],
-                    values[count_at],
-                    values[edge_at],
-                    values[since_at],
-                    values[direction_at] == 1,
-                    values[reset_at] == 1,
-                    values[fault_at] == 1,
-                )
+                update(now, *fields(values))
             except EncoderSampleError as exc:
                 raise EncoderFrameError(f"{name}: {exc}") from exc
             self._wheels_at = math.nan
@@ -445,7 +441,7 @@ class FirmwareIO:
         """Pose and ν = (vx, vy, ω, θ̇1..θ̇4) from localisation and the encoder port."""
         loc = self.localization
         nu = np.array((loc.vx, loc.vy, loc.omega, *self._wheel_columns(now)[0]))
-        return Measurement(Pose(loc.x, loc.y, loc.phi), nu)
+        return _new_measurement(_new_pose(loc.x, loc.y, loc.phi), nu)
 
     def _command_gap(self) -> float | None:
         """How long (s) the drives have gone without a command as of now: the longer of the gap
