@@ -38,18 +38,12 @@ def test_configured_values_take_precedence():
     assert (budget.max_frames, budget.max_time_s) == (10, 0.0003)
 
 
-def test_a_drain_stops_at_the_first_exhausted_limit():
-    budget = ReceiveBudget(max_frames=3, max_time_s=0.001)
-    assert budget.allows(0, 0.0) and budget.allows(2, 0.0009)
-    assert not budget.allows(3, 0.0)
-    assert not budget.allows(1, 0.001)
-
-
 def _drain(queue: list[int], budget: ReceiveBudget, cost_s: float) -> tuple[int, bool]:
-    """The hook FirmwareIO's drain gets, on a simulated queue: each frame costs ``cost_s``."""
+    """FirmwareIO's drain rule on a simulated queue (each frame costs ``cost_s``): it stops at
+    the first exhausted limit (tests/test_safety_wiring.py drains the real IO)."""
     read, elapsed = 0, 0.0
     while queue:
-        if not budget.allows(read, elapsed):
+        if read >= budget.max_frames or elapsed >= budget.max_time_s:
             return read, True
         queue.pop()
         read += 1
@@ -92,7 +86,7 @@ def test_a_flood_ends_in_fault_within_a_few_ticks_while_every_tick_still_finishe
 def test_the_monitor_counts_exhausted_ticks_in_a_row():
     monitor = FloodMonitor()
     assert [monitor.record(x) for x in (True, True, False, True)] == [1, 2, 0, 1]
-    assert monitor.longest == 2
+    assert monitor.consecutive == 1
 
 
 @pytest.mark.parametrize(

@@ -56,10 +56,8 @@ class EncoderConditionTracker:
         and each estimator's ``(fault_frames, reset_count, stale_gaps)``; the frame behind a
         reading was received at ``now - age``."""
         if not len(valid) == len(ages) == len(counts) == 4:
-            raise ValueError(
-                f"wheels: expected 4 of each, got {len(valid)} valid flags, {len(ages)} ages "
-                f"and {len(counts)} counts"
-            )
+            sizes = f"{len(valid)} valid flags, {len(ages)} ages, {len(counts)} counts"
+            raise ValueError(f"wheels: expected 4 of each, got {sizes}")
         frame_times, gaps = self._frame_time, self._gap
         for index, age in enumerate(ages):
             if age - age == 0.0:  # a frame behind the reading: its receive time

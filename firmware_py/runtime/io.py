@@ -43,7 +43,7 @@ from hal.drivers.factory import DriverSet
 from hal.errors import BusError
 from hal.frame_port import FramePort
 from hal.frames import FrameSpec
-from hal.packed import REMOTE_FLAG, Frame, PackedCodec, Values
+from hal.packed import REMOTE_FLAG, PackedCodec, Values
 from hal.timestamps import KernelTimestamps
 from ssmp_config.schema import EstimatorSection
 
@@ -79,11 +79,6 @@ class Localization:
     pose_time: float | None = None
     twist_time: float | None = None
 
-    def age(self, now: float) -> float | None:
-        if self.pose_time is None or self.twist_time is None:
-            return None
-        return now - min(self.pose_time, self.twist_time)
-
 
 class FirmwareIO:
     """Owns nothing but the objects it is given; :meth:`close` releases the drivers."""
@@ -112,10 +107,7 @@ class FirmwareIO:
         self.encoders = EncoderPort(EncoderPortConfig.from_section(estimator_section))
         self.driver_set = drivers
         self.drivers: dict[DriverSide, MotorDriver] = drivers.drivers
-        self._sides = tuple(
-            (index, side, drivers.drivers[side])
-            for index, side in enumerate((DriverSide.LEFT, DriverSide.RIGHT))
-        )
+        self._sides = tuple((i, side, self.drivers[side]) for i, side in enumerate(DriverSide))
         self._frames = drivers.frames
         self.localization = Localization()
         self.estop_active = False
@@ -220,7 +212,8 @@ class FirmwareIO:
                     break  # out of time while the bus is idle: not a flood
                 continue
             count += 1
-            handler = handlers.get(frame[0])  # _route, inlined: the hot path
+            # to the id's handler; arrival: the kernel stamp mapped onto the loop clock, else now
+            handler = handlers.get(frame[0])
             if handler is None:
                 self._unhandled(frame[0])
             else:
@@ -238,7 +231,7 @@ class FirmwareIO:
         blocked in ``recv`` between them; returns how many were read. The loop's idle time with
         ``runtime.measurement: previous_cycle``: the answers to a Sync are decoded while the
         loop waits for its next deadline, not inside the next tick."""
-        count = 0
+        count, port = 0, self._frames
         stamps = self.timestamps
         if stamps is not None:
             stamps.refresh()
@@ -247,26 +240,18 @@ class FirmwareIO:
             if remaining <= 0.0:
                 return count
             try:
-                frame = self._frames.recv(remaining)
+                frame = port.recv(remaining)
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 return count
             if frame is None:
                 return count
             count += 1
-            self._route(frame, clock.now())
-
-    def _route(self, frame: Frame, now: float) -> None:
-        """One frame read by a drain, to its id's handler (arrival: its kernel stamp mapped
-        onto the loop clock, else ``now``); an id without one is rejected (unknown, remote or
-        error frame: counted)."""
-        frame_id, data = frame
-        handler = self._handlers.get(frame_id)
-        if handler is None:
-            self._unhandled(frame_id)
-            return
-        stamps = self.timestamps
-        handler(data, now if stamps is None else stamps.stamp(self._frames.timestamp, now))
+            handler, at = self._handlers.get(frame[0]), clock.now()  # as in receive
+            if handler is None:
+                self._unhandled(frame[0])
+            else:
+                handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at))
 
     def _unhandled(self, frame_id: int) -> None:
         """A received id without a handler: rejected (unknown, remote or error frame: counted);
@@ -463,6 +448,10 @@ class FirmwareIO:
         right_state = None if right_status is None else right_status.state
         left_heard, right_heard = left.last_heard, right.last_heard
         loc = self.localization
+        pose_time, twist_time = loc.pose_time, loc.twist_time
+        localization_age = None
+        if pose_time is not None and twist_time is not None:
+            localization_age = now - min(pose_time, twist_time)
         safety = self.safety
         conditions = gaps = slips = None
         foreign_frames, foreign_frame, reset_failure = 0, "", None
@@ -470,7 +459,7 @@ class FirmwareIO:
             tracker = safety.encoder_conditions
             conditions = tracker.classify(now, valid, ages, self.encoders.condition_counts())
             gaps = tracker.gaps
-            if loc.twist_time is not None and math.isfinite(loc.vx) and math.isfinite(loc.omega):
+            if twist_time is not None and math.isfinite(loc.vx) and math.isfinite(loc.omega):
                 geometry = safety.geometry
                 slips = wheel_slips(
                     velocities, loc.vx, loc.omega, geometry.wheel_radius_m, geometry.half_width_m
@@ -487,7 +476,7 @@ class FirmwareIO:
                 None if fourth == _INF else fourth,
             ),
             encoder_valid=valid,
-            localization_age=loc.age(now),
+            localization_age=localization_age,
             driver_age=(
                 None if left_heard is None else now - left_heard,
                 None if right_heard is None else now - right_heard,

@@ -75,20 +75,14 @@ class ReceiveBudget:
             max_time_s = DEFAULT_TIME_FRACTION * period_s
         return cls(max_frames=max_frames, max_time_s=max_time_s)
 
-    def allows(self, frames_read: int, elapsed_s: float) -> bool:
-        """May the drain read one more frame, having read ``frames_read`` in ``elapsed_s``?"""
-        return frames_read < self.max_frames and elapsed_s < self.max_time_s
-
 
 @dataclass
 class FloodMonitor:
     """Exhausted ticks in a row (a tick that did not exhaust its budget starts again at 0)."""
 
     consecutive: int = 0
-    longest: int = 0
 
     def record(self, exhausted: bool) -> int:
         """Note one tick; returns the count in a row (``Health.flood_ticks``)."""
         self.consecutive = self.consecutive + 1 if exhausted else 0
-        self.longest = max(self.longest, self.consecutive)
         return self.consecutive
