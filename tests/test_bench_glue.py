@@ -19,7 +19,7 @@ def test_the_stage_calls_do_what_the_tick_does() -> None:
     calls = bench_glue.stage_calls()
     assert set(calls) == set(bench_glue.STAGES)
     assert calls["supervisor"]().name == "RUNNING"  # the common tick: inputs fresh
-    assert all(reading.valid for reading in calls["encoder_readings"]())
+    assert all(calls["encoder_readings"]()[1])  # every wheel valid
     assert calls["trajectory"]().v > 0.0
 
 

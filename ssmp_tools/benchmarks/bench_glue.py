@@ -6,7 +6,8 @@ is timed as the loop (or the simulation harness) calls it once per tick:
 
 * ``supervisor``: :meth:`Supervisor.update` on the tick's :class:`Health` (a copy of the run's
   supervisor, RUNNING, every input fresh: the common tick);
-* ``encoder_readings``: the four wheel readings of the encoder port at the tick's time;
+* ``encoder_readings``: the four wheels of the encoder port at the tick's time, as the IO reads
+  them (``EncoderPort.columns``: velocities, valid flags, ages);
 * ``trajectory``: the reference sample (the ramped circle of the shipped config);
 * ``recorder``: one :meth:`RunRecorder.add` row (the run record of a simulation);
 * ``truth_log``: one :meth:`TruthLog.record` row (the simulator's ground truth per Sync);
@@ -97,7 +98,7 @@ def stage_calls(state: dict[str, Any] | None = None) -> dict[str, Callable[[], A
     truth_log.limit(4096)
     return {
         "supervisor": lambda: supervisor.update(health),
-        "encoder_readings": lambda: encoders.readings(now),
+        "encoder_readings": lambda: encoders.columns(now),
         "trajectory": lambda: trajectory.sample(sample_time),
         "recorder": lambda: recorder.add(now, truth, desired, output),
         "truth_log": lambda: truth_log.record(now, 7, truth, (3.0, 4.0), (1, 1), (0, 0)),
