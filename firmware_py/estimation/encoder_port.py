@@ -226,11 +226,11 @@ class EncoderPort:
             raise EncoderFrameError(f"{frame.name}: {exc}") from exc
 
     def updater(self, wheel: int) -> Callable[..., FrameVerdict]:
-        """The estimator update of ``wheel`` (1..4) on a frame's plain values:
-        ``update(timestamp s, alive, count, edge_time, since, forward, reset, fault)`` (flags
-        bool or 0/1)
-        (:meth:`MTEstimator.update_fields`, bound once; it raises ``EncoderSampleError`` on a
-        bad field), what :meth:`update` does for a decoded frame without building one."""
+        """The estimator update of ``wheel`` (1..4) on a frame's plain values, what
+        :meth:`update` does for a decoded frame without building one:
+        ``update(timestamp s, alive, count, edge_time, since, forward, reset, fault)``, the
+        flags bool or 0/1 (:meth:`MTEstimator.update_fields`, bound once; it raises
+        ``EncoderSampleError`` on a bad field)."""
         return self._estimators[self._index(wheel)].update_fields
 
     def _index(self, wheel: int) -> int:
