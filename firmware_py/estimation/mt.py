@@ -61,7 +61,6 @@ _SLACK_TICKS = 2  # node rounding of EdgeTime / SinceEdge, in timer ticks
 _INF = math.inf
 _NONE, _MT, _HELD = VelocitySource.NONE, VelocitySource.MT, VelocitySource.HELD
 _BOUND, _STANDSTILL = VelocitySource.BOUND, VelocitySource.STANDSTILL
-_COUNTER_NAMES = AnomalyCounters.__slots__
 _new_counters = slot_constructor(AnomalyCounters)
 # verdicts as module constants: one global load each on the hot path
 _ACCEPTED = FrameVerdict.ACCEPTED
@@ -88,7 +87,6 @@ class MTEstimator:
         "_angle_counts",
         "_count_half",
         "_count_modulus",
-        "_counts",
         "_estimate",
         "_had_data",
         "_has_ref",
@@ -99,15 +97,18 @@ class MTEstimator:
         "_last_payload",
         "_max_age",
         "_max_speed",
+        "_n_accepted",
+        "_n_fault_frames",
+        "_n_inconsistent",
+        "_n_late",
+        "_n_missing",
+        "_n_node_resets",
+        "_n_repeated",
+        "_n_stale_gaps",
         "_p",
         "_prev_reset_flag",
-        "_ref_alive",
-        "_ref_count",
-        "_ref_forward",
         "_ref_host",
         "_ref_payload",
-        "_ref_since",
-        "_ref_time",
         "_slack_s",
         "_stale_after",
         "_step",
@@ -133,7 +134,9 @@ class MTEstimator:
         self._stale_after = params.stale_after_s
         self._max_age = params.max_edge_age_s
         self._tolerance = params.clock_tolerance_s
-        self._counts: dict[str, int] = dict.fromkeys(_COUNTER_NAMES, 0)
+        # the anomaly counters (AnomalyCounters' fields, in its order)
+        self._n_accepted = self._n_missing = self._n_repeated = self._n_late = 0
+        self._n_fault_frames = self._n_node_resets = self._n_inconsistent = self._n_stale_gaps = 0
         self._angle_counts = 0
         # node-side fields of the last received frame (alive, count, time, since, forward,
         # reset, fault), None before the first
@@ -142,11 +145,6 @@ class MTEstimator:
         self._has_ref = False
         self._ref_payload: tuple[int, int, int, int, bool, bool, bool] | None = None
         self._ref_host = 0.0
-        self._ref_alive = 0
-        self._ref_count = 0
-        self._ref_time = 0
-        self._ref_since = 0
-        self._ref_forward = False
         self._prev_reset_flag = False
         self._had_data = False
         self._after_fault = False
@@ -180,14 +178,32 @@ class MTEstimator:
     @property
     def counters(self) -> AnomalyCounters:
         """Snapshot of the anomaly counters."""
-        return _new_counters(*self._counts.values())  # the dict is in field order
+        return _new_counters(
+            self._n_accepted,
+            self._n_missing,
+            self._n_repeated,
+            self._n_late,
+            self._n_fault_frames,
+            self._n_node_resets,
+            self._n_inconsistent,
+            self._n_stale_gaps,
+        )
 
     @property
     def reset_count(self) -> int:
         """``counters.reset_count`` without building the snapshot: node resets, flagged or
         found from inconsistent counts and times."""
-        counts = self._counts
-        return counts["node_resets"] + counts["inconsistent"]
+        return self._n_node_resets + self._n_inconsistent
+
+    @property
+    def condition_counts(self) -> tuple[int, int, int]:
+        """``(fault_frames, reset_count, stale_gaps)`` of :attr:`counters` without building the
+        snapshot: the counts that tell why a reading turned invalid."""
+        return (
+            self._n_fault_frames,
+            self._n_node_resets + self._n_inconsistent,
+            self._n_stale_gaps,
+        )
 
     def update(self, sample: EncoderSample) -> FrameVerdict:
         """Feed one frame; returns how it was handled. Raises EncoderSampleError on bad fields."""
@@ -213,7 +229,8 @@ class MTEstimator:
         node_reset: bool = False,
         sensor_fault: bool = False,
     ) -> FrameVerdict:
-        """:meth:`update` on the frame's values (the fields of :class:`EncoderSample`)."""
+        """:meth:`update` on the frame's values (the fields of :class:`EncoderSample`); the
+        three flags may be the frame's 0/1 signals as they decode (the same as False/True)."""
         if not (
             host_time_s.__class__ is float
             and host_time_s - host_time_s == 0.0
@@ -250,14 +267,14 @@ class MTEstimator:
             sensor_fault,
         )
         if payload == self._last_payload:
-            self._counts["repeated"] += 1
+            self._n_repeated += 1
             return _REPEATED
         self._last_payload = payload
         self._estimate = None
         previous_flag = self._prev_reset_flag
         self._prev_reset_flag = node_reset
         if sensor_fault:
-            self._counts["fault_frames"] += 1
+            self._n_fault_frames += 1
             self._has_ref = False
             self._after_fault = True
             self._values = self._invalid(host_time_s, _INF)
@@ -265,7 +282,7 @@ class MTEstimator:
         if node_reset and not previous_flag:
             counted = self._had_data
             if counted:
-                self._counts["node_resets"] += 1
+                self._n_node_resets += 1
             self._anchor(payload, host_time_s, trusted=False)
             return _NODE_RESET if counted else _ANCHORED
         if not self._has_ref:
@@ -273,16 +290,12 @@ class MTEstimator:
             return _ANCHORED
         # The frame advances the window (``_advance`` of earlier versions, inlined: the hot path).
         host_dt = host_time_s - self._ref_host
-        alive_delta = (alive_counter - self._ref_alive) % ALIVE_COUNTER_MODULUS
-        edge_same = (
-            edge_count == self._ref_count
-            and edge_time == self._ref_time
-            and forward == self._ref_forward
-        )
+        ref_alive, ref_count, ref_time, ref_since, ref_forward, _, _ = self._ref_payload  # type: ignore[misc]
+        alive_delta = (alive_counter - ref_alive) % ALIVE_COUNTER_MODULUS
+        edge_same = edge_count == ref_count and edge_time == ref_time and forward == ref_forward
         saturated = since_edge_ms >= SINCE_EDGE_SATURATED
         if edge_same:
             # older data; with equal (saturated) ages only the alive counter can tell
-            ref_since = self._ref_since
             if since_edge_ms < ref_since or (since_edge_ms == ref_since and alive_delta >= _BEHIND):
                 return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             # age interval of an edge already latched at the reference frame
@@ -292,7 +305,7 @@ class MTEstimator:
             else:
                 age_lo = max(_SATURATED_AGE_S, self._age_lo + host_dt)
                 age_hi = self._age_hi + max(host_dt, 0.0)
-            span_ticks, exact = 0, True
+            step = self._step  # no step between the two latched edges: no velocity, no angle
         else:
             # age interval of an edge that arrived after the reference frame's sampling instant
             if not saturated:
@@ -307,45 +320,64 @@ class MTEstimator:
             # consistent span; none fits: older data, or a node whose counters restarted.
             tol = self._tolerance
             hz = self._hz
-            lo_ticks = max((host_dt - tol + self._age_lo - age_hi) * hz - _SLACK_TICKS, 1.0)
+            lo_ticks = (host_dt - tol + self._age_lo - age_hi) * hz - _SLACK_TICKS
+            if lo_ticks < 1.0:  # max(lo_ticks, 1.0)
+                lo_ticks = 1.0
             hi_ticks = (host_dt + tol + self._age_hi - age_lo) * hz + _SLACK_TICKS
             modulus = self._time_modulus
-            span_ticks = (edge_time - self._ref_time) % modulus
+            span_ticks = (edge_time - ref_time) % modulus
             if span_ticks < lo_ticks:
                 span_ticks += modulus * math.ceil((lo_ticks - span_ticks) / modulus)
             if span_ticks > hi_ticks:
                 return self._older(payload, host_time_s, alive_delta >= _BEHIND, previous_flag)
             exact = span_ticks + modulus > hi_ticks
-        half = self._count_half
-        delta_count = (edge_count - self._ref_count + half) % self._count_modulus - half
-        delta_x = delta_count + (1 if self._ref_forward else 0) - (1 if forward else 0)
-        step = self._step
-        velocity = step * delta_x * self._hz / span_ticks if span_ticks else 0.0
-        if abs(velocity) > self._max_speed:
-            return self._inconsistent(payload, host_time_s)
-        counts = self._counts
+            half = self._count_half
+            delta_count = (edge_count - ref_count + half) % self._count_modulus - half
+            delta_x = delta_count + (1 if ref_forward else 0) - (1 if forward else 0)
+            step = self._step
+            velocity = step * delta_x * hz / span_ticks if span_ticks else 0.0
+            max_speed = self._max_speed
+            if velocity > max_speed or velocity < -max_speed:
+                return self._inconsistent(payload, host_time_s)
+            self._angle_counts += delta_count
         if alive_delta > 1:
-            counts["missing"] += alive_delta - 1
-        self._angle_counts += delta_count
+            self._n_missing += alive_delta - 1
         self._ref_payload = payload  # the new reference frame (``_set_ref``, inlined)
         self._ref_host = host_time_s
-        self._ref_alive = alive_counter
-        self._ref_count = edge_count
-        self._ref_time = edge_time
-        self._ref_since = since_edge_ms
-        self._ref_forward = forward
         self._age_lo, self._age_hi = age_lo, age_hi
         # a long gap on the host with no frame lost is a late read (a loaded host), not lost
         # data: the node's times still make the window exact (issue 12 item 8)
         if host_dt > self._stale_after and alive_delta > 1:
-            counts["stale_gaps"] += 1
+            self._n_stale_gaps += 1
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None
             self._values = self._invalid(host_time_s, self._bound(age_lo))
             return _STALE_GAP
-        counts["accepted"] += 1
+        self._n_accepted += 1
         if edge_same:
-            self._values = self._no_edge_estimate(host_time_s, forward, age_lo)
+            # no new edge: hold the last M/T value under the decaying bound, 0 after max age
+            age = age_lo - self._slack_s
+            bound = step / age if age > 0.0 else _INF
+            angle = self._angle_counts * step
+            held = self._held
+            if age_lo >= self._max_age:
+                self._values = (0.0, True, True, _STANDSTILL, bound, angle, age_lo, host_time_s)
+            elif held is None:
+                if bound == _INF:
+                    self._values = (0.0, False, False, _NONE, bound, angle, age_lo, host_time_s)
+                else:
+                    velocity = bound if forward else -bound
+                    self._values = (velocity, True, True, _BOUND, bound, angle, age_lo, host_time_s)
+            else:
+                sign = 1.0 if forward else -1.0
+                held_sign = self._held_sign
+                if held <= bound and self._held_exact and (held_sign == 0 or held_sign == sign):
+                    velocity = held_sign * held
+                    self._values = (velocity, True, False, _HELD, bound, angle, age_lo, host_time_s)
+                else:
+                    magnitude = bound if bound < held else held  # min(held, bound)
+                    velocity = sign * magnitude if magnitude > 0.0 else 0.0
+                    self._values = (velocity, True, True, _BOUND, bound, angle, age_lo, host_time_s)
         elif self._window_trusted:
             # new edges: the exact mean over the window (MT), or, when the node-time span is
             # only known from below (the reference edge's age had saturated before the
@@ -381,8 +413,6 @@ class MTEstimator:
         self._has_ref = True
         self._ref_payload = payload
         self._ref_host = host_time_s
-        self._ref_alive, self._ref_count, self._ref_time, self._ref_since = payload[:4]
-        self._ref_forward = payload[4]
 
     def _older(
         self,
@@ -395,7 +425,7 @@ class MTEstimator:
 
         A late frame leaves the node-reset flag as it was before it (``previous_flag``)."""
         if behind:
-            self._counts["late"] += 1
+            self._n_late += 1
             self._last_payload = self._ref_payload
             self._prev_reset_flag = previous_flag
             return _LATE
@@ -404,7 +434,7 @@ class MTEstimator:
     def _inconsistent(
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
     ) -> FrameVerdict:
-        self._counts["inconsistent"] += 1
+        self._n_inconsistent += 1
         self._anchor(payload, host_time_s, trusted=False)
         return _INCONSISTENT
 
@@ -446,35 +476,3 @@ class MTEstimator:
             self._age_lo,
             host_time_s,
         )
-
-    def _make(
-        self, host_time_s: float, velocity: float, source: VelocitySource, age_lo: float
-    ) -> EstimateValues:
-        return (
-            velocity,
-            True,
-            source is _BOUND or source is _STANDSTILL,
-            source,
-            self._bound(age_lo),
-            self._angle_counts * self._step,
-            age_lo,
-            host_time_s,
-        )
-
-    def _no_edge_estimate(self, host_time_s: float, forward: bool, age_lo: float) -> EstimateValues:
-        """No new edge: hold the last M/T value under the decaying bound, 0 after max age."""
-        if age_lo >= self._max_age:
-            return self._make(host_time_s, 0.0, _STANDSTILL, age_lo)
-        bound = self._bound(age_lo)
-        sign = 1.0 if forward else -1.0
-        held = self._held
-        if held is None:
-            if math.isinf(bound):
-                return self._invalid(host_time_s, bound)
-            return self._make(host_time_s, sign * bound, _BOUND, age_lo)
-        same_sign = self._held_sign == 0 or self._held_sign == sign
-        if held <= bound and self._held_exact and same_sign:
-            return self._make(host_time_s, self._held_sign * held, _HELD, age_lo)
-        magnitude = min(held, bound)
-        velocity = sign * magnitude if magnitude > 0.0 else 0.0
-        return self._make(host_time_s, velocity, _BOUND, age_lo)
