@@ -12,6 +12,7 @@ OK_LOST (accepted, with the number of lost frames); 0 is REPEATED; anything larg
 from __future__ import annotations
 
 import enum
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -36,6 +37,20 @@ def _build_table(poly: int) -> tuple[int, ...]:
 
 
 CRC8_TABLE: tuple[int, ...] = _build_table(CRC8_POLY)
+
+
+@functools.cache
+def crc8_pair_table() -> tuple[int, ...]:
+    """The CRC register after two bytes at once: entry ``register ^ (a | b << 8)`` is the register
+    after byte ``a`` then byte ``b``, for any register value 0..255.
+
+    A register is one byte, so XOR-ing it into the 16-bit word ``a | b << 8`` changes only the
+    low byte: ``table[register ^ word] == CRC8_TABLE[CRC8_TABLE[register ^ a] ^ b]``. Two bytes
+    of a payload thus cost one lookup instead of two (65 536 entries, 512 kB, built once per
+    process in a few ms; every entry is a cached small int).
+    """
+    table = CRC8_TABLE
+    return tuple([table[after_low ^ high] for high in range(256) for after_low in table])
 
 
 def crc8_register(data: Iterable[int], register: int = CRC8_INIT) -> int:

@@ -26,6 +26,7 @@ Not thread-safe: one instance per sender/receiver thread.
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -41,6 +42,9 @@ from hal.e2e import (
     CRC8_XOROUT,
     DEFAULT_MAX_LOST,
     NEXT_ALIVE_COUNTER,
+    CounterStatus,
+    classify_counter,
+    crc8_pair_table,
     data_id_seed,
     validate_max_lost,
 )
@@ -186,54 +190,62 @@ def _decoded_bits(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> str:
 def _encoded_parts(
     cells: Sequence[tuple[int, int]], sig: SignalSpec, raw: str
 ) -> list[tuple[int, str]]:
-    """``(cell index, source of its bits)`` of the unsigned raw value ``raw`` of ``sig``."""
-    pieces = _pieces(cells, sig)
-    if len(pieces) == 1:
-        cell, shift, _, _ = pieces[0]
-        return [(cell, f"{raw} << {shift}" if shift else raw)]
+    """``(cell index, source of its bits)`` of the raw value ``raw`` of ``sig``: each piece
+    shifted into place, masked where other bits of the value would spill over (a signed value's
+    sign bits, an unsigned value's bits above a lower piece)."""
     parts = []
-    for cell, shift, offset, count in pieces:
-        bits = f"({raw} >> {offset})" if offset else raw
-        if offset + count < sig.length:
+    for cell, shift, offset, count in _pieces(cells, sig):
+        bits = f"{raw} >> {offset}" if offset else raw
+        if sig.is_signed or offset + count < sig.length:
             bits = f"({bits} & {(1 << count) - 1})"
         parts.append((cell, f"{bits} << {shift}" if shift else bits))
     return parts
 
 
-def _crc_lines(seed: int, byte_terms: Sequence[str | None]) -> list[str]:
-    """Source of ``crc = E2E CRC`` from the Data ID register ``seed`` and the source of payload
-    bytes 1..7 (None: a zero byte)."""
+def _crc_groups(
+    cells: Sequence[tuple[int, int]], zero: Sequence[bool]
+) -> list[tuple[str | None, int]]:
+    """Payload bytes 1..7 as CRC groups ``(source of their value, byte count)`` read from the cell
+    variables ``c0``, ``c1`` …: two consecutive bytes of one cell make a group (one lookup in
+    the pair table), a byte a cell leaves over stands alone; ``zero[i]``: cell ``i`` is all
+    zero bits (its groups are None)."""
+    groups: list[tuple[str | None, int]] = []
+    for index, (first, size) in enumerate(cells):
+        byte, end = max(first, 1), first + size
+        while byte < end:
+            count = min(2, end - byte)
+            shift = 8 * (byte - first)
+            term = f"c{index}" if shift == 0 else f"c{index} >> {shift}"
+            if byte + count < end:
+                term = f"{term} & {(1 << 8 * count) - 1}"
+            groups.append((None if zero[index] else term, count))
+            byte += count
+    return groups
+
+
+def _crc_lines(seed: int, groups: Sequence[tuple[str | None, int]]) -> list[str]:
+    """Source of ``crc = E2E CRC`` from the Data ID register ``seed`` and the CRC groups of
+    payload bytes 1..7 (:func:`_crc_groups`): ``_T2`` is the pair table of
+    :func:`hal.e2e.crc8_pair_table`, ``_T`` the byte table. Lookups of a constant register
+    (leading zero bytes) are done here, not at run time."""
+    tables = {1: CRC8_TABLE, 2: crc8_pair_table()}
     lines = []
-    register = str(seed)
-    for index, term in enumerate(byte_terms):
-        looked_up = f"_T[{register}]" if term is None else f"_T[{register} ^ {term}]"
-        if index == len(byte_terms) - 1:
-            lines.append(f"    crc = {looked_up} ^ {CRC8_XOROUT}")
+    register: int | str = seed
+    for position, (term, count) in enumerate(groups):
+        table = "_T2" if count == 2 else "_T"
+        if term is None and isinstance(register, int):
+            register = tables[count][register]
+            looked_up = str(register)
+        elif term is None:
+            looked_up = f"{table}[{register}]"
         else:
+            looked_up = f"{table}[{register} ^ {term}]"
+        if position == len(groups) - 1:
+            lines.append(f"    crc = {looked_up} ^ {CRC8_XOROUT}")
+        elif not isinstance(register, int) or term is not None:
             lines.append(f"    r = {looked_up}")
             register = "r"
     return lines
-
-
-def _cell_byte_terms(cells: Sequence[tuple[int, int]], used: Sequence[bool]) -> list[str | None]:
-    """Source of payload bytes 1..7 taken from cell variables ``c0``, ``c1`` … (None: unused)."""
-    terms: list[str | None] = []
-    for index, (first, size) in enumerate(cells):
-        for offset in range(size):
-            byte = first + offset
-            if byte == 0:
-                continue
-            if not used[byte]:
-                terms.append(None)
-            elif size == 1:
-                terms.append(f"c{index}")
-            elif offset == size - 1:
-                terms.append(f"c{index} >> {8 * offset}")
-            elif offset == 0:
-                terms.append(f"c{index} & 255")
-            else:
-                terms.append(f"c{index} >> {8 * offset} & 255")
-    return terms
 
 
 def _used_bytes(frame: FrameSpec) -> list[bool]:
@@ -278,19 +290,46 @@ def _raw_lines(index: int, sig: SignalSpec) -> list[str]:
     ]
 
 
+NO_COUNTER = ALIVE_COUNTER_MODULUS  # a receiver's last counter before any frame (15: never sent)
+
+
+@functools.cache
+def counter_gaps(max_lost: int) -> tuple[tuple[int, ...], ...]:
+    """``gaps[last][counter]``: the frames lost just before a frame with alive counter
+    ``counter`` (0..15) received after one with ``last`` (0..14, or :data:`NO_COUNTER`), or -1 if
+    the frame is rejected — the verdicts of :func:`hal.e2e.classify_counter`, tabulated so
+    that a decoder checks a counter with two lookups."""
+
+    def gap(last: int, counter: int) -> int:
+        if counter > ALIVE_COUNTER_MAX:
+            return -1
+        check = classify_counter(counter, None if last == NO_COUNTER else last, max_lost)
+        return check.lost if check.status.accepted else -1
+
+    return tuple(
+        tuple(gap(last, counter) for counter in range(16)) for last in range(NO_COUNTER + 1)
+    )
+
+
 def _compile(source: str, name: str, namespace: dict[str, Any]) -> Callable[..., Any]:
     """The function ``name`` defined by ``source``, its free names bound from ``namespace``.
 
     The function is built inside a factory whose parameters are the namespace entries, so every
-    table, constant and statistics dict is a closure cell (a fast load), not a global.
+    table, constant and statistics dict is a closure cell (a fast load), not a global. The
+    factory is compiled once per source text in a process (:func:`_factory`): codecs of one
+    DBC share the code and differ only in the state their closures hold.
     """
-    bound = sorted(namespace)
+    return _factory(source, name, tuple(sorted(namespace)))(**namespace)
+
+
+@functools.lru_cache(maxsize=1024)
+def _factory(source: str, name: str, bound: tuple[str, ...]) -> Callable[..., Any]:
     body = "\n".join("    " + line for line in source.splitlines())
     factory = f"def _factory({', '.join(bound)}):\n{body}\n    return {name}"
     code = compile(factory, f"<ssmp packed codec: {name}>", "exec")
     scope: dict[str, Any] = {}
     exec(code, scope)  # source built only from validated DBC numbers and repr() of names
-    return scope["_factory"](**namespace)
+    return scope["_factory"]
 
 
 class PackedCodec:
@@ -312,7 +351,9 @@ class PackedCodec:
         self.lost_before: dict[int, int] = {}
         self._tx_counter: dict[int, int] = {}
         self.lost_frames: Counter[str] = Counter()  # only touched when frames were lost
-        self._rx_last: dict[int, int] = {f.frame_id: -1 for f in catalog.frames}  # -1: none
+        self._rx_last: dict[int, int] = dict.fromkeys(
+            (f.frame_id for f in catalog.frames), NO_COUNTER
+        )
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
         self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
@@ -455,8 +496,9 @@ class PackedCodec:
         payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
         namespace: dict[str, Any] = {
             "_NUMERIC": (float, int),
-            "_round": round,
+            "_round": float.__round__,  # round() of a float, without round()'s method lookup
             "_T": CRC8_TABLE,
+            "_T2": crc8_pair_table(),
             "_NEXT": NEXT_ALIVE_COUNTER,
             "_COUNTERS": self._tx_counter,
             "_PACK": layout.pack,
@@ -469,19 +511,18 @@ class PackedCodec:
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
             lines += _raw_lines(index, sig)
-            raw = f"raw{index}"
-            if sig.is_signed:
-                raw = f"({raw} & {(1 << sig.length) - 1})"
-            for cell, bits in _encoded_parts(cells, sig, raw):
+            for cell, bits in _encoded_parts(cells, sig, f"raw{index}"):
                 parts[cell].append(bits)
         lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
         for index, terms in enumerate(parts):
-            if (index or terms) and not padded[index]:  # cell 0's CRC bits are filled below
-                lines.append(f"    c{index} = {' | '.join(terms) or '0'}")
-        lines += _crc_lines(data_id_seed(spec.frame_id), _cell_byte_terms(cells, _used_bytes(spec)))
+            if terms:  # cell 0's CRC bits are filled below
+                lines.append(f"    c{index} = {' | '.join(terms)}")
+        zero = [not terms for terms in parts]
+        lines += _crc_lines(data_id_seed(spec.frame_id), _crc_groups(cells, zero))
         lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
         first = "crc | c0" if parts[0] else "crc"
-        cell_args = ", ".join([first, *(f"c{i}" for i in range(1, len(cells)) if not padded[i])])
+        rest = [f"c{i}" if parts[i] else "0" for i in range(1, len(cells)) if not padded[i]]
+        cell_args = ", ".join([first, *rest])
         lines.append(f"    return ({spec.frame_id}, _PACK({cell_args}))")
         return _compile("\n".join(lines), "encode", namespace)
 
@@ -514,22 +555,36 @@ class PackedCodec:
         self.rejections[reason] += 1
         self.rejections_by_frame[(frame, reason)] += 1
 
+    def _counter_rejected(self, frame_id: int, name: str, counter: int) -> None:
+        """Count the rejection of a frame whose alive ``counter`` :func:`counter_gaps` refuses
+        (the rare path of a decoder): OUT_OF_RANGE for 15, REPEATED, or SKIPPED (its lost frames
+        counted, the receiver resynchronised on ``counter``)."""
+        if counter > ALIVE_COUNTER_MAX:
+            return self._reject(RejectReason.OUT_OF_RANGE, name)
+        check = classify_counter(counter, self._rx_last[frame_id], self.max_lost_frames)
+        if check.status is CounterStatus.REPEATED:
+            return self._reject(RejectReason.REPEATED_COUNTER, name)
+        self.lost_frames[name] += check.lost
+        self._rx_last[frame_id] = counter
+        return self._reject(RejectReason.SKIPPED_COUNTER, name)
+
     def _compile_decoder(
         self, spec: FrameSpec, cells: Sequence[tuple[int, int]], layout: struct.Struct
     ) -> Callable[[bytes], Values | None]:
         namespace: dict[str, Any] = {
             "_T": CRC8_TABLE,
             "_UNPACK": layout.unpack,
+            "_T2": crc8_pair_table(),
             "_RX_LAST": self._rx_last,
+            "_GAPS": counter_gaps(self.max_lost_frames),
             "_LOST_BEFORE": self.lost_before,
             "_LOST_FRAMES": self.lost_frames,
             "_ACCEPTED": self._accepted,
             "_reject": self._reject,
+            "_counter_rejected": self._counter_rejected,
             "_WRONG_DLC": RejectReason.WRONG_DLC,
             "_BAD_CRC": RejectReason.BAD_CRC,
             "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
-            "_REPEATED": RejectReason.REPEATED_COUNTER,
-            "_SKIPPED": RejectReason.SKIPPED_COUNTER,
         }
         name, fid = repr(spec.name), spec.frame_id
         cell_names = ", ".join(f"c{i}" for i in range(len(cells)))
@@ -542,25 +597,15 @@ class PackedCodec:
             f"    if len(data) != {FRAME_LENGTH}:",
             f"        return _reject(_WRONG_DLC, {name})",
             f"    {cell_names}, = _UNPACK(data)",
-            *_crc_lines(
-                data_id_seed(spec.frame_id), [f"data[{byte}]" for byte in range(1, FRAME_LENGTH)]
-            ),
+            *_crc_lines(data_id_seed(fid), _crc_groups(cells, [False] * len(cells))),
             f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
             f"        return _reject(_BAD_CRC, {name})",
             f"    counter = {counter_bits} & 15",
-            f"    if counter > {ALIVE_COUNTER_MAX}:",
-            f"        return _reject(_OUT_OF_RANGE, {name})",
-            f"    last = _RX_LAST[{fid}]",
-            "    lost = 0",
-            "    if last >= 0:",
-            f"        lost = (counter - last) % {ALIVE_COUNTER_MODULUS} - 1",
+            f"    lost = _GAPS[_RX_LAST[{fid}]][counter]",
+            "    if lost:",
             "        if lost < 0:",
-            f"            return _reject(_REPEATED, {name})",
-            "        if lost:",
-            f"            _LOST_FRAMES[{name}] += lost",
-            f"            if lost > {self.max_lost_frames}:",
-            f"                _RX_LAST[{fid}] = counter",
-            f"                return _reject(_SKIPPED, {name})",
+            f"            return _counter_rejected({fid}, {name}, counter)",
+            f"        _LOST_FRAMES[{name}] += lost",
             f"    _RX_LAST[{fid}] = counter",
         ]
         values = []
@@ -583,9 +628,9 @@ class PackedCodec:
         """Forget the last received alive counter (of one frame, or all): the next is INITIAL."""
         if name is None:
             for frame_id in self._rx_last:
-                self._rx_last[frame_id] = -1
+                self._rx_last[frame_id] = NO_COUNTER
         else:
-            self._rx_last[self.frame(name).frame_id] = -1
+            self._rx_last[self.frame(name).frame_id] = NO_COUNTER
 
     def reset_statistics(self) -> None:
         """Zero the rejection, acceptance and lost-frame statistics."""
