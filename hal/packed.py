@@ -124,8 +124,8 @@ def cell_layout(frame: FrameSpec) -> tuple[tuple[int, int], ...]:
     whole = _whole_signal_cells(cut_allowed)
     if whole is not None:
         return whole
-    cells = []
-    start = 0
+    cells = [(0, 1)]  # the CRC byte alone: compared and returned as it is
+    start = 1
     while start < FRAME_LENGTH:
         fitting = [size for size in (4, 2, 1) if start + size <= FRAME_LENGTH]
         free = [size for size in fitting if cut_allowed[start + size]]
@@ -261,33 +261,99 @@ def _literal(value: int | float) -> str:
     return f"({value!r})"
 
 
-def _raw_lines(index: int, sig: SignalSpec) -> list[str]:
-    """Source of ``raw{index} = raw value of v{index}``: the fast path, else ``slow{index}``."""
+def _raw_lines(index: int, sig: SignalSpec, general: bool) -> list[str]:
+    """Source of ``raw{index} = raw value of v{index}``.
+
+    ``general``: by ``slow{index}`` (:func:`hal.frames.general_raw`: any numeric type, every
+    error). Otherwise a range check and cantools' conversion written out for a plain int or
+    float, ``slow{index}`` for a value outside the range (the value-table rule and the error).
+    This fast form checks no type: a value that is not a plain number raises there (a
+    comparison, ``float.__round__`` of a non-float such as a numpy float32, a shift of a float,
+    ``struct`` packing a non-integer), and the encoder then starts again on the general form,
+    which gives the frame or the error of :meth:`hal.codec.Codec.encode`. Nothing is changed
+    before that point (the alive counter advances once the frame is built).
+    """
     value, raw, slow = f"v{index}", f"raw{index}", f"slow{index}"
+    if general or (isinstance(sig.scale, int) and isinstance(sig.offset, int) and sig.scale != 1):
+        return [f"    {raw} = {slow}({value})"]  # integer scale > 1: cantools' divmod rule
     low = sig.minimum - range_tolerance(sig.scale)
     high = sig.maximum + range_tolerance(sig.scale)
     if sig.is_identity:
         raw_low, raw_high = sig.raw_range
-        test = f"{value}.__class__ is int and {raw_low} <= {value} <= {raw_high}"
-        fast = value
-    elif not (isinstance(sig.scale, int) and isinstance(sig.offset, int)):
-        shifted = value if sig.offset == 0 else f"({value} - {_literal(sig.offset)})"
-        test = f"{value}.__class__ in _NUMERIC and {_literal(low)} <= {value} <= {_literal(high)}"
-        fast = f"_round({shifted} / {_literal(sig.scale)})"
-    elif sig.scale == 1:
-        test = (
-            f"{value}.__class__ is int and {_literal(sig.minimum)} <= {value} <= "
-            f"{_literal(sig.maximum)}"
-        )
+        test, fast = f"{raw_low} <= {value} <= {raw_high}", value
+    elif sig.scale == 1:  # an integer offset (a temperature): raw = value - offset
+        test = f"{_literal(sig.minimum)} <= {value} <= {_literal(sig.maximum)}"
         fast = f"{value} - {_literal(sig.offset)}"
-    else:  # integer scale > 1: cantools' divmod rule, always on the general path
-        return [f"    {raw} = {slow}({value})"]
+    else:  # cantools: round((value - offset) / scale); the quotient is a float
+        shifted = value if sig.offset == 0 else f"({value} - {_literal(sig.offset)})"
+        test = f"{_literal(low)} <= {value} <= {_literal(high)}"
+        fast = f"_round({shifted} / {_literal(sig.scale)})"
     return [
         f"    if {test}:",
         f"        {raw} = {fast}",
         "    else:",
         f"        {raw} = {slow}({value})",
     ]
+
+
+def _encoder_lines(
+    spec: FrameSpec, cells: Sequence[tuple[int, int]], padded: Sequence[bool], general: bool
+) -> list[str]:
+    """Source of the encoder of ``spec`` (``general``: see :func:`_raw_lines`): the raw values,
+    the cells, the CRC over them, then — the last two lines — the counter update and the
+    return of the frame."""
+    payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
+    lines = [f"def encode({', '.join(f'v{i}' for i in range(len(payload)))}):"]
+    parts: list[list[str]] = [[] for _ in cells]
+    counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
+    parts[counter_cell].append(f"counter << {counter_shift}" if counter_shift else "counter")
+    for index, sig in enumerate(payload):
+        lines += _raw_lines(index, sig, general)
+        for cell, bits in _encoded_parts(cells, sig, f"raw{index}"):
+            parts[cell].append(bits)
+    lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
+    for index, terms in enumerate(parts):
+        if terms:  # cell 0's CRC bits are filled below
+            lines.append(f"    c{index} = {' | '.join(terms)}")
+    zero = [not terms for terms in parts]
+    lines += _crc_lines(data_id_seed(spec.frame_id), _crc_groups(cells, zero))
+    first = "crc | c0" if parts[0] else "crc"
+    rest = [f"c{i}" if parts[i] else "0" for i in range(1, len(cells)) if not padded[i]]
+    lines.append(f"    frame = ({spec.frame_id}, _PACK({', '.join([first, *rest])}))")
+    lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
+    lines.append("    return frame")
+    return lines
+
+
+TABLE_BITS = 12  # scaled signals up to this width decode by one lookup (4096 entries at most)
+
+
+def physical_table(sig: SignalSpec) -> tuple[int | float | None, ...]:
+    """``table[bits]``: the physical value of the unsigned bit field ``bits`` of ``sig`` (sign
+    extended, ``raw * scale + offset`` as cantools computes it), None where the raw value is
+    outside the DBC range. Shared by the signals of one geometry and scaling in a process."""
+    raw_low, raw_high = sig.raw_range
+    return _physical_table(sig.length, sig.is_signed, sig.scale, sig.offset, raw_low, raw_high)
+
+
+@functools.lru_cache(maxsize=64)
+def _physical_table(
+    length: int, signed: bool, scale: float, offset: float, raw_low: int, raw_high: int
+) -> tuple[int | float | None, ...]:
+    half, size = 1 << (length - 1), 1 << length
+    table: list[int | float | None] = []
+    for bits in range(size):
+        raw = bits - size if signed and bits >= half else bits
+        if not raw_low <= raw <= raw_high:
+            table.append(None)
+        else:
+            table.append(raw * scale if offset == 0 else raw * scale + offset)
+    return tuple(table)
+
+
+def _table_decoded(sig: SignalSpec) -> bool:
+    """Whether a decoder reads ``sig`` from :func:`physical_table` (a narrow scaled signal)."""
+    return not sig.is_identity and sig.length <= TABLE_BITS
 
 
 NO_COUNTER = ALIVE_COUNTER_MODULUS  # a receiver's last counter before any frame (15: never sent)
@@ -495,36 +561,32 @@ class PackedCodec:
     ) -> FrameEncoder:
         payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
         namespace: dict[str, Any] = {
-            "_NUMERIC": (float, int),
             "_round": float.__round__,  # round() of a float, without round()'s method lookup
             "_T": CRC8_TABLE,
             "_T2": crc8_pair_table(),
-            "_NEXT": NEXT_ALIVE_COUNTER,
             "_COUNTERS": self._tx_counter,
             "_PACK": layout.pack,
         }
-        args = ", ".join(f"v{i}" for i in range(len(payload)))
-        lines = [f"def encode({args}):"]
-        parts: list[list[str]] = [[] for _ in cells]
-        counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
-        parts[counter_cell].append(f"counter << {counter_shift}" if counter_shift else "counter")
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
-            lines += _raw_lines(index, sig)
-            for cell, bits in _encoded_parts(cells, sig, f"raw{index}"):
-                parts[cell].append(bits)
-        lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
-        for index, terms in enumerate(parts):
-            if terms:  # cell 0's CRC bits are filled below
-                lines.append(f"    c{index} = {' | '.join(terms)}")
-        zero = [not terms for terms in parts]
-        lines += _crc_lines(data_id_seed(spec.frame_id), _crc_groups(cells, zero))
-        lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
-        first = "crc | c0" if parts[0] else "crc"
-        rest = [f"c{i}" if parts[i] else "0" for i in range(1, len(cells)) if not padded[i]]
-        cell_args = ", ".join([first, *rest])
-        lines.append(f"    return ({spec.frame_id}, _PACK({cell_args}))")
-        return _compile("\n".join(lines), "encode", namespace)
+        general = _compile(
+            "\n".join(_encoder_lines(spec, cells, padded, general=True)),
+            "encode",
+            {**namespace, "_NEXT": NEXT_ALIVE_COUNTER},
+        )
+        fast = _encoder_lines(spec, cells, padded, general=False)
+        args = ", ".join(f"v{i}" for i in range(len(payload)))
+        tail = fast[-2:]  # the counter update and the return: once the frame is built
+        source = [
+            fast[0],
+            "    try:",
+            *("    " + line for line in fast[1:-2]),
+            "    except Exception:  # not plain numbers, or a value to refuse: the general form",
+            f"        return _GENERAL({args})",
+            *tail,
+        ]
+        namespace.update(_GENERAL=general, _NEXT=NEXT_ALIVE_COUNTER)
+        return _compile("\n".join(source), "encode", namespace)
 
     # ---------------------------------------------------------------------------------- decode
     def decode(self, frame_id: int, data: bytes) -> Values | None:
@@ -615,7 +677,19 @@ class PackedCodec:
                 continue
             bits = _decoded_bits(cells, sig)
             reject = f"return _reject(_OUT_OF_RANGE, {name})"
-            values.append(decode_signal_lines(lines, index, sig, bits, reject))
+            if not _table_decoded(sig):
+                values.append(decode_signal_lines(lines, index, sig, bits, reject))
+                continue
+            table = namespace[f"_V{index}"] = physical_table(sig)
+            if None in table:
+                lines += [
+                    f"    value{index} = _V{index}[{bits}]",
+                    f"    if value{index} is None:",
+                    f"        {reject}",
+                ]
+                values.append(f"value{index}")
+            else:
+                values.append(f"_V{index}[{bits}]")
         lines += [
             f"    _LOST_BEFORE[{fid}] = lost",
             f"    _ACCEPTED[{name}] += 1",
