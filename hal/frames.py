@@ -423,13 +423,19 @@ def compile_packer(frame: FrameSpec) -> Packer:
 
 
 def decode_signal_lines(
-    lines: list[str], index: int, sig: SignalSpec, bits: str, reject: str
+    lines: list[str],
+    index: int,
+    sig: SignalSpec,
+    bits: str,
+    reject: str,
+    sign_extended: bool = False,
 ) -> str:
     """Emit into ``lines`` the decode of signal ``index`` from the unsigned bit field expression
-    ``bits``: sign extension and a DBC range check (only where the DBC range is narrower than
-    the bits; ``reject`` is the statement run on a value out of range). Returns the expression
-    of the physical value — cantools' raw * scale + offset (identity: the raw value itself;
-    "+ 0" never changes an int product)."""
+    ``bits`` (``sign_extended``: ``bits`` already gives a signed signal's raw value): sign
+    extension and a DBC range check (only where the DBC range is narrower than the bits;
+    ``reject`` is the statement run on a value out of range). Returns the expression of the
+    physical value — cantools' raw * scale + offset (identity: the raw value itself; "+ 0"
+    never changes an int product)."""
     raw_low, raw_high = sig.raw_range
     bit_low, bit_high = sig.bit_range
     conditions = []
@@ -437,9 +443,10 @@ def decode_signal_lines(
         conditions.append(f"raw{index} < {raw_low}")
     if raw_high < bit_high:
         conditions.append(f"raw{index} > {raw_high}")
-    if sig.is_signed or conditions:
+    extend = sig.is_signed and not sign_extended
+    if extend or conditions:
         lines.append(f"    raw{index} = {bits}")
-        if sig.is_signed:
+        if extend:
             lines += [
                 f"    if raw{index} & {1 << (sig.length - 1)}:",
                 f"        raw{index} -= {1 << sig.length}",

@@ -26,6 +26,7 @@ Not thread-safe: one instance per sender/receiver thread.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import struct
 from collections import Counter
@@ -185,6 +186,61 @@ def _decoded_bits(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> str:
             bits = f"({bits} & {(1 << count) - 1})"
         terms.append(bits if offset == 0 else f"({bits} << {offset})")
     return terms[0] if len(terms) == 1 else "(" + " | ".join(terms) + ")"
+
+
+def _top_bit(sig: SignalSpec) -> SignalSpec:
+    """A one-bit stand-in for the most significant bit of ``sig`` (to find its cell)."""
+    return dataclasses.replace(sig, start=sig.start + sig.length - 1, length=1)
+
+
+def _signed_cells(spec: FrameSpec, cells: Sequence[tuple[int, int]]) -> list[bool]:
+    """signed[i]: a decoder unpacks cell ``i`` as a signed integer, because its top bit is the
+    sign bit of a signed signal — whose top piece ``c >> shift`` is then sign-extended already.
+
+    The CRC groups read from such a cell (its top two bytes ``c >> shift``, or the whole cell)
+    are then negative for a set top bit; they index the CRC tables correctly all the same: the
+    register is below 256, so ``register ^ group`` lies in ``-len(table)..-1`` and Python's
+    negative index reads entry ``(register ^ group) + len(table)``, the unsigned group's entry.
+    """
+    signed = [False] * len(cells)
+    for sig in spec.signals:
+        top = sig.start + sig.length
+        for index, (first, size) in enumerate(cells):
+            if sig.is_signed and top == 8 * (first + size):
+                signed[index] = True
+    return signed
+
+
+def _flag_groups(
+    spec: FrameSpec, cells: Sequence[tuple[int, int]]
+) -> list[tuple[str, list[SignalSpec]]]:
+    """Signals a decoder reads together from one lookup: per payload byte, the unsigned identity
+    signals inside it whose every bit pattern is in range (flags, small states), when there are
+    two or more. Returns ``(source of the bit field they span, members)``."""
+    by_byte: dict[int, list[SignalSpec]] = {}
+    for sig in spec.signals:
+        first_byte, last_byte = sig.start // 8, (sig.start + sig.length - 1) // 8
+        plain = sig.is_identity and not sig.is_signed and sig.raw_range == sig.bit_range
+        if plain and first_byte == last_byte and sig.name not in E2E_SIGNALS:
+            by_byte.setdefault(first_byte, []).append(sig)
+    groups = []
+    for members in by_byte.values():
+        if len(members) >= 2:
+            low = min(sig.start for sig in members)
+            high = max(sig.start + sig.length for sig in members)
+            span = dataclasses.replace(members[0], start=low, length=high - low)
+            groups.append((_decoded_bits(cells, span), members))
+    return groups
+
+
+def _flag_table(members: Sequence[SignalSpec]) -> tuple[tuple[int, ...], ...]:
+    """``table[bits]``: the values of ``members`` in the bit field from their lowest bit."""
+    low = min(sig.start for sig in members)
+    high = max(sig.start + sig.length for sig in members)
+    return tuple(
+        tuple((bits >> (sig.start - low)) & ((1 << sig.length) - 1) for sig in members)
+        for bits in range(1 << (high - low))
+    )
 
 
 def _encoded_parts(
@@ -435,10 +491,17 @@ class PackedCodec:
                     for (_, size), pad in zip(cells, padded, strict=True)
                 )
             )
-            rx_layout = struct.Struct("<" + "".join(_STRUCT_CODES[size] for _, size in cells))
+            signed = _signed_cells(spec, cells)
+            rx_layout = struct.Struct(
+                "<"
+                + "".join(
+                    _STRUCT_CODES[size].lower() if negative else _STRUCT_CODES[size]
+                    for (_, size), negative in zip(cells, signed, strict=True)
+                )
+            )
             self._tx_counter[spec.frame_id] = 0
             self._encoders[spec.name] = self._compile_encoder(spec, cells, padded, tx_layout)
-            self._decoders[spec.frame_id] = self._compile_decoder(spec, cells, rx_layout)
+            self._decoders[spec.frame_id] = self._compile_decoder(spec, cells, signed, rx_layout)
 
     @property
     def accepted(self) -> Counter[str]:
@@ -631,7 +694,11 @@ class PackedCodec:
         return self._reject(RejectReason.SKIPPED_COUNTER, name)
 
     def _compile_decoder(
-        self, spec: FrameSpec, cells: Sequence[tuple[int, int]], layout: struct.Struct
+        self,
+        spec: FrameSpec,
+        cells: Sequence[tuple[int, int]],
+        signed: Sequence[bool],
+        layout: struct.Struct,
     ) -> Callable[[bytes], Values | None]:
         namespace: dict[str, Any] = {
             "_T": CRC8_TABLE,
@@ -670,16 +737,29 @@ class PackedCodec:
             f"        _LOST_FRAMES[{name}] += lost",
             f"    _RX_LAST[{fid}] = counter",
         ]
-        values = []
+        values = {}
+        for group_index, (bits, members) in enumerate(_flag_groups(spec, cells)):
+            namespace[f"_G{group_index}"] = _flag_table(members)
+            names = [f"raw{spec.signals.index(sig)}" for sig in members]
+            lines.append(f"    {', '.join(names)} = _G{group_index}[{bits}]")
+            values.update(zip((sig.name for sig in members), names, strict=True))
         for index, sig in enumerate(spec.signals):
+            if sig.name in values:
+                continue
             if sig.name == "AliveCounter":
-                values.append("counter")
+                values[sig.name] = "counter"
                 continue
             bits = _decoded_bits(cells, sig)
             reject = f"return _reject(_OUT_OF_RANGE, {name})"
+            top_cell, _ = _cell_of(cells, _top_bit(sig))
+            extended = sig.is_signed and signed[top_cell]
             if not _table_decoded(sig):
-                values.append(decode_signal_lines(lines, index, sig, bits, reject))
+                values[sig.name] = decode_signal_lines(
+                    lines, index, sig, bits, reject, sign_extended=extended
+                )
                 continue
+            # a sign-extended index is negative for a negative value: Python's negative index
+            # then reads entry bits = index + len(table), the same field
             table = namespace[f"_V{index}"] = physical_table(sig)
             if None in table:
                 lines += [
@@ -687,13 +767,13 @@ class PackedCodec:
                     f"    if value{index} is None:",
                     f"        {reject}",
                 ]
-                values.append(f"value{index}")
+                values[sig.name] = f"value{index}"
             else:
-                values.append(f"_V{index}[{bits}]")
+                values[sig.name] = f"_V{index}[{bits}]"
         lines += [
             f"    _LOST_BEFORE[{fid}] = lost",
             f"    _ACCEPTED[{name}] += 1",
-            f"    return ({', '.join(values)},)",
+            f"    return ({', '.join(values[sig.name] for sig in spec.signals)},)",
         ]
         return _compile("\n".join(lines), "decode", namespace)
 

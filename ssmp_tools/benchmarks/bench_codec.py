@@ -2,29 +2,39 @@
 
 Paths: ``packed`` (:class:`hal.packed.PackedCodec`: ``(id, bytes)`` frames, struct cells, the
 in-process fast path), ``precompiled`` (:class:`hal.codec.Codec`, generated per-frame functions,
-``can.Message`` and dicts) and ``cantools`` (``Codec(precompiled=False)``, the reference).
+``can.Message`` and dicts) and ``cantools`` (``Codec(precompiled=False)``, the reference); with
+``--against REV`` a fourth, ``before``: the packed codec of revision ``REV`` (its ``hal/packed.py``,
+``hal/frames.py`` and ``hal/e2e.py``, loaded beside this tree's as
+:mod:`ssmp_tools.benchmarks.bench_revision` does).
 For every DBC frame a sender encodes ``loops`` frames from typical in-range values and a receiver
 decodes them (consecutive alive counters, so every frame is accepted); one such run is a sample.
-Samples of the three paths alternate (packed, precompiled, cantools, packed, …) so that a change
-of machine load hits all of them alike; the median over ``repeats`` samples is reported per
-frame type, and "overall" is the mean of the per-frame medians (each frame type weighted
+The packed encoders are called as their users call them, with the values as positional
+arguments at the call site (a loop compiled per frame arity), not through ``*values``.
+Samples of the paths alternate (packed, precompiled, cantools, [before,] packed, …) so that a
+change of machine load hits all of them alike; the median over ``repeats`` samples is reported
+per frame type, and "overall" is the mean of the per-frame medians (each frame type weighted
 equally). Times are the process's CPU time (``time.process_time``); the garbage collector is off
-while a sample runs. Target: <= 2 µs per frame encode + decode on the packed path.
+while a sample runs. Target: <= 2 µs per frame encode + decode on the packed path **for every
+frame** (``meets_target``; ``worst`` names the slowest frame). ``floor_us`` is the same loops
+around an encoder and a decoder that do nothing: the part of each figure that is the benchmark's
+own loop (reported, not subtracted).
 
 The in-process bus is timed beside it (``bus``): one frame sent and received through
 :class:`hal.lockstep_bus.FrameChannel` (id set) against the python-can ``lockstep`` bus with the
 DBC's receive filters (``BusABC.recv`` and its filter loop), interleaved.
 
-Run: ``python -m ssmp_tools.benchmarks.bench_codec`` (or ``ssmp bench codec``).
+Run: ``python -m ssmp_tools.benchmarks.bench_codec [--against REV]`` (or ``ssmp bench codec``).
 """
 
 from __future__ import annotations
 
+import argparse
 import gc
 import statistics
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 from hal.codec import Codec
 from hal.frames import SignalSpec
@@ -66,20 +76,64 @@ def _sample(
     return middle - start, end - middle
 
 
+def _positional_loops(arity: int) -> Callable[..., tuple[list, list]]:
+    """``run(encode, decode, values, loops) -> (encoded frames, decoded values)``, timed: the
+    encoder called with ``arity`` positional values, as a caller writes it."""
+    names = ", ".join(f"a{i}" for i in range(arity))
+    source = (
+        "def run(encode, decode, values, loops, clock):\n"
+        f"    {names}{',' if arity else ''} = values\n"
+        "    start = clock()\n"
+        f"    frames = [encode({names}) for _ in range(loops)]\n"
+        "    middle = clock()\n"
+        "    decoded = [decode(data) for _, data in frames]\n"
+        "    return middle - start, clock() - middle, decoded\n"
+    )
+    scope: dict[str, Any] = {}
+    exec(compile(source, f"<bench_codec loop of {arity}>", "exec"), scope)  # our own source
+    return scope["run"]
+
+
 def _packed_sample(
-    sender: PackedCodec, receiver: PackedCodec, name: str, values: tuple, loops: int
+    sender: Any, receiver: Any, name: str, values: tuple, loops: int
 ) -> tuple[float, float]:
-    """(encode, decode) seconds for ``loops`` frames of ``name`` on the packed path."""
+    """(encode, decode) seconds for ``loops`` frames of ``name`` on a packed codec."""
     encode = sender.encoder(name)
     decode = receiver.decoder(sender.frame(name).frame_id)
-    start = time.process_time()
-    frames = [encode(*values) for _ in range(loops)]
-    middle = time.process_time()
-    decoded = [decode(data) for _, data in frames]
-    end = time.process_time()
+    encoded, decoded_s, decoded = _positional_loops(len(values))(
+        encode, decode, values, loops, time.process_time
+    )
     if any(frame is None for frame in decoded):
         raise RuntimeError(f"benchmark frames of {name} were rejected: {receiver.rejections}")
-    return middle - start, end - middle
+    return encoded, decoded_s
+
+
+def floor_us(arity: int, repeats: int = 9, loops: int = 2000) -> float:
+    """CPU µs per frame of the packed sample's loops around a do-nothing encoder and decoder."""
+    frame = (0, bytes(8))
+    samples = []
+    run_loops = _positional_loops(arity)
+    for _ in range(repeats):
+        encode_s, decode_s, _ = run_loops(
+            lambda *_: frame, lambda _: None, (0,) * arity, loops, time.process_time
+        )
+        samples.append((encode_s + decode_s) * 1e6 / loops)
+    return statistics.median(samples)
+
+
+def earlier_packed(revision: str) -> Any:
+    """The ``PackedCodec`` class of ``revision`` (its packed, frames and e2e modules)."""
+    from ssmp_tools.benchmarks.bench_revision import load_module
+
+    tag = revision.replace("-", "_").replace("~", "_").replace("^", "_")
+    e2e = f"before_{tag}_e2e"
+    load_module(revision, "hal/e2e.py", e2e, {})
+    frames = f"before_{tag}_frames"
+    load_module(revision, "hal/frames.py", frames, {"hal.e2e": e2e})
+    packed = load_module(
+        revision, "hal/packed.py", f"before_{tag}_packed", {"hal.e2e": e2e, "hal.frames": frames}
+    )
+    return packed.PackedCodec
 
 
 def bus_us(repeats: int = 9, loops: int = 2000) -> dict[str, float]:
@@ -124,13 +178,15 @@ def bus_us(repeats: int = 9, loops: int = 2000) -> dict[str, float]:
     return {"old_us": old, "new_us": new, "ratio": old / new, "filters": len(filters)}
 
 
-def run(repeats: int = 9, loops: int = 2000) -> dict:
-    """Measure the three codec paths; returns µs per frame (median of ``repeats`` samples).
+def run(repeats: int = 9, loops: int = 2000, against: str | None = None) -> dict:
+    """Measure the codec paths; returns µs per frame (median of ``repeats`` samples).
 
     Result keys: ``unit``, ``repeats``, ``loops``, ``target_us``, ``frames`` (per frame type:
     ``{path}_encode_us``, ``{path}_decode_us``, ``{path}_us`` for each path, ``ratio`` =
-    precompiled / packed, ``cantools_ratio`` = cantools / packed), ``overall`` (same keys, mean
-    over frame types) and ``meets_target`` (overall packed encode + decode <= ``target_us``).
+    precompiled / packed, ``cantools_ratio`` = cantools / packed, ``before_ratio`` = before /
+    packed with ``against``), ``overall`` (same keys, mean over frame types), ``worst``
+    (``(frame, packed µs)`` of the slowest frame), ``meets_target`` (every frame's packed
+    encode + decode <= ``target_us``), ``floor_us``, ``against`` and ``bus``.
     """
     if repeats < 1 or loops < 1:
         raise ValueError(f"repeats and loops must be >= 1, got {repeats}, {loops}")
@@ -143,18 +199,22 @@ def run(repeats: int = 9, loops: int = 2000) -> dict:
         )
         for path in ("precompiled", "cantools")
     }
-    packed = PackedCodec.default(), PackedCodec.default()
+    packed: dict[str, tuple[Any, Any]] = {"packed": (PackedCodec.default(), PackedCodec.default())}
+    if against is not None:
+        before = earlier_packed(against)
+        packed["before"] = (before.default(), before.default())
+    paths = (*PATHS, *(["before"] if against is not None else []))
     for spec in Codec.default().frames:
         name, signals = spec.name, values[spec.name]
         positional = tuple(signals[s] for s in spec.payload_signals)
-        samples: dict[str, tuple[list[float], list[float]]] = {p: ([], []) for p in PATHS}
+        samples: dict[str, tuple[list[float], list[float]]] = {p: ([], []) for p in paths}
         was_enabled = gc.isenabled()
         gc.disable()
         try:
             for _ in range(repeats):
-                for path in PATHS:
-                    if path == "packed":
-                        e, d = _packed_sample(*packed, name, positional, loops)
+                for path in paths:
+                    if path in packed:
+                        e, d = _packed_sample(*packed[path], name, positional, loops)
                     else:
                         e, d = _sample(*codecs[path], name, signals, loops)
                     samples[path][0].append(e * 1e6 / loops)
@@ -168,12 +228,12 @@ def run(repeats: int = 9, loops: int = 2000) -> dict:
             row[f"{path}_decode_us"] = statistics.median(dec)
             row[f"{path}_us"] = statistics.median(e + d for e, d in zip(enc, dec, strict=True))
     for row in frames.values():
-        row["ratio"] = row["precompiled_us"] / row["packed_us"]
-        row["cantools_ratio"] = row["cantools_us"] / row["packed_us"]
+        _ratios(row)
     keys = [k for k in next(iter(frames.values())) if not k.endswith("ratio")]
     overall = {k: statistics.fmean(row[k] for row in frames.values()) for k in keys}
-    overall["ratio"] = overall["precompiled_us"] / overall["packed_us"]
-    overall["cantools_ratio"] = overall["cantools_us"] / overall["packed_us"]
+    _ratios(overall)
+    worst = max(frames, key=lambda name: frames[name]["packed_us"])
+    arity = max(len(spec.payload_signals) for spec in Codec.default().frames)
     return {
         "unit": "us",
         "repeats": repeats,
@@ -181,21 +241,34 @@ def run(repeats: int = 9, loops: int = 2000) -> dict:
         "target_us": TARGET_US,
         "frames": frames,
         "overall": overall,
-        "meets_target": overall["packed_us"] <= TARGET_US,
+        "worst": (worst, frames[worst]["packed_us"]),
+        "meets_target": all(row["packed_us"] <= TARGET_US for row in frames.values()),
+        "floor_us": floor_us(arity, repeats, loops),
+        "against": against,
         "bus": bus_us(repeats, loops),
     }
 
 
+def _ratios(row: dict[str, float]) -> None:
+    row["ratio"] = row["precompiled_us"] / row["packed_us"]
+    row["cantools_ratio"] = row["cantools_us"] / row["packed_us"]
+    if "before_us" in row:
+        row["before_ratio"] = row["before_us"] / row["packed_us"]
+
+
 def format_table(result: dict) -> str:
     """The result of :func:`run` as a fixed-width text table."""
+    before = result["against"] is not None
     header = (
         f"{'frame':<20} {'new enc':>8} {'new dec':>8} {'new tot':>8} "
         f"{'old enc':>8} {'old dec':>8} {'old tot':>8} {'ratio':>6} {'ct tot':>8} {'ct/new':>6}"
+        + (f" {'before':>8} {'bef/new':>7}" if before else "")
     )
     lines = [
         f"codec encode+decode, µs per frame (median of {result['repeats']} x "
         f"{result['loops']} frames, paths interleaved); new = packed (id, bytes), "
-        "old = precompiled Codec (can.Message), ct = cantools",
+        "old = precompiled Codec (can.Message), ct = cantools"
+        + (f", before = packed codec of {result['against']}" if before else ""),
         header,
         "-" * len(header),
     ]
@@ -206,6 +279,7 @@ def format_table(result: dict) -> str:
             f"{row['packed_us']:8.2f} {row['precompiled_encode_us']:8.2f} "
             f"{row['precompiled_decode_us']:8.2f} {row['precompiled_us']:8.2f} "
             f"{row['ratio']:6.2f} {row['cantools_us']:8.2f} {row['cantools_ratio']:6.1f}"
+            + (f" {row['before_us']:8.2f} {row['before_ratio']:7.2f}" if before else "")
         )
     bus = result["bus"]
     lines.append(
@@ -213,18 +287,34 @@ def format_table(result: dict) -> str:
         f"{bus['filters']} filters) {bus['old_us']:.2f}, new (FrameChannel) {bus['new_us']:.2f}, "
         f"ratio {bus['ratio']:.1f}"
     )
-    verdict = "meets" if result["meets_target"] else "MISSES"
     lines.append(
-        f"packed overall {result['overall']['packed_us']:.2f} µs: {verdict} the "
-        f"target of {result['target_us']:.1f} µs per frame"
+        f"benchmark loop alone (do-nothing encoder and decoder): {result['floor_us']:.2f} µs "
+        "per frame, included in every figure above"
+    )
+    worst, worst_us = result["worst"]
+    verdict = "meets" if result["meets_target"] else "MISSES"
+    overall = result["overall"]["packed_us"]
+    lines.append(
+        f"packed: slowest frame {worst} {worst_us:.2f} µs, overall {overall:.2f} µs: "
+        f"{verdict} the target of {result['target_us']:.1f} µs for every frame"
     )
     return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the benchmark table; exit status 0 (the target is reported, not enforced)."""
-    del argv  # no options
-    print(format_table(run()))
+    parser = argparse.ArgumentParser(prog="bench_codec", description=__doc__.splitlines()[0])
+    parser.add_argument("--against", metavar="REV", help="also time the packed codec of REV")
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--loops", type=int, default=2000)
+    args = parser.parse_args(argv)
+    from ssmp_tools.benchmarks.bench_revision import RevisionUnavailable
+
+    try:
+        result = run(args.repeats, args.loops, args.against)
+    except (ValueError, RevisionUnavailable) as exc:
+        parser.error(" ".join(str(exc).split()))
+    print(format_table(result))
     return 0
 
 
