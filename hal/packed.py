@@ -355,11 +355,11 @@ def _raw_lines(index: int, sig: SignalSpec, general: bool) -> list[str]:
 def _encoder_lines(
     spec: FrameSpec, cells: Sequence[tuple[int, int]], padded: Sequence[bool], general: bool
 ) -> list[str]:
-    """Source of the encoder of ``spec`` (``general``: see :func:`_raw_lines`): the raw values,
-    the cells, the CRC over them, then — the last two lines — the counter update and the
-    return of the frame."""
+    """Source of the body of an encoder of ``spec`` (``general``: see :func:`_raw_lines`) from
+    the alive ``counter`` and the payload values ``v0``, ``v1`` …: the raw values, the cells,
+    the CRC over them and ``frame = (frame id, payload)``."""
     payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
-    lines = [f"def encode({', '.join(f'v{i}' for i in range(len(payload)))}):"]
+    lines = []
     parts: list[list[str]] = [[] for _ in cells]
     counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
     parts[counter_cell].append(f"counter << {counter_shift}" if counter_shift else "counter")
@@ -367,7 +367,6 @@ def _encoder_lines(
         lines += _raw_lines(index, sig, general)
         for cell, bits in _encoded_parts(cells, sig, f"raw{index}"):
             parts[cell].append(bits)
-    lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
     for index, terms in enumerate(parts):
         if terms:  # cell 0's CRC bits are filled below
             lines.append(f"    c{index} = {' | '.join(terms)}")
@@ -376,9 +375,40 @@ def _encoder_lines(
     first = "crc | c0" if parts[0] else "crc"
     rest = [f"c{i}" if parts[i] else "0" for i in range(1, len(cells)) if not padded[i]]
     lines.append(f"    frame = ({spec.frame_id}, _PACK({', '.join([first, *rest])}))")
-    lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
-    lines.append("    return frame")
     return lines
+
+
+def encoder_source(
+    spec: FrameSpec, cells: Sequence[tuple[int, int]], padded: Sequence[bool]
+) -> tuple[str, str]:
+    """(general, fast) source of the encoder of ``spec``.
+
+    The general form ``encode_general(counter, v0, …)`` converts every value by
+    :func:`hal.frames.general_raw`. The fast form is the factory's state ``counter`` (this
+    encoder's alive counter) and ``encode(v0, …)``: the plain-number conversion of
+    :func:`_raw_lines` inside ``try``; on any exception the general form builds the frame or
+    raises the error, outside the handler. The counter advances once a frame is built.
+    """
+    args = ", ".join(f"v{i}" for i in range(len(spec.payload_signals)))
+    general = [
+        f"def encode_general(counter, {args}):",
+        *_encoder_lines(spec, cells, padded, general=True),
+        "    return frame",
+    ]
+    fast = [
+        "counter = 0",
+        f"def encode({args}):",
+        "    nonlocal counter",
+        "    try:",
+        *("    " + line for line in _encoder_lines(spec, cells, padded, general=False)),
+        "    except Exception:  # not plain numbers, or a value to refuse",
+        "        frame = None",
+        "    if frame is None:",
+        f"        frame = _GENERAL(counter, {args})",
+        "    counter = _NEXT[counter]",
+        "    return frame",
+    ]
+    return "\n".join(general), "\n".join(fast)
 
 
 TABLE_BITS = 12  # scaled signals up to this width decode by one lookup (4096 entries at most)
@@ -433,8 +463,10 @@ def counter_gaps(max_lost: int) -> tuple[tuple[int, ...], ...]:
     )
 
 
-def _compile(source: str, name: str, namespace: dict[str, Any]) -> Callable[..., Any]:
-    """The function ``name`` defined by ``source``, its free names bound from ``namespace``.
+def _compile(source: str, name: str, namespace: dict[str, Any]) -> Any:
+    """The function ``name`` defined by ``source`` (or a tuple: ``name`` = ``"f, g"``), its free
+    names bound from ``namespace``; top-level statements of ``source`` before the functions
+    are their state (``nonlocal`` in them).
 
     The function is built inside a factory whose parameters are the namespace entries, so every
     table, constant and statistics dict is a closure cell (a fast load), not a global. The
@@ -468,14 +500,10 @@ class PackedCodec:
         self.max_lost_frames = validate_max_lost(max_lost_frames)
         self.rejections: Counter[RejectReason] = Counter()
         self.rejections_by_frame: Counter[tuple[str, RejectReason]] = Counter()
-        # plain dicts on the hot path (a Counter's item update is not specialised by CPython)
-        self._accepted: dict[str, int] = {f.name: 0 for f in catalog.frames}
         self.lost_before: dict[int, int] = {}
-        self._tx_counter: dict[int, int] = {}
         self.lost_frames: Counter[str] = Counter()  # only touched when frames were lost
-        self._rx_last: dict[int, int] = dict.fromkeys(
-            (f.frame_id for f in catalog.frames), NO_COUNTER
-        )
+        # frame name -> state(forget_counter, zero_accepted) -> accepted of its decoder
+        self._decoder_state: dict[str, Callable[[bool, bool], int]] = {}
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
         self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
@@ -499,14 +527,15 @@ class PackedCodec:
                     for (_, size), negative in zip(cells, signed, strict=True)
                 )
             )
-            self._tx_counter[spec.frame_id] = 0
             self._encoders[spec.name] = self._compile_encoder(spec, cells, padded, tx_layout)
-            self._decoders[spec.frame_id] = self._compile_decoder(spec, cells, signed, rx_layout)
+            decoder, state = self._compile_decoder(spec, cells, signed, rx_layout)
+            self._decoders[spec.frame_id], self._decoder_state[spec.name] = decoder, state
 
     @property
     def accepted(self) -> Counter[str]:
         """Frame name -> frames accepted (a snapshot; names with none left out)."""
-        return Counter({name: count for name, count in self._accepted.items() if count})
+        counts = {name: state(False, False) for name, state in self._decoder_state.items()}
+        return Counter({name: count for name, count in counts.items() if count})
 
     @classmethod
     def default(cls, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> PackedCodec:
@@ -627,29 +656,14 @@ class PackedCodec:
             "_round": float.__round__,  # round() of a float, without round()'s method lookup
             "_T": CRC8_TABLE,
             "_T2": crc8_pair_table(),
-            "_COUNTERS": self._tx_counter,
             "_PACK": layout.pack,
         }
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
-        general = _compile(
-            "\n".join(_encoder_lines(spec, cells, padded, general=True)),
-            "encode",
-            {**namespace, "_NEXT": NEXT_ALIVE_COUNTER},
-        )
-        fast = _encoder_lines(spec, cells, padded, general=False)
-        args = ", ".join(f"v{i}" for i in range(len(payload)))
-        tail = fast[-2:]  # the counter update and the return: once the frame is built
-        source = [
-            fast[0],
-            "    try:",
-            *("    " + line for line in fast[1:-2]),
-            "    except Exception:  # not plain numbers, or a value to refuse: the general form",
-            f"        return _GENERAL({args})",
-            *tail,
-        ]
-        namespace.update(_GENERAL=general, _NEXT=NEXT_ALIVE_COUNTER)
-        return _compile("\n".join(source), "encode", namespace)
+        general, fast = encoder_source(spec, cells, padded)
+        namespace["_GENERAL"] = _compile(general, "encode_general", namespace)
+        namespace["_NEXT"] = NEXT_ALIVE_COUNTER
+        return _compile(fast, "encode", namespace)
 
     # ---------------------------------------------------------------------------------- decode
     def decode(self, frame_id: int, data: bytes) -> Values | None:
@@ -680,18 +694,21 @@ class PackedCodec:
         self.rejections[reason] += 1
         self.rejections_by_frame[(frame, reason)] += 1
 
-    def _counter_rejected(self, frame_id: int, name: str, counter: int) -> None:
+    def _counter_rejected(self, name: str, last: int, counter: int) -> int:
         """Count the rejection of a frame whose alive ``counter`` :func:`counter_gaps` refuses
-        (the rare path of a decoder): OUT_OF_RANGE for 15, REPEATED, or SKIPPED (its lost frames
-        counted, the receiver resynchronised on ``counter``)."""
+        after ``last`` (the rare path of a decoder): OUT_OF_RANGE for 15, REPEATED, or SKIPPED
+        (its lost frames counted). Returns the decoder's new last counter: ``counter`` after a
+        skip (the receiver resynchronises), else ``last``."""
         if counter > ALIVE_COUNTER_MAX:
-            return self._reject(RejectReason.OUT_OF_RANGE, name)
-        check = classify_counter(counter, self._rx_last[frame_id], self.max_lost_frames)
+            self._reject(RejectReason.OUT_OF_RANGE, name)
+            return last
+        check = classify_counter(counter, last, self.max_lost_frames)
         if check.status is CounterStatus.REPEATED:
-            return self._reject(RejectReason.REPEATED_COUNTER, name)
+            self._reject(RejectReason.REPEATED_COUNTER, name)
+            return last
         self.lost_frames[name] += check.lost
-        self._rx_last[frame_id] = counter
-        return self._reject(RejectReason.SKIPPED_COUNTER, name)
+        self._reject(RejectReason.SKIPPED_COUNTER, name)
+        return counter
 
     def _compile_decoder(
         self,
@@ -699,16 +716,15 @@ class PackedCodec:
         cells: Sequence[tuple[int, int]],
         signed: Sequence[bool],
         layout: struct.Struct,
-    ) -> Callable[[bytes], Values | None]:
+    ) -> tuple[Callable[[bytes], Values | None], Callable[[bool, bool], int]]:
+        """(decoder, its state accessor ``state(forget_counter, zero_accepted) -> accepted``)."""
         namespace: dict[str, Any] = {
             "_T": CRC8_TABLE,
             "_UNPACK": layout.unpack,
             "_T2": crc8_pair_table(),
-            "_RX_LAST": self._rx_last,
             "_GAPS": counter_gaps(self.max_lost_frames),
             "_LOST_BEFORE": self.lost_before,
             "_LOST_FRAMES": self.lost_frames,
-            "_ACCEPTED": self._accepted,
             "_reject": self._reject,
             "_counter_rejected": self._counter_rejected,
             "_WRONG_DLC": RejectReason.WRONG_DLC,
@@ -722,7 +738,10 @@ class PackedCodec:
             f"c{counter_cell} >> {counter_shift}" if counter_shift else f"c{counter_cell}"
         )
         lines = [
+            f"last = {NO_COUNTER}  # the alive counter of the last accepted frame",
+            "accepted = 0  # frames accepted",
             "def decode(data):",
+            "    nonlocal last, accepted",
             f"    if len(data) != {FRAME_LENGTH}:",
             f"        return _reject(_WRONG_DLC, {name})",
             f"    {cell_names}, = _UNPACK(data)",
@@ -730,12 +749,13 @@ class PackedCodec:
             f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
             f"        return _reject(_BAD_CRC, {name})",
             f"    counter = {counter_bits} & 15",
-            f"    lost = _GAPS[_RX_LAST[{fid}]][counter]",
+            "    lost = _GAPS[last][counter]",
             "    if lost:",
             "        if lost < 0:",
-            f"            return _counter_rejected({fid}, {name}, counter)",
+            f"            last = _counter_rejected({name}, last, counter)",
+            "            return None",
             f"        _LOST_FRAMES[{name}] += lost",
-            f"    _RX_LAST[{fid}] = counter",
+            "    last = counter",
         ]
         values = {}
         for group_index, (bits, members) in enumerate(_flag_groups(spec, cells)):
@@ -772,25 +792,30 @@ class PackedCodec:
                 values[sig.name] = f"_V{index}[{bits}]"
         lines += [
             f"    _LOST_BEFORE[{fid}] = lost",
-            f"    _ACCEPTED[{name}] += 1",
+            "    accepted += 1",
             f"    return ({', '.join(values[sig.name] for sig in spec.signals)},)",
+            "def state(forget_counter, zero_accepted):",
+            "    nonlocal last, accepted",
+            "    if forget_counter:",
+            f"        last = {NO_COUNTER}",
+            "    if zero_accepted:",
+            "        accepted = 0",
+            "    return accepted",
         ]
-        return _compile("\n".join(lines), "decode", namespace)
+        return _compile("\n".join(lines), "decode, state", namespace)
 
     # ------------------------------------------------------------------------------ state
     def reset_receive_counters(self, name: str | None = None) -> None:
         """Forget the last received alive counter (of one frame, or all): the next is INITIAL."""
-        if name is None:
-            for frame_id in self._rx_last:
-                self._rx_last[frame_id] = NO_COUNTER
-        else:
-            self._rx_last[self.frame(name).frame_id] = NO_COUNTER
+        names = list(self._decoder_state) if name is None else [self.frame(name).name]
+        for frame_name in names:
+            self._decoder_state[frame_name](True, False)
 
     def reset_statistics(self) -> None:
         """Zero the rejection, acceptance and lost-frame statistics."""
         self.rejections.clear()
         self.rejections_by_frame.clear()
-        for frame_name in self._accepted:
-            self._accepted[frame_name] = 0
+        for state in self._decoder_state.values():
+            state(False, True)
         self.lost_frames.clear()
         self.lost_before.clear()
