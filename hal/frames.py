@@ -446,6 +446,13 @@ def decode_signal_lines(
     extend = sig.is_signed and not sign_extended
     if extend or conditions:
         lines.append(f"    raw{index} = {bits}")
+        if extend and conditions and raw_low < 0 <= raw_high:
+            # the bits of the out-of-range values, before sign extension: one interval
+            lines += [
+                f"    if {raw_high} < raw{index} < {raw_low + (1 << sig.length)}:",
+                f"        {reject}",
+            ]
+            conditions = []
         if extend:
             lines += [
                 f"    if raw{index} & {1 << (sig.length - 1)}:",

@@ -363,9 +363,23 @@ def _encoder_lines(
     parts: list[list[str]] = [[] for _ in cells]
     counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
     parts[counter_cell].append(f"counter << {counter_shift}" if counter_shift else "counter")
+    checked_together: set[int] = set()
+    if not general:
+        for members in _same_width_fields(payload):
+            either = " | ".join(f"v{index}" for index in members)
+            high = (1 << payload[members[0]].length) - 1
+            lines += [
+                f"    if not 0 <= ({either}) <= {high}:  # an int outside its bits",
+                "        raise ValueError",
+            ]
+            checked_together.update(members)
     for index, sig in enumerate(payload):
-        lines += _raw_lines(index, sig, general)
-        for cell, bits in _encoded_parts(cells, sig, f"raw{index}"):
+        if index in checked_together:  # the value is its raw value
+            raw = f"v{index}"
+        else:
+            lines += _raw_lines(index, sig, general)
+            raw = f"raw{index}"
+        for cell, bits in _encoded_parts(cells, sig, raw):
             parts[cell].append(bits)
     for index, terms in enumerate(parts):
         if terms:  # cell 0's CRC bits are filled below
@@ -376,6 +390,19 @@ def _encoder_lines(
     rest = [f"c{i}" if parts[i] else "0" for i in range(1, len(cells)) if not padded[i]]
     lines.append(f"    frame = ({spec.frame_id}, _PACK({', '.join([first, *rest])}))")
     return lines
+
+
+def _same_width_fields(payload: Sequence[SignalSpec]) -> list[list[int]]:
+    """Indices of payload signals an encoder range-checks with one comparison: unsigned
+    identity signals whose range is every pattern of their bits, grouped by width when two or
+    more share it. For ints, ``0 <= (a | b | …) <= 2**width - 1`` holds exactly when each of
+    them does (a negative one makes the OR negative, a wider one sets a higher bit); any other
+    type raises in ``|`` or later in the fast form."""
+    by_width: dict[int, list[int]] = {}
+    for index, sig in enumerate(payload):
+        if sig.is_identity and not sig.is_signed and sig.raw_range == sig.bit_range:
+            by_width.setdefault(sig.length, []).append(index)
+    return [members for members in by_width.values() if len(members) >= 2]
 
 
 def encoder_source(
@@ -411,7 +438,7 @@ def encoder_source(
     return "\n".join(general), "\n".join(fast)
 
 
-TABLE_BITS = 12  # scaled signals up to this width decode by one lookup (4096 entries at most)
+TABLE_BITS = 14  # scaled signals up to this width decode by one lookup (16 384 entries at most)
 
 
 def physical_table(sig: SignalSpec) -> tuple[int | float | None, ...]:
@@ -694,6 +721,14 @@ class PackedCodec:
         self.rejections[reason] += 1
         self.rejections_by_frame[(frame, reason)] += 1
 
+    def _unreadable(self, name: str, data: Any, error: Exception) -> None:
+        """Count a payload the decoder of ``name`` could not unpack: WRONG_DLC if it does not have
+        8 bytes, else raise the unpacking ``error`` (:meth:`decode` counts it MALFORMED) — the
+        verdicts of a length test before unpacking, without its cost on a good frame."""
+        if len(data) != FRAME_LENGTH:
+            return self._reject(RejectReason.WRONG_DLC, name)
+        raise error
+
     def _counter_rejected(self, name: str, last: int, counter: int) -> int:
         """Count the rejection of a frame whose alive ``counter`` :func:`counter_gaps` refuses
         after ``last`` (the rare path of a decoder): OUT_OF_RANGE for 15, REPEATED, or SKIPPED
@@ -726,8 +761,8 @@ class PackedCodec:
             "_LOST_BEFORE": self.lost_before,
             "_LOST_FRAMES": self.lost_frames,
             "_reject": self._reject,
+            "_unreadable": self._unreadable,
             "_counter_rejected": self._counter_rejected,
-            "_WRONG_DLC": RejectReason.WRONG_DLC,
             "_BAD_CRC": RejectReason.BAD_CRC,
             "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
         }
@@ -742,9 +777,10 @@ class PackedCodec:
             "accepted = 0  # frames accepted",
             "def decode(data):",
             "    nonlocal last, accepted",
-            f"    if len(data) != {FRAME_LENGTH}:",
-            f"        return _reject(_WRONG_DLC, {name})",
-            f"    {cell_names}, = _UNPACK(data)",
+            "    try:",
+            f"        {cell_names}, = _UNPACK(data)",
+            "    except Exception as error:",
+            f"        return _unreadable({name}, data, error)",
             *_crc_lines(data_id_seed(fid), _crc_groups(cells, [False] * len(cells))),
             f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
             f"        return _reject(_BAD_CRC, {name})",
