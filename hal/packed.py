@@ -134,7 +134,7 @@ class PackedCodec:
     Same statistics as :class:`hal.codec.Codec`: :attr:`rejections`,
     :attr:`rejections_by_frame`, :attr:`accepted`, :attr:`lost_frames`; plus
     :attr:`lost_before` (frame id -> frames lost just before the latest accepted frame of that
-    id, E2E OK_LOST).
+    id, E2E OK_LOST; 0 for every id until frames are lost).
     """
 
     def __init__(self, catalog: Catalog, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> None:
@@ -142,9 +142,9 @@ class PackedCodec:
         self.max_lost_frames = validate_max_lost(max_lost_frames)
         self.rejections: Counter[RejectReason] = Counter()
         self.rejections_by_frame: Counter[tuple[str, RejectReason]] = Counter()
-        self.lost_before: dict[int, int] = {}
+        self.lost_before: dict[int, int] = dict.fromkeys((f.frame_id for f in catalog.frames), 0)
         self.lost_frames: Counter[str] = Counter()  # only touched when frames were lost
-        # frame name -> state(forget_counter, zero_accepted) -> accepted of its decoder
+        # frame name -> state(forget_counter, zero_statistics) -> accepted of its decoder
         self._decoder_state: dict[str, Callable[[bool, bool], int]] = {}
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
@@ -279,7 +279,8 @@ class PackedCodec:
         payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
-        general, fast = encoder_source(spec, geometry)
+        general, fast, tables = encoder_source(spec, geometry)
+        namespace.update(tables)
         namespace["_GENERAL"] = _compile(general, "encode_general", namespace)
         namespace["_NEXT"] = NEXT_ALIVE_COUNTER
         return _compile(fast, "encode", namespace)
@@ -340,7 +341,7 @@ class PackedCodec:
     def _compile_decoder(
         self, spec: FrameSpec, geometry: FrameGeometry
     ) -> tuple[Callable[[bytes], Values | None], Callable[[bool, bool], int]]:
-        """(decoder, its state accessor ``state(forget_counter, zero_accepted) -> accepted``)."""
+        """(decoder, its state accessor ``state(forget_counter, zero_statistics) -> accepted``)."""
         source, tables = decoder_source(spec, geometry)
         namespace: dict[str, Any] = {
             **tables,
@@ -372,4 +373,4 @@ class PackedCodec:
         for state in self._decoder_state.values():
             state(False, True)
         self.lost_frames.clear()
-        self.lost_before.clear()
+        self.lost_before.update(dict.fromkeys(self.lost_before, 0))

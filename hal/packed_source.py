@@ -59,7 +59,8 @@ class FrameGeometry:
 
     cells: tuple[tuple[int, int], ...]  # (first byte, byte count) per cell, covering bytes 0..7
     padded: tuple[bool, ...]  # an encoder packs the cell as a zero pad byte (no signal in it)
-    signed: tuple[bool, ...]  # a decoder unpacks the cell signed (:func:`_signed_cells`)
+    rx_cells: tuple[tuple[int, int], ...]  # a decoder's cells: unused bytes joined to cells
+    signed: tuple[bool, ...]  # a decoder unpacks the rx cell signed (:func:`_signed_cells`)
 
     @property
     def tx_format(self) -> str:
@@ -74,7 +75,7 @@ class FrameGeometry:
         """The decoder's ``struct`` format."""
         return "<" + "".join(
             _STRUCT_CODES[size].lower() if negative else _STRUCT_CODES[size]
-            for (_, size), negative in zip(self.cells, self.signed, strict=True)
+            for (_, size), negative in zip(self.rx_cells, self.signed, strict=True)
         )
 
 
@@ -83,7 +84,27 @@ def frame_geometry(spec: FrameSpec) -> FrameGeometry:
     cells = cell_layout(spec)
     used = _used_bytes(spec)
     padded = tuple(size == 1 and not used[first] for first, size in cells)
-    return FrameGeometry(cells, padded, tuple(_signed_cells(spec, cells)))
+    rx_cells = _joined_unused(cells, padded)
+    return FrameGeometry(cells, padded, rx_cells, tuple(_signed_cells(spec, rx_cells)))
+
+
+def _joined_unused(
+    cells: Sequence[tuple[int, int]], padded: Sequence[bool]
+) -> tuple[tuple[int, int], ...]:
+    """``cells`` with each cell after the CRC byte grown over the unused single-byte cells that
+    follow it, to the largest struct size they allow: a decoder must read (and CRC) those
+    bytes anyway, and fewer, wider cells mean fewer CRC lookups."""
+    joined = [cells[0]]
+    index = 1
+    while index < len(cells):
+        first, size = cells[index]
+        spare = 0
+        while index + 1 + spare < len(cells) and padded[index + 1 + spare]:
+            spare += 1
+        grown = max(s for s in _CELL_SIZES if s == size or (s > size and s - size <= spare))
+        joined.append((first, grown))
+        index += 1 + (grown - size)
+    return tuple(joined)
 
 
 def cell_layout(frame: FrameSpec) -> tuple[tuple[int, int], ...]:
@@ -259,29 +280,66 @@ def _crc_groups(
     return groups
 
 
-def _crc_lines(seed: int, groups: Sequence[tuple[str | None, int]]) -> list[str]:
+def _crc_lines(
+    seed: int, groups: Sequence[tuple[str | None, int]], tables: dict[str, Any]
+) -> list[str]:
     """Source of ``crc = E2E CRC`` from the Data ID register ``seed`` and the CRC groups of
     payload bytes 1..7 (:func:`_crc_groups`): ``_T2`` is the pair table of
-    :func:`hal.e2e.crc8_pair_table`, ``_T`` the byte table. Lookups of a constant register
-    (leading zero bytes) are done here, not at run time."""
-    tables = {1: CRC8_TABLE, 2: crc8_pair_table()}
+    :func:`hal.e2e.crc8_pair_table`, ``_T`` the byte table, ``_Z<n>`` a run of n zero bytes
+    (:func:`zero_run_table`); an ``X`` suffix: the table of the last lookup, with the final
+    XOR (:func:`final_table`). The tables other than ``_T``/``_T2`` are added to ``tables``.
+    Lookups of a constant register (leading zero bytes) are done here, not at run time."""
+    runs: list[tuple[str | None, int]] = []
+    for term, count in groups:  # consecutive zero groups: one run
+        if term is None and runs and runs[-1][0] is None:
+            runs[-1] = (None, runs[-1][1] + count)
+        else:
+            runs.append((term, count))
     lines = []
     register: int | str = seed
-    for position, (term, count) in enumerate(groups):
-        table = "_T2" if count == 2 else "_T"
+    for position, (term, count) in enumerate(runs):
+        last = position == len(runs) - 1
         if term is None and isinstance(register, int):
-            register = tables[count][register]
-            looked_up = str(register)
-        elif term is None:
+            register = zero_run_table(count, final=last)[register]
+            if last:
+                lines.append(f"    crc = {register}")
+            continue
+        if term is None:
+            table = f"_Z{count}X" if last else f"_Z{count}"
+            tables[table] = zero_run_table(count, final=last)
             looked_up = f"{table}[{register}]"
-        else:
+        elif last:
+            table = "_T2X" if count == 2 else "_TX"
+            tables[table] = final_table(count)
             looked_up = f"{table}[{register} ^ {term}]"
-        if position == len(groups) - 1:
-            lines.append(f"    crc = {looked_up} ^ {CRC8_XOROUT}")
-        elif not isinstance(register, int) or term is not None:
+        else:
+            looked_up = f"{'_T2' if count == 2 else '_T'}[{register} ^ {term}]"
+        if last:
+            lines.append(f"    crc = {looked_up}")
+        else:
             lines.append(f"    r = {looked_up}")
             register = "r"
     return lines
+
+
+@functools.cache
+def final_table(count: int) -> tuple[int, ...]:
+    """The byte table (``count`` 1) or the pair table (2) with the final XOR applied: the CRC
+    after the last group of a frame in one lookup."""
+    table = CRC8_TABLE if count == 1 else crc8_pair_table()
+    return tuple([entry ^ CRC8_XOROUT for entry in table])
+
+
+@functools.cache
+def zero_run_table(count: int, final: bool) -> tuple[int, ...]:
+    """``table[register]``: the CRC register after ``count`` zero bytes (``final``: with the
+    final XOR, the CRC itself) — the padding bytes at the end of a frame in one lookup."""
+    registers = []
+    for register in range(256):
+        for _ in range(count):
+            register = CRC8_TABLE[register]
+        registers.append(register ^ CRC8_XOROUT if final else register)
+    return tuple(registers)
 
 
 def _used_bytes(frame: FrameSpec) -> list[bool]:
@@ -333,7 +391,11 @@ def _raw_lines(index: int, sig: SignalSpec, general: bool) -> list[str]:
 
 
 def _encoder_lines(
-    spec: FrameSpec, cells: Sequence[tuple[int, int]], padded: Sequence[bool], general: bool
+    spec: FrameSpec,
+    cells: Sequence[tuple[int, int]],
+    padded: Sequence[bool],
+    general: bool,
+    tables: dict[str, Any],
 ) -> list[str]:
     """Source of the body of an encoder of ``spec`` (``general``: see :func:`_raw_lines`) from
     the alive ``counter`` and the payload values ``v0``, ``v1`` …: the raw values, the cells,
@@ -365,7 +427,7 @@ def _encoder_lines(
         if terms:  # cell 0's CRC bits are filled below
             lines.append(f"    c{index} = {' | '.join(terms)}")
     zero = [not terms for terms in parts]
-    lines += _crc_lines(data_id_seed(spec.frame_id), _crc_groups(cells, zero))
+    lines += _crc_lines(data_id_seed(spec.frame_id), _crc_groups(cells, zero), tables)
     first = "crc | c0" if parts[0] else "crc"
     rest = [f"c{i}" if parts[i] else "0" for i in range(1, len(cells)) if not padded[i]]
     lines.append(f"    frame = ({spec.frame_id}, _PACK({', '.join([first, *rest])}))")
@@ -385,8 +447,8 @@ def _same_width_fields(payload: Sequence[SignalSpec]) -> list[list[int]]:
     return [members for members in by_width.values() if len(members) >= 2]
 
 
-def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str]:
-    """(general, fast) source of the encoder of ``spec``.
+def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str, dict[str, Any]]:
+    """(general, fast, tables) source of the encoder of ``spec`` and the tables it names.
 
     The general form ``encode_general(counter, v0, …)`` converts every value by
     :func:`hal.frames.general_raw`. The fast form is the factory's state ``counter`` (this
@@ -395,10 +457,11 @@ def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str]:
     raises the error, outside the handler. The counter advances once a frame is built.
     """
     cells, padded = geometry.cells, geometry.padded
+    tables: dict[str, Any] = {}
     args = ", ".join(f"v{i}" for i in range(len(spec.payload_signals)))
     general = [
         f"def encode_general(counter, {args}):",
-        *_encoder_lines(spec, cells, padded, general=True),
+        *_encoder_lines(spec, cells, padded, True, tables),
         "    return frame",
     ]
     fast = [
@@ -406,7 +469,7 @@ def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str]:
         f"def encode({args}):",
         "    nonlocal counter",
         "    try:",
-        *("    " + line for line in _encoder_lines(spec, cells, padded, general=False)),
+        *("    " + line for line in _encoder_lines(spec, cells, padded, False, tables)),
         "    except Exception:  # not plain numbers, or a value to refuse",
         "        frame = None",
         "    if frame is None:",
@@ -414,7 +477,7 @@ def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str]:
         "    counter = _NEXT[counter]",
         "    return frame",
     ]
-    return "\n".join(general), "\n".join(fast)
+    return "\n".join(general), "\n".join(fast), tables
 
 
 TABLE_BITS = 14  # scaled signals up to this width decode by one lookup (16 384 entries at most)
@@ -471,11 +534,12 @@ def counter_gaps(max_lost: int) -> tuple[tuple[int, ...], ...]:
 
 def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[str, Any]]:
     """(source, tables) of the decoder of ``spec``: its state ``last`` (the alive counter of
-    the last accepted frame) and ``accepted``; ``decode(data)``, the checks in the order of
+    the last accepted frame), ``accepted`` and ``before`` (its entry of the codec's
+    ``lost_before``); ``decode(data)``, the checks in the order of
     :meth:`hal.codec.Codec.decode` (length, CRC, counter, ranges) and the values in DBC order;
-    and ``state(forget_counter, zero_accepted) -> accepted``. ``tables`` are the lookup tables
+    and ``state(forget_counter, zero_statistics) -> accepted``. ``tables`` are the lookup tables
     the source names (``_G*``: flag groups, ``_V*``: physical values)."""
-    cells, signed = geometry.cells, geometry.signed
+    cells, signed = geometry.rx_cells, geometry.signed
     tables: dict[str, Any] = {}
     name, fid = repr(spec.name), spec.frame_id
     cell_names = ", ".join(f"c{i}" for i in range(len(cells)))
@@ -484,13 +548,14 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
     lines = [
         f"last = {NO_COUNTER}  # the alive counter of the last accepted frame",
         "accepted = 0  # frames accepted",
+        "before = 0  # the value of _LOST_BEFORE[frame id] (written only when it changes)",
         "def decode(data):",
-        "    nonlocal last, accepted",
+        "    nonlocal last, accepted, before",
         "    try:",
         f"        {cell_names}, = _UNPACK(data)",
         "    except Exception as error:",
         f"        return _unreadable({name}, data, error)",
-        *_crc_lines(data_id_seed(fid), _crc_groups(cells, [False] * len(cells))),
+        *_crc_lines(data_id_seed(fid), _crc_groups(cells, [False] * len(cells)), tables),
         f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
         f"        return _reject(_BAD_CRC, {name})",
         f"    counter = {counter_bits} & 15",
@@ -536,15 +601,16 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
         else:
             values[sig.name] = f"_V{index}[{bits}]"
     lines += [
-        f"    _LOST_BEFORE[{fid}] = lost",
+        "    if lost or before:",
+        f"        _LOST_BEFORE[{fid}] = before = lost",
         "    accepted += 1",
         f"    return ({', '.join(values[sig.name] for sig in spec.signals)},)",
-        "def state(forget_counter, zero_accepted):",
-        "    nonlocal last, accepted",
+        "def state(forget_counter, zero_statistics):",
+        "    nonlocal last, accepted, before",
         "    if forget_counter:",
         f"        last = {NO_COUNTER}",
-        "    if zero_accepted:",
-        "        accepted = 0",
+        "    if zero_statistics:  # the codec zeroes _LOST_BEFORE",
+        "        accepted = before = 0",
         "    return accepted",
     ]
     return "\n".join(lines), tables
@@ -553,5 +619,5 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
 def frame_sources(spec: FrameSpec) -> dict[str, str]:
     """The generated source of the encoders and the decoder of ``spec``, by function name."""
     geometry = frame_geometry(spec)
-    general, fast = encoder_source(spec, geometry)
+    general, fast, _ = encoder_source(spec, geometry)
     return {"encode_general": general, "encode": fast, "decode": decoder_source(spec, geometry)[0]}

@@ -3,16 +3,23 @@ values, same rejections, on random in-range frames, random payloads and edge cas
 
 from __future__ import annotations
 
+import re
+from decimal import Decimal
+from fractions import Fraction
+from pathlib import Path
+
 import can
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from hal.codec import Codec, RejectReason
-from hal.e2e import frame_crc
+from hal.e2e import classify_counter, frame_crc
 from hal.errors import EncodeError
 from hal.frames import FrameSpec, SignalSpec
 from hal.packed import PackedCodec, cell_layout, from_message, to_message
+from hal.packed_source import NO_COUNTER, counter_gaps, frame_sources
 
 FRAMES: tuple[FrameSpec, ...] = Codec.default().frames
 HYPOTHESIS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -216,3 +223,79 @@ def test_signal_positions_index_the_decoded_tuple() -> None:
     assert values[positions["AliveCounter"]] == 0
     with pytest.raises(EncodeError, match="unknown frame"):
         receiver.signal_positions("Nope")
+
+
+def _conversions(signal: SignalSpec, value: int | float) -> list[object]:
+    """``value`` as every kind of argument a caller might pass: numpy scalars, fractions,
+    decimals, bools, strings, None, non-finite floats, the other plain type."""
+    other: object = float(value) if isinstance(value, int) else round(value / signal.scale)
+    kinds: list[object] = [
+        np.float64(value),
+        np.float32(value),
+        np.int64(round(value)),
+        np.int8(1),
+        Fraction(value),
+        Decimal(str(value)),
+        bool(value),
+        str(value),
+        None,
+        [value],
+        float("nan"),
+        float("inf"),
+        other,
+        -1,
+        1.5,
+    ]
+    return kinds
+
+
+@pytest.mark.parametrize("frame", FRAMES, ids=lambda f: f.name)
+def test_any_argument_type_gives_the_reference_frame_or_error(frame: FrameSpec) -> None:
+    """The fast encoders check no types: every other kind of value must still give the bytes
+    or the error of the reference codec, and leave the alive counters in step."""
+    reference, packed = Codec.default(), PackedCodec.default()
+    payload = [s for s in frame.signals if s.name in frame.payload_signals]
+    base = [physical(s, s.raw_range[0] + (s.raw_range[1] - s.raw_range[0]) // 3) for s in payload]
+    for index, signal in enumerate(payload):
+        for kind in _conversions(signal, base[index]):
+            values = [*base[:index], kind, *base[index + 1 :]]
+            expected = reference_encode(reference, frame, values)
+            assert packed_encode(packed, frame, values) == expected, (signal.name, kind)
+
+
+def test_codecs_share_the_compiled_code_and_keep_their_own_state() -> None:
+    first, second = PackedCodec.default(), PackedCodec.default()
+    assert first.encoder("Sync").__code__ is second.encoder("Sync").__code__
+    assert first.decoder(0x80).__code__ is second.decoder(0x80).__code__
+    values = [123, 4, 2000]
+    frames = [first.encode("Sync", values) for _ in range(3)]
+    assert second.encode("Sync", values) == frames[0]  # its own counter starts at 0
+    receiver, other = PackedCodec.default(), PackedCodec.default()
+    assert receiver.decode(*frames[0]) is not None
+    assert receiver.decode(*frames[0]) is None  # repeated for this receiver
+    assert other.decode(*frames[0]) is not None  # a first frame for the other one
+    assert receiver.accepted == {"Sync": 1} and other.accepted == {"Sync": 1}
+    receiver.reset_statistics()
+    assert receiver.accepted == {} and receiver.rejections == {}
+    assert other.accepted == {"Sync": 1}
+
+
+@pytest.mark.parametrize("max_lost", range(14))
+def test_counter_gaps_tabulate_classify_counter(max_lost: int) -> None:
+    gaps = counter_gaps(max_lost)
+    for last in range(NO_COUNTER + 1):
+        for counter in range(16):
+            if counter > 14:
+                assert gaps[last][counter] == -1
+                continue
+            check = classify_counter(counter, None if last == NO_COUNTER else last, max_lost)
+            assert gaps[last][counter] == (check.lost if check.status.accepted else -1)
+
+
+def test_the_documented_generated_functions_are_what_the_codec_compiles() -> None:
+    """docs/can-protocol.md shows TorqueCommandL's generated functions: the page must match."""
+    page = (Path(__file__).resolve().parents[1] / "docs" / "can-protocol.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    sources = frame_sources(Codec.default().frame("TorqueCommandL"))
+    for name in ("encode", "decode"):
+        assert sources[name] + "\n" in blocks, f"docs/can-protocol.md: {name} is not current"
