@@ -142,6 +142,17 @@ class Catalog:
     _compiled: dict[tuple[str, bool], tuple[Packer, Unpacker]] = field(
         default_factory=dict, repr=False, compare=False
     )
+    _generated: dict[tuple[str, str, str], Any] = field(
+        default_factory=dict, repr=False, compare=False
+    )
+
+    def generated(self, frame: FrameSpec, generate: Callable[[FrameSpec], Any]) -> Any:
+        """``generate(frame)``, computed once per frame of this catalogue (the packed codec's
+        generated source and tables: codecs of one DBC share them)."""
+        key = (generate.__module__, generate.__qualname__, frame.name)
+        if key not in self._generated:
+            self._generated[key] = generate(frame)
+        return self._generated[key]
 
     @property
     def nodes(self) -> frozenset[str]:

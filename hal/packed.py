@@ -30,7 +30,7 @@ import functools
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 
@@ -105,6 +105,23 @@ def from_message(msg: can.Message) -> Frame | None:
     return msg.arbitration_id, bytes(msg.data)
 
 
+class _FrameCode(NamedTuple):
+    """The generated source of one frame's functions and the tables they name."""
+
+    geometry: FrameGeometry
+    general_encoder: str
+    encoder: str
+    encoder_tables: dict[str, Any]
+    decoder: str
+    decoder_tables: dict[str, Any]
+
+
+def _frame_code(spec: FrameSpec) -> _FrameCode:
+    geometry = frame_geometry(spec)
+    general, fast, encoder_tables = encoder_source(spec, geometry)
+    return _FrameCode(geometry, general, fast, encoder_tables, *decoder_source(spec, geometry))
+
+
 def _compile(source: str, name: str, namespace: dict[str, Any]) -> Any:
     """The function ``name`` defined by ``source`` (or a tuple: ``name`` = ``"f, g"``), its free
     names bound from ``namespace``; top-level statements of ``source`` before the functions
@@ -151,9 +168,9 @@ class PackedCodec:
         self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
         for spec in catalog.frames:
-            geometry = frame_geometry(spec)
-            self._encoders[spec.name] = self._compile_encoder(spec, geometry)
-            decoder, state = self._compile_decoder(spec, geometry)
+            code = catalog.generated(spec, _frame_code)
+            self._encoders[spec.name] = self._compile_encoder(spec, code)
+            decoder, state = self._compile_decoder(code)
             self._decoders[spec.frame_id], self._decoder_state[spec.name] = decoder, state
 
     @property
@@ -269,21 +286,26 @@ class PackedCodec:
             return self._reject(RejectReason.REMOTE_OR_ERROR_FRAME, where)
         return self._reject(RejectReason.UNKNOWN_ID, where)
 
-    def _compile_encoder(self, spec: FrameSpec, geometry: FrameGeometry) -> FrameEncoder:
+    def _compile_encoder(self, spec: FrameSpec, code: _FrameCode) -> FrameEncoder:
         namespace: dict[str, Any] = {
+            **code.encoder_tables,
             "_round": float.__round__,  # round() of a float, without round()'s method lookup
             "_T": CRC8_TABLE,
             "_T2": crc8_pair_table(),
-            "_PACK": struct.Struct(geometry.tx_format).pack,
+            "_PACK": struct.Struct(code.geometry.tx_format).pack,
         }
         payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
-        general, fast, tables = encoder_source(spec, geometry)
-        namespace.update(tables)
-        namespace["_GENERAL"] = _compile(general, "encode_general", namespace)
-        namespace["_NEXT"] = NEXT_ALIVE_COUNTER
-        return _compile(fast, "encode", namespace)
+        general: list[Callable[..., Frame]] = []  # compiled on first use: the rare path
+
+        def encode_general(counter: int, *values: Any) -> Frame:
+            if not general:
+                general.append(_compile(code.general_encoder, "encode_general", namespace))
+            return general[0](counter, *values)
+
+        fast = {**namespace, "_GENERAL": encode_general, "_NEXT": NEXT_ALIVE_COUNTER}
+        return _compile(code.encoder, "encode", fast)
 
     # ---------------------------------------------------------------------------------- decode
     def decode(self, frame_id: int, data: bytes) -> Values | None:
@@ -339,15 +361,14 @@ class PackedCodec:
         return counter
 
     def _compile_decoder(
-        self, spec: FrameSpec, geometry: FrameGeometry
+        self, code: _FrameCode
     ) -> tuple[Callable[[bytes], Values | None], Callable[[bool, bool], int]]:
         """(decoder, its state accessor ``state(forget_counter, zero_statistics) -> accepted``)."""
-        source, tables = decoder_source(spec, geometry)
         namespace: dict[str, Any] = {
-            **tables,
+            **code.decoder_tables,
             "_T": CRC8_TABLE,
             "_T2": crc8_pair_table(),
-            "_UNPACK": struct.Struct(geometry.rx_format).unpack,
+            "_UNPACK": struct.Struct(code.geometry.rx_format).unpack,
             "_GAPS": counter_gaps(self.max_lost_frames),
             "_LOST_BEFORE": self.lost_before,
             "_LOST_FRAMES": self.lost_frames,
@@ -357,7 +378,7 @@ class PackedCodec:
             "_BAD_CRC": RejectReason.BAD_CRC,
             "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
         }
-        return _compile(source, "decode, state", namespace)
+        return _compile(code.decoder, "decode, state", namespace)
 
     # ------------------------------------------------------------------------------ state
     def reset_receive_counters(self, name: str | None = None) -> None:

@@ -495,15 +495,21 @@ def physical_table(sig: SignalSpec) -> tuple[int | float | None, ...]:
 def _physical_table(
     length: int, signed: bool, scale: float, offset: float, raw_low: int, raw_high: int
 ) -> tuple[int | float | None, ...]:
-    half, size = 1 << (length - 1), 1 << length
-    table: list[int | float | None] = []
-    for bits in range(size):
-        raw = bits - size if signed and bits >= half else bits
-        if not raw_low <= raw <= raw_high:
-            table.append(None)
+    size = 1 << length
+    low, high = (-(size >> 1), (size >> 1) - 1) if signed else (0, size - 1)
+
+    def physical(first: int, last: int) -> list[int | float | None]:
+        """Entries of the raw values first..last: in range, the value; else None."""
+        inside = range(max(first, raw_low), min(last, raw_high) + 1)
+        if offset == 0:
+            values: list[int | float | None] = [raw * scale for raw in inside]
         else:
-            table.append(raw * scale if offset == 0 else raw * scale + offset)
-    return tuple(table)
+            values = [raw * scale + offset for raw in inside]
+        below = max(0, min(last, raw_low - 1) - first + 1)
+        return [None] * below + values + [None] * (last - first + 1 - below - len(values))
+
+    # bit patterns 0..size-1 in order: the non-negative raws, then (signed) the negative ones
+    return tuple(physical(0, high) + (physical(low, -1) if signed else []))
 
 
 def _table_decoded(sig: SignalSpec) -> bool:
@@ -590,8 +596,8 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
             continue
         # a sign-extended index is negative for a negative value: Python's negative index
         # then reads entry bits = index + len(table), the same field
-        table = tables[f"_V{index}"] = physical_table(sig)
-        if None in table:
+        tables[f"_V{index}"] = physical_table(sig)
+        if sig.raw_range != sig.bit_range:  # some patterns are out of range: None
             lines += [
                 f"    value{index} = _V{index}[{bits}]",
                 f"    if value{index} is None:",

@@ -19,7 +19,7 @@ from hal.e2e import classify_counter, frame_crc
 from hal.errors import EncodeError
 from hal.frames import FrameSpec, SignalSpec
 from hal.packed import PackedCodec, cell_layout, from_message, to_message
-from hal.packed_source import NO_COUNTER, counter_gaps, frame_sources
+from hal.packed_source import NO_COUNTER, _physical_table, counter_gaps, frame_sources
 
 FRAMES: tuple[FrameSpec, ...] = Codec.default().frames
 HYPOTHESIS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -299,3 +299,27 @@ def test_the_documented_generated_functions_are_what_the_codec_compiles() -> Non
     sources = frame_sources(Codec.default().frame("TorqueCommandL"))
     for name in ("encode", "decode"):
         assert sources[name] + "\n" in blocks, f"docs/can-protocol.md: {name} is not current"
+
+
+@pytest.mark.parametrize(
+    "geometry",
+    [
+        (12, True, 0.002, 0, -2048, 2047),
+        (14, True, 0.0004, 0, -7854, 7854),
+        (8, False, 1, -40, 0, 255),
+        (6, True, 0.5, 3.0, -20, 10),
+        (6, True, 0.5, 0, 2, 10),
+        (6, False, 0.5, 0, 5, 40),
+    ],
+)
+def test_physical_tables_hold_cantools_values_for_every_bit_pattern(geometry: tuple) -> None:
+    length, signed, scale, offset, raw_low, raw_high = geometry
+    table = _physical_table(*geometry)
+    assert len(table) == 1 << length
+    for bits, entry in enumerate(table):
+        raw = bits - (1 << length) if signed and bits >= 1 << (length - 1) else bits
+        expected = raw * scale + offset if offset else raw * scale
+        if raw_low <= raw <= raw_high:
+            assert entry == expected and type(entry) is type(expected)
+        else:
+            assert entry is None
