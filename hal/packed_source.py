@@ -59,6 +59,7 @@ class FrameGeometry:
 
     cells: tuple[tuple[int, int], ...]  # (first byte, byte count) per cell, covering bytes 0..7
     padded: tuple[bool, ...]  # an encoder packs the cell as a zero pad byte (no signal in it)
+    tx_signed: tuple[bool, ...]  # an encoder packs the cell signed (:func:`_signed_cells`)
     rx_cells: tuple[tuple[int, int], ...]  # a decoder's cells: unused bytes joined to cells
     signed: tuple[bool, ...]  # a decoder unpacks the rx cell signed (:func:`_signed_cells`)
 
@@ -66,8 +67,10 @@ class FrameGeometry:
     def tx_format(self) -> str:
         """The encoders' ``struct`` format."""
         return "<" + "".join(
-            "x" if pad else _STRUCT_CODES[size]
-            for (_, size), pad in zip(self.cells, self.padded, strict=True)
+            "x" if pad else _STRUCT_CODES[size].lower() if negative else _STRUCT_CODES[size]
+            for (_, size), pad, negative in zip(
+                self.cells, self.padded, self.tx_signed, strict=True
+            )
         )
 
     @property
@@ -85,7 +88,13 @@ def frame_geometry(spec: FrameSpec) -> FrameGeometry:
     used = _used_bytes(spec)
     padded = tuple(size == 1 and not used[first] for first, size in cells)
     rx_cells = _joined_unused(cells, padded)
-    return FrameGeometry(cells, padded, rx_cells, tuple(_signed_cells(spec, rx_cells)))
+    return FrameGeometry(
+        cells,
+        padded,
+        tuple(_signed_cells(spec, cells)),
+        rx_cells,
+        tuple(_signed_cells(spec, rx_cells)),
+    )
 
 
 def _joined_unused(
@@ -245,15 +254,17 @@ def _flag_table(members: Sequence[SignalSpec]) -> tuple[tuple[int, ...], ...]:
 
 
 def _encoded_parts(
-    cells: Sequence[tuple[int, int]], sig: SignalSpec, raw: str
+    cells: Sequence[tuple[int, int]], signed: Sequence[bool], sig: SignalSpec, raw: str
 ) -> list[tuple[int, str]]:
     """``(cell index, source of its bits)`` of the raw value ``raw`` of ``sig``: each piece
     shifted into place, masked where other bits of the value would spill over (a signed value's
-    sign bits, an unsigned value's bits above a lower piece)."""
+    sign bits, an unsigned value's bits above a lower piece) — except a signed value's top
+    piece at the top of a cell packed signed (``signed``), which keeps its sign."""
     parts = []
     for cell, shift, offset, count in _pieces(cells, sig):
         bits = f"{raw} >> {offset}" if offset else raw
-        if sig.is_signed or offset + count < sig.length:
+        top = offset + count == sig.length and shift + count == 8 * cells[cell][1]
+        if (sig.is_signed and not (top and signed[cell])) or offset + count < sig.length:
             bits = f"({bits} & {(1 << count) - 1})"
         parts.append((cell, f"{bits} << {shift}" if shift else bits))
     return parts
@@ -391,15 +402,12 @@ def _raw_lines(index: int, sig: SignalSpec, general: bool) -> list[str]:
 
 
 def _encoder_lines(
-    spec: FrameSpec,
-    cells: Sequence[tuple[int, int]],
-    padded: Sequence[bool],
-    general: bool,
-    tables: dict[str, Any],
+    spec: FrameSpec, geometry: FrameGeometry, general: bool, tables: dict[str, Any]
 ) -> list[str]:
     """Source of the body of an encoder of ``spec`` (``general``: see :func:`_raw_lines`) from
     the alive ``counter`` and the payload values ``v0``, ``v1`` …: the raw values, the cells,
     the CRC over them and ``frame = (frame id, payload)``."""
+    cells, padded, signed = geometry.cells, geometry.padded, geometry.tx_signed
     payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
     lines = []
     parts: list[list[str]] = [[] for _ in cells]
@@ -421,7 +429,7 @@ def _encoder_lines(
         else:
             lines += _raw_lines(index, sig, general)
             raw = f"raw{index}"
-        for cell, bits in _encoded_parts(cells, sig, raw):
+        for cell, bits in _encoded_parts(cells, signed, sig, raw):
             parts[cell].append(bits)
     for index, terms in enumerate(parts):
         if terms:  # cell 0's CRC bits are filled below
@@ -456,12 +464,11 @@ def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str, 
     :func:`_raw_lines` inside ``try``; on any exception the general form builds the frame or
     raises the error, outside the handler. The counter advances once a frame is built.
     """
-    cells, padded = geometry.cells, geometry.padded
     tables: dict[str, Any] = {}
     args = ", ".join(f"v{i}" for i in range(len(spec.payload_signals)))
     general = [
         f"def encode_general(counter, {args}):",
-        *_encoder_lines(spec, cells, padded, True, tables),
+        *_encoder_lines(spec, geometry, True, tables),
         "    return frame",
     ]
     fast = [
@@ -469,7 +476,7 @@ def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str, 
         f"def encode({args}):",
         "    nonlocal counter",
         "    try:",
-        *("    " + line for line in _encoder_lines(spec, cells, padded, False, tables)),
+        *("    " + line for line in _encoder_lines(spec, geometry, False, tables)),
         "    except Exception:  # not plain numbers, or a value to refuse",
         "        frame = None",
         "    if frame is None:",
