@@ -488,6 +488,7 @@ def encoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, str, 
 
 
 TABLE_BITS = 14  # scaled signals up to this width decode by one lookup (16 384 entries at most)
+WIDE_TABLE_BITS = 16  # ... and signed ones up to this width whose cell does not extend the sign
 
 
 def physical_table(sig: SignalSpec) -> tuple[int | float | None, ...]:
@@ -519,9 +520,15 @@ def _physical_table(
     return tuple(physical(0, high) + (physical(low, -1) if signed else []))
 
 
-def _table_decoded(sig: SignalSpec) -> bool:
-    """Whether a decoder reads ``sig`` from :func:`physical_table` (a narrow scaled signal)."""
-    return not sig.is_identity and sig.length <= TABLE_BITS
+def _table_decoded(sig: SignalSpec, sign_extended: bool) -> bool:
+    """Whether a decoder reads ``sig`` from :func:`physical_table`: a scaled signal of up to
+    :data:`TABLE_BITS` bits, or of up to :data:`WIDE_TABLE_BITS` whose sign its cell does not
+    extend (there the table saves a sign extension, a scaling and maybe a range check)."""
+    if sig.is_identity:
+        return False
+    return sig.length <= TABLE_BITS or (
+        sig.length <= WIDE_TABLE_BITS and sig.is_signed and not sign_extended
+    )
 
 
 NO_COUNTER = ALIVE_COUNTER_MODULUS  # a receiver's last counter before any frame (15: never sent)
@@ -596,7 +603,7 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
         reject = f"return _reject(_OUT_OF_RANGE, {name})"
         top_cell, _ = _cell_of(cells, _top_bit(sig))
         extended = sig.is_signed and signed[top_cell]
-        if not _table_decoded(sig):
+        if not _table_decoded(sig, extended):
             values[sig.name] = decode_signal_lines(
                 lines, index, sig, bits, reject, sign_extended=extended
             )
