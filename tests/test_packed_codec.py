@@ -295,7 +295,7 @@ def test_counter_gaps_tabulate_classify_counter(max_lost: int) -> None:
 def test_the_documented_generated_functions_are_what_the_codec_compiles() -> None:
     """docs/can-protocol.md shows TorqueCommandL's generated functions: the page must match."""
     page = (Path(__file__).resolve().parents[1] / "docs" / "can-protocol.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", page, flags=re.S)
+    blocks = re.findall(r"```text\n(.*?)```", page, flags=re.S)
     sources = frame_sources(Codec.default().frame("TorqueCommandL"))
     for name in ("encode", "decode"):
         assert sources[name] + "\n" in blocks, f"docs/can-protocol.md: {name} is not current"
