@@ -142,6 +142,17 @@ class Catalog:
     _compiled: dict[tuple[str, bool], tuple[Packer, Unpacker]] = field(
         default_factory=dict, repr=False, compare=False
     )
+    _generated: dict[tuple[str, str, str], Any] = field(
+        default_factory=dict, repr=False, compare=False
+    )
+
+    def generated(self, frame: FrameSpec, generate: Callable[[FrameSpec], Any]) -> Any:
+        """``generate(frame)``, computed once per frame of this catalogue (the packed codec's
+        generated source and tables: codecs of one DBC share them)."""
+        key = (generate.__module__, generate.__qualname__, frame.name)
+        if key not in self._generated:
+            self._generated[key] = generate(frame)
+        return self._generated[key]
 
     @property
     def nodes(self) -> frozenset[str]:
@@ -423,13 +434,19 @@ def compile_packer(frame: FrameSpec) -> Packer:
 
 
 def decode_signal_lines(
-    lines: list[str], index: int, sig: SignalSpec, bits: str, reject: str
+    lines: list[str],
+    index: int,
+    sig: SignalSpec,
+    bits: str,
+    reject: str,
+    sign_extended: bool = False,
 ) -> str:
     """Emit into ``lines`` the decode of signal ``index`` from the unsigned bit field expression
-    ``bits``: sign extension and a DBC range check (only where the DBC range is narrower than
-    the bits; ``reject`` is the statement run on a value out of range). Returns the expression
-    of the physical value — cantools' raw * scale + offset (identity: the raw value itself;
-    "+ 0" never changes an int product)."""
+    ``bits`` (``sign_extended``: ``bits`` already gives a signed signal's raw value): sign
+    extension and a DBC range check (only where the DBC range is narrower than the bits;
+    ``reject`` is the statement run on a value out of range). Returns the expression of the
+    physical value — cantools' raw * scale + offset (identity: the raw value itself; "+ 0"
+    never changes an int product)."""
     raw_low, raw_high = sig.raw_range
     bit_low, bit_high = sig.bit_range
     conditions = []
@@ -437,9 +454,17 @@ def decode_signal_lines(
         conditions.append(f"raw{index} < {raw_low}")
     if raw_high < bit_high:
         conditions.append(f"raw{index} > {raw_high}")
-    if sig.is_signed or conditions:
+    extend = sig.is_signed and not sign_extended
+    if extend or conditions:
         lines.append(f"    raw{index} = {bits}")
-        if sig.is_signed:
+        if extend and conditions and raw_low < 0 <= raw_high:
+            # the bits of the out-of-range values, before sign extension: one interval
+            lines += [
+                f"    if {raw_high} < raw{index} < {raw_low + (1 << sig.length)}:",
+                f"        {reject}",
+            ]
+            conditions = []
+        if extend:
             lines += [
                 f"    if raw{index} & {1 << (sig.length - 1)}:",
                 f"        raw{index} -= {1 << sig.length}",

@@ -26,22 +26,23 @@ Not thread-safe: one instance per sender/receiver thread.
 
 from __future__ import annotations
 
+import functools
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Mapping, Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import can
 
 from hal.codec import RejectReason
 from hal.e2e import (
     ALIVE_COUNTER_MAX,
-    ALIVE_COUNTER_MODULUS,
     CRC8_TABLE,
-    CRC8_XOROUT,
     DEFAULT_MAX_LOST,
     NEXT_ALIVE_COUNTER,
-    data_id_seed,
+    CounterStatus,
+    classify_counter,
+    crc8_pair_table,
     validate_max_lost,
 )
 from hal.errors import EncodeError
@@ -50,11 +51,16 @@ from hal.frames import (
     FRAME_LENGTH,
     Catalog,
     FrameSpec,
-    SignalSpec,
-    decode_signal_lines,
     default_catalog,
     general_raw,
-    range_tolerance,
+)
+from hal.packed_source import (
+    FrameGeometry,
+    cell_layout,
+    counter_gaps,
+    decoder_source,
+    encoder_source,
+    frame_geometry,
 )
 
 Frame = tuple[int, bytes]  # (11-bit frame id, 8 payload bytes): the in-process frame
@@ -65,8 +71,6 @@ ID_MASK = 0x1FFF_FFFF  # the id (or error class) without the flags
 FrameEncoder = Callable[..., Frame]
 Values = tuple[int | float, ...]
 
-_STRUCT_CODES = {1: "B", 2: "H", 4: "I"}
-_CELL_SIZES = tuple(_STRUCT_CODES)
 
 __all__ = [
     "ERROR_FLAG",
@@ -101,196 +105,44 @@ def from_message(msg: can.Message) -> Frame | None:
     return msg.arbitration_id, bytes(msg.data)
 
 
-def cell_layout(frame: FrameSpec) -> tuple[tuple[int, int], ...]:
-    """The frame's payload split into cells ``(first byte, byte count)`` covering bytes 0..7.
+class _FrameCode(NamedTuple):
+    """The generated source of one frame's functions and the tables they name."""
 
-    Cell sizes are 1, 2 or 4 (a ``struct`` integer of at most 32 bits: Python's arithmetic on
-    them is cheaper than on a 64-bit word). Where it can, no signal crosses a cell boundary: a
-    boundary sits only between bytes that no signal spans, and a span of 3 bytes is widened
-    over the next bytes until it has a struct size. Where no such split exists (24-bit signals
-    side by side, as in the localisation and odometry frames) the cells are chosen greedily,
-    each the largest struct size that ends at a free boundary, else the largest that fits,
-    and a signal is composed from the pieces it has in the cells it spans (:func:`_pieces`).
-    """
-    cut_allowed = [True] * (FRAME_LENGTH + 1)  # cut_allowed[b]: a cell may start at byte b
-    for sig in frame.signals:
-        first, last = sig.start // 8, (sig.start + sig.length - 1) // 8
-        for byte in range(first + 1, last + 1):
-            cut_allowed[byte] = False
-    whole = _whole_signal_cells(cut_allowed)
-    if whole is not None:
-        return whole
-    cells = []
-    start = 0
-    while start < FRAME_LENGTH:
-        fitting = [size for size in (4, 2, 1) if start + size <= FRAME_LENGTH]
-        free = [size for size in fitting if cut_allowed[start + size]]
-        size = free[0] if free else fitting[0]
-        cells.append((start, size))
-        start += size
-    return tuple(cells)
+    geometry: FrameGeometry
+    general_encoder: str
+    encoder: str
+    encoder_tables: dict[str, Any]
+    decoder: str
+    decoder_tables: dict[str, Any]
 
 
-def _whole_signal_cells(cut_allowed: Sequence[bool]) -> tuple[tuple[int, int], ...] | None:
-    """Cells of at most 4 bytes that no signal crosses, or None if there are none."""
-    cells = []
-    start = 0
-    while start < FRAME_LENGTH:
-        end = start + 1
-        while end < FRAME_LENGTH and not cut_allowed[end]:
-            end += 1
-        while end - start not in _CELL_SIZES or (end < FRAME_LENGTH and not cut_allowed[end]):
-            end += 1
-            if end - start > max(_CELL_SIZES):
-                return None
-        cells.append((start, end - start))
-        start = end
-    return tuple(cells)
+def _frame_code(spec: FrameSpec) -> _FrameCode:
+    geometry = frame_geometry(spec)
+    general, fast, encoder_tables = encoder_source(spec, geometry)
+    return _FrameCode(geometry, general, fast, encoder_tables, *decoder_source(spec, geometry))
 
 
-def _cell_of(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> tuple[int, int]:
-    """(cell index, bit shift inside the cell) of the first bit of ``sig``."""
-    for index, (first, size) in enumerate(cells):
-        if first * 8 <= sig.start < (first + size) * 8:
-            return index, sig.start - first * 8
-    raise AssertionError(f"signal {sig.name} outside the payload")  # the DBC check forbids it
-
-
-def _pieces(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> list[tuple[int, int, int, int]]:
-    """The parts of ``sig`` in each cell it spans, lowest bits first: ``(cell index, bit shift
-    inside the cell, bit offset inside the signal, bit count)``."""
-    pieces = []
-    bit, end = sig.start, sig.start + sig.length
-    while bit < end:
-        for index, (first, size) in enumerate(cells):
-            cell_start, cell_end = first * 8, (first + size) * 8
-            if cell_start <= bit < cell_end:
-                count = min(end, cell_end) - bit
-                pieces.append((index, bit - cell_start, bit - sig.start, count))
-                bit += count
-                break
-    return pieces
-
-
-def _decoded_bits(cells: Sequence[tuple[int, int]], sig: SignalSpec) -> str:
-    """Source of the unsigned bit field of ``sig`` from the cell variables ``c0``, ``c1`` …"""
-    terms = []
-    for cell, shift, offset, count in _pieces(cells, sig):
-        bits = f"c{cell}" if shift == 0 else f"(c{cell} >> {shift})"
-        if shift + count < 8 * cells[cell][1]:
-            bits = f"({bits} & {(1 << count) - 1})"
-        terms.append(bits if offset == 0 else f"({bits} << {offset})")
-    return terms[0] if len(terms) == 1 else "(" + " | ".join(terms) + ")"
-
-
-def _encoded_parts(
-    cells: Sequence[tuple[int, int]], sig: SignalSpec, raw: str
-) -> list[tuple[int, str]]:
-    """``(cell index, source of its bits)`` of the unsigned raw value ``raw`` of ``sig``."""
-    pieces = _pieces(cells, sig)
-    if len(pieces) == 1:
-        cell, shift, _, _ = pieces[0]
-        return [(cell, f"{raw} << {shift}" if shift else raw)]
-    parts = []
-    for cell, shift, offset, count in pieces:
-        bits = f"({raw} >> {offset})" if offset else raw
-        if offset + count < sig.length:
-            bits = f"({bits} & {(1 << count) - 1})"
-        parts.append((cell, f"{bits} << {shift}" if shift else bits))
-    return parts
-
-
-def _crc_lines(seed: int, byte_terms: Sequence[str | None]) -> list[str]:
-    """Source of ``crc = E2E CRC`` from the Data ID register ``seed`` and the source of payload
-    bytes 1..7 (None: a zero byte)."""
-    lines = []
-    register = str(seed)
-    for index, term in enumerate(byte_terms):
-        looked_up = f"_T[{register}]" if term is None else f"_T[{register} ^ {term}]"
-        if index == len(byte_terms) - 1:
-            lines.append(f"    crc = {looked_up} ^ {CRC8_XOROUT}")
-        else:
-            lines.append(f"    r = {looked_up}")
-            register = "r"
-    return lines
-
-
-def _cell_byte_terms(cells: Sequence[tuple[int, int]], used: Sequence[bool]) -> list[str | None]:
-    """Source of payload bytes 1..7 taken from cell variables ``c0``, ``c1`` … (None: unused)."""
-    terms: list[str | None] = []
-    for index, (first, size) in enumerate(cells):
-        for offset in range(size):
-            byte = first + offset
-            if byte == 0:
-                continue
-            if not used[byte]:
-                terms.append(None)
-            elif size == 1:
-                terms.append(f"c{index}")
-            elif offset == size - 1:
-                terms.append(f"c{index} >> {8 * offset}")
-            elif offset == 0:
-                terms.append(f"c{index} & 255")
-            else:
-                terms.append(f"c{index} >> {8 * offset} & 255")
-    return terms
-
-
-def _used_bytes(frame: FrameSpec) -> list[bool]:
-    """used[b]: some signal has bits in payload byte b."""
-    used = [False] * FRAME_LENGTH
-    for sig in frame.signals:
-        for byte in range(sig.start // 8, (sig.start + sig.length - 1) // 8 + 1):
-            used[byte] = True
-    return used
-
-
-def _literal(value: int | float) -> str:
-    return f"({value!r})"
-
-
-def _raw_lines(index: int, sig: SignalSpec) -> list[str]:
-    """Source of ``raw{index} = raw value of v{index}``: the fast path, else ``slow{index}``."""
-    value, raw, slow = f"v{index}", f"raw{index}", f"slow{index}"
-    low = sig.minimum - range_tolerance(sig.scale)
-    high = sig.maximum + range_tolerance(sig.scale)
-    if sig.is_identity:
-        raw_low, raw_high = sig.raw_range
-        test = f"{value}.__class__ is int and {raw_low} <= {value} <= {raw_high}"
-        fast = value
-    elif not (isinstance(sig.scale, int) and isinstance(sig.offset, int)):
-        shifted = value if sig.offset == 0 else f"({value} - {_literal(sig.offset)})"
-        test = f"{value}.__class__ in _NUMERIC and {_literal(low)} <= {value} <= {_literal(high)}"
-        fast = f"_round({shifted} / {_literal(sig.scale)})"
-    elif sig.scale == 1:
-        test = (
-            f"{value}.__class__ is int and {_literal(sig.minimum)} <= {value} <= "
-            f"{_literal(sig.maximum)}"
-        )
-        fast = f"{value} - {_literal(sig.offset)}"
-    else:  # integer scale > 1: cantools' divmod rule, always on the general path
-        return [f"    {raw} = {slow}({value})"]
-    return [
-        f"    if {test}:",
-        f"        {raw} = {fast}",
-        "    else:",
-        f"        {raw} = {slow}({value})",
-    ]
-
-
-def _compile(source: str, name: str, namespace: dict[str, Any]) -> Callable[..., Any]:
-    """The function ``name`` defined by ``source``, its free names bound from ``namespace``.
+def _compile(source: str, name: str, namespace: dict[str, Any]) -> Any:
+    """The function ``name`` defined by ``source`` (or a tuple: ``name`` = ``"f, g"``), its free
+    names bound from ``namespace``; top-level statements of ``source`` before the functions
+    are their state (``nonlocal`` in them).
 
     The function is built inside a factory whose parameters are the namespace entries, so every
-    table, constant and statistics dict is a closure cell (a fast load), not a global.
+    table, constant and statistics dict is a closure cell (a fast load), not a global. The
+    factory is compiled once per source text in a process (:func:`_factory`): codecs of one
+    DBC share the code and differ only in the state their closures hold.
     """
-    bound = sorted(namespace)
+    return _factory(source, name, tuple(sorted(namespace)))(**namespace)
+
+
+@functools.lru_cache(maxsize=1024)
+def _factory(source: str, name: str, bound: tuple[str, ...]) -> Callable[..., Any]:
     body = "\n".join("    " + line for line in source.splitlines())
     factory = f"def _factory({', '.join(bound)}):\n{body}\n    return {name}"
     code = compile(factory, f"<ssmp packed codec: {name}>", "exec")
     scope: dict[str, Any] = {}
     exec(code, scope)  # source built only from validated DBC numbers and repr() of names
-    return scope["_factory"](**namespace)
+    return scope["_factory"]
 
 
 class PackedCodec:
@@ -299,7 +151,7 @@ class PackedCodec:
     Same statistics as :class:`hal.codec.Codec`: :attr:`rejections`,
     :attr:`rejections_by_frame`, :attr:`accepted`, :attr:`lost_frames`; plus
     :attr:`lost_before` (frame id -> frames lost just before the latest accepted frame of that
-    id, E2E OK_LOST).
+    id, E2E OK_LOST; 0 for every id until frames are lost).
     """
 
     def __init__(self, catalog: Catalog, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> None:
@@ -307,36 +159,25 @@ class PackedCodec:
         self.max_lost_frames = validate_max_lost(max_lost_frames)
         self.rejections: Counter[RejectReason] = Counter()
         self.rejections_by_frame: Counter[tuple[str, RejectReason]] = Counter()
-        # plain dicts on the hot path (a Counter's item update is not specialised by CPython)
-        self._accepted: dict[str, int] = {f.name: 0 for f in catalog.frames}
-        self.lost_before: dict[int, int] = {}
-        self._tx_counter: dict[int, int] = {}
+        self.lost_before: dict[int, int] = dict.fromkeys((f.frame_id for f in catalog.frames), 0)
         self.lost_frames: Counter[str] = Counter()  # only touched when frames were lost
-        self._rx_last: dict[int, int] = {f.frame_id: -1 for f in catalog.frames}  # -1: none
+        # frame name -> state(forget_counter, zero_statistics) -> accepted of its decoder
+        self._decoder_state: dict[str, Callable[[bool, bool], int]] = {}
         self._by_name: dict[str, FrameSpec] = {f.name: f for f in catalog.frames}
         self._encoders: dict[str, FrameEncoder] = {}
         self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
         for spec in catalog.frames:
-            cells = cell_layout(spec)
-            used = _used_bytes(spec)
-            padded = tuple(size == 1 and not used[first] for first, size in cells)
-            tx_layout = struct.Struct(
-                "<"
-                + "".join(
-                    "x" if pad else _STRUCT_CODES[size]
-                    for (_, size), pad in zip(cells, padded, strict=True)
-                )
-            )
-            rx_layout = struct.Struct("<" + "".join(_STRUCT_CODES[size] for _, size in cells))
-            self._tx_counter[spec.frame_id] = 0
-            self._encoders[spec.name] = self._compile_encoder(spec, cells, padded, tx_layout)
-            self._decoders[spec.frame_id] = self._compile_decoder(spec, cells, rx_layout)
+            code = catalog.generated(spec, _frame_code)
+            self._encoders[spec.name] = self._compile_encoder(spec, code)
+            decoder, state = self._compile_decoder(code)
+            self._decoders[spec.frame_id], self._decoder_state[spec.name] = decoder, state
 
     @property
     def accepted(self) -> Counter[str]:
         """Frame name -> frames accepted (a snapshot; names with none left out)."""
-        return Counter({name: count for name, count in self._accepted.items() if count})
+        counts = {name: state(False, False) for name, state in self._decoder_state.items()}
+        return Counter({name: count for name, count in counts.items() if count})
 
     @classmethod
     def default(cls, *, max_lost_frames: int = DEFAULT_MAX_LOST) -> PackedCodec:
@@ -445,45 +286,26 @@ class PackedCodec:
             return self._reject(RejectReason.REMOTE_OR_ERROR_FRAME, where)
         return self._reject(RejectReason.UNKNOWN_ID, where)
 
-    def _compile_encoder(
-        self,
-        spec: FrameSpec,
-        cells: Sequence[tuple[int, int]],
-        padded: Sequence[bool],
-        layout: struct.Struct,
-    ) -> FrameEncoder:
-        payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
+    def _compile_encoder(self, spec: FrameSpec, code: _FrameCode) -> FrameEncoder:
         namespace: dict[str, Any] = {
-            "_NUMERIC": (float, int),
-            "_round": round,
+            **code.encoder_tables,
+            "_round": float.__round__,  # round() of a float, without round()'s method lookup
             "_T": CRC8_TABLE,
-            "_NEXT": NEXT_ALIVE_COUNTER,
-            "_COUNTERS": self._tx_counter,
-            "_PACK": layout.pack,
+            "_T2": crc8_pair_table(),
+            "_PACK": struct.Struct(code.geometry.tx_format).pack,
         }
-        args = ", ".join(f"v{i}" for i in range(len(payload)))
-        lines = [f"def encode({args}):"]
-        parts: list[list[str]] = [[] for _ in cells]
-        counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
-        parts[counter_cell].append(f"counter << {counter_shift}" if counter_shift else "counter")
+        payload = [s for s in spec.signals if s.name not in E2E_SIGNALS]
         for index, sig in enumerate(payload):
             namespace[f"slow{index}"] = lambda value, _s=sig: general_raw(spec, _s, value)
-            lines += _raw_lines(index, sig)
-            raw = f"raw{index}"
-            if sig.is_signed:
-                raw = f"({raw} & {(1 << sig.length) - 1})"
-            for cell, bits in _encoded_parts(cells, sig, raw):
-                parts[cell].append(bits)
-        lines.append(f"    counter = _COUNTERS[{spec.frame_id}]")
-        for index, terms in enumerate(parts):
-            if (index or terms) and not padded[index]:  # cell 0's CRC bits are filled below
-                lines.append(f"    c{index} = {' | '.join(terms) or '0'}")
-        lines += _crc_lines(data_id_seed(spec.frame_id), _cell_byte_terms(cells, _used_bytes(spec)))
-        lines.append(f"    _COUNTERS[{spec.frame_id}] = _NEXT[counter]")
-        first = "crc | c0" if parts[0] else "crc"
-        cell_args = ", ".join([first, *(f"c{i}" for i in range(1, len(cells)) if not padded[i])])
-        lines.append(f"    return ({spec.frame_id}, _PACK({cell_args}))")
-        return _compile("\n".join(lines), "encode", namespace)
+        general: list[Callable[..., Frame]] = []  # compiled on first use: the rare path
+
+        def encode_general(counter: int, *values: Any) -> Frame:
+            if not general:
+                general.append(_compile(code.general_encoder, "encode_general", namespace))
+            return general[0](counter, *values)
+
+        fast = {**namespace, "_GENERAL": encode_general, "_NEXT": NEXT_ALIVE_COUNTER}
+        return _compile(code.encoder, "encode", fast)
 
     # ---------------------------------------------------------------------------------- decode
     def decode(self, frame_id: int, data: bytes) -> Values | None:
@@ -514,84 +336,62 @@ class PackedCodec:
         self.rejections[reason] += 1
         self.rejections_by_frame[(frame, reason)] += 1
 
+    def _unreadable(self, name: str, data: Any, error: Exception) -> None:
+        """Count a payload the decoder of ``name`` could not unpack: WRONG_DLC if it does not have
+        8 bytes, else raise the unpacking ``error`` (:meth:`decode` counts it MALFORMED) — the
+        verdicts of a length test before unpacking, without its cost on a good frame."""
+        if len(data) != FRAME_LENGTH:
+            return self._reject(RejectReason.WRONG_DLC, name)
+        raise error
+
+    def _counter_rejected(self, name: str, last: int, counter: int) -> int:
+        """Count the rejection of a frame whose alive ``counter`` :func:`counter_gaps` refuses
+        after ``last`` (the rare path of a decoder): OUT_OF_RANGE for 15, REPEATED, or SKIPPED
+        (its lost frames counted). Returns the decoder's new last counter: ``counter`` after a
+        skip (the receiver resynchronises), else ``last``."""
+        if counter > ALIVE_COUNTER_MAX:
+            self._reject(RejectReason.OUT_OF_RANGE, name)
+            return last
+        check = classify_counter(counter, last, self.max_lost_frames)
+        if check.status is CounterStatus.REPEATED:
+            self._reject(RejectReason.REPEATED_COUNTER, name)
+            return last
+        self.lost_frames[name] += check.lost
+        self._reject(RejectReason.SKIPPED_COUNTER, name)
+        return counter
+
     def _compile_decoder(
-        self, spec: FrameSpec, cells: Sequence[tuple[int, int]], layout: struct.Struct
-    ) -> Callable[[bytes], Values | None]:
+        self, code: _FrameCode
+    ) -> tuple[Callable[[bytes], Values | None], Callable[[bool, bool], int]]:
+        """(decoder, its state accessor ``state(forget_counter, zero_statistics) -> accepted``)."""
         namespace: dict[str, Any] = {
+            **code.decoder_tables,
             "_T": CRC8_TABLE,
-            "_UNPACK": layout.unpack,
-            "_RX_LAST": self._rx_last,
+            "_T2": crc8_pair_table(),
+            "_UNPACK": struct.Struct(code.geometry.rx_format).unpack,
+            "_GAPS": counter_gaps(self.max_lost_frames),
             "_LOST_BEFORE": self.lost_before,
             "_LOST_FRAMES": self.lost_frames,
-            "_ACCEPTED": self._accepted,
             "_reject": self._reject,
-            "_WRONG_DLC": RejectReason.WRONG_DLC,
+            "_unreadable": self._unreadable,
+            "_counter_rejected": self._counter_rejected,
             "_BAD_CRC": RejectReason.BAD_CRC,
             "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
-            "_REPEATED": RejectReason.REPEATED_COUNTER,
-            "_SKIPPED": RejectReason.SKIPPED_COUNTER,
         }
-        name, fid = repr(spec.name), spec.frame_id
-        cell_names = ", ".join(f"c{i}" for i in range(len(cells)))
-        counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
-        counter_bits = (
-            f"c{counter_cell} >> {counter_shift}" if counter_shift else f"c{counter_cell}"
-        )
-        lines = [
-            "def decode(data):",
-            f"    if len(data) != {FRAME_LENGTH}:",
-            f"        return _reject(_WRONG_DLC, {name})",
-            f"    {cell_names}, = _UNPACK(data)",
-            *_crc_lines(
-                data_id_seed(spec.frame_id), [f"data[{byte}]" for byte in range(1, FRAME_LENGTH)]
-            ),
-            f"    if crc != {'c0' if cells[0][1] == 1 else 'c0 & 255'}:",
-            f"        return _reject(_BAD_CRC, {name})",
-            f"    counter = {counter_bits} & 15",
-            f"    if counter > {ALIVE_COUNTER_MAX}:",
-            f"        return _reject(_OUT_OF_RANGE, {name})",
-            f"    last = _RX_LAST[{fid}]",
-            "    lost = 0",
-            "    if last >= 0:",
-            f"        lost = (counter - last) % {ALIVE_COUNTER_MODULUS} - 1",
-            "        if lost < 0:",
-            f"            return _reject(_REPEATED, {name})",
-            "        if lost:",
-            f"            _LOST_FRAMES[{name}] += lost",
-            f"            if lost > {self.max_lost_frames}:",
-            f"                _RX_LAST[{fid}] = counter",
-            f"                return _reject(_SKIPPED, {name})",
-            f"    _RX_LAST[{fid}] = counter",
-        ]
-        values = []
-        for index, sig in enumerate(spec.signals):
-            if sig.name == "AliveCounter":
-                values.append("counter")
-                continue
-            bits = _decoded_bits(cells, sig)
-            reject = f"return _reject(_OUT_OF_RANGE, {name})"
-            values.append(decode_signal_lines(lines, index, sig, bits, reject))
-        lines += [
-            f"    _LOST_BEFORE[{fid}] = lost",
-            f"    _ACCEPTED[{name}] += 1",
-            f"    return ({', '.join(values)},)",
-        ]
-        return _compile("\n".join(lines), "decode", namespace)
+        return _compile(code.decoder, "decode, state", namespace)
 
     # ------------------------------------------------------------------------------ state
     def reset_receive_counters(self, name: str | None = None) -> None:
         """Forget the last received alive counter (of one frame, or all): the next is INITIAL."""
-        if name is None:
-            for frame_id in self._rx_last:
-                self._rx_last[frame_id] = -1
-        else:
-            self._rx_last[self.frame(name).frame_id] = -1
+        names = list(self._decoder_state) if name is None else [self.frame(name).name]
+        for frame_name in names:
+            self._decoder_state[frame_name](True, False)
 
     def reset_statistics(self) -> None:
         """Zero the rejection, acceptance and lost-frame statistics."""
         self.rejections.clear()
         self.rejections_by_frame.clear()
-        for frame_name in self._accepted:
-            self._accepted[frame_name] = 0
+        for state in self._decoder_state.values():
+            state(False, True)
         self.lost_frames.clear()
-        self.lost_before.clear()
+        self.lost_before.update(dict.fromkeys(self.lost_before, 0))
