@@ -30,6 +30,13 @@ in SocketCAN's convention, :mod:`hal.frame_port`); a duplicate is the same tuple
 corrupt one a new tuple. Released (delayed) frames pass the gate only. All randomness comes from one
 generator seeded with ``sim.seed``; every injected fault is appended to
 :attr:`FaultInjector.log` with its simulated time, kind and frame.
+
+Which frames a fault can touch is known per Sync (a window opens or closes only at the
+injector's clock, :meth:`FaultInjector.on_sync`): :attr:`FaultInjector.touched_rx` and
+:attr:`FaultInjector.touched_tx` hold the frame ids (and, sent, the sender names) that the
+paths must look at now, :attr:`FaultInjector.deaf` the devices that are bus-off. A frame outside
+them passes :meth:`~FaultInjector.incoming` / :meth:`~FaultInjector.outgoing` unchanged, with no
+draw and no log entry, so a caller may hand it on without the call.
 """
 
 from __future__ import annotations
@@ -273,6 +280,17 @@ class DriverFaultEvent:
     duration_s: float
 
 
+class _Everything(frozenset):  # type: ignore[type-arg]
+    """The set that contains everything: a path every frame of which must be looked at."""
+
+    def __contains__(self, item: object) -> bool:
+        return True
+
+
+EVERYTHING: frozenset[object] = _Everything()
+"""A :attr:`FaultInjector.touched_rx` / ``touched_tx`` that touches every frame."""
+
+
 @dataclass(frozen=True)
 class _Delayed:
     due_sync: int  # released at the Sync with this index (0: no cycle condition)
@@ -301,6 +319,9 @@ class FaultInjector:
         self._time_us = 0
         self._sync_index = 0
         self.log: list[InjectedFault] = []
+        self.touched_rx: frozenset[object] = frozenset()  # received frame ids to look at now
+        self.touched_tx: frozenset[object] = frozenset()  # sent frame ids and senders, now
+        self.deaf: frozenset[str] = frozenset()  # device nodes that are bus-off now
         for fault in faults:
             self.add(fault)
 
@@ -318,6 +339,32 @@ class FaultInjector:
             if name not in self._by_name:
                 raise FaultError("frames", f"{name!r} is not a frame of the DBC")
         self._faults.append(fault)
+        self._refresh()
+
+    @property
+    def idle(self) -> bool:
+        """True while no fault has been added: nothing is ever delayed, babbled or logged."""
+        return not self._faults
+
+    def _refresh(self) -> None:
+        """Recompute :attr:`touched_rx`, :attr:`touched_tx` and :attr:`deaf` for the current
+        clock and held frames (a superset of what the paths would change is enough)."""
+        time_s = self.time_s
+        active = [fault for fault in self._faults if fault.active(time_s)]
+        bus_off = {fault.node for fault in active if fault.kind is FaultKind.BUS_OFF}
+        silent = {fault.node for fault in active if fault.kind is FaultKind.SILENCE}
+        frame_ids = {
+            self._by_name[name].frame_id
+            for fault in active
+            if fault.kind in FRAME_KINDS
+            for name in fault.frames
+        }
+        everything = None in bus_off  # the whole node is bus-off
+        self.deaf = frozenset(DEVICE_NODES) if everything else frozenset(map(str, bus_off))
+        held_rx, held_tx = self._held["rx"] is not None, self._held["tx"] is not None
+        self.touched_rx = EVERYTHING if everything or held_rx else frozenset(frame_ids)
+        senders = {str(node) for node in bus_off | silent}
+        self.touched_tx = EVERYTHING if everything or held_tx else frozenset(frame_ids | senders)
 
     @property
     def time_s(self) -> float:
@@ -346,6 +393,8 @@ class FaultInjector:
                 node, kind = str(fault.node), str(fault.fault)
                 events.append(DriverFaultEvent(node, kind, duration))
                 self._record(fault.kind, node, "-", kind)
+        if self._faults:
+            self._refresh()
         return events
 
     def due(self, path: str) -> list[Frame]:
@@ -503,11 +552,13 @@ class FaultInjector:
             if held is not None:
                 out.extend((frame, held))
                 self._held[path] = None
+                self._refresh()
                 continue
             name = self.frame_name(frame)
             if any(f.kind is FaultKind.REORDER and self._hits(f, name) for f in self._faults):
                 self._held[path] = frame
                 self._record(FaultKind.REORDER, name, path, "held for the next frame")
+                self._refresh()
                 continue
             out.append(frame)
         return out

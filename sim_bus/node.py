@@ -49,7 +49,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
@@ -60,7 +60,7 @@ import numpy as np
 from hal.clock import Clock
 from hal.errors import BusError, EncodeError
 from hal.frame_port import FramePort
-from hal.packed import Frame, PackedCodec
+from hal.packed import Frame, FrameEncoder, PackedCodec
 from hal.timestamps import KernelTimestamps
 from sim_bus.devices.emulated_drive import EmulatedDrive
 from sim_bus.devices.encoder_node import (
@@ -69,9 +69,14 @@ from sim_bus.devices.encoder_node import (
     TIMER_MODULUS,
     EncoderBoot,
     EncoderNode,
-    EncoderReading,
 )
-from sim_bus.devices.localization import POSE_FRAME, TWIST_FRAME, LocalizationNode
+from sim_bus.devices.localization import (
+    POSE_FIELDS,
+    POSE_FRAME,
+    TWIST_FIELDS,
+    TWIST_FRAME,
+    LocalizationNode,
+)
 from sim_bus.devices.motor_driver import (
     DEFAULT_ESTOP_TIMEOUT_S,
     DEFAULT_HEARTBEAT_TIMEOUT_S,
@@ -178,6 +183,12 @@ def _timeout_from_dbc(codec: PackedCodec, frame: str, fallback_s: float) -> floa
     return MISSED_CYCLES_FOR_TIMEOUT * cycle_ms / 1e3 if cycle_ms else fallback_s
 
 
+def _status_encoder(codec: PackedCodec, drive: EmulatedDrive) -> FrameEncoder | None:
+    """The encoder of the drive's status frame on its ``status_values`` (None: it has none)."""
+    frame = drive.status_frame
+    return None if frame is None else codec.ordered_encoder(frame, drive.status_fields)
+
+
 class SimulatorNode:
     """Encoders 1..4, drivers L/R and the localization node on ``port`` for ``plant``.
 
@@ -232,10 +243,7 @@ class SimulatorNode:
         self._estop_id = codec.frame(ESTOP_FRAME).frame_id
         self._heartbeat_id = codec.frame(HEARTBEAT_FRAME).frame_id
         self._estop_active_at = codec.signal_positions(ESTOP_FRAME)["Active"]
-        self._encoder_encoders = {  # WheelEncoder1..4 from EncoderReading.values()
-            f"WheelEncoder{wheel}": codec.ordered_encoder(f"WheelEncoder{wheel}", ENCODER_FIELDS)
-            for wheel in (1, 2, 3, 4)
-        }
+        self._sample_on_sync = settings.encoder.mode == "on_sync"
         seed = settings.seed
         boots = self._encoder_boots(encoder_boot, seed)
         self.encoders: tuple[EncoderNode, ...] = tuple(
@@ -247,6 +255,10 @@ class SimulatorNode:
             )
             for wheel in (1, 2, 3, 4)
         )
+        self._encoder_outputs: tuple[tuple[EncoderNode, FrameEncoder], ...] = tuple(
+            (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS))
+            for encoder in self.encoders
+        )
         limits = DriveLimits(
             torque_limit_nm=torque_limit_nm,
             command_timeout_s=settings.driver.command_timeout_s,
@@ -256,6 +268,9 @@ class SimulatorNode:
             estop_timeout_s=_timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
         )
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
+        self._drive_outputs: tuple[tuple[EmulatedDrive, FrameEncoder | None], ...] = tuple(
+            (d, _status_encoder(codec, d)) for d in self.drivers
+        )
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}
         for d in self.drivers:
@@ -270,13 +285,16 @@ class SimulatorNode:
         self.localization = LocalizationNode(
             settings.localization, np.random.default_rng([seed, LOCALIZATION_STREAM]), ranges
         )
+        self._pose_encoder = codec.ordered_encoder(POSE_FRAME, POSE_FIELDS)
+        self._twist_encoder = codec.ordered_encoder(TWIST_FRAME, TWIST_FIELDS)
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
         if settings.truth_log is None:  # nobody will read it: keep memory bounded
             self.truth_log.limit(UNSAVED_TRUTH_ROWS)
         self.syncs_seen = 0
         self.frames_received = 0
-        self.sent: Counter[str] = Counter()
+        self._sent_by_id: defaultdict[int, int] = defaultdict(int)
+        self._port_send = port.send
         self.send_errors = 0
         self.receive_errors = 0  # recv raised (link down, bus-off): the node keeps serving
         self.encode_errors = 0
@@ -326,6 +344,14 @@ class SimulatorNode:
     def truth(self) -> PlantTruth | None:
         """Plant truth at the latest Sync (None before the first)."""
         return self._truth
+
+    @property
+    def sent(self) -> Counter[str]:
+        """Frames sent, by DBC name (hex id for a frame the DBC does not define)."""
+        sent: Counter[str] = Counter()
+        for frame_id, count in self._sent_by_id.items():
+            sent[self.injector.frame_name((frame_id, b""))] += count
+        return sent
 
     @property
     def applied_torques(self) -> tuple[float, float]:
@@ -460,7 +486,7 @@ class SimulatorNode:
         if self._realtime:
             wall = self._arrival_wall if self._arrival_wall is not None else self._clock.now()
             return round((wall - self._wall_start) * 1e6)
-        return self.time_us
+        return round(self._time_s * 1e6)
 
     # ------------------------------------------------------------------ receive
     def handle(self, frame: Frame) -> None:
@@ -469,17 +495,22 @@ class SimulatorNode:
         self.frames_received += 1
         if frame[0] == self._sync_id:
             self._on_clock_sync()
-        for delivered in self.injector.incoming(frame):
-            self._deliver(delivered)
+        if frame[0] in self.injector.touched_rx:
+            for delivered in self.injector.incoming(frame):
+                self._deliver(delivered)
+        else:  # no fault can act on it now: what incoming() would hand on
+            self._deliver(frame)
 
     def _deliver(self, frame: Frame) -> None:
         """Hand one frame (after the injector) to the devices that consume it."""
         now_us = self._device_now_us()
         frame_id = frame[0]
+        injector = self.injector
+        deaf = injector.deaf
         drives = self._drivers_by_frame_id.get(frame_id)
         if drives is not None:
             for driver in drives:
-                if not self.injector.hears(driver.name, frame):
+                if driver.name in deaf and not injector.hears(driver.name, frame):
                     continue
                 commanded = driver.on_frame(frame, self._codec, now_us)
                 self._flush(driver)
@@ -495,12 +526,12 @@ class SimulatorNode:
             self._on_delivered_sync(frame)
         elif frame_id == self._estop_id:
             for drive in self.drivers:
-                if self.injector.hears(drive.name, frame):
+                if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_estop(bool(values[self._estop_active_at]), now_us)
                     self._flush(drive)
         elif frame_id == self._heartbeat_id:
             for drive in self.drivers:
-                if self.injector.hears(drive.name, frame):
+                if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_heartbeat(now_us)
 
     def advance_to(self, at: float) -> None:
@@ -540,11 +571,14 @@ class SimulatorNode:
         truth = self._truth_ahead if self._truth_ahead is not None else self._plant.truth()
         self._truth_ahead = None
         self._truth = truth
-        now_s = self.time
+        now_s = self._time_s
         cyclic = []
-        for encoder, angle in zip(self.encoders, truth.wheel_angle, strict=True):
-            cyclic.extend(encoder.advance(now_s, angle))
-        events = self.injector.on_sync(self.time_us)
+        for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True):
+            due = output[0].advance(now_s, angle)
+            if due:
+                cyclic.append((output, due))
+        injector = self.injector
+        events = injector.on_sync(round(now_s * 1e6))
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
@@ -562,16 +596,18 @@ class SimulatorNode:
             (left.state_code, right.state_code),
             (left.fault_bits, right.fault_bits),
         )
-        for released in self.injector.due("rx"):
-            if self.injector.released(released, "rx", None):
-                self._deliver(released)
-        for released in self.injector.due("tx"):
-            if self.injector.released(released, "tx", self.injector.sender_of(released)):
-                self._send(released)
-        for babble in self.injector.babble():
-            self._send(babble)
-        for reading in cyclic:
-            self._transmit_reading(reading, f"encoder{reading.wheel}")
+        if not injector.idle:
+            for released in injector.due("rx"):
+                if injector.released(released, "rx", None):
+                    self._deliver(released)
+            for released in injector.due("tx"):
+                if injector.released(released, "tx", injector.sender_of(released)):
+                    self._send(released)
+            for babble in injector.babble():
+                self._send(babble)
+        for (encoder, encode), readings in cyclic:
+            for reading in readings:
+                self._emit(encode, reading, encoder.name)
 
     def _advance(self, step_s: float) -> None:
         """Real time: step the plant ``step_s`` s with the torques the drives apply now."""
@@ -590,62 +626,67 @@ class SimulatorNode:
 
     def _on_delivered_sync(self, msg: Frame) -> None:
         """The devices that hear this Sync sample and answer (module doc, step 2)."""
-        if self.settings.encoder.mode == "on_sync":
-            for encoder in self.encoders:
-                if self.injector.hears(encoder.name, msg):
-                    self._transmit_reading(encoder.sample(), encoder.name)
+        injector = self.injector
+        deaf = injector.deaf
+        if self._sample_on_sync:
+            for encoder, encode in self._encoder_outputs:
+                name = encoder.name
+                if name not in deaf or injector.hears(name, msg):
+                    self._emit(encode, encoder.sample(), name)
         truth = self._truth
-        if truth is not None and self.injector.hears(self.localization.name, msg):
-            sample = self.localization.sample(truth)
-            self._transmit(POSE_FRAME, sample.pose, self.localization.name)
-            self._transmit(TWIST_FRAME, sample.twist, self.localization.name)
+        localization = self.localization
+        name = localization.name
+        if truth is not None and (name not in deaf or injector.hears(name, msg)):
+            pose, twist = localization.sample(truth)
+            self._emit(self._pose_encoder, pose, name)
+            self._emit(self._twist_encoder, twist, name)
         now_us = self._device_now_us()
-        for driver in self.drivers:
-            if self.injector.hears(driver.name, msg):
+        for driver, encode in self._drive_outputs:
+            name = driver.name
+            if name not in deaf or injector.hears(name, msg):
                 driver.on_sync(now_us)
                 self._flush(driver)
-                if driver.status_frame is not None:
-                    self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+                if encode is not None:
+                    self._emit(encode, driver.status_values(), name)
 
     # ------------------------------------------------------------------ send
     def _send_statuses(self) -> None:
-        for driver in self.drivers:
-            if driver.status_frame is not None:
-                self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+        for driver, encode in self._drive_outputs:
+            if encode is not None:
+                self._emit(encode, driver.status_values(), driver.name)
 
     def _flush(self, driver: EmulatedDrive) -> None:
         """Send the raw frames ``driver`` produced (CiA 402: SDO answers, TPDOs, heartbeats,
         EMCY) through the injector's send path."""
         for raw in driver.take_outgoing():
-            for out in self.injector.outgoing(raw, driver.name):
+            self._out(raw, driver.name)
+
+    def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
+        """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
+        ``sender``; an encode error is counted, not raised."""
+        try:
+            frame = encode(*values)
+        except EncodeError as exc:
+            self.encode_errors += 1
+            self.last_error = str(exc)
+            return
+        self._out(frame, sender)
+
+    def _out(self, frame: Frame, sender: str) -> None:
+        """Send ``frame`` of device ``sender`` through the injector's send path (straight to
+        the port when no fault can act on it now: what ``outgoing`` would return)."""
+        touched = self.injector.touched_tx
+        if frame[0] in touched or sender in touched:
+            for out in self.injector.outgoing(frame, sender):
                 self._send(out)
-
-    def _transmit(self, name: str, signals: dict[str, int | float], sender: str) -> None:
-        try:
-            frame = self._codec.encode_signals(name, signals)
-        except EncodeError as exc:
-            self.encode_errors += 1
-            self.last_error = str(exc)
-            return
-        for out in self.injector.outgoing(frame, sender):
-            self._send(out)
-
-    def _transmit_reading(self, reading: EncoderReading, sender: str) -> None:
-        """One encoder sample as its WheelEncoder frame (positional encoder, no dict)."""
-        try:
-            frame = self._encoder_encoders[reading.frame_name](*reading.values())
-        except EncodeError as exc:
-            self.encode_errors += 1
-            self.last_error = str(exc)
-            return
-        for out in self.injector.outgoing(frame, sender):
-            self._send(out)
+        else:
+            self._send(frame)
 
     def _send(self, frame: Frame) -> None:
         try:
-            self._port.send(frame)
+            self._port_send(frame)
         except BusError as exc:
             self.send_errors += 1
             self.last_error = str(exc)
             return
-        self.sent[self.injector.frame_name(frame)] += 1
+        self._sent_by_id[frame[0]] += 1

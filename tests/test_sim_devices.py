@@ -21,7 +21,12 @@ from sim_bus.devices.encoder_node import (
     EncoderNode,
     EncoderNodeError,
 )
-from sim_bus.devices.localization import LocalizationNode, wrap_angle
+from sim_bus.devices.localization import (
+    POSE_FIELDS,
+    TWIST_FIELDS,
+    LocalizationNode,
+    wrap_angle,
+)
 from sim_bus.devices.motor_driver import (
     AMBIENT_TEMPERATURE_C,
     OVER_TEMPERATURE_C,
@@ -141,12 +146,13 @@ def test_encoder_cyclic_mode_samples_on_its_own_period_between_syncs():
     node = _node(settings, boot=EncoderBoot(0, 0))
     speed = 10.0  # rad/s
     node.boot(0.0, 0.0)
-    instants = node.advance(0.0, 0.0)
+    readings = list(node.advance(0.0, 0.0))
     for k in range(1, 11):
-        instants += node.advance(k * 0.002, speed * k * 0.002)
-    assert [round(r.time_s, 9) for r in instants] == [0.0, 0.005, 0.01, 0.015, 0.02]
-    for reading in instants:
-        assert reading.edge_count == math.floor(speed * reading.time_s / STEP_RAD)
+        readings += node.advance(k * 0.002, speed * k * 0.002)
+    instants = [0.0, 0.005, 0.01, 0.015, 0.02]  # its own period, not the Syncs' 2 ms
+    assert len(readings) == len(instants)
+    for reading, instant in zip(readings, instants, strict=True):
+        assert reading.edge_count == math.floor(speed * instant / STEP_RAD)
 
 
 def test_encoder_clock_drift_scales_the_node_timer():
@@ -353,10 +359,12 @@ def test_localization_reports_truth_wrapped_and_encodable():
     codec = Codec.default()
     node = LocalizationNode(LocalizationSettings(), np.random.default_rng(0), _ranges(codec))
     sample = node.sample(_truth(x=1.23456, y=-7.5, phi=3 * math.pi, vx=0.8, vy=-0.02, omega=0.1))
-    assert sample.pose["PositionX"] == 1.23456 and sample.pose["PoseValid"] == 1
-    assert sample.twist["Heading"] == pytest.approx(math.pi)
+    assert sample.pose.position_x == 1.23456 and sample.pose.pose_valid == 1
+    assert sample.twist.heading == pytest.approx(math.pi)
     receiver = Codec.default()
-    twist = receiver.decode(codec.encode("LocalizationTwist", sample.twist))
+    twist = receiver.decode(
+        codec.encode("LocalizationTwist", dict(zip(TWIST_FIELDS, sample.twist, strict=True)))
+    )
     assert twist is not None and twist.signals["VelocityY"] == pytest.approx(-0.02)
     assert wrap_angle(-math.pi) == math.pi and wrap_angle(-3.0) == -3.0
 
@@ -365,13 +373,13 @@ def test_localization_clips_to_the_dbc_range_instead_of_failing():
     codec = Codec.default()
     node = LocalizationNode(LocalizationSettings(), np.random.default_rng(0), _ranges(codec))
     sample = node.sample(_truth(x=2000.0, vx=-9.0, vy=3.0, omega=10.0))
-    assert sample.pose["PositionX"] == codec.signal("LocalizationPose", "PositionX").maximum
-    assert sample.twist["VelocityX"] == -4.096 and sample.twist["YawRate"] == 4.094
+    assert sample.pose.position_x == codec.signal("LocalizationPose", "PositionX").maximum
+    assert sample.twist.velocity_x == -4.096 and sample.twist.yaw_rate == 4.094
     assert node.clipped == 4
-    codec.encode("LocalizationPose", sample.pose)
-    codec.encode("LocalizationTwist", sample.twist)
+    codec.encode("LocalizationPose", dict(zip(POSE_FIELDS, sample.pose, strict=True)))
+    codec.encode("LocalizationTwist", dict(zip(TWIST_FIELDS, sample.twist, strict=True)))
     invalid = node.sample(_truth(x=math.nan))
-    assert invalid.pose["PoseValid"] == 0 and invalid.pose["PositionX"] == 0.0
+    assert invalid.pose.pose_valid == 0 and invalid.pose.position_x == 0.0
 
 
 def test_localization_noise_is_seeded_with_the_configured_spread():
@@ -379,10 +387,10 @@ def test_localization_noise_is_seeded_with_the_configured_spread():
     ranges = _ranges(Codec.default())
     first = LocalizationNode(settings, np.random.default_rng(3), ranges)
     again = LocalizationNode(settings, np.random.default_rng(3), ranges)
-    xs = [first.sample(_truth()).pose["PositionX"] for _ in range(2000)]
-    assert xs == [again.sample(_truth()).pose["PositionX"] for _ in range(2000)]
+    xs = [first.sample(_truth()).pose.position_x for _ in range(2000)]
+    assert xs == [again.sample(_truth()).pose.position_x for _ in range(2000)]
     assert 0.009 < float(np.std(xs)) < 0.011
-    vx = [first.sample(_truth(vx=0.5)).twist["VelocityX"] for _ in range(10)]
+    vx = [first.sample(_truth(vx=0.5)).twist.velocity_x for _ in range(10)]
     assert vx == [0.5] * 10  # velocity noise 0: exact
 
 

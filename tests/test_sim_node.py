@@ -470,13 +470,15 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
     with realtime() as rig:
         drive = rig.node.drivers.left
         states: list[str] = []
-        on_command = drive.on_command
+        on_frame = drive.on_frame
 
-        def recording(signals, now_us):
-            on_command(signals, now_us)
-            states.append(drive.state.name)
+        def recording(frame, codec, now_us):
+            commanded = on_frame(frame, codec, now_us)
+            if commanded:
+                states.append(drive.state.name)
+            return commanded
 
-        drive.on_command = recording
+        drive.on_frame = recording
 
         def beat_and_command() -> None:
             rig.send(

@@ -110,6 +110,7 @@ class Cia402DriveDevice:
     applied torque; ``estop_timeout_s`` (s) is the E-stop silence that switches it off."""
 
     status_frame: str | None = None
+    status_fields: tuple[str, ...] = ()
 
     def __init__(
         self,
@@ -200,8 +201,9 @@ class Cia402DriveDevice:
         """Nothing: a CiA 402 drive supervises its RPDO (event timer), not the DBC heartbeat."""
         self._at(now_us)
 
-    def status_signals(self) -> dict[str, int | float]:
-        return {}
+    def status_values(self) -> tuple[int | float, ...]:
+        """Nothing: the drive sends its own status (TPDO 1), the node never asks."""
+        return ()
 
     def update(self, now_us: int) -> None:
         """Clear an injected fault's cause that has lasted its time, run the drive's

@@ -7,7 +7,7 @@ Whatever protocol a drive speaks (native DBC frames, CiA 402 over CANopen), the 
   (:meth:`EmulatedDrive.frame_ids`) and the frames every drive hears (the Sync, the E-stop, the
   controller heartbeat), each at ``now_us``;
 * sends the raw frames it produced (:meth:`EmulatedDrive.take_outgoing`: SDO answers, TPDOs,
-  heartbeats, EMCY) and, for a drive with a DBC status frame, that frame's signals after a Sync;
+  heartbeats, EMCY) and, for a drive with a DBC status frame, that frame's values after a Sync;
 * steps the plant with :attr:`EmulatedDrive.applied_torque_nm` and logs
   :attr:`EmulatedDrive.state_code` / :attr:`EmulatedDrive.fault_bits` in the truth log;
 * supervises its timeouts (:meth:`EmulatedDrive.update`, woken in real time at
@@ -19,6 +19,7 @@ time); torques in N·m at the wheel shaft.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol
 
 from hal.packed import Frame, PackedCodec
@@ -78,8 +79,14 @@ class EmulatedDrive(Protocol):
         """A valid ControllerHeartbeat."""
         ...
 
-    def status_signals(self) -> dict[str, int | float]:
-        """Signals of :attr:`status_frame` (only called when it is not None)."""
+    @property
+    def status_fields(self) -> tuple[str, ...]:
+        """The payload signals of :attr:`status_frame` in :meth:`status_values` order."""
+        ...
+
+    def status_values(self) -> tuple[int | float, ...]:
+        """Payload values of :attr:`status_frame` in :attr:`status_fields` order (only called
+        when it is not None)."""
         ...
 
     def update(self, now_us: int) -> None:
@@ -95,6 +102,6 @@ class EmulatedDrive(Protocol):
         """Latch ``over_temperature`` / ``over_current`` now; the cause lasts ``duration_s``."""
         ...
 
-    def take_outgoing(self) -> list[Frame]:
+    def take_outgoing(self) -> Sequence[Frame]:
         """The raw frames it produced since the last call, oldest first."""
         ...

@@ -19,7 +19,9 @@ the firmware's M/T estimator, docs/velocity-estimation.md):
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -32,7 +34,7 @@ SINCE_EDGE_SATURATED = 255
 NODE_RESET_FLAG_S = 0.1
 SAMPLE_TIME_TOLERANCE_S = 1.0e-9  # a cyclic sampling instant this close to a Sync belongs to it
 ENCODER_FIELDS = ("NodeReset", "EdgeDirection", "SensorFault", "EdgeCount", "EdgeTime", "SinceEdge")
-"""The WheelEncoder payload signals in the order of :meth:`EncoderReading.values`."""
+"""The WheelEncoder payload signals in the order of the :class:`EncoderReading` fields."""
 
 
 class EncoderNodeError(ValueError):
@@ -56,39 +58,19 @@ class EncoderBoot:
                 )
 
 
-@dataclass(frozen=True)
-class EncoderReading:
-    """One WheelEncoder sample: the raw frame fields plus the simulated sampling instant (s)."""
+class EncoderReading(NamedTuple):
+    """One WheelEncoder sample: the payload values in :data:`ENCODER_FIELDS` order (CRC and
+    AliveCounter are the codec's), so ``encode(*reading)`` is the frame. Flags are 0/1."""
 
-    wheel: int
-    time_s: float
+    node_reset: int
+    forward: int
+    sensor_fault: int
     edge_count: int
     edge_time: int
     since_edge_ms: int
-    forward: bool
-    node_reset: bool
-    sensor_fault: bool = False
 
-    @property
-    def frame_name(self) -> str:
-        """The DBC frame that carries this sample."""
-        return f"WheelEncoder{self.wheel}"
 
-    def values(self) -> tuple[int, ...]:
-        """Payload values of the WheelEncoder frame in :data:`ENCODER_FIELDS` order (CRC and
-        AliveCounter: the codec's)."""
-        return (
-            int(self.node_reset),
-            int(self.forward),
-            int(self.sensor_fault),
-            self.edge_count,
-            self.edge_time,
-            self.since_edge_ms,
-        )
-
-    def signals(self) -> dict[str, int]:
-        """Payload signals of the WheelEncoder frame by name (:meth:`values`)."""
-        return dict(zip(ENCODER_FIELDS, self.values(), strict=True))
+_new_reading = tuple.__new__  # a NamedTuple from a tuple, without its Python-level __new__
 
 
 class EncoderNode:
@@ -111,6 +93,8 @@ class EncoderNode:
         if not isinstance(boot, EncoderBoot):
             raise EncoderNodeError(f"boot: expected EncoderBoot, got {boot!r}")
         self.wheel = wheel
+        self.name = f"encoder{wheel}"  # device node name
+        self.frame_name = f"WheelEncoder{wheel}"  # the DBC frame this node sends
         self.settings = settings
         self.boot_state = boot
         self._rng = rng
@@ -118,6 +102,7 @@ class EncoderNode:
         self._tick_rate = settings.timer_hz * (1.0 + settings.clock_drift_ppm * 1e-6)
         self._ticks_per_lsb = settings.timer_hz * SINCE_EDGE_LSB_S
         self._cyclic = settings.mode == "cyclic"
+        self._jitter_s = settings.edge_jitter_s
         self._booted = False
         self._boot_time_s = 0.0
         self._base = 0
@@ -126,21 +111,11 @@ class EncoderNode:
         self._count = 0
         self._edge_ticks = 0
         self._edge_instant_s = 0.0
-        self._forward = True
+        self._forward = 1  # EdgeDirection of the latest edge
         self._edges = 0
         self._next_cyclic = 0
 
     # ---------------------------------------------------------------- views
-    @property
-    def name(self) -> str:
-        """Device node name (``encoder1`` .. ``encoder4``)."""
-        return f"encoder{self.wheel}"
-
-    @property
-    def frame_name(self) -> str:
-        """The DBC frame this node sends."""
-        return f"WheelEncoder{self.wheel}"
-
     @property
     def booted(self) -> bool:
         """True once :meth:`boot` ran."""
@@ -179,13 +154,14 @@ class EncoderNode:
         self._count = 0
         self._edge_ticks = self.boot_state.timer_ticks
         self._edge_instant_s = float(time_s)
-        self._forward = True
+        self._forward = 1
         self._edges = 0
         self._next_cyclic = 0
 
-    def advance(self, time_s: float, angle_rad: float) -> list[EncoderReading]:
+    def advance(self, time_s: float, angle_rad: float) -> Sequence[EncoderReading]:
         """Move to the plant sample (``time_s`` s, ``angle_rad`` rad), the angle linear in time
-        since the previous one. Returns the cyclic-mode samples due on that segment."""
+        since the previous one. Returns the cyclic-mode samples due on that segment, oldest
+        first (none in on_sync mode)."""
         if not self._booted:
             raise EncoderNodeError(f"{self.name}: advance before boot")
         if not (math.isfinite(time_s) and math.isfinite(angle_rad)):
@@ -197,19 +173,21 @@ class EncoderNode:
                 f"{self.name}: time went back from {self._time_s!r} s to {time_s!r} s"
             )
         steps = angle_rad * self._steps_per_rad
+        if not self._cyclic:
+            self._segment(time_s, steps)
+            return ()
         start_t, start_u = self._time_s, self._steps
         samples: list[EncoderReading] = []
-        if self._cyclic:
-            while True:
-                instant = self._boot_time_s + self._next_cyclic * self.settings.cycle_s
-                if instant > time_s + SAMPLE_TIME_TOLERANCE_S:
-                    break
-                instant = min(max(instant, start_t), time_s)
-                span = time_s - start_t
-                fraction = (instant - start_t) / span if span > 0.0 else 1.0
-                self._segment(instant, start_u + fraction * (steps - start_u))
-                samples.append(self.sample())
-                self._next_cyclic += 1
+        while True:
+            instant = self._boot_time_s + self._next_cyclic * self.settings.cycle_s
+            if instant > time_s + SAMPLE_TIME_TOLERANCE_S:
+                break
+            instant = min(max(instant, start_t), time_s)
+            span = time_s - start_t
+            fraction = (instant - start_t) / span if span > 0.0 else 1.0
+            self._segment(instant, start_u + fraction * (steps - start_u))
+            samples.append(self.sample())
+            self._next_cyclic += 1
         self._segment(time_s, steps)
         return samples
 
@@ -221,14 +199,14 @@ class EncoderNode:
             boundary = math.floor(u1)
             if boundary > u0:
                 edge_t = t0 + (boundary - u0) / (u1 - u0) * (t1 - t0)
-                self._forward = True
+                self._forward = 1
         elif u1 < u0:
             boundary = math.floor(u1) + 1
             if boundary <= u0:
                 edge_t = t0 + (u0 - boundary) / (u0 - u1) * (t1 - t0)
-                self._forward = False
+                self._forward = 0
         if edge_t is not None:
-            jitter = self.settings.edge_jitter_s
+            jitter = self._jitter_s
             if jitter > 0.0:
                 edge_t += float(self._rng.normal(0.0, jitter))
                 edge_t = min(max(edge_t, t0, self._edge_instant_s), t1)
@@ -243,14 +221,18 @@ class EncoderNode:
         """The frame fields at the current time (the latest :meth:`advance` instant)."""
         if not self._booted:
             raise EncoderNodeError(f"{self.name}: sample before boot")
-        since_ticks = max(0, self.ticks(self._time_s) - self._edge_ticks)
+        since_boot_s = self._time_s - self._boot_time_s
+        now_ticks = self.boot_state.timer_ticks + math.floor(since_boot_s * self._tick_rate)
+        since_ticks = max(0, now_ticks - self._edge_ticks)
         since = min(math.floor(since_ticks / self._ticks_per_lsb), SINCE_EDGE_SATURATED)
-        return EncoderReading(
-            wheel=self.wheel,
-            time_s=self._time_s,
-            edge_count=(self.boot_state.edge_count + self._count) % COUNT_MODULUS,
-            edge_time=self._edge_ticks % TIMER_MODULUS,
-            since_edge_ms=since,
-            forward=self._forward,
-            node_reset=self._time_s - self._boot_time_s < NODE_RESET_FLAG_S,
+        return _new_reading(  # type: ignore[no-any-return]
+            EncoderReading,
+            (
+                int(since_boot_s < NODE_RESET_FLAG_S),
+                self._forward,
+                0,
+                (self.boot_state.edge_count + self._count) % COUNT_MODULUS,
+                self._edge_ticks % TIMER_MODULUS,
+                since,
+            ),
         )

@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -21,6 +20,10 @@ from sim_bus.settings import LocalizationSettings
 
 POSE_FRAME = "LocalizationPose"
 TWIST_FRAME = "LocalizationTwist"
+POSE_FIELDS = ("PoseValid", "PoseReset", "PositionX", "PositionY")
+"""The LocalizationPose payload signals in the order of :class:`PoseValues`."""
+TWIST_FIELDS = ("Heading", "VelocityX", "VelocityY", "YawRate")
+"""The LocalizationTwist payload signals in the order of :class:`TwistValues`."""
 _RANGED_SIGNALS = (
     (POSE_FRAME, "PositionX"),
     (POSE_FRAME, "PositionY"),
@@ -29,6 +32,7 @@ _RANGED_SIGNALS = (
     (TWIST_FRAME, "VelocityY"),
     (TWIST_FRAME, "YawRate"),
 )
+NOISE_BLOCK_SAMPLES = 512  # samples' worth of normal draws taken from the generator at once
 
 
 class SignalRange(Protocol):
@@ -55,16 +59,40 @@ def wrap_angle(angle_rad: float) -> float:
     return math.pi if wrapped <= -math.pi else wrapped
 
 
-@dataclass(frozen=True)
-class LocalizationSample:
-    """Payload signals of one pose/twist pair."""
+class PoseValues(NamedTuple):
+    """LocalizationPose payload values (:data:`POSE_FIELDS` order): flags 0/1, world x, y (m)."""
 
-    pose: dict[str, int | float]
-    twist: dict[str, int | float]
+    pose_valid: int
+    pose_reset: int
+    position_x: float
+    position_y: float
+
+
+class TwistValues(NamedTuple):
+    """LocalizationTwist payload values (:data:`TWIST_FIELDS` order): heading (rad, world),
+    body vx, vy (m/s), yaw rate (rad/s)."""
+
+    heading: float
+    velocity_x: float
+    velocity_y: float
+    yaw_rate: float
+
+
+class LocalizationSample(NamedTuple):
+    """One pose/twist pair: ``encode(*sample.pose)``, ``encode(*sample.twist)``."""
+
+    pose: PoseValues
+    twist: TwistValues
+
+
+_new = tuple.__new__  # a NamedTuple from a tuple, without its Python-level __new__
 
 
 class LocalizationNode:
-    """Samples the plant truth; ``ranges`` maps (frame, signal) to its DBC range."""
+    """Samples the plant truth; ``ranges`` maps (frame, signal) to its DBC range.
+
+    The six normal draws of a sample are taken from ``rng`` :data:`NOISE_BLOCK_SAMPLES`
+    samples at a time: the same numbers, in the same order, as six per sample."""
 
     name = "localization"
 
@@ -81,21 +109,31 @@ class LocalizationNode:
             raise ValueError(f"ranges: no DBC range for {', '.join(missing)}")
         self.settings = settings
         self._rng = rng
-        self._limits = {key: (ranges[key].minimum, ranges[key].maximum) for key in _RANGED_SIGNALS}
-        self._sigma = np.array(
-            [
-                settings.position_noise_m,
-                settings.position_noise_m,
-                settings.heading_noise_rad,
-                settings.velocity_noise_m_s,
-                settings.velocity_noise_m_s,
-                settings.yaw_rate_noise_rad_s,
-            ]
+        self._limits = tuple((ranges[key].minimum, ranges[key].maximum) for key in _RANGED_SIGNALS)
+        self._bounds = tuple(bound for limits in self._limits for bound in limits)
+        self._sigma = (
+            settings.position_noise_m,
+            settings.position_noise_m,
+            settings.heading_noise_rad,
+            settings.velocity_noise_m_s,
+            settings.velocity_noise_m_s,
+            settings.yaw_rate_noise_rad_s,
         )
+        self._noise: list[float] = []
+        self._noise_at = 0
         self.clipped = 0  # values clipped to a DBC range so far
 
-    def _clip(self, frame: str, signal: str, value: float) -> float:
-        low, high = self._limits[(frame, signal)]
+    def _draws(self) -> tuple[list[float], int]:
+        """The normal draws and the index of this sample's first (a new block when used up)."""
+        at = self._noise_at
+        if at == len(self._noise):
+            self._noise = self._rng.standard_normal(6 * NOISE_BLOCK_SAMPLES).tolist()
+            at = 0
+        self._noise_at = at + 6
+        return self._noise, at
+
+    def _clip(self, index: int, value: float) -> float:
+        low, high = self._limits[index]
         if value < low:
             self.clipped += 1
             return low
@@ -105,27 +143,43 @@ class LocalizationNode:
         return value
 
     def sample(self, truth: PoseTruth) -> LocalizationSample:
-        """The pose and twist signals for ``truth`` (noise added, heading wrapped, clipped)."""
-        noise = self._rng.standard_normal(6) * self._sigma
-        x = truth.x + float(noise[0])
-        y = truth.y + float(noise[1])
-        heading = wrap_angle(truth.phi + float(noise[2]))
-        vx = truth.vx + float(noise[3])
-        vy = truth.vy + float(noise[4])
-        omega = truth.omega + float(noise[5])
-        valid = all(math.isfinite(v) for v in (x, y, heading, vx, vy, omega))
+        """The pose and twist values for ``truth`` (noise added, heading wrapped, clipped)."""
+        noise, at = self._draws()
+        s0, s1, s2, s3, s4, s5 = self._sigma
+        x = truth.x + noise[at] * s0
+        y = truth.y + noise[at + 1] * s1
+        heading = wrap_angle(truth.phi + noise[at + 2] * s2)
+        vx = truth.vx + noise[at + 3] * s3
+        vy = truth.vy + noise[at + 4] * s4
+        omega = truth.omega + noise[at + 5] * s5
+        isfinite = math.isfinite
+        valid = (
+            isfinite(x)
+            and isfinite(y)
+            and isfinite(heading)
+            and isfinite(vx)
+            and isfinite(vy)
+            and isfinite(omega)
+        )
         if not valid:  # a diverged plant: report "no fix" rather than a value out of range
             x = y = heading = vx = vy = omega = 0.0
-        pose: dict[str, int | float] = {
-            "PoseValid": int(valid),
-            "PoseReset": 0,
-            "PositionX": self._clip(POSE_FRAME, "PositionX", x),
-            "PositionY": self._clip(POSE_FRAME, "PositionY", y),
-        }
-        twist: dict[str, int | float] = {
-            "Heading": self._clip(TWIST_FRAME, "Heading", heading),
-            "VelocityX": self._clip(TWIST_FRAME, "VelocityX", vx),
-            "VelocityY": self._clip(TWIST_FRAME, "VelocityY", vy),
-            "YawRate": self._clip(TWIST_FRAME, "YawRate", omega),
-        }
-        return LocalizationSample(pose, twist)
+        b = self._bounds
+        if not (
+            b[0] <= x <= b[1]
+            and b[2] <= y <= b[3]
+            and b[4] <= heading <= b[5]
+            and b[6] <= vx <= b[7]
+            and b[8] <= vy <= b[9]
+            and b[10] <= omega <= b[11]
+        ):
+            x, y, heading, vx, vy, omega = (
+                self._clip(index, value)
+                for index, value in enumerate((x, y, heading, vx, vy, omega))
+            )
+        return _new(  # type: ignore[no-any-return]
+            LocalizationSample,
+            (
+                _new(PoseValues, (int(valid), 0, x, y)),
+                _new(TwistValues, (heading, vx, vy, omega)),
+            ),
+        )

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -75,6 +75,16 @@ FAULT_SIGNALS: tuple[tuple[str, DriveFault], ...] = (
     ("FaultCommandRejected", DriveFault.COMMAND_REJECTED),
     ("FaultInternal", DriveFault.INTERNAL),
 )
+STATUS_FIELDS: tuple[str, ...] = (
+    "State",
+    *(name for name, _ in FAULT_SIGNALS),
+    "MeasuredTorque",
+    "Temperature",
+    "BusVoltage",
+)
+"""The DriverStatus payload signals in the order of :meth:`EmulatedDriver.status_values`."""
+if [flag.value for _, flag in FAULT_SIGNALS] != [1 << bit for bit in range(len(FAULT_SIGNALS))]:
+    raise AssertionError("FAULT_SIGNALS must list the fault bits in order (status_values)")
 INJECTABLE_FAULTS: dict[str, DriveFault] = {
     "over_temperature": DriveFault.OVER_TEMPERATURE,
     "over_current": DriveFault.OVER_CURRENT,
@@ -127,31 +137,23 @@ class EmulatedDriver:
         self.commands_accepted = 0
         self.commands_rejected = 0
         self._now_us = 0
-        self._command_signals: tuple[str, ...] | None = None  # DBC order, from the codec
+        self._command_at: tuple[int, int, int, int] | None = None  # from the codec, see on_frame
         self._timeout_us = self._own_timeout_us
+        self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
         self._last_command_us: int | None = None
         self._rejected_since_valid = False
         self._estop_active = False
         self._last_estop_us: int | None = None
         self._last_heartbeat_us: int | None = None
         self._causes: dict[DriveFault, int] = {}  # fault cause -> active until (µs)
+        self.name = f"driver{side}"  # device node name
+        self.command_frame = f"TorqueCommand{side}"  # the DBC command frame this drive obeys
+        self.status_frame = f"DriverStatus{side}"  # the DBC status frame this drive sends
+
+    status_fields = STATUS_FIELDS
+    """The signals of :meth:`status_values`, in its order."""
 
     # ---------------------------------------------------------------- views
-    @property
-    def name(self) -> str:
-        """Device node name (``driverL`` / ``driverR``)."""
-        return f"driver{self.side}"
-
-    @property
-    def command_frame(self) -> str:
-        """The DBC command frame this drive obeys."""
-        return f"TorqueCommand{self.side}"
-
-    @property
-    def status_frame(self) -> str:
-        """The DBC status frame this drive sends."""
-        return f"DriverStatus{self.side}"
-
     @property
     def command_timeout_s(self) -> float:
         """The command timeout in force (s)."""
@@ -159,13 +161,22 @@ class EmulatedDriver:
 
     @property
     def stopped(self) -> bool:
-        """True while an EStop or a lost heartbeat holds the drive disabled."""
-        return self._estop_active or self._estop_lost() or self._heartbeat_lost()
+        """True while an EStop or a lost heartbeat holds the drive disabled: EStop active, or
+        no EStop / heartbeat for longer than its timeout (the heartbeat's at least the command
+        timeout) once one was heard."""
+        if self._estop_active:
+            return True
+        now_us = self._now_us
+        last = self._last_estop_us
+        if last is not None and now_us - last > self._estop_timeout_us:
+            return True
+        last = self._last_heartbeat_us
+        return last is not None and now_us - last > self._heartbeat_limit_us
 
     @property
     def temperature_c(self) -> float:
         """Reported power-stage temperature (°C)."""
-        if self._cause_active(DriveFault.OVER_TEMPERATURE):
+        if self._causes and self._cause_active(DriveFault.OVER_TEMPERATURE):
             return OVER_TEMPERATURE_C
         return AMBIENT_TEMPERATURE_C
 
@@ -191,39 +202,69 @@ class EmulatedDriver:
         if values is None:
             self.on_rejected_command(now_us)
             return False
-        names = self._command_signals
-        if names is None:
-            names = tuple(sig.name for sig in codec.frame(self.command_frame).signals)
-            self._command_signals = names
-        self.on_command(dict(zip(names, values, strict=True)), now_us)
+        at = self._command_at
+        if at is None:
+            positions = codec.signal_positions(self.command_frame)
+            at = self._command_at = (
+                positions["Enable"],
+                positions["FaultReset"],
+                positions["TorqueSetpoint"],
+                positions["CommandTimeout"],
+            )
+        enable, reset, setpoint, timeout = at
+        self._command(values[enable], values[reset], values[setpoint], values[timeout], now_us)
         return True
 
     def on_sync(self, now_us: int) -> None:
         """Nothing: the node sends :attr:`status_frame` after the Sync."""
 
-    def take_outgoing(self) -> list[Frame]:
+    def take_outgoing(self) -> Sequence[Frame]:
         """Nothing: the node encodes this drive's only frame (:attr:`status_frame`)."""
-        return []
+        return ()
 
     # ---------------------------------------------------------------- inputs
     def on_command(self, signals: Mapping[str, int | float], now_us: int) -> None:
         """A valid TorqueCommand (decoded signals) received at ``now_us``."""
+        self._command(
+            signals["Enable"],
+            signals["FaultReset"],
+            signals["TorqueSetpoint"],
+            signals["CommandTimeout"],
+            now_us,
+        )
+
+    def _command(
+        self,
+        enable: int | float,
+        fault_reset: int | float,
+        setpoint_nm: int | float,
+        timeout_ms: int | float,
+        now_us: int,
+    ) -> None:
+        """A valid TorqueCommand's Enable, FaultReset, TorqueSetpoint (N·m) and CommandTimeout
+        (ms) received at ``now_us``."""
         self._now_us = now_us
         self.commands_accepted += 1
         self._last_command_us = now_us
         self._rejected_since_valid = False
-        frame_timeout_ms = int(signals["CommandTimeout"])
+        frame_timeout_ms = int(timeout_ms)
         self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
-        self.setpoint_nm = float(signals["TorqueSetpoint"])
+        self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
+        self.setpoint_nm = float(setpoint_nm)
         if self.state is DriveState.FAULT:
-            if int(signals["FaultReset"]) and not self._any_cause_active():
+            if int(fault_reset) and not self._any_cause_active():
                 self.state = DriveState.DISABLED
                 self.faults = DriveFault.NONE
         elif self.stopped:
             self.state = DriveState.DISABLED
+        elif int(enable):
+            self.state = DriveState.ENABLED
+            limit = self.torque_limit_nm
+            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
+            return
         else:
-            self.state = DriveState.ENABLED if int(signals["Enable"]) else DriveState.DISABLED
-        self._apply()
+            self.state = DriveState.DISABLED
+        self.applied_torque_nm = 0.0
 
     def on_rejected_command(self, now_us: int) -> None:
         """A command frame of this drive that failed the E2E check, at ``now_us``."""
@@ -270,48 +311,55 @@ class EmulatedDriver:
         if self._last_estop_us is not None:
             pending.append(self._last_estop_us + self._estop_timeout_us + 1)
         if self._last_heartbeat_us is not None:
-            limit = max(self._heartbeat_timeout_us, self._timeout_us)
-            pending.append(self._last_heartbeat_us + limit + 1)
+            pending.append(self._last_heartbeat_us + self._heartbeat_limit_us + 1)
         return min(pending) if pending else None
 
     def update(self, now_us: int) -> None:
         """Supervise timeouts at ``now_us`` and recompute the applied torque."""
         self._now_us = now_us
-        if self.state is DriveState.ENABLED:
-            last = self._last_command_us
-            if last is not None and now_us - last > self._timeout_us:
-                flags = DriveFault.COMMAND_TIMEOUT
-                if self._rejected_since_valid:
-                    flags |= DriveFault.COMMAND_REJECTED
-                self._latch(flags)
-            elif self.stopped:
-                self.state = DriveState.DISABLED
-        self._apply()
+        if self.state is not DriveState.ENABLED:
+            self.applied_torque_nm = 0.0
+            return
+        last = self._last_command_us
+        if last is not None and now_us - last > self._timeout_us:
+            flags = DriveFault.COMMAND_TIMEOUT
+            if self._rejected_since_valid:
+                flags |= DriveFault.COMMAND_REJECTED
+            self._latch(flags)
+        elif self.stopped:
+            self.state = DriveState.DISABLED
+            self.applied_torque_nm = 0.0
+        else:
+            limit = self.torque_limit_nm
+            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
 
     # ---------------------------------------------------------------- outputs
+    def status_values(self) -> tuple[int | float, ...]:
+        """Payload values of this drive's DriverStatus frame, in :data:`STATUS_FIELDS` order."""
+        bits = self.faults.value
+        return (
+            int(self.state),
+            bits & 1,
+            bits >> 1 & 1,
+            bits >> 2 & 1,
+            bits >> 3 & 1,
+            bits >> 4 & 1,
+            bits >> 5 & 1,
+            bits >> 6 & 1,
+            self.applied_torque_nm,
+            self.temperature_c,
+            NOMINAL_BUS_VOLTAGE_V,
+        )
+
     def status_signals(self) -> dict[str, int | float]:
-        """Payload signals of this drive's DriverStatus frame."""
-        signals: dict[str, int | float] = {
-            name: int(flag in self.faults) for name, flag in FAULT_SIGNALS
-        }
-        signals["State"] = int(self.state)
-        signals["MeasuredTorque"] = self.applied_torque_nm
-        signals["Temperature"] = self.temperature_c
-        signals["BusVoltage"] = NOMINAL_BUS_VOLTAGE_V
-        return signals
+        """Payload signals of this drive's DriverStatus frame by name (:meth:`status_values`)."""
+        return dict(zip(STATUS_FIELDS, self.status_values(), strict=True))
 
     # ---------------------------------------------------------------- internals
     def _latch(self, flags: DriveFault) -> None:
         self.faults |= flags
         self.state = DriveState.FAULT
-        self._apply()
-
-    def _apply(self) -> None:
-        if self.state is DriveState.ENABLED and not self.stopped:
-            limit = self.torque_limit_nm
-            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
-        else:
-            self.applied_torque_nm = 0.0
+        self.applied_torque_nm = 0.0
 
     def _cause_active(self, flag: DriveFault) -> bool:
         until = self._causes.get(flag)
@@ -319,12 +367,3 @@ class EmulatedDriver:
 
     def _any_cause_active(self) -> bool:
         return any(self._cause_active(flag) for flag in self._causes)
-
-    def _estop_lost(self) -> bool:
-        last = self._last_estop_us
-        return last is not None and self._now_us - last > self._estop_timeout_us
-
-    def _heartbeat_lost(self) -> bool:
-        last = self._last_heartbeat_us
-        limit = max(self._heartbeat_timeout_us, self._timeout_us)
-        return last is not None and self._now_us - last > limit
