@@ -36,6 +36,7 @@ what ``write_csv`` writes for a log that kept every row.
 from __future__ import annotations
 
 import math
+import struct
 from pathlib import Path
 from typing import Protocol, TextIO
 
@@ -69,6 +70,7 @@ COLUMNS: tuple[str, ...] = (
 _INDEX = {name: index for index, name in enumerate(COLUMNS)}
 CHUNK_ROWS = 1024  # 36 columns x 8 B: 295 kB per chunk
 STREAM_TAIL_ROWS = 4096  # rows kept in memory while streaming (at least; ~1.2 MB)
+_ROW = struct.Struct(f"={len(COLUMNS)}d")  # one row, packed straight into its chunk's buffer
 _CSV_HEADER = ",".join(COLUMNS)
 _CSV_FORMAT = "%.17g"
 
@@ -204,13 +206,9 @@ class TruthLog:
         # slip_ratio() of each wheel, written out (the same operations, no call per wheel)
         v1, v2, v3, v4 = radius * w1, radius * w2, radius * w3, radius * w4
         floor = SLIP_RATIO_FLOOR_M_S
-        ratios = (
-            -s1 / max(abs(v1), abs(s1 + v1), floor),
-            -s2 / max(abs(v2), abs(s2 + v2), floor),
-            -s3 / max(abs(v3), abs(s3 + v3), floor),
-            -s4 / max(abs(v4), abs(s4 + v4), floor),
-        )
-        self._chunks[-1][self._fill] = (
+        _ROW.pack_into(
+            self._chunks[-1],
+            self._fill * _ROW.size,
             time_s,
             sync_counter,
             truth.x,
@@ -220,9 +218,18 @@ class TruthLog:
             truth.vy,
             truth.omega,
             *truth.wheel_angle,
-            *truth.wheel_rate,
-            *truth.longitudinal_slip,
-            *ratios,
+            w1,
+            w2,
+            w3,
+            w4,
+            s1,
+            s2,
+            s3,
+            s4,
+            -s1 / max(abs(v1), abs(s1 + v1), floor),
+            -s2 / max(abs(v2), abs(s2 + v2), floor),
+            -s3 / max(abs(v3), abs(s3 + v3), floor),
+            -s4 / max(abs(v4), abs(s4 + v4), floor),
             *truth.lateral_velocity,
             *truth.lateral_force,
             *torques_nm,

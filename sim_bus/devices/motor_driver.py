@@ -36,8 +36,8 @@ if TYPE_CHECKING:
 
 DEFAULT_HEARTBEAT_TIMEOUT_S = 0.03  # 3 x the 10 ms ControllerHeartbeat cycle of the DBC
 DEFAULT_ESTOP_TIMEOUT_S = 0.3  # 3 x the 100 ms EStop cycle of the DBC
-AMBIENT_TEMPERATURE_C = 35.0
-OVER_TEMPERATURE_C = 110.0
+AMBIENT_TEMPERATURE_C = 35  # whole °C, the DBC's Temperature resolution
+OVER_TEMPERATURE_C = 110
 NOMINAL_BUS_VOLTAGE_V = 48.0
 
 
@@ -131,7 +131,7 @@ class EmulatedDriver:
         self._heartbeat_timeout_us = _seconds_to_us("heartbeat_timeout_s", heartbeat_timeout_s)
         self._estop_timeout_us = _seconds_to_us("estop_timeout_s", estop_timeout_s)
         self.state = DriveState.DISABLED
-        self.faults = DriveFault.NONE
+        self._fault_bits = 0  # the latched DriveFault bits (an int: an enum's value is slow)
         self.setpoint_nm = 0.0
         self.applied_torque_nm = 0.0
         self.commands_accepted = 0
@@ -188,7 +188,12 @@ class EmulatedDriver:
     @property
     def fault_bits(self) -> int:
         """The latched fault bits (truth log)."""
-        return self.faults.value
+        return self._fault_bits
+
+    @property
+    def faults(self) -> DriveFault:
+        """The latched faults."""
+        return DriveFault(self._fault_bits)
 
     # ---------------------------------------------------------------- the node's interface
     def frame_ids(self, codec: PackedCodec) -> frozenset[int]:
@@ -254,7 +259,7 @@ class EmulatedDriver:
         if self.state is DriveState.FAULT:
             if int(fault_reset) and not self._any_cause_active():
                 self.state = DriveState.DISABLED
-                self.faults = DriveFault.NONE
+                self._fault_bits = 0
         elif self.stopped:
             self.state = DriveState.DISABLED
         elif int(enable):
@@ -336,7 +341,7 @@ class EmulatedDriver:
     # ---------------------------------------------------------------- outputs
     def status_values(self) -> tuple[int | float, ...]:
         """Payload values of this drive's DriverStatus frame, in :data:`STATUS_FIELDS` order."""
-        bits = self.faults.value
+        bits = self._fault_bits
         return (
             int(self.state),
             bits & 1,
@@ -357,7 +362,7 @@ class EmulatedDriver:
 
     # ---------------------------------------------------------------- internals
     def _latch(self, flags: DriveFault) -> None:
-        self.faults |= flags
+        self._fault_bits |= flags.value
         self.state = DriveState.FAULT
         self.applied_torque_nm = 0.0
 
