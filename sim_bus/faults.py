@@ -382,6 +382,8 @@ class FaultInjector:
         """Advance the clock to a Sync at ``time_us`` (simulated µs); the driver faults due."""
         self._time_us = int(time_us)
         self._sync_index += 1
+        if not self._faults:
+            return []
         events = []
         time_s = self.time_s
         for index, fault in enumerate(self._faults):
@@ -393,8 +395,7 @@ class FaultInjector:
                 node, kind = str(fault.node), str(fault.fault)
                 events.append(DriverFaultEvent(node, kind, duration))
                 self._record(fault.kind, node, "-", kind)
-        if self._faults:
-            self._refresh()
+        self._refresh()
         return events
 
     def due(self, path: str) -> list[Frame]:

@@ -314,7 +314,8 @@ class SimulatorNode:
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
         for driver in self.drivers:  # what the drives sent at power-on (CiA 402 boot-up)
-            self._flush(driver)
+            if driver.sends_raw_frames:
+                self._flush(driver)
 
     @staticmethod
     def _encoder_boots(given: Sequence[EncoderBoot] | None, seed: int) -> list[EncoderBoot]:
@@ -424,7 +425,8 @@ class SimulatorNode:
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
-            self._flush(driver)
+            if driver.sends_raw_frames:
+                self._flush(driver)
         wall = self._wall_s()
         if wall >= self._next_status:
             self._send_statuses()
@@ -495,15 +497,16 @@ class SimulatorNode:
         self.frames_received += 1
         if frame[0] == self._sync_id:
             self._on_clock_sync()
+        now_us = self._device_now_us()
         if frame[0] in self.injector.touched_rx:
             for delivered in self.injector.incoming(frame):
-                self._deliver(delivered)
+                self._deliver(delivered, now_us)
         else:  # no fault can act on it now: what incoming() would hand on
-            self._deliver(frame)
+            self._deliver(frame, now_us)
 
-    def _deliver(self, frame: Frame) -> None:
-        """Hand one frame (after the injector) to the devices that consume it."""
-        now_us = self._device_now_us()
+    def _deliver(self, frame: Frame, now_us: int) -> None:
+        """Hand one frame (after the injector) to the devices that consume it, at ``now_us``
+        (:meth:`_device_now_us`)."""
         frame_id = frame[0]
         injector = self.injector
         deaf = injector.deaf
@@ -513,7 +516,8 @@ class SimulatorNode:
                 if driver.name in deaf and not injector.hears(driver.name, frame):
                     continue
                 commanded = driver.on_frame(frame, self._codec, now_us)
-                self._flush(driver)
+                if driver.sends_raw_frames:
+                    self._flush(driver)
                 if commanded and self._realtime:
                     self._commanded.add(driver.name)
                     if len(self._commanded) == len(self.drivers):
@@ -523,12 +527,13 @@ class SimulatorNode:
         if values is None:
             return
         if frame_id == self._sync_id:
-            self._on_delivered_sync(frame)
+            self._on_delivered_sync(frame, now_us)
         elif frame_id == self._estop_id:
             for drive in self.drivers:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_estop(bool(values[self._estop_active_at]), now_us)
-                    self._flush(drive)
+                    if drive.sends_raw_frames:
+                        self._flush(drive)
         elif frame_id == self._heartbeat_id:
             for drive in self.drivers:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
@@ -539,10 +544,11 @@ class SimulatorNode:
         apply now (zero-order hold); no step before the first Sync or backwards."""
         if self._origin is None:
             return
-        self._applied = self.applied_torques
+        left, right = self.drivers
+        applied = self._applied = (left.applied_torque_nm, right.applied_torque_nm)
         dt = (at - self._origin) - self._time_s
         if dt > 0.0:
-            self._plant.step(self._applied[0], self._applied[1], dt)
+            self._plant.step(applied[0], applied[1], dt)
             self._time_s += dt
 
     def _on_clock_sync(self) -> None:
@@ -582,11 +588,13 @@ class SimulatorNode:
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
-            self._flush(driver)
+            if driver.sends_raw_frames:
+                self._flush(driver)
         for event in events:
             faulted = self._driver_by_name[event.node]
             faulted.inject_fault(event.fault, event.duration_s)
-            self._flush(faulted)
+            if faulted.sends_raw_frames:
+                self._flush(faulted)
         left, right = self.drivers
         self.truth_log.record(
             now_s,
@@ -599,7 +607,7 @@ class SimulatorNode:
         if not injector.idle:
             for released in injector.due("rx"):
                 if injector.released(released, "rx", None):
-                    self._deliver(released)
+                    self._deliver(released, now_us)
             for released in injector.due("tx"):
                 if injector.released(released, "tx", injector.sender_of(released)):
                     self._send(released)
@@ -624,8 +632,9 @@ class SimulatorNode:
         self._advance(ahead)
         self._truth_ahead = self._plant.truth()
 
-    def _on_delivered_sync(self, msg: Frame) -> None:
-        """The devices that hear this Sync sample and answer (module doc, step 2)."""
+    def _on_delivered_sync(self, msg: Frame, now_us: int) -> None:
+        """The devices that hear this Sync sample and answer at ``now_us`` (module doc, step
+        2)."""
         injector = self.injector
         deaf = injector.deaf
         if self._sample_on_sync:
@@ -640,12 +649,12 @@ class SimulatorNode:
             pose, twist = localization.sample(truth)
             self._emit(self._pose_encoder, pose, name)
             self._emit(self._twist_encoder, twist, name)
-        now_us = self._device_now_us()
         for driver, encode in self._drive_outputs:
             name = driver.name
             if name not in deaf or injector.hears(name, msg):
                 driver.on_sync(now_us)
-                self._flush(driver)
+                if driver.sends_raw_frames:
+                    self._flush(driver)
                 if encode is not None:
                     self._emit(encode, driver.status_values(), name)
 
@@ -670,7 +679,12 @@ class SimulatorNode:
             self.encode_errors += 1
             self.last_error = str(exc)
             return
-        self._out(frame, sender)
+        touched = self.injector.touched_tx
+        if frame[0] in touched or sender in touched:
+            for out in self.injector.outgoing(frame, sender):
+                self._send(out)
+        else:  # no fault can act on it now: what outgoing() would return
+            self._send(frame)
 
     def _out(self, frame: Frame, sender: str) -> None:
         """Send ``frame`` of device ``sender`` through the injector's send path (straight to

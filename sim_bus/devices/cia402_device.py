@@ -111,6 +111,7 @@ class Cia402DriveDevice:
 
     status_frame: str | None = None
     status_fields: tuple[str, ...] = ()
+    sends_raw_frames = True  # SDO answers, TPDOs, heartbeats, EMCY
 
     def __init__(
         self,

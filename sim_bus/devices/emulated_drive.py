@@ -102,6 +102,11 @@ class EmulatedDrive(Protocol):
         """Latch ``over_temperature`` / ``over_current`` now; the cause lasts ``duration_s``."""
         ...
 
+    @property
+    def sends_raw_frames(self) -> bool:
+        """True if :meth:`take_outgoing` can return frames (the node asks only then)."""
+        ...
+
     def take_outgoing(self) -> Sequence[Frame]:
         """The raw frames it produced since the last call, oldest first."""
         ...

@@ -152,6 +152,8 @@ class EmulatedDriver:
 
     status_fields = STATUS_FIELDS
     """The signals of :meth:`status_values`, in its order."""
+    sends_raw_frames = False
+    """The node encodes this drive's only frame (:attr:`status_frame`)."""
 
     # ---------------------------------------------------------------- views
     @property
