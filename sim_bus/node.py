@@ -9,9 +9,9 @@ Lockstep (:meth:`SimulatorNode.handle` for each frame as it is sent, see
 :meth:`hal.lockstep_bus.FrameEndpoint.answer_with`, or :meth:`SimulatorNode.poll` to drain the
 port):
 
-1. A frame with the Sync's identifier advances the simulated world to the clock's time
-   (:meth:`SimulatorNode.advance_to`, the first Sync sets the origin), stepping the plant with
-   the torques the drivers apply; the encoder counters follow the wheel angles (linear between
+1. A frame with the Sync's identifier advances the simulated world to the clock's time (the
+   first Sync sets the origin), stepping the plant with the torques the drivers apply
+   (zero-order hold; never backwards); the encoder counters follow the wheel angles (linear between
    Syncs), the drivers supervise their timeouts, a truth-log row is written, and delayed frames
    that are due and babble frames go out. The physics depends neither on the fault injector
    nor on the frame's content: a dropped, corrupt or bus-off Sync still advances time.
@@ -299,7 +299,7 @@ class SimulatorNode:
         self.receive_errors = 0  # recv raised (link down, bus-off): the node keeps serving
         self.encode_errors = 0
         self.last_error = ""
-        self._origin: float | None = None  # clock time (s) of the first Sync
+        self._origin = 0.0  # clock time (s) of the first Sync (set by it)
         self._time_s = 0.0
         self._applied = (0.0, 0.0)
         self._truth: PlantTruth | None = None
@@ -497,7 +497,7 @@ class SimulatorNode:
         self.frames_received += 1
         if frame[0] == self._sync_id:
             self._on_clock_sync()
-        now_us = self._device_now_us()
+        now_us = self._device_now_us() if self._realtime else round(self._time_s * 1e6)
         if frame[0] in self.injector.touched_rx:
             for delivered in self.injector.incoming(frame):
                 self._deliver(delivered, now_us)
@@ -539,18 +539,6 @@ class SimulatorNode:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_heartbeat(now_us)
 
-    def advance_to(self, at: float) -> None:
-        """Lockstep: step the plant to clock time ``at`` (s) holding the torques the drives
-        apply now (zero-order hold); no step before the first Sync or backwards."""
-        if self._origin is None:
-            return
-        left, right = self.drivers
-        applied = self._applied = (left.applied_torque_nm, right.applied_torque_nm)
-        dt = (at - self._origin) - self._time_s
-        if dt > 0.0:
-            self._plant.step(applied[0], applied[1], dt)
-            self._time_s += dt
-
     def _on_clock_sync(self) -> None:
         """Advance the simulated world to this Sync (see the module doc, step 1)."""
         sync_counter = self.syncs_seen % SYNC_COUNTER_MODULUS
@@ -569,8 +557,13 @@ class SimulatorNode:
             owed = self._target_s - self._time_s
             if owed > REALTIME_CATCH_UP * period:
                 self._advance(owed)
-        else:
-            self.advance_to(wall)
+        else:  # lockstep: step to the clock's time holding the torques applied now
+            left, right = self.drivers
+            applied = self._applied = (left.applied_torque_nm, right.applied_torque_nm)
+            dt = (wall - self._origin) - self._time_s
+            if dt > 0.0:
+                self._plant.step(applied[0], applied[1], dt)
+                self._time_s += dt
         self._last_sync_wall = wall
         self._commanded.clear()
         self.syncs_seen += 1
@@ -584,8 +577,9 @@ class SimulatorNode:
             if due:
                 cyclic.append((output, due))
         injector = self.injector
-        events = injector.on_sync(round(now_s * 1e6))
-        now_us = self._device_now_us()
+        sim_us = round(now_s * 1e6)
+        events = injector.on_sync(sim_us)
+        now_us = self._device_now_us() if self._realtime else sim_us
         for driver in self.drivers:
             driver.update(now_us)
             if driver.sends_raw_frames:

@@ -71,6 +71,8 @@ class EncoderReading(NamedTuple):
 
 
 _new_reading = tuple.__new__  # a NamedTuple from a tuple, without its Python-level __new__
+_floor = math.floor
+_isfinite = math.isfinite
 
 
 class EncoderNode:
@@ -97,6 +99,8 @@ class EncoderNode:
         self.frame_name = f"WheelEncoder{wheel}"  # the DBC frame this node sends
         self.settings = settings
         self.boot_state = boot
+        self._timer_at_boot = boot.timer_ticks
+        self._count_at_boot = boot.edge_count
         self._rng = rng
         self._steps_per_rad = settings.counts_per_rev / (2.0 * math.pi)
         self._tick_rate = settings.timer_hz * (1.0 + settings.clock_drift_ppm * 1e-6)
@@ -140,7 +144,7 @@ class EncoderNode:
     def ticks(self, time_s: float) -> int:
         """Unwrapped node-timer reading at simulated time ``time_s`` (s)."""
         elapsed = (time_s - self._boot_time_s) * self._tick_rate
-        return self.boot_state.timer_ticks + math.floor(elapsed)
+        return self._timer_at_boot + _floor(elapsed)
 
     def boot(self, time_s: float, angle_rad: float) -> None:
         """Start the node at ``time_s`` (s) with the wheel at ``angle_rad`` (rad)."""
@@ -152,7 +156,7 @@ class EncoderNode:
         self._steps = angle_rad * self._steps_per_rad
         self._base = math.floor(self._steps)
         self._count = 0
-        self._edge_ticks = self.boot_state.timer_ticks
+        self._edge_ticks = self._timer_at_boot
         self._edge_instant_s = float(time_s)
         self._forward = 1
         self._edges = 0
@@ -164,7 +168,7 @@ class EncoderNode:
         first (none in on_sync mode)."""
         if not self._booted:
             raise EncoderNodeError(f"{self.name}: advance before boot")
-        if not (math.isfinite(time_s) and math.isfinite(angle_rad)):
+        if not (_isfinite(time_s) and _isfinite(angle_rad)):
             raise EncoderNodeError(
                 f"{self.name}: non-finite sample t={time_s!r} s, angle={angle_rad!r} rad"
             )
@@ -194,14 +198,14 @@ class EncoderNode:
     def _segment(self, t1: float, u1: float) -> None:
         """Latch the latest edge of the straight segment from the current state to (t1, u1)."""
         t0, u0 = self._time_s, self._steps
+        whole = _floor(u1)
         edge_t: float | None = None
         if u1 > u0:
-            boundary = math.floor(u1)
-            if boundary > u0:
-                edge_t = t0 + (boundary - u0) / (u1 - u0) * (t1 - t0)
+            if whole > u0:
+                edge_t = t0 + (whole - u0) / (u1 - u0) * (t1 - t0)
                 self._forward = 1
         elif u1 < u0:
-            boundary = math.floor(u1) + 1
+            boundary = whole + 1
             if boundary <= u0:
                 edge_t = t0 + (u0 - boundary) / (u0 - u1) * (t1 - t0)
                 self._forward = 0
@@ -213,7 +217,7 @@ class EncoderNode:
             self._edge_instant_s = edge_t
             self._edge_ticks = self.ticks(edge_t)
             self._edges += 1
-        self._count = math.floor(u1) - self._base
+        self._count = whole - self._base
         self._time_s, self._steps = t1, u1
 
     # ---------------------------------------------------------------- frames
@@ -222,17 +226,17 @@ class EncoderNode:
         if not self._booted:
             raise EncoderNodeError(f"{self.name}: sample before boot")
         since_boot_s = self._time_s - self._boot_time_s
-        now_ticks = self.boot_state.timer_ticks + math.floor(since_boot_s * self._tick_rate)
-        since_ticks = max(0, now_ticks - self._edge_ticks)
-        since = min(math.floor(since_ticks / self._ticks_per_lsb), SINCE_EDGE_SATURATED)
+        edge_ticks = self._edge_ticks
+        since_ticks = self._timer_at_boot + _floor(since_boot_s * self._tick_rate) - edge_ticks
+        since = _floor(since_ticks / self._ticks_per_lsb) if since_ticks > 0 else 0
         return _new_reading(  # type: ignore[no-any-return]
             EncoderReading,
             (
-                int(since_boot_s < NODE_RESET_FLAG_S),
+                1 if since_boot_s < NODE_RESET_FLAG_S else 0,
                 self._forward,
                 0,
-                (self.boot_state.edge_count + self._count) % COUNT_MODULUS,
-                self._edge_ticks % TIMER_MODULUS,
-                since,
+                (self._count_at_boot + self._count) % COUNT_MODULUS,
+                edge_ticks % TIMER_MODULUS,
+                since if since < SINCE_EDGE_SATURATED else SINCE_EDGE_SATURATED,
             ),
         )

@@ -123,15 +123,6 @@ class LocalizationNode:
         self._noise_at = 0
         self.clipped = 0  # values clipped to a DBC range so far
 
-    def _draws(self) -> tuple[list[float], int]:
-        """The normal draws and the index of this sample's first (a new block when used up)."""
-        at = self._noise_at
-        if at == len(self._noise):
-            self._noise = self._rng.standard_normal(6 * NOISE_BLOCK_SAMPLES).tolist()
-            at = 0
-        self._noise_at = at + 6
-        return self._noise, at
-
     def _clip(self, index: int, value: float) -> float:
         low, high = self._limits[index]
         if value < low:
@@ -144,7 +135,12 @@ class LocalizationNode:
 
     def sample(self, truth: PoseTruth) -> LocalizationSample:
         """The pose and twist values for ``truth`` (noise added, heading wrapped, clipped)."""
-        noise, at = self._draws()
+        at = self._noise_at
+        if at == len(self._noise):  # the block is used up: the next one
+            self._noise = self._rng.standard_normal(6 * NOISE_BLOCK_SAMPLES).tolist()
+            at = 0
+        self._noise_at = at + 6
+        noise = self._noise
         s0, s1, s2, s3, s4, s5 = self._sigma
         x = truth.x + noise[at] * s0
         y = truth.y + noise[at + 1] * s1
