@@ -6,7 +6,7 @@ from __future__ import annotations
 from hal.frame_port import EXTENDED_FLAG
 from hal.frames import default_catalog
 from hal.packed import PackedCodec
-from sim_bus.faults import Fault, FaultInjector, FaultKind
+from sim_bus.faults import DEVICE_NODES, Fault, FaultInjector, FaultKind
 
 ENCODER = "WheelEncoder1"
 
@@ -88,3 +88,84 @@ def test_gates_stop_tuples_of_a_silent_or_bus_off_node() -> None:
     assert silent.log[-1].kind is FaultKind.SILENCE
     bus_off = _injector(Fault("bus_off", node="driverL"))
     assert not bus_off.hears("driverL", frame) and bus_off.hears("driverR", frame)
+
+
+def _state(injector: FaultInjector) -> tuple[int, object]:
+    return len(injector.log), injector._rng.bit_generator.state  # the generator: no draw
+
+
+def test_a_frame_outside_the_touched_sets_passes_both_paths_unchanged_without_a_draw() -> None:
+    """What the node relies on to skip incoming/outgoing: every frame id (and sender) outside
+    touched_rx / touched_tx passes as it is, with no log entry and no random draw, at every
+    Sync of a run through opening and closing windows of every frame and gate kind."""
+    codec = PackedCodec.default()
+    frames = {  # the payload does not matter to these faults
+        name: (codec.frame(name).frame_id, bytes(8))
+        for name in ("WheelEncoder1", "WheelEncoder3", "DriverStatusL", "Sync", "EStop")
+    }
+    senders = ("encoder1", "encoder3", "driverL", "localization")
+    injector = FaultInjector(
+        default_catalog(),
+        (
+            Fault("drop", frames=("WheelEncoder1",), probability=0.5, start_s=0.002, end_s=0.006),
+            Fault("corrupt", frames=("Sync",), probability=0.5, start_s=0.004),
+            Fault("delay", frames=("DriverStatusL",), cycles=1, start_s=0.008, end_s=0.010),
+            Fault("silence", node="encoder3", start_s=0.006, end_s=0.008),
+            Fault("bus_off", node="driverL", start_s=0.010, end_s=0.012),
+            Fault("bus_off", start_s=0.014, end_s=0.016),
+        ),
+        seed=5,
+    )
+    skipped = looked_at = 0
+    for sync in range(10):
+        injector.on_sync(2000 * sync)
+        for frame in frames.values():
+            if frame[0] not in injector.touched_rx:
+                before = _state(injector)
+                assert injector.incoming(frame) == [frame] and _state(injector) == before
+                skipped += 1
+            for sender in senders:
+                if frame[0] in injector.touched_tx or sender in injector.touched_tx:
+                    looked_at += 1
+                    continue
+                before = _state(injector)
+                assert injector.outgoing(frame, sender) == [frame]
+                assert _state(injector) == before
+                skipped += 1
+        injector.due("rx"), injector.due("tx")
+    assert skipped > 100 and looked_at > 20  # both kinds of frame were there
+
+
+def test_touched_sets_follow_the_windows_a_held_frame_and_bus_off() -> None:
+    codec = PackedCodec.default()
+    encoder1 = codec.frame("WheelEncoder1").frame_id
+    injector = FaultInjector(
+        default_catalog(),
+        (
+            Fault("drop", frames=("WheelEncoder1",), start_s=0.002, end_s=0.004),
+            Fault("reorder", frames=("WheelEncoder3",), start_s=0.006, end_s=0.008),
+            Fault("bus_off", node="encoder2", start_s=0.010, end_s=0.012),
+            Fault("bus_off", start_s=0.014, end_s=0.016),
+        ),
+    )
+    injector.on_sync(0)
+    assert not injector.touched_rx and not injector.touched_tx and not injector.deaf
+    injector.on_sync(2000)  # the drop window: its frame on both paths, nothing else
+    assert encoder1 in injector.touched_rx and encoder1 in injector.touched_tx
+    assert codec.frame("WheelEncoder2").frame_id not in injector.touched_tx
+    injector.on_sync(6000)  # a reordered frame is held: the next frame on the path releases it
+    third = codec.encode("WheelEncoder3", [0, 1, 0, 0, 0, 0])
+    assert injector.outgoing(third, "encoder3") == []
+    assert codec.frame("Sync").frame_id in injector.touched_tx  # every frame, while held
+    assert codec.frame("Sync").frame_id not in injector.touched_rx  # the other path is free
+    other = codec.encode("WheelEncoder4", [0, 1, 0, 0, 0, 0])
+    assert injector.outgoing(other, "encoder4") == [other, third]
+    assert codec.frame("Sync").frame_id not in injector.touched_tx
+    injector.on_sync(10_000)  # one device bus-off: deaf and gated, the others free
+    assert injector.deaf == {"encoder2"} and "encoder2" in injector.touched_tx
+    assert "encoder1" not in injector.touched_tx
+    injector.on_sync(14_000)  # the whole node bus-off: every device deaf, every frame looked at
+    assert injector.deaf == set(DEVICE_NODES)
+    assert 0x7AB in injector.touched_rx and 0x7AB in injector.touched_tx
+    injector.on_sync(16_000)
+    assert not injector.touched_rx and not injector.touched_tx and not injector.deaf

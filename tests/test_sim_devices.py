@@ -14,14 +14,17 @@ from hypothesis import strategies as st
 from firmware_py.config import ConfigError
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node
 from hal.codec import Codec
+from hal.packed import PackedCodec
 from sim_bus.devices.encoder_node import (
     COUNT_MODULUS,
+    ENCODER_FIELDS,
     TIMER_MODULUS,
     EncoderBoot,
     EncoderNode,
     EncoderNodeError,
 )
 from sim_bus.devices.localization import (
+    NOISE_BLOCK_SAMPLES,
     POSE_FIELDS,
     TWIST_FIELDS,
     LocalizationNode,
@@ -29,7 +32,9 @@ from sim_bus.devices.localization import (
 )
 from sim_bus.devices.motor_driver import (
     AMBIENT_TEMPERATURE_C,
+    FAULT_SIGNALS,
     OVER_TEMPERATURE_C,
+    STATUS_FIELDS,
     DriveFault,
     DriverEmulationError,
     DriveState,
@@ -341,6 +346,42 @@ def test_driver_status_encodes_with_the_codec():
     assert decoded.signals["Temperature"] == 35 and decoded.signals["BusVoltage"] == 48.0
 
 
+def test_driver_status_values_carry_every_latched_fault_bit_in_dbc_order():
+    """status_values() reads the fault bits as an int: each Fault* signal of the frame must be
+    its DriveFault's membership, for every fault the drive can latch."""
+    codec = PackedCodec.default()
+    receiver = PackedCodec.default()
+    positions = codec.signal_positions("DriverStatusL")
+    encode = codec.ordered_encoder("DriverStatusL", STATUS_FIELDS)
+    drive = _drive()
+    drive.on_command(_command(torque=1.0, timeout_ms=5), 0)
+    drive.on_rejected_command(1000)
+    drive.update(6000)  # command timeout with a rejected frame: two bits
+    drive.inject_fault("over_temperature", 1.0)
+    drive.inject_fault("over_current")
+    latched = drive.faults
+    assert bin(latched.value).count("1") == 4
+    values = receiver.decode(*encode(*drive.status_values()))
+    assert values is not None
+    for name, flag in FAULT_SIGNALS:
+        assert values[positions[name]] == int(flag in latched), name
+    assert values[positions["Temperature"]] == OVER_TEMPERATURE_C
+    assert drive.status_signals() == dict(zip(STATUS_FIELDS, drive.status_values(), strict=True))
+
+
+def test_device_payload_orders_are_the_dbc_payload_orders():
+    """The node encodes the devices' tuples with encoders reordered to these field lists; they
+    name exactly each frame's payload signals (no E2E signal, none missing)."""
+    codec = PackedCodec.default()
+    for frame, fields in (
+        ("WheelEncoder1", ENCODER_FIELDS),
+        ("LocalizationPose", POSE_FIELDS),
+        ("LocalizationTwist", TWIST_FIELDS),
+        ("DriverStatusR", STATUS_FIELDS),
+    ):
+        assert sorted(fields) == sorted(codec.frame(frame).payload_signals), frame
+
+
 # --------------------------------------------------------------------------------- localization
 def _ranges(codec: Codec):
     return {
@@ -392,6 +433,30 @@ def test_localization_noise_is_seeded_with_the_configured_spread():
     assert 0.009 < float(np.std(xs)) < 0.011
     vx = [first.sample(_truth(vx=0.5)).twist.velocity_x for _ in range(10)]
     assert vx == [0.5] * 10  # velocity noise 0: exact
+
+
+def test_localization_noise_is_six_draws_per_sample_though_drawn_in_blocks():
+    """The node draws its normals a block at a time: the noise must be the numbers six draws
+    per sample would give, scaled the way the numpy product did, across block boundaries."""
+    settings = LocalizationSettings(
+        position_noise_m=0.01,
+        heading_noise_rad=0.002,
+        velocity_noise_m_s=0.03,
+        yaw_rate_noise_rad_s=0.004,
+    )
+    node = LocalizationNode(settings, np.random.default_rng([4, 2]), _ranges(Codec.default()))
+    reference = np.random.default_rng([4, 2])
+    sigma = np.array([0.01, 0.01, 0.002, 0.03, 0.03, 0.004])
+    truth = _truth(x=1.0, y=-2.0, phi=0.3, vx=0.5, vy=0.01, omega=0.2)
+    for _ in range(NOISE_BLOCK_SAMPLES + 3):
+        noise = reference.standard_normal(6) * sigma
+        sample = node.sample(truth)
+        assert sample.pose.position_x == truth.x + float(noise[0])
+        assert sample.pose.position_y == truth.y + float(noise[1])
+        assert sample.twist.heading == wrap_angle(truth.phi + float(noise[2]))
+        assert sample.twist.velocity_x == truth.vx + float(noise[3])
+        assert sample.twist.velocity_y == truth.vy + float(noise[4])
+        assert sample.twist.yaw_rate == truth.omega + float(noise[5])
 
 
 # --------------------------------------------------------------------------------- settings
