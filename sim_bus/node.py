@@ -46,6 +46,7 @@ period later than in lockstep; lockstep itself is unchanged and bit-for-bit repe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -62,14 +63,8 @@ from hal.errors import BusError, EncodeError
 from hal.frame_port import FramePort
 from hal.packed import Frame, FrameEncoder, PackedCodec
 from hal.timestamps import KernelTimestamps
-from sim_bus.devices.emulated_drive import EmulatedDrive
-from sim_bus.devices.encoder_node import (
-    COUNT_MODULUS,
-    ENCODER_FIELDS,
-    TIMER_MODULUS,
-    EncoderBoot,
-    EncoderNode,
-)
+from sim_bus.devices.emulated_drive import EmulatedDrive, status_encoder
+from sim_bus.devices.encoder_node import ENCODER_FIELDS, EncoderBoot, EncoderNode, boot_counters
 from sim_bus.devices.localization import (
     POSE_FIELDS,
     POSE_FRAME,
@@ -129,13 +124,7 @@ DriveBuilder = Callable[[str, DriveLimits, DriversSection], EmulatedDrive]
 
 
 def _native_drive(side: str, limits: DriveLimits, section: DriversSection) -> EmulatedDrive:
-    return EmulatedDriver(
-        side,
-        torque_limit_nm=limits.torque_limit_nm,
-        command_timeout_s=limits.command_timeout_s,
-        heartbeat_timeout_s=limits.heartbeat_timeout_s,
-        estop_timeout_s=limits.estop_timeout_s,
-    )
+    return EmulatedDriver(side, **dataclasses.asdict(limits))  # the same keyword names
 
 
 def _cia402_drive(side: str, limits: DriveLimits, section: DriversSection) -> EmulatedDrive:
@@ -183,12 +172,6 @@ def _timeout_from_dbc(codec: PackedCodec, frame: str, fallback_s: float) -> floa
     return MISSED_CYCLES_FOR_TIMEOUT * cycle_ms / 1e3 if cycle_ms else fallback_s
 
 
-def _status_encoder(codec: PackedCodec, drive: EmulatedDrive) -> FrameEncoder | None:
-    """The encoder of the drive's status frame on its ``status_values`` (None: it has none)."""
-    frame = drive.status_frame
-    return None if frame is None else codec.ordered_encoder(frame, drive.status_fields)
-
-
 class SimulatorNode:
     """Encoders 1..4, drivers L/R and the localization node on ``port`` for ``plant``.
 
@@ -198,11 +181,10 @@ class SimulatorNode:
     by the truth log. ``drive_section`` (the typed ``drivers`` section; default: a native one)
     picks the emulated drives of its ``protocol`` from :data:`EMULATED_DRIVES` and gives the
     CiA 402 node ids and rated torque (:class:`UnsupportedProtocol` if the simulator has no
-    emulated drive for the protocol). ``stamp_clock`` is
-    the scale of the frames' receive stamps (python-can's wall-clock seconds). ``encoder_boot``
-    fixes the raw counters of the four nodes at boot (default: drawn from ``settings.seed``).
-    The plant is used as it is: reset it
-    before the first Sync.
+    emulated drive for the protocol). ``stamp_clock`` is the scale of the frames' receive stamps
+    (python-can's wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four nodes
+    at boot (default: drawn from ``settings.seed``). The plant is used as it is: reset it before
+    the first Sync.
     """
 
     def __init__(
@@ -245,32 +227,23 @@ class SimulatorNode:
         self._estop_active_at = codec.signal_positions(ESTOP_FRAME)["Active"]
         self._sample_on_sync = settings.encoder.mode == "on_sync"
         seed = settings.seed
-        boots = self._encoder_boots(encoder_boot, seed)
+        boots = boot_counters(encoder_boot, np.random.default_rng([seed, ENCODER_STREAM]))
         self.encoders: tuple[EncoderNode, ...] = tuple(
             EncoderNode(
-                wheel,
-                settings.encoder,
-                np.random.default_rng([seed, ENCODER_STREAM + wheel]),
-                boots[wheel - 1],
+                wheel, settings.encoder, np.random.default_rng([seed, ENCODER_STREAM + wheel]), boot
             )
-            for wheel in (1, 2, 3, 4)
+            for wheel, boot in zip((1, 2, 3, 4), boots, strict=True)
         )
-        self._encoder_outputs: tuple[tuple[EncoderNode, FrameEncoder], ...] = tuple(
+        self._encoder_outputs = tuple(
             (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS))
             for encoder in self.encoders
         )
-        limits = DriveLimits(
-            torque_limit_nm=torque_limit_nm,
-            command_timeout_s=settings.driver.command_timeout_s,
-            heartbeat_timeout_s=_timeout_from_dbc(
-                codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S
-            ),
-            estop_timeout_s=_timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
-        )
+        heartbeat_s = _timeout_from_dbc(codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S)
+        estop_s = _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S)
+        command_s = settings.driver.command_timeout_s
+        limits = DriveLimits(torque_limit_nm, command_s, heartbeat_s, estop_s)
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
-        self._drive_outputs: tuple[tuple[EmulatedDrive, FrameEncoder | None], ...] = tuple(
-            (d, _status_encoder(codec, d)) for d in self.drivers
-        )
+        self._drive_outputs = tuple((d, status_encoder(codec, d)) for d in self.drivers)
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}
         for d in self.drivers:
@@ -294,7 +267,6 @@ class SimulatorNode:
         self.syncs_seen = 0
         self.frames_received = 0
         self._sent_by_id: defaultdict[int, int] = defaultdict(int)
-        self._port_send = port.send
         self.send_errors = 0
         self.receive_errors = 0  # recv raised (link down, bus-off): the node keeps serving
         self.encode_errors = 0
@@ -314,21 +286,7 @@ class SimulatorNode:
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
         for driver in self.drivers:  # what the drives sent at power-on (CiA 402 boot-up)
-            if driver.sends_raw_frames:
-                self._flush(driver)
-
-    @staticmethod
-    def _encoder_boots(given: Sequence[EncoderBoot] | None, seed: int) -> list[EncoderBoot]:
-        if given is not None:
-            boots = list(given)
-            if len(boots) != 4 or not all(isinstance(b, EncoderBoot) for b in boots):
-                raise ValueError(f"encoder_boot: expected four EncoderBoot, got {given!r}")
-            return boots
-        rng = np.random.default_rng([seed, ENCODER_STREAM])
-        return [
-            EncoderBoot(int(rng.integers(0, TIMER_MODULUS)), int(rng.integers(0, COUNT_MODULUS)))
-            for _ in range(4)
-        ]
+            self._flush(driver)
 
     # ------------------------------------------------------------------ views
     @property
@@ -363,12 +321,10 @@ class SimulatorNode:
     def poll(self) -> int:
         """Lockstep: handle every frame waiting on the port, in order; returns how many."""
         handled = 0
-        while True:
-            frame = self._port.recv(0.0)
-            if frame is None:
-                return handled
+        while (frame := self._port.recv(0.0)) is not None:
             self.handle(frame)
             handled += 1
+        return handled
 
     def run_realtime(
         self,
@@ -425,8 +381,7 @@ class SimulatorNode:
         now_us = self._device_now_us()
         for driver in self.drivers:
             driver.update(now_us)
-            if driver.sends_raw_frames:
-                self._flush(driver)
+            self._flush(driver)
         wall = self._wall_s()
         if wall >= self._next_status:
             self._send_statuses()
@@ -505,8 +460,7 @@ class SimulatorNode:
             self._deliver(frame, now_us)
 
     def _deliver(self, frame: Frame, now_us: int) -> None:
-        """Hand one frame (after the injector) to the devices that consume it, at ``now_us``
-        (:meth:`_device_now_us`)."""
+        """Hand one frame (after the injector) to the devices that consume it at ``now_us``."""
         frame_id = frame[0]
         injector = self.injector
         deaf = injector.deaf
@@ -532,8 +486,7 @@ class SimulatorNode:
             for drive in self.drivers:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_estop(bool(values[self._estop_active_at]), now_us)
-                    if drive.sends_raw_frames:
-                        self._flush(drive)
+                    self._flush(drive)
         elif frame_id == self._heartbeat_id:
             for drive in self.drivers:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
@@ -587,8 +540,7 @@ class SimulatorNode:
         for event in events:
             faulted = self._driver_by_name[event.node]
             faulted.inject_fault(event.fault, event.duration_s)
-            if faulted.sends_raw_frames:
-                self._flush(faulted)
+            self._flush(faulted)
         left, right = self.drivers
         self.truth_log.record(
             now_s,
@@ -662,7 +614,8 @@ class SimulatorNode:
         """Send the raw frames ``driver`` produced (CiA 402: SDO answers, TPDOs, heartbeats,
         EMCY) through the injector's send path."""
         for raw in driver.take_outgoing():
-            self._out(raw, driver.name)
+            for out in self.injector.outgoing(raw, driver.name):
+                self._send(out)
 
     def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
         """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
@@ -680,19 +633,9 @@ class SimulatorNode:
         else:  # no fault can act on it now: what outgoing() would return
             self._send(frame)
 
-    def _out(self, frame: Frame, sender: str) -> None:
-        """Send ``frame`` of device ``sender`` through the injector's send path (straight to
-        the port when no fault can act on it now: what ``outgoing`` would return)."""
-        touched = self.injector.touched_tx
-        if frame[0] in touched or sender in touched:
-            for out in self.injector.outgoing(frame, sender):
-                self._send(out)
-        else:
-            self._send(frame)
-
     def _send(self, frame: Frame) -> None:
         try:
-            self._port_send(frame)
+            self._port.send(frame)
         except BusError as exc:
             self.send_errors += 1
             self.last_error = str(exc)

@@ -58,6 +58,22 @@ class EncoderBoot:
                 )
 
 
+def boot_counters(
+    given: Sequence[EncoderBoot] | None, rng: np.random.Generator
+) -> list[EncoderBoot]:
+    """The boot counters of encoder nodes 1..4: ``given`` (checked: four :class:`EncoderBoot`),
+    or drawn from ``rng`` (timer, then count, node by node)."""
+    if given is not None:
+        boots = list(given)
+        if len(boots) != 4 or not all(isinstance(b, EncoderBoot) for b in boots):
+            raise ValueError(f"encoder_boot: expected four EncoderBoot, got {given!r}")
+        return boots
+    return [
+        EncoderBoot(int(rng.integers(0, TIMER_MODULUS)), int(rng.integers(0, COUNT_MODULUS)))
+        for _ in range(4)
+    ]
+
+
 class EncoderReading(NamedTuple):
     """One WheelEncoder sample: the payload values in :data:`ENCODER_FIELDS` order (CRC and
     AliveCounter are the codec's), so ``encode(*reading)`` is the frame. Flags are 0/1."""
@@ -116,29 +132,7 @@ class EncoderNode:
         self._edge_ticks = 0
         self._edge_instant_s = 0.0
         self._forward = 1  # EdgeDirection of the latest edge
-        self._edges = 0
         self._next_cyclic = 0
-
-    # ---------------------------------------------------------------- views
-    @property
-    def booted(self) -> bool:
-        """True once :meth:`boot` ran."""
-        return self._booted
-
-    @property
-    def count_since_boot(self) -> int:
-        """Unwrapped up/down count relative to boot (edge steps)."""
-        return self._count
-
-    @property
-    def edges_latched(self) -> int:
-        """Segments in which an edge was latched since boot."""
-        return self._edges
-
-    @property
-    def latest_edge_ticks(self) -> int:
-        """Unwrapped node-timer tick of the latest edge (the boot tick before any edge)."""
-        return self._edge_ticks
 
     # ---------------------------------------------------------------- timing
     def ticks(self, time_s: float) -> int:
@@ -159,7 +153,6 @@ class EncoderNode:
         self._edge_ticks = self._timer_at_boot
         self._edge_instant_s = float(time_s)
         self._forward = 1
-        self._edges = 0
         self._next_cyclic = 0
 
     def advance(self, time_s: float, angle_rad: float) -> Sequence[EncoderReading]:
@@ -216,7 +209,6 @@ class EncoderNode:
                 edge_t = min(max(edge_t, t0, self._edge_instant_s), t1)
             self._edge_instant_s = edge_t
             self._edge_ticks = self.ticks(edge_t)
-            self._edges += 1
         self._count = whole - self._base
         self._time_s, self._steps = t1, u1
 

@@ -312,14 +312,19 @@ class EmulatedDriver:
         enabled. None while nothing is pending (disabled or faulted drives wait for a command)."""
         if self.state is not DriveState.ENABLED:
             return None
-        pending = []
-        if self._last_command_us is not None:
-            pending.append(self._last_command_us + self._timeout_us + 1)
-        if self._last_estop_us is not None:
-            pending.append(self._last_estop_us + self._estop_timeout_us + 1)
-        if self._last_heartbeat_us is not None:
-            pending.append(self._last_heartbeat_us + self._heartbeat_limit_us + 1)
-        return min(pending) if pending else None
+        earliest = None
+        last = self._last_command_us
+        if last is not None:
+            earliest = last + self._timeout_us + 1
+        last = self._last_estop_us
+        if last is not None:
+            due = last + self._estop_timeout_us + 1
+            earliest = due if earliest is None or due < earliest else earliest
+        last = self._last_heartbeat_us
+        if last is not None:
+            due = last + self._heartbeat_limit_us + 1
+            earliest = due if earliest is None or due < earliest else earliest
+        return earliest
 
     def update(self, now_us: int) -> None:
         """Supervise timeouts at ``now_us`` and recompute the applied torque."""
