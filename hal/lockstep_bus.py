@@ -162,16 +162,19 @@ class FrameChannel:
 
     def _deliver(self, sender: FrameEndpoint, frame: Frame) -> None:
         frame_id = frame[0]
-        handlers = []
+        handlers = None  # a list only when an endpoint answers (the Sync's), not per frame
         for peer in self._endpoints:
             ids = peer._ids
             if (ids is None or frame_id in ids) and (peer is not sender or peer.receive_own):
                 if peer._handler is None:
                     peer._queue.append(frame)
+                elif handlers is None:
+                    handlers = [peer._handler]
                 else:
                     handlers.append(peer._handler)
-        for handler in handlers:
-            handler(frame)
+        if handlers is not None:
+            for handler in handlers:
+                handler(frame)
 
 
 class FrameEndpoint:
@@ -220,7 +223,8 @@ class FrameEndpoint:
 
     def send(self, frame: Frame) -> None:
         """Queue ``frame`` at every endpoint that receives its id (CanOperationError if shut)."""
-        self._check_open()
+        if not self._open:
+            self._check_open()
         self.channel._deliver(self, frame)
 
     def recv(self) -> Frame | None:
