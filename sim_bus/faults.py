@@ -286,6 +286,9 @@ class _Everything(frozenset):  # type: ignore[type-arg]
     def __contains__(self, item: object) -> bool:
         return True
 
+    def __bool__(self) -> bool:  # not an empty set, though it lists nothing
+        return True
+
 
 EVERYTHING: frozenset[object] = _Everything()
 """A :attr:`FaultInjector.touched_rx` / ``touched_tx`` that touches every frame."""

@@ -166,6 +166,6 @@ def test_touched_sets_follow_the_windows_a_held_frame_and_bus_off() -> None:
     assert "encoder1" not in injector.touched_tx
     injector.on_sync(14_000)  # the whole node bus-off: every device deaf, every frame looked at
     assert injector.deaf == set(DEVICE_NODES)
-    assert 0x7AB in injector.touched_rx and 0x7AB in injector.touched_tx
+    assert 0x7AB in injector.touched_rx and 0x7AB in injector.touched_tx and injector.touched_rx
     injector.on_sync(16_000)
     assert not injector.touched_rx and not injector.touched_tx and not injector.deaf
