@@ -9,9 +9,9 @@ Lockstep (:meth:`SimulatorNode.handle` for each frame as it is sent, see
 :meth:`hal.lockstep_bus.FrameEndpoint.answer_with`, or :meth:`SimulatorNode.poll` to drain the
 port):
 
-1. A frame with the Sync's identifier advances the simulated world to the clock's time
-   (:meth:`SimulatorNode.advance_to`, the first Sync sets the origin), stepping the plant with
-   the torques the drivers apply; the encoder counters follow the wheel angles (linear between
+1. A frame with the Sync's identifier advances the simulated world to the clock's time (the
+   first Sync sets the origin), stepping the plant with the torques the drivers apply
+   (zero-order hold; never backwards); the encoder counters follow the wheel angles (linear between
    Syncs), the drivers supervise their timeouts, a truth-log row is written, and delayed frames
    that are due and babble frames go out. The physics depends neither on the fault injector
    nor on the frame's content: a dropped, corrupt or bus-off Sync still advances time.
@@ -46,10 +46,11 @@ period later than in lockstep; lockstep itself is unchanged and bit-for-bit repe
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, defaultdict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple, Protocol
@@ -60,18 +61,17 @@ import numpy as np
 from hal.clock import Clock
 from hal.errors import BusError, EncodeError
 from hal.frame_port import FramePort
-from hal.packed import Frame, PackedCodec
+from hal.packed import Frame, FrameEncoder, PackedCodec
 from hal.timestamps import KernelTimestamps
-from sim_bus.devices.emulated_drive import EmulatedDrive
-from sim_bus.devices.encoder_node import (
-    COUNT_MODULUS,
-    ENCODER_FIELDS,
-    TIMER_MODULUS,
-    EncoderBoot,
-    EncoderNode,
-    EncoderReading,
+from sim_bus.devices.emulated_drive import EmulatedDrive, status_encoder
+from sim_bus.devices.encoder_node import ENCODER_FIELDS, EncoderBoot, EncoderNode, boot_counters
+from sim_bus.devices.localization import (
+    POSE_FIELDS,
+    POSE_FRAME,
+    TWIST_FIELDS,
+    TWIST_FRAME,
+    LocalizationNode,
 )
-from sim_bus.devices.localization import POSE_FRAME, TWIST_FRAME, LocalizationNode
 from sim_bus.devices.motor_driver import (
     DEFAULT_ESTOP_TIMEOUT_S,
     DEFAULT_HEARTBEAT_TIMEOUT_S,
@@ -124,13 +124,7 @@ DriveBuilder = Callable[[str, DriveLimits, DriversSection], EmulatedDrive]
 
 
 def _native_drive(side: str, limits: DriveLimits, section: DriversSection) -> EmulatedDrive:
-    return EmulatedDriver(
-        side,
-        torque_limit_nm=limits.torque_limit_nm,
-        command_timeout_s=limits.command_timeout_s,
-        heartbeat_timeout_s=limits.heartbeat_timeout_s,
-        estop_timeout_s=limits.estop_timeout_s,
-    )
+    return EmulatedDriver(side, **dataclasses.asdict(limits))  # the same keyword names
 
 
 def _cia402_drive(side: str, limits: DriveLimits, section: DriversSection) -> EmulatedDrive:
@@ -187,11 +181,10 @@ class SimulatorNode:
     by the truth log. ``drive_section`` (the typed ``drivers`` section; default: a native one)
     picks the emulated drives of its ``protocol`` from :data:`EMULATED_DRIVES` and gives the
     CiA 402 node ids and rated torque (:class:`UnsupportedProtocol` if the simulator has no
-    emulated drive for the protocol). ``stamp_clock`` is
-    the scale of the frames' receive stamps (python-can's wall-clock seconds). ``encoder_boot``
-    fixes the raw counters of the four nodes at boot (default: drawn from ``settings.seed``).
-    The plant is used as it is: reset it
-    before the first Sync.
+    emulated drive for the protocol). ``stamp_clock`` is the scale of the frames' receive stamps
+    (python-can's wall-clock seconds). ``encoder_boot`` fixes the raw counters of the four nodes
+    at boot (default: drawn from ``settings.seed``). The plant is used as it is: reset it before
+    the first Sync.
     """
 
     def __init__(
@@ -232,30 +225,25 @@ class SimulatorNode:
         self._estop_id = codec.frame(ESTOP_FRAME).frame_id
         self._heartbeat_id = codec.frame(HEARTBEAT_FRAME).frame_id
         self._estop_active_at = codec.signal_positions(ESTOP_FRAME)["Active"]
-        self._encoder_encoders = {  # WheelEncoder1..4 from EncoderReading.values()
-            f"WheelEncoder{wheel}": codec.ordered_encoder(f"WheelEncoder{wheel}", ENCODER_FIELDS)
-            for wheel in (1, 2, 3, 4)
-        }
+        self._sample_on_sync = settings.encoder.mode == "on_sync"
         seed = settings.seed
-        boots = self._encoder_boots(encoder_boot, seed)
+        boots = boot_counters(encoder_boot, np.random.default_rng([seed, ENCODER_STREAM]))
         self.encoders: tuple[EncoderNode, ...] = tuple(
             EncoderNode(
-                wheel,
-                settings.encoder,
-                np.random.default_rng([seed, ENCODER_STREAM + wheel]),
-                boots[wheel - 1],
+                wheel, settings.encoder, np.random.default_rng([seed, ENCODER_STREAM + wheel]), boot
             )
-            for wheel in (1, 2, 3, 4)
+            for wheel, boot in zip((1, 2, 3, 4), boots, strict=True)
         )
-        limits = DriveLimits(
-            torque_limit_nm=torque_limit_nm,
-            command_timeout_s=settings.driver.command_timeout_s,
-            heartbeat_timeout_s=_timeout_from_dbc(
-                codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S
-            ),
-            estop_timeout_s=_timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S),
+        self._encoder_outputs = tuple(
+            (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS))
+            for encoder in self.encoders
         )
+        heartbeat_s = _timeout_from_dbc(codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S)
+        estop_s = _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S)
+        command_s = settings.driver.command_timeout_s
+        limits = DriveLimits(torque_limit_nm, command_s, heartbeat_s, estop_s)
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
+        self._drive_outputs = tuple((d, status_encoder(codec, d)) for d in self.drivers)
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}
         for d in self.drivers:
@@ -270,18 +258,20 @@ class SimulatorNode:
         self.localization = LocalizationNode(
             settings.localization, np.random.default_rng([seed, LOCALIZATION_STREAM]), ranges
         )
+        self._pose_encoder = codec.ordered_encoder(POSE_FRAME, POSE_FIELDS)
+        self._twist_encoder = codec.ordered_encoder(TWIST_FRAME, TWIST_FIELDS)
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
         if settings.truth_log is None:  # nobody will read it: keep memory bounded
             self.truth_log.limit(UNSAVED_TRUTH_ROWS)
         self.syncs_seen = 0
         self.frames_received = 0
-        self.sent: Counter[str] = Counter()
+        self._sent_by_id: defaultdict[int, int] = defaultdict(int)
         self.send_errors = 0
         self.receive_errors = 0  # recv raised (link down, bus-off): the node keeps serving
         self.encode_errors = 0
         self.last_error = ""
-        self._origin: float | None = None  # clock time (s) of the first Sync
+        self._origin = 0.0  # clock time (s) of the first Sync (set by it)
         self._time_s = 0.0
         self._applied = (0.0, 0.0)
         self._truth: PlantTruth | None = None
@@ -297,19 +287,6 @@ class SimulatorNode:
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
         for driver in self.drivers:  # what the drives sent at power-on (CiA 402 boot-up)
             self._flush(driver)
-
-    @staticmethod
-    def _encoder_boots(given: Sequence[EncoderBoot] | None, seed: int) -> list[EncoderBoot]:
-        if given is not None:
-            boots = list(given)
-            if len(boots) != 4 or not all(isinstance(b, EncoderBoot) for b in boots):
-                raise ValueError(f"encoder_boot: expected four EncoderBoot, got {given!r}")
-            return boots
-        rng = np.random.default_rng([seed, ENCODER_STREAM])
-        return [
-            EncoderBoot(int(rng.integers(0, TIMER_MODULUS)), int(rng.integers(0, COUNT_MODULUS)))
-            for _ in range(4)
-        ]
 
     # ------------------------------------------------------------------ views
     @property
@@ -328,6 +305,14 @@ class SimulatorNode:
         return self._truth
 
     @property
+    def sent(self) -> Counter[str]:
+        """Frames sent, by DBC name (hex id for a frame the DBC does not define)."""
+        sent: Counter[str] = Counter()
+        for frame_id, count in self._sent_by_id.items():
+            sent[self.injector.frame_name((frame_id, b""))] += count
+        return sent
+
+    @property
     def applied_torques(self) -> tuple[float, float]:
         """Torques (N·m, wheel 1, wheel 4) the drivers apply now."""
         return (self.drivers.left.applied_torque_nm, self.drivers.right.applied_torque_nm)
@@ -336,12 +321,10 @@ class SimulatorNode:
     def poll(self) -> int:
         """Lockstep: handle every frame waiting on the port, in order; returns how many."""
         handled = 0
-        while True:
-            frame = self._port.recv(0.0)
-            if frame is None:
-                return handled
+        while (frame := self._port.recv(0.0)) is not None:
             self.handle(frame)
             handled += 1
+        return handled
 
     def run_realtime(
         self,
@@ -460,7 +443,7 @@ class SimulatorNode:
         if self._realtime:
             wall = self._arrival_wall if self._arrival_wall is not None else self._clock.now()
             return round((wall - self._wall_start) * 1e6)
-        return self.time_us
+        return round(self._time_s * 1e6)
 
     # ------------------------------------------------------------------ receive
     def handle(self, frame: Frame) -> None:
@@ -469,20 +452,26 @@ class SimulatorNode:
         self.frames_received += 1
         if frame[0] == self._sync_id:
             self._on_clock_sync()
-        for delivered in self.injector.incoming(frame):
-            self._deliver(delivered)
+        now_us = self._device_now_us() if self._realtime else round(self._time_s * 1e6)
+        if frame[0] in self.injector.touched_rx:
+            for delivered in self.injector.incoming(frame):
+                self._deliver(delivered, now_us)
+        else:  # no fault can act on it now: what incoming() would hand on
+            self._deliver(frame, now_us)
 
-    def _deliver(self, frame: Frame) -> None:
-        """Hand one frame (after the injector) to the devices that consume it."""
-        now_us = self._device_now_us()
+    def _deliver(self, frame: Frame, now_us: int) -> None:
+        """Hand one frame (after the injector) to the devices that consume it at ``now_us``."""
         frame_id = frame[0]
+        injector = self.injector
+        deaf = injector.deaf
         drives = self._drivers_by_frame_id.get(frame_id)
         if drives is not None:
             for driver in drives:
-                if not self.injector.hears(driver.name, frame):
+                if driver.name in deaf and not injector.hears(driver.name, frame):
                     continue
                 commanded = driver.on_frame(frame, self._codec, now_us)
-                self._flush(driver)
+                if driver.sends_raw_frames:
+                    self._flush(driver)
                 if commanded and self._realtime:
                     self._commanded.add(driver.name)
                     if len(self._commanded) == len(self.drivers):
@@ -492,27 +481,16 @@ class SimulatorNode:
         if values is None:
             return
         if frame_id == self._sync_id:
-            self._on_delivered_sync(frame)
+            self._on_delivered_sync(frame, now_us)
         elif frame_id == self._estop_id:
             for drive in self.drivers:
-                if self.injector.hears(drive.name, frame):
+                if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_estop(bool(values[self._estop_active_at]), now_us)
                     self._flush(drive)
         elif frame_id == self._heartbeat_id:
             for drive in self.drivers:
-                if self.injector.hears(drive.name, frame):
+                if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_heartbeat(now_us)
-
-    def advance_to(self, at: float) -> None:
-        """Lockstep: step the plant to clock time ``at`` (s) holding the torques the drives
-        apply now (zero-order hold); no step before the first Sync or backwards."""
-        if self._origin is None:
-            return
-        self._applied = self.applied_torques
-        dt = (at - self._origin) - self._time_s
-        if dt > 0.0:
-            self._plant.step(self._applied[0], self._applied[1], dt)
-            self._time_s += dt
 
     def _on_clock_sync(self) -> None:
         """Advance the simulated world to this Sync (see the module doc, step 1)."""
@@ -532,23 +510,33 @@ class SimulatorNode:
             owed = self._target_s - self._time_s
             if owed > REALTIME_CATCH_UP * period:
                 self._advance(owed)
-        else:
-            self.advance_to(wall)
+        else:  # lockstep: step to the clock's time holding the torques applied now
+            left, right = self.drivers
+            applied = self._applied = (left.applied_torque_nm, right.applied_torque_nm)
+            dt = (wall - self._origin) - self._time_s
+            if dt > 0.0:
+                self._plant.step(applied[0], applied[1], dt)
+                self._time_s += dt
         self._last_sync_wall = wall
         self._commanded.clear()
         self.syncs_seen += 1
         truth = self._truth_ahead if self._truth_ahead is not None else self._plant.truth()
         self._truth_ahead = None
         self._truth = truth
-        now_s = self.time
+        now_s = self._time_s
         cyclic = []
-        for encoder, angle in zip(self.encoders, truth.wheel_angle, strict=True):
-            cyclic.extend(encoder.advance(now_s, angle))
-        events = self.injector.on_sync(self.time_us)
-        now_us = self._device_now_us()
+        for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True):
+            due = output[0].advance(now_s, angle)
+            if due:
+                cyclic.append((output, due))
+        injector = self.injector
+        sim_us = round(now_s * 1e6)
+        events = injector.on_sync(sim_us)
+        now_us = self._device_now_us() if self._realtime else sim_us
         for driver in self.drivers:
             driver.update(now_us)
-            self._flush(driver)
+            if driver.sends_raw_frames:
+                self._flush(driver)
         for event in events:
             faulted = self._driver_by_name[event.node]
             faulted.inject_fault(event.fault, event.duration_s)
@@ -562,16 +550,18 @@ class SimulatorNode:
             (left.state_code, right.state_code),
             (left.fault_bits, right.fault_bits),
         )
-        for released in self.injector.due("rx"):
-            if self.injector.released(released, "rx", None):
-                self._deliver(released)
-        for released in self.injector.due("tx"):
-            if self.injector.released(released, "tx", self.injector.sender_of(released)):
-                self._send(released)
-        for babble in self.injector.babble():
-            self._send(babble)
-        for reading in cyclic:
-            self._transmit_reading(reading, f"encoder{reading.wheel}")
+        if not injector.idle:
+            for released in injector.due("rx"):
+                if injector.released(released, "rx", None):
+                    self._deliver(released, now_us)
+            for released in injector.due("tx"):
+                if injector.released(released, "tx", injector.sender_of(released)):
+                    self._send(released)
+            for babble in injector.babble():
+                self._send(babble)
+        for (encoder, encode), readings in cyclic:
+            for reading in readings:
+                self._emit(encode, reading, encoder.name)
 
     def _advance(self, step_s: float) -> None:
         """Real time: step the plant ``step_s`` s with the torques the drives apply now."""
@@ -588,30 +578,37 @@ class SimulatorNode:
         self._advance(ahead)
         self._truth_ahead = self._plant.truth()
 
-    def _on_delivered_sync(self, msg: Frame) -> None:
-        """The devices that hear this Sync sample and answer (module doc, step 2)."""
-        if self.settings.encoder.mode == "on_sync":
-            for encoder in self.encoders:
-                if self.injector.hears(encoder.name, msg):
-                    self._transmit_reading(encoder.sample(), encoder.name)
+    def _on_delivered_sync(self, msg: Frame, now_us: int) -> None:
+        """The devices that hear this Sync sample and answer at ``now_us`` (module doc, step
+        2)."""
+        injector = self.injector
+        deaf = injector.deaf
+        if self._sample_on_sync:
+            for encoder, encode in self._encoder_outputs:
+                name = encoder.name
+                if name not in deaf or injector.hears(name, msg):
+                    self._emit(encode, encoder.sample(), name)
         truth = self._truth
-        if truth is not None and self.injector.hears(self.localization.name, msg):
-            sample = self.localization.sample(truth)
-            self._transmit(POSE_FRAME, sample.pose, self.localization.name)
-            self._transmit(TWIST_FRAME, sample.twist, self.localization.name)
-        now_us = self._device_now_us()
-        for driver in self.drivers:
-            if self.injector.hears(driver.name, msg):
+        localization = self.localization
+        name = localization.name
+        if truth is not None and (name not in deaf or injector.hears(name, msg)):
+            pose, twist = localization.sample(truth)
+            self._emit(self._pose_encoder, pose, name)
+            self._emit(self._twist_encoder, twist, name)
+        for driver, encode in self._drive_outputs:
+            name = driver.name
+            if name not in deaf or injector.hears(name, msg):
                 driver.on_sync(now_us)
-                self._flush(driver)
-                if driver.status_frame is not None:
-                    self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+                if driver.sends_raw_frames:
+                    self._flush(driver)
+                if encode is not None:
+                    self._emit(encode, driver.status_values(), name)
 
     # ------------------------------------------------------------------ send
     def _send_statuses(self) -> None:
-        for driver in self.drivers:
-            if driver.status_frame is not None:
-                self._transmit(driver.status_frame, driver.status_signals(), driver.name)
+        for driver, encode in self._drive_outputs:
+            if encode is not None:
+                self._emit(encode, driver.status_values(), driver.name)
 
     def _flush(self, driver: EmulatedDrive) -> None:
         """Send the raw frames ``driver`` produced (CiA 402: SDO answers, TPDOs, heartbeats,
@@ -620,26 +617,21 @@ class SimulatorNode:
             for out in self.injector.outgoing(raw, driver.name):
                 self._send(out)
 
-    def _transmit(self, name: str, signals: dict[str, int | float], sender: str) -> None:
+    def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
+        """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
+        ``sender``; an encode error is counted, not raised."""
         try:
-            frame = self._codec.encode_signals(name, signals)
+            frame = encode(*values)
         except EncodeError as exc:
             self.encode_errors += 1
             self.last_error = str(exc)
             return
-        for out in self.injector.outgoing(frame, sender):
-            self._send(out)
-
-    def _transmit_reading(self, reading: EncoderReading, sender: str) -> None:
-        """One encoder sample as its WheelEncoder frame (positional encoder, no dict)."""
-        try:
-            frame = self._encoder_encoders[reading.frame_name](*reading.values())
-        except EncodeError as exc:
-            self.encode_errors += 1
-            self.last_error = str(exc)
-            return
-        for out in self.injector.outgoing(frame, sender):
-            self._send(out)
+        touched = self.injector.touched_tx
+        if frame[0] in touched or sender in touched:
+            for out in self.injector.outgoing(frame, sender):
+                self._send(out)
+        else:  # no fault can act on it now: what outgoing() would return
+            self._send(frame)
 
     def _send(self, frame: Frame) -> None:
         try:
@@ -648,4 +640,4 @@ class SimulatorNode:
             self.send_errors += 1
             self.last_error = str(exc)
             return
-        self.sent[self.injector.frame_name(frame)] += 1
+        self._sent_by_id[frame[0]] += 1

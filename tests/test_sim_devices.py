@@ -14,17 +14,27 @@ from hypothesis import strategies as st
 from firmware_py.config import ConfigError
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node
 from hal.codec import Codec
+from hal.packed import PackedCodec
 from sim_bus.devices.encoder_node import (
     COUNT_MODULUS,
+    ENCODER_FIELDS,
     TIMER_MODULUS,
     EncoderBoot,
     EncoderNode,
     EncoderNodeError,
 )
-from sim_bus.devices.localization import LocalizationNode, wrap_angle
+from sim_bus.devices.localization import (
+    NOISE_BLOCK_SAMPLES,
+    POSE_FIELDS,
+    TWIST_FIELDS,
+    LocalizationNode,
+    wrap_angle,
+)
 from sim_bus.devices.motor_driver import (
     AMBIENT_TEMPERATURE_C,
+    FAULT_SIGNALS,
     OVER_TEMPERATURE_C,
+    STATUS_FIELDS,
     DriveFault,
     DriverEmulationError,
     DriveState,
@@ -141,12 +151,13 @@ def test_encoder_cyclic_mode_samples_on_its_own_period_between_syncs():
     node = _node(settings, boot=EncoderBoot(0, 0))
     speed = 10.0  # rad/s
     node.boot(0.0, 0.0)
-    instants = node.advance(0.0, 0.0)
+    readings = list(node.advance(0.0, 0.0))
     for k in range(1, 11):
-        instants += node.advance(k * 0.002, speed * k * 0.002)
-    assert [round(r.time_s, 9) for r in instants] == [0.0, 0.005, 0.01, 0.015, 0.02]
-    for reading in instants:
-        assert reading.edge_count == math.floor(speed * reading.time_s / STEP_RAD)
+        readings += node.advance(k * 0.002, speed * k * 0.002)
+    instants = [0.0, 0.005, 0.01, 0.015, 0.02]  # its own period, not the Syncs' 2 ms
+    assert len(readings) == len(instants)
+    for reading, instant in zip(readings, instants, strict=True):
+        assert reading.edge_count == math.floor(speed * instant / STEP_RAD)
 
 
 def test_encoder_clock_drift_scales_the_node_timer():
@@ -335,6 +346,42 @@ def test_driver_status_encodes_with_the_codec():
     assert decoded.signals["Temperature"] == 35 and decoded.signals["BusVoltage"] == 48.0
 
 
+def test_driver_status_values_carry_every_latched_fault_bit_in_dbc_order():
+    """status_values() reads the fault bits as an int: each Fault* signal of the frame must be
+    its DriveFault's membership, for every fault the drive can latch."""
+    codec = PackedCodec.default()
+    receiver = PackedCodec.default()
+    positions = codec.signal_positions("DriverStatusL")
+    encode = codec.ordered_encoder("DriverStatusL", STATUS_FIELDS)
+    drive = _drive()
+    drive.on_command(_command(torque=1.0, timeout_ms=5), 0)
+    drive.on_rejected_command(1000)
+    drive.update(6000)  # command timeout with a rejected frame: two bits
+    drive.inject_fault("over_temperature", 1.0)
+    drive.inject_fault("over_current")
+    latched = drive.faults
+    assert bin(latched.value).count("1") == 4
+    values = receiver.decode(*encode(*drive.status_values()))
+    assert values is not None
+    for name, flag in FAULT_SIGNALS:
+        assert values[positions[name]] == int(flag in latched), name
+    assert values[positions["Temperature"]] == OVER_TEMPERATURE_C
+    assert drive.status_signals() == dict(zip(STATUS_FIELDS, drive.status_values(), strict=True))
+
+
+def test_device_payload_orders_are_the_dbc_payload_orders():
+    """The node encodes the devices' tuples with encoders reordered to these field lists; they
+    name exactly each frame's payload signals (no E2E signal, none missing)."""
+    codec = PackedCodec.default()
+    for frame, fields in (
+        ("WheelEncoder1", ENCODER_FIELDS),
+        ("LocalizationPose", POSE_FIELDS),
+        ("LocalizationTwist", TWIST_FIELDS),
+        ("DriverStatusR", STATUS_FIELDS),
+    ):
+        assert sorted(fields) == sorted(codec.frame(frame).payload_signals), frame
+
+
 # --------------------------------------------------------------------------------- localization
 def _ranges(codec: Codec):
     return {
@@ -353,10 +400,12 @@ def test_localization_reports_truth_wrapped_and_encodable():
     codec = Codec.default()
     node = LocalizationNode(LocalizationSettings(), np.random.default_rng(0), _ranges(codec))
     sample = node.sample(_truth(x=1.23456, y=-7.5, phi=3 * math.pi, vx=0.8, vy=-0.02, omega=0.1))
-    assert sample.pose["PositionX"] == 1.23456 and sample.pose["PoseValid"] == 1
-    assert sample.twist["Heading"] == pytest.approx(math.pi)
+    assert sample.pose.position_x == 1.23456 and sample.pose.pose_valid == 1
+    assert sample.twist.heading == pytest.approx(math.pi)
     receiver = Codec.default()
-    twist = receiver.decode(codec.encode("LocalizationTwist", sample.twist))
+    twist = receiver.decode(
+        codec.encode("LocalizationTwist", dict(zip(TWIST_FIELDS, sample.twist, strict=True)))
+    )
     assert twist is not None and twist.signals["VelocityY"] == pytest.approx(-0.02)
     assert wrap_angle(-math.pi) == math.pi and wrap_angle(-3.0) == -3.0
 
@@ -365,13 +414,13 @@ def test_localization_clips_to_the_dbc_range_instead_of_failing():
     codec = Codec.default()
     node = LocalizationNode(LocalizationSettings(), np.random.default_rng(0), _ranges(codec))
     sample = node.sample(_truth(x=2000.0, vx=-9.0, vy=3.0, omega=10.0))
-    assert sample.pose["PositionX"] == codec.signal("LocalizationPose", "PositionX").maximum
-    assert sample.twist["VelocityX"] == -4.096 and sample.twist["YawRate"] == 4.094
+    assert sample.pose.position_x == codec.signal("LocalizationPose", "PositionX").maximum
+    assert sample.twist.velocity_x == -4.096 and sample.twist.yaw_rate == 4.094
     assert node.clipped == 4
-    codec.encode("LocalizationPose", sample.pose)
-    codec.encode("LocalizationTwist", sample.twist)
+    codec.encode("LocalizationPose", dict(zip(POSE_FIELDS, sample.pose, strict=True)))
+    codec.encode("LocalizationTwist", dict(zip(TWIST_FIELDS, sample.twist, strict=True)))
     invalid = node.sample(_truth(x=math.nan))
-    assert invalid.pose["PoseValid"] == 0 and invalid.pose["PositionX"] == 0.0
+    assert invalid.pose.pose_valid == 0 and invalid.pose.position_x == 0.0
 
 
 def test_localization_noise_is_seeded_with_the_configured_spread():
@@ -379,11 +428,35 @@ def test_localization_noise_is_seeded_with_the_configured_spread():
     ranges = _ranges(Codec.default())
     first = LocalizationNode(settings, np.random.default_rng(3), ranges)
     again = LocalizationNode(settings, np.random.default_rng(3), ranges)
-    xs = [first.sample(_truth()).pose["PositionX"] for _ in range(2000)]
-    assert xs == [again.sample(_truth()).pose["PositionX"] for _ in range(2000)]
+    xs = [first.sample(_truth()).pose.position_x for _ in range(2000)]
+    assert xs == [again.sample(_truth()).pose.position_x for _ in range(2000)]
     assert 0.009 < float(np.std(xs)) < 0.011
-    vx = [first.sample(_truth(vx=0.5)).twist["VelocityX"] for _ in range(10)]
+    vx = [first.sample(_truth(vx=0.5)).twist.velocity_x for _ in range(10)]
     assert vx == [0.5] * 10  # velocity noise 0: exact
+
+
+def test_localization_noise_is_six_draws_per_sample_though_drawn_in_blocks():
+    """The node draws its normals a block at a time: the noise must be the numbers six draws
+    per sample would give, scaled the way the numpy product did, across block boundaries."""
+    settings = LocalizationSettings(
+        position_noise_m=0.01,
+        heading_noise_rad=0.002,
+        velocity_noise_m_s=0.03,
+        yaw_rate_noise_rad_s=0.004,
+    )
+    node = LocalizationNode(settings, np.random.default_rng([4, 2]), _ranges(Codec.default()))
+    reference = np.random.default_rng([4, 2])
+    sigma = np.array([0.01, 0.01, 0.002, 0.03, 0.03, 0.004])
+    truth = _truth(x=1.0, y=-2.0, phi=0.3, vx=0.5, vy=0.01, omega=0.2)
+    for _ in range(NOISE_BLOCK_SAMPLES + 3):
+        noise = reference.standard_normal(6) * sigma
+        sample = node.sample(truth)
+        assert sample.pose.position_x == truth.x + float(noise[0])
+        assert sample.pose.position_y == truth.y + float(noise[1])
+        assert sample.twist.heading == wrap_angle(truth.phi + float(noise[2]))
+        assert sample.twist.velocity_x == truth.vx + float(noise[3])
+        assert sample.twist.velocity_y == truth.vy + float(noise[4])
+        assert sample.twist.yaw_rate == truth.omega + float(noise[5])
 
 
 # --------------------------------------------------------------------------------- settings
