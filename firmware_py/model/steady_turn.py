@@ -22,6 +22,7 @@ Pure: static normal loads, the ground model given (a surface preset is mapped on
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -94,19 +95,71 @@ class SteadyTurnModel:
         loads = np.asarray(params.normal_loads())
         self._driven = [w - 1 for w in DRIVEN_WHEELS]
         self._grip = params.ground.lateral_friction_coefficient * loads[self._driven]
+        # the residual nᵀ(C*η + D*(η)) folded onto plain floats (see :meth:`_lateral_residual`)
+        g_body = self.model.g_body
+        lateral = g_body[1, :][None, :] + np.asarray(params.wheel_x)[:, None] * g_body[2, :]
+        spin = g_body[3:7, :]
+        ground = params.ground
+        self._coriolis_along_null = tuple((self._null @ self.model.c_unit).tolist())
+        self._lateral_rows = tuple(map(tuple, lateral.tolist()))
+        self._lateral_along_null = tuple((lateral @ self._null).tolist())
+        self._spin_rows = tuple(map(tuple, spin.tolist()))
+        self._spin_along_null = tuple((spin @ self._null).tolist())
+        self._friction = tuple((ground.lateral_friction_coefficient * loads).tolist())  # μ·N, N
+        self._rolling = tuple((ground.rolling_resistance * loads * params.wheel_radius).tolist())
+        self._viscous = ground.lateral_viscous  # c_v, N·s/m
+        self._inv_smoothing = 1.0 / ground.smoothing_velocity  # 1/v_s, s/m
 
     def _generalized_load(self, eta: Vector) -> Vector:
         return self.model.coriolis(eta) @ eta + self.model.resistance(eta)
+
+    def _lateral_residual(self, eta1: float, eta2: float) -> Callable[[float], float]:
+        """η3 ↦ nᵀ(C*(η)η + D*(η)) at η = (η1, η2, η3) (N·m), on plain floats.
+
+        The same law as :meth:`_generalized_load` projected on the null vector n, with every
+        term that does not depend on η3 computed once: C*η = r·η2·C₁η gives
+        r·η2·(nᵀC₁)·η; the lateral contact velocities are v_i = L_i·η (m/s) and D* adds
+        Σ (L·n)_i·(μN_i·tanh(v_i/v_s) + c_v·v_i) and the rolling terms
+        Σ (S·n)_i·c_rr·N_i·r·tanh(r·s_i/v_s) with s_i = S_i·η the wheel spins (rad/s).
+        Equal to the matrix form up to rounding (the bisection's midpoints see the same signs
+        except within rounding of the root).
+        """
+        r, inv_vs, viscous = self.params.wheel_radius, self._inv_smoothing, self._viscous
+        c0, c1, c2 = self._coriolis_along_null
+        yaw = r * eta2
+        coriolis_base, coriolis_slope = yaw * (c0 * eta1 + c1 * eta2), yaw * c2
+        lateral = [
+            (w * mu_n, w * viscous, row[0] * eta1 + row[1] * eta2, row[2])
+            for w, mu_n, row in zip(
+                self._lateral_along_null, self._friction, self._lateral_rows, strict=True
+            )
+            if w != 0.0
+        ]
+        rolling = [
+            (w * arm, row[0] * eta1 + row[1] * eta2, row[2])
+            for w, arm, row in zip(
+                self._spin_along_null, self._rolling, self._spin_rows, strict=True
+            )
+            if w != 0.0 and arm != 0.0
+        ]
+        tanh, spin_gain = math.tanh, r * inv_vs
+
+        def residual(eta3: float) -> float:
+            total = coriolis_base + coriolis_slope * eta3
+            for friction, damping, base, slope in lateral:
+                v = base + slope * eta3
+                total += friction * tanh(v * inv_vs) + damping * v
+            for arm, base, slope in rolling:
+                total += arm * tanh(spin_gain * (base + slope * eta3))
+            return total
+
+        return residual
 
     def turn(self, speed: float, yaw_rate: float) -> SteadyTurn:
         """The steady turn at (v, ω) and whether the driven wheels can hold it."""
         r = self.params.wheel_radius
         eta = np.array((speed / r, yaw_rate / r, 0.0))
-
-        def residual(eta3: float) -> float:
-            eta[2] = eta3
-            return float(self._null @ self._generalized_load(eta))
-
+        residual = self._lateral_residual(speed / r, yaw_rate / r)
         low, high = -LATERAL_SLIP_BRACKET, LATERAL_SLIP_BRACKET
         f_low, f_high = residual(low), residual(high)
         if f_low * f_high > 0.0:
