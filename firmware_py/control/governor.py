@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 from firmware_py.control.corner_lookahead import BRAKING_SHARE, CornerLookahead, turn_limit_table
 from firmware_py.model.parameters import PlatformParameters
-from firmware_py.trajectory.base import Trajectory, TrajectorySample
+from firmware_py.trajectory.base import Trajectory, TrajectorySample, new_sample
 
 
 class GovernorSettingsError(ValueError):
@@ -114,15 +114,16 @@ def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) 
 
 
 def _chain_rule(p: TrajectorySample, s_dot: float, s_ddot: float) -> TrajectorySample:
-    return TrajectorySample(
-        t=p.t,
-        x=p.x,
-        y=p.y,
-        phi=p.phi,
-        v=s_dot * p.v,
-        omega=s_dot * p.omega,
-        v_dot=s_ddot * p.v + s_dot * s_dot * p.v_dot,
-        omega_dot=s_ddot * p.omega + s_dot * s_dot * p.omega_dot,
+    v, omega, s_dot_sq = p.v, p.omega, s_dot * s_dot
+    return new_sample(
+        p.t,
+        p.x,
+        p.y,
+        p.phi,
+        s_dot * v,
+        s_dot * omega,
+        s_ddot * v + s_dot_sq * p.v_dot,
+        s_ddot * omega + s_dot_sq * p.omega_dot,
     )
 
 
@@ -198,9 +199,17 @@ class SpeedGovernor:
             if settings.corner_yaw_acceleration > 0.0
             else None
         )
-        # the path sample desired() took (trajectory, s, φ, ω): advance() of the same tick
+        # what desired() found (trajectory, path state, the path's φ and ω at s, the heading
+        # offset with a jump absorbed): advance() of the same tick on the same path state
         # reuses it instead of sampling the path again (a memo; it changes no result)
-        self._seen: tuple[Trajectory, float, float, float] | None = None
+        self._seen: tuple[Trajectory, PathState, float, float, float] | None = None
+        # the settings advance() reads every tick, hoisted (rates 1/s, ratios -)
+        self._acceleration = settings.acceleration
+        self._deceleration = settings.deceleration
+        self._min_ratio = settings.min_ratio
+        self._target_usage = settings.target_usage
+        self._gain = settings.gain
+        self._heading_tolerance = settings.heading_tolerance
 
     def initial(self) -> PathState:
         return PathState()
@@ -221,19 +230,19 @@ class SpeedGovernor:
         sample = _chain_rule(p, s_dot, s_ddot)
         if self.heading_shaper is None:
             return sample
-        self._seen = (trajectory, path.s, p.phi, p.omega)
         offset = _absorb_jump(path, p.phi, p.omega)
+        self._seen = (trajectory, path, p.phi, p.omega, offset)
         if offset == 0.0 and path.heading_rate == 0.0:
             return sample
-        return TrajectorySample(
-            t=sample.t,
-            x=sample.x,
-            y=sample.y,
-            phi=math.remainder(sample.phi + offset, 2.0 * math.pi),
-            v=sample.v,
-            omega=sample.omega + path.heading_rate,
-            v_dot=sample.v_dot,
-            omega_dot=sample.omega_dot + path.heading_accel,
+        return new_sample(
+            sample.t,
+            sample.x,
+            sample.y,
+            math.remainder(sample.phi + offset, 2.0 * math.pi),
+            sample.v,
+            sample.omega + path.heading_rate,
+            sample.v_dot,
+            sample.omega_dot + path.heading_accel,
         )
 
     def advance(
@@ -251,45 +260,40 @@ class SpeedGovernor:
         ``trajectory``: the path, for the look-ahead's cap (None: no look-ahead this tick);
         ``scale``: the second path-speed ratio of :meth:`desired` (s advances at scale·ṡ).
         """
-        cfg = self.settings
-        shaping = self.heading_shaper is not None and trajectory is not None
+        dt = self.dt
+        shaper = self.heading_shaper if trajectory is not None else None
         offset, phi, omega = path.heading_offset, math.nan, 0.0
-        if shaping:
-            assert trajectory is not None
-            phi, omega = self._path_heading(trajectory, path.s)
-            offset = _absorb_jump(path, phi, omega)
+        if shaper is not None:
+            seen = self._seen
+            if seen is not None and seen[0] is trajectory and seen[1] is path:
+                _, _, phi, omega, offset = seen
+            else:
+                assert trajectory is not None
+                p = trajectory.sample(max(0.0, path.s))
+                phi, omega = p.phi, p.omega
+                offset = _absorb_jump(path, phi, omega)
         if trajectory is not None and self.lookahead is not None:
             ratio_cap = min(ratio_cap, self.lookahead.ratio_cap(trajectory, path.s))
-        rho = usage if math.isfinite(usage) else 1.0
-        if cfg.heading_tolerance > 0.0 and offset != 0.0:
-            rho = max(rho, abs(offset) / cfg.heading_tolerance)
-        ceiling = min(1.0, max(cfg.min_ratio, ratio_cap))
-        rate = min(cfg.acceleration, max(-cfg.deceleration, cfg.gain * (cfg.target_usage - rho)))
-        s_dot = path.s_dot + rate * self.dt
+        finite_usage = usage if math.isfinite(usage) else 1.0
+        rho = finite_usage
+        if self._heading_tolerance > 0.0 and offset != 0.0:
+            rho = max(rho, abs(offset) / self._heading_tolerance)
+        min_ratio, deceleration, old_s_dot = self._min_ratio, self._deceleration, path.s_dot
+        ceiling = min(1.0, max(min_ratio, ratio_cap))
+        rate = min(self._acceleration, max(-deceleration, self._gain * (self._target_usage - rho)))
+        s_dot = old_s_dot + rate * dt
         if s_dot > ceiling:
-            s_dot = max(ceiling, path.s_dot - cfg.deceleration * self.dt)
-        s_dot = min(1.0, max(cfg.min_ratio, s_dot))
-        s_ddot = (s_dot - path.s_dot) / self.dt
-        s_next = path.s + 0.5 * (path.s_dot + s_dot) * self.dt * scale
-        if not shaping:
+            s_dot = max(ceiling, old_s_dot - deceleration * dt)
+        s_dot = min(1.0, max(min_ratio, s_dot))
+        s_ddot = (s_dot - old_s_dot) / dt
+        s_next = path.s + 0.5 * (old_s_dot + s_dot) * dt * scale
+        if shaper is None:
             return PathState(s_next, s_dot, s_ddot)
-        shaper = self.heading_shaper
-        assert shaper is not None
-        turn_usage = usage if math.isfinite(usage) else 1.0
-        q_rate = cfg.gain * (cfg.target_usage - turn_usage)
+        q_rate = self._gain * (self._target_usage - finite_usage)
         q_rate = min(TURN_RATIO_RATE, max(-TURN_RATIO_RATE, q_rate))
-        q = min(1.0, max(0.0, path.turn_ratio + q_rate * self.dt))
-        offset, turn, turn_accel = shaper.step(offset, path.heading_rate, self.dt, q)
+        q = min(1.0, max(0.0, path.turn_ratio + q_rate * dt))
+        offset, turn, turn_accel = shaper.step(offset, path.heading_rate, dt, q)
         return PathState(s_next, s_dot, s_ddot, offset, turn, turn_accel, q, phi, omega, path.s)
-
-    def _path_heading(self, trajectory: Trajectory, s: float) -> tuple[float, float]:
-        """The path's heading (rad) and yaw rate (rad per s of path time) at ``s``: from the
-        sample :meth:`desired` took this tick, or sampled."""
-        seen = self._seen
-        if seen is not None and seen[0] is trajectory and seen[1] == s:
-            return seen[2], seen[3]
-        p = trajectory.sample(max(0.0, s))
-        return p.phi, p.omega
 
 
 def _absorb_jump(path: PathState, phi: float, omega: float) -> float:

@@ -36,10 +36,16 @@ next deadline (one frame's handling, at worst, must not make the tick late)."""
 _isfinite = math.isfinite
 
 
-def _all_finite(values: np.ndarray) -> bool:
-    """True if every element of the float array ``values`` is finite (no NaN, no ±inf); on
-    plain floats, for the few elements of a tick's vectors numpy's isfinite + all costs more."""
-    return all(map(_isfinite, np.asarray(values).ravel().tolist()))
+_ndarray = np.ndarray
+_READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attributes cost ~0.1 µs
+_ZERO_TORQUE = (0.0, 0.0)
+
+
+def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
+    """True if every element of the float array (or tuple of floats) ``values`` is finite (no
+    NaN, no ±inf); on plain floats, for the few elements of a tick's vectors numpy's isfinite +
+    all costs more."""
+    return all(map(_isfinite, values.ravel().tolist() if type(values) is _ndarray else values))
 
 
 class LoopIO(Protocol):
@@ -106,7 +112,7 @@ class TickStats:
         return self.recent()[:, self.FIELDS.index(name)]
 
 
-@dataclass
+@dataclass(slots=True)
 class TickResult:
     """What one tick did (for simulation records and tests)."""
 
@@ -174,6 +180,8 @@ class FirmwareLoop:
     _frames_in_mark: int = 0  # frame counters at the end of the previous tick
     _frames_out_mark: int = 0
     _last_heartbeat: float = -math.inf
+    _plan_of: LoopSettings | None = None  # the settings _plan was derived from
+    _plan: tuple[bool, float, Clock | None, int, float] = (False, 0.0, None, 0, 0.0)
 
     @property
     def path_speed_ratio(self) -> float:
@@ -218,10 +226,27 @@ class FirmwareLoop:
             else:
                 self.stats.consecutive_misses = 0
             self._next_deadline = nxt
-            if self.supervisor.state is State.SAFE:
+            if self.supervisor.state is _SAFE:
                 return
 
     # -- one tick -----------------------------------------------------------------------------
+    def _tick_plan(self) -> tuple[bool, float, Clock | None, int, float]:
+        """What :meth:`tick` reads of :attr:`settings` every tick, derived once per settings
+        object (a harness may replace it): previous-cycle measurement, collect timeout (s),
+        the clock to poll while collecting (None: block), Sync.CyclePeriod (µs) and the
+        heartbeat period less its tolerance (s)."""
+        settings = self.settings
+        if self._plan_of is not settings:
+            self._plan_of = settings
+            self._plan = (
+                settings.measurement == "previous_cycle",
+                settings.collect_timeout_s,
+                self.clock if settings.collect_poll else None,
+                round(settings.period * 1e6),
+                settings.heartbeat_period_s - 1e-9,
+            )
+        return self._plan
+
     def tick(self, now: float, lateness: float = 0.0) -> TickResult:
         """One control period at ``now`` (s, loop clock; ``lateness`` s after its deadline).
 
@@ -231,10 +256,10 @@ class FirmwareLoop:
         rest first thing here — so the plant's round trip is not inside the tick, at the price of
         one period of measurement delay.
         """
-        io = self.io
+        io, sup, stats = self.io, self.supervisor, self.stats
+        previous_cycle, collect_timeout, poll_clock, cycle_us, heartbeat_s = self._tick_plan()
         k = self.tick_index
-        self.tick_index += 1
-        previous_cycle = self.settings.measurement == "previous_cycle"
+        self.tick_index = k + 1
         if previous_cycle:
             io.receive(now)
         io.begin_cycle(now)
@@ -243,48 +268,43 @@ class FirmwareLoop:
             {
                 "SyncCounter": k % SYNC_COUNTER_MODULUS,
                 "ControllerTime": int(now * 1e6) % CONTROLLER_TIME_MODULUS,
-                "CyclePeriod": round(self.settings.period * 1e6),
+                "CyclePeriod": cycle_us,
             },
         )
-        self.stats.record_sync(now)
+        stats.record_sync(now)
         if not previous_cycle:
-            io.receive(
-                now,
-                timeout=self.settings.collect_timeout_s,
-                poll_clock=self.clock if self.settings.collect_poll else None,
-            )
+            io.receive(now, timeout=collect_timeout, poll_clock=poll_clock)
         measurement = io.measurement(now)
         pose = measurement.pose
-        measured_finite = (
+        misses = stats.consecutive_misses
+        non_finite = sup.state is _RUNNING and not (
             _all_finite(measurement.body_velocity)
             and _isfinite(pose.x)
             and _isfinite(pose.y)
             and _isfinite(pose.phi)
         )
-        sup = self.supervisor
-        misses = self.stats.consecutive_misses
-        non_finite = sup.state is State.RUNNING and not measured_finite
         state = sup.update(io.health(now, misses, non_finite=non_finite))
         output: ControlOutput | None = None
         desired: TrajectorySample | None = None
-        torque = (0.0, 0.0)
-        if state is State.RUNNING:
+        torque = _ZERO_TORQUE
+        if state is _RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
-            governor = self.controller.governor
-            if governor is not None and not getattr(self.trajectory, "retimable", True):
+            trajectory, controller = self.trajectory, self.controller
+            governor = controller.governor
+            if governor is not None and not getattr(trajectory, "retimable", True):
                 governor = None  # motion commands (a mission path governs itself: GovernedPath)
             if governor is None:
-                desired = self.trajectory.sample(now - self.run_started_at)
+                desired = trajectory.sample(now - self.run_started_at)
             else:
-                desired = governor.desired(self.trajectory, self._path)
-            new_state, output = self.controller.step(self._controller_state, measurement, desired)
-            command = (float(output.torque[0]), float(output.torque[1]))
+                desired = governor.desired(trajectory, self._path)
+            new_state, output = controller.step(self._controller_state, measurement, desired)
+            command = tuple(output.torque.tolist())
             if _isfinite(command[0]) and _isfinite(command[1]) and _all_finite(output.factitious):
                 self._controller_state = new_state
                 if governor is not None:
                     self._path = governor.advance(
-                        self._path, output.limit_usage, trajectory=self.trajectory
+                        self._path, output.limit_usage, trajectory=trajectory
                     )
                 torque = command
                 io.command(torque, now, enable=True)
@@ -293,17 +313,17 @@ class FirmwareLoop:
                 io.command(None, now, enable=False)
                 state = sup.state
         else:
-            io.command(None, now, enable=state is State.READY)
+            io.command(None, now, enable=state is _READY)
         if self.tick_hook is not None:
             try:
                 self.tick_hook(now, state, measurement, output)
             except Exception as exc:  # a defect in the hook must not end the loop: FAULT
                 sup.fault(now, FaultReason.TICK_HOOK_ERROR, hook_failure(self.tick_hook, exc))
-                if state in (State.RUNNING, State.READY):  # torque or Enable already went out
+                if state in (_RUNNING, _READY):  # torque or Enable already went out
                     io.command(None, now, enable=False)
-                torque = (0.0, 0.0)
+                torque = _ZERO_TORQUE
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
-        if scheduled - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
+        if scheduled - self._last_heartbeat >= heartbeat_s:
             self._last_heartbeat = scheduled
             io.send_frame(
                 "ControllerHeartbeat",
@@ -315,21 +335,24 @@ class FirmwareLoop:
                 },
             )
         end = self.clock.now()
-        latency = end - io.last_encoder_time if io.last_encoder_time is not None else math.nan
-        self.stats.max_lateness = max(self.stats.max_lateness, lateness)
-        self.stats.max_tick = max(self.stats.max_tick, end - now)
-        self.stats.record(
+        encoder_time = io.last_encoder_time
+        frames_in, frames_out = io.frames_in, io.frames_out
+        if lateness > stats.max_lateness:
+            stats.max_lateness = lateness
+        if end - now > stats.max_tick:
+            stats.max_tick = end - now
+        stats.record(
             (
                 now,
                 lateness,
                 end - now,
-                io.frames_in - self._frames_in_mark,
-                io.frames_out - self._frames_out_mark,
-                latency,
+                frames_in - self._frames_in_mark,
+                frames_out - self._frames_out_mark,
+                end - encoder_time if encoder_time is not None else math.nan,
                 float(sup.state),
             )
         )
-        self._frames_in_mark, self._frames_out_mark = io.frames_in, io.frames_out
+        self._frames_in_mark, self._frames_out_mark = frames_in, frames_out
         result = TickResult(now, sup.state, torque, output, desired)
         if self.observer is not None:
             self.observer(result)

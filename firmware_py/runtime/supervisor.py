@@ -50,6 +50,9 @@ class State(enum.IntEnum):
     SAFE = 5
 
 
+_INIT, _READY, _RUNNING, _FAULT, _ESTOP, _SAFE = State  # an enum attribute costs ~0.1 µs
+
+
 class FaultReason(enum.IntEnum):
     """Why the supervisor left RUNNING; the values are ControllerHeartbeat.FaultReason's table
     in config/ssmp.dbc (``DBC_NAMES`` gives the DBC's name of each)."""
@@ -241,26 +244,26 @@ class Supervisor:
 
     @property
     def torque_allowed(self) -> bool:
-        return self.state is State.RUNNING
+        return self.state is _RUNNING
 
     def start(self) -> None:
         """Ask to go RUNNING as soon as READY (the drivers have been enabled)."""
         self._start_requested = True
 
     def request_stop(self, now: float, why: str = "stop requested") -> None:
-        self._go(now, State.SAFE, FaultReason.STOP_REQUESTED, why)
+        self._go(now, _SAFE, FaultReason.STOP_REQUESTED, why)
 
     def fault(self, now: float, reason: FaultReason, detail: str) -> None:
         """FAULT ``reason`` from outside the health checks (at ``now``, s): the loop's own
         machinery failed (an exception in its tick hook). A latched FAULT or ESTOP keeps its
         first reason and SAFE stays SAFE; from INIT, READY or RUNNING it is FAULT at once."""
-        if self.state in (State.INIT, State.READY, State.RUNNING):
-            self._go(now, State.FAULT, reason, detail)
+        if self.state in (_INIT, _READY, _RUNNING):
+            self._go(now, _FAULT, reason, detail)
 
     def reset(self, now: float) -> bool:
         """Leave FAULT/ESTOP for INIT (an ESTOP only once released). True if it reset."""
-        if self.state in (State.FAULT, State.ESTOP):
-            self._go(now, State.INIT, FaultReason.NONE, "reset")
+        if self.state in (_FAULT, _ESTOP):
+            self._go(now, _INIT, FaultReason.NONE, "reset")
             self._init_since = now
             self._rejections.clear()
             self._invalid_since.clear()
@@ -274,17 +277,17 @@ class Supervisor:
         # FAULT are not reported again after the reset, new ones are
         self._foreign_new = h.foreign_frames - self._foreign_seen
         self._foreign_seen = h.foreign_frames
-        if self.state is State.SAFE:
+        if self.state is _SAFE:
             return self.state
         if h.estop_active:
-            if self.state is not State.ESTOP:
-                self._go(h.now, State.ESTOP, FaultReason.ESTOP, "E-stop frame active")
+            if self.state is not _ESTOP:
+                self._go(h.now, _ESTOP, FaultReason.ESTOP, "E-stop frame active")
             return self.state
         if h.estop_age is not None:
             self._estop_heard = True
             timed_out = h.estop_age > self.limits.estop_timeout_s
             if timed_out or self._drives_stopped_on_estop(h):
-                if self.state is not State.ESTOP:
+                if self.state is not _ESTOP:
                     silent = f"E-stop node silent for {h.estop_age * 1e3:.0f} ms"
                     timeout_ms = f"{self.limits.estop_timeout_s * 1e3:.0f} ms"
                     detail = (
@@ -293,32 +296,32 @@ class Supervisor:
                         else f"{silent} (of {timeout_ms}) and a drive stopped: the drives "
                         "apply the E-stop timeout on their own timer"
                     )
-                    self._go(h.now, State.ESTOP, FaultReason.ESTOP_SILENT, detail)
+                    self._go(h.now, _ESTOP, FaultReason.ESTOP_SILENT, detail)
                 return self.state
-        if self.state in (State.FAULT, State.ESTOP):
+        if self.state in (_FAULT, _ESTOP):
             return self.state
         if self._init_since is None:
             self._init_since = h.now
         fault = self._fault(h)
-        if self.state is State.INIT:
+        if self.state is _INIT:
             if fault is not None and fault[0] in _IMMEDIATE_IN_INIT:
-                self._go(h.now, State.FAULT, fault[0], fault[1])
+                self._go(h.now, _FAULT, fault[0], fault[1])
             elif fault is None and self._inputs_present(h):
-                self._go(h.now, State.READY, FaultReason.NONE, "inputs fresh")
+                self._go(h.now, _READY, FaultReason.NONE, "inputs fresh")
             elif h.now - self._init_since > self.limits.startup_timeout_s:
                 why = fault[1] if fault else "not every input has been heard"
-                self._go(h.now, State.FAULT, FaultReason.STARTUP_TIMEOUT, why)
+                self._go(h.now, _FAULT, FaultReason.STARTUP_TIMEOUT, why)
             return self.state
         if fault is not None:
-            self._go(h.now, State.FAULT, fault[0], fault[1])
+            self._go(h.now, _FAULT, fault[0], fault[1])
             return self.state
-        if self.state is State.RUNNING and any(h.driver_disabled):
+        if self.state is _RUNNING and any(h.driver_disabled):
             side = "left" if h.driver_disabled[0] else "right"
             detail = f"{side} drive not enabled while RUNNING (it disabled itself)"
-            self._go(h.now, State.FAULT, FaultReason.DRIVER_DISABLED, detail)
+            self._go(h.now, _FAULT, FaultReason.DRIVER_DISABLED, detail)
             return self.state
-        if self.state is State.READY and self._start_requested and all(h.driver_enabled):
-            self._go(h.now, State.RUNNING, FaultReason.NONE, "drivers enabled")
+        if self.state is _READY and self._start_requested and all(h.driver_enabled):
+            self._go(h.now, _RUNNING, FaultReason.NONE, "drivers enabled")
         return self.state
 
     # -- checks -------------------------------------------------------------------------------
@@ -380,9 +383,12 @@ class Supervisor:
 
     def _encoder_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         lim = self.limits
-        for wheel, age in enumerate(h.encoder_age, start=1):
-            if age is not None and age > lim.encoder_timeout_s:
-                return FaultReason.ENCODER_SILENT, f"encoder {wheel} silent for {age * 1e3:.1f} ms"
+        ages = h.encoder_age
+        if None in ages or not max(ages) <= lim.encoder_timeout_s:  # else none is silent
+            for wheel, age in enumerate(ages, start=1):
+                if age is not None and age > lim.encoder_timeout_s:
+                    detail = f"encoder {wheel} silent for {age * 1e3:.1f} ms"
+                    return FaultReason.ENCODER_SILENT, detail
         since = self._invalid_since
         if all(h.encoder_valid):  # the common tick: no invalid wheel, no window to keep
             if since:
@@ -393,7 +399,7 @@ class Supervisor:
             lasted = _held_for(since, wheel, not valid, h.now)
             if lasted is None:
                 continue
-            if found is None and self.state is State.RUNNING and lasted > lim.encoder_timeout_s:
+            if found is None and self.state is _RUNNING and lasted > lim.encoder_timeout_s:
                 found = self._invalid_reason(h, wheel, lasted)
         if found is not None:
             return found
@@ -420,12 +426,13 @@ class Supervisor:
         return FaultReason.ENCODER_FAULT, detail
 
     def _spin_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        if h.wheel_slip is None or self.state is not State.RUNNING:
+        if h.wheel_slip is None or self.state is not _RUNNING:
             self._spin_since.clear()
             return None
         lim = self.limits
         limit = lim.spin_slip_m_s
-        if max(map(abs, h.wheel_slip), default=0.0) <= limit:  # the common tick: none spins
+        slips = h.wheel_slip
+        if not slips or (max(slips) <= limit and min(slips) >= -limit):  # the common tick
             if self._spin_since:
                 self._spin_since.clear()
             return None
@@ -447,12 +454,16 @@ class Supervisor:
         return None
 
     def _driver_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        for side, age in zip(("left", "right"), h.driver_age, strict=True):
-            if age is not None and age > self.limits.driver_timeout_s:
+        timeout = self.limits.driver_timeout_s
+        (left_age, right_age), (left_fault, right_fault) = h.driver_age, h.driver_fault
+        for side, age in (("left", left_age), ("right", right_age)):
+            if age is not None and age > timeout:
                 return FaultReason.DRIVER_SILENT, f"{side} driver silent for {age * 1e3:.1f} ms"
-        for side, faulted in zip(("left", "right"), h.driver_fault, strict=True):
-            if faulted:
-                return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
+        if left_fault or right_fault:
+            return (
+                FaultReason.DRIVER_FAULT,
+                f"{'left' if left_fault else 'right'} driver reports FAULT",
+            )
         if h.driver_error is not None:
             return FaultReason.DRIVER_FAULT, h.driver_error
         return None
