@@ -24,7 +24,10 @@ CHUNK_ROWS = 8192  # rows per preallocated chunk (~1.0 MB at the 16 columns of S
 
 def _floats(values: Any) -> list[float]:
     """The elements of a vector (array, tuple or list) as Python floats: numpy's own
-    ``tolist`` instead of one numpy scalar object per element."""
+    ``tolist`` instead of one numpy scalar object per element (a 1-D float array, what the
+    controllers give, straight away)."""
+    if type(values) is np.ndarray and values.ndim == 1 and values.dtype == np.float64:
+        return values.tolist()
     return np.asarray(values, dtype=np.float64).ravel().tolist()
 
 
@@ -65,17 +68,17 @@ class RunRecorder:
             raise ValueError(
                 f"factitious: {len(factitious)} values, the first row had {self._extra_dim}"
             )
-        if self._row == self._chunk_rows:
+        row = self._row
+        if row == self._chunk_rows:
             width = _width(self._extra_dim)
             self._chunks.append(np.empty((self._chunk_rows, width), dtype=np.float64))
-            self._row = 0
-        x, y, phi = truth.x, truth.y, truth.phi
+            row = 0
         slip = out.lateral_slip_estimate
-        self._chunks[-1][self._row] = (
+        self._chunks[-1][row] = (
             t,
-            x,
-            y,
-            phi,
+            truth.x,
+            truth.y,
+            truth.phi,
             desired.x,
             desired.y,
             desired.phi,
@@ -88,7 +91,7 @@ class RunRecorder:
             desired.t,
             self._wheel_slip(truth),
         )
-        self._row += 1
+        self._row = row + 1
         self._count += 1
 
     def _wheel_slip(self, truth: Any) -> float:

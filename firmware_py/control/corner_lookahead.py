@@ -192,7 +192,8 @@ class CornerLookahead:
         if trajectory is not self._owner or s < self._last_s or first > self._scanned:
             self._restart(trajectory, first)
         self._last_s = s
-        self._scan_to(trajectory, last)
+        if last > self._scanned:
+            self._scan_to(trajectory, last)
         window, limited = self._window, self._limited
         while window[0][0] < first:
             window.popleft()

@@ -66,13 +66,14 @@ class Circle:
         t = check_sample_time(type(self).__name__, t)
         yaw_rate = self.direction * self.angular_rate
         polar = self.start_angle + math.fmod(yaw_rate * t, math.tau)
-        return new_sample(
-            t=t,
-            x=self.centre[0] + self.radius * math.cos(polar),
-            y=self.centre[1] + self.radius * math.sin(polar),
-            phi=wrap_angle(polar + self.direction * math.pi / 2.0),
-            v=self.radius * self.angular_rate,
-            omega=yaw_rate,
-            v_dot=0.0,
-            omega_dot=0.0,
+        radius, (centre_x, centre_y) = self.radius, self.centre
+        return new_sample(  # t, x, y, phi, v, omega, v_dot, omega_dot
+            t,
+            centre_x + radius * math.cos(polar),
+            centre_y + radius * math.sin(polar),
+            wrap_angle(polar + self.direction * math.pi / 2.0),
+            radius * self.angular_rate,
+            yaw_rate,
+            0.0,
+            0.0,
         )

@@ -60,13 +60,14 @@ class RampedStart:
         t = check_sample_time("RampedStart", t)
         s, rate, accel = self.progress(t)
         b = self.base.sample(s)
-        return new_sample(
-            t=t,
-            x=b.x,
-            y=b.y,
-            phi=b.phi,
-            v=b.v * rate,
-            omega=b.omega * rate,
-            v_dot=b.v_dot * rate * rate + b.v * accel,
-            omega_dot=b.omega_dot * rate * rate + b.omega * accel,
+        v, omega = b.v, b.omega
+        return new_sample(  # t, x, y, phi, v, omega, v_dot, omega_dot
+            t,
+            b.x,
+            b.y,
+            b.phi,
+            v * rate,
+            omega * rate,
+            b.v_dot * rate * rate + v * accel,
+            b.omega_dot * rate * rate + omega * accel,
         )
