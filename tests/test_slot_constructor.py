@@ -40,3 +40,23 @@ def test_inherited_slots_are_stored_through_their_descriptors():
     assert make(a=3.0, b=4.0) == _Derived(3.0, 4.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         built.a = 0.0  # type: ignore[misc]
+
+
+def test_the_ios_health_constructor_builds_the_dataclass_with_its_defaults():
+    from firmware_py.runtime.supervisor import Health, new_health
+
+    fields = dict(
+        now=1.0,
+        encoder_age=(0.001,) * 4,
+        encoder_valid=(True,) * 4,
+        localization_age=0.002,
+        driver_age=(0.003, None),
+        driver_fault=(False, True),
+        driver_enabled=(True, False),
+        rejected_frames=3,
+        consecutive_misses=1,
+        bus_error="bus off",
+    )
+    built = new_health(**fields)
+    assert type(built) is Health and built == Health(**fields)
+    assert built.wheel_slip is None and built.commanded_torque == (0.0, 0.0)

@@ -27,7 +27,7 @@ from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.runtime.encoder_condition import WheelObservation, wheel_slips
-from firmware_py.runtime.supervisor import Health
+from firmware_py.runtime.supervisor import Health, new_health
 from firmware_py.runtime.tick_safety import TickSafety
 from hal.clock import Clock
 from hal.codec import DecodedFrame
@@ -453,7 +453,7 @@ class FirmwareIO:
             conditions, gaps, slips = self._encoder_views(safety, readings, now)
             foreign_frames, foreign_frame = safety.foreign.count, safety.foreign.latest
             reset_failure = safety.fault_reset.failure
-        return Health(
+        return new_health(
             now=now,
             encoder_age=tuple(
                 None if r.age_s is None or math.isinf(r.age_s) else r.age_s for r in readings

@@ -38,6 +38,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from firmware_py.slot_constructor import slot_constructor
+
 
 class State(enum.IntEnum):
     """Values match the DBC's ControllerHeartbeat.State table."""
@@ -204,6 +206,11 @@ class Health:
     flood_ticks: int = 0  # ticks in a row whose receive budget ran out
     wheel_slip: tuple[float, ...] | None = None  # per wheel 1..4, m/s
     fault_reset_failure: str | None = None  # the drive fault reset did not finish (why)
+
+
+new_health = slot_constructor(Health)
+"""Builds a :class:`Health` (the same fields, by position or name) at a third of the frozen
+dataclass's ``__init__`` cost: for the IO's one per tick."""
 
 
 @dataclass(frozen=True, slots=True)
