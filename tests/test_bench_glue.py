@@ -10,9 +10,11 @@ def test_a_short_run_times_every_stage() -> None:
     result = bench_glue.run(repeats=3, loops=2)
     figures = [result[f"{name}_us"] for name in bench_glue.STAGES]
     assert all(value > 0.0 for value in figures)
-    assert abs(result["sum_us"] - sum(figures)) < 1e-9
+    summed = [result[f"{name}_us"] for name in bench_glue.SUMMED]
+    assert abs(result["sum_us"] - sum(summed)) < 1e-9 and "loop_tick" not in bench_glue.SUMMED
     table = bench_glue.format_table(result)
     assert "supervisor update" in table and "truth log: one row" in table
+    assert "loop tick" in table
 
 
 def test_the_stage_calls_do_what_the_tick_does() -> None:
@@ -21,6 +23,9 @@ def test_the_stage_calls_do_what_the_tick_does() -> None:
     assert calls["supervisor"]().name == "RUNNING"  # the common tick: inputs fresh
     assert all(reading.valid for reading in calls["encoder_readings"]())
     assert calls["trajectory"]().v > 0.0
+    first, second = calls["loop_tick"](), calls["loop_tick"]()
+    assert first.state.name == "RUNNING" and second.time > first.time
+    assert second.desired.t > first.desired.t  # the governor moves along the path
 
 
 def test_glue_is_part_of_bench_all() -> None:
