@@ -173,3 +173,38 @@ def test_the_governor_never_re_times_a_reference_that_runs_in_real_time() -> Non
     assert len(reference.asked) == len(running) > 200
     start = running[0].time
     assert reference.asked == pytest.approx([t.time - start for t in running])
+
+
+class RecordingIO(DirectIO):
+    """The direct link, keeping the frames the loop sends and how it asks to collect."""
+
+    def __init__(self, plant: IdealPlant) -> None:
+        super().__init__(plant)
+        self.sent: list[tuple[str, dict]] = []
+        self.collects: list[tuple[float, object]] = []
+
+    def send_frame(self, name, signals):
+        self.sent.append((name, dict(signals)))
+
+    def receive(self, now, timeout=0.0, poll_clock=None):
+        self.collects.append((timeout, poll_clock))
+        return 0
+
+
+def test_settings_replaced_between_ticks_apply_from_the_next_tick() -> None:
+    from dataclasses import FrozenInstanceError, replace
+
+    loop, _ = _direct_loop(lambda plant, clock: RecordingIO(plant))
+    io = loop.io
+    assert isinstance(io, RecordingIO)
+    first = loop.settings
+    loop.tick(0.0)
+    poll = not first.collect_poll
+    loop.settings = replace(first, rate_hz=250.0, collect_timeout_s=0.0, collect_poll=poll)
+    loop.tick(0.004)
+    syncs = [signals["CyclePeriod"] for name, signals in io.sent if name == "Sync"]
+    assert syncs == [round(1e6 / first.rate_hz), 4000]
+    assert io.collects[0] == (first.collect_timeout_s, loop.clock if first.collect_poll else None)
+    assert io.collects[1] == (0.0, loop.clock if poll else None)
+    with pytest.raises(FrozenInstanceError):
+        loop.settings.collect_poll = False  # type: ignore[misc]

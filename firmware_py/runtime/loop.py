@@ -145,8 +145,11 @@ def hook_failure(hook: TickHook, exc: Exception) -> str:
     return f"tick hook {name} raised {type(exc).__name__}: {message}{where}"
 
 
-@dataclass
+@dataclass(frozen=True)
 class LoopSettings:
+    """The loop's rate (Hz), collect window (s), measurement cycle and heartbeat period (s);
+    frozen: the tick derives what it reads of them once per settings object."""
+
     rate_hz: float
     collect_timeout_s: float = 0.0005
     collect_poll: bool = False  # poll the bus during the collect wait instead of blocking
@@ -181,7 +184,7 @@ class FirmwareLoop:
     _frames_out_mark: int = 0
     _last_heartbeat: float = -math.inf
     _plan_of: LoopSettings | None = None  # the settings _plan was derived from
-    _plan: tuple[bool, float, Clock | None, int, float] = (False, 0.0, None, 0, 0.0)
+    _plan: tuple[bool, float, bool, int, float] = (False, 0.0, False, 0, 0.0)
 
     @property
     def path_speed_ratio(self) -> float:
@@ -230,18 +233,18 @@ class FirmwareLoop:
                 return
 
     # -- one tick -----------------------------------------------------------------------------
-    def _tick_plan(self) -> tuple[bool, float, Clock | None, int, float]:
+    def _tick_plan(self) -> tuple[bool, float, bool, int, float]:
         """What :meth:`tick` reads of :attr:`settings` every tick, derived once per settings
         object (a harness may replace it): previous-cycle measurement, collect timeout (s),
-        the clock to poll while collecting (None: block), Sync.CyclePeriod (µs) and the
-        heartbeat period less its tolerance (s)."""
+        poll while collecting, Sync.CyclePeriod (µs), the heartbeat period less its
+        tolerance (s)."""
         settings = self.settings
         if self._plan_of is not settings:
             self._plan_of = settings
             self._plan = (
                 settings.measurement == "previous_cycle",
                 settings.collect_timeout_s,
-                self.clock if settings.collect_poll else None,
+                settings.collect_poll,
                 round(settings.period * 1e6),
                 settings.heartbeat_period_s - 1e-9,
             )
@@ -257,7 +260,7 @@ class FirmwareLoop:
         one period of measurement delay.
         """
         io, sup, stats = self.io, self.supervisor, self.stats
-        previous_cycle, collect_timeout, poll_clock, cycle_us, heartbeat_s = self._tick_plan()
+        previous_cycle, collect_timeout, poll, cycle_us, heartbeat_s = self._tick_plan()
         k = self.tick_index
         self.tick_index = k + 1
         if previous_cycle:
@@ -273,7 +276,7 @@ class FirmwareLoop:
         )
         stats.record_sync(now)
         if not previous_cycle:
-            io.receive(now, timeout=collect_timeout, poll_clock=poll_clock)
+            io.receive(now, timeout=collect_timeout, poll_clock=self.clock if poll else None)
         measurement = io.measurement(now)
         pose = measurement.pose
         misses = stats.consecutive_misses
