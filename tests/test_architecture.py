@@ -192,7 +192,7 @@ class RecordingIO(DirectIO):
 
 
 def test_settings_replaced_between_ticks_apply_from_the_next_tick() -> None:
-    from dataclasses import FrozenInstanceError, replace
+    from dataclasses import replace
 
     loop, _ = _direct_loop(lambda plant, clock: RecordingIO(plant))
     io = loop.io
@@ -206,5 +206,3 @@ def test_settings_replaced_between_ticks_apply_from_the_next_tick() -> None:
     assert syncs == [round(1e6 / first.rate_hz), 4000]
     assert io.collects[0] == (first.collect_timeout_s, loop.clock if first.collect_poll else None)
     assert io.collects[1] == (0.0, loop.clock if poll else None)
-    with pytest.raises(FrozenInstanceError):
-        loop.settings.collect_poll = False  # type: ignore[misc]

@@ -36,16 +36,13 @@ next deadline (one frame's handling, at worst, must not make the tick late)."""
 _isfinite = math.isfinite
 
 
-_ndarray = np.ndarray
 _READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attributes cost ~0.1 µs
-_ZERO_TORQUE = (0.0, 0.0)
 
 
 def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
-    """True if every element of the float array (or tuple of floats) ``values`` is finite (no
-    NaN, no ±inf); on plain floats, for the few elements of a tick's vectors numpy's isfinite +
-    all costs more."""
-    return all(map(_isfinite, values.ravel().tolist() if type(values) is _ndarray else values))
+    """True if every element of ``values`` (a float array or floats) is finite (no NaN, no ±inf);
+    on plain floats: for a tick's few elements numpy's isfinite + all costs more."""
+    return all(map(_isfinite, values.ravel().tolist() if type(values) is np.ndarray else values))
 
 
 class LoopIO(Protocol):
@@ -145,11 +142,8 @@ def hook_failure(hook: TickHook, exc: Exception) -> str:
     return f"tick hook {name} raised {type(exc).__name__}: {message}{where}"
 
 
-@dataclass(frozen=True)
+@dataclass
 class LoopSettings:
-    """The loop's rate (Hz), collect window (s), measurement cycle and heartbeat period (s);
-    frozen: the tick derives what it reads of them once per settings object."""
-
     rate_hz: float
     collect_timeout_s: float = 0.0005
     collect_poll: bool = False  # poll the bus during the collect wait instead of blocking
@@ -183,8 +177,6 @@ class FirmwareLoop:
     _frames_in_mark: int = 0  # frame counters at the end of the previous tick
     _frames_out_mark: int = 0
     _last_heartbeat: float = -math.inf
-    _plan_of: LoopSettings | None = None  # the settings _plan was derived from
-    _plan: tuple[bool, float, bool, int, float] = (False, 0.0, False, 0, 0.0)
 
     @property
     def path_speed_ratio(self) -> float:
@@ -233,23 +225,6 @@ class FirmwareLoop:
                 return
 
     # -- one tick -----------------------------------------------------------------------------
-    def _tick_plan(self) -> tuple[bool, float, bool, int, float]:
-        """What :meth:`tick` reads of :attr:`settings` every tick, derived once per settings
-        object (a harness may replace it): previous-cycle measurement, collect timeout (s),
-        poll while collecting, Sync.CyclePeriod (µs), the heartbeat period less its
-        tolerance (s)."""
-        settings = self.settings
-        if self._plan_of is not settings:
-            self._plan_of = settings
-            self._plan = (
-                settings.measurement == "previous_cycle",
-                settings.collect_timeout_s,
-                settings.collect_poll,
-                round(settings.period * 1e6),
-                settings.heartbeat_period_s - 1e-9,
-            )
-        return self._plan
-
     def tick(self, now: float, lateness: float = 0.0) -> TickResult:
         """One control period at ``now`` (s, loop clock; ``lateness`` s after its deadline).
 
@@ -259,8 +234,8 @@ class FirmwareLoop:
         rest first thing here — so the plant's round trip is not inside the tick, at the price of
         one period of measurement delay.
         """
-        io, sup, stats = self.io, self.supervisor, self.stats
-        previous_cycle, collect_timeout, poll, cycle_us, heartbeat_s = self._tick_plan()
+        io, sup, stats, settings = self.io, self.supervisor, self.stats, self.settings
+        previous_cycle = settings.measurement == "previous_cycle"
         k = self.tick_index
         self.tick_index = k + 1
         if previous_cycle:
@@ -271,12 +246,13 @@ class FirmwareLoop:
             {
                 "SyncCounter": k % SYNC_COUNTER_MODULUS,
                 "ControllerTime": int(now * 1e6) % CONTROLLER_TIME_MODULUS,
-                "CyclePeriod": cycle_us,
+                "CyclePeriod": round(settings.period * 1e6),
             },
         )
         stats.record_sync(now)
         if not previous_cycle:
-            io.receive(now, timeout=collect_timeout, poll_clock=self.clock if poll else None)
+            poll_clock = self.clock if settings.collect_poll else None
+            io.receive(now, timeout=settings.collect_timeout_s, poll_clock=poll_clock)
         measurement = io.measurement(now)
         pose = measurement.pose
         misses = stats.consecutive_misses
@@ -289,7 +265,7 @@ class FirmwareLoop:
         state = sup.update(io.health(now, misses, non_finite=non_finite))
         output: ControlOutput | None = None
         desired: TrajectorySample | None = None
-        torque = _ZERO_TORQUE
+        torque = (0.0, 0.0)
         if state is _RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
@@ -324,9 +300,9 @@ class FirmwareLoop:
                 sup.fault(now, FaultReason.TICK_HOOK_ERROR, hook_failure(self.tick_hook, exc))
                 if state in (_RUNNING, _READY):  # torque or Enable already went out
                     io.command(None, now, enable=False)
-                torque = _ZERO_TORQUE
+                torque = (0.0, 0.0)
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
-        if scheduled - self._last_heartbeat >= heartbeat_s:
+        if scheduled - self._last_heartbeat >= settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
             io.send_frame(
                 "ControllerHeartbeat",
@@ -338,24 +314,21 @@ class FirmwareLoop:
                 },
             )
         end = self.clock.now()
-        encoder_time = io.last_encoder_time
-        frames_in, frames_out = io.frames_in, io.frames_out
-        if lateness > stats.max_lateness:
-            stats.max_lateness = lateness
-        if end - now > stats.max_tick:
-            stats.max_tick = end - now
+        latency = end - io.last_encoder_time if io.last_encoder_time is not None else math.nan
+        stats.max_lateness = max(stats.max_lateness, lateness)
+        stats.max_tick = max(stats.max_tick, end - now)
         stats.record(
             (
                 now,
                 lateness,
                 end - now,
-                frames_in - self._frames_in_mark,
-                frames_out - self._frames_out_mark,
-                end - encoder_time if encoder_time is not None else math.nan,
+                io.frames_in - self._frames_in_mark,
+                io.frames_out - self._frames_out_mark,
+                latency,
                 float(sup.state),
             )
         )
-        self._frames_in_mark, self._frames_out_mark = frames_in, frames_out
+        self._frames_in_mark, self._frames_out_mark = io.frames_in, io.frames_out
         result = TickResult(now, sup.state, torque, output, desired)
         if self.observer is not None:
             self.observer(result)

@@ -36,7 +36,7 @@ from __future__ import annotations
 import enum
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 from firmware_py.slot_constructor import slot_constructor
 
@@ -149,26 +149,18 @@ class SupervisorLimits:
     spin_time_s: float = 0.2
 
     def __post_init__(self) -> None:
-        for name in (
-            "encoder_timeout_s",
-            "localization_timeout_s",
-            "driver_timeout_s",
-            "e2e_reject_window_s",
-            "startup_timeout_s",
-            "estop_timeout_s",
-            "torque_tolerance_nm",
-            "torque_implausible_s",
-            "loop_stall_s",
-            "spin_slip_m_s",
-            "spin_time_s",
-        ):
+        """Counts are integers >= 1; every other limit but ``estop_required`` is > 0."""
+        for name in (spec.name for spec in fields(self)):
             value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            if name in ("e2e_reject_limit", "max_consecutive_misses", "flood_ticks"):
+                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                    raise ValueError(
+                        f"SupervisorLimits.{name}: must be an integer >= 1, got {value!r}"
+                    )
+            elif name != "estop_required" and not (
+                isinstance(value, int | float) and math.isfinite(value) and value > 0
+            ):
                 raise ValueError(f"SupervisorLimits.{name}: must be > 0, got {value!r}")
-        for name in ("e2e_reject_limit", "max_consecutive_misses", "flood_ticks"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"SupervisorLimits.{name}: must be an integer >= 1, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -354,27 +346,28 @@ class Supervisor:
         """The first fault of the checks, in this order, or None (every check runs each tick
         until one fires: the encoder, spin, torque and rejection checks keep time windows)."""
         return (
-            self._bus_fault(h)
-            or self._foreign_fault(h)
-            or self._loop_fault(h)
+            self._machinery_fault(h)
             or self._encoder_fault(h)
-            or self._localization_fault(h)
-            or self._driver_fault(h)
+            or self._localization_or_driver_fault(h)
             or self._torque_fault(h)
             or self._traffic_fault(h)
         )
 
-    def _bus_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+    def _machinery_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        """The bus, the drive reset, the values, a second sender, the loop's own timing."""
+        lim = self.limits
         if h.fault_reset_failure is not None:
             return FaultReason.FAULT_RESET_FAILED, h.fault_reset_failure
         if h.bus_error is not None:
             return FaultReason.BUS_ERROR, h.bus_error
         if h.non_finite:
             return FaultReason.NON_FINITE, "non-finite value in measurement or command"
-        return None
-
-    def _loop_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        lim = self.limits
+        if self._foreign_new > 0:
+            what = f" ({h.foreign_frame})" if h.foreign_frame else ""
+            return (
+                FaultReason.FOREIGN_SENDER,
+                f"{self._foreign_new} frame(s) on the daemon's own ids{what} from another sender",
+            )
         if h.tick_gap is not None and h.tick_gap > lim.loop_stall_s:
             return (
                 FaultReason.LOOP_STALL,
@@ -454,23 +447,18 @@ class Supervisor:
                 )
         return None
 
-    def _localization_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+    def _localization_or_driver_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         age = h.localization_age
         if age is not None and age > self.limits.localization_timeout_s:
             return FaultReason.LOCALIZATION_SILENT, f"localization silent for {age * 1e3:.1f} ms"
-        return None
-
-    def _driver_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         timeout = self.limits.driver_timeout_s
         (left_age, right_age), (left_fault, right_fault) = h.driver_age, h.driver_fault
         for side, age in (("left", left_age), ("right", right_age)):
             if age is not None and age > timeout:
                 return FaultReason.DRIVER_SILENT, f"{side} driver silent for {age * 1e3:.1f} ms"
         if left_fault or right_fault:
-            return (
-                FaultReason.DRIVER_FAULT,
-                f"{'left' if left_fault else 'right'} driver reports FAULT",
-            )
+            side = "left" if left_fault else "right"
+            return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
         if h.driver_error is not None:
             return FaultReason.DRIVER_FAULT, h.driver_error
         return None
@@ -498,15 +486,6 @@ class Supervisor:
                     f"{side} drive applies {measured:+.1f} N·m, commanded {commanded:+.1f} N·m "
                     f"for {lasted * 1e3:.0f} ms (tolerance {lim.torque_tolerance_nm:g})",
                 )
-        return None
-
-    def _foreign_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        if self._foreign_new > 0:
-            what = f" ({h.foreign_frame})" if h.foreign_frame else ""
-            return (
-                FaultReason.FOREIGN_SENDER,
-                f"{self._foreign_new} frame(s) on the daemon's own ids{what} from another sender",
-            )
         return None
 
     def _traffic_fault(self, h: Health) -> tuple[FaultReason, str] | None:
