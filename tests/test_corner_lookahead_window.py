@@ -11,6 +11,7 @@ from firmware_py.control.corner_lookahead import CornerLookahead, TurnLimitTable
 from firmware_py.model import GroundModel, PlatformParameters
 from firmware_py.trajectory import Circle, Figure8, RampedStart, Square
 from ssmp_tools.benchmarks import bench_governor
+from tests.test_bench_revision import _in_a_checkout
 
 
 def _brute_force(look: CornerLookahead, trajectory, s: float) -> float:
@@ -69,3 +70,11 @@ def test_the_governor_bench_reports_a_cost_per_tick():
     (row,) = result["rows"]
     assert row["trajectory"] == "square" and 0.0 < row["tick_us"] < 10_000.0
     assert "| square |" in bench_governor.format_table(result)
+
+
+@pytest.mark.skipif(not _in_a_checkout(), reason="needs the git checkout")
+def test_the_governor_bench_times_the_table_build_against_an_earlier_solver():
+    result = bench_governor.setup_cost(against="HEAD", repeats=1)
+    assert 0.0 < result["new_s"] < 60.0 and 0.0 < result["old_s"] < 60.0
+    assert result["tables_equal"]
+    assert "tables equal" in bench_governor.format_setup(result)

@@ -12,7 +12,13 @@ warms the memo and the samples then time the steady per-tick cost.  A sample is 
 calls (CPU time, ``time.process_time``, garbage collector off); the median per call over
 ``repeats`` samples is reported.
 
-Run: ``python -m ssmp_tools.benchmarks.bench_governor``.
+The one-time cost in front of it is the look-ahead's turn-limit table (the steady-turn solves
+at :data:`~firmware_py.control.corner_lookahead.TABLE_SPEEDS`, built once per platform and
+process): ``--setup`` times building it for the shipped platform (CPU s, median of
+``--setup-repeats``), and with ``--against REV`` also with the steady-turn solver of revision
+``REV`` (loaded beside this tree's, alternated), and says whether the two tables are equal.
+
+Run: ``python -m ssmp_tools.benchmarks.bench_governor [--setup [--against REV]]``.
 """
 
 from __future__ import annotations
@@ -81,6 +87,52 @@ def run(
     return {"repeats": repeats, "ticks": ticks, "rows": rows}
 
 
+def _table(steady_turn: Any, params: Any) -> tuple[tuple[float, float], ...]:
+    """(left, right) largest steady yaw rates (rad/s) at every table speed, built anew."""
+    from firmware_py.control.corner_lookahead import TABLE_SPEEDS
+
+    model = steady_turn.SteadyTurnModel(params)
+    limits = (model.limits(v) for v in TABLE_SPEEDS)
+    return tuple((lim.max_yaw_rate_left, lim.max_yaw_rate_right) for lim in limits)
+
+
+def setup_cost(against: str | None = None, repeats: int = 5) -> dict[str, Any]:
+    """CPU s to build the shipped platform's turn-limit table (median of ``repeats``), with
+    this tree's steady-turn solver and, given ``against``, with that revision's."""
+    from firmware_py.model import steady_turn
+
+    params = platform_parameters(load_config())
+    solvers = {"new": steady_turn}
+    if against is not None:
+        from ssmp_tools.benchmarks.bench_revision import load_module
+
+        path = "firmware_py/model/steady_turn.py"
+        solvers["old"] = load_module(against, path, "old_steady_turn", {})
+    seconds: dict[str, list[float]] = {name: [] for name in solvers}
+    tables = {}
+    for _ in range(repeats):
+        for name, module in solvers.items():
+            start = time.process_time()
+            tables[name] = _table(module, params)
+            seconds[name].append(time.process_time() - start)
+    result: dict[str, Any] = {"new_s": statistics.median(seconds["new"]), "against": against}
+    if against is not None:
+        result["old_s"] = statistics.median(seconds["old"])
+        result["tables_equal"] = tables["old"] == tables["new"]
+    return result
+
+
+def format_setup(result: dict[str, Any]) -> str:
+    line = f"turn-limit table build (shipped platform): {result['new_s'] * 1e3:.1f} ms CPU"
+    if result["against"] is not None:
+        line += (
+            f"; {result['against']}: {result['old_s'] * 1e3:.1f} ms "
+            f"({result['old_s'] / result['new_s']:.1f}x), tables "
+            f"{'equal' if result['tables_equal'] else 'DIFFERENT'}"
+        )
+    return line
+
+
 def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"governor desired + advance, CPU-time median per tick ({result['ticks']} ticks a sample)",
@@ -96,8 +148,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--trajectories", nargs="+", default=list(TRAJECTORIES))
     parser.add_argument("--repeats", type=int, default=30, help="samples per trajectory")
     parser.add_argument("--ticks", type=int, default=2000, help="ticks per sample")
+    parser.add_argument("--setup", action="store_true", help="also time the turn-limit table")
+    parser.add_argument("--against", metavar="REV", help="with --setup: an earlier revision")
+    parser.add_argument("--setup-repeats", type=int, default=5, help="table builds per solver")
     args = parser.parse_args(argv)
+    if args.against is not None and not args.setup:
+        parser.error("--against: needs --setup")
+    if args.setup_repeats < 1:
+        parser.error(f"--setup-repeats: must be >= 1, got {args.setup_repeats}")
     print(format_table(run(args.trajectories, args.repeats, args.ticks)))
+    if args.setup:
+        print(format_setup(setup_cost(args.against, args.setup_repeats)))
     return 0
 
 
