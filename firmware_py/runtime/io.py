@@ -33,7 +33,7 @@ from firmware_py.estimation.encoder_port import (
     WheelColumns,
 )
 from firmware_py.runtime.encoder_condition import wheel_slips
-from firmware_py.runtime.supervisor import Health
+from firmware_py.runtime.supervisor import Health, new_health
 from firmware_py.runtime.tick_safety import TickSafety
 from firmware_py.slot_constructor import slot_constructor
 from hal.clock import Clock
@@ -59,7 +59,6 @@ _FLAGS = 0xE000_0000  # the kind flags of a received id (hal.packed: extended, r
 RawHandler = Callable[[bytes, float], None]
 """One entry of the dispatch table: ``handler(data, arrival time s)``."""
 # one of each per tick, never mutated: the supervisor's and the controller's inputs
-_new_health = slot_constructor(Health)
 _new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
 _INF = math.inf
 _FAULT, _ENABLED, _DISABLED = DriverState.FAULT, DriverState.ENABLED, DriverState.DISABLED
@@ -467,7 +466,7 @@ class FirmwareIO:
             foreign_frames, foreign_frame = safety.foreign.count, safety.foreign.latest
             reset_failure = safety.fault_reset.failure
         first, second, third, fourth = ages
-        return _new_health(
+        return new_health(
             now=now,
             encoder_age=(
                 None if first == _INF else first,

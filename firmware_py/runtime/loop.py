@@ -36,10 +36,13 @@ next deadline (one frame's handling, at worst, must not make the tick late)."""
 _isfinite = math.isfinite
 
 
-def _all_finite(values: np.ndarray) -> bool:
-    """True if every element of the float array ``values`` is finite (no NaN, no ±inf); on
-    plain floats, for the few elements of a tick's vectors numpy's isfinite + all costs more."""
-    return all(map(_isfinite, np.asarray(values).ravel().tolist()))
+_READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attributes cost ~0.1 µs
+
+
+def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
+    """True if every element of ``values`` (a float array or floats) is finite (no NaN, no ±inf);
+    on plain floats: for a tick's few elements numpy's isfinite + all costs more."""
+    return all(map(_isfinite, values.ravel().tolist() if type(values) is np.ndarray else values))
 
 
 class LoopIO(Protocol):
@@ -106,7 +109,7 @@ class TickStats:
         return self.recent()[:, self.FIELDS.index(name)]
 
 
-@dataclass
+@dataclass(slots=True)
 class TickResult:
     """What one tick did (for simulation records and tests)."""
 
@@ -218,7 +221,7 @@ class FirmwareLoop:
             else:
                 self.stats.consecutive_misses = 0
             self._next_deadline = nxt
-            if self.supervisor.state is State.SAFE:
+            if self.supervisor.state is _SAFE:
                 return
 
     # -- one tick -----------------------------------------------------------------------------
@@ -231,10 +234,10 @@ class FirmwareLoop:
         rest first thing here — so the plant's round trip is not inside the tick, at the price of
         one period of measurement delay.
         """
-        io = self.io
+        io, sup, stats, settings = self.io, self.supervisor, self.stats, self.settings
+        previous_cycle = settings.measurement == "previous_cycle"
         k = self.tick_index
-        self.tick_index += 1
-        previous_cycle = self.settings.measurement == "previous_cycle"
+        self.tick_index = k + 1
         if previous_cycle:
             io.receive(now)
         io.begin_cycle(now)
@@ -243,48 +246,44 @@ class FirmwareLoop:
             {
                 "SyncCounter": k % SYNC_COUNTER_MODULUS,
                 "ControllerTime": int(now * 1e6) % CONTROLLER_TIME_MODULUS,
-                "CyclePeriod": round(self.settings.period * 1e6),
+                "CyclePeriod": round(settings.period * 1e6),
             },
         )
-        self.stats.record_sync(now)
+        stats.record_sync(now)
         if not previous_cycle:
-            io.receive(
-                now,
-                timeout=self.settings.collect_timeout_s,
-                poll_clock=self.clock if self.settings.collect_poll else None,
-            )
+            poll_clock = self.clock if settings.collect_poll else None
+            io.receive(now, timeout=settings.collect_timeout_s, poll_clock=poll_clock)
         measurement = io.measurement(now)
         pose = measurement.pose
-        measured_finite = (
+        misses = stats.consecutive_misses
+        non_finite = sup.state is _RUNNING and not (
             _all_finite(measurement.body_velocity)
             and _isfinite(pose.x)
             and _isfinite(pose.y)
             and _isfinite(pose.phi)
         )
-        sup = self.supervisor
-        misses = self.stats.consecutive_misses
-        non_finite = sup.state is State.RUNNING and not measured_finite
         state = sup.update(io.health(now, misses, non_finite=non_finite))
         output: ControlOutput | None = None
         desired: TrajectorySample | None = None
         torque = (0.0, 0.0)
-        if state is State.RUNNING:
+        if state is _RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
-            governor = self.controller.governor
-            if governor is not None and not getattr(self.trajectory, "retimable", True):
+            trajectory, controller = self.trajectory, self.controller
+            governor = controller.governor
+            if governor is not None and not getattr(trajectory, "retimable", True):
                 governor = None  # motion commands (a mission path governs itself: GovernedPath)
             if governor is None:
-                desired = self.trajectory.sample(now - self.run_started_at)
+                desired = trajectory.sample(now - self.run_started_at)
             else:
-                desired = governor.desired(self.trajectory, self._path)
-            new_state, output = self.controller.step(self._controller_state, measurement, desired)
-            command = (float(output.torque[0]), float(output.torque[1]))
+                desired = governor.desired(trajectory, self._path)
+            new_state, output = controller.step(self._controller_state, measurement, desired)
+            command = tuple(output.torque.tolist())
             if _isfinite(command[0]) and _isfinite(command[1]) and _all_finite(output.factitious):
                 self._controller_state = new_state
                 if governor is not None:
                     self._path = governor.advance(
-                        self._path, output.limit_usage, trajectory=self.trajectory
+                        self._path, output.limit_usage, trajectory=trajectory
                     )
                 torque = command
                 io.command(torque, now, enable=True)
@@ -293,17 +292,17 @@ class FirmwareLoop:
                 io.command(None, now, enable=False)
                 state = sup.state
         else:
-            io.command(None, now, enable=state is State.READY)
+            io.command(None, now, enable=state is _READY)
         if self.tick_hook is not None:
             try:
                 self.tick_hook(now, state, measurement, output)
             except Exception as exc:  # a defect in the hook must not end the loop: FAULT
                 sup.fault(now, FaultReason.TICK_HOOK_ERROR, hook_failure(self.tick_hook, exc))
-                if state in (State.RUNNING, State.READY):  # torque or Enable already went out
+                if state in (_RUNNING, _READY):  # torque or Enable already went out
                     io.command(None, now, enable=False)
                 torque = (0.0, 0.0)
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
-        if scheduled - self._last_heartbeat >= self.settings.heartbeat_period_s - 1e-9:
+        if scheduled - self._last_heartbeat >= settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
             io.send_frame(
                 "ControllerHeartbeat",
@@ -316,9 +315,9 @@ class FirmwareLoop:
             )
         end = self.clock.now()
         latency = end - io.last_encoder_time if io.last_encoder_time is not None else math.nan
-        self.stats.max_lateness = max(self.stats.max_lateness, lateness)
-        self.stats.max_tick = max(self.stats.max_tick, end - now)
-        self.stats.record(
+        stats.max_lateness = max(stats.max_lateness, lateness)
+        stats.max_tick = max(stats.max_tick, end - now)
+        stats.record(
             (
                 now,
                 lateness,
