@@ -9,12 +9,13 @@ Lockstep (:meth:`SimulatorNode.handle` for each frame as it is sent, see
 :meth:`hal.lockstep_bus.FrameEndpoint.answer_with`, or :meth:`SimulatorNode.poll` to drain the
 port):
 
-1. A frame with the Sync's identifier advances the simulated world to the clock's time (the
-   first Sync sets the origin), stepping the plant with the torques the drivers apply
-   (zero-order hold; never backwards); the encoder counters follow the wheel angles (linear between
-   Syncs), the drivers supervise their timeouts, a truth-log row is written, and delayed frames
-   that are due and babble frames go out. The physics depends neither on the fault injector
-   nor on the frame's content: a dropped, corrupt or bus-off Sync still advances time.
+1. A frame with the Sync's identifier advances the simulated world to the clock's time
+   (:meth:`SimulatorNode.advance_to`, the first Sync sets the origin), stepping the plant with
+   the torques the drivers apply (zero-order hold; never backwards); the encoder counters
+   follow the wheel angles (linear between Syncs), the drivers supervise their timeouts, a
+   truth-log row is written, and delayed frames that are due and babble frames go out. The
+   physics depends neither on the fault injector nor on the frame's content: a dropped,
+   corrupt or bus-off Sync still advances time.
 2. The frame then passes the fault injector's receive path; what comes out reaches the
    devices: the drives' own frames (native TorqueCommand; CiA 402 NMT, RPDO, SDO request),
    EStop and heartbeat go to the drives; a Sync makes the devices sample and send
@@ -271,7 +272,7 @@ class SimulatorNode:
         self.receive_errors = 0  # recv raised (link down, bus-off): the node keeps serving
         self.encode_errors = 0
         self.last_error = ""
-        self._origin = 0.0  # clock time (s) of the first Sync (set by it)
+        self._origin: float | None = None  # clock time (s) of the first Sync (set by it)
         self._time_s = 0.0
         self._applied = (0.0, 0.0)
         self._truth: PlantTruth | None = None
@@ -492,6 +493,18 @@ class SimulatorNode:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
                     drive.on_heartbeat(now_us)
 
+    def advance_to(self, at: float) -> None:
+        """Lockstep: step the plant to clock time ``at`` (s) holding the torques the drives
+        apply now (zero-order hold); no step before the first Sync or backwards."""
+        if self._origin is None:
+            return
+        left, right = self.drivers
+        applied = self._applied = (left.applied_torque_nm, right.applied_torque_nm)
+        dt = (at - self._origin) - self._time_s
+        if dt > 0.0:
+            self._plant.step(applied[0], applied[1], dt)
+            self._time_s += dt
+
     def _on_clock_sync(self) -> None:
         """Advance the simulated world to this Sync (see the module doc, step 1)."""
         sync_counter = self.syncs_seen % SYNC_COUNTER_MODULUS
@@ -510,13 +523,8 @@ class SimulatorNode:
             owed = self._target_s - self._time_s
             if owed > REALTIME_CATCH_UP * period:
                 self._advance(owed)
-        else:  # lockstep: step to the clock's time holding the torques applied now
-            left, right = self.drivers
-            applied = self._applied = (left.applied_torque_nm, right.applied_torque_nm)
-            dt = (wall - self._origin) - self._time_s
-            if dt > 0.0:
-                self._plant.step(applied[0], applied[1], dt)
-                self._time_s += dt
+        else:
+            self.advance_to(wall)
         self._last_sync_wall = wall
         self._commanded.clear()
         self.syncs_seen += 1

@@ -500,3 +500,17 @@ def test_a_stalled_realtime_node_handles_its_backlog_at_the_frames_arrival_times
         assert drive.faults.value == 0
         # no sim.truth_log to write: a real-time node keeps its memory bounded
         assert rig.node.truth_log.max_rows == REALTIME_UNSAVED_TRUTH_ROWS
+
+
+def test_advance_to_steps_the_plant_to_the_clock_time_and_never_backwards():
+    """The lockstep clock rule alone: no step before the first Sync sets the origin, then the
+    plant follows the clock's time holding the applied torques; an earlier time is ignored."""
+    plant = SpinningPlant([1.0] * 4, [0.0] * 4)
+    with lockstep(plant=plant) as fw:
+        fw.node.advance_to(0.5)  # no Sync yet: no origin, no step
+        assert plant.steps == [] and fw.node.time == 0.0
+        fw.sync()  # the origin: clock time 0
+        fw.node.advance_to(fw.clock.now() + 0.004)
+        assert plant.steps == [(0.0, 0.0, pytest.approx(0.004))]
+        fw.node.advance_to(fw.clock.now() + 0.001)  # behind the plant: ignored
+        assert len(plant.steps) == 1 and fw.node.time == pytest.approx(0.004)
