@@ -85,3 +85,9 @@ def test_the_transport_floor_times_both_sides_of_a_tick_of_frames(
         {"duration_s": 1.0, "runs": [], "targets": {}, "transport_floor": floor}
     )
     assert f"firmware {floor['firmware_us_per_tick']:.0f} µs" in table
+
+
+def test_the_socketcan_floor_is_one_line_where_the_interface_cannot_open() -> None:
+    floor = bench_loop.transport_floor(ticks=5, socketcan="ssmp-no-such-can")
+    assert set(floor) == {"skipped"}
+    assert floor["skipped"].startswith("socketcan ssmp-no-such-can unavailable here: ")

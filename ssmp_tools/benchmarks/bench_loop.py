@@ -227,7 +227,9 @@ FIRMWARE_FRAMES_IN = (
 )
 
 
-def transport_floor(ticks: int = 2000, port: int | None = None) -> dict[str, Any]:
+def transport_floor(
+    ticks: int = 2000, port: int | None = None, *, socketcan: str | None = None
+) -> dict[str, Any]:
     """CPU µs per tick that only moving a tick's frames costs the firmware process on the
     ``process`` transport (python-can ``udp_multicast``, the project's receive filters and
     drain rule, no codec, no firmware): send :data:`FIRMWARE_FRAMES_OUT`, then drain until
@@ -235,8 +237,10 @@ def transport_floor(ticks: int = 2000, port: int | None = None) -> dict[str, Any
     firmware's inputs, drain its outputs) is timed apart. On this transport every frame a bus
     sends comes back to it as an echo its filters drop, so each side reads every frame of the
     tick: the floor under the loop's compute time on this machine (SocketCAN sends no echoes
-    and reads a frame for less). Medians over ``ticks`` ticks; ``{"skipped": reason}`` where
-    multicast cannot be opened."""
+    and reads a frame for less). Means over ``ticks`` ticks (total thread CPU time / ticks: a
+    mean stays right where the thread clock is coarse, as in the UML guest);
+    ``{"skipped": reason}`` where multicast cannot be opened. ``socketcan``: the same on that
+    SocketCAN interface instead (e.g. ``vcan0`` inside ``tools/vcan-run``)."""
     import can
 
     from hal.bus import recv_queued
@@ -253,6 +257,10 @@ def transport_floor(ticks: int = 2000, port: int | None = None) -> dict[str, Any
         ]
 
     def open_side(own: Sequence[str]) -> can.BusABC:
+        if socketcan is not None:
+            return can.Bus(
+                interface="socketcan", channel=socketcan, can_filters=codec.can_filters(own)
+            )
         return can.Bus(
             interface="udp_multicast",
             channel=UDP_GROUP,
@@ -264,7 +272,8 @@ def transport_floor(ticks: int = 2000, port: int | None = None) -> dict[str, Any
     try:
         firmware, peer = open_side(("Controller",)), open_side(SIMULATED_NODES)
     except (can.CanInitializationError, OSError) as exc:
-        return {"skipped": f"udp_multicast unavailable here: {exc}"}
+        where = f"socketcan {socketcan}" if socketcan is not None else "udp_multicast"
+        return {"skipped": f"{where} unavailable here: {exc}"}
     out, inputs = frames(FIRMWARE_FRAMES_OUT), frames(FIRMWARE_FRAMES_IN)
 
     def send_all(bus: can.BusABC, sent: list[can.Message]) -> float:
@@ -298,11 +307,11 @@ def transport_floor(ticks: int = 2000, port: int | None = None) -> dict[str, Any
         firmware.shutdown()
         peer.shutdown()
     return {
-        "transport": "process (udp_multicast)",
+        "transport": f"socketcan {socketcan}" if socketcan else "process (udp_multicast)",
         "frames_out": len(out),
         "frames_in": len(inputs),
-        "firmware_us_per_tick": statistics.median(firmware_s) * 1e6,
-        "plant_us_per_tick": statistics.median(peer_s) * 1e6,
+        "firmware_us_per_tick": statistics.fmean(firmware_s) * 1e6,
+        "plant_us_per_tick": statistics.fmean(peer_s) * 1e6,
         "ticks": ticks,
     }
 
@@ -399,7 +408,7 @@ def format_table(result: dict[str, Any]) -> str:
             f"floor of the process transport (frames only, {floor['frames_out']} out + "
             f"{floor['frames_in']} in per tick, no firmware): firmware "
             f"{floor['firmware_us_per_tick']:.0f} µs, plant {floor['plant_us_per_tick']:.0f} µs "
-            "CPU per tick (median); the compute figures above include it"
+            "CPU per tick (mean); the compute figures above include it"
         )
     return "\n".join(lines)
 
