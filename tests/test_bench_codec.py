@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-
 import pytest
 
-from ssmp_tools.benchmarks import bench_codec, bench_revision
-
-
-def _in_a_checkout() -> bool:
-    if shutil.which("git") is None:
-        return False
-    probe = subprocess.run(
-        ["git", "rev-parse", "HEAD"], cwd=bench_revision.REPOSITORY, capture_output=True
-    )
-    return probe.returncode == 0
+from ssmp_tools.benchmarks import bench_codec
+from tests.test_bench_revision import _in_a_checkout
 
 
 def test_the_verdict_is_per_frame_and_names_the_slowest() -> None:
