@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from firmware_py.runtime.io import ENCODER_FRAMES
 from firmware_py.runtime.realtime import NoGcInLoop, freeze_gc, set_sched_fifo, thaw_gc
 from ssmp_tools.benchmarks import wakeup
 from ssmp_tools.settings import load_config
@@ -216,15 +217,7 @@ def loop_run(
 
 
 FIRMWARE_FRAMES_OUT = ("Sync", "TorqueCommandL", "TorqueCommandR", "ControllerHeartbeat")
-FIRMWARE_FRAMES_IN = (
-    "WheelEncoder1",
-    "WheelEncoder2",
-    "WheelEncoder3",
-    "WheelEncoder4",
-    "LocalizationPose",
-    "LocalizationTwist",
-    "DriverStatusL",
-)
+FIRMWARE_FRAMES_IN = (*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist", "DriverStatusL")
 
 
 def transport_floor(
