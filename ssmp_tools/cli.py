@@ -555,8 +555,8 @@ def _dispatch(argv: list[str]) -> int:
         from ssmp_tools.evaluate import main as evaluate_main
 
         return evaluate_main(argv[1:])
-    if argv[:1] == ["ctl"]:  # its own parser: firmware_py.runtime.ctl (the mission socket)
-        from firmware_py.runtime.ctl import main as ctl_main
+    if argv[:1] == ["ctl"]:  # its own parser: firmware_py.mission.client (the mission socket)
+        from firmware_py.mission.client import main as ctl_main
 
         return ctl_main(argv[1:])
     args = build_parser().parse_args(argv)

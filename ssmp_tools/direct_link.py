@@ -15,7 +15,7 @@ import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.runtime.supervisor import Health
+from firmware_py.safety.supervisor import Health
 from hal.clock import Clock
 from sim_bus.node import Plant
 

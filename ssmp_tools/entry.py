@@ -17,7 +17,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run ``ssmp ARGV`` and return its exit status."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args[:1] == ["ctl"]:
-        from firmware_py.runtime.ctl import main as ctl_main
+        from firmware_py.mission.client import main as ctl_main
 
         return ctl_main(args[1:])
     from ssmp_tools.cli import main as cli_main

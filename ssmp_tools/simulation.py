@@ -45,14 +45,14 @@ from firmware_py.config import (
     settings_of,
     trajectory_section,
 )
+from firmware_py.mission.runtime import MissionRuntime
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
-from firmware_py.runtime.mission_runtime import MissionRuntime
-from firmware_py.runtime.supervisor import State, Supervisor
 from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, TelemetryWriter, config_digest
 from firmware_py.runtime.telemetry_rows import telemetry_row
+from firmware_py.safety.supervisor import State, Supervisor
 from firmware_py.trajectory import CommandReference, Trajectory, make_trajectory
 from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock

@@ -15,7 +15,7 @@ from firmware_py.control.factory import build_controller
 from firmware_py.control.governor import PathState
 from firmware_py.runtime.firmware import build_firmware, loop_settings, supervisor_limits
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
-from firmware_py.runtime.supervisor import State, Supervisor
+from firmware_py.safety.supervisor import State, Supervisor
 from firmware_py.trajectory import Circle
 from hal.clock import SimClock
 from sim_bus.parameters import PlantParameters

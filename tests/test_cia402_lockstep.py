@@ -16,7 +16,7 @@ import can
 import canopen
 import pytest
 
-from firmware_py.runtime.fault_reset import FaultResetSequence, ResetPhase
+from firmware_py.safety.fault_reset import FaultResetSequence, ResetPhase
 from hal.drivers.base import DriverError, DriverFault, DriverSide, DriverState, DriverStatus
 from hal.drivers.canopen_feed import SynchronousFeed
 from hal.drivers.cia402 import Cia402Driver, build_drivers, consumed_cob_ids

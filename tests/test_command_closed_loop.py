@@ -12,7 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from firmware_py.config import load_config
-from firmware_py.runtime.mission_runtime import MotionState
+from firmware_py.mission.runtime import MotionState
 from sim_bus.command_source import read_command_csv
 from ssmp_tools.cli import main
 from ssmp_tools.simulation import run_simulation

@@ -17,8 +17,8 @@ import pytest
 from firmware_py.estimation import EncoderSample, MTParameters
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from firmware_py.estimation.ideal_encoder import EncoderNodeModel, simulate_node, speed_profile
-from firmware_py.runtime.encoder_condition import EncoderConditionTracker, wheel_slips
-from firmware_py.runtime.supervisor import (
+from firmware_py.safety.encoder_condition import EncoderConditionTracker, wheel_slips
+from firmware_py.safety.supervisor import (
     EncoderCondition,
     FaultReason,
     Health,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.runtime.fault_reset import FaultResetSequence, ResetPhase
+from firmware_py.safety.fault_reset import FaultResetSequence, ResetPhase
 from sim_bus.devices.motor_driver import DriveState, EmulatedDriver
 
 OK = (False, False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from firmware_py.config import load_config
 from firmware_py.runtime.firmware import firmware_io
-from firmware_py.runtime.supervisor import FaultReason, State, Supervisor, SupervisorLimits
+from firmware_py.safety.supervisor import FaultReason, State, Supervisor, SupervisorLimits
 from hal.codec import Codec
 from hal.frame_port import MessagePort
 from hal.packed import PackedCodec

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from firmware_py.runtime.foreign_sender import ForeignFrameCounter, own_frame_ids
-from firmware_py.runtime.supervisor import FaultReason, Health, State, Supervisor, SupervisorLimits
+from firmware_py.safety.supervisor import FaultReason, Health, State, Supervisor, SupervisorLimits
 from hal.codec import Codec
 
 

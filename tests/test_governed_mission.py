@@ -9,8 +9,8 @@ import math
 import pytest
 
 from firmware_py.control.governor import GovernorSettings, SpeedGovernor
+from firmware_py.mission.runtime import GovernedPath, MissionRuntime
 from firmware_py.model import GroundModel, PlatformParameters
-from firmware_py.runtime.mission_runtime import GovernedPath, MissionRuntime
 from firmware_py.trajectory import Circle, PausablePath, Square
 from tests.test_mission_runtime import RATE_HZ, Rig
 

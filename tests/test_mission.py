@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.runtime.mission import (
+from firmware_py.mission.protocol import (
     Decision,
     Effect,
     Mission,

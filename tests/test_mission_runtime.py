@@ -12,11 +12,11 @@ from typing import Any
 import pytest
 
 from firmware_py.config import load_config, settings_of
+from firmware_py.mission.protocol import MissionMailbox, MissionRequest, parse_request
+from firmware_py.mission.runtime import MissionRuntime, MotionState
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings
 from firmware_py.runtime.loop import FirmwareLoop
-from firmware_py.runtime.mission import MissionMailbox, MissionRequest, parse_request
-from firmware_py.runtime.mission_runtime import MissionRuntime, MotionState
-from firmware_py.runtime.supervisor import State
+from firmware_py.safety.supervisor import State
 from hal.clock import SimClock
 from hal.frames import default_catalog
 from ssmp_tools.direct_link import DirectIO

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.runtime import ctl
-from firmware_py.runtime.mission import Mission, MissionMailbox, MissionStatus
-from firmware_py.runtime.mission_server import MissionServer, MissionSocketError, ServerLimits
+from firmware_py.mission import client as ctl
+from firmware_py.mission.protocol import Mission, MissionMailbox, MissionStatus
+from firmware_py.mission.server import MissionServer, MissionSocketError, ServerLimits
 
 LIMITS = ServerLimits(
     max_clients=4,
@@ -287,7 +287,7 @@ def test_ctl_resolves_a_relative_csv_path(tmp_path: Path, monkeypatch) -> None:
 
 
 def test_a_reply_json_cannot_carry_is_an_error_and_the_server_lives_on(socket_path) -> None:
-    from firmware_py.runtime.mission import Decision
+    from firmware_py.mission.protocol import Decision
 
     mailbox = MissionMailbox()
     with MissionServer(socket_path, mailbox, LIMITS), connect(socket_path) as sock:

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from firmware_py.runtime.odometry import (
+from firmware_py.mission.odometry import (
     POSE_FRAME,
     TWIST_FRAME,
     OdometrySchedule,

@@ -11,7 +11,7 @@ from pathlib import Path
 import can
 
 from firmware_py.config import CONFIG_DIR
-from firmware_py.runtime.supervisor import State
+from firmware_py.safety.supervisor import State
 from hal.codec import Codec
 from ssmp_tools.settings import load_config
 from ssmp_tools.simulation import run_realtime_simulation

@@ -7,14 +7,14 @@ import re
 
 import pytest
 
-from firmware_py.runtime.receive_budget import (
+from firmware_py.safety.receive_budget import (
     MIN_FRAME_BITS,
     FloodMonitor,
     ReceiveBudget,
     ReceiveBudgetError,
     max_frames_per_second,
 )
-from firmware_py.runtime.supervisor import FaultReason, Health, State, Supervisor, SupervisorLimits
+from firmware_py.safety.supervisor import FaultReason, Health, State, Supervisor, SupervisorLimits
 
 
 def test_the_shortest_classical_frame_is_47_bits():

@@ -9,7 +9,7 @@ from dataclasses import replace
 import pytest
 
 from firmware_py.config import load_config
-from firmware_py.runtime.supervisor import FaultReason, State
+from firmware_py.safety.supervisor import FaultReason, State
 from firmware_py.trajectory import Circle
 from hal.lockstep_bus import FrameEndpoint
 from hal.packed import PackedCodec

@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from firmware_py.runtime.mission import MissionRequest, parse_request
-from firmware_py.runtime.supervisor import DBC_NAMES, FaultReason, State
+from firmware_py.mission.protocol import MissionRequest, parse_request
+from firmware_py.safety.supervisor import DBC_NAMES, FaultReason, State
 from hal.codec import Codec
 from tests.test_mission_runtime import RATE_HZ, Rig
 
@@ -113,7 +113,7 @@ def test_the_reason_is_in_the_dbc_under_its_name() -> None:
 
 @pytest.mark.parametrize("state", [State.INIT, State.READY, State.RUNNING])
 def test_the_supervisors_outside_fault_leaves_every_live_state(state: State) -> None:
-    from firmware_py.runtime.supervisor import Supervisor, SupervisorLimits
+    from firmware_py.safety.supervisor import Supervisor, SupervisorLimits
 
     sup = Supervisor(SupervisorLimits())
     sup.state = state

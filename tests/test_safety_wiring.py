@@ -15,7 +15,7 @@ from firmware_py.config import load_config
 from firmware_py.runtime.firmware import firmware_io
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.loop import TickStats
-from firmware_py.runtime.supervisor import FaultReason, State, Supervisor, SupervisorLimits
+from firmware_py.safety.supervisor import FaultReason, State, Supervisor, SupervisorLimits
 from hal.clock import SimClock
 from hal.codec import Codec
 from hal.drivers.native import FAULT_SIGNALS

@@ -18,7 +18,7 @@ import pytest
 
 from firmware_py.runtime.daemon import explicit_reset
 from firmware_py.runtime.firmware import build_firmware, stop_safely
-from firmware_py.runtime.supervisor import FaultReason, State
+from firmware_py.safety.supervisor import FaultReason, State
 from hal.bus import open_bus
 from hal.clock import SimClock
 from hal.codec import Codec

@@ -43,7 +43,7 @@ def test_inherited_slots_are_stored_through_their_descriptors():
 
 
 def test_the_ios_health_constructor_builds_the_dataclass_with_its_defaults():
-    from firmware_py.runtime.supervisor import Health, new_health
+    from firmware_py.safety.supervisor import Health, new_health
 
     fields = dict(
         now=1.0,

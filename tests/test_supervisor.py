@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from firmware_py.runtime.supervisor import (
+from firmware_py.safety.supervisor import (
     FaultReason,
     Health,
     State,
@@ -124,7 +124,7 @@ def test_an_encoder_invalid_for_longer_than_its_timeout_is_a_fault():
 
 
 def test_states_and_fault_reasons_match_the_dbc_value_tables():
-    from firmware_py.runtime.supervisor import DBC_NAMES
+    from firmware_py.safety.supervisor import DBC_NAMES
     from hal.codec import Codec
 
     codec = Codec.default()
@@ -245,7 +245,7 @@ def _invalid_for(sup: Supervisor, wheel: int, **changes) -> State:
 
 
 def test_a_late_encoder_is_not_reported_as_an_encoder_fault():
-    from firmware_py.runtime.supervisor import EncoderCondition
+    from firmware_py.safety.supervisor import EncoderCondition
 
     late = (EncoderCondition.OK, EncoderCondition.LATE, EncoderCondition.OK, EncoderCondition.OK)
     sup = running()
@@ -261,7 +261,7 @@ def test_a_late_encoder_is_not_reported_as_an_encoder_fault():
     [("SENSOR_FAULT", "reports SensorFault"), ("REINITIALISING", "re-initialising")],
 )
 def test_an_invalid_encoder_names_why(condition, words):
-    from firmware_py.runtime.supervisor import EncoderCondition
+    from firmware_py.safety.supervisor import EncoderCondition
 
     conditions = [EncoderCondition.OK] * 4
     conditions[2] = EncoderCondition[condition]
@@ -305,7 +305,7 @@ def test_the_deploy_fault_table_lists_every_reason_with_its_dbc_name_and_code():
     import re
     from pathlib import Path
 
-    from firmware_py.runtime.supervisor import DBC_NAMES
+    from firmware_py.safety.supervisor import DBC_NAMES
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "deploy.md").read_text(encoding="utf-8")
     section = doc.split("## Faults and how to clear them", 1)[1]

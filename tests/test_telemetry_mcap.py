@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from firmware_py.runtime.supervisor import FaultReason, State
 from firmware_py.runtime.telemetry import (
     FULL_COLUMN_NAMES,
     LOOP_COLUMN_NAMES,
@@ -20,6 +19,7 @@ from firmware_py.runtime.telemetry import (
     read_telemetry,
 )
 from firmware_py.runtime.telemetry_mcap import CHANNELS, FAULT_TOPIC
+from firmware_py.safety.supervisor import FaultReason, State
 
 TOPICS = {channel.topic for channel in CHANNELS} | {FAULT_TOPIC}
 

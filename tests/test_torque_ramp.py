@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_py.runtime.torque_ramp import TorqueRamp
+from firmware_py.safety.torque_ramp import TorqueRamp
 
 
 def test_torque_starts_at_zero_on_enable_and_grows_linearly_to_the_command():

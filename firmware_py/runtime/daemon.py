@@ -29,18 +29,18 @@ from firmware_py.config import (
     settings_of,
 )
 from firmware_py.control.factory import build_controller
+from firmware_py.mission.protocol import MissionMailbox
+from firmware_py.mission.runtime import MissionRuntime
+from firmware_py.mission.server import MissionServer, MissionSocketError, ServerLimits
 from firmware_py.runtime.buses import bus_section, open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.logs import log_event
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
-from firmware_py.runtime.mission import MissionMailbox
-from firmware_py.runtime.mission_runtime import MissionRuntime
-from firmware_py.runtime.mission_server import MissionServer, MissionSocketError, ServerLimits
 from firmware_py.runtime.realtime import NoGcInLoop, apply_realtime
-from firmware_py.runtime.supervisor import State
 from firmware_py.runtime.systemd import Notifier, WatchdogSchedule, watchdog_interval_s
 from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, config_digest, open_telemetry
 from firmware_py.runtime.telemetry_rows import telemetry_row
+from firmware_py.safety.supervisor import State
 from hal.clock import RealClock
 from hal.codec import Codec
 from hal.errors import HalError

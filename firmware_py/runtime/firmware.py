@@ -23,12 +23,12 @@ from firmware_py.config import (
     trajectory_section,
 )
 from firmware_py.control.factory import build_controller
+from firmware_py.mission.runtime import MissionRuntimeSettings
 from firmware_py.runtime import safety_settings
 from firmware_py.runtime.io import FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, LoopIO, LoopSettings, TickObserver
-from firmware_py.runtime.mission_runtime import MissionRuntimeSettings
-from firmware_py.runtime.supervisor import Supervisor, SupervisorLimits
 from firmware_py.runtime.tick_safety import tick_safety
+from firmware_py.safety.supervisor import Supervisor, SupervisorLimits
 from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.clock import Clock
 from hal.codec import Codec

@@ -32,9 +32,9 @@ from firmware_py.estimation.encoder_port import (
     EncoderPortConfig,
     WheelColumns,
 )
-from firmware_py.runtime.encoder_condition import wheel_slips
-from firmware_py.runtime.supervisor import Health, new_health
 from firmware_py.runtime.tick_safety import TickSafety
+from firmware_py.safety.encoder_condition import wheel_slips
+from firmware_py.safety.supervisor import Health, new_health
 from firmware_py.slot_constructor import slot_constructor
 from hal.clock import Clock
 from hal.codec import DecodedFrame

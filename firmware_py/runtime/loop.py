@@ -22,7 +22,7 @@ import numpy as np
 from firmware_py.control.factory import Controller
 from firmware_py.control.governor import PathState
 from firmware_py.control.tracking import ControllerState, ControlOutput, Measurement
-from firmware_py.runtime.supervisor import FaultReason, Health, State, Supervisor
+from firmware_py.safety.supervisor import FaultReason, Health, State, Supervisor
 from firmware_py.trajectory import Trajectory, TrajectorySample
 from hal.clock import Clock
 

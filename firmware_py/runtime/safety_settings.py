@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import re
 
-from firmware_py.runtime.fault_reset import FaultResetSequence
-from firmware_py.runtime.receive_budget import ReceiveBudget
-from firmware_py.runtime.supervisor import SupervisorLimits
-from firmware_py.runtime.torque_ramp import TorqueRamp
+from firmware_py.safety.fault_reset import FaultResetSequence
+from firmware_py.safety.receive_budget import ReceiveBudget
+from firmware_py.safety.supervisor import SupervisorLimits
+from firmware_py.safety.torque_ramp import TorqueRamp
 from hal.frames import FrameSpec
 from ssmp_config.schema import Settings
 

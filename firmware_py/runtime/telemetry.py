@@ -39,7 +39,7 @@ from typing import Any, Protocol, TextIO
 
 import numpy as np
 
-from firmware_py.runtime.supervisor import State
+from firmware_py.safety.supervisor import State
 from ssmp_config.schema import Settings, TelemetrySection, to_document
 
 log = logging.getLogger(__name__)

@@ -26,7 +26,7 @@ from typing import Any, BinaryIO, Protocol
 
 from mcap.writer import CompressionType, Writer
 
-from firmware_py.runtime.supervisor import FaultReason, State
+from firmware_py.safety.supervisor import FaultReason, State
 
 MCAP_FORMAT = "ssmp telemetry v1 (mcap)"
 CHUNK_BYTES = 256 * 1024  # smaller chunks: less lost when the process dies mid-run

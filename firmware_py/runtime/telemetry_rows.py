@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 
 from firmware_py.control.samson import tracking_errors
+from firmware_py.mission.runtime import MissionRuntime
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
-from firmware_py.runtime.mission_runtime import MissionRuntime
 from firmware_py.runtime.telemetry import TelemetryRow
 
 _NAN = math.nan

@@ -11,19 +11,19 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from firmware_py.runtime.encoder_condition import EncoderConditionTracker
-from firmware_py.runtime.fault_reset import FaultResetSequence
 from firmware_py.runtime.foreign_sender import ForeignFrameCounter, own_frame_ids
-from firmware_py.runtime.receive_budget import FloodMonitor, ReceiveBudget
 from firmware_py.runtime.safety_settings import fault_reset_sequence, receive_budget, torque_ramps
-from firmware_py.runtime.torque_ramp import TorqueRamp
+from firmware_py.safety.encoder_condition import EncoderConditionTracker
+from firmware_py.safety.fault_reset import FaultResetSequence
+from firmware_py.safety.receive_budget import FloodMonitor, ReceiveBudget
+from firmware_py.safety.torque_ramp import TorqueRamp
 from hal.frames import FrameSpec
 from ssmp_config.schema import Settings
 
 
 @dataclass(frozen=True, slots=True)
 class WheelGeometry:
-    """What :func:`~firmware_py.runtime.encoder_condition.wheel_slips` needs: wheel radius r
+    """What :func:`~firmware_py.safety.encoder_condition.wheel_slips` needs: wheel radius r
     and half track width b (m, body frame)."""
 
     wheel_radius_m: float

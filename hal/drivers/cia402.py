@@ -319,7 +319,7 @@ class Cia402Driver(MotorDriver):
         waits). The drive resets on the *rising edge* at a SYNC (FAULT -> SWITCH ON DISABLED,
         if the cause is gone): the caller sends the level low first (:meth:`disable`), then
         high for a few cycles, then low again, and reads the outcome from :meth:`status`
-        (``firmware_py.runtime.fault_reset`` does exactly this)."""
+        (``firmware_py.safety.fault_reset`` does exactly this)."""
         self._observe(now)
         self._step(Controlword.FAULT_RESET)
 

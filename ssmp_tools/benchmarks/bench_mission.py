@@ -36,13 +36,13 @@ from typing import Any
 import can
 
 from firmware_py.config import load_config, settings_of
+from firmware_py.mission.protocol import MissionMailbox
+from firmware_py.mission.runtime import MissionRuntime
+from firmware_py.mission.server import MissionServer, ServerLimits
 from firmware_py.runtime.buses import open_node_bus
 from firmware_py.runtime.firmware import build_firmware, mission_runtime_settings, stop_safely
 from firmware_py.runtime.io import CONTROLLER_NODE
 from firmware_py.runtime.loop import TickResult
-from firmware_py.runtime.mission import MissionMailbox
-from firmware_py.runtime.mission_runtime import MissionRuntime
-from firmware_py.runtime.mission_server import MissionServer, ServerLimits
 from hal.clock import Clock, RealClock
 from hal.codec import Codec
 from hal.timestamps import KernelTimestamps

@@ -56,6 +56,20 @@ def load_module(revision: str, path: str, alias: str, rename: dict[str, str]) ->
     return module
 
 
+SUPERVISOR_PATHS = ("firmware_py/safety/supervisor.py", "firmware_py/runtime/supervisor.py")
+"""Where the supervisor lives, newest first (it moved out of ``runtime/`` into ``safety/``)."""
+
+
+def _first_module(revision: str, paths: tuple[str, ...], alias: str) -> Any:
+    """The first of ``paths`` that exists at ``revision``, loaded as ``alias``."""
+    for path in paths[:-1]:
+        try:
+            return load_module(revision, path, alias, {})
+        except RevisionUnavailable:
+            continue
+    return load_module(revision, paths[-1], alias, {})
+
+
 def _per_call_us(call: Callable[[], Any], loops: int) -> float:
     start = time.process_time()
     for _ in range(loops):
@@ -108,7 +122,7 @@ def stage_pairs(revision: str) -> tuple[dict[str, tuple[Callable[[], Any], ...]]
         skipped.append(f"plant_period: {exc}")
     health, supervisor = state["health"], state["supervisor"]
     try:
-        old = load_module(revision, "firmware_py/runtime/supervisor.py", "old_supervisor", {})
+        old = _first_module(revision, SUPERVISOR_PATHS, "old_supervisor")
         old_supervisor = old.Supervisor(supervisor.limits)
         for name in ("detail", "_init_since", "_start_requested", "_foreign_seen"):
             setattr(old_supervisor, name, getattr(supervisor, name))

@@ -1,7 +1,7 @@
 """Why each wheel's reading is (in)valid, and how far each wheel slips (pure, once per tick).
 
 The encoder port reports a reading *invalid* for several unlike reasons, and the supervisor
-must name the right one (:class:`~firmware_py.runtime.supervisor.EncoderCondition`):
+must name the right one (:class:`~firmware_py.safety.supervisor.EncoderCondition`):
 
 - ``LATE``: the frames are valid but not fresh: the port's age check (``age_s`` beyond
   ``stale_after_s``) or the M/T estimator's stale gap (two frames further apart than
@@ -24,7 +24,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from firmware_py.runtime.supervisor import EncoderCondition
+from firmware_py.safety.supervisor import EncoderCondition
 
 WHEEL_LATERAL_SIGN = (1.0, 1.0, -1.0, -1.0)  # wheels 1, 2 on the left (+y), 3, 4 on the right
 

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from firmware_py.runtime.mission_verbs import VERBS
+from firmware_py.mission.verbs import VERBS
 
 DEFAULT_SOCKET_PATH = "/run/ssmp/mission.sock"
 SOCKET_ENV = "SSMP_MISSION_SOCKET"

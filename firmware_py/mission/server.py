@@ -14,9 +14,9 @@ so no client can hold another one or the control loop up:
   client's own socket and costs the server no more than the allowed rate;
 - a client that does not read its replies is closed once ``max_output_bytes`` are queued.
 
-Requests go through :func:`~firmware_py.runtime.mission.parse_request`; a bad one gets
+Requests go through :func:`~firmware_py.mission.protocol.parse_request`; a bad one gets
 ``{"ok": false, "error": ...}`` and changes nothing. ``status`` is answered from the snapshot
-the loop publishes in the :class:`~firmware_py.runtime.mission.MissionMailbox`; the other verbs
+the loop publishes in the :class:`~firmware_py.mission.protocol.MissionMailbox`; the other verbs
 are posted to the mailbox and answered when the loop completes them, or with an error when the
 loop does not take them within ``reply_timeout_s`` (then they are never executed).
 """
@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from firmware_py.runtime.mission import (
+from firmware_py.mission.protocol import (
     MissionMailbox,
     MissionRequest,
     RequestError,

@@ -41,7 +41,7 @@ from pathlib import Path
 from typing import Any
 
 from firmware_py.config import ConfigError, parse_section
-from firmware_py.runtime.mission_verbs import VERBS
+from firmware_py.mission.verbs import VERBS
 from firmware_py.trajectory import Trajectory, TrajectoryError, make_trajectory
 from ssmp_config.schema import TrajectorySection
 

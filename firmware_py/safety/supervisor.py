@@ -21,7 +21,7 @@ silence, lost heartbeat, its own protection) ends RUNNING in FAULT ``DriverDisab
 than a hold: the daemon cannot know why the drive stopped, a hold that resumes by itself would
 re-apply torque without an operator's decision, and the FAULT → reset → INIT path rebuilds the
 controller with its integrators and references reset. After any re-enable the torque ramps from
-zero (:class:`firmware_py.runtime.torque_ramp.TorqueRamp`).
+zero (:class:`firmware_py.safety.torque_ramp.TorqueRamp`).
 
 The E-stop node is supervised like the drives supervise it: once an EStop frame has been heard,
 no valid one for ``estop_timeout_s`` (the DBC: 3 cycles of 100 ms) is an active stop (ESTOP,
@@ -113,7 +113,7 @@ DBC_NAMES: dict[FaultReason, str] = {
 
 class EncoderCondition(enum.Enum):
     """Why a wheel's reading is (in)valid, as the loop classified it this tick
-    (:class:`firmware_py.runtime.encoder_condition.EncoderConditionTracker`)."""
+    (:class:`firmware_py.safety.encoder_condition.EncoderConditionTracker`)."""
 
     OK = "ok"
     LATE = "late"  # no fresh frame (gap between frames beyond the freshness window)

@@ -8,9 +8,9 @@ tick after the torques went out. Each call it
   mission path wrapped in a ``PausablePath``, or a hold at the platform's pose after the
   controller left RUNNING during a mission;
 - takes the requests the mission socket posted (``MissionMailbox.take``, never blocking),
-  decides them with :class:`~firmware_py.runtime.mission.Mission` and carries out the effect;
+  decides them with :class:`~firmware_py.mission.protocol.Mission` and carries out the effect;
   ``reset`` calls the daemon's explicit reset (``reset_faults``), nothing else;
-- publishes the :class:`~firmware_py.runtime.mission.MissionStatus` snapshot the server
+- publishes the :class:`~firmware_py.mission.protocol.MissionStatus` snapshot the server
   answers ``status`` from;
 - sends the OdometryPose/OdometryTwist pair every ``odometry_period_s``;
 - sets ``loop.motion_state`` (the heartbeat's MotionState).
@@ -31,7 +31,8 @@ from typing import TYPE_CHECKING, Any
 
 from firmware_py.control.governor import PathState, SpeedGovernor
 from firmware_py.control.tracking import ControlOutput, Measurement
-from firmware_py.runtime.mission import (
+from firmware_py.mission.odometry import POSE_FRAME, TWIST_FRAME, OdometrySchedule, odometry_signals
+from firmware_py.mission.protocol import (
     Decision,
     Effect,
     Mission,
@@ -40,8 +41,7 @@ from firmware_py.runtime.mission import (
     MissionRequest,
     MissionStatus,
 )
-from firmware_py.runtime.odometry import POSE_FRAME, TWIST_FRAME, OdometrySchedule, odometry_signals
-from firmware_py.runtime.supervisor import FaultReason, State
+from firmware_py.safety.supervisor import FaultReason, State
 from firmware_py.trajectory import (
     CommandReference,
     CommandState,
