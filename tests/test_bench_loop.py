@@ -77,14 +77,24 @@ def test_the_transport_floor_times_both_sides_of_a_tick_of_frames(
     udp_multicast_bus: Callable[[str, int], can.BusABC],
 ) -> None:
     udp_multicast_bus(bench_loop.UDP_GROUP, 43998)  # skips where multicast cannot open
-    floor = bench_loop.transport_floor(ticks=50, port=43997)
-    assert floor["frames_out"] == len(bench_loop.FIRMWARE_FRAMES_OUT) == 4
-    assert floor["frames_in"] == len(bench_loop.FIRMWARE_FRAMES_IN) == 7
-    assert floor["firmware_us_per_tick"] > 0.0 and floor["plant_us_per_tick"] > 0.0
+    floors = [
+        bench_loop.transport_floor(ticks=50, port=43997, transport="multicast"),
+        bench_loop.transport_floor(ticks=50, transport="process"),
+    ]
+    for floor in floors:
+        assert floor["frames_out"] == len(bench_loop.FIRMWARE_FRAMES_OUT) == 4
+        assert floor["frames_in"] == len(bench_loop.FIRMWARE_FRAMES_IN) == 7
+        assert floor["firmware_us_per_tick"] > 0.0 and floor["plant_us_per_tick"] > 0.0
+    assert [floor["transport"] for floor in floors] == [
+        "multicast (udp_multicast)",
+        "process (udp_loopback)",
+    ]
     table = bench_loop.format_table(
-        {"duration_s": 1.0, "runs": [], "targets": {}, "transport_floor": floor}
+        {"duration_s": 1.0, "runs": [], "targets": {}, "transport_floors": floors}
     )
-    assert f"firmware {floor['firmware_us_per_tick']:.0f} µs" in table
+    for floor in floors:
+        assert f"floor of {floor['transport']}" in table
+        assert f"firmware {floor['firmware_us_per_tick']:.0f} µs" in table
 
 
 def test_the_socketcan_floor_is_one_line_where_the_interface_cannot_open() -> None:

@@ -5,9 +5,12 @@ every SYNC with the encoder, localisation and driver frames, either
 
 * ``thread``: from its own thread in the same process, over python-can's ``virtual`` bus (the
   two share one GIL, so the plant's work and the firmware's add up on one core), or
-* ``process``: as an ``ssmp plant`` process over python-can's ``udp_multicast`` bus on the
-  loopback interface (the nearest thing to two CAN nodes on a machine without SocketCAN: each
-  side has its own interpreter and core; frames are msgpack datagrams with kernel timestamps).
+* ``process``: as an ``ssmp plant`` process over the project's ``udp_loopback`` bus
+  (:mod:`hal.loopback_bus`: SocketCAN's 16-byte frames as unicast UDP datagrams on loopback,
+  kernel timestamps, no echo to the sender — the nearest thing to two CAN nodes on a machine
+  without SocketCAN: each side has its own interpreter and core), or
+* ``multicast``: the same over python-can's ``udp_multicast`` (msgpack datagrams, each one
+  looped back to its sender, so every process reads every frame of the bus).
 
 For each transport, control rate and variant (plain; GC frozen and no collection in the loop;
 GC control and SCHED_FIFO where permitted, applied to the plant process too; and that last
@@ -23,11 +26,12 @@ Right after each run, in its own process and for as long, the machine's own wake
 measured (:mod:`ssmp_tools.benchmarks.wakeup`: cyclictest when installed, else a sleep-only
 Python probe, with the run's SCHED_FIFO choice); the loop's lateness is reported as ratios to
 it and its misses beside the machine's wake-ups that came a period or more late. With the
-``process`` transport it also measures that transport's floor (:func:`transport_floor`): the CPU
-time a tick's frames alone cost each process, with no firmware and no plant.
+``process`` and ``multicast`` transports it also measures that transport's floor
+(:func:`transport_floor`): the CPU time a tick's frames alone cost each process, with no
+firmware and no plant.
 
 Run: ``ssmp bench loop [--duration S]`` (default 5 s per run; or ``python -m
-ssmp_tools.benchmarks.bench_loop --duration 5 [--transport thread|process] [--rate HZ]``).
+ssmp_tools.benchmarks.bench_loop --duration 5 [--transport thread|process|multicast] [--rate HZ]``).
 """
 
 from __future__ import annotations
@@ -39,8 +43,10 @@ import math
 import os
 import re
 import resource
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -60,7 +66,9 @@ TARGETS = {  # judged against the machine's own wake-ups measured beside the loo
 DEFAULT_DURATION_S = 5.0  # per run and probe: 16 runs (2 transports x 2 rates x 4 variants) ~3 min
 FIFO_PRIORITY = 50
 PLANT_FIFO_PRIORITY = 49  # the plant process (transport process) just below the loop
-TRANSPORTS = ("thread", "process")
+TRANSPORTS = ("thread", "process", "multicast")
+DEFAULT_TRANSPORTS = ("thread", "process")
+PROCESS_INTERFACES = {"process": "udp_loopback", "multicast": "udp_multicast"}
 UDP_GROUP = "239.74.163.2"  # python-can's default IPv4 group
 UDP_PORT_BASE = 43200
 
@@ -114,8 +122,7 @@ def loop_run(
     transport: str = "thread",
     measurement: str = "current_cycle",
 ) -> dict[str, Any]:
-    from ssmp_tools.simulation import run_realtime_simulation
-
+    """One real-time run of the loop (see the module's docstring for what is measured)."""
     if transport not in TRANSPORTS:
         raise ValueError(f"transport must be one of {', '.join(TRANSPORTS)}, got {transport!r}")
     ticks = int(rate_hz * (duration_s + 5.0))
@@ -136,11 +143,43 @@ def loop_run(
         },
     }
     bus_spec = None
-    if transport == "process":
+    channel_dir = None
+    if transport == "multicast":
         port = UDP_PORT_BASE + os.getpid() % 1000
         overrides["bus"] = {"interface": "udp_multicast", "channel": UDP_GROUP, "port": port}
         bus_spec = f"udp_multicast:{UDP_GROUP}"
-    cfg = load_config(None, overrides)
+    elif transport == "process":
+        channel_dir = tempfile.mkdtemp(prefix="ssmp-bench-can-")
+        overrides["bus"] = {"interface": "udp_loopback", "channel": channel_dir}
+        bus_spec = f"udp_loopback:{channel_dir}"
+    try:
+        return _timed_run(
+            rate_hz,
+            duration_s,
+            gc_control,
+            fifo,
+            transport,
+            measurement,
+            load_config(None, overrides),
+            bus_spec,
+        )
+    finally:
+        if channel_dir is not None:
+            shutil.rmtree(channel_dir, ignore_errors=True)
+
+
+def _timed_run(
+    rate_hz: float,
+    duration_s: float,
+    gc_control: bool,
+    fifo: bool,
+    transport: str,
+    measurement: str,
+    cfg: Any,
+    bus_spec: str | None,
+) -> dict[str, Any]:
+    from ssmp_tools.simulation import run_realtime_simulation
+
     notes: list[str] = []
     previous_policy = os.sched_getscheduler(0)
     previous_param = os.sched_getparam(0)
@@ -206,7 +245,7 @@ def loop_run(
         ),
         "cpu_share": {
             "firmware": own_cpu / wall,
-            "plant": plant_cpu / wall if transport == "process" else None,
+            "plant": plant_cpu / wall if transport in PROCESS_INTERFACES else None,
         },
         "gc_collections_in_loop": guard.collections if guard is not None else None,
         "faults": outcome.report["faults"],
@@ -221,19 +260,24 @@ FIRMWARE_FRAMES_IN = (*ENCODER_FRAMES, "LocalizationPose", "LocalizationTwist", 
 
 
 def transport_floor(
-    ticks: int = 2000, port: int | None = None, *, socketcan: str | None = None
+    ticks: int = 2000,
+    port: int | None = None,
+    *,
+    transport: str = "process",
+    socketcan: str | None = None,
 ) -> dict[str, Any]:
-    """CPU µs per tick that only moving a tick's frames costs the firmware process on the
-    ``process`` transport (python-can ``udp_multicast``, the project's receive filters and
-    drain rule, no codec, no firmware): send :data:`FIRMWARE_FRAMES_OUT`, then drain until
-    :data:`FIRMWARE_FRAMES_IN` have arrived from a peer bus; the peer's side (send the
-    firmware's inputs, drain its outputs) is timed apart. On this transport every frame a bus
-    sends comes back to it as an echo its filters drop, so each side reads every frame of the
-    tick: the floor under the loop's compute time on this machine (SocketCAN sends no echoes
-    and reads a frame for less). Means over ``ticks`` ticks (total thread CPU time / ticks: a
-    mean stays right where the thread clock is coarse, as in the UML guest);
-    ``{"skipped": reason}`` where multicast cannot be opened. ``socketcan``: the same on that
-    SocketCAN interface instead (e.g. ``vcan0`` inside ``tools/vcan-run``)."""
+    """CPU µs per tick that only moving a tick's frames costs the firmware process on a
+    process transport (``process``: ``udp_loopback``; ``multicast``: python-can's
+    ``udp_multicast``; with the project's receive filters and drain rule, no codec, no
+    firmware): send :data:`FIRMWARE_FRAMES_OUT`, then drain until :data:`FIRMWARE_FRAMES_IN`
+    have arrived from a peer bus; the peer's side (send the firmware's inputs, drain its
+    outputs) is timed apart. On ``udp_multicast`` every frame a bus sends comes back to it as
+    an echo its filters drop, so each side reads every frame of the tick. The floor under the
+    loop's compute time on this machine. Means over ``ticks`` ticks (total thread CPU time /
+    ticks: a mean stays right where the thread clock is coarse, as in the UML guest);
+    ``{"skipped": reason}`` where the transport cannot be opened. ``socketcan``: the same on
+    that SocketCAN interface instead (e.g. ``vcan0`` inside ``tools/vcan-run``); ``port``:
+    the UDP port of ``multicast``."""
     import can
 
     from hal.bus import recv_queued
@@ -249,23 +293,26 @@ def transport_floor(
             for n in names
         ]
 
+    channel_dir = tempfile.mkdtemp(prefix="ssmp-floor-can-")
+    if socketcan is not None:
+        where = f"socketcan {socketcan}"
+    else:
+        where = f"{transport} ({PROCESS_INTERFACES[transport]})"
+
     def open_side(own: Sequence[str]) -> can.BusABC:
+        filters = codec.can_filters(own)
         if socketcan is not None:
-            return can.Bus(
-                interface="socketcan", channel=socketcan, can_filters=codec.can_filters(own)
-            )
+            return can.Bus(interface="socketcan", channel=socketcan, can_filters=filters)
+        if transport == "process":
+            return can.Bus(interface="udp_loopback", channel=channel_dir, can_filters=filters)
         return can.Bus(
-            interface="udp_multicast",
-            channel=UDP_GROUP,
-            port=port,
-            fd=False,
-            can_filters=codec.can_filters(own),
+            interface="udp_multicast", channel=UDP_GROUP, port=port, fd=False, can_filters=filters
         )
 
     try:
         firmware, peer = open_side(("Controller",)), open_side(SIMULATED_NODES)
     except (can.CanInitializationError, OSError) as exc:
-        where = f"socketcan {socketcan}" if socketcan is not None else "udp_multicast"
+        shutil.rmtree(channel_dir, ignore_errors=True)
         return {"skipped": f"{where} unavailable here: {exc}"}
     out, inputs = frames(FIRMWARE_FRAMES_OUT), frames(FIRMWARE_FRAMES_IN)
 
@@ -299,8 +346,9 @@ def transport_floor(
     finally:
         firmware.shutdown()
         peer.shutdown()
+        shutil.rmtree(channel_dir, ignore_errors=True)
     return {
-        "transport": f"socketcan {socketcan}" if socketcan else "process (udp_multicast)",
+        "transport": where,
         "frames_out": len(out),
         "frames_in": len(inputs),
         "firmware_us_per_tick": statistics.fmean(firmware_s) * 1e6,
@@ -331,7 +379,7 @@ def _against_machine(
 def run(
     duration_s: float = DEFAULT_DURATION_S,
     rates: Sequence[float] = (500.0, 1000.0),
-    transports: Sequence[str] = TRANSPORTS,
+    transports: Sequence[str] = DEFAULT_TRANSPORTS,
 ) -> dict[str, Any]:
     runs = []
     for transport in transports:
@@ -351,7 +399,11 @@ def run(
         "duration_s": duration_s,
         "runs": runs,
         "targets": {str(k): v for k, v in TARGETS.items()},
-        "transport_floor": transport_floor() if "process" in transports else None,
+        "transport_floors": [
+            transport_floor(transport=transport)
+            for transport in transports
+            if transport in PROCESS_INTERFACES
+        ],
     }
 
 
@@ -366,7 +418,8 @@ def _ended_by(faults: Sequence[str]) -> str:
 def format_table(result: dict[str, Any]) -> str:
     lines = [
         f"real-time loop, {result['duration_s']:g} s per run "
-        "(thread: plant thread, virtual bus; process: ssmp plant, udp_multicast)",
+        "(thread: plant thread, virtual bus; process: ssmp plant, udp_loopback; "
+        "multicast: ssmp plant, udp_multicast)",
         "| plant | rate Hz | GC control | SCHED_FIFO | measurement "
         "| lateness p50/p99/p99.9/max µs | compute p50/p99 µs | misses / ticks "
         "| enc→torque p50/p99 µs | CPU firmware/plant | steal s "
@@ -395,10 +448,12 @@ def format_table(result: dict[str, Any]) -> str:
         "the machine's p99.9, misses <= the machine's wake-ups a period late (same run); "
         "500 Hz: misses <= the machine's"
     )
-    floor = result.get("transport_floor")
-    if floor is not None and not floor.get("skipped"):
+    for floor in result.get("transport_floors", ()):
+        if floor.get("skipped"):
+            lines.append(f"transport floor: {floor['skipped']}")
+            continue
         lines.append(
-            f"floor of the process transport (frames only, {floor['frames_out']} out + "
+            f"floor of {floor['transport']} (frames only, {floor['frames_out']} out + "
             f"{floor['frames_in']} in per tick, no firmware): firmware "
             f"{floor['firmware_us_per_tick']:.0f} µs, plant {floor['plant_us_per_tick']:.0f} µs "
             "CPU per tick (mean); the compute figures above include it"
@@ -428,7 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     result = run(
         args.duration,
         tuple(args.rate) if args.rate else (500.0, 1000.0),
-        tuple(args.transport) if args.transport else TRANSPORTS,
+        tuple(args.transport) if args.transport else DEFAULT_TRANSPORTS,
     )
     print(format_table(result))
     if args.json is not None:
