@@ -10,6 +10,8 @@ import can
 import pytest
 from hypothesis import settings
 
+from tests.bus_doubles import OPEN_TEST_BUSES
+
 settings.register_profile("ci", derandomize=True, print_blob=True)
 if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
     settings.load_profile("ci")
@@ -31,4 +33,13 @@ def udp_multicast_bus() -> Iterator[Callable[[str, int], can.BusABC]]:
 
     yield open_bus
     for bus in opened:
+        bus.shutdown()
+
+
+@pytest.fixture(autouse=True)
+def _shut_down_bus_doubles() -> Iterator[None]:
+    """Shut down the bus doubles a test built (``tests/bus_doubles.py``) once it is over."""
+    yield
+    while OPEN_TEST_BUSES:
+        bus = OPEN_TEST_BUSES.pop()
         bus.shutdown()

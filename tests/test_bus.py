@@ -27,6 +27,7 @@ from hal.errors import (
     BusUnavailable,
     SendBufferFull,
 )
+from tests.bus_doubles import OPEN_TEST_BUSES
 
 SYNC = {"ControllerTime": 1234, "SyncCounter": 7, "CyclePeriod": 2000}
 
@@ -49,6 +50,7 @@ class FakeBus(can.BusABC):
         self.error = error
         self.timeouts: list[float | None] = []
         self._fake_state = state
+        OPEN_TEST_BUSES.append(self)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.timeouts.append(timeout)

@@ -21,6 +21,7 @@ from hal.codec import Codec
 from hal.frame_port import MessagePort
 from hal.packed import PackedCodec
 from hal.timestamps import KernelTimestamps
+from tests.bus_doubles import OPEN_TEST_BUSES
 
 CPR = 4096
 TIMER_HZ = 1.0e6
@@ -34,6 +35,7 @@ class ScriptedBus(can.BusABC):
     def __init__(self) -> None:
         super().__init__(channel="scripted")
         self.queue: deque[can.Message] = deque()
+        OPEN_TEST_BUSES.append(self)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         pass

@@ -18,6 +18,7 @@ from hal.codec import Codec
 from hal.frame_port import MessagePort
 from hal.packed import PackedCodec
 from ssmp_tools.simulation import run_simulation
+from tests.bus_doubles import OPEN_TEST_BUSES
 
 
 class SocketBackedBus(can.BusABC):
@@ -29,6 +30,7 @@ class SocketBackedBus(can.BusABC):
         self.queue: deque[can.Message] = deque()
         self._reader, self._writer = socket.socketpair()
         self._reader.setblocking(False)
+        OPEN_TEST_BUSES.append(self)
 
     def put(self, msg: can.Message) -> None:
         self.queue.append(msg)
