@@ -61,6 +61,16 @@ class FramePort(Protocol):
 
     def recv(self, timeout: float) -> Frame | None: ...
 
+    def take(self, limit: int, timeout: float) -> list[Frame]:
+        """Up to ``limit`` (>= 1) received frames in arrival order, waiting at most ``timeout``
+        s for the first (empty: none came); ``timestamp`` is the last one's stamp."""
+        ...
+
+    def unread(self, frames: list[Frame]) -> None:
+        """Put frames the latest :meth:`take` returned but the reader did not handle back in
+        front of every other, in their order."""
+        ...
+
 
 def frame_of(msg: can.Message) -> Frame:
     """``msg`` as a received :data:`Frame`, its kind in the id's flags (module doc)."""
@@ -95,14 +105,31 @@ class MessagePort:
         self._source = source
         self._send_timeout_s = send_timeout_s
         self.timestamp = 0.0
+        self._unread: list[tuple[Frame, float]] = []  # frames put back, with their stamps
 
     def recv(self, timeout: float) -> Frame | None:
+        if self._unread:
+            frame, self.timestamp = self._unread.pop()
+            return frame
         source = self._source
         msg = recv_queued(self._bus, timeout) if source is None else source.recv(timeout)
         if msg is None:
             return None
         self.timestamp = msg.timestamp
         return frame_of(msg)
+
+    def take(self, limit: int, timeout: float) -> list[Frame]:
+        """The next frame as a list of one (empty: none within ``timeout`` s): a real bus's
+        frames are read one at a time, so ``timestamp`` is always that frame's own stamp."""
+        del limit
+        frame = self.recv(timeout)
+        return [] if frame is None else [frame]
+
+    def unread(self, frames: list[Frame]) -> None:
+        """Put ``frames`` back (stamped as the latest), for the next :meth:`recv` or
+        :meth:`take` to return first."""
+        stamp = self.timestamp
+        self._unread.extend((frame, stamp) for frame in reversed(frames))
 
     def send(self, frame: Frame) -> None:
         send(self._bus, to_message(frame), self._send_timeout_s)
@@ -123,6 +150,14 @@ class ChannelPort:
     def recv(self, timeout: float) -> Frame | None:
         del timeout  # lockstep: a frame that is not here cannot arrive while waiting
         return self.endpoint.recv()
+
+    def take(self, limit: int, timeout: float) -> list[Frame]:
+        """Every queued frame, at most ``limit``, in one call (never waits: see :meth:`recv`)."""
+        del timeout
+        return self.endpoint.take(limit)
+
+    def unread(self, frames: list[Frame]) -> None:
+        self.endpoint.unread(frames)
 
     def send(self, frame: Frame) -> None:
         try:

@@ -233,6 +233,24 @@ class FrameEndpoint:
         queue = self._queue
         return queue.popleft() if queue else None
 
+    def take(self, limit: int) -> list[Frame]:
+        """Up to ``limit`` (>= 1) queued frames, oldest first, taken off the queue at once (never
+        blocks; empty if none): a reader's drain in one call instead of one :meth:`recv` each."""
+        if not self._open:
+            self._check_open()
+        queue = self._queue
+        if len(queue) <= limit:
+            frames = list(queue)
+            queue.clear()
+            return frames
+        popleft = queue.popleft
+        return [popleft() for _ in range(limit)]
+
+    def unread(self, frames: list[Frame]) -> None:
+        """Put frames that :meth:`take` returned but the reader did not handle back at the front
+        of the queue, in their order (the next :meth:`recv` or :meth:`take` returns them first)."""
+        self._queue.extendleft(reversed(frames))
+
     def drain(self) -> list[Frame]:
         """Every queued frame, oldest first, emptying the queue."""
         self._check_open()

@@ -106,3 +106,40 @@ def test_to_message_and_frame_of_round_trip() -> None:
     frame = _sync(PackedCodec.default(), counter=3)
     msg = to_message(frame, timestamp=1.5)
     assert frame_of(msg) == frame and msg.timestamp == 1.5 and not msg.is_extended_id
+
+
+def test_take_reads_every_queued_frame_at_once_and_unread_puts_the_rest_back_in_order() -> None:
+    frames = FrameChannel("take-test")
+    a, b = ChannelPort(frames.connect()), ChannelPort(frames.connect())
+    sent = [(0x100 + k, bytes((k,))) for k in range(5)]
+    for frame in sent:
+        a.send(frame)
+    assert b.take(3, 0.0) == sent[:3]  # at most the limit
+    taken = b.take(10, 0.0)
+    assert taken == sent[3:] and b.take(10, 0.0) == []
+    b.unread(taken)
+    a.send((0x200, b""))
+    assert b.recv(0.0) == sent[3] and b.take(10, 0.0) == [sent[4], (0x200, b"")]
+    b.endpoint.shutdown()
+    with pytest.raises(can.CanOperationError):
+        b.take(1, 0.0)
+
+
+def test_a_message_port_takes_one_frame_at_a_time_with_its_own_stamp() -> None:
+    channel = f"port-{uuid.uuid4().hex}"
+    codec = PackedCodec.default()
+    with (
+        can.Bus(interface="virtual", channel=channel) as a,
+        can.Bus(interface="virtual", channel=channel) as b,
+    ):
+        sender, receiver = MessagePort(a), MessagePort(b)
+        first, second = _sync(codec, 1), _sync(codec, 2)
+        sender.send(first)
+        sender.send(second)
+        assert receiver.take(10, 0.5) == [first]
+        stamp = receiver.timestamp
+        receiver.unread([first])
+        receiver.timestamp = 0.0
+        assert receiver.take(10, 0.5) == [first] and receiver.timestamp == stamp
+        assert receiver.take(10, 0.5) == [second]
+        assert receiver.take(10, 0.0) == []

@@ -10,6 +10,7 @@ import pytest
 from firmware_py.config import load_config
 from firmware_py.runtime.firmware import firmware_io
 from firmware_py.runtime.io import FirmwareIO
+from hal.clock import SimClock
 from hal.codec import DecodedFrame
 from hal.drivers.base import DriverSide, DriverState
 from hal.frame_port import ERROR_FLAG, EXTENDED_FLAG, REMOTE_FLAG, ChannelPort
@@ -143,3 +144,60 @@ def test_commands_go_out_as_packed_frames_on_the_port(rig) -> None:
     assert all(values is not None for _, values in sent)
     assert sent[0][1][enable] == 1 and sent[1][1][enable] == 1  # type: ignore[index]
     assert io.frames_out == 3
+
+
+def test_a_drain_takes_the_frame_budget_and_leaves_the_rest_of_a_flood_queued() -> None:
+    channel = FrameChannel("flood")
+    own = channel.connect()
+    io = firmware_io(load_config(), ChannelPort(own), PackedCodec.default())
+    bus = channel.connect()
+    budget = io.safety.budget  # type: ignore[union-attr]
+    flood = budget.max_frames + 7
+    for _ in range(flood):
+        bus.send((0x7F0, bytes(8)))  # not a DBC id: each one rejected
+    assert io.receive(0.0) == budget.max_frames
+    assert own.pending == 7 and io.health(0.0, 0, False).flood_ticks == 1
+    assert io.receive(0.002) == 7 and io.health(0.002, 0, False).flood_ticks == 0
+    assert io.health(0.002, 0, False).rejected_frames == flood
+
+
+def test_the_time_budget_stops_a_drain_between_two_queued_frames() -> None:
+    channel = FrameChannel("slow")
+    clock = SimClock(1.0)
+    codec = PackedCodec.default()
+    own = channel.connect()
+    io = firmware_io(load_config(), ChannelPort(own), codec, clock=clock)
+    budget = io.safety.budget  # type: ignore[union-attr]
+    handled: list[int] = []
+
+    def slow(frame: DecodedFrame, now: float) -> None:
+        handled.append(round(frame.signals["LinearVelocity"] * 1000))
+        clock.advance(budget.max_time_s / 2.5)  # the third frame ends the time budget
+
+    io.subscribe("MotionCommand", slow)
+    bus, sender = channel.connect(), PackedCodec.default()
+    for k in range(5):
+        command = {"Mode": 0, "LinearVelocity": k / 1000, "YawRate": 0.0}
+        bus.send(sender.encode_signals("MotionCommand", command))
+    assert io.receive(1.0) == 3 and handled == [0, 1, 2]
+    assert own.pending == 2  # in their order, for the next tick; out of time: no flood
+    assert io.health(clock.now(), 0, False).flood_ticks == 0
+    assert io.receive(clock.now()) == 2 and handled == [0, 1, 2, 3, 4]
+
+
+def test_frames_behind_one_whose_handler_raised_stay_queued() -> None:
+    channel = FrameChannel("raising")
+    own, codec = channel.connect(), PackedCodec.default()
+    io = firmware_io(load_config(), ChannelPort(own), PackedCodec.default())
+    bus = channel.connect()
+
+    def broken(frame: DecodedFrame, now: float) -> None:
+        raise RuntimeError("subscriber failed")
+
+    io.subscribe("MotionCommand", broken)
+    command = {"Mode": 0, "LinearVelocity": 0.0, "YawRate": 0.0}
+    bus.send(codec.encode_signals("MotionCommand", command))
+    bus.send(_encoder(codec, 1, 10))
+    with pytest.raises(RuntimeError, match="subscriber failed"):
+        io.receive(1.0)
+    assert own.pending == 1 and io.receive(1.0) == 1 and io.last_encoder_time == 1.0

@@ -61,6 +61,7 @@ RawHandler = Callable[[bytes, float], None]
 # one of each per tick, never mutated: the supervisor's and the controller's inputs
 _new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
 _INF = math.inf
+_UNBOUNDED = 1 << 62  # the frame limit of a drain without a receive budget
 _FAULT, _ENABLED, _DISABLED = DriverState.FAULT, DriverState.ENABLED, DriverState.DISABLED
 
 
@@ -183,9 +184,10 @@ class FirmwareIO:
         wait = timeout if poll_clock is None else 0.0
         # the collect window the config asks for is always honoured
         max_time = max(budget.max_time_s, timeout) if budget is not None else math.inf
-        max_frames = budget.max_frames if budget is not None else 0
+        max_frames = budget.max_frames if budget is not None else _UNBOUNDED
         exhausted = False
-        recv, handlers, frames = self._frames.recv, self._handlers, self._frames
+        port, handlers = self._frames, self._handlers
+        take, budget_now = port.take, budget_clock.now if timed else None  # type: ignore[union-attr]
         while True:
             frame_wait = wait
             if budget is not None:
@@ -199,28 +201,45 @@ class FirmwareIO:
                 left = max_time - elapsed
                 frame_wait = left if left < wait else wait  # min(wait, left)
             try:
-                frame = recv(frame_wait)
+                batch = take(max_frames - count, frame_wait)  # every frame queued, in one call
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 break
-            if frame is None:
+            if not batch:
                 if poll_clock is None or self._cycle_seen == _WHOLE_CYCLE:
                     break
                 clock_now = poll_clock.now()
                 if clock_now >= deadline or clock_now - started >= max_time:
                     break  # out of time while the bus is idle: not a flood
                 continue
-            count += 1
-            # to the id's handler; arrival: the kernel stamp mapped onto the loop clock, else now
-            handler = handlers.get(frame[0])
-            if handler is None:
-                self._unhandled(frame[0])
-            else:
-                handler(frame[1], now if stamps is None else stamps.stamp(frames.timestamp, now))
-            if wait and self._cycle_seen == _WHOLE_CYCLE:
-                wait = 0.0
-            if timed:
-                clock_now = budget_clock.now()  # type: ignore[union-attr]
+            first = count
+            try:
+                for frame_id, data in batch:
+                    # the time budget between two frames, as if each were read alone: the
+                    # rest of the batch goes back for the next tick
+                    if (
+                        budget_now is not None
+                        and count != first
+                        and budget_now() - started >= max_time
+                    ):
+                        break
+                    count += 1
+                    # to the id's handler; arrival: the kernel stamp on the loop clock, else now
+                    handler = handlers.get(frame_id)
+                    if handler is None:
+                        self._unhandled(frame_id)
+                    else:
+                        handler(data, now if stamps is None else stamps.stamp(port.timestamp, now))
+            finally:  # frames not handled (out of time, a handler raised) stay queued
+                if count - first < len(batch):
+                    port.unread(batch[count - first :])
+            if count - first == len(batch):
+                if wait and self._cycle_seen == _WHOLE_CYCLE:
+                    wait = 0.0
+                if budget_now is not None:
+                    clock_now = budget_now()
+                continue
+            break  # out of time within the batch: not a flood
         if safety is not None:
             self._flood_ticks = safety.flood.record(exhausted)
         return count
