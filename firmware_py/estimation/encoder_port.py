@@ -289,22 +289,33 @@ class EncoderPort:
         if not (now.__class__ is float and now - now == 0.0):
             return _columns_of(self.readings(now))  # checks ``now``; ints as :meth:`reading`
         stale = self._stale_after_s
-        velocities: list[float] = []
-        valids: list[bool] = []
-        ages: list[float] = []
-        for estimator, sign in self._wheels:
-            velocity, valid, _, _, _, _, _, host_time = estimator.estimate_values
-            if host_time - host_time == 0.0:
-                age = now - host_time
-                if not age > 0.0:
-                    age = 0.0
-            else:
-                age = _INF
-            valid = valid and age <= stale
-            velocities.append(sign * velocity if valid else 0.0)
-            valids.append(valid)
-            ages.append(age)
-        return tuple(velocities), tuple(valids), tuple(ages)
+        (first, s1), (second, s2), (third, s3), (fourth, s4) = self._wheels
+        # each wheel: its estimate's velocity, valid flag and receive time; the age since then
+        # (0 for a frame stamped after ``now``, inf before any), fresh within ``stale``
+        v1, ok1, _, _, _, _, _, t1 = first.estimate_values
+        v2, ok2, _, _, _, _, _, t2 = second.estimate_values
+        v3, ok3, _, _, _, _, _, t3 = third.estimate_values
+        v4, ok4, _, _, _, _, _, t4 = fourth.estimate_values
+        a1 = (now - t1 if now > t1 else 0.0) if t1 - t1 == 0.0 else _INF
+        a2 = (now - t2 if now > t2 else 0.0) if t2 - t2 == 0.0 else _INF
+        a3 = (now - t3 if now > t3 else 0.0) if t3 - t3 == 0.0 else _INF
+        a4 = (now - t4 if now > t4 else 0.0) if t4 - t4 == 0.0 else _INF
+        ok1, ok2, ok3, ok4 = (
+            ok1 and a1 <= stale,
+            ok2 and a2 <= stale,
+            ok3 and a3 <= stale,
+            ok4 and a4 <= stale,
+        )
+        return (
+            (
+                s1 * v1 if ok1 else 0.0,
+                s2 * v2 if ok2 else 0.0,
+                s3 * v3 if ok3 else 0.0,
+                s4 * v4 if ok4 else 0.0,
+            ),
+            (ok1, ok2, ok3, ok4),
+            (a1, a2, a3, a4),
+        )
 
 
 def _columns_of(readings: tuple[WheelReading, ...]) -> WheelColumns:

@@ -64,17 +64,11 @@ class DriverStatus:
     error_code: int | None = None  # protocol-specific detail (e.g. CiA 402 0x603F), if any
 
 
-_new = object.__new__
-(
-    _set_side,
-    _set_state,
-    _set_faults,
-    _set_torque,
-    _set_timestamp,
-    _set_temperature,
-    _set_voltage,
-    _set_error_code,
-) = (DriverStatus.__dict__[name].__set__ for name in DriverStatus.__slots__)
+class _StatusBuilder:
+    """DriverStatus's slots on a plain class: filled by plain stores, then made a DriverStatus
+    by ``__class__`` assignment (CPython allows it between classes of one slot layout)."""
+
+    __slots__ = DriverStatus.__slots__
 
 
 def driver_status(
@@ -87,19 +81,20 @@ def driver_status(
     bus_voltage_v: float | None = None,
     error_code: int | None = None,
 ) -> DriverStatus:
-    """``DriverStatus(...)`` for an adapter that builds one per status frame: the same object,
-    its fields stored through the slot descriptors (a frozen dataclass's ``__init__`` stores
-    each with ``object.__setattr__``, twice the cost: ~1.1 against ~2.5 µs here)."""
-    status = _new(DriverStatus)
-    _set_side(status, side)
-    _set_state(status, state)
-    _set_faults(status, faults)
-    _set_torque(status, measured_torque_nm)
-    _set_timestamp(status, timestamp)
-    _set_temperature(status, temperature_c)
-    _set_voltage(status, bus_voltage_v)
-    _set_error_code(status, error_code)
-    return status
+    """``DriverStatus(...)`` for an adapter that builds one per status frame: the same object
+    (type, equality, hash, immutability), filled as a :class:`_StatusBuilder` (a frozen
+    dataclass's ``__init__`` stores each field with ``object.__setattr__``: ~3x the cost)."""
+    status = _StatusBuilder()
+    status.side = side
+    status.state = state
+    status.faults = faults
+    status.measured_torque_nm = measured_torque_nm
+    status.timestamp = timestamp
+    status.temperature_c = temperature_c
+    status.bus_voltage_v = bus_voltage_v
+    status.error_code = error_code
+    status.__class__ = DriverStatus  # type: ignore[assignment]
+    return status  # type: ignore[return-value]
 
 
 FrameHandler = Callable[[tuple[int | float, ...], float], None]

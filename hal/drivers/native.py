@@ -51,6 +51,7 @@ STATUS_FRAMES = {DriverSide.LEFT: "DriverStatusL", DriverSide.RIGHT: "DriverStat
 FUTURE_TOLERANCE_S = 0.1
 """s: a status stamped up to this long after ``now`` was read later in the same tick (fresh);
 further ahead it is on another clock (not fresh)."""
+_FAULT_STATE = DriverState.FAULT
 STATE_BY_CODE = {0: DriverState.DISABLED, 1: DriverState.ENABLED, 2: DriverState.FAULT}
 FAULT_SIGNALS = (
     ("FaultCommandTimeout", DriverFault.COMMAND_TIMEOUT),
@@ -80,22 +81,19 @@ def status_parser(
     frame's decoded values (:meth:`PackedCodec.decode` order) report (FAULT without a bit:
     INTERNAL); signal positions are resolved here, once, into one getter of the values used."""
     at = codec.signal_positions(frame)
-    fields = itemgetter(
-        at["State"],
-        at["MeasuredTorque"],
-        at["Temperature"],
-        at["BusVoltage"],
-        *(at[signal] for signal, _ in FAULT_SIGNALS),
-    )
+    fields = itemgetter(at["State"], at["MeasuredTorque"], at["Temperature"], at["BusVoltage"])
+    bits_of = itemgetter(*(at[signal] for signal, _ in FAULT_SIGNALS))  # 7 signals: a tuple
+    no_bits = (0,) * len(FAULT_SIGNALS)
     flags = tuple(flag for _, flag in FAULT_SIGNALS)
     state_of, unknown, fault = STATE_BY_CODE.get, DriverState.UNKNOWN, DriverState.FAULT
     no_fault = DriverFault.NONE
 
     def parse(side: DriverSide, values: Values, timestamp: float) -> DriverStatus:
-        code, torque, temperature, voltage, *bits = fields(values)
+        code, torque, temperature, voltage = fields(values)
         state = state_of(code, unknown)
+        bits = bits_of(values)
         faults = no_fault
-        if any(bits):
+        if bits != no_bits:  # a fault bit set (they decode as 0 or 1)
             for bit, flag in zip(bits, flags, strict=True):
                 if bit:
                     faults |= flag
@@ -245,7 +243,14 @@ class NativeDriver(MotorDriver):
 
     def status(self, now: float) -> DriverStatus | None:
         """The latest status, or None when it is older than ``status_timeout_s`` (or none)."""
-        return self._latest if self.is_fresh(now) else None
+        latest = self._latest
+        # a status read later in the tick than ``now`` is stamped after it: fresh (issue 12
+        # item 7); only one far in the future is on another clock
+        if latest is not None and (
+            -FUTURE_TOLERANCE_S <= now - latest.timestamp <= self._status_timeout_s
+        ):
+            return latest
+        return None
 
     @property
     def last_heard(self) -> float | None:
@@ -254,12 +259,7 @@ class NativeDriver(MotorDriver):
 
     def is_fresh(self, now: float) -> bool:
         """True while the latest status is younger than ``status_timeout_s``."""
-        latest = self._latest
-        if latest is None:
-            return False
-        # a status read later in the tick than ``now`` is stamped after it: fresh (issue 12
-        # item 7); only one far in the future is on another clock
-        return -FUTURE_TOLERANCE_S <= now - latest.timestamp <= self._status_timeout_s
+        return self.status(now) is not None
 
     def close(self) -> None:
         """Stop accepting calls (the adapter owns no bus resources). Idempotent."""
@@ -273,9 +273,8 @@ class NativeDriver(MotorDriver):
     def on_status(self, values: Values, now: float) -> None:
         """This drive's ``DriverStatus`` frame, decoded (packed codec order), received at
         ``now`` (s, the runtime's clock)."""
-        latest = self._parse_status(self.side, values, now)
-        self._latest = latest
-        if latest.state is DriverState.FAULT:
+        latest = self._latest = self._parse_status(self.side, values, now)
+        if latest.state is _FAULT_STATE:
             self._enabled = False  # a faulted drive is re-enabled only by an explicit enable()
 
     # --- internals --------------------------------------------------------------------------
