@@ -259,6 +259,9 @@ def test_the_plain_int_path_gives_what_the_sample_path_gives_on_random_streams()
         fast.update(frame)
         slow_estimators[wheel - 1].update(sample_from_frame(frame))
         assert fast.readings(t) == slow.readings(t)
+        counters = fast.anomalies(wheel)  # kept up to date frame by frame
+        expected = (counters.fault_frames, counters.reset_count, counters.stale_gaps)
+        assert fast.condition_counts()[wheel - 1] == expected
     for wheel in range(1, 5):
         assert fast.anomalies(wheel) == slow.anomalies(wheel)
         counters = fast.anomalies(wheel)

@@ -117,6 +117,7 @@ class MTEstimator:
         "_tolerance",
         "_values",
         "_window_trusted",
+        "condition_counts",
     )
 
     def __init__(self, params: MTParameters) -> None:
@@ -137,6 +138,10 @@ class MTEstimator:
         # the anomaly counters (AnomalyCounters' fields, in its order)
         self._n_accepted = self._n_missing = self._n_repeated = self._n_late = 0
         self._n_fault_frames = self._n_node_resets = self._n_inconsistent = self._n_stale_gaps = 0
+        self.condition_counts: tuple[int, int, int] = (0, 0, 0)
+        """``(fault_frames, reset_count, stale_gaps)`` of :attr:`counters`, kept as each
+        changes (read once per tick, never built): the counts that tell why a reading turned
+        invalid."""
         self._angle_counts = 0
         # node-side fields of the last received frame (alive, count, time, since, forward,
         # reset, fault), None before the first
@@ -194,16 +199,6 @@ class MTEstimator:
         """``counters.reset_count`` without building the snapshot: node resets, flagged or
         found from inconsistent counts and times."""
         return self._n_node_resets + self._n_inconsistent
-
-    @property
-    def condition_counts(self) -> tuple[int, int, int]:
-        """``(fault_frames, reset_count, stale_gaps)`` of :attr:`counters` without building the
-        snapshot: the counts that tell why a reading turned invalid."""
-        return (
-            self._n_fault_frames,
-            self._n_node_resets + self._n_inconsistent,
-            self._n_stale_gaps,
-        )
 
     def update(self, sample: EncoderSample) -> FrameVerdict:
         """Feed one frame; returns how it was handled. Raises EncoderSampleError on bad fields."""
@@ -275,6 +270,7 @@ class MTEstimator:
         self._prev_reset_flag = node_reset
         if sensor_fault:
             self._n_fault_frames += 1
+            self._count_conditions()
             self._has_ref = False
             self._after_fault = True
             self._values = self._invalid(host_time_s, _INF)
@@ -283,6 +279,7 @@ class MTEstimator:
             counted = self._had_data
             if counted:
                 self._n_node_resets += 1
+                self._count_conditions()
             self._anchor(payload, host_time_s, trusted=False)
             return _NODE_RESET if counted else _ANCHORED
         if not self._has_ref:
@@ -349,6 +346,7 @@ class MTEstimator:
         # data: the node's times still make the window exact (issue 12 item 8)
         if host_dt > self._stale_after and alive_delta > 1:
             self._n_stale_gaps += 1
+            self._count_conditions()
             self._window_trusted = self._window_trusted or not edge_same
             self._held = None
             self._values = self._invalid(host_time_s, self._bound(age_lo))
@@ -407,6 +405,13 @@ class MTEstimator:
 
     # -- frame handling -------------------------------------------------------------------
 
+    def _count_conditions(self) -> None:
+        self.condition_counts = (
+            self._n_fault_frames,
+            self._n_node_resets + self._n_inconsistent,
+            self._n_stale_gaps,
+        )
+
     def _set_ref(
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
     ) -> None:
@@ -435,6 +440,7 @@ class MTEstimator:
         self, payload: tuple[int, int, int, int, bool, bool, bool], host_time_s: float
     ) -> FrameVerdict:
         self._n_inconsistent += 1
+        self._count_conditions()
         self._anchor(payload, host_time_s, trusted=False)
         return _INCONSISTENT
 

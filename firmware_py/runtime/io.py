@@ -462,14 +462,20 @@ class FirmwareIO:
         velocities, valid, ages = self._wheel_columns(now)
         (_, _, left), (_, _, right) = self._sides
         left_status, right_status = left.status(now), right.status(now)
-        left_state = None if left_status is None else left_status.state
-        right_state = None if right_status is None else right_status.state
+        if left_status is None:
+            left_state = left_torque = None
+        else:
+            left_state, left_torque = left_status.state, left_status.measured_torque_nm
+        if right_status is None:
+            right_state = right_torque = None
+        else:
+            right_state, right_torque = right_status.state, right_status.measured_torque_nm
         left_heard, right_heard = left.last_heard, right.last_heard
         loc = self.localization
         pose_time, twist_time = loc.pose_time, loc.twist_time
         localization_age = None
         if pose_time is not None and twist_time is not None:
-            localization_age = now - min(pose_time, twist_time)
+            localization_age = now - (pose_time if pose_time < twist_time else twist_time)
         safety = self.safety
         conditions = gaps = slips = None
         foreign_frames, foreign_frame, reset_failure = 0, "", None
@@ -477,12 +483,14 @@ class FirmwareIO:
             tracker = safety.encoder_conditions
             conditions = tracker.classify(now, valid, ages, self.encoders.condition_counts())
             gaps = tracker.gaps
-            if twist_time is not None and math.isfinite(loc.vx) and math.isfinite(loc.omega):
+            vx, omega = loc.vx, loc.omega
+            if twist_time is not None and vx - vx == 0.0 and omega - omega == 0.0:  # finite
                 geometry = safety.geometry
                 slips = wheel_slips(
-                    velocities, loc.vx, loc.omega, geometry.wheel_radius_m, geometry.half_width_m
+                    velocities, vx, omega, geometry.wheel_radius_m, geometry.half_width_m
                 )
-            foreign_frames, foreign_frame = safety.foreign.count, safety.foreign.latest
+            foreign = safety.foreign
+            foreign_frames, foreign_frame = foreign.count, foreign.latest
             reset_failure = safety.fault_reset.failure
         first, second, third, fourth = ages
         return new_health(
@@ -511,10 +519,7 @@ class FirmwareIO:
             driver_disabled=(left_state is _DISABLED, right_state is _DISABLED),
             encoder_condition=conditions,
             encoder_gap=gaps,
-            driver_torque=(
-                None if left_status is None else left_status.measured_torque_nm,
-                None if right_status is None else right_status.measured_torque_nm,
-            ),
+            driver_torque=(left_torque, right_torque),
             commanded_torque=self._commanded,
             foreign_frames=foreign_frames,
             foreign_frame=foreign_frame,
