@@ -158,50 +158,43 @@ class FirmwareIO:
         spent; returns how many were read.
 
         ``timeout`` (s): wait that long for each next frame while this cycle is incomplete,
-        blocked in ``recv``. With ``poll_clock`` the wait polls instead (``recv(timeout=0)``
-        until the cycle completes or ``poll_clock.now()`` passes the start plus ``timeout``):
-        a reader blocked between frames is woken once per frame, which costs tens of µs each
-        on a virtual machine; polling costs CPU only within the collect window.
+        blocked in the port's ``take`` (which hands over every frame already queued at once).
+        With ``poll_clock`` the wait polls instead (``take`` with timeout 0 until the cycle
+        completes or ``poll_clock.now()`` passes the start plus ``timeout``): a blocked reader
+        is woken once per frame, tens of µs each on a VM; polling costs CPU only in the window.
 
         With a receive budget (``safety.budget``) the drain stops after its frames or its time
         (each wait capped at the time left), so the tick sends its commands on time; a drain
         that ran out of *frames* (more than a legitimate bus carries in a period) is
         *exhausted* and counts towards ``Health.flood_ticks`` (one call per tick).
         """
-        count = 0
-        stamps = self.timestamps
+        stamps, safety = self.timestamps, self.safety
         if stamps is not None:
             stamps.refresh()
-        safety = self.safety
         budget = None if safety is None else safety.budget
         budget_clock = poll_clock if poll_clock is not None else self.clock
-        timed = budget is not None and budget_clock is not None
-        clock_now = poll_clock.now() if poll_clock is not None else None
-        if clock_now is None and timed:
-            clock_now = budget_clock.now()  # type: ignore[union-attr]
+        budget_now = None if budget is None or budget_clock is None else budget_clock.now
+        clock_now = poll_clock.now() if poll_clock is not None else budget_now and budget_now()
         started = clock_now if clock_now is not None else 0.0
         deadline = started + timeout if poll_clock is not None else math.inf
         wait = timeout if poll_clock is None else 0.0
         # the collect window the config asks for is always honoured
         max_time = max(budget.max_time_s, timeout) if budget is not None else math.inf
         max_frames = budget.max_frames if budget is not None else _UNBOUNDED
-        exhausted = False
-        port, handlers = self._frames, self._handlers
-        take, budget_now = port.take, budget_clock.now if timed else None  # type: ignore[union-attr]
+        count, exhausted, port, handlers = 0, False, self._frames, self._handlers
         while True:
             frame_wait = wait
             if budget is not None:
-                elapsed = clock_now - started if timed and clock_now is not None else 0.0
+                elapsed = clock_now - started if budget_now is not None else 0.0
                 if count >= max_frames or elapsed >= max_time:
-                    # more frames than the bus can legitimately carry in a period: a flood.
-                    # Out of time only bounds the tick (a slow host, a backlog): the frames
-                    # left are read next tick, and frames that grow old fault on their own
+                    # more frames than a legitimate bus carries in a period: a flood. Out of
+                    # time only bounds the tick (slow host, backlog): the rest is read next tick
                     exhausted = count >= max_frames
                     break
                 left = max_time - elapsed
                 frame_wait = left if left < wait else wait  # min(wait, left)
             try:
-                batch = take(max_frames - count, frame_wait)  # every frame queued, in one call
+                batch = port.take(max_frames - count, frame_wait)  # all queued, in one call
             except can.CanError as exc:
                 self.bus_error = f"receive failed: {exc}"
                 break
@@ -213,33 +206,25 @@ class FirmwareIO:
                     break  # out of time while the bus is idle: not a flood
                 continue
             first = count
-            try:
+            try:  # each to its id's handler; arrival: the kernel stamp on the loop clock, else now
                 for frame_id, data in batch:
-                    # the time budget between two frames, as if each were read alone: the
-                    # rest of the batch goes back for the next tick
-                    if (
-                        budget_now is not None
-                        and count != first
-                        and budget_now() - started >= max_time
-                    ):
-                        break
+                    if budget_now and count != first and budget_now() - started >= max_time:
+                        break  # out of time between two frames: as if read one by one
                     count += 1
-                    # to the id's handler; arrival: the kernel stamp on the loop clock, else now
                     handler = handlers.get(frame_id)
                     if handler is None:
                         self._unhandled(frame_id)
                     else:
                         handler(data, now if stamps is None else stamps.stamp(port.timestamp, now))
-            finally:  # frames not handled (out of time, a handler raised) stay queued
+            finally:  # frames not handled (out of time, a handler raised) stay queued, in order
                 if count - first < len(batch):
                     port.unread(batch[count - first :])
-            if count - first == len(batch):
-                if wait and self._cycle_seen == _WHOLE_CYCLE:
-                    wait = 0.0
-                if budget_now is not None:
-                    clock_now = budget_now()
-                continue
-            break  # out of time within the batch: not a flood
+            if count - first < len(batch):  # out of time within the batch: not a flood
+                break
+            if wait and self._cycle_seen == _WHOLE_CYCLE:
+                wait = 0.0
+            if budget_now is not None:
+                clock_now = budget_now()
         if safety is not None:
             self._flood_ticks = safety.flood.record(exhausted)
         return count
@@ -311,8 +296,7 @@ class FirmwareIO:
         return table
 
     def _encoder_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at = self.codec.signal_positions(name)
-        bit = _CYCLE_BIT[name]
+        at, bit = self.codec.signal_positions(name), _CYCLE_BIT[name]
         # the estimator's argument order: alive, count, edge time, since, forward, reset, fault
         fields = itemgetter(
             *(at[signal] for signal in ("AliveCounter", "EdgeCount", "EdgeTime", "SinceEdge")),
@@ -446,29 +430,15 @@ class FirmwareIO:
         nu = np.array((loc.vx, loc.vy, loc.omega, *self._wheel_columns(now)[0]))
         return _new_measurement(_new_pose(loc.x, loc.y, loc.phi), nu)
 
-    def _command_gap(self) -> float | None:
-        """How long (s) the drives have gone without a command as of now: the longer of the gap
-        between this tick's start and the previous one and the time since the last command
-        frames went out, read on the loop clock — so a stall inside a tick (a SIGSTOP, a long GC
-        pause after the Sync) counts as much as one between ticks."""
-        gap = self._tick_gap
-        if self.clock is None or self._last_command_sent is None:
-            return gap
-        since = self.clock.now() - self._last_command_sent
-        return since if gap is None else max(gap, since)
-
     def health(self, now: float, misses: int, non_finite: bool) -> Health:
         """What the supervisor judges this tick at ``now`` (s): a new :class:`Health`."""
         velocities, valid, ages = self._wheel_columns(now)
         (_, _, left), (_, _, right) = self._sides
         left_status, right_status = left.status(now), right.status(now)
-        if left_status is None:
-            left_state = left_torque = None
-        else:
+        left_state = left_torque = right_state = right_torque = None
+        if left_status is not None:
             left_state, left_torque = left_status.state, left_status.measured_torque_nm
-        if right_status is None:
-            right_state = right_torque = None
-        else:
+        if right_status is not None:
             right_state, right_torque = right_status.state, right_status.measured_torque_nm
         left_heard, right_heard = left.last_heard, right.last_heard
         loc = self.localization
@@ -489,9 +459,15 @@ class FirmwareIO:
                 slips = wheel_slips(
                     velocities, vx, omega, geometry.wheel_radius_m, geometry.half_width_m
                 )
-            foreign = safety.foreign
-            foreign_frames, foreign_frame = foreign.count, foreign.latest
+            foreign_frames, foreign_frame = safety.foreign.count, safety.foreign.latest
             reset_failure = safety.fault_reset.failure
+        # how long the drives have gone without a command: the longer of the gap between this
+        # tick's start and the previous one and the time since the last command frames went
+        # out (loop clock), so a stall inside a tick (SIGSTOP, a GC pause) counts as much
+        tick_gap, clock, sent = self._tick_gap, self.clock, self._last_command_sent
+        if clock is not None and sent is not None:
+            since = clock.now() - sent
+            tick_gap = since if tick_gap is None or since > tick_gap else tick_gap
         first, second, third, fourth = ages
         return new_health(
             now=now,
@@ -523,7 +499,7 @@ class FirmwareIO:
             commanded_torque=self._commanded,
             foreign_frames=foreign_frames,
             foreign_frame=foreign_frame,
-            tick_gap=self._command_gap(),
+            tick_gap=tick_gap,
             flood_ticks=self._flood_ticks,
             wheel_slip=slips,
             fault_reset_failure=reset_failure,
