@@ -45,7 +45,9 @@ class DirectIO:
     def receive_until(self, until: float, clock: Clock) -> int:
         return 0
 
-    def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
+    def send_frame(
+        self, name: str, signals: Mapping[str, float | int] | tuple[float | int, ...]
+    ) -> None:
         """No bus: Sync and heartbeat go nowhere."""
 
     def measurement(self, now: float) -> Measurement:

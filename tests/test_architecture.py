@@ -18,6 +18,7 @@ from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.safety.supervisor import State, Supervisor
 from firmware_py.trajectory import Circle
 from hal.clock import SimClock
+from hal.packed import PackedCodec
 from sim_bus.parameters import PlantParameters
 from sim_bus.plant.ideal import IdealPlant
 from ssmp_tools.direct_link import DirectIO
@@ -39,6 +40,15 @@ def test_the_daemon_loads_no_simulator_and_no_tooling_module() -> None:
     probe = code.replace("firmware_py.runtime.daemon", "ssmp_tools.simulation")
     seen = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True).stdout
     assert "sim_bus.node" in json.loads(seen)
+
+
+def named_payload(name: str, signals) -> dict:
+    """A frame's payload as the loop handed it to ``send_frame`` (by name, or a tuple in the
+    DBC's payload order), by signal name."""
+    if isinstance(signals, tuple):
+        names = PackedCodec.default().frame(name).payload_signals
+        return dict(zip(names, signals, strict=True))
+    return dict(signals)
 
 
 class SlowOnce(DirectIO):
@@ -184,7 +194,7 @@ class RecordingIO(DirectIO):
         self.collects: list[tuple[float, object]] = []
 
     def send_frame(self, name, signals):
-        self.sent.append((name, dict(signals)))
+        self.sent.append((name, named_payload(name, signals)))
 
     def receive(self, now, timeout=0.0, poll_clock=None):
         self.collects.append((timeout, poll_clock))

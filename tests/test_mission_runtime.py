@@ -21,6 +21,7 @@ from hal.clock import SimClock
 from hal.frames import default_catalog
 from ssmp_tools.direct_link import DirectIO
 from ssmp_tools.simulation import build_plant
+from tests.test_architecture import named_payload
 
 RATE_HZ = 200.0
 
@@ -32,8 +33,8 @@ class RecordingIO(DirectIO):
         super().__init__(plant)
         self.sent: list[tuple[str, dict[str, float | int]]] = []
 
-    def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
-        self.sent.append((name, dict(signals)))
+    def send_frame(self, name: str, signals: Mapping[str, float | int] | tuple) -> None:
+        self.sent.append((name, named_payload(name, signals)))
 
 
 @dataclass

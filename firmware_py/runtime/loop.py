@@ -37,6 +37,7 @@ _isfinite = math.isfinite
 
 
 _READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attributes cost ~0.1 µs
+_ZERO_TORQUE = (0.0, 0.0)
 
 
 def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
@@ -59,7 +60,11 @@ class LoopIO(Protocol):
 
     def receive_until(self, until: float, clock: Clock) -> int: ...
 
-    def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None: ...
+    def send_frame(
+        self, name: str, signals: Mapping[str, float | int] | tuple[float | int, ...]
+    ) -> None:
+        """Send frame ``name``: its payload signals by name, or as a tuple of their values in
+        the DBC's payload order (the loop's own Sync and heartbeat, one encoder call)."""
 
     def measurement(self, now: float) -> Measurement: ...
 
@@ -241,31 +246,35 @@ class FirmwareLoop:
         if previous_cycle:
             io.receive(now)
         io.begin_cycle(now)
+        # Sync's payload in the DBC's order: ControllerTime (µs), SyncCounter, CyclePeriod (µs)
         io.send_frame(
             "Sync",
-            {
-                "SyncCounter": k % SYNC_COUNTER_MODULUS,
-                "ControllerTime": int(now * 1e6) % CONTROLLER_TIME_MODULUS,
-                "CyclePeriod": round(settings.period * 1e6),
-            },
+            (
+                int(now * 1e6) % CONTROLLER_TIME_MODULUS,
+                k % SYNC_COUNTER_MODULUS,
+                round(settings.period * 1e6),
+            ),
         )
         stats.record_sync(now)
         if not previous_cycle:
             poll_clock = self.clock if settings.collect_poll else None
             io.receive(now, timeout=settings.collect_timeout_s, poll_clock=poll_clock)
         measurement = io.measurement(now)
-        pose = measurement.pose
         misses = stats.consecutive_misses
-        non_finite = sup.state is _RUNNING and not (
-            _all_finite(measurement.body_velocity)
-            and _isfinite(pose.x)
-            and _isfinite(pose.y)
-            and _isfinite(pose.phi)
-        )
-        state = sup.update(io.health(now, misses, non_finite=non_finite))
+        if sup.state is _RUNNING:
+            pose = measurement.pose
+            non_finite = not (
+                _all_finite(measurement.body_velocity)
+                and _isfinite(pose.x)
+                and _isfinite(pose.y)
+                and _isfinite(pose.phi)
+            )
+        else:
+            non_finite = False
+        state = sup.update(io.health(now, misses, non_finite))
         output: ControlOutput | None = None
         desired: TrajectorySample | None = None
-        torque = (0.0, 0.0)
+        torque = _ZERO_TORQUE
         if state is _RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
@@ -278,21 +287,21 @@ class FirmwareLoop:
             else:
                 desired = governor.desired(trajectory, self._path)
             new_state, output = controller.step(self._controller_state, measurement, desired)
-            command = tuple(output.torque.tolist())
-            if _isfinite(command[0]) and _isfinite(command[1]) and _all_finite(output.factitious):
+            tau1, tau4 = output.torque.tolist()
+            if _isfinite(tau1) and _isfinite(tau4) and _all_finite(output.factitious):
                 self._controller_state = new_state
                 if governor is not None:
                     self._path = governor.advance(
                         self._path, output.limit_usage, trajectory=trajectory
                     )
-                torque = command
-                io.command(torque, now, enable=True)
+                torque = (tau1, tau4)
+                io.command(torque, now, True)
             else:
-                sup.update(io.health(now, misses, non_finite=True))
-                io.command(None, now, enable=False)
+                sup.update(io.health(now, misses, True))
+                io.command(None, now, False)
                 state = sup.state
         else:
-            io.command(None, now, enable=state is _READY)
+            io.command(None, now, state is _READY)
         if self.tick_hook is not None:
             try:
                 self.tick_hook(now, state, measurement, output)
@@ -304,31 +313,30 @@ class FirmwareLoop:
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
         if scheduled - self._last_heartbeat >= settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
+            # the payload in the DBC's order: State, FaultReason, TickCounter, MotionState
             io.send_frame(
                 "ControllerHeartbeat",
-                {
-                    "State": int(sup.state),
-                    "FaultReason": int(sup.reason),
-                    "TickCounter": k % (1 << 32),
-                    "MotionState": self.motion_state,
-                },
+                (int(sup.state), int(sup.reason), k % (1 << 32), self.motion_state),
             )
         end = self.clock.now()
-        latency = end - io.last_encoder_time if io.last_encoder_time is not None else math.nan
-        stats.max_lateness = max(stats.max_lateness, lateness)
-        stats.max_tick = max(stats.max_tick, end - now)
+        encoder_time = io.last_encoder_time
+        frames_in, frames_out = io.frames_in, io.frames_out
+        if lateness > stats.max_lateness:
+            stats.max_lateness = lateness
+        if end - now > stats.max_tick:
+            stats.max_tick = end - now
         stats.record(
             (
                 now,
                 lateness,
                 end - now,
-                io.frames_in - self._frames_in_mark,
-                io.frames_out - self._frames_out_mark,
-                latency,
+                frames_in - self._frames_in_mark,
+                frames_out - self._frames_out_mark,
+                end - encoder_time if encoder_time is not None else math.nan,
                 float(sup.state),
             )
         )
-        self._frames_in_mark, self._frames_out_mark = io.frames_in, io.frames_out
+        self._frames_in_mark, self._frames_out_mark = frames_in, frames_out
         result = TickResult(now, sup.state, torque, output, desired)
         if self.observer is not None:
             self.observer(result)
