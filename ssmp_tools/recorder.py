@@ -19,6 +19,7 @@ from firmware_py.control.tracking import ControlOutput
 from firmware_py.trajectory import TrajectorySample
 from ssmp_tools.metrics import WHEEL_SLIP_SPEED_FLOOR, RunRecord
 
+_ndarray, _float64 = np.ndarray, np.dtype(np.float64)
 CHUNK_ROWS = 8192  # rows per preallocated chunk (~1.0 MB at the 16 columns of S = 1234)
 
 
@@ -26,7 +27,7 @@ def _floats(values: Any) -> list[float]:
     """The elements of a vector (array, tuple or list) as Python floats: numpy's own
     ``tolist`` instead of one numpy scalar object per element (a 1-D float array, what the
     controllers give, straight away)."""
-    if type(values) is np.ndarray and values.ndim == 1 and values.dtype == np.float64:
+    if values.__class__ is _ndarray and values.ndim == 1 and values.dtype is _float64:
         return values.tolist()
     return np.asarray(values, dtype=np.float64).ravel().tolist()
 
@@ -89,7 +90,7 @@ class RunRecorder:
             math.nan if slip is None else slip,
             truth.vy,
             desired.t,
-            self._wheel_slip(truth),
+            self._wheel_slip(truth) if self._wheel_radius is not None else math.nan,
         )
         self._row = row + 1
         self._count += 1
@@ -103,11 +104,10 @@ class RunRecorder:
             return math.nan
         rates = truth.wheel_rate
         s1, s4 = float(slip[0]), float(slip[3])
-        floor = WHEEL_SLIP_SPEED_FLOOR
-        first = abs(s1) / max(abs(s1 + radius * float(rates[0])), floor)
-        second = abs(s4) / max(abs(s4 + radius * float(rates[3])), floor)
-        worst = max(max(0.0, first), second)
-        return worst
+        first = abs(s1) / max(abs(s1 + radius * float(rates[0])), WHEEL_SLIP_SPEED_FLOOR)
+        second = abs(s4) / max(abs(s4 + radius * float(rates[3])), WHEEL_SLIP_SPEED_FLOOR)
+        worst = first if first > 0.0 else 0.0  # max(max(0.0, first), second), NaN included
+        return second if second > worst else worst
 
     def __len__(self) -> int:
         return self._count

@@ -245,6 +245,7 @@ def run_simulation(
         plant.reset(*initial_pose(loop.trajectory, conf.sim.initial_offset))
 
         rejected_before = 0
+        add, now, running = recorder.add, clock.now, State.RUNNING
 
         def observe(result: TickResult) -> None:
             nonlocal rejected_before
@@ -253,9 +254,12 @@ def run_simulation(
                 row = telemetry_row(result, loop, rejected - rejected_before, runtime)
                 recorder_telemetry.record(row)
                 rejected_before = rejected
-            if result.state is State.RUNNING and result.output is not None:
-                truth = node.truth if node is not None and node.truth else plant.truth()
-                recorder.add(clock.now(), truth, result.desired, result.output)
+            output = result.output
+            if output is not None and result.state is running:
+                truth = node.truth if node is not None else None  # a PlantTruth is never falsy
+                if truth is None:
+                    truth = plant.truth()
+                add(now(), truth, result.desired, output)
                 if progress is not None and len(recorder) % 250 == 0:
                     progress(min(1.0, len(recorder) / (duration * settings.rate_hz)))
             if on_tick is not None:

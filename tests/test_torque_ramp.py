@@ -41,3 +41,18 @@ def test_no_ramp_time_means_no_ramp():
 def test_unusable_parameters_are_refused(full, time):
     with pytest.raises(ValueError, match="TorqueRamp"):
         TorqueRamp(full_nm=full, ramp_time_s=time)
+
+
+@pytest.mark.parametrize("ramp_time", [0.0, 0.5])
+def test_apply_clips_to_exactly_the_allowance_at_every_time(ramp_time):
+    """apply() computes the allowance inline: the same float as allowance(now) clipped, before,
+    on and after the end of the ramp (and on a clock read that goes back)."""
+    ramp = TorqueRamp(full_nm=40.0, ramp_time_s=ramp_time)
+    ramp.apply(0.0, 1.0, enabled=True)
+    times = [0.999, 1.0, 1.0 + 1e-12, 1.1, 1.3, 1.5 - 1e-15, 1.5, 1.5 + 1e-15, 2.0, float("nan")]
+    for now in times:
+        limit = ramp.allowance(now)
+        for torque in (45.0, 39.0, 7.3, 0.0, -0.0, -7.3, -45.0):
+            got = ramp.apply(torque, now, enabled=True)
+            expected = min(max(torque, -limit), limit)
+            assert repr(got) == repr(expected), (now, torque)

@@ -533,6 +533,7 @@ class FirmwareIO:
         levels: tuple[bool, bool] | None = None
         if safety is not None and (self._reset_pending or safety.fault_reset.active):
             levels = self._fault_reset_levels(safety, now)
+        ramps = safety.ramps if safety is not None else None
         commanded = [0.0, 0.0]
         for index, side, driver in self._sides:
             try:
@@ -543,10 +544,10 @@ class FirmwareIO:
                         driver.disable(now)
                 elif torques is not None:
                     torque = torques[index]
-                    if safety is not None:
+                    if ramps is not None:
                         status = driver.status(now)
-                        enabled = status is not None and status.state is DriverState.ENABLED
-                        torque = safety.ramps[index].apply(torque, now, enabled)
+                        enabled = status is not None and status.state is _ENABLED
+                        torque = ramps[index].apply(torque, now, enabled)
                     driver.set_torque(torque, now)
                     commanded[index] = torque
                 elif enable:
@@ -563,8 +564,8 @@ class FirmwareIO:
                     self.bus_error = what
                 with contextlib.suppress(Exception):  # already faulting: nothing more to do
                     driver.disable(now)
-            if torques is None and safety is not None:
-                safety.ramps[index].apply(0.0, now, enabled=False)
+            if torques is None and ramps is not None:
+                ramps[index].apply(0.0, now, False)
         self._commanded = (commanded[0], commanded[1])
         self._last_command_sent = self.clock.now() if self.clock is not None else now
 

@@ -44,7 +44,12 @@ class TorqueRamp:
         if not enabled:
             self._enabled_at = None
             return 0.0
-        if self._enabled_at is None:
-            self._enabled_at = now
-        limit = self.allowance(now)
+        start = self._enabled_at
+        if start is None:
+            self._enabled_at = start = now
+        ramp = self.ramp_time_s
+        if now - start >= ramp or ramp == 0.0:  # the ramp is over (or none): the full limit
+            limit = self.full_nm
+        else:  # allowance(now), inline: the loop calls this twice per tick
+            limit = self.full_nm * min(max((now - start) / ramp, 0.0), 1.0)
         return min(max(torque_nm, -limit), limit)
