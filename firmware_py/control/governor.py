@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 from firmware_py.control.corner_lookahead import BRAKING_SHARE, CornerLookahead, turn_limit_table
@@ -103,6 +104,12 @@ class PathState(NamedTuple):
     path_phi: float = math.nan
     path_omega: float = 0.0
     path_s: float = 0.0
+
+
+_new_path = partial(tuple.__new__, PathState)
+"""``_new_path((s, s_dot, …))`` is ``PathState(s, s_dot, …)`` without the named tuple's own
+``__new__`` (a third of its cost; every field given)."""
+_NO_TURN = tuple(PathState())[3:]  # the heading shaper's fields at rest
 
 
 def reference_at(trajectory: Trajectory, s: float, s_dot: float, s_ddot: float) -> TrajectorySample:
@@ -226,7 +233,8 @@ class SpeedGovernor:
         s_dot, s_ddot = path.s_dot, path.s_ddot
         if scale != 1.0 or scale_rate != 0.0:
             s_dot, s_ddot = scale * s_dot, scale_rate * s_dot + scale * s_ddot
-        p = trajectory.sample(max(0.0, path.s))
+        s = path.s
+        p = trajectory.sample(s if s > 0.0 else 0.0)  # max(0.0, s)
         sample = _chain_rule(p, s_dot, s_ddot)
         if self.heading_shaper is None:
             return sample
@@ -273,27 +281,39 @@ class SpeedGovernor:
                 phi, omega = p.phi, p.omega
                 offset = _absorb_jump(path, phi, omega)
         if trajectory is not None and self.lookahead is not None:
-            ratio_cap = min(ratio_cap, self.lookahead.ratio_cap(trajectory, path.s))
+            cap = self.lookahead.ratio_cap(trajectory, path.s)
+            ratio_cap = cap if cap < ratio_cap else ratio_cap
+        # min(a, b) is ``b if b < a else a`` and max(a, b) ``b if b > a else a``, spelled out
+        # (the same float, NaN and signed zeros included, without a builtin call each)
         finite_usage = usage if math.isfinite(usage) else 1.0
         rho = finite_usage
         if self._heading_tolerance > 0.0 and offset != 0.0:
-            rho = max(rho, abs(offset) / self._heading_tolerance)
+            ratio = abs(offset) / self._heading_tolerance
+            rho = ratio if ratio > rho else rho
         min_ratio, deceleration, old_s_dot = self._min_ratio, self._deceleration, path.s_dot
-        ceiling = min(1.0, max(min_ratio, ratio_cap))
-        rate = min(self._acceleration, max(-deceleration, self._gain * (self._target_usage - rho)))
+        ceiling = ratio_cap if ratio_cap > min_ratio else min_ratio
+        ceiling = ceiling if ceiling < 1.0 else 1.0
+        rate = self._gain * (self._target_usage - rho)
+        rate = rate if rate > -deceleration else -deceleration
+        rate = rate if rate < self._acceleration else self._acceleration
         s_dot = old_s_dot + rate * dt
         if s_dot > ceiling:
-            s_dot = max(ceiling, old_s_dot - deceleration * dt)
-        s_dot = min(1.0, max(min_ratio, s_dot))
+            braked = old_s_dot - deceleration * dt
+            s_dot = braked if braked > ceiling else ceiling
+        s_dot = s_dot if s_dot > min_ratio else min_ratio
+        s_dot = s_dot if s_dot < 1.0 else 1.0
         s_ddot = (s_dot - old_s_dot) / dt
         s_next = path.s + 0.5 * (old_s_dot + s_dot) * dt * scale
         if shaper is None:
-            return PathState(s_next, s_dot, s_ddot)
+            return _new_path((s_next, s_dot, s_ddot, *_NO_TURN))
         q_rate = self._gain * (self._target_usage - finite_usage)
-        q_rate = min(TURN_RATIO_RATE, max(-TURN_RATIO_RATE, q_rate))
-        q = min(1.0, max(0.0, path.turn_ratio + q_rate * dt))
+        q_rate = q_rate if q_rate > -TURN_RATIO_RATE else -TURN_RATIO_RATE
+        q_rate = q_rate if q_rate < TURN_RATIO_RATE else TURN_RATIO_RATE
+        q = path.turn_ratio + q_rate * dt
+        q = q if q > 0.0 else 0.0
+        q = q if q < 1.0 else 1.0
         offset, turn, turn_accel = shaper.step(offset, path.heading_rate, dt, q)
-        return PathState(s_next, s_dot, s_ddot, offset, turn, turn_accel, q, phi, omega, path.s)
+        return _new_path((s_next, s_dot, s_ddot, offset, turn, turn_accel, q, phi, omega, path.s))
 
 
 def _absorb_jump(path: PathState, phi: float, omega: float) -> float:
