@@ -143,3 +143,20 @@ def test_commands_go_out_as_packed_frames_on_the_port(rig) -> None:
     assert all(values is not None for _, values in sent)
     assert sent[0][1][enable] == 1 and sent[1][1][enable] == 1  # type: ignore[index]
     assert io.frames_out == 3
+
+
+def test_a_payload_tuple_in_dbc_order_sends_the_frame_the_signal_names_send(rig) -> None:
+    """send_frame takes the loop's Sync and heartbeat as tuples in the DBC's payload order:
+    the same frame as by name (E2E counter and CRC included), and a tuple of the wrong length
+    is refused before anything goes out."""
+    io, bus, by_name = rig
+    for counter in range(3):
+        io.send_frame("ControllerHeartbeat", (2, 0, counter, 1))
+        expected = by_name.encode_signals(
+            "ControllerHeartbeat",
+            {"State": 2, "FaultReason": 0, "TickCounter": counter, "MotionState": 1},
+        )
+        assert bus.drain() == [expected]
+    with pytest.raises(TypeError):
+        io.send_frame("Sync", (5, 1))
+    assert bus.drain() == [] and io.frames_out == 3

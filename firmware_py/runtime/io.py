@@ -506,16 +506,16 @@ class FirmwareIO:
         )
 
     # -- send ---------------------------------------------------------------------------------
-    def send_frame(
-        self, name: str, signals: Mapping[str, float | int] | tuple[float | int, ...]
-    ) -> None:
-        """Encode frame ``name`` from its payload ``signals`` — by name, or a tuple of the values
-        in the DBC's payload order — (EncodeError if they are wrong) and send it; a bus failure
-        is latched in :attr:`bus_error`."""
-        if type(signals) is tuple:
-            frame = self.codec.encoder(name)(*signals)
-        else:
-            frame = self.codec.encode_signals(name, signals)
+    def send_frame(self, name: str, signals: Mapping[str, float | int] | tuple) -> None:
+        """Encode frame ``name`` from its payload ``signals`` (by name, or a tuple in the DBC's
+        payload order; EncodeError if they are wrong) and send it; a bus failure is latched in
+        :attr:`bus_error`."""
+        codec = self.codec
+        frame = (
+            codec.encoder(name)(*signals)
+            if type(signals) is tuple
+            else codec.encode_signals(name, signals)
+        )
         try:
             self.port.send(frame)
             self.frames_out += 1

@@ -37,7 +37,6 @@ _isfinite = math.isfinite
 
 
 _READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attributes cost ~0.1 µs
-_ZERO_TORQUE = (0.0, 0.0)
 
 
 def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
@@ -60,11 +59,7 @@ class LoopIO(Protocol):
 
     def receive_until(self, until: float, clock: Clock) -> int: ...
 
-    def send_frame(
-        self, name: str, signals: Mapping[str, float | int] | tuple[float | int, ...]
-    ) -> None:
-        """Send frame ``name``: its payload signals by name, or as a tuple of their values in
-        the DBC's payload order (the loop's own Sync and heartbeat, one encoder call)."""
+    def send_frame(self, name: str, signals: Mapping[str, float | int] | tuple) -> None: ...
 
     def measurement(self, now: float) -> Measurement: ...
 
@@ -246,14 +241,9 @@ class FirmwareLoop:
         if previous_cycle:
             io.receive(now)
         io.begin_cycle(now)
-        # Sync's payload in the DBC's order: ControllerTime (µs), SyncCounter, CyclePeriod (µs)
+        controller_time = int(now * 1e6) % CONTROLLER_TIME_MODULUS  # µs; payload in DBC order
         io.send_frame(
-            "Sync",
-            (
-                int(now * 1e6) % CONTROLLER_TIME_MODULUS,
-                k % SYNC_COUNTER_MODULUS,
-                round(settings.period * 1e6),
-            ),
+            "Sync", (controller_time, k % SYNC_COUNTER_MODULUS, round(settings.period * 1e6))
         )
         stats.record_sync(now)
         if not previous_cycle:
@@ -261,20 +251,17 @@ class FirmwareLoop:
             io.receive(now, timeout=settings.collect_timeout_s, poll_clock=poll_clock)
         measurement = io.measurement(now)
         misses = stats.consecutive_misses
-        if sup.state is _RUNNING:
-            pose = measurement.pose
-            non_finite = not (
-                _all_finite(measurement.body_velocity)
-                and _isfinite(pose.x)
-                and _isfinite(pose.y)
-                and _isfinite(pose.phi)
-            )
-        else:
-            non_finite = False
+        pose = measurement.pose
+        non_finite = sup.state is _RUNNING and not (
+            _all_finite(measurement.body_velocity)
+            and _isfinite(pose.x)
+            and _isfinite(pose.y)
+            and _isfinite(pose.phi)
+        )
         state = sup.update(io.health(now, misses, non_finite))
         output: ControlOutput | None = None
         desired: TrajectorySample | None = None
-        torque = _ZERO_TORQUE
+        torque = (0.0, 0.0)
         if state is _RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
@@ -313,18 +300,13 @@ class FirmwareLoop:
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
         if scheduled - self._last_heartbeat >= settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
-            # the payload in the DBC's order: State, FaultReason, TickCounter, MotionState
-            io.send_frame(
-                "ControllerHeartbeat",
-                (int(sup.state), int(sup.reason), k % (1 << 32), self.motion_state),
-            )
+            heartbeat = (int(sup.state), int(sup.reason), k % (1 << 32), self.motion_state)
+            io.send_frame("ControllerHeartbeat", heartbeat)  # payload in the DBC's order
         end = self.clock.now()
         encoder_time = io.last_encoder_time
         frames_in, frames_out = io.frames_in, io.frames_out
-        if lateness > stats.max_lateness:
-            stats.max_lateness = lateness
-        if end - now > stats.max_tick:
-            stats.max_tick = end - now
+        stats.max_lateness = max(stats.max_lateness, lateness)
+        stats.max_tick = max(stats.max_tick, end - now)
         stats.record(
             (
                 now,
