@@ -391,3 +391,19 @@ def test_the_general_law_reads_the_generated_laws_tuple_state() -> None:
     assert from_tuples.torque.tolist() == from_vectors.torque.tolist()
     assert from_tuples.eta_error.tolist() == from_vectors.eta_error.tolist()
     assert from_tuples.ground_estimate == from_vectors.ground_estimate
+
+
+@pytest.mark.parametrize("label", ["1234", "14"])
+def test_a_tuple_of_floats_for_nu_steps_exactly_like_the_vector(label: str) -> None:
+    """ν may come as a tuple of floats instead of a vector: the same output to the last bit."""
+    fast = GeneratedTrackingController(BASE, _settings(label, (True,) * 6))
+    rng = np.random.default_rng(16)
+    state_v = state_t = ControllerState()
+    for _ in range(20):
+        measurement, desired = _gentle_tick(rng)
+        as_tuple = Measurement(measurement.pose, tuple(measurement.body_velocity.tolist()))
+        state_v, out_v = fast.step(state_v, measurement, desired)
+        state_t, out_t = fast.step(state_t, as_tuple, desired)
+        assert out_t.torque.tobytes() == out_v.torque.tobytes()
+        assert out_t.eta_error.tobytes() == out_v.eta_error.tobytes()
+        assert state_t.extra_ref == state_v.extra_ref

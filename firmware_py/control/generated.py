@@ -15,7 +15,8 @@ every constraint set the config accepts and every switch of ``ControllerSettings
 Pure, like the general controller: :meth:`step` maps (state, measurement, desired) to (next
 state, output); the output holds the same fields (numpy vectors, body-frame units as there;
 the vectors of one output are views into one buffer).  The state holds tuples of floats where
-the general law's holds vectors (ηx,r, the traction bounds, θ̂); either kind is accepted.
+the general law's holds vectors (ηx,r, the traction bounds, θ̂); either kind is accepted, and
+so is a tuple of floats for the measurement's ν.
 One difference by construction: a term whose coefficient is exactly zero is not evaluated, so a
 non-finite entry of ν that the set's law does not read (the wheel rate of a constrained wheel)
 does not turn every output into NaN as numpy's product does.  The loop never steps on such a

@@ -141,7 +141,9 @@ def step_source(controller: TrackingController) -> str:
     limit = _literal(controller.dynamic.torque_limit)
     lines = [
         "def step(state, measurement, desired):",
-        "    nu = measurement.body_velocity.tolist()",
+        "    nu = measurement.body_velocity",  # ν: a vector, or a tuple of floats
+        "    if type(nu) is not tuple:",
+        "        nu = nu.tolist()",
         "    pose = measurement.pose",
         "    x, y, phi = pose.x, pose.y, pose.phi",
         "    extra_ref = state.extra_ref  # this law's own state holds a tuple; a vector works too",

@@ -453,9 +453,10 @@ class Supervisor:
             return FaultReason.LOCALIZATION_SILENT, f"localization silent for {age * 1e3:.1f} ms"
         timeout = self.limits.driver_timeout_s
         (left_age, right_age), (left_fault, right_fault) = h.driver_age, h.driver_fault
-        for side, age in (("left", left_age), ("right", right_age)):
-            if age is not None and age > timeout:
-                return FaultReason.DRIVER_SILENT, f"{side} driver silent for {age * 1e3:.1f} ms"
+        if left_age is not None and left_age > timeout:
+            return FaultReason.DRIVER_SILENT, f"left driver silent for {left_age * 1e3:.1f} ms"
+        if right_age is not None and right_age > timeout:
+            return FaultReason.DRIVER_SILENT, f"right driver silent for {right_age * 1e3:.1f} ms"
         if left_fault or right_fault:
             side = "left" if left_fault else "right"
             return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
