@@ -474,11 +474,13 @@ def _stopper(
     """End a simulated run shortly after a FAULT/ESTOP, when it never got going, or when
     ``interrupt`` is set."""
 
+    latched = (State.FAULT, State.ESTOP)
+
     def stop() -> bool:
         if interrupt is not None and interrupt.is_set():
             return True
         now = clock.now()
-        if sup.state in (State.FAULT, State.ESTOP) and sup.transitions:
+        if sup.state in latched and sup.transitions:
             return now - sup.transitions[-1].time >= FAULT_LINGER_S
         return now > give_up
 

@@ -42,7 +42,9 @@ _READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attribu
 def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
     """True if every element of ``values`` (a float array or floats) is finite (no NaN, no ±inf);
     on plain floats: for a tick's few elements numpy's isfinite + all costs more."""
-    return all(map(_isfinite, values.ravel().tolist() if type(values) is np.ndarray else values))
+    if type(values) is np.ndarray:
+        values = values.tolist() if values.ndim == 1 else values.ravel().tolist()
+    return all(map(_isfinite, values))
 
 
 class LoopIO(Protocol):

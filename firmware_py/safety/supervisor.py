@@ -301,7 +301,15 @@ class Supervisor:
             return self.state
         if self._init_since is None:
             self._init_since = h.now
-        fault = self._fault(h)
+        # the first fault of the checks, in this order, or None (every check runs each tick
+        # until one fires: the encoder, spin, torque and rejection checks keep time windows)
+        fault = (
+            self._machinery_fault(h)
+            or self._encoder_fault(h)
+            or self._localization_or_driver_fault(h)
+            or self._torque_fault(h)
+            or self._traffic_fault(h)
+        )
         if self.state is _INIT:
             if fault is not None and fault[0] in _IMMEDIATE_IN_INIT:
                 self._go(h.now, _FAULT, fault[0], fault[1])
@@ -340,17 +348,6 @@ class Supervisor:
             and h.localization_age is not None
             and all(a is not None for a in h.driver_age)
             and (self._estop_heard or not self.limits.estop_required)
-        )
-
-    def _fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        """The first fault of the checks, in this order, or None (every check runs each tick
-        until one fires: the encoder, spin, torque and rejection checks keep time windows)."""
-        return (
-            self._machinery_fault(h)
-            or self._encoder_fault(h)
-            or self._localization_or_driver_fault(h)
-            or self._torque_fault(h)
-            or self._traffic_fault(h)
         )
 
     def _machinery_fault(self, h: Health) -> tuple[FaultReason, str] | None:
