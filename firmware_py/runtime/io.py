@@ -506,10 +506,16 @@ class FirmwareIO:
         )
 
     # -- send ---------------------------------------------------------------------------------
-    def send_frame(self, name: str, signals: Mapping[str, float | int]) -> None:
-        """Encode frame ``name`` from its payload ``signals`` (EncodeError if they are wrong)
-        and send it; a bus failure is latched in :attr:`bus_error`."""
-        frame = self.codec.encode_signals(name, signals)
+    def send_frame(self, name: str, signals: Mapping[str, float | int] | tuple) -> None:
+        """Encode frame ``name`` from its payload ``signals`` (by name, or a tuple in the DBC's
+        payload order; EncodeError if they are wrong) and send it; a bus failure is latched in
+        :attr:`bus_error`."""
+        codec = self.codec
+        frame = (
+            codec.encoder(name)(*signals)
+            if type(signals) is tuple
+            else codec.encode_signals(name, signals)
+        )
         try:
             self.port.send(frame)
             self.frames_out += 1
@@ -527,6 +533,7 @@ class FirmwareIO:
         levels: tuple[bool, bool] | None = None
         if safety is not None and (self._reset_pending or safety.fault_reset.active):
             levels = self._fault_reset_levels(safety, now)
+        ramps = safety.ramps if safety is not None else None
         commanded = [0.0, 0.0]
         for index, side, driver in self._sides:
             try:
@@ -537,10 +544,10 @@ class FirmwareIO:
                         driver.disable(now)
                 elif torques is not None:
                     torque = torques[index]
-                    if safety is not None:
+                    if ramps is not None:
                         status = driver.status(now)
-                        enabled = status is not None and status.state is DriverState.ENABLED
-                        torque = safety.ramps[index].apply(torque, now, enabled)
+                        enabled = status is not None and status.state is _ENABLED
+                        torque = ramps[index].apply(torque, now, enabled)
                     driver.set_torque(torque, now)
                     commanded[index] = torque
                 elif enable:
@@ -557,8 +564,8 @@ class FirmwareIO:
                     self.bus_error = what
                 with contextlib.suppress(Exception):  # already faulting: nothing more to do
                     driver.disable(now)
-            if torques is None and safety is not None:
-                safety.ramps[index].apply(0.0, now, enabled=False)
+            if torques is None and ramps is not None:
+                ramps[index].apply(0.0, now, False)
         self._commanded = (commanded[0], commanded[1])
         self._last_command_sent = self.clock.now() if self.clock is not None else now
 

@@ -301,7 +301,15 @@ class Supervisor:
             return self.state
         if self._init_since is None:
             self._init_since = h.now
-        fault = self._fault(h)
+        # the first fault of the checks, in this order, or None (every check runs each tick
+        # until one fires: the encoder, spin, torque and rejection checks keep time windows)
+        fault = (
+            self._machinery_fault(h)
+            or self._encoder_fault(h)
+            or self._localization_or_driver_fault(h)
+            or self._torque_fault(h)
+            or self._traffic_fault(h)
+        )
         if self.state is _INIT:
             if fault is not None and fault[0] in _IMMEDIATE_IN_INIT:
                 self._go(h.now, _FAULT, fault[0], fault[1])
@@ -340,17 +348,6 @@ class Supervisor:
             and h.localization_age is not None
             and all(a is not None for a in h.driver_age)
             and (self._estop_heard or not self.limits.estop_required)
-        )
-
-    def _fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        """The first fault of the checks, in this order, or None (every check runs each tick
-        until one fires: the encoder, spin, torque and rejection checks keep time windows)."""
-        return (
-            self._machinery_fault(h)
-            or self._encoder_fault(h)
-            or self._localization_or_driver_fault(h)
-            or self._torque_fault(h)
-            or self._traffic_fault(h)
         )
 
     def _machinery_fault(self, h: Health) -> tuple[FaultReason, str] | None:
@@ -453,9 +450,10 @@ class Supervisor:
             return FaultReason.LOCALIZATION_SILENT, f"localization silent for {age * 1e3:.1f} ms"
         timeout = self.limits.driver_timeout_s
         (left_age, right_age), (left_fault, right_fault) = h.driver_age, h.driver_fault
-        for side, age in (("left", left_age), ("right", right_age)):
-            if age is not None and age > timeout:
-                return FaultReason.DRIVER_SILENT, f"{side} driver silent for {age * 1e3:.1f} ms"
+        if left_age is not None and left_age > timeout:
+            return FaultReason.DRIVER_SILENT, f"left driver silent for {left_age * 1e3:.1f} ms"
+        if right_age is not None and right_age > timeout:
+            return FaultReason.DRIVER_SILENT, f"right driver silent for {right_age * 1e3:.1f} ms"
         if left_fault or right_fault:
             side = "left" if left_fault else "right"
             return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
