@@ -17,12 +17,12 @@ Sending maps python-can's failures onto :mod:`hal.errors` exactly as :func:`hal.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import can
 
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, MAX_SEND_TIMEOUT_S, recv_queued, send
-from hal.errors import BusSendError
 from hal.lockstep_bus import FrameEndpoint
 from hal.packed import ERROR_FLAG, EXTENDED_FLAG, ID_MASK, REMOTE_FLAG, Frame, to_message
 
@@ -111,23 +111,17 @@ class MessagePort:
 class ChannelPort:
     """The in-process lockstep edge: an endpoint of a :class:`hal.lockstep_bus.FrameChannel`.
 
-    Frames are the tuples themselves, shared by reference; a receive never blocks. A send on a
-    shut endpoint raises :class:`hal.errors.BusSendError`."""
+    Frames are the tuples themselves, shared by reference; a receive never blocks. ``send`` is
+    the endpoint's own (no call in between): on a shut endpoint it raises
+    :class:`hal.lockstep_bus.EndpointShut`, a :class:`hal.errors.BusSendError`."""
 
     bus: can.BusABC | None = None
     timestamp = 0.0
 
     def __init__(self, endpoint: FrameEndpoint) -> None:
         self.endpoint = endpoint
+        self.send: Callable[[Frame], None] = endpoint.send
 
     def recv(self, timeout: float) -> Frame | None:
         del timeout  # lockstep: a frame that is not here cannot arrive while waiting
         return self.endpoint.recv()
-
-    def send(self, frame: Frame) -> None:
-        try:
-            self.endpoint.send(frame)
-        except can.CanOperationError as exc:
-            raise BusSendError(
-                f"send 0x{frame[0]:03X} on {self.endpoint.channel.name}: {exc}"
-            ) from exc

@@ -30,6 +30,8 @@ from typing import Any
 import can
 from can.bus import BusABC, CanProtocol
 
+from hal.errors import BusSendError
+
 _CHANNELS: dict[str, list[LockstepBus]] = {}
 
 
@@ -130,6 +132,12 @@ class LockstepBus(BusABC):
 Frame = tuple[int, bytes]  # (11-bit frame id, payload): hal.packed.Frame
 
 
+class EndpointShut(can.CanOperationError, BusSendError):
+    """A send on a shut :class:`FrameEndpoint`: python-can's operation error and the
+    :class:`hal.errors.BusSendError` a frame port raises, so the port hands sends straight to
+    the endpoint."""
+
+
 class FrameChannel:
     """An in-process lockstep channel on compact frames ``(frame_id, data)``, without python-can.
 
@@ -158,23 +166,37 @@ class FrameChannel:
         """A new endpoint on this channel (see :class:`FrameEndpoint`)."""
         endpoint = FrameEndpoint(self, receive_ids, receive_own)
         self._endpoints.append(endpoint)
+        self._reroute()
         return endpoint
 
-    def _deliver(self, sender: FrameEndpoint, frame: Frame) -> None:
-        frame_id = frame[0]
-        handlers = None  # a list only when an endpoint answers (the Sync's), not per frame
+    def _reroute(self) -> None:
+        """Forget every endpoint's routes (an endpoint joined or left, or changed what it
+        receives or how): each sender rebuilds a route when it next sends that id."""
+        for endpoint in self._endpoints:
+            endpoint._routes.clear()
+
+    def _route(self, sender: FrameEndpoint, frame_id: int) -> Callable[[Frame], None]:
+        """Where a frame ``frame_id`` from ``sender`` goes: the queues of the endpoints that
+        receive it, then the handlers of the answering ones, in connection order. One queue
+        alone is its ``append`` itself, so such a send is one C call."""
+        queues: list[Callable[[Frame], None]] = []
+        handlers: list[Callable[[Frame], None]] = []
         for peer in self._endpoints:
             ids = peer._ids
-            if (ids is None or frame_id in ids) and (peer is not sender or peer.receive_own):
+            if (ids is None or frame_id in ids) and (peer is not sender or peer._receive_own):
                 if peer._handler is None:
-                    peer._queue.append(frame)
-                elif handlers is None:
-                    handlers = [peer._handler]
+                    queues.append(peer._queue.append)
                 else:
                     handlers.append(peer._handler)
-        if handlers is not None:
-            for handler in handlers:
-                handler(frame)
+        targets = (*queues, *handlers)
+        if len(targets) == 1:
+            return targets[0]
+
+        def deliver(frame: Frame) -> None:
+            for target in targets:
+                target(frame)
+
+        return deliver
 
 
 class FrameEndpoint:
@@ -184,18 +206,30 @@ class FrameEndpoint:
         self, channel: FrameChannel, receive_ids: Collection[int] | None, receive_own: bool
     ) -> None:
         self.channel = channel
-        self.receive_own = receive_own
+        self._receive_own = receive_own
         self._ids: frozenset[int] | None = None
-        self._queue: deque[Frame] = deque()
+        self._queue: deque[Frame] = deque()  # never replaced: routes hold its ``append``
         self._handler: Callable[[Frame], None] | None = None
+        self._routes: dict[int, Callable[[Frame], None]] = {}  # frame id -> its delivery
         self._open = True
         self.set_receive_ids(receive_ids)
+
+    @property
+    def receive_own(self) -> bool:
+        """True if this endpoint receives the frames it sends itself."""
+        return self._receive_own
+
+    @receive_own.setter
+    def receive_own(self, receive_own: bool) -> None:
+        self._receive_own = receive_own
+        self.channel._reroute()
 
     def answer_with(self, handler: Callable[[Frame], None] | None) -> None:
         """Hand each frame this endpoint receives to ``handler`` within the sender's ``send``
         (after every queuing endpoint has it) instead of queuing it; None: queue again. The
         simulator node answers a Sync this way, so the answers wait when the firmware reads."""
         self._handler = handler
+        self.channel._reroute()
 
     @property
     def receive_ids(self) -> frozenset[int] | None:
@@ -206,6 +240,7 @@ class FrameEndpoint:
         """Receive only frames with these ids from now on (None: all; queued frames stay)."""
         if receive_ids is None:
             self._ids = None
+            self.channel._reroute()
             return
         ids = frozenset(receive_ids)
         for frame_id in sorted(ids, key=repr):
@@ -214,6 +249,7 @@ class FrameEndpoint:
             if not 0 <= frame_id <= 0x7FF:
                 raise ValueError(f"receive_ids: 0x{frame_id:X} is not an 11-bit CAN id")
         self._ids = ids
+        self.channel._reroute()
 
     def _check_open(self) -> None:
         if not self._open:
@@ -222,10 +258,19 @@ class FrameEndpoint:
             )
 
     def send(self, frame: Frame) -> None:
-        """Queue ``frame`` at every endpoint that receives its id (CanOperationError if shut)."""
-        if not self._open:
-            self._check_open()
-        self.channel._deliver(self, frame)
+        """Queue ``frame`` at every endpoint that receives its id, then hand it to the answering
+        ones (:class:`EndpointShut` if this endpoint is shut). The route of each id is built
+        once (:meth:`FrameChannel._route`), so a send is a dict lookup and the delivery."""
+        try:
+            deliver = self._routes[frame[0]]
+        except KeyError:
+            if not self._open:
+                raise EndpointShut(
+                    f"send 0x{frame[0]:03X} on lockstep channel {self.channel.name}: "
+                    "endpoint is shut down"
+                ) from None
+            deliver = self._routes[frame[0]] = self.channel._route(self, frame[0])
+        deliver(frame)
 
     def recv(self) -> Frame | None:
         """The oldest queued frame, or None if there is none (never blocks)."""
@@ -251,6 +296,8 @@ class FrameEndpoint:
             self._open = False
             self._queue.clear()
             self.channel._endpoints.remove(self)
+            self.channel._reroute()
+            self._routes.clear()
 
     def __enter__(self) -> FrameEndpoint:
         return self

@@ -221,6 +221,7 @@ class SimulatorNode:
         self._period_s = period_s
         self._plant = plant
         self._port = port
+        self._port_send = port.send  # bound once: a ChannelPort's is its endpoint's own
         self._codec = codec
         self._sync_id = codec.frame(SYNC_FRAME).frame_id
         self._estop_id = codec.frame(ESTOP_FRAME).frame_id
@@ -627,7 +628,8 @@ class SimulatorNode:
 
     def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
         """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
-        ``sender``; an encode error is counted, not raised."""
+        ``sender``; an encode error is counted, not raised. A frame no fault window can touch
+        now goes straight to the port (what :meth:`FaultInjector.outgoing` would return)."""
         try:
             frame = encode(*values)
         except EncodeError as exc:
@@ -635,15 +637,21 @@ class SimulatorNode:
             self.last_error = str(exc)
             return
         touched = self.injector.touched_tx
-        if frame[0] in touched or sender in touched:
+        if touched and (frame[0] in touched or sender in touched):
             for out in self.injector.outgoing(frame, sender):
                 self._send(out)
-        else:  # no fault can act on it now: what outgoing() would return
-            self._send(frame)
+            return
+        try:
+            self._port_send(frame)
+        except BusError as exc:
+            self.send_errors += 1
+            self.last_error = str(exc)
+            return
+        self._sent_by_id[frame[0]] += 1
 
     def _send(self, frame: Frame) -> None:
         try:
-            self._port.send(frame)
+            self._port_send(frame)
         except BusError as exc:
             self.send_errors += 1
             self.last_error = str(exc)
