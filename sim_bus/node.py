@@ -237,9 +237,10 @@ class SimulatorNode:
             for wheel, boot in zip((1, 2, 3, 4), boots, strict=True)
         )
         self._encoder_outputs = tuple(
-            (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS))
+            (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS), encoder.name)
             for encoder in self.encoders
         )
+        self._encoder_advances = tuple(encoder.advance for encoder in self.encoders)
         heartbeat_s = _timeout_from_dbc(codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S)
         estop_s = _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S)
         command_s = settings.driver.command_timeout_s
@@ -529,20 +530,28 @@ class SimulatorNode:
         self._last_sync_wall = wall
         self._commanded.clear()
         self.syncs_seen += 1
-        truth = self._truth_ahead if self._truth_ahead is not None else self._plant.truth()
-        self._truth_ahead = None
+        truth = self._truth_ahead
+        if truth is None:
+            truth = self._plant.truth()
+        else:
+            self._truth_ahead = None
         self._truth = truth
         now_s = self._time_s
-        cyclic = []
-        for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True):
-            due = output[0].advance(now_s, angle)
-            if due:
-                cyclic.append((output, due))
+        if self._sample_on_sync:  # the counters follow the wheels; the frames go on delivery
+            cyclic = ()
+            for advance, angle in zip(self._encoder_advances, truth.wheel_angle, strict=True):
+                advance(now_s, angle)
+        else:
+            cyclic = tuple(
+                (output, output[0].advance(now_s, angle))
+                for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True)
+            )
         injector = self.injector
         sim_us = round(now_s * 1e6)
         events = injector.on_sync(sim_us)
         now_us = self._device_now_us() if self._realtime else sim_us
-        for driver in self.drivers:
+        left, right = drivers = self.drivers
+        for driver in drivers:
             driver.update(now_us)
             if driver.sends_raw_frames:
                 self._flush(driver)
@@ -550,7 +559,6 @@ class SimulatorNode:
             faulted = self._driver_by_name[event.node]
             faulted.inject_fault(event.fault, event.duration_s)
             self._flush(faulted)
-        left, right = self.drivers
         self.truth_log.record(
             now_s,
             sync_counter,
@@ -568,9 +576,9 @@ class SimulatorNode:
                     self._send(released)
             for babble in injector.babble():
                 self._send(babble)
-        for (encoder, encode), readings in cyclic:
+        for (_, encode, name), readings in cyclic:
             for reading in readings:
-                self._emit(encode, reading, encoder.name)
+                self._emit(encode, reading, name)
 
     def _advance(self, step_s: float) -> None:
         """Real time: step the plant ``step_s`` s with the torques the drives apply now."""
@@ -591,27 +599,26 @@ class SimulatorNode:
         """The devices that hear this Sync sample and answer at ``now_us`` (module doc, step
         2)."""
         injector = self.injector
-        deaf = injector.deaf
+        deaf = injector.deaf  # empty but in a bus-off window: then each device asks hears()
+        emit = self._emit
         if self._sample_on_sync:
-            for encoder, encode in self._encoder_outputs:
-                name = encoder.name
-                if name not in deaf or injector.hears(name, msg):
-                    self._emit(encode, encoder.sample(), name)
+            for encoder, encode, name in self._encoder_outputs:
+                if not deaf or name not in deaf or injector.hears(name, msg):
+                    emit(encode, encoder.sample(), name)
         truth = self._truth
-        localization = self.localization
-        name = localization.name
-        if truth is not None and (name not in deaf or injector.hears(name, msg)):
-            pose, twist = localization.sample(truth)
-            self._emit(self._pose_encoder, pose, name)
-            self._emit(self._twist_encoder, twist, name)
+        name = self.localization.name
+        if truth is not None and (not deaf or name not in deaf or injector.hears(name, msg)):
+            pose, twist = self.localization.sample(truth)
+            emit(self._pose_encoder, pose, name)
+            emit(self._twist_encoder, twist, name)
         for driver, encode in self._drive_outputs:
             name = driver.name
-            if name not in deaf or injector.hears(name, msg):
+            if not deaf or name not in deaf or injector.hears(name, msg):
                 driver.on_sync(now_us)
                 if driver.sends_raw_frames:
                     self._flush(driver)
                 if encode is not None:
-                    self._emit(encode, driver.status_values(), name)
+                    emit(encode, driver.status_values(), name)
 
     # ------------------------------------------------------------------ send
     def _send_statuses(self) -> None:

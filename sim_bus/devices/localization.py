@@ -120,6 +120,7 @@ class LocalizationNode:
             settings.yaw_rate_noise_rad_s,
         )
         self._noise: list[float] = []
+        self._noisy = any(sigma > 0.0 for sigma in self._sigma)
         self._noise_at = 0
         self.clipped = 0  # values clipped to a DBC range so far
 
@@ -135,19 +136,23 @@ class LocalizationNode:
 
     def sample(self, truth: PoseTruth) -> LocalizationSample:
         """The pose and twist values for ``truth`` (noise added, heading wrapped, clipped)."""
-        at = self._noise_at
-        if at == len(self._noise):  # the block is used up: the next one
-            self._noise = self._rng.standard_normal(6 * NOISE_BLOCK_SAMPLES).tolist()
-            at = 0
-        self._noise_at = at + 6
-        noise = self._noise
-        s0, s1, s2, s3, s4, s5 = self._sigma
-        x = truth.x + noise[at] * s0
-        y = truth.y + noise[at + 1] * s1
-        heading = wrap_angle(truth.phi + noise[at + 2] * s2)
-        vx = truth.vx + noise[at + 3] * s3
-        vy = truth.vy + noise[at + 4] * s4
-        omega = truth.omega + noise[at + 5] * s5
+        if self._noisy:
+            at = self._noise_at
+            if at == len(self._noise):  # the block is used up: the next one
+                self._noise = self._rng.standard_normal(6 * NOISE_BLOCK_SAMPLES).tolist()
+                at = 0
+            self._noise_at = at + 6
+            noise = self._noise
+            s0, s1, s2, s3, s4, s5 = self._sigma
+            x = truth.x + noise[at] * s0
+            y = truth.y + noise[at + 1] * s1
+            phi = truth.phi + noise[at + 2] * s2
+            vx = truth.vx + noise[at + 3] * s3
+            vy = truth.vy + noise[at + 4] * s4
+            omega = truth.omega + noise[at + 5] * s5
+        else:  # no noise: no draws (adding 0·n would change nothing a frame carries)
+            x, y, phi, vx, vy, omega = truth.x, truth.y, truth.phi, truth.vx, truth.vy, truth.omega
+        heading = wrap_angle(phi)
         isfinite = math.isfinite
         valid = (
             isfinite(x)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from hal.packed import Frame, PackedCodec
@@ -90,6 +90,7 @@ INJECTABLE_FAULTS: dict[str, DriveFault] = {
     "over_current": DriveFault.OVER_CURRENT,
 }
 SIDES = {"L": 1, "R": 4}
+_DISABLED, _ENABLED, _FAULT = DriveState.DISABLED, DriveState.ENABLED, DriveState.FAULT
 
 
 def _seconds_to_us(name: str, value: float) -> int:
@@ -137,7 +138,8 @@ class EmulatedDriver:
         self.commands_accepted = 0
         self.commands_rejected = 0
         self._now_us = 0
-        self._command_at: tuple[int, int, int, int] | None = None  # from the codec, see on_frame
+        self._command_at: tuple[Any, ...] | None = None  # codec, id, decoder, positions
+        self._frame_timeout_ms = 0  # the latest command's CommandTimeout (0: the drive's own)
         self._timeout_us = self._own_timeout_us
         self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
         self._last_command_us: int | None = None
@@ -205,20 +207,23 @@ class EmulatedDriver:
     def on_frame(self, frame: Frame, codec: PackedCodec, now_us: int) -> bool:
         """A TorqueCommand frame: decoded and E2E-checked by ``codec``; True if valid."""
         frame_id, data = frame
-        values = codec.decode(frame_id, data)
-        if values is None:
-            self.on_rejected_command(now_us)
-            return False
         at = self._command_at
-        if at is None:
+        if at is None or at[0] is not codec or at[1] != frame_id:  # once per codec and id
             positions = codec.signal_positions(self.command_frame)
             at = self._command_at = (
+                codec,
+                frame_id,
+                codec.decoder(frame_id),
                 positions["Enable"],
                 positions["FaultReset"],
                 positions["TorqueSetpoint"],
                 positions["CommandTimeout"],
             )
-        enable, reset, setpoint, timeout = at
+        _, _, decode, enable, reset, setpoint, timeout = at
+        values = decode(data)  # the frames' payloads are bytes: the decoder does not raise
+        if values is None:
+            self.on_rejected_command(now_us)
+            return False
         self._command(values[enable], values[reset], values[setpoint], values[timeout], now_us)
         return True
 
@@ -255,22 +260,26 @@ class EmulatedDriver:
         self._last_command_us = now_us
         self._rejected_since_valid = False
         frame_timeout_ms = int(timeout_ms)
-        self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
-        self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
-        self.setpoint_nm = float(setpoint_nm)
-        if self.state is DriveState.FAULT:
+        if frame_timeout_ms != self._frame_timeout_ms:  # the limits follow the frame's timeout
+            self._frame_timeout_ms = frame_timeout_ms
+            self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
+            self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
+        self.setpoint_nm = setpoint = float(setpoint_nm)
+        if self.state is _FAULT:
             if int(fault_reset) and not self._any_cause_active():
-                self.state = DriveState.DISABLED
+                self.state = _DISABLED
                 self._fault_bits = 0
         elif self.stopped:
-            self.state = DriveState.DISABLED
+            self.state = _DISABLED
         elif int(enable):
-            self.state = DriveState.ENABLED
+            self.state = _ENABLED
             limit = self.torque_limit_nm
-            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
+            self.applied_torque_nm = (
+                limit if setpoint > limit else -limit if setpoint < -limit else setpoint
+            )
             return
         else:
-            self.state = DriveState.DISABLED
+            self.state = _DISABLED
         self.applied_torque_nm = 0.0
 
     def on_rejected_command(self, now_us: int) -> None:
@@ -329,7 +338,7 @@ class EmulatedDriver:
     def update(self, now_us: int) -> None:
         """Supervise timeouts at ``now_us`` and recompute the applied torque."""
         self._now_us = now_us
-        if self.state is not DriveState.ENABLED:
+        if self.state is not _ENABLED:
             self.applied_torque_nm = 0.0
             return
         last = self._last_command_us
@@ -339,11 +348,14 @@ class EmulatedDriver:
                 flags |= DriveFault.COMMAND_REJECTED
             self._latch(flags)
         elif self.stopped:
-            self.state = DriveState.DISABLED
+            self.state = _DISABLED
             self.applied_torque_nm = 0.0
         else:
             limit = self.torque_limit_nm
-            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
+            setpoint = self.setpoint_nm
+            self.applied_torque_nm = (
+                limit if setpoint > limit else -limit if setpoint < -limit else setpoint
+            )
 
     # ---------------------------------------------------------------- outputs
     def status_values(self) -> tuple[int | float, ...]:
