@@ -7,7 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hal.lockstep_bus import FrameChannel
+from hal.errors import BusSendError
+from hal.lockstep_bus import EndpointShut, FrameChannel
 
 IDS = (0x10, 0x20, 0x21, 0x30, 0x31, 0x80)
 
@@ -145,3 +146,41 @@ def test_lockstep_bus_filters_at_send_so_recv_zero_never_stops_early() -> None:
     finally:
         for bus in (exact, masked, answering, sender):
             bus.shutdown()
+
+
+def test_routes_follow_every_change_of_the_channel() -> None:
+    """A sender's route of an id is built once and rebuilt after any change: an endpoint
+    joining or leaving, new receive ids, an answer handler set or cleared, receive_own set."""
+    channel = FrameChannel("routes")
+    sender, first = channel.connect(), channel.connect({0x20})
+    frame = (0x20, bytes(8))
+    sender.send(frame)  # the route of 0x20: first's queue
+    assert first.drain() == [frame]
+    late = channel.connect()
+    sender.send(frame)
+    assert first.drain() == [frame] and late.drain() == [frame]
+    first.set_receive_ids({0x21})
+    sender.send(frame)
+    assert first.pending == 0 and late.drain() == [frame]
+    answered: list[tuple[int, bytes]] = []
+    late.answer_with(answered.append)
+    sender.send(frame)
+    assert answered == [frame] and late.pending == 0
+    late.answer_with(None)
+    sender.receive_own = True
+    sender.send(frame)
+    assert late.drain() == [frame] and sender.drain() == [frame] and answered == [frame]
+    late.shutdown()
+    sender.send(frame)
+    assert sender.drain() == [frame] and late.pending == 0
+
+
+def test_a_shut_endpoint_refuses_sends_as_a_bus_send_error_too() -> None:
+    channel = FrameChannel("shut")
+    endpoint = channel.connect()
+    endpoint.send((0x20, bytes(8)))  # a route exists before the shutdown
+    endpoint.shutdown()
+    with pytest.raises(EndpointShut, match="send 0x020 on lockstep channel shut") as caught:
+        endpoint.send((0x20, bytes(8)))
+    assert isinstance(caught.value, can.CanOperationError)
+    assert isinstance(caught.value, BusSendError)

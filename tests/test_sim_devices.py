@@ -247,6 +247,37 @@ def test_driver_uses_the_command_timeout_of_the_frame():
     assert drive.state is DriveState.FAULT
 
 
+def test_driver_timeout_follows_each_frame_and_back_to_its_own():
+    """The limits are recomputed only when CommandTimeout changes: each change still applies
+    (5 ms, then 0 = the drive's own 20 ms, then 5 ms again), the heartbeat limit with it."""
+    drive = _drive(heartbeat_timeout_s=0.01)
+    for timeout_ms, expected_s, heartbeat_us in (
+        (5, 0.005, 10_000),
+        (0, 0.02, 20_000),
+        (5, 0.005, 10_000),
+    ):
+        drive.on_command(_command(torque=1.0, timeout_ms=timeout_ms), 0)
+        drive.on_command(_command(torque=1.0, timeout_ms=timeout_ms), 1_000)
+        assert drive.command_timeout_s == expected_s
+        drive.on_heartbeat(1_000)
+        assert drive.next_deadline_us() == 1_000 + min(heartbeat_us, round(expected_s * 1e6)) + 1
+
+
+def test_driver_decodes_with_the_codec_it_is_handed():
+    """A command frame is checked by the codec of the call (its decoder is cached per codec):
+    each codec counts its own rejections, and a frame of the other side's id is decoded as that
+    frame, not as this drive's."""
+    sender, first, second = PackedCodec.default(), PackedCodec.default(), PackedCodec.default()
+    drive = _drive()
+    frame = sender.encode_signals("TorqueCommandL", _command(torque=2.0))
+    assert drive.on_frame(frame, first, 0) and drive.applied_torque_nm == 2.0
+    assert drive.on_frame(frame, second, 2_000)  # a fresh codec: the first frame it sees
+    assert not drive.on_frame(frame, first, 4_000)  # the same alive counter again: refused
+    assert sum(first.rejections.values()) == 1 and sum(second.rejections.values()) == 0
+    other = sender.encode_signals("TorqueCommandR", _command(torque=-3.0))
+    assert drive.on_frame(other, first, 6_000) and drive.applied_torque_nm == -3.0
+
+
 def test_driver_next_deadline_is_the_first_update_that_changes_its_state():
     drive = _drive(heartbeat_timeout_s=0.05)
     assert drive.next_deadline_us() is None  # disabled, never commanded: nothing pending
@@ -457,6 +488,26 @@ def test_localization_noise_is_six_draws_per_sample_though_drawn_in_blocks():
         assert sample.twist.velocity_x == truth.vx + float(noise[3])
         assert sample.twist.velocity_y == truth.vy + float(noise[4])
         assert sample.twist.yaw_rate == truth.omega + float(noise[5])
+
+
+def test_localization_without_noise_draws_nothing_and_sends_the_truth():
+    """Every sigma 0: no draw from the generator, and the values are those the noisy path
+    gives with zero sigmas (truth + 0·n), heading wrapped, out-of-range values clipped."""
+    rng = np.random.default_rng([4, 2])
+    state = rng.bit_generator.state
+    node = LocalizationNode(LocalizationSettings(), rng, _ranges(Codec.default()))
+    for truth in (
+        _truth(x=1.0, y=-2.0, phi=0.3, vx=0.5, vy=0.01, omega=0.2),
+        _truth(x=-0.0, y=0.0, phi=-math.pi, vx=-0.0, vy=0.0, omega=0.0),
+        _truth(x=2000.0, y=-5.0, phi=7.0, vx=9.0, vy=0.0, omega=-0.5),
+    ):
+        pose, twist = node.sample(truth)
+        assert (pose.position_x, pose.position_y) == (
+            min(truth.x + 0.0, 838.8607),
+            truth.y + 0.0,
+        )
+        assert twist == (wrap_angle(truth.phi + 0.0), min(truth.vx, 4.095), truth.vy, truth.omega)
+    assert rng.bit_generator.state == state and node.clipped == 2
 
 
 # --------------------------------------------------------------------------------- settings
