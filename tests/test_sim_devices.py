@@ -263,6 +263,21 @@ def test_driver_timeout_follows_each_frame_and_back_to_its_own():
         assert drive.next_deadline_us() == 1_000 + min(heartbeat_us, round(expected_s * 1e6)) + 1
 
 
+def test_driver_heartbeat_loss_follows_a_changed_command_timeout():
+    """The heartbeat limit is the longer of its own and the command timeout: a frame that
+    shortens the command timeout shortens the time a lost heartbeat takes to stop the drive."""
+    drive = _drive(heartbeat_timeout_s=0.01)
+    drive.on_heartbeat(0)
+    drive.on_command(_command(torque=2.0, timeout_ms=50), 0)
+    drive.update(10_001)  # past the heartbeat's own 10 ms, within the 50 ms limit
+    assert drive.state is DriveState.ENABLED and not drive.stopped
+    drive.on_command(_command(torque=2.0), 15_000)  # the drive's own 20 ms from now on
+    drive.update(20_000)
+    assert drive.state is DriveState.ENABLED
+    drive.update(20_001)  # 20 ms without a heartbeat: stopped, not a command timeout
+    assert drive.stopped and drive.state is DriveState.DISABLED and drive.faults == DriveFault.NONE
+
+
 def test_driver_decodes_with_the_codec_it_is_handed():
     """A command frame is checked by the codec of the call (its decoder is cached per codec):
     each codec counts its own rejections, and a frame of the other side's id is decoded as that

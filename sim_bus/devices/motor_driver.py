@@ -147,6 +147,7 @@ class EmulatedDriver:
         self._estop_active = False
         self._last_estop_us: int | None = None
         self._last_heartbeat_us: int | None = None
+        self._stop_after_us = math.inf  # stopped once the clock is past this (see _rearm)
         self._causes: dict[DriveFault, int] = {}  # fault cause -> active until (µs)
         self.name = f"driver{side}"  # device node name
         self.command_frame = f"TorqueCommand{side}"  # the DBC command frame this drive obeys
@@ -168,14 +169,7 @@ class EmulatedDriver:
         """True while an EStop or a lost heartbeat holds the drive disabled: EStop active, or
         no EStop / heartbeat for longer than its timeout (the heartbeat's at least the command
         timeout) once one was heard."""
-        if self._estop_active:
-            return True
-        now_us = self._now_us
-        last = self._last_estop_us
-        if last is not None and now_us - last > self._estop_timeout_us:
-            return True
-        last = self._last_heartbeat_us
-        return last is not None and now_us - last > self._heartbeat_limit_us
+        return self._estop_active or self._now_us > self._stop_after_us
 
     @property
     def temperature_c(self) -> float:
@@ -264,12 +258,13 @@ class EmulatedDriver:
             self._frame_timeout_ms = frame_timeout_ms
             self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
             self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
+            self._rearm()
         self.setpoint_nm = setpoint = float(setpoint_nm)
         if self.state is _FAULT:
             if int(fault_reset) and not self._any_cause_active():
                 self.state = _DISABLED
                 self._fault_bits = 0
-        elif self.stopped:
+        elif self._estop_active or now_us > self._stop_after_us:  # stopped
             self.state = _DISABLED
         elif int(enable):
             self.state = _ENABLED
@@ -292,6 +287,7 @@ class EmulatedDriver:
         """A valid EStop frame (``Active``) at ``now_us``."""
         self._now_us = now_us
         self._last_estop_us = now_us
+        self._rearm()
         self._estop_active = bool(active)
         self.update(now_us)
 
@@ -299,6 +295,7 @@ class EmulatedDriver:
         """A valid ControllerHeartbeat at ``now_us``."""
         self._now_us = now_us
         self._last_heartbeat_us = now_us
+        self._rearm()
 
     def inject_fault(self, kind: str, duration_s: float = 0.0) -> None:
         """Latch ``over_temperature`` or ``over_current`` now; its cause lasts ``duration_s``
@@ -347,7 +344,7 @@ class EmulatedDriver:
             if self._rejected_since_valid:
                 flags |= DriveFault.COMMAND_REJECTED
             self._latch(flags)
-        elif self.stopped:
+        elif self._estop_active or now_us > self._stop_after_us:  # stopped
             self.state = _DISABLED
             self.applied_torque_nm = 0.0
         else:
@@ -380,6 +377,19 @@ class EmulatedDriver:
         return dict(zip(STATUS_FIELDS, self.status_values(), strict=True))
 
     # ---------------------------------------------------------------- internals
+    def _rearm(self) -> None:
+        """The last µs before an EStop or heartbeat loss stops the drive (``now − last >
+        timeout`` is ``now > last + timeout`` on integers), after either was heard or the
+        heartbeat limit changed; infinite while neither has been heard."""
+        after = math.inf
+        last = self._last_estop_us
+        if last is not None:
+            after = last + self._estop_timeout_us
+        last = self._last_heartbeat_us
+        if last is not None:
+            after = min(after, last + self._heartbeat_limit_us)
+        self._stop_after_us = after
+
     def _latch(self, flags: DriveFault) -> None:
         self._fault_bits |= flags.value
         self.state = DriveState.FAULT
