@@ -240,7 +240,6 @@ class SimulatorNode:
             (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS), encoder.name)
             for encoder in self.encoders
         )
-        self._encoder_advances = tuple(encoder.advance for encoder in self.encoders)
         heartbeat_s = _timeout_from_dbc(codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S)
         estop_s = _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S)
         command_s = settings.driver.command_timeout_s
@@ -530,22 +529,15 @@ class SimulatorNode:
         self._last_sync_wall = wall
         self._commanded.clear()
         self.syncs_seen += 1
-        truth = self._truth_ahead
-        if truth is None:
-            truth = self._plant.truth()
-        else:
-            self._truth_ahead = None
+        truth = self._truth_ahead if self._truth_ahead is not None else self._plant.truth()
+        self._truth_ahead = None
         self._truth = truth
         now_s = self._time_s
-        if self._sample_on_sync:  # the counters follow the wheels; the frames go on delivery
-            cyclic = ()
-            for advance, angle in zip(self._encoder_advances, truth.wheel_angle, strict=True):
-                advance(now_s, angle)
-        else:
-            cyclic = tuple(
-                (output, output[0].advance(now_s, angle))
-                for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True)
-            )
+        cyclic = []
+        for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True):
+            due = output[0].advance(now_s, angle)
+            if due:
+                cyclic.append((output, due))
         injector = self.injector
         sim_us = round(now_s * 1e6)
         events = injector.on_sync(sim_us)
@@ -635,8 +627,7 @@ class SimulatorNode:
 
     def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
         """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
-        ``sender``; an encode error is counted, not raised. A frame no fault window can touch
-        now goes straight to the port (what :meth:`FaultInjector.outgoing` would return)."""
+        ``sender``; an encode error is counted, not raised."""
         try:
             frame = encode(*values)
         except EncodeError as exc:
@@ -647,14 +638,8 @@ class SimulatorNode:
         if touched and (frame[0] in touched or sender in touched):
             for out in self.injector.outgoing(frame, sender):
                 self._send(out)
-            return
-        try:
-            self._port_send(frame)
-        except BusError as exc:
-            self.send_errors += 1
-            self.last_error = str(exc)
-            return
-        self._sent_by_id[frame[0]] += 1
+        else:  # no fault can act on it now: what outgoing() would return
+            self._send(frame)
 
     def _send(self, frame: Frame) -> None:
         try:
