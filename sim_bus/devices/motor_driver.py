@@ -29,7 +29,7 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from hal.packed import Frame, PackedCodec
@@ -90,6 +90,7 @@ INJECTABLE_FAULTS: dict[str, DriveFault] = {
     "over_current": DriveFault.OVER_CURRENT,
 }
 SIDES = {"L": 1, "R": 4}
+_DISABLED, _ENABLED, _FAULT = DriveState.DISABLED, DriveState.ENABLED, DriveState.FAULT
 
 
 def _seconds_to_us(name: str, value: float) -> int:
@@ -137,7 +138,8 @@ class EmulatedDriver:
         self.commands_accepted = 0
         self.commands_rejected = 0
         self._now_us = 0
-        self._command_at: tuple[int, int, int, int] | None = None  # from the codec, see on_frame
+        self._command_at: tuple[Any, ...] | None = None  # codec, id, decoder, positions
+        self._frame_timeout_ms = 0  # the latest command's CommandTimeout (0: the drive's own)
         self._timeout_us = self._own_timeout_us
         self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
         self._last_command_us: int | None = None
@@ -145,6 +147,7 @@ class EmulatedDriver:
         self._estop_active = False
         self._last_estop_us: int | None = None
         self._last_heartbeat_us: int | None = None
+        self._stop_after_us = math.inf  # stopped once the clock is past this (see _rearm)
         self._causes: dict[DriveFault, int] = {}  # fault cause -> active until (µs)
         self.name = f"driver{side}"  # device node name
         self.command_frame = f"TorqueCommand{side}"  # the DBC command frame this drive obeys
@@ -166,14 +169,7 @@ class EmulatedDriver:
         """True while an EStop or a lost heartbeat holds the drive disabled: EStop active, or
         no EStop / heartbeat for longer than its timeout (the heartbeat's at least the command
         timeout) once one was heard."""
-        if self._estop_active:
-            return True
-        now_us = self._now_us
-        last = self._last_estop_us
-        if last is not None and now_us - last > self._estop_timeout_us:
-            return True
-        last = self._last_heartbeat_us
-        return last is not None and now_us - last > self._heartbeat_limit_us
+        return self._estop_active or self._now_us > self._stop_after_us
 
     @property
     def temperature_c(self) -> float:
@@ -205,20 +201,23 @@ class EmulatedDriver:
     def on_frame(self, frame: Frame, codec: PackedCodec, now_us: int) -> bool:
         """A TorqueCommand frame: decoded and E2E-checked by ``codec``; True if valid."""
         frame_id, data = frame
-        values = codec.decode(frame_id, data)
-        if values is None:
-            self.on_rejected_command(now_us)
-            return False
         at = self._command_at
-        if at is None:
+        if at is None or at[0] is not codec or at[1] != frame_id:  # once per codec and id
             positions = codec.signal_positions(self.command_frame)
             at = self._command_at = (
+                codec,
+                frame_id,
+                codec.decoder(frame_id),
                 positions["Enable"],
                 positions["FaultReset"],
                 positions["TorqueSetpoint"],
                 positions["CommandTimeout"],
             )
-        enable, reset, setpoint, timeout = at
+        _, _, decode, enable, reset, setpoint, timeout = at
+        values = decode(data)  # the frames' payloads are bytes: the decoder does not raise
+        if values is None:
+            self.on_rejected_command(now_us)
+            return False
         self._command(values[enable], values[reset], values[setpoint], values[timeout], now_us)
         return True
 
@@ -255,22 +254,27 @@ class EmulatedDriver:
         self._last_command_us = now_us
         self._rejected_since_valid = False
         frame_timeout_ms = int(timeout_ms)
-        self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
-        self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
-        self.setpoint_nm = float(setpoint_nm)
-        if self.state is DriveState.FAULT:
+        if frame_timeout_ms != self._frame_timeout_ms:  # the limits follow the frame's timeout
+            self._frame_timeout_ms = frame_timeout_ms
+            self._timeout_us = frame_timeout_ms * 1000 if frame_timeout_ms else self._own_timeout_us
+            self._heartbeat_limit_us = max(self._heartbeat_timeout_us, self._timeout_us)
+            self._rearm()
+        self.setpoint_nm = setpoint = float(setpoint_nm)
+        if self.state is _FAULT:
             if int(fault_reset) and not self._any_cause_active():
-                self.state = DriveState.DISABLED
+                self.state = _DISABLED
                 self._fault_bits = 0
-        elif self.stopped:
-            self.state = DriveState.DISABLED
+        elif self._estop_active or now_us > self._stop_after_us:  # stopped
+            self.state = _DISABLED
         elif int(enable):
-            self.state = DriveState.ENABLED
+            self.state = _ENABLED
             limit = self.torque_limit_nm
-            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
+            self.applied_torque_nm = (
+                limit if setpoint > limit else -limit if setpoint < -limit else setpoint
+            )
             return
         else:
-            self.state = DriveState.DISABLED
+            self.state = _DISABLED
         self.applied_torque_nm = 0.0
 
     def on_rejected_command(self, now_us: int) -> None:
@@ -283,6 +287,7 @@ class EmulatedDriver:
         """A valid EStop frame (``Active``) at ``now_us``."""
         self._now_us = now_us
         self._last_estop_us = now_us
+        self._rearm()
         self._estop_active = bool(active)
         self.update(now_us)
 
@@ -290,6 +295,7 @@ class EmulatedDriver:
         """A valid ControllerHeartbeat at ``now_us``."""
         self._now_us = now_us
         self._last_heartbeat_us = now_us
+        self._rearm()
 
     def inject_fault(self, kind: str, duration_s: float = 0.0) -> None:
         """Latch ``over_temperature`` or ``over_current`` now; its cause lasts ``duration_s``
@@ -329,7 +335,7 @@ class EmulatedDriver:
     def update(self, now_us: int) -> None:
         """Supervise timeouts at ``now_us`` and recompute the applied torque."""
         self._now_us = now_us
-        if self.state is not DriveState.ENABLED:
+        if self.state is not _ENABLED:
             self.applied_torque_nm = 0.0
             return
         last = self._last_command_us
@@ -338,12 +344,15 @@ class EmulatedDriver:
             if self._rejected_since_valid:
                 flags |= DriveFault.COMMAND_REJECTED
             self._latch(flags)
-        elif self.stopped:
-            self.state = DriveState.DISABLED
+        elif self._estop_active or now_us > self._stop_after_us:  # stopped
+            self.state = _DISABLED
             self.applied_torque_nm = 0.0
         else:
             limit = self.torque_limit_nm
-            self.applied_torque_nm = min(max(self.setpoint_nm, -limit), limit)
+            setpoint = self.setpoint_nm
+            self.applied_torque_nm = (
+                limit if setpoint > limit else -limit if setpoint < -limit else setpoint
+            )
 
     # ---------------------------------------------------------------- outputs
     def status_values(self) -> tuple[int | float, ...]:
@@ -368,6 +377,19 @@ class EmulatedDriver:
         return dict(zip(STATUS_FIELDS, self.status_values(), strict=True))
 
     # ---------------------------------------------------------------- internals
+    def _rearm(self) -> None:
+        """The last µs before an EStop or heartbeat loss stops the drive (``now − last >
+        timeout`` is ``now > last + timeout`` on integers), after either was heard or the
+        heartbeat limit changed; infinite while neither has been heard."""
+        after = math.inf
+        last = self._last_estop_us
+        if last is not None:
+            after = last + self._estop_timeout_us
+        last = self._last_heartbeat_us
+        if last is not None:
+            after = min(after, last + self._heartbeat_limit_us)
+        self._stop_after_us = after
+
     def _latch(self, flags: DriveFault) -> None:
         self._fault_bits |= flags.value
         self.state = DriveState.FAULT
