@@ -120,3 +120,19 @@ def test_jit_without_numba_names_the_extra(monkeypatch) -> None:
         PhysicalPlant(
             PlantParameters.paper(), PhysicalParameters.preset("asphalt"), integrator="jit"
         )
+
+
+def test_tanh_is_exactly_one_from_the_saturation_point_the_generated_code_assumes() -> None:
+    """The generated RK4 writes tanh(x) = +-1.0 for |x| >= TANH_SATURATION instead of calling
+    math.tanh: that must be the float math.tanh returns there on this platform."""
+    import math
+
+    from sim_bus.plant.physical_scalar import TANH_SATURATION
+
+    rng = random.Random(3)
+    points = [TANH_SATURATION, math.nextafter(TANH_SATURATION, math.inf), 1e3, 1e308, math.inf]
+    points += [TANH_SATURATION * (1.0 + rng.random() * 100.0) for _ in range(10_000)]
+    for x in points:
+        assert math.tanh(x) == 1.0
+        assert math.tanh(-x) == -1.0
+    assert math.tanh(1.0) != 1.0  # below saturation the call is needed

@@ -11,7 +11,11 @@ trajectory is the same float for float; ``tests/test_physical_scalar.py`` checks
 Rewrites that change no float: a product shared by wheels (omega times a wheel's x or y,
 cy^2 * v_sy * v_sy of two wheels on one axle line) is computed once per stage, using
 om * (-c) == -(om * c) and a - (-p) == a + p, both exact in IEEE arithmetic; (-g) * k is
-written g * (-k); the math functions are default arguments (local names). And the first stage
+written g * (-k); vx - omega*y_i, the left operand of a wheel's slip, is computed once per
+side; each stage's tau/Iw product once per substep (stages b and c share the midpoint torques,
+a substep's end torques are the next one's applied torques); the spin tanh of a wheel with
+|w*r/v_s| >= :data:`TANH_SATURATION` is the constant +-1.0 math.tanh returns there (no call);
+the math functions are default arguments (local names). And the first stage
 of a substep is the derivative at the state the previous substep ended on, so the generated
 function evaluates it there, at the end of each substep, and hands the last one back
 (``end``): its torque-free part starts the next period, and its contact values are the plant's
@@ -46,6 +50,12 @@ from sim_bus.plant.physical_dynamics import (
 from sim_bus.plant.tyre import SERIES_LIMIT
 
 Advance = Callable[..., tuple[Any, ...]]
+
+TANH_SATURATION = 22.0
+"""|x| from which ``math.tanh(x)`` is exactly +-1.0 (the C library returns +-1 there: glibc from
+22, musl from 20; any faithful tanh does, 1 - tanh(22) ~ 1.6e-19 being below half an ulp of 1),
+so the generated code writes the spin tanh of a fast wheel as that constant instead of a call;
+``tests/test_physical_scalar.py`` checks it on this platform."""
 
 _DRIVEN = (WHEEL_RATE, WHEEL_RATE + 3)  # wheels 1 and 4 carry the motor torque
 _READ = (2, TWIST, TWIST + 1, TWIST + 2, *range(WHEEL_RATE, BASE_STATE_SIZE))
@@ -99,7 +109,8 @@ def _derivative_lines(
     contacts: bool = False,
 ) -> list[str]:
     """Source computing ``{out}{i}`` = d(state)/dt component i from the names ``inputs``;
-    ``torques`` None leaves the motor torques out of the wheel accelerations; ``contacts``
+    ``torques`` (the names of tau_1/Iw and tau_4/Iw, 1/(kg*m^2) * N*m) None leaves the motor
+    torques out of the wheel accelerations; ``contacts``
     keeps each wheel's values in numbered names (``sx{i}``, ``sy{i}``, ``fx{i}``, ``fy{i}``,
     ``th{i}``, :func:`end_fields`)."""
     (mc, r, inv_iw, dx, dy, kx, ky, cx2, cy2, viscous, r_over_vs) = dynamics._hot_constants
@@ -132,17 +143,22 @@ def _derivative_lines(
     limit2 = SERIES_LIMIT * SERIES_LIMIT
     products = _Products("om_", lines)
     lateral: dict[object, tuple[str, str]] = {}  # wheel x -> (v_sy name, cy2 * v_sy * v_sy name)
+    sides: dict[str, str] = {}  # vx - om*y_i (source text) -> its name, shared by a side
     for i, ((yi, xi), n, coulomb, w) in enumerate(
         zip(dynamics._geometry, loads, coulombs, rates, strict=True)
     ):
         first = i == 0
         sx, fx, fy = (f"sx{i}", f"fx{i}", f"fy{i}") if contacts else ("sx", "fx", "fy")
         if yi == 0.0:  # om * 0.0 may be -0.0: keep the reference's subtraction
-            lines.append(f"    {sx} = {vx} - {om} * {_lit(yi)} - {_lit(r)} * {w}")
+            side = f"{vx} - {om} * {_lit(yi)}"
         else:
             sign, product = products.signed(om, yi)
             flipped = "+" if sign == "-" else "-"  # vx - om*yi
-            lines.append(f"    {sx} = {vx} {flipped} {product} - {_lit(r)} * {w}")
+            side = f"{vx} {flipped} {product}"
+        if side not in sides:  # (vx - om*y_i) - r*w_i: the left operand is a side's
+            sides[side] = f"side_{len(sides)}"
+            lines.append(f"    {sides[side]} = {side}")
+        lines.append(f"    {sx} = {sides[side]} - {_lit(r)} * {w}")
         axle: object = xi if xi != 0.0 else ("on the axis", i)  # +-0.0: not shared
         if axle not in lateral:
             sy, square = f"sy_{len(lateral)}", f"sy2_{len(lateral)}"
@@ -156,10 +172,16 @@ def _derivative_lines(
         sy, square = lateral[axle]
         if contacts:
             lines.append(f"    sy{i} = {sy}")
-        tanh_arg = f"{w} * {_lit(r_over_vs)}"
-        spin = f"th{i}" if contacts else f"_tanh({tanh_arg})"
-        if contacts:
-            lines.append(f"    th{i} = _tanh({tanh_arg})")
+        spin = f"th{i}" if contacts else "th"
+        lines += [
+            f"    spin = {w} * {_lit(r_over_vs)}",
+            f"    if spin >= {_lit(TANH_SATURATION)}:",  # tanh is +-1.0 there (module doc)
+            f"        {spin} = 1.0",
+            f"    elif spin <= {_lit(-TANH_SATURATION)}:",
+            f"        {spin} = -1.0",
+            "    else:",
+            f"        {spin} = _tanh(spin)",
+        ]
         lines += [
             f"    m2 = {_lit(cx2)} * {sx} * {sx} + {square}",
             f"    if m2 < {_lit(limit2)}:",
@@ -182,7 +204,7 @@ def _derivative_lines(
         if torque is None:
             lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration}")
         else:  # x*k + t*k: the reference's two statements, the same float
-            lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration} + {torque} * {_lit(inv_iw)}")
+            lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration} + {torque}")
     m = dynamics._inverse
     if dx == 0.0:
         forward = f"{vy} + {om} * {_lit(dx)}"
@@ -261,6 +283,9 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
         ]
         lines.append("    else:")
         lines.append(f"        {', '.join(free)}, = start[:{derivative_count}]")
+    # tau/Iw of each stage's torques once: stages b and c share the midpoint torques, and a
+    # substep's end torques are the next substep's applied ones (the same product)
+    lines += [f"    pa1 = applied1 * {inv_iw}", f"    pa4 = applied4 * {inv_iw}"]
     lines.append("    for _ in range(substeps):")
     body = [
         "    gap1 = applied1 - command1",
@@ -269,10 +294,14 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
         "    mid4 = command4 + gap4 * decay_half",
         "    end1 = command1 + gap1 * decay_full",
         "    end4 = command4 + gap4 * decay_full",
+        f"    pm1 = mid1 * {inv_iw}",
+        f"    pm4 = mid4 * {inv_iw}",
+        f"    pe1 = end1 * {inv_iw}",
+        f"    pe4 = end4 * {inv_iw}",
     ]
     if reuse:  # stage a is the torque-free first stage e{i}, the driven wheels + applied/Iw
-        body.append(f"    a{WHEEL_RATE} = e{WHEEL_RATE} + applied1 * {inv_iw}")
-        body.append(f"    a{WHEEL_RATE + 3} = e{WHEEL_RATE + 3} + applied4 * {inv_iw}")
+        body.append(f"    a{WHEEL_RATE} = e{WHEEL_RATE} + pa1")
+        body.append(f"    a{WHEEL_RATE + 3} = e{WHEEL_RATE + 3} + pa4")
 
     def rate(out: str, inputs: list[str], index: int) -> str:
         name = _rate_name(out, inputs, index)
@@ -280,8 +309,7 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
             return f"e{index}"
         return name
 
-    stages = (("a", "applied1", "applied4"), ("b", "mid1", "mid4"), ("c", "mid1", "mid4"))
-    stages += (("d", "end1", "end4"),)
+    stages = (("a", "pa1", "pa4"), ("b", "pm1", "pm4"), ("c", "pm1", "pm4"), ("d", "pe1", "pe4"))
     inputs = state
     for number, (out, tau1, tau4) in enumerate(stages):
         if not (reuse and number == 0):
@@ -302,7 +330,7 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
     for i in range(size):
         a, b, c, d = (rate(k, stage_inputs[k], i) for k in "abcd")
         body.append(f"    s{i} = s{i} + sixth * ({a} + 2.0 * ({b} + {c}) + {d})")
-    body += ["    applied1 = end1", "    applied4 = end4"]
+    body += ["    applied1 = end1", "    applied4 = end4", "    pa1 = pe1", "    pa4 = pe4"]
     if reuse:  # the next substep's (or period's) first stage, at the state just reached
         body += _derivative_lines(dynamics, state, "e", None, contacts=True)
     lines += ["    " + line for line in body]
