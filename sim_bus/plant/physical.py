@@ -85,7 +85,7 @@ class PhysicalPlant:
         self._end_at = compile_end_at(self._dynamics)
         self._torque_limit = params.torque_limit
         self._lagged = physical.motor_time_constant_s > 0.0
-        self._period: tuple[float, int, float, float, float] = (math.nan, 1, 0.0, 0.0, 0.0)
+        self._period = (math.nan, 1, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._truth_fields = compile_truth_fields(self._dynamics)
         self._end: tuple[float, ...] | None = None  # the derivative and contacts at the state
         self._reuses_end = integrator == "scalar"
@@ -177,21 +177,22 @@ class PhysicalPlant:
         limit = self._params.torque_limit
         return min(limit, max(-limit, _finite(name, torque)))
 
-    def _period_for(self, dt: float) -> tuple[float, int, float, float, float]:
-        """(duration, substeps, substep h, decay_half, decay_full) of a period of ``dt`` (s):
-        RK4 substeps of at most ``max_step_s`` and the motor-lag decays exp(-h/2/T_m),
-        exp(-h/T_m) (0 for an instant motor); ``ValueError`` naming ``dt`` if it is not a
-        positive finite number."""
+    def _period_for(self, dt: float) -> tuple[float, int, float, float, float, float, float]:
+        """(duration, substeps, substep h, h/2, h/6, decay_half, decay_full) of a period of
+        ``dt`` (s): RK4 substeps of at most ``max_step_s`` and the motor-lag decays
+        exp(-h/2/T_m), exp(-h/T_m) (0 for an instant motor); ``ValueError`` naming ``dt`` if it
+        is not a positive finite number."""
         duration = _finite("dt", dt)
         if duration <= 0.0:
             raise ValueError(f"dt: must be > 0 s, got {dt!r}")
         substeps = max(1, math.ceil(duration / self._max_step_s - 1e-9))
         h = duration / substeps
+        half, sixth = 0.5 * h, h / 6.0
         time_constant = self._physical.motor_time_constant_s
         if time_constant > 0.0:
             decay_half = math.exp(-(0.5 * h) / time_constant)
-            return duration, substeps, h, decay_half, decay_half * decay_half
-        return duration, substeps, h, 0.0, 0.0
+            return duration, substeps, h, half, sixth, decay_half, decay_half * decay_half
+        return duration, substeps, h, half, sixth, 0.0, 0.0
 
     def step(self, tau1: float, tau4: float, dt: float) -> None:
         """Advance ``dt`` (s) holding the motor commands tau1, tau4 (N*m, wheels 1 and 4).
@@ -212,27 +213,28 @@ class PhysicalPlant:
         period = self._period
         if type(dt) is not float or dt != period[0]:
             period = self._period = self._period_for(dt)
-        duration, substeps, h, decay_half, decay_full = period
-        half, sixth = 0.5 * h, h / 6.0
-        if self._lagged:
-            applied1, applied4 = self._applied
-        else:
-            applied1, applied4 = command1, command4
+        commanded = (command1, command4)
+        applied = self._applied if self._lagged else commanded
         if self._reuses_end:
-            state, applied1, applied4, self._end = self._advance(
-                self._state,
-                applied1,
-                applied4,
-                command1,
-                command4,
-                decay_half,
-                decay_full,
-                h,
-                substeps,
-                self._end,
+            self._state, self._applied, self._end = self._advance(
+                self._state, applied, command1, command4, period, self._end
             )
-        elif self._advance is not None:
+        else:
             self._end = None
+            self._state, self._applied = self._unreused_step(applied, commanded, period)
+        self._time += period[0]
+        self._commanded = commanded
+
+    def _unreused_step(
+        self,
+        applied: tuple[float, float],
+        commanded: tuple[float, float],
+        period: tuple[float, int, float, float, float, float, float],
+    ) -> tuple[list[float] | tuple[float, ...], tuple[float, float]]:
+        """One period on the jit or the reference path: (new state, applied torques)."""
+        _, substeps, h, half, sixth, decay_half, decay_full = period
+        (applied1, applied4), (command1, command4) = applied, commanded
+        if self._advance is not None:
             state, applied1, applied4 = self._advance(
                 self._state,
                 applied1,
@@ -244,27 +246,23 @@ class PhysicalPlant:
                 h,
                 substeps,
             )
-        else:
-            self._end = None
-            derivative = self._dynamics.derivative
-            state = self._state
-            for _ in range(substeps):
-                gap1, gap4 = applied1 - command1, applied4 - command4
-                mid1, mid4 = command1 + gap1 * decay_half, command4 + gap4 * decay_half
-                end1, end4 = command1 + gap1 * decay_full, command4 + gap4 * decay_full
-                k1 = derivative(state, applied1, applied4)
-                k2 = derivative([s + half * d for s, d in zip(state, k1, strict=True)], mid1, mid4)
-                k3 = derivative([s + half * d for s, d in zip(state, k2, strict=True)], mid1, mid4)
-                k4 = derivative([s + h * d for s, d in zip(state, k3, strict=True)], end1, end4)
-                state = [
-                    s + sixth * (a + 2.0 * (b + c) + d)
-                    for s, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
-                ]
-                applied1, applied4 = end1, end4
-        self._state = state
-        self._time += duration
-        self._applied = (applied1, applied4)
-        self._commanded = (command1, command4)
+            return state, (applied1, applied4)
+        derivative = self._dynamics.derivative
+        state = self._state
+        for _ in range(substeps):
+            gap1, gap4 = applied1 - command1, applied4 - command4
+            mid1, mid4 = command1 + gap1 * decay_half, command4 + gap4 * decay_half
+            end1, end4 = command1 + gap1 * decay_full, command4 + gap4 * decay_full
+            k1 = derivative(state, applied1, applied4)
+            k2 = derivative([s + half * d for s, d in zip(state, k1, strict=True)], mid1, mid4)
+            k3 = derivative([s + half * d for s, d in zip(state, k2, strict=True)], mid1, mid4)
+            k4 = derivative([s + h * d for s, d in zip(state, k3, strict=True)], end1, end4)
+            state = [
+                s + sixth * (a + 2.0 * (b + c) + d)
+                for s, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)
+            ]
+            applied1, applied4 = end1, end4
+        return state, (applied1, applied4)
 
     @property
     def time(self) -> float:

@@ -24,14 +24,16 @@ times per substep and ``truth()`` evaluates it no more.
 
 The generated function is
 
-    advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, substeps,
-            start) -> (new state list, applied1, applied4, end)
+    advance(state, (applied1, applied4), command1, command4, period, start)
+        -> (new state list, (applied1, applied4), end)
 
-with torques in N*m, ``h`` the substep (s), the motor-lag decays exp(-h/2/T_m), exp(-h/T_m)
-(0 for an instant motor), exactly as ``PhysicalPlant.step`` prepares them, and ``start`` the
-``end`` of the previous call at the same state (None: evaluate it). ``tuple_state=True`` gives
-the form numba compiles (:mod:`sim_bus.plant.physical_jit`): no ``start``/``end``, the state
-returned as a tuple.
+with torques in N*m, ``period`` = (duration, substeps, h, h/2, h/6, decay_half, decay_full):
+the substep ``h`` (s) and the motor-lag decays exp(-h/2/T_m), exp(-h/T_m) (0 for an instant
+motor), exactly as ``PhysicalPlant.step`` prepares them once per period length, and ``start``
+the ``end`` of the previous call at the same state (None: evaluate it). ``tuple_state=True``
+gives the form numba compiles (:mod:`sim_bus.plant.physical_jit`): ``advance(state, applied1,
+applied4, command1, command4, decay_half, decay_full, h, substeps) -> (state tuple, applied1,
+applied4)``, no ``start``/``end``.
 """
 
 from __future__ import annotations
@@ -264,15 +266,21 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
     state = [f"s{i}" for i in range(size)]
     reuse = not tuple_state
     inv_iw = _lit(dynamics._hot_constants[2])
-    first_stage_args = "start" if reuse else ""
-    local_calls = ", _tanh=_tanh, _sqrt=_sqrt, _cos=_cos, _sin=_sin" if reuse else ""
-    lines = [
-        "def advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, "
-        f"substeps{', ' + first_stage_args if first_stage_args else ''}{local_calls}):",
-        "    half = 0.5 * h",
-        "    sixth = h / 6.0",
-        f"    {', '.join(state)}, = state",
-    ]
+    if reuse:
+        lines = [
+            "def advance(state, applied, command1, command4, period, start, "
+            "_tanh=_tanh, _sqrt=_sqrt, _cos=_cos, _sin=_sin):",
+            "    _, substeps, h, half, sixth, decay_half, decay_full = period",
+            "    applied1, applied4 = applied",
+        ]
+    else:
+        lines = [
+            "def advance(state, applied1, applied4, command1, command4, decay_half, decay_full, "
+            "h, substeps):",
+            "    half = 0.5 * h",
+            "    sixth = h / 6.0",
+        ]
+    lines.append(f"    {', '.join(state)}, = state")
     end = _end_names(dynamics)
     derivative_count = sum(1 for name in end if name.startswith("e"))
     free = end[:derivative_count]  # the first stage's torque-free components e{i}
@@ -337,7 +345,7 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
     if tuple_state:
         lines.append(f"    return ({', '.join(state)},), applied1, applied4")
     else:
-        lines.append(f"    return [{', '.join(state)}], applied1, applied4, ({', '.join(end)},)")
+        lines.append(f"    return [{', '.join(state)}], (applied1, applied4), ({', '.join(end)},)")
     return "\n".join(lines)
 
 
