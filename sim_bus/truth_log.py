@@ -71,6 +71,8 @@ _INDEX = {name: index for index, name in enumerate(COLUMNS)}
 CHUNK_ROWS = 1024  # 36 columns x 8 B: 295 kB per chunk
 STREAM_TAIL_ROWS = 4096  # rows kept in memory while streaming (at least; ~1.2 MB)
 _ROW = struct.Struct(f"={len(COLUMNS)}d")  # one row, packed straight into its chunk's buffer
+_ROW_SIZE = _ROW.size
+_pack_row = _ROW.pack_into
 _CSV_HEADER = ",".join(COLUMNS)
 _CSV_FORMAT = "%.17g"
 
@@ -113,6 +115,7 @@ class TruthLog:
         self._chunks: list[NDArray[np.float64]] = []
         self._count = 0  # rows held
         self._fill = CHUNK_ROWS  # rows used in the last chunk
+        self._chunk: NDArray[np.float64] = np.empty((0, len(COLUMNS)))  # the last chunk
         self.dropped_rows = 0
         self.max_rows: int | None = None
         self.limit(max_rows)
@@ -192,23 +195,39 @@ class TruthLog:
         driver_faults: tuple[int, int],
     ) -> None:
         """Append the row of one Sync."""
-        if self._fill == CHUNK_ROWS:
-            self._chunks.append(np.empty((CHUNK_ROWS, len(COLUMNS))))
-            self._fill = 0
-            if self.max_rows is not None:
-                while self._count - CHUNK_ROWS >= self.max_rows:
-                    self._chunks.pop(0)
-                    self._count -= CHUNK_ROWS
-                    self.dropped_rows += CHUNK_ROWS
+        fill = self._fill
+        if fill == CHUNK_ROWS:
+            fill = self._start_chunk()
         radius = self.wheel_radius_m
         s1, s2, s3, s4 = truth.longitudinal_slip
         w1, w2, w3, w4 = truth.wheel_rate
-        # slip_ratio() of each wheel, written out (the same operations, no call per wheel)
+        # slip_ratio() of each wheel, written out: the same operations, and max(|v|, |s+v|,
+        # floor) as the comparisons max() makes (a later value wins only if greater)
         v1, v2, v3, v4 = radius * w1, radius * w2, radius * w3, radius * w4
         floor = SLIP_RATIO_FLOOR_M_S
-        _ROW.pack_into(
-            self._chunks[-1],
-            self._fill * _ROW.size,
+        d1, e1 = abs(v1), abs(s1 + v1)
+        if e1 > d1:
+            d1 = e1
+        if floor > d1:
+            d1 = floor
+        d2, e2 = abs(v2), abs(s2 + v2)
+        if e2 > d2:
+            d2 = e2
+        if floor > d2:
+            d2 = floor
+        d3, e3 = abs(v3), abs(s3 + v3)
+        if e3 > d3:
+            d3 = e3
+        if floor > d3:
+            d3 = floor
+        d4, e4 = abs(v4), abs(s4 + v4)
+        if e4 > d4:
+            d4 = e4
+        if floor > d4:
+            d4 = floor
+        _pack_row(
+            self._chunk,
+            fill * _ROW_SIZE,
             time_s,
             sync_counter,
             truth.x,
@@ -226,22 +245,35 @@ class TruthLog:
             s2,
             s3,
             s4,
-            -s1 / max(abs(v1), abs(s1 + v1), floor),
-            -s2 / max(abs(v2), abs(s2 + v2), floor),
-            -s3 / max(abs(v3), abs(s3 + v3), floor),
-            -s4 / max(abs(v4), abs(s4 + v4), floor),
+            -s1 / d1,
+            -s2 / d2,
+            -s3 / d3,
+            -s4 / d4,
             *truth.lateral_velocity,
             *truth.lateral_force,
             *torques_nm,
             *driver_states,
             *driver_faults,
         )
-        self._fill += 1
+        self._fill = fill + 1
         self._count += 1
         if self._stream is not None:
             self._unwritten += 1
-            if self._fill == CHUNK_ROWS:  # a full chunk goes out before it can be dropped
+            if fill + 1 == CHUNK_ROWS:  # a full chunk goes out before it can be dropped
                 self._write_last_chunk()
+
+    def _start_chunk(self) -> int:
+        """Open a new last chunk (dropping whole old ones beyond ``max_rows``); returns 0, its
+        fill."""
+        self._chunk = np.empty((CHUNK_ROWS, len(COLUMNS)))
+        self._chunks.append(self._chunk)
+        self._fill = 0
+        if self.max_rows is not None:
+            while self._count - CHUNK_ROWS >= self.max_rows:
+                self._chunks.pop(0)
+                self._count -= CHUNK_ROWS
+                self.dropped_rows += CHUNK_ROWS
+        return 0
 
     def _write_last_chunk(self) -> None:
         """Stream the unwritten rows, all in the last (full) chunk; no concatenation."""
