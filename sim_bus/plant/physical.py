@@ -27,11 +27,10 @@ from sim_bus.plant.physical_dynamics import (
 from sim_bus.plant.physical_scalar import (
     compile_advance,
     compile_end_at,
-    compile_truth_fields,
+    compile_truth_at,
 )
 
 INTEGRATORS = ("scalar", "reference", "jit")
-_new_truth = object.__new__
 
 DEFAULT_STEP_FRACTION = 0.6
 """Default substep as a fraction of the RK4 stability limit: the stiffest (tyre-spin) mode, a
@@ -86,7 +85,7 @@ class PhysicalPlant:
         self._torque_limit = params.torque_limit
         self._lagged = physical.motor_time_constant_s > 0.0
         self._period = (math.nan, 1, 0.0, 0.0, 0.0, 0.0, 0.0)
-        self._truth_fields = compile_truth_fields(self._dynamics)
+        self._truth_at = compile_truth_at(self._dynamics)
         self._end: tuple[float, ...] | None = None  # the derivative and contacts at the state
         self._reuses_end = integrator == "scalar"
         if integrator == "scalar":
@@ -320,24 +319,15 @@ class PhysicalPlant:
         are the same floats); the jit path evaluates that stage in Python; the reference
         integrator calls ``PhysicalDynamics.contacts`` and ``kinetic_energy``.
         """
-        if self._advance is not None:
-            return self._light_truth()
-        return self._reference_truth()
-
-    def _light_truth(self) -> PlantTruth:
-        """``truth()`` from the contact values the scalar RK4 computed at this state (the next
-        period's first stage, :func:`~sim_bus.plant.physical_scalar.end_fields`), or from the
-        same generated evaluation when no step has run since the reset (or on the jit path);
-        the fields come from the generated ``truth_fields``."""
+        if self._advance is None:
+            return self._reference_truth()
+        # the contact values the scalar RK4 computed at this state (the next period's first
+        # stage, physical_scalar.end_fields), or the same generated evaluation when no step has
+        # run since the reset (or on the jit path); the fields from the generated truth_at
         end = self._end
         if end is None:
             end = self._end = self._end_at(self._state)
-        applied1, applied4 = self._applied
-        # the fields set straight into the instance dict: a frozen dataclass's __init__ costs
-        # one object.__setattr__ per field; the object is the same
-        truth = _new_truth(PlantTruth)
-        truth.__dict__.update(self._truth_fields(self._state, end, applied1, applied4, self._time))
-        return truth
+        return self._truth_at(self._state, end, self._applied, self._time)
 
     def _reference_truth(self) -> PlantTruth:
         """``truth()`` through ``PhysicalDynamics.contacts`` and numpy (the reference)."""

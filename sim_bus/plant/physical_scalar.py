@@ -42,6 +42,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from sim_bus.plant.ideal import PlantTruth
 from sim_bus.plant.physical_dynamics import (
     BASE_STATE_SIZE,
     FILTERED_ACCELERATION,
@@ -362,16 +363,19 @@ def end_source(dynamics: PhysicalDynamics) -> str:
 
 
 def truth_source(dynamics: PhysicalDynamics) -> str:
-    """The source of ``truth_fields(state, end, applied1, applied4, time)``: the fields of the
-    plant's ``PlantTruth`` (a dict) at ``state`` from its ``end`` tuple (:func:`end_fields`),
-    the applied torques (N*m) and the time (s); rolling torque -(C*tanh + c_b*w) (N*m),
-    dissipated power (W) and kinetic energy (J) in the reference's operation order."""
+    """The source of ``truth_at(state, end, applied, time)``: the plant's ``PlantTruth`` at
+    ``state`` from its ``end`` tuple (:func:`end_fields`), the applied torques ``applied`` =
+    (tau1, tau4) (N*m) and the time (s); rolling torque -(C*tanh + c_b*w) (N*m), dissipated
+    power (W) and kinetic energy (J) in the reference's operation order. The fields go straight
+    into the instance dict (a frozen dataclass's ``__init__`` costs one ``object.__setattr__``
+    per field; the object is the same)."""
     p, phys = dynamics.params, dynamics.physical
     size = dynamics.state_size
     state = [f"s{i}" for i in range(size)]
     lines = [
-        "def truth_fields(state, end, applied1, applied4, time):",
+        "def truth_at(state, end, applied, time, _new=_new, _PlantTruth=_PlantTruth):",
         f"    {', '.join(state)}, = state",
+        "    applied1, applied4 = applied",
         f"    {', '.join(_end_names(dynamics))}, = end",
     ]
     if dynamics.load_transfer:
@@ -393,7 +397,8 @@ def truth_source(dynamics: PhysicalDynamics) -> str:
         f"{om}",
         f"    chassis += 2.0 * {_lit(mc)} * {om} * ({_lit(dx)} * {vy} - {_lit(dy)} * {vx})",
         f"    wheels = {_lit(p.wheel_inertia)} * ({squares})",
-        "    return {",
+        "    truth = _new(_PlantTruth)",
+        "    truth.__dict__.update({",
         "        'time': time,",
         "        'x': s0,",
         "        'y': s1,",
@@ -414,15 +419,16 @@ def truth_source(dynamics: PhysicalDynamics) -> str:
         "        'longitudinal_force': (fx0, fx1, fx2, fx3),",
         f"        'input_power': applied1 * {rates[0]} + applied4 * {rates[3]},",
         "        'dissipated_power': dissipated,",
-        "        'torque': (applied1, applied4),",
-        "    }",
+        "        'torque': applied,",
+        "    })",
+        "    return truth",
     ]
     return "\n".join(lines)
 
 
-def compile_truth_fields(dynamics: PhysicalDynamics) -> Callable[..., dict[str, Any]]:
-    """The generated ``truth_fields`` of ``dynamics`` (:func:`truth_source`)."""
-    return _compiled(truth_source(dynamics), "truth_fields")
+def compile_truth_at(dynamics: PhysicalDynamics) -> Callable[..., PlantTruth]:
+    """The generated ``truth_at`` of ``dynamics`` (:func:`truth_source`)."""
+    return _compiled(truth_source(dynamics), "truth_at")
 
 
 def _compiled(source: str, name: str) -> Any:
@@ -433,6 +439,8 @@ def _compiled(source: str, name: str) -> Any:
         "_sin": math.sin,
         "_min": min,
         "_max": max,
+        "_new": object.__new__,
+        "_PlantTruth": PlantTruth,
     }
     code = compile(source, f"<ssmp physical plant: {name}>", "exec")
     exec(code, namespace)  # source built only from validated parameter floats
