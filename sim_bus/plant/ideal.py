@@ -18,11 +18,10 @@ from numpy.typing import NDArray
 from sim_bus.parameters import PlantParameters
 from sim_bus.plant.body_dynamics import STATE_SIZE, TWIST, WHEEL_RATE, BodyFrameDynamics
 from sim_bus.plant.constraint_set import constraint_set_name, parse_constraint_set
-from sim_bus.plant.ideal_scalar import compile_advance, compile_derivative
+from sim_bus.plant.ideal_scalar import compile_advance, compile_truth_at
 from sim_bus.plant.integrate import rk4_step
 
 INTEGRATORS = ("scalar", "reference")
-_new_truth = object.__new__
 
 DEFAULT_MAX_STEP_S = 0.001
 """Default RK4 substep (s); about 1/20 of the stability limit of the paper's defaults."""
@@ -112,7 +111,9 @@ class IdealPlant:
         self._dynamics = BodyFrameDynamics(params, self._wheels, rate)
         self.integrator = integrator
         self._advance = compile_advance(self._dynamics) if integrator == "scalar" else None
-        self._derivative = compile_derivative(self._dynamics) if integrator == "scalar" else None
+        self._truth_at = (
+            compile_truth_at(self._dynamics, PlantTruth) if integrator == "scalar" else None
+        )
         self._stable_step_limit_s = self._dynamics.stable_step_limit()
         if self._max_step_s > self._stable_step_limit_s:
             raise ValueError(
@@ -238,84 +239,14 @@ class IdealPlant:
     def truth(self) -> PlantTruth:
         """The full ground truth at the current state with the last held torques.
 
-        The scalar integrator computes it on plain floats in the operation order of the
-        reference (``BodyFrameDynamics.accelerations`` and the ``contact`` law): the same values.
+        The scalar integrator computes it with the generated ``truth_at``
+        (:func:`~sim_bus.plant.ideal_scalar.truth_source`) on plain floats in the operation order
+        of the reference (``BodyFrameDynamics.accelerations`` and the ``contact`` law): the same
+        values.
         """
-        if self._advance is not None:
-            return self._light_truth()
+        if self._truth_at is not None:
+            return self._truth_at(self._state, self._torque, self._time)
         return self._reference_truth()
-
-    def _light_truth(self) -> PlantTruth:
-        s = self._state
-        p = self._params
-        dynamics = self._dynamics
-        surface = p.surface
-        r, vs = p.wheel_radius, surface.smoothing_velocity
-        cv = surface.lateral_viscous
-        torque1, torque4 = self._torque
-        assert self._derivative is not None  # the scalar integrator's truth
-        rate = self._derivative(s, torque1, torque4)  # BodyFrameDynamics.derivative, generated
-        vx, vy, omega = s[TWIST], s[TWIST + 1], s[TWIST + 2]
-        w1, w2, w3, w4 = s[WHEEL_RATE], s[WHEEL_RATE + 1], s[WHEEL_RATE + 2], s[WHEEL_RATE + 3]
-        rates = (w1, w2, w3, w4)
-        x1, x2, x3, x4 = p.wheel_x
-        y1, y2, y3, y4 = p.wheel_y
-        c1, c2, c3, c4 = dynamics._coulomb  # mu * N_i, as lateral_force multiplies them
-        k1, k2, k3, k4 = dynamics._rolling  # c_rr * N_i * r, as rolling_resistance_torque
-        tanh = math.tanh
-        v1, v2, v3, v4 = vy + omega * x1, vy + omega * x2, vy + omega * x3, vy + omega * x4
-        lateral = (
-            -(c1 * tanh(v1 / vs) + cv * v1),
-            -(c2 * tanh(v2 / vs) + cv * v2),
-            -(c3 * tanh(v3 / vs) + cv * v3),
-            -(c4 * tanh(v4 / vs) + cv * v4),
-        )
-        rolling = (
-            -(k1 * tanh(r * w1 / vs)),
-            -(k2 * tanh(r * w2 / vs)),
-            -(k3 * tanh(r * w3 / vs)),
-            -(k4 * tanh(r * w4 / vs)),
-        )
-        slip = (vx - omega * y1 - r * w1, vx - omega * y2 - r * w2)
-        slip += (vx - omega * y3 - r * w3, vx - omega * y4 - r * w4)
-        torques = (torque1, 0.0, 0.0, torque4)
-        inertia = p.wheel_inertia
-        longitudinal = [0.0, 0.0, 0.0, 0.0]
-        multipliers = []
-        residuals = []
-        for i, yi in dynamics._constrained:
-            force = (torques[i] + rolling[i] - inertia * rate[WHEEL_RATE + i]) / r
-            multipliers.append(force)
-            longitudinal[i] = force
-            residuals.append(abs(vx - omega * yi - r * rates[i]))
-        dissipated = -sum(
-            (lateral[0] * v1, lateral[1] * v2, lateral[2] * v3, lateral[3] * v4)
-        ) - sum((rolling[0] * w1, rolling[1] * w2, rolling[2] * w3, rolling[3] * w4))
-        truth = _new_truth(PlantTruth)  # fields set without the frozen __init__ (same object)
-        truth.__dict__.update(
-            time=self._time,
-            x=s[0],
-            y=s[1],
-            phi=s[2],
-            vx=vx,
-            vy=vy,
-            omega=omega,
-            wheel_angle=(s[3], s[4], s[5], s[6]),
-            wheel_rate=rates,
-            longitudinal_slip=slip,
-            lateral_velocity=(v1, v2, v3, v4),
-            lateral_force=lateral,
-            normal_load=dynamics.normal_loads,
-            constraint_residual=max(residuals),
-            multipliers=tuple(multipliers),
-            kinetic_energy=self.kinetic_energy(),
-            rolling_torque=rolling,
-            longitudinal_force=tuple(longitudinal),
-            input_power=torque1 * w1 + torque4 * w4,
-            dissipated_power=dissipated,
-            torque=(torque1, torque4),
-        )
-        return truth
 
     def _reference_truth(self) -> PlantTruth:
         """``truth()`` through ``BodyFrameDynamics.accelerations`` (the reference)."""

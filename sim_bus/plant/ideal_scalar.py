@@ -147,11 +147,99 @@ def derivative_source(dynamics: BodyFrameDynamics) -> str:
     return "\n".join(lines)
 
 
-def _compiled(source: str, name: str) -> Any:
+def truth_source(dynamics: BodyFrameDynamics) -> str:
+    """The source of ``truth_at(state, torque, time)``: the ideal plant's ``PlantTruth`` at
+    ``state`` with the held torques ``torque`` = (tau1, tau4) (N*m) at ``time`` (s), every field
+    in the operation order of the reference ``IdealPlant`` truth: lateral forces
+    -(mu N tanh(v/v_s) + c_v v) and rolling torques -(c_rr N r tanh(r w / v_s)) of the truth,
+    the constrained wheels' multipliers from the derivative (inlined, the floats of
+    :func:`derivative_source`), kinetic energy as ``IdealPlant.kinetic_energy``; sums by the
+    built-in ``sum`` as the reference does. The fields go straight into the instance dict (the
+    object a frozen dataclass ``__init__`` builds)."""
+    p = dynamics.params
+    surface = p.surface
+    r, vs, cv = p.wheel_radius, surface.smoothing_velocity, surface.lateral_viscous
+    state = [f"s{i}" for i in range(STATE_SIZE)]
+    vx, vy, om = state[TWIST], state[TWIST + 1], state[TWIST + 2]
+    rates = state[WHEEL_RATE:STATE_SIZE]
+    lines = [
+        "def truth_at(state, torque, time, _tanh=_tanh, _sum=_sum, _max=_max, _abs=_abs, "
+        "_new=_new, _PlantTruth=_PlantTruth, _loads=_loads):",
+        f"    {', '.join(state)}, = state",
+        "    tau1, tau4 = torque",
+        *_derivative_lines(dynamics, state, "a"),
+    ]
+    chassis_x = dynamics._chassis_constants[5:9]
+    lateral_velocity = []
+    constants = zip(p.wheel_x, dynamics._coulomb, dynamics._rolling, strict=True)
+    for i, (xi, ci, ki) in enumerate(constants):
+        if repr(float(xi)) == repr(float(chassis_x[i])):  # the derivative's v_i: same float
+            lateral_velocity.append(f"v{i}")
+        else:
+            lines.append(f"    tv{i} = {vy} + {om} * {_lit(xi)}")
+            lateral_velocity.append(f"tv{i}")
+        v = lateral_velocity[i]
+        lines += [
+            f"    lat{i} = -({_lit(ci)} * _tanh({v} / {_lit(vs)}) + {_lit(cv)} * {v})",
+            f"    rol{i} = -({_lit(ki)} * _tanh({_lit(r)} * {rates[i]} / {_lit(vs)}))",
+            f"    slip{i} = {vx} - {om} * {_lit(p.wheel_y[i])} - {_lit(r)} * {rates[i]}",
+        ]
+    torques = ("tau1", "0.0", "0.0", "tau4")
+    forces = ["0.0"] * 4
+    multipliers, residuals = [], []
+    for i, yi in dynamics._constrained:
+        lines += [
+            f"    force{i} = ({torques[i]} + rol{i} - {_lit(p.wheel_inertia)} * "
+            f"a{WHEEL_RATE + i}) / {_lit(r)}",
+            f"    residual{i} = _abs({vx} - {om} * {_lit(yi)} - {_lit(r)} * {rates[i]})",
+        ]
+        forces[i] = f"force{i}"
+        multipliers.append(f"force{i}")
+        residuals.append(f"residual{i}")
+    mc, (dx, dy) = p.chassis_mass, p.com_offset
+    lateral_power = ", ".join(f"lat{i} * {v}" for i, v in enumerate(lateral_velocity))
+    rolling_power = ", ".join(f"rol{i} * {w}" for i, w in enumerate(rates))
+    lines += [
+        f"    dissipated = -_sum(({lateral_power},)) - _sum(({rolling_power},))",
+        f"    chassis = 0.5 * {_lit(mc)} * ({vx} * {vx} + {vy} * {vy}) + {_lit(mc)} * {om} * "
+        f"({_lit(dx)} * {vy} - {_lit(dy)} * {vx})",
+        f"    chassis += 0.5 * {_lit(p.yaw_inertia)} * {om} * {om}",
+        f"    spin = _sum(({', '.join(f'{w} * {w}' for w in rates)},))",
+        "    truth = _new(_PlantTruth)",
+        "    truth.__dict__.update({",
+        "        'time': time,",
+        "        'x': s0,",
+        "        'y': s1,",
+        "        'phi': s2,",
+        f"        'vx': {vx},",
+        f"        'vy': {vy},",
+        f"        'omega': {om},",
+        "        'wheel_angle': (s3, s4, s5, s6),",
+        f"        'wheel_rate': ({', '.join(rates)}),",
+        "        'longitudinal_slip': (slip0, slip1, slip2, slip3),",
+        f"        'lateral_velocity': ({', '.join(lateral_velocity)}),",
+        "        'lateral_force': (lat0, lat1, lat2, lat3),",
+        "        'normal_load': _loads,",
+        f"        'constraint_residual': _max(({', '.join(residuals)},)),",
+        f"        'multipliers': ({', '.join(multipliers)},),",
+        f"        'kinetic_energy': chassis + 0.5 * {_lit(p.wheel_inertia)} * spin,",
+        "        'rolling_torque': (rol0, rol1, rol2, rol3),",
+        f"        'longitudinal_force': ({', '.join(forces)}),",
+        f"        'input_power': tau1 * {rates[0]} + tau4 * {rates[3]},",
+        "        'dissipated_power': dissipated,",
+        "        'torque': torque,",
+        "    })",
+        "    return truth",
+    ]
+    return "\n".join(lines)
+
+
+def _compiled(source: str, name: str, **names: Any) -> Any:
     namespace: dict[str, Any] = {
         "_tanh": math.tanh,
         "_cos": math.cos,
         "_sin": math.sin,
+        **names,
     }
     code = compile(source, f"<ssmp ideal plant: {name}>", "exec")
     exec(code, namespace)  # source built only from validated parameter floats
@@ -166,3 +254,18 @@ def compile_advance(dynamics: BodyFrameDynamics) -> IdealAdvance:
 def compile_derivative(dynamics: BodyFrameDynamics) -> Callable[..., list[float]]:
     """The generated ``derivative`` of ``dynamics`` (:func:`derivative_source`)."""
     return _compiled(derivative_source(dynamics), "derivative")
+
+
+def compile_truth_at(dynamics: BodyFrameDynamics, truth_class: type) -> Callable[..., Any]:
+    """The generated ``truth_at`` of ``dynamics`` (:func:`truth_source`), building instances of
+    ``truth_class`` (the ideal plant's ``PlantTruth``)."""
+    return _compiled(
+        truth_source(dynamics),
+        "truth_at",
+        _sum=sum,
+        _max=max,
+        _abs=abs,
+        _new=object.__new__,
+        _PlantTruth=truth_class,
+        _loads=dynamics.normal_loads,
+    )
