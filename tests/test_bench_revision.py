@@ -25,6 +25,7 @@ def test_head_against_this_tree_times_every_stage() -> None:
     assert result["skipped"] == []
     assert set(result["stages"]) == {
         "plant_period",
+        "ideal_period",
         "supervisor",
         "encoder_readings",
         "trajectory",
@@ -38,5 +39,5 @@ def test_head_against_this_tree_times_every_stage() -> None:
 def test_a_revision_that_does_not_exist_skips_every_stage_with_the_reason() -> None:
     result = bench_revision.run("no-such-revision-0000", repeats=1, loops=1)
     assert result["stages"] == {}
-    assert len(result["skipped"]) == 5
+    assert len(result["skipped"]) == 6
     assert all("no-such-revision-0000:" in why for why in result["skipped"])

@@ -3,10 +3,12 @@
 The modules of revision ``REV`` (``git show REV:path``, so run it inside the repository) are
 loaded under their own names beside this tree's (``git`` runs in the checkout this module
 belongs to): the physical plant (``physical.py`` with its
-``physical_scalar.py``), the supervisor, the encoder port, the circle and ramp samplers, the
-truth log. Each stage is timed on both, interleaved sample by sample: CPU time
-(``time.process_time``), garbage collector off, median per call. The plant period is one 2 ms
-``step`` + ``truth()`` of the shipped physical plant (the ``bench_plant --stage plant`` loop);
+``physical_scalar.py``), the ideal plant (``ideal.py`` with ``ideal_scalar.py``), the
+supervisor, the encoder port, the circle and ramp samplers, the truth log. Each stage is timed
+on both, interleaved sample by sample: CPU time (``time.process_time``), garbage collector off,
+median per call. The plant period is one 2 ms
+``step`` + ``truth()`` of the shipped physical plant (the ``bench_plant --stage plant`` loop),
+the ideal period the same for the default config's ideal plant;
 the glue stages are those of :mod:`ssmp_tools.benchmarks.bench_glue`, on the state of a short
 lockstep run. A stage whose modules the revision lacks is skipped with the reason.
 
@@ -77,16 +79,23 @@ def _per_call_us(call: Callable[[], Any], loops: int) -> float:
     return (time.process_time() - start) / loops * 1e6
 
 
-def _plant_period(old_plant_class: Any) -> tuple[Callable[[], Any], Callable[[], Any]]:
-    """(old, new) calls of one physical-plant period: step(τ, 2 ms) then truth()."""
+def _plant_period(
+    old_plant_class: Any, kind: str = "physical"
+) -> tuple[Callable[[], Any], Callable[[], Any]]:
+    """(old, new) calls of one period of the shipped ``kind`` plant: step(τ, 2 ms) then
+    truth()."""
+    from sim_bus.plant.ideal import IdealPlant
     from sim_bus.plant.physical import PhysicalPlant
     from ssmp_tools.settings import load_config
     from ssmp_tools.simulation import build_plant
 
-    template = build_plant(load_config(None, {"sim": {"plant": "physical"}}))
+    template = build_plant(load_config(None, {"sim": {"plant": kind}}))
 
     def period_of(cls: Any) -> Callable[[], Any]:
-        plant = cls(template.params, template.physical, max_step_s=template.max_step_s)
+        if kind == "physical":
+            plant = cls(template.params, template.physical, max_step_s=template.max_step_s)
+        else:
+            plant = cls(template.params, template.constraint_set, max_step_s=template.max_step_s)
         plant.reset(0.0, 0.0, 0.0, vx=1.0, omega=0.1)
         step, truth = plant.step, plant.truth
         counter = [0]
@@ -98,7 +107,9 @@ def _plant_period(old_plant_class: Any) -> tuple[Callable[[], Any], Callable[[],
 
         return period
 
-    return period_of(old_plant_class), period_of(PhysicalPlant)
+    return period_of(old_plant_class), period_of(
+        PhysicalPlant if kind == "physical" else IdealPlant
+    )
 
 
 def stage_pairs(revision: str) -> tuple[dict[str, tuple[Callable[[], Any], ...]], list[str]]:
@@ -120,6 +131,17 @@ def stage_pairs(revision: str) -> tuple[dict[str, tuple[Callable[[], Any], ...]]
         pairs["plant_period"] = _plant_period(physical.PhysicalPlant)
     except (RevisionUnavailable, AttributeError, ImportError) as exc:
         skipped.append(f"plant_period: {exc}")
+    try:
+        load_module(revision, "sim_bus/plant/ideal_scalar.py", "old_ideal_scalar", {})
+        ideal = load_module(
+            revision,
+            "sim_bus/plant/ideal.py",
+            "old_ideal",
+            {"sim_bus.plant.ideal_scalar": "old_ideal_scalar"},
+        )
+        pairs["ideal_period"] = _plant_period(ideal.IdealPlant, "ideal")
+    except (RevisionUnavailable, AttributeError, ImportError) as exc:
+        skipped.append(f"ideal_period: {exc}")
     health, supervisor = state["health"], state["supervisor"]
     try:
         old = _first_module(revision, SUPERVISOR_PATHS, "old_supervisor")
