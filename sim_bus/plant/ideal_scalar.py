@@ -5,7 +5,10 @@ The same idea as :mod:`sim_bus.plant.physical_scalar`: the derivative of
 every parameter as a literal, the four RK4 stages of ``integrate.rk4_step`` inlined, only the
 state components the derivative reads formed at the intermediate stages. Every expression keeps
 the operation order of the reference (``BodyFrameDynamics.derivative`` + ``rk4_step``), so the
-trajectory is the same float for float (``tests/test_ideal_scalar.py``).
+trajectory is the same float for float (``tests/test_ideal_scalar.py``). Shared, not rewritten:
+an expression that two wheels evaluate on the same floats is computed once (the lateral
+velocity vy + omega*x_i and its tanh for the wheels of one axle line, vx - omega*y_i for the
+constrained wheels of one side), which changes no float.
 
     advance(state, tau1, tau4, h, substeps) -> new state list
 
@@ -39,12 +42,19 @@ def _derivative_lines(dynamics: BodyFrameDynamics, inputs: list[str], out: str) 
     vx, vy, om = inputs[TWIST], inputs[TWIST + 1], inputs[TWIST + 2]
     w = inputs[WHEEL_RATE:STATE_SIZE]
     lines = []
+    # wheels on one axle line have the same lateral velocity vy + om*x_i (the same expression
+    # on the same floats): computed once, and its tanh once
+    velocity: dict[str, str] = {}  # source text -> the v{i} holding it
     for i in range(4):
-        lines.append(f"    v{i} = {vy} + {om} * {_lit(xs[i])}")
+        text = f"{vy} + {om} * {_lit(xs[i])}"
+        if text in velocity:
+            lines.append(f"    v{i} = {velocity[text]}")
+        else:
+            velocity[text] = f"v{i}"
+            lines += [f"    v{i} = {text}", f"    lt{i} = _tanh(v{i} * {_lit(inv_vs)})"]
     for i in range(4):
-        lines.append(
-            f"    f{i} = -({_lit(cs[i])} * _tanh(v{i} * {_lit(inv_vs)}) + {_lit(cv)} * v{i})"
-        )
+        spin = "lt" + velocity[f"{vy} + {om} * {_lit(xs[i])}"][1:]
+        lines.append(f"    f{i} = -({_lit(cs[i])} * {spin} + {_lit(cv)} * v{i})")
     if dynamics._has_rolling:
         k = dynamics._rolling
         lines += [
@@ -62,9 +72,14 @@ def _derivative_lines(dynamics: BodyFrameDynamics, inputs: list[str], out: str) 
         f"    rw = f0 * {_lit(xs[0])} + f1 * {_lit(xs[1])} + f2 * {_lit(xs[2])} + f3 * "
         f"{_lit(xs[3])} - mc_om * ({_lit(dx)} * {vx} + {_lit(dy)} * {vy})",
     ]
+    sides: dict[str, str] = {}  # vx - om*y_i (source text) -> its name, shared by a side
     for i, yi in dynamics._constrained:
+        side = f"{vx} - {om} * {_lit(yi)}"
+        if side not in sides:  # (vx - om*y_i) - r*w_i: the left operand is a side's
+            sides[side] = f"side{len(sides)}"
+            lines.append(f"    {sides[side]} = {side}")
         lines += [
-            f"    res{i} = {vx} - {om} * {_lit(yi)} - {_lit(r)} * {w[i]}",
+            f"    res{i} = {sides[side]} - {_lit(r)} * {w[i]}",
             f"    drive = p{i} * {_lit(inv_r)} - {_lit(stab)} * res{i}",
             "    rx = rx + drive",
             f"    rw = rw - {_lit(yi)} * drive",
@@ -170,6 +185,7 @@ def truth_source(dynamics: BodyFrameDynamics) -> str:
         *_derivative_lines(dynamics, state, "a"),
     ]
     chassis_x = dynamics._chassis_constants[5:9]
+    constrained_y = dict(dynamics._constrained)
     lateral_velocity = []
     constants = zip(p.wheel_x, dynamics._coulomb, dynamics._rolling, strict=True)
     for i, (xi, ci, ki) in enumerate(constants):
@@ -182,16 +198,21 @@ def truth_source(dynamics: BodyFrameDynamics) -> str:
         lines += [
             f"    lat{i} = -({_lit(ci)} * _tanh({v} / {_lit(vs)}) + {_lit(cv)} * {v})",
             f"    rol{i} = -({_lit(ki)} * _tanh({_lit(r)} * {rates[i]} / {_lit(vs)}))",
-            f"    slip{i} = {vx} - {om} * {_lit(p.wheel_y[i])} - {_lit(r)} * {rates[i]}",
         ]
+        if i in constrained_y and _lit(p.wheel_y[i]) == _lit(constrained_y[i]):  # res_i
+            lines.append(f"    slip{i} = res{i}")
+        else:
+            lines.append(
+                f"    slip{i} = {vx} - {om} * {_lit(p.wheel_y[i])} - {_lit(r)} * {rates[i]}"
+            )
     torques = ("tau1", "0.0", "0.0", "tau4")
     forces = ["0.0"] * 4
     multipliers, residuals = [], []
-    for i, yi in dynamics._constrained:
+    for i, _ in dynamics._constrained:
         lines += [
             f"    force{i} = ({torques[i]} + rol{i} - {_lit(p.wheel_inertia)} * "
             f"a{WHEEL_RATE + i}) / {_lit(r)}",
-            f"    residual{i} = _abs({vx} - {om} * {_lit(yi)} - {_lit(r)} * {rates[i]})",
+            f"    residual{i} = _abs(res{i})",  # vx - om*y_i - r*w_i, as the reference
         ]
         forces[i] = f"force{i}"
         multipliers.append(f"force{i}")
