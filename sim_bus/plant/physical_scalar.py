@@ -11,7 +11,11 @@ trajectory is the same float for float; ``tests/test_physical_scalar.py`` checks
 Rewrites that change no float: a product shared by wheels (omega times a wheel's x or y,
 cy^2 * v_sy * v_sy of two wheels on one axle line) is computed once per stage, using
 om * (-c) == -(om * c) and a - (-p) == a + p, both exact in IEEE arithmetic; (-g) * k is
-written g * (-k); the math functions are default arguments (local names). And the first stage
+written g * (-k); vx - omega*y_i, the left operand of a wheel's slip, is computed once per
+side; each stage's tau/Iw product once per substep (stages b and c share the midpoint torques,
+a substep's end torques are the next one's applied torques); the spin tanh of a wheel with
+|w*r/v_s| >= :data:`TANH_SATURATION` is the constant +-1.0 math.tanh returns there (no call);
+the math functions are default arguments (local names). And the first stage
 of a substep is the derivative at the state the previous substep ended on, so the generated
 function evaluates it there, at the end of each substep, and hands the last one back
 (``end``): its torque-free part starts the next period, and its contact values are the plant's
@@ -20,14 +24,16 @@ times per substep and ``truth()`` evaluates it no more.
 
 The generated function is
 
-    advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, substeps,
-            start) -> (new state list, applied1, applied4, end)
+    advance(state, (applied1, applied4), command1, command4, period, start)
+        -> (new state list, (applied1, applied4), end)
 
-with torques in N*m, ``h`` the substep (s), the motor-lag decays exp(-h/2/T_m), exp(-h/T_m)
-(0 for an instant motor), exactly as ``PhysicalPlant.step`` prepares them, and ``start`` the
-``end`` of the previous call at the same state (None: evaluate it). ``tuple_state=True`` gives
-the form numba compiles (:mod:`sim_bus.plant.physical_jit`): no ``start``/``end``, the state
-returned as a tuple.
+with torques in N*m, ``period`` = (duration, substeps, h, h/2, h/6, decay_half, decay_full):
+the substep ``h`` (s) and the motor-lag decays exp(-h/2/T_m), exp(-h/T_m) (0 for an instant
+motor), exactly as ``PhysicalPlant.step`` prepares them once per period length, and ``start``
+the ``end`` of the previous call at the same state (None: evaluate it). ``tuple_state=True``
+gives the form numba compiles (:mod:`sim_bus.plant.physical_jit`): ``advance(state, applied1,
+applied4, command1, command4, decay_half, decay_full, h, substeps) -> (state tuple, applied1,
+applied4)``, no ``start``/``end``.
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from sim_bus.plant.ideal import PlantTruth
 from sim_bus.plant.physical_dynamics import (
     BASE_STATE_SIZE,
     FILTERED_ACCELERATION,
@@ -46,6 +53,12 @@ from sim_bus.plant.physical_dynamics import (
 from sim_bus.plant.tyre import SERIES_LIMIT
 
 Advance = Callable[..., tuple[Any, ...]]
+
+TANH_SATURATION = 22.0
+"""|x| from which ``math.tanh(x)`` is exactly +-1.0 (the C library returns +-1 there: glibc from
+22, musl from 20; any faithful tanh does, 1 - tanh(22) ~ 1.6e-19 being below half an ulp of 1),
+so the generated code writes the spin tanh of a fast wheel as that constant instead of a call;
+``tests/test_physical_scalar.py`` checks it on this platform."""
 
 _DRIVEN = (WHEEL_RATE, WHEEL_RATE + 3)  # wheels 1 and 4 carry the motor torque
 _READ = (2, TWIST, TWIST + 1, TWIST + 2, *range(WHEEL_RATE, BASE_STATE_SIZE))
@@ -99,7 +112,8 @@ def _derivative_lines(
     contacts: bool = False,
 ) -> list[str]:
     """Source computing ``{out}{i}`` = d(state)/dt component i from the names ``inputs``;
-    ``torques`` None leaves the motor torques out of the wheel accelerations; ``contacts``
+    ``torques`` (the names of tau_1/Iw and tau_4/Iw, 1/(kg*m^2) * N*m) None leaves the motor
+    torques out of the wheel accelerations; ``contacts``
     keeps each wheel's values in numbered names (``sx{i}``, ``sy{i}``, ``fx{i}``, ``fy{i}``,
     ``th{i}``, :func:`end_fields`)."""
     (mc, r, inv_iw, dx, dy, kx, ky, cx2, cy2, viscous, r_over_vs) = dynamics._hot_constants
@@ -132,17 +146,22 @@ def _derivative_lines(
     limit2 = SERIES_LIMIT * SERIES_LIMIT
     products = _Products("om_", lines)
     lateral: dict[object, tuple[str, str]] = {}  # wheel x -> (v_sy name, cy2 * v_sy * v_sy name)
+    sides: dict[str, str] = {}  # vx - om*y_i (source text) -> its name, shared by a side
     for i, ((yi, xi), n, coulomb, w) in enumerate(
         zip(dynamics._geometry, loads, coulombs, rates, strict=True)
     ):
         first = i == 0
         sx, fx, fy = (f"sx{i}", f"fx{i}", f"fy{i}") if contacts else ("sx", "fx", "fy")
         if yi == 0.0:  # om * 0.0 may be -0.0: keep the reference's subtraction
-            lines.append(f"    {sx} = {vx} - {om} * {_lit(yi)} - {_lit(r)} * {w}")
+            side = f"{vx} - {om} * {_lit(yi)}"
         else:
             sign, product = products.signed(om, yi)
             flipped = "+" if sign == "-" else "-"  # vx - om*yi
-            lines.append(f"    {sx} = {vx} {flipped} {product} - {_lit(r)} * {w}")
+            side = f"{vx} {flipped} {product}"
+        if side not in sides:  # (vx - om*y_i) - r*w_i: the left operand is a side's
+            sides[side] = f"side_{len(sides)}"
+            lines.append(f"    {sides[side]} = {side}")
+        lines.append(f"    {sx} = {sides[side]} - {_lit(r)} * {w}")
         axle: object = xi if xi != 0.0 else ("on the axis", i)  # +-0.0: not shared
         if axle not in lateral:
             sy, square = f"sy_{len(lateral)}", f"sy2_{len(lateral)}"
@@ -156,10 +175,16 @@ def _derivative_lines(
         sy, square = lateral[axle]
         if contacts:
             lines.append(f"    sy{i} = {sy}")
-        tanh_arg = f"{w} * {_lit(r_over_vs)}"
-        spin = f"th{i}" if contacts else f"_tanh({tanh_arg})"
-        if contacts:
-            lines.append(f"    th{i} = _tanh({tanh_arg})")
+        spin = f"th{i}" if contacts else "th"
+        lines += [
+            f"    spin = {w} * {_lit(r_over_vs)}",
+            f"    if spin >= {_lit(TANH_SATURATION)}:",  # tanh is +-1.0 there (module doc)
+            f"        {spin} = 1.0",
+            f"    elif spin <= {_lit(-TANH_SATURATION)}:",
+            f"        {spin} = -1.0",
+            "    else:",
+            f"        {spin} = _tanh(spin)",
+        ]
         lines += [
             f"    m2 = {_lit(cx2)} * {sx} * {sx} + {square}",
             f"    if m2 < {_lit(limit2)}:",
@@ -182,7 +207,7 @@ def _derivative_lines(
         if torque is None:
             lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration}")
         else:  # x*k + t*k: the reference's two statements, the same float
-            lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration} + {torque} * {_lit(inv_iw)}")
+            lines.append(f"    {out}{WHEEL_RATE + i} = {acceleration} + {torque}")
     m = dynamics._inverse
     if dx == 0.0:
         forward = f"{vy} + {om} * {_lit(dx)}"
@@ -242,15 +267,21 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
     state = [f"s{i}" for i in range(size)]
     reuse = not tuple_state
     inv_iw = _lit(dynamics._hot_constants[2])
-    first_stage_args = "start" if reuse else ""
-    local_calls = ", _tanh=_tanh, _sqrt=_sqrt, _cos=_cos, _sin=_sin" if reuse else ""
-    lines = [
-        "def advance(state, applied1, applied4, command1, command4, decay_half, decay_full, h, "
-        f"substeps{', ' + first_stage_args if first_stage_args else ''}{local_calls}):",
-        "    half = 0.5 * h",
-        "    sixth = h / 6.0",
-        f"    {', '.join(state)}, = state",
-    ]
+    if reuse:
+        lines = [
+            "def advance(state, applied, command1, command4, period, start, "
+            "_tanh=_tanh, _sqrt=_sqrt, _cos=_cos, _sin=_sin):",
+            "    _, substeps, h, half, sixth, decay_half, decay_full = period",
+            "    applied1, applied4 = applied",
+        ]
+    else:
+        lines = [
+            "def advance(state, applied1, applied4, command1, command4, decay_half, decay_full, "
+            "h, substeps):",
+            "    half = 0.5 * h",
+            "    sixth = h / 6.0",
+        ]
+    lines.append(f"    {', '.join(state)}, = state")
     end = _end_names(dynamics)
     derivative_count = sum(1 for name in end if name.startswith("e"))
     free = end[:derivative_count]  # the first stage's torque-free components e{i}
@@ -261,6 +292,9 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
         ]
         lines.append("    else:")
         lines.append(f"        {', '.join(free)}, = start[:{derivative_count}]")
+    # tau/Iw of each stage's torques once: stages b and c share the midpoint torques, and a
+    # substep's end torques are the next substep's applied ones (the same product)
+    lines += [f"    pa1 = applied1 * {inv_iw}", f"    pa4 = applied4 * {inv_iw}"]
     lines.append("    for _ in range(substeps):")
     body = [
         "    gap1 = applied1 - command1",
@@ -269,10 +303,14 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
         "    mid4 = command4 + gap4 * decay_half",
         "    end1 = command1 + gap1 * decay_full",
         "    end4 = command4 + gap4 * decay_full",
+        f"    pm1 = mid1 * {inv_iw}",
+        f"    pm4 = mid4 * {inv_iw}",
+        f"    pe1 = end1 * {inv_iw}",
+        f"    pe4 = end4 * {inv_iw}",
     ]
     if reuse:  # stage a is the torque-free first stage e{i}, the driven wheels + applied/Iw
-        body.append(f"    a{WHEEL_RATE} = e{WHEEL_RATE} + applied1 * {inv_iw}")
-        body.append(f"    a{WHEEL_RATE + 3} = e{WHEEL_RATE + 3} + applied4 * {inv_iw}")
+        body.append(f"    a{WHEEL_RATE} = e{WHEEL_RATE} + pa1")
+        body.append(f"    a{WHEEL_RATE + 3} = e{WHEEL_RATE + 3} + pa4")
 
     def rate(out: str, inputs: list[str], index: int) -> str:
         name = _rate_name(out, inputs, index)
@@ -280,8 +318,7 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
             return f"e{index}"
         return name
 
-    stages = (("a", "applied1", "applied4"), ("b", "mid1", "mid4"), ("c", "mid1", "mid4"))
-    stages += (("d", "end1", "end4"),)
+    stages = (("a", "pa1", "pa4"), ("b", "pm1", "pm4"), ("c", "pm1", "pm4"), ("d", "pe1", "pe4"))
     inputs = state
     for number, (out, tau1, tau4) in enumerate(stages):
         if not (reuse and number == 0):
@@ -302,14 +339,14 @@ def advance_source(dynamics: PhysicalDynamics, *, tuple_state: bool = False) -> 
     for i in range(size):
         a, b, c, d = (rate(k, stage_inputs[k], i) for k in "abcd")
         body.append(f"    s{i} = s{i} + sixth * ({a} + 2.0 * ({b} + {c}) + {d})")
-    body += ["    applied1 = end1", "    applied4 = end4"]
+    body += ["    applied1 = end1", "    applied4 = end4", "    pa1 = pe1", "    pa4 = pe4"]
     if reuse:  # the next substep's (or period's) first stage, at the state just reached
         body += _derivative_lines(dynamics, state, "e", None, contacts=True)
     lines += ["    " + line for line in body]
     if tuple_state:
         lines.append(f"    return ({', '.join(state)},), applied1, applied4")
     else:
-        lines.append(f"    return [{', '.join(state)}], applied1, applied4, ({', '.join(end)},)")
+        lines.append(f"    return [{', '.join(state)}], (applied1, applied4), ({', '.join(end)},)")
     return "\n".join(lines)
 
 
@@ -326,16 +363,19 @@ def end_source(dynamics: PhysicalDynamics) -> str:
 
 
 def truth_source(dynamics: PhysicalDynamics) -> str:
-    """The source of ``truth_fields(state, end, applied1, applied4, time)``: the fields of the
-    plant's ``PlantTruth`` (a dict) at ``state`` from its ``end`` tuple (:func:`end_fields`),
-    the applied torques (N*m) and the time (s); rolling torque -(C*tanh + c_b*w) (N*m),
-    dissipated power (W) and kinetic energy (J) in the reference's operation order."""
+    """The source of ``truth_at(state, end, applied, time)``: the plant's ``PlantTruth`` at
+    ``state`` from its ``end`` tuple (:func:`end_fields`), the applied torques ``applied`` =
+    (tau1, tau4) (N*m) and the time (s); rolling torque -(C*tanh + c_b*w) (N*m), dissipated
+    power (W) and kinetic energy (J) in the reference's operation order. The fields go straight
+    into the instance dict (a frozen dataclass's ``__init__`` costs one ``object.__setattr__``
+    per field; the object is the same)."""
     p, phys = dynamics.params, dynamics.physical
     size = dynamics.state_size
     state = [f"s{i}" for i in range(size)]
     lines = [
-        "def truth_fields(state, end, applied1, applied4, time):",
+        "def truth_at(state, end, applied, time, _new=_new, _PlantTruth=_PlantTruth):",
         f"    {', '.join(state)}, = state",
+        "    applied1, applied4 = applied",
         f"    {', '.join(_end_names(dynamics))}, = end",
     ]
     if dynamics.load_transfer:
@@ -357,7 +397,8 @@ def truth_source(dynamics: PhysicalDynamics) -> str:
         f"{om}",
         f"    chassis += 2.0 * {_lit(mc)} * {om} * ({_lit(dx)} * {vy} - {_lit(dy)} * {vx})",
         f"    wheels = {_lit(p.wheel_inertia)} * ({squares})",
-        "    return {",
+        "    truth = _new(_PlantTruth)",
+        "    truth.__dict__.update({",
         "        'time': time,",
         "        'x': s0,",
         "        'y': s1,",
@@ -378,15 +419,16 @@ def truth_source(dynamics: PhysicalDynamics) -> str:
         "        'longitudinal_force': (fx0, fx1, fx2, fx3),",
         f"        'input_power': applied1 * {rates[0]} + applied4 * {rates[3]},",
         "        'dissipated_power': dissipated,",
-        "        'torque': (applied1, applied4),",
-        "    }",
+        "        'torque': applied,",
+        "    })",
+        "    return truth",
     ]
     return "\n".join(lines)
 
 
-def compile_truth_fields(dynamics: PhysicalDynamics) -> Callable[..., dict[str, Any]]:
-    """The generated ``truth_fields`` of ``dynamics`` (:func:`truth_source`)."""
-    return _compiled(truth_source(dynamics), "truth_fields")
+def compile_truth_at(dynamics: PhysicalDynamics) -> Callable[..., PlantTruth]:
+    """The generated ``truth_at`` of ``dynamics`` (:func:`truth_source`)."""
+    return _compiled(truth_source(dynamics), "truth_at")
 
 
 def _compiled(source: str, name: str) -> Any:
@@ -397,6 +439,8 @@ def _compiled(source: str, name: str) -> Any:
         "_sin": math.sin,
         "_min": min,
         "_max": max,
+        "_new": object.__new__,
+        "_PlantTruth": PlantTruth,
     }
     code = compile(source, f"<ssmp physical plant: {name}>", "exec")
     exec(code, namespace)  # source built only from validated parameter floats
