@@ -149,8 +149,8 @@ def advance_source(dynamics: BodyFrameDynamics) -> str:
 
 def derivative_source(dynamics: BodyFrameDynamics) -> str:
     """The source of ``derivative(state, tau1, tau4)``: d(state)/dt as a list, the same floats
-    as ``BodyFrameDynamics.derivative`` (the plant's ``truth()`` reads the wheel accelerations
-    of the constrained wheels from it)."""
+    as ``BodyFrameDynamics.derivative``: the generated lines that ``advance`` and ``truth_at``
+    inline, as one function a test compares with the reference on random states."""
     state = [f"s{i}" for i in range(STATE_SIZE)]
     rates = [_rate_name("a", state, i) for i in range(STATE_SIZE)]
     lines = [
