@@ -17,12 +17,13 @@ from ssmp_tools.benchmarks import bench_loop
         ("thread", "previous_cycle"),
         ("process", "current_cycle"),
         ("process", "previous_cycle"),
+        ("multicast", "current_cycle"),
     ],
 )
 def test_a_short_run_reports_every_figure(
     transport: str, measurement: str, udp_multicast_bus: Callable[[str, int], can.BusABC]
 ) -> None:
-    if transport == "process":
+    if transport == "multicast":
         udp_multicast_bus(bench_loop.UDP_GROUP, 43999)  # skips where multicast cannot open
     result = bench_loop.loop_run(
         200.0, 1.0, gc_control=True, fifo=False, transport=transport, measurement=measurement
@@ -31,7 +32,7 @@ def test_a_short_run_reports_every_figure(
     assert result["measurement"] == measurement
     assert isinstance(result["faults"], list)  # a slow CI machine may fault: not asserted
     assert result["cpu_share"]["firmware"] > 0.0
-    if transport == "process":
+    if transport in ("process", "multicast"):
         assert result["cpu_share"]["plant"] > 0.0
     else:
         assert result["cpu_share"]["plant"] is None  # the plant thread is in the firmware's
