@@ -5,9 +5,11 @@ A *channel* is a directory (``channel="/tmp/ssmp-can0"``, created with mode 0700
 Every bus opened on it binds a UDP socket on 127.0.0.1 (a free port) and announces itself with
 an empty file ``PID-PORT.can`` there; a frame one bus sends goes to every other bus of the
 channel, never back to its sender: what SocketCAN does for the sockets of one interface with
-``receive_own_messages`` off. A bus checks the directory's mtime before each send (one
-``stat``), so a bus that joins receives the next frame; the file of a node whose process is gone
-(a crash) is removed when the directory is listed. On the wire each frame is SocketCAN's 16-byte
+``receive_own_messages`` off. A sender lists the directory again every
+:data:`RELIST_PERIOD_S` (and on every send while it knows no other node), so a bus that joins
+receives the frames sent from at most that long after it joined — where a SocketCAN socket
+receives from the moment it is bound; the file of a node whose process is gone (a crash) is
+removed at a listing. On the wire each frame is SocketCAN's 16-byte
 ``struct can_frame`` (``can_id`` with the EFF/RTR/ERR flags, ``len``, 8 data bytes); receive
 times are the kernel's (``SO_TIMESTAMPNS``), as on SocketCAN. Receive filters are matched in
 the interface before a :class:`can.Message` is built: a frame no filter passes costs one
@@ -26,7 +28,8 @@ bytes (:data:`RECEIVE_BUFFER_BYTES`).
 What it is not: no arbitration, no bit timing, no bus load, no error frames or bus-off; a
 frame that finds its receiver's queue full is lost (as on a SocketCAN socket whose receive
 queue overflowed). Any local process could send datagrams to the port; only 16-byte ones are
-read as frames. Classic CAN only (8 data bytes); CAN FD frames are refused.
+read as frames. A node that left is sent to until the next listing (≤ :data:`RELIST_PERIOD_S`).
+Classic CAN only (8 data bytes); CAN FD frames are refused.
 """
 
 from __future__ import annotations
@@ -52,7 +55,7 @@ FRAME = struct.Struct("=IB3x8s")  # struct can_frame: can_id, len, pad, res0, le
 HOST = "127.0.0.1"
 NODE_SUFFIX = ".can"
 RECEIVE_BUFFER_BYTES = 1 << 20  # ~1000 queued frames per receiver (a datagram costs ~1 kB)
-RELIST_WINDOW_NS = 50_000_000  # a directory changed this recently is listed on every send
+RELIST_PERIOD_S = 0.01  # s; a sender lists the channel directory again this often
 _SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
 _TIMESTAMP_SPACE = socket.CMSG_SPACE(16)  # struct timespec
 _TIMESPEC = struct.Struct("=qq")
@@ -111,8 +114,7 @@ class LoopbackBus(can.BusABC):
         sock.setblocking(False)
         self._socket = sock
         self._peers: tuple[tuple[str, int], ...] = ()
-        self._listing_stamp: int | None = None
-        self._listing_recent = False
+        self._next_listing = 0.0  # time.monotonic() of the next directory listing
         self._exact_ids: frozenset[tuple[int, bool]] | None = None
         self._masked: tuple[tuple[int, int, bool | None], ...] = ()
         self.frames_lost = 0
@@ -229,32 +231,28 @@ class LoopbackBus(can.BusABC):
         return False
 
     def _current_peers(self) -> tuple[tuple[str, int], ...]:
-        """The other nodes of the channel, listed again when the directory changed (one
-        ``stat`` per send). A directory's mtime comes from the kernel's coarse clock, so two
-        changes within one of its ticks can share one stamp: while the last change is under
-        :data:`RELIST_WINDOW_NS` old, every send lists again (start-up only)."""
-        try:
-            stamp = os.stat(self._directory).st_mtime_ns
-        except OSError as exc:
-            raise can.CanOperationError(f"udp_loopback {self._directory}: {exc}") from None
-        if stamp == self._listing_stamp and not self._listing_recent:
+        """The other nodes of the channel, as listed at most :data:`RELIST_PERIOD_S` ago (on
+        every call while there is none: the first peer is found at once). A listing costs a
+        directory scan; between listings a send costs a clock read, not a system call."""
+        now = time.monotonic()
+        if now < self._next_listing and self._peers:
             return self._peers
         peers: list[tuple[str, int]] = []
-        with os.scandir(self._directory) as entries:
-            for entry in entries:
-                if not entry.name.endswith(NODE_SUFFIX):
-                    continue
-                pid_text, _, port_text = entry.name.removesuffix(NODE_SUFFIX).partition("-")
-                if not (pid_text.isdigit() and port_text.isdigit()):
-                    continue
-                if int(port_text) == self.port:
-                    continue
-                if not _alive(int(pid_text)):
-                    with contextlib.suppress(OSError):
-                        os.unlink(entry.path)  # a node that crashed: not on the bus
-                    continue
-                peers.append((HOST, int(port_text)))
+        try:
+            entries = list(os.scandir(self._directory))
+        except OSError as exc:
+            raise can.CanOperationError(f"udp_loopback {self._directory}: {exc}") from None
+        for entry in entries:
+            if not entry.name.endswith(NODE_SUFFIX):
+                continue
+            pid_text, _, port_text = entry.name.removesuffix(NODE_SUFFIX).partition("-")
+            if not (pid_text.isdigit() and port_text.isdigit()) or int(port_text) == self.port:
+                continue
+            if not _alive(int(pid_text)):
+                with contextlib.suppress(OSError):
+                    os.unlink(entry.path)  # a node that crashed: not on the bus
+                continue
+            peers.append((HOST, int(port_text)))
         self._peers = tuple(sorted(peers))
-        self._listing_stamp = stamp
-        self._listing_recent = time.time_ns() - stamp < RELIST_WINDOW_NS
+        self._next_listing = now + RELIST_PERIOD_S
         return self._peers

@@ -19,7 +19,7 @@ import yaml
 
 from hal.bus import recv_queued
 from hal.codec import Codec
-from hal.loopback_bus import NODE_SUFFIX, LoopbackBus
+from hal.loopback_bus import HOST, NODE_SUFFIX, RELIST_PERIOD_S, LoopbackBus
 
 REPO = Path(__file__).resolve().parents[1]
 READY_TIMEOUT_S = 60.0  # Python start-up on a loaded CI machine
@@ -88,14 +88,26 @@ def test_a_node_that_joins_hears_the_next_frame_and_one_that_left_is_skipped(cha
     a.send(_frame(0x10))
     assert b.recv(timeout=1.0) is not None
     late = _open(channel)
+    time.sleep(2 * RELIST_PERIOD_S)  # a sender looks for new nodes this often
     a.send(_frame(0x11))
     assert late.recv(timeout=1.0).arbitration_id == 0x11
+    assert b.recv(timeout=1.0).arbitration_id == 0x11
     b.shutdown()
     assert sorted(p.name for p in directory.iterdir()) == sorted(
         bus.node_file.name for bus in (a, late)
     )  # a node removes its file when it shuts down
+    time.sleep(2 * RELIST_PERIOD_S)
     a.send(_frame(0x12))
     assert late.recv(timeout=1.0).arbitration_id == 0x12
+    assert a._peers == ((HOST, late.port),)  # the node that left is no longer sent to
+
+
+def test_a_lone_sender_finds_the_first_node_that_joins_at_once(channel) -> None:
+    a = _open(channel)
+    a.send(_frame(0x13))  # nobody there: the frame is lost, as on an empty bus
+    b = _open(channel)
+    a.send(_frame(0x14))
+    assert b.recv(timeout=1.0).arbitration_id == 0x14
 
 
 def test_the_file_of_a_node_whose_process_died_is_removed_and_skipped(channel) -> None:
@@ -105,6 +117,7 @@ def test_the_file_of_a_node_whose_process_died_is_removed_and_skipped(channel) -
     dead.wait()
     stale = directory / f"{dead.pid}-9{NODE_SUFFIX}"
     stale.touch()
+    time.sleep(2 * RELIST_PERIOD_S)
     a.send(_frame(0x20))
     assert not stale.exists()
     assert b.recv(timeout=1.0).arbitration_id == 0x20
