@@ -1,12 +1,10 @@
 """The ``udp_loopback`` python-can interface (hal/loopback_bus.py): a CAN bus between processes
 over unicast UDP on loopback, for hosts without SocketCAN — delivery to every other node and
 never back to the sender, kernel receive stamps, filters, nodes that join, leave or crash, a
-bounded receive queue, the refusals, and ``ssmp plant`` answering a Sync from its own process."""
+bounded receive queue and the refusals (``ssmp plant`` over it: tests/test_plant_process.py)."""
 
 from __future__ import annotations
 
-import select
-import signal
 import subprocess
 import sys
 import time
@@ -15,10 +13,8 @@ from pathlib import Path
 
 import can
 import pytest
-import yaml
 
 from hal.bus import recv_queued
-from hal.codec import Codec
 from hal.loopback_bus import HOST, NODE_SUFFIX, RELIST_PERIOD_S, LoopbackBus
 
 REPO = Path(__file__).resolve().parents[1]
@@ -146,45 +142,3 @@ def test_what_it_cannot_carry_is_refused_with_a_clear_error(channel, tmp_path: P
     a = _open(channel)
     with pytest.raises(can.CanOperationError, match="classic CAN"):
         a.send(can.Message(arbitration_id=1, data=bytes(12), is_fd=True))
-
-
-def test_ssmp_plant_answers_a_sync_over_it_from_its_own_process(channel, tmp_path: Path) -> None:
-    directory, _ = channel
-    config = tmp_path / "plant.yaml"
-    config.write_text(
-        yaml.safe_dump(
-            {
-                "extends": str(REPO / "config" / "default.yaml"),
-                "bus": {"interface": "udp_loopback", "channel": str(directory)},
-            }
-        ),
-        encoding="utf-8",
-    )
-    firmware = _open(channel)
-    plant = subprocess.Popen(
-        [sys.executable, "-m", "ssmp_tools", "plant", "--config", str(config)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=REPO,
-    )
-    try:
-        assert plant.stdout is not None
-        ready, _, _ = select.select([plant.stdout], [], [], READY_TIMEOUT_S)
-        assert ready, f"ssmp plant said nothing within {READY_TIMEOUT_S:g} s"
-        assert plant.stdout.readline().startswith("READY plant")
-        codec = Codec.default()
-        firmware.send(
-            codec.encode("Sync", {"SyncCounter": 0, "ControllerTime": 0, "CyclePeriod": 2000})
-        )
-        names: set[str] = set()
-        while not {"WheelEncoder1", "WheelEncoder4", "LocalizationPose"} <= names:
-            msg = firmware.recv(timeout=5.0)
-            assert msg is not None, f"no answer to the Sync (heard {sorted(names)})"
-            frame = codec.decode(msg)
-            if frame is not None:
-                names.add(frame.name)
-    finally:
-        plant.send_signal(signal.SIGTERM)
-        _, err = plant.communicate(timeout=20)
-    assert plant.returncode == 0, err

@@ -1,5 +1,6 @@
-"""``ssmp plant`` as its own process over python-can's udp_multicast (no SocketCAN needed):
-the ready handshake, answers to a Sync, the ``sim.realtime`` settings it reports, SIGTERM."""
+"""``ssmp plant`` as its own process over python-can's udp_multicast and over the project's
+udp_loopback (no SocketCAN needed): the ready handshake, answers to a Sync, the
+``sim.realtime`` settings it reports, SIGTERM."""
 
 from __future__ import annotations
 
@@ -21,22 +22,22 @@ GROUP = "239.74.163.7"
 READY_TIMEOUT_S = 60.0  # Python start-up on a loaded CI machine
 
 
-def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
-    tmp_path: Path, udp_multicast_bus: Callable[[str, int], can.BusABC]
-) -> None:
-    port = 43000 + os.getpid() % 2000
+def _plant_answers_a_sync(
+    tmp_path: Path, bus: dict[str, object], firmware: can.BusABC
+) -> tuple[str, str]:
+    """Start ``ssmp plant`` on ``bus`` (a config's bus section), send one Sync from
+    ``firmware`` and wait for the four encoder frames; (its READY line, its stderr)."""
     config = tmp_path / "plant.yaml"
     config.write_text(
         yaml.safe_dump(
             {
                 "extends": str(REPO / "config" / "default.yaml"),
-                "bus": {"interface": "udp_multicast", "channel": GROUP, "port": port},
+                "bus": bus,
                 "sim": {"realtime": {"gc_freeze": True}},
             }
         ),
         encoding="utf-8",
     )
-    firmware = udp_multicast_bus(GROUP, port)
     plant = subprocess.Popen(
         [sys.executable, "-m", "ssmp_tools", "plant", "--config", str(config)],
         stdout=subprocess.PIPE,
@@ -49,7 +50,6 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
         ready, _, _ = select.select([plant.stdout], [], [], READY_TIMEOUT_S)
         assert ready, f"ssmp plant said nothing within {READY_TIMEOUT_S:g} s"
         line = plant.stdout.readline()
-        assert line.strip() == f"READY plant {GROUP}", line
         codec = Codec.default()
         firmware.send(
             codec.encode("Sync", {"SyncCounter": 0, "ControllerTime": 0, "CyclePeriod": 2000})
@@ -66,4 +66,23 @@ def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
         plant.send_signal(signal.SIGTERM)
         _, err = plant.communicate(timeout=20)
     assert plant.returncode == 0, err
+    return line.strip(), err
+
+
+def test_plant_process_answers_a_sync_and_reports_its_realtime_settings(
+    tmp_path: Path, udp_multicast_bus: Callable[[str, int], can.BusABC]
+) -> None:
+    port = 43000 + os.getpid() % 2000
+    firmware = udp_multicast_bus(GROUP, port)
+    bus = {"interface": "udp_multicast", "channel": GROUP, "port": port}
+    line, err = _plant_answers_a_sync(tmp_path, bus, firmware)
+    assert line == f"READY plant {GROUP}"
     assert "ssmp plant: gc_freeze applied" in err
+
+
+def test_plant_process_answers_a_sync_over_udp_loopback(tmp_path: Path) -> None:
+    directory = tmp_path / "can0"
+    with can.Bus(interface="udp_loopback", channel=str(directory)) as firmware:
+        bus = {"interface": "udp_loopback", "channel": str(directory)}
+        line, _ = _plant_answers_a_sync(tmp_path, bus, firmware)
+    assert line == f"READY plant {directory}"

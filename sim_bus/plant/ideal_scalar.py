@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 from sim_bus.plant.body_dynamics import STATE_SIZE, TWIST, WHEEL_RATE, BodyFrameDynamics
+from sim_bus.plant.truth_source import truth_lines
 
 IdealAdvance = Callable[..., list[float]]
 
@@ -226,32 +227,27 @@ def truth_source(dynamics: BodyFrameDynamics) -> str:
         f"({_lit(dx)} * {vy} - {_lit(dy)} * {vx})",
         f"    chassis += 0.5 * {_lit(p.yaw_inertia)} * {om} * {om}",
         f"    spin = _sum(({', '.join(f'{w} * {w}' for w in rates)},))",
-        "    truth = _new(_PlantTruth)",
-        "    truth.__dict__.update({",
-        "        'time': time,",
-        "        'x': s0,",
-        "        'y': s1,",
-        "        'phi': s2,",
-        f"        'vx': {vx},",
-        f"        'vy': {vy},",
-        f"        'omega': {om},",
-        "        'wheel_angle': (s3, s4, s5, s6),",
-        f"        'wheel_rate': ({', '.join(rates)}),",
-        "        'longitudinal_slip': (slip0, slip1, slip2, slip3),",
-        f"        'lateral_velocity': ({', '.join(lateral_velocity)}),",
-        "        'lateral_force': (lat0, lat1, lat2, lat3),",
-        "        'normal_load': _loads,",
-        f"        'constraint_residual': _max(({', '.join(residuals)},)),",
-        f"        'multipliers': ({', '.join(multipliers)},),",
-        f"        'kinetic_energy': chassis + 0.5 * {_lit(p.wheel_inertia)} * spin,",
-        "        'rolling_torque': (rol0, rol1, rol2, rol3),",
-        f"        'longitudinal_force': ({', '.join(forces)}),",
-        f"        'input_power': tau1 * {rates[0]} + tau4 * {rates[3]},",
-        "        'dissipated_power': dissipated,",
-        "        'torque': torque,",
-        "    })",
-        "    return truth",
     ]
+    lines += truth_lines(
+        vx,
+        vy,
+        om,
+        rates,
+        {
+            "longitudinal_slip": "(slip0, slip1, slip2, slip3)",
+            "lateral_velocity": f"({', '.join(lateral_velocity)})",
+            "lateral_force": "(lat0, lat1, lat2, lat3)",
+            "normal_load": "_loads",
+            "constraint_residual": f"_max(({', '.join(residuals)},))",
+            "multipliers": f"({', '.join(multipliers)},)",
+            "kinetic_energy": f"chassis + 0.5 * {_lit(p.wheel_inertia)} * spin",
+            "rolling_torque": "(rol0, rol1, rol2, rol3)",
+            "longitudinal_force": f"({', '.join(forces)})",
+            "input_power": f"tau1 * {rates[0]} + tau4 * {rates[3]}",
+            "dissipated_power": "dissipated",
+            "torque": "torque",
+        },
+    )
     return "\n".join(lines)
 
 

@@ -50,6 +50,7 @@ from sim_bus.plant.physical_dynamics import (
     WHEEL_RATE,
     PhysicalDynamics,
 )
+from sim_bus.plant.truth_source import truth_lines
 from sim_bus.plant.tyre import SERIES_LIMIT
 
 Advance = Callable[..., tuple[Any, ...]]
@@ -397,32 +398,27 @@ def truth_source(dynamics: PhysicalDynamics) -> str:
         f"{om}",
         f"    chassis += 2.0 * {_lit(mc)} * {om} * ({_lit(dx)} * {vy} - {_lit(dy)} * {vx})",
         f"    wheels = {_lit(p.wheel_inertia)} * ({squares})",
-        "    truth = _new(_PlantTruth)",
-        "    truth.__dict__.update({",
-        "        'time': time,",
-        "        'x': s0,",
-        "        'y': s1,",
-        "        'phi': s2,",
-        f"        'vx': {vx},",
-        f"        'vy': {vy},",
-        f"        'omega': {om},",
-        "        'wheel_angle': (s3, s4, s5, s6),",
-        f"        'wheel_rate': ({', '.join(rates)}),",
-        "        'longitudinal_slip': (sx0, sx1, sx2, sx3),",
-        "        'lateral_velocity': (sy0, sy1, sy2, sy3),",
-        "        'lateral_force': (fy0, fy1, fy2, fy3),",
-        f"        'normal_load': {loads},",
-        "        'constraint_residual': 0.0,",
-        "        'multipliers': (),",
-        "        'kinetic_energy': 0.5 * chassis + 0.5 * wheels,",
-        "        'rolling_torque': (t0, t1, t2, t3),",
-        "        'longitudinal_force': (fx0, fx1, fx2, fx3),",
-        f"        'input_power': applied1 * {rates[0]} + applied4 * {rates[3]},",
-        "        'dissipated_power': dissipated,",
-        "        'torque': applied,",
-        "    })",
-        "    return truth",
     ]
+    lines += truth_lines(
+        vx,
+        vy,
+        om,
+        rates,
+        {
+            "longitudinal_slip": "(sx0, sx1, sx2, sx3)",
+            "lateral_velocity": "(sy0, sy1, sy2, sy3)",
+            "lateral_force": "(fy0, fy1, fy2, fy3)",
+            "normal_load": loads,
+            "constraint_residual": "0.0",
+            "multipliers": "()",
+            "kinetic_energy": "0.5 * chassis + 0.5 * wheels",
+            "rolling_torque": "(t0, t1, t2, t3)",
+            "longitudinal_force": "(fx0, fx1, fx2, fx3)",
+            "input_power": f"applied1 * {rates[0]} + applied4 * {rates[3]}",
+            "dissipated_power": "dissipated",
+            "torque": "applied",
+        },
+    )
     return "\n".join(lines)
 
 
