@@ -14,7 +14,7 @@ from firmware_py.config import controller_settings, platform_parameters, setting
 from firmware_py.control.factory import build_controller
 from firmware_py.control.governor import PathState
 from firmware_py.runtime.firmware import build_firmware, loop_settings, supervisor_limits
-from firmware_py.runtime.loop import FirmwareLoop, TickResult
+from firmware_py.runtime.loop import HEARTBEAT_PAYLOAD, SYNC_PAYLOAD, FirmwareLoop, TickResult
 from firmware_py.safety.supervisor import State, Supervisor
 from firmware_py.trajectory import Circle
 from hal.clock import SimClock
@@ -49,6 +49,12 @@ def named_payload(name: str, signals) -> dict:
         names = PackedCodec.default().frame(name).payload_signals
         return dict(zip(names, signals, strict=True))
     return dict(signals)
+
+
+def test_the_loop_orders_its_sync_and_heartbeat_tuples_as_the_dbc_does() -> None:
+    codec = PackedCodec.default()
+    assert codec.frame("Sync").payload_signals == SYNC_PAYLOAD
+    assert codec.frame("ControllerHeartbeat").payload_signals == HEARTBEAT_PAYLOAD
 
 
 class SlowOnce(DirectIO):

@@ -27,6 +27,10 @@ from firmware_py.trajectory import Trajectory, TrajectorySample
 from hal.clock import Clock
 
 SYNC_COUNTER_MODULUS = 256
+SYNC_PAYLOAD = ("ControllerTime", "SyncCounter", "CyclePeriod")  # the Sync tuple's order
+HEARTBEAT_PAYLOAD = ("State", "FaultReason", "TickCounter", "MotionState")  # the heartbeat's
+"""The loop hands these frames to ``send_frame`` as tuples in the DBC's payload order (one
+positional encode each); a test holds these names to the DBC."""
 CONTROLLER_TIME_MODULUS = 1 << 28  # µs, the DBC's ControllerTime width
 IDLE_RECEIVE_GUARD_S = 0.0003
 """previous_cycle in real time: frames are read in the idle time up to this long before the
@@ -243,7 +247,7 @@ class FirmwareLoop:
         if previous_cycle:
             io.receive(now)
         io.begin_cycle(now)
-        controller_time = int(now * 1e6) % CONTROLLER_TIME_MODULUS  # µs; payload in DBC order
+        controller_time = int(now * 1e6) % CONTROLLER_TIME_MODULUS  # µs; SYNC_PAYLOAD order
         io.send_frame(
             "Sync", (controller_time, k % SYNC_COUNTER_MODULUS, round(settings.period * 1e6))
         )
@@ -303,7 +307,7 @@ class FirmwareLoop:
         if scheduled - self._last_heartbeat >= settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
             heartbeat = (int(sup.state), int(sup.reason), k % (1 << 32), self.motion_state)
-            io.send_frame("ControllerHeartbeat", heartbeat)  # payload in the DBC's order
+            io.send_frame("ControllerHeartbeat", heartbeat)  # HEARTBEAT_PAYLOAD order
         end = self.clock.now()
         encoder_time = io.last_encoder_time
         frames_in, frames_out = io.frames_in, io.frames_out
