@@ -32,7 +32,7 @@ pytestmark = pytest.mark.vcan
 
 CIRCLE_RUN_S = 20.0
 NATIVE_MARGIN = 1.10  # "as well as native": within 10 %
-CIRCLE_REPEATS = 2  # circles per protocol, alternated: the comparison is of their means
+CIRCLE_REPEATS = 3  # circles per protocol, alternated: the comparison is of their means
 NODE_IDS = (1, 2)  # drivers.left_node_id / right_node_id of the default config
 SYNC_ID = 0x080
 SDO_REQUESTS = frozenset(0x600 + n for n in NODE_IDS)
@@ -121,9 +121,10 @@ def test_the_circle_runs_without_a_fault_and_ends_cleanly(
 def test_the_cia402_circle_tracks_within_10_percent_of_native(
     circle_runs: dict[str, list[Circle]],
 ) -> None:
-    """Each protocol's settled RMS error is the mean over its CIRCLE_REPEATS runs: one
-    real-time run in the one-CPU guest varies by ~15 % on its own (0.0100–0.0117 m native on
-    the same tree), more than the 10 % the comparison allows."""
+    """Each protocol's distance travelled and settled RMS error are means over its
+    CIRCLE_REPEATS runs: one real-time run in the one-CPU guest varies by ~15 % on its own
+    (0.0100–0.0117 m native on the same tree; one CiA 402 run of two travelled 13.9 m against
+    16.7 m on one tree), more than the 10 % the comparison allows."""
     for protocol, runs in circle_runs.items():  # a faulted run stopped: nothing to compare
         for index, run in enumerate(runs):
             assert_clean(run, f"{protocol} run {index + 1}")
@@ -131,7 +132,10 @@ def test_the_cia402_circle_tracks_within_10_percent_of_native(
         p: [polyline_length(np.column_stack((r.truth["x_m"], r.truth["y_m"]))) for r in runs]
         for p, runs in circle_runs.items()
     }
-    assert min(travelled["cia402"]) >= (2.0 - NATIVE_MARGIN) * min(travelled["native"]), travelled
+    native_travelled, cia402_travelled = (
+        float(np.mean(travelled[p])) for p in ("native", "cia402")
+    )
+    assert cia402_travelled >= (2.0 - NATIVE_MARGIN) * native_travelled, travelled
     errors = {p: [r.settled_rms_error_m() for r in runs] for p, runs in circle_runs.items()}
     native_error, cia402_error = (float(np.mean(errors[p])) for p in ("native", "cia402"))
     assert cia402_error <= NATIVE_MARGIN * native_error, (
