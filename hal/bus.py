@@ -172,9 +172,12 @@ def open_bus(
         raise BusConfigError(f"CAN bus {where} rejected its settings: {exc}") from exc
 
 
-def _send_error(exc: BaseException, bus: can.BusABC, msg: can.Message) -> BusSendError:
+def send_failure(exc: BaseException, frame_id: int, where: str) -> BusSendError:
+    """The :mod:`hal.errors` error for ``exc``, raised sending ``frame_id`` on the link that
+    ``where`` names: :class:`BusOff` (interface down, bus-off), :class:`SendBufferFull` (no room
+    in the queue) or :class:`BusSendError`; the message names the frame and the link."""
     code = getattr(exc, "error_code", None) or getattr(exc, "errno", None)
-    where = f"send 0x{msg.arbitration_id:03X} on {getattr(bus, 'channel_info', 'bus')}"
+    where = f"send 0x{frame_id:03X} on {where}"
     text = str(exc) or type(exc).__name__
     if code == errno.ENETDOWN or "bus-off" in text.lower() or "bus off" in text.lower():
         return BusOff(f"{where}: controller bus-off or interface down: {text}")
@@ -196,7 +199,7 @@ def send(bus: can.BusABC, msg: can.Message, timeout: float = DEFAULT_SEND_TIMEOU
     try:
         bus.send(msg, timeout=timeout)
     except (can.CanError, OSError) as exc:
-        raise _send_error(exc, bus, msg) from exc
+        raise send_failure(exc, msg.arbitration_id, getattr(bus, "channel_info", "bus")) from exc
 
 
 def readable_now(bus: can.BusABC) -> bool:

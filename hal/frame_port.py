@@ -1,8 +1,9 @@
 """One small interface onto a CAN link for the firmware: compact frames in and out.
 
 A :class:`FramePort` moves :data:`hal.packed.Frame` tuples ``(frame_id, data)``; python-can's
-``can.Message`` exists only at the real-bus edge (:class:`MessagePort`), never on the in-process
-lockstep path (:class:`ChannelPort` over :class:`hal.lockstep_bus.FrameChannel`).
+``can.Message`` exists only at the real-bus edge (:class:`MessagePort`; on SocketCAN not even
+there: :class:`hal.socketcan_port.SocketcanPort`, chosen by :func:`bus_port`), never on the
+in-process lockstep path (:class:`ChannelPort` over :class:`hal.lockstep_bus.FrameChannel`).
 
 Received frame ids follow SocketCAN's ``can_id`` convention, so one int says everything the
 receiver needs: a standard data frame is its 11-bit id; an extended frame carries
@@ -25,6 +26,7 @@ import can
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, MAX_SEND_TIMEOUT_S, recv_queued, send
 from hal.lockstep_bus import FrameEndpoint
 from hal.packed import ERROR_FLAG, EXTENDED_FLAG, ID_MASK, REMOTE_FLAG, Frame, to_message
+from hal.socketcan_port import SocketcanPort, socketcan_port
 
 __all__ = [
     "ERROR_FLAG",
@@ -35,6 +37,8 @@ __all__ = [
     "FramePort",
     "MessagePort",
     "MessageSource",
+    "SocketcanPort",
+    "bus_port",
     "frame_of",
 ]
 
@@ -133,6 +137,17 @@ class MessagePort:
 
     def send(self, frame: Frame) -> None:
         send(self._bus, to_message(frame), self._send_timeout_s)
+
+
+def bus_port(
+    bus: can.BusABC, *, send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S
+) -> SocketcanPort | MessagePort:
+    """The real-bus edge for ``bus``: on a python-can ``socketcan`` bus the raw-socket
+    :class:`hal.socketcan_port.SocketcanPort` (one system call per frame, same frames, stamps
+    and errors), on any other interface (or CAN FD, or software-only filters)
+    :class:`MessagePort`."""
+    port = socketcan_port(bus, send_timeout_s=send_timeout_s)
+    return port if port is not None else MessagePort(bus, send_timeout_s=send_timeout_s)
 
 
 class ChannelPort:

@@ -57,7 +57,7 @@ from firmware_py.trajectory import CommandReference, Trajectory, make_trajectory
 from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock
 from hal.codec import Codec
-from hal.frame_port import ChannelPort, FramePort, MessagePort, frame_of
+from hal.frame_port import ChannelPort, FramePort, MessagePort, bus_port, frame_of
 from hal.lockstep_bus import FrameChannel
 from hal.packed import Frame, PackedCodec, to_message
 from hal.timestamps import KernelTimestamps
@@ -139,7 +139,7 @@ def simulator_node(
     behind the :class:`~hal.frame_port.MessagePort` edge), as the config's ``sim`` says, on
     the harness's ``clock``, with the emulated drives of ``drivers.protocol``."""
     conf = settings_of(cfg)
-    port = MessagePort(link) if isinstance(link, can.BusABC) else link
+    port = bus_port(link) if isinstance(link, can.BusABC) else link
     try:
         return SimulatorNode(
             plant,

@@ -12,6 +12,7 @@ import pytest
 
 from hal.codec import Codec
 from hal.drivers.base import DriverSide, DriverState
+from hal.drivers.canopen_feed import RuntimeThreadFeed
 from hal.drivers.cia402 import Cia402Driver
 from hal.drivers.factory import make_drivers
 from hal.drivers.native import NativeDriver
@@ -45,6 +46,9 @@ def test_native_protocol_reads_frames_from_the_bus_itself():
 
 
 def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
+    """After the SDO start-up the runtime's thread feeds the network as it reads the bus:
+    canopen's notifier is gone, the drives' TPDOs reach their adapters while the runtime reads
+    its frames, and a native frame from another node reaches the runtime."""
     channel = f"f-{uuid.uuid4().hex}"
     plant = canopen.Network()
     plant.NOTIFIER_CYCLE = 0.02
@@ -60,6 +64,8 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
         assert drivers.protocol == "cia402"
         assert set(drivers.drivers) == {DriverSide.LEFT, DriverSide.RIGHT}
         assert all(isinstance(d, Cia402Driver) for d in drivers.drivers.values())
+        assert drivers._network.notifier is None  # no second reader of the bus
+        assert isinstance(drivers.frames, RuntimeThreadFeed)
         left = drivers.drivers[DriverSide.LEFT]
         assert isinstance(left, Cia402Driver)
         deadline = time.monotonic() + 3.0
@@ -69,9 +75,8 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
             left.enable(time.monotonic())
             drivers._network.sync.transmit()
             while left.received_status_count == seen and time.monotonic() < deadline:
-                time.sleep(0.002)
-        # A native frame from another node reaches the runtime through the buffered source,
-        # although canopen's notifier is now the bus's only reader.
+                assert drivers.frames.recv(timeout=0.002) is None  # the network's frames only
+        assert drivers.frames.notified > 0
         codec = Codec.default()
         other.send(codec.encode("EStop", {"Active": 0, "Source": 0}))
         deadline = time.monotonic() + 2.0
@@ -85,7 +90,7 @@ def test_cia402_protocol_builds_two_drives_and_keeps_other_frames_readable():
         deadline = time.monotonic() + 2.0
         status = None
         while time.monotonic() < deadline and status is None:
-            time.sleep(0.005)
+            drivers.frames.recv(timeout=0.005)
             status = left.status(time.monotonic())
         assert status is not None and status.state is DriverState.ENABLED
     finally:

@@ -33,7 +33,7 @@ from firmware_py.trajectory import Trajectory, make_trajectory
 from hal.clock import Clock
 from hal.codec import Codec
 from hal.drivers.factory import make_drivers
-from hal.frame_port import FramePort, MessagePort
+from hal.frame_port import FramePort, bus_port
 from hal.packed import PackedCodec
 from hal.timestamps import KernelTimestamps
 from ssmp_config.schema import RuntimeSection
@@ -126,7 +126,7 @@ def build_firmware(
         if port is None:
             if bus is None:
                 raise ValueError("build_firmware: needs a bus, a port or an io")
-            port = MessagePort(bus)
+            port = bus_port(bus)
         codec = codec if codec is not None else Codec.default()
         packed = PackedCodec(codec.catalog, max_lost_frames=codec.max_lost_frames)
         io = firmware_io(settings, port, packed, timestamps, clock)

@@ -1,4 +1,5 @@
-"""Feeding a ``canopen.Network`` from the runtime's own thread: single-threaded lockstep.
+"""Feeding a ``canopen.Network`` from the runtime's own thread: in lockstep, and on a real bus
+once the drives are started.
 
 canopen normally reads the bus on a ``can.Notifier`` thread. A lockstep bus
 (:mod:`hal.lockstep_bus`) never blocks and has no second thread to answer on: a frame that is
@@ -13,19 +14,34 @@ thread scheduling. :class:`SynchronousFeed` replaces the notifier there. It is b
 * the runtime's frame source (``recv``, :class:`hal.drivers.factory.FrameSource`): a read drains
   the bus the same way and returns the frames that are not the network's, in arrival order.
 
+On a real bus canopen's notifier thread reads the bus during the SDO start-up (an SDO round
+trip blocks its caller until the answer is read on another thread); then
+:func:`take_over_feed` stops it and a :class:`RuntimeThreadFeed` feeds the network from the
+runtime's own thread in the same way, through the runtime's frame port.
+
 Which frames are the network's is ``consumed_ids`` (the CANopen ids the host receives: TPDOs,
-SDO answers, heartbeats, EMCY). Frames keep their bus stamps; nothing here reads a clock.
+SDO answers, heartbeats, EMCY). Frames keep their bus stamps; the lockstep feed reads no clock,
+the runtime feed a monotonic one once per wait that the network's frames interrupt.
 """
 
 from __future__ import annotations
 
+import contextlib
+import time
 from collections import deque
-from collections.abc import Collection
+from collections.abc import Callable, Collection, Iterable
 from typing import Any
 
 import can
 
 from hal.bus import recv_queued
+from hal.frame_port import FramePort, frame_of
+from hal.packed import Frame
+
+NOTIFIER_CYCLE_S = 0.05
+"""s; the longest read of canopen's notifier thread during start-up (canopen's default 1 s), so
+that :func:`take_over_feed` stops it within this time."""
+NOTIFIER_STOP_TIMEOUT_S = 1.0  # s; the longest wait for that thread to end
 
 
 class SynchronousFeed:
@@ -89,3 +105,95 @@ class SynchronousFeed:
             else:
                 self._pending.append(msg)
         return count
+
+
+class RuntimeThreadFeed:
+    """The runtime's frame port on a real bus once the drives are started: it reads ``port`` on
+    the runtime's own thread, hands each of the network's frames (``consumed_ids``) to
+    ``network.notify`` on the way and returns the rest (module doc of :func:`take_over_feed`).
+
+    ``backlog``: frames (with their stamps, wall-clock s) read before the take-over, returned
+    first. ``clock``: a monotonic clock (s), read once per wait, so that a wait interrupted by
+    the network's frames still ends ``timeout`` s after it began.
+    """
+
+    def __init__(
+        self,
+        port: FramePort,
+        network: Any,
+        consumed_ids: Collection[int],
+        backlog: Iterable[tuple[Frame, float]] = (),
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.bus: can.BusABC | None = port.bus
+        self.timestamp = 0.0
+        self._port = port
+        self._notify = network.notify
+        self._consumed = frozenset(consumed_ids)
+        self._pending: deque[tuple[Frame, float]] = deque(backlog)
+        self._clock = clock
+        self.notified = 0  # frames handed to the network (diagnostics, tests)
+
+    def recv(self, timeout: float) -> Frame | None:
+        """The next frame that is not the network's, waiting at most ``timeout`` s."""
+        if self._pending:
+            frame, self.timestamp = self._pending.popleft()
+            return frame
+        port, consumed = self._port, self._consumed
+        deadline = None
+        wait = timeout
+        while True:
+            frame = port.recv(wait)
+            if frame is None:
+                return None
+            if frame[0] not in consumed:  # flagged ids (extended, remote, error) never are
+                self.timestamp = port.timestamp
+                return frame
+            self.notified += 1
+            self._notify(frame[0], frame[1], port.timestamp)
+            if wait > 0.0:  # the rest of the wait, from when it began
+                if deadline is None:
+                    deadline = self._clock() + wait  # (the first frame came just now)
+                wait = max(0.0, deadline - self._clock())
+
+    def take(self, limit: int, timeout: float) -> list[Frame]:
+        """The next frame as a list of one (empty: none within ``timeout`` s)."""
+        del limit
+        frame = self.recv(timeout)
+        return [] if frame is None else [frame]
+
+    def unread(self, frames: list[Frame]) -> None:
+        """Put ``frames`` back (stamped as the latest) in front, in their order."""
+        stamp = self.timestamp
+        self._pending.extendleft((frame, stamp) for frame in reversed(frames))
+
+    def send(self, frame: Frame) -> None:
+        self._port.send(frame)
+
+
+def take_over_feed(
+    network: Any, reader: can.BufferedReader, port: FramePort, consumed_ids: Collection[int]
+) -> RuntimeThreadFeed:
+    """Stop canopen's notifier thread on ``network`` (started by ``network.connect()`` for the
+    SDO start-up, whose blocking round trips need a reader on another thread) and feed the
+    network from the runtime's thread from now on, through a :class:`RuntimeThreadFeed` on
+    ``port``. Frames the notifier had buffered in ``reader`` for the runtime come first.
+
+    Why: after start-up the adapters never wait on the bus (no SDO), and a notifier costs every
+    frame a thread hand-over (a queue put, a wake-up, the GIL) and python-can's ``recv``
+    (a clock read and a ``select`` besides the read): on a VM or in a user-mode Linux guest,
+    milliseconds per tick.
+    """
+    notifier = network.notifier
+    if notifier is not None:
+        notifier.stop(NOTIFIER_STOP_TIMEOUT_S)
+        network.notifier = None
+    with contextlib.suppress(ValueError):
+        network.listeners.remove(reader)
+    consumed = frozenset(consumed_ids)
+    backlog: list[tuple[Frame, float]] = []
+    while (msg := reader.get_message(0.0)) is not None:
+        frame = frame_of(msg)
+        if frame[0] not in consumed:  # the network had the others already
+            backlog.append((frame, msg.timestamp))
+    return RuntimeThreadFeed(port, network, consumed, backlog)

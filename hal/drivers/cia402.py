@@ -26,9 +26,11 @@ Time: methods take ``now`` (host seconds, the runtime's clock). The adapter neve
 clock; a TPDO or heartbeat counts as received at the ``now`` of the first call that sees it,
 so freshness is exact to one call period (call ``status``/``is_fresh`` every cycle).
 
-Threads: in real time canopen's notifier thread feeds the network (one writer of the received
-samples); on a lockstep bus :class:`hal.drivers.canopen_feed.SynchronousFeed` feeds it from the
-runtime's own thread (:func:`build_drivers` picks).
+Threads: on a real bus canopen's notifier thread feeds the network during the SDO start-up
+only; then :func:`hal.drivers.canopen_feed.take_over_feed` stops it and the runtime's own
+thread feeds it as it reads the bus (one reader, no thread hand-over per frame); on a lockstep
+bus :class:`hal.drivers.canopen_feed.SynchronousFeed` feeds it from the runtime's thread from
+the start (:func:`build_drivers` picks).
 
 Units: torque in N·m at the wheel shaft (``gear_ratio`` = wheel torque / motor torque);
 on the bus ‰ of the motor rated torque.
@@ -55,9 +57,9 @@ from hal.drivers.base import (
     DriverStatus,
     MotorDriver,
 )
-from hal.drivers.canopen_feed import SynchronousFeed
+from hal.drivers.canopen_feed import NOTIFIER_CYCLE_S, SynchronousFeed, take_over_feed
 from hal.drivers.cia402_od import Cia402State, Controlword
-from hal.drivers.factory import BufferedSource, DriverSet
+from hal.drivers.factory import DriverSet
 from hal.frame_port import FramePort, MessagePort
 from hal.lockstep_bus import LockstepBus
 from ssmp_config.schema import DriversSection
@@ -664,8 +666,9 @@ def build_drivers(
     over the python-can bus under ``port`` (DriverError if it has none). On a lockstep bus
     (single-threaded, never blocks) the network is fed from the runtime's thread by a
     :class:`SynchronousFeed`, which is also the runtime's frame source;
-    on any other bus canopen's notifier becomes the bus's only reader and the runtime reads the
-    rest of the traffic from a buffered listener on it. ``codec`` and ``command_timeout_s`` are
+    on any other bus canopen's notifier thread reads the bus during the SDO start-up, then the
+    runtime's thread takes over through ``port``
+    (:func:`~hal.drivers.canopen_feed.take_over_feed`). ``codec`` and ``command_timeout_s`` are
     the native protocol's (CiA 402 drives supervise their RPDO by their own timer)."""
     bus = port.bus
     if bus is None:
@@ -673,17 +676,18 @@ def build_drivers(
     node_ids = (section.left_node_id, section.right_node_id)
     consumed = consumed_cob_ids(node_ids)
     network = canopen.Network()
-    frames: FramePort
+    frames: FramePort = port
+    reader: can.BufferedReader | None = None
     if isinstance(bus, LockstepBus):
         feed = SynchronousFeed(bus, consumed)
         feed.attach(network)
         frames = MessagePort(bus, feed)
     else:
         network.bus = bus
+        network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S  # so that take_over_feed stops it at once
         reader = can.BufferedReader()
         network.listeners.append(reader)
-        network.connect()
-        frames = MessagePort(bus, BufferedSource(reader))
+        network.connect()  # canopen's notifier thread reads the bus for the SDO start-up
     try:
         drivers: dict[DriverSide, MotorDriver] = {
             side: Cia402Driver(
@@ -698,6 +702,8 @@ def build_drivers(
             )
             for side, node_id in zip((DriverSide.LEFT, DriverSide.RIGHT), node_ids, strict=True)
         }
+        if reader is not None:  # started: the runtime's thread reads the bus from now on
+            frames = take_over_feed(network, reader, port, consumed)
     except Exception:
         network.disconnect()
         raise

@@ -22,24 +22,12 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any
 
-import can
-
 from hal.drivers.base import DriverSide, MotorDriver
 from hal.frame_port import FramePort
 from hal.packed import PackedCodec
 from ssmp_config.schema import DriversSection
 
 ENTRY_POINT_GROUP = "ssmp.drivers"
-
-
-class BufferedSource:
-    """A ``can.BufferedReader`` with the bus's ``recv`` signature."""
-
-    def __init__(self, reader: can.BufferedReader) -> None:
-        self._reader = reader
-
-    def recv(self, timeout: float) -> can.Message | None:
-        return self._reader.get_message(timeout=timeout)
 
 
 @dataclass
