@@ -429,6 +429,19 @@ def cycle_period_range_s() -> tuple[float, float]:
     return float(spec.minimum) * 1e-6, float(spec.maximum) * 1e-6
 
 
+def command_timeout_range_s() -> tuple[float, float]:
+    """The drive command timeouts (s) TorqueCommandL/R.CommandTimeout can carry (1 ms steps
+    from 1 ms; 0 on the bus means the drive's own), from the DBC's signal range."""
+    from hal.codec import Codec  # the DBC parse is cached per process
+
+    codec = Codec.default()
+    longest = min(
+        float(codec.signal(frame, "CommandTimeout").maximum)
+        for frame in ("TorqueCommandL", "TorqueCommandR")
+    )
+    return 1e-3, longest * 1e-3
+
+
 def _check_timing(cfg: dict[str, Any], source: str) -> None:
     """Cross-field rules on the control period 1/controller.rate_hz; each error names the rate
     first and lists the other key in ``keys``."""
@@ -442,6 +455,14 @@ def _check_timing(cfg: dict[str, Any], source: str) -> None:
             f"the {shortest * 1e6:.0f}..{longest * 1e6:.0f} µs Sync.CyclePeriod of the DBC "
             f"carries (rates {1.0 / longest:.4g}..{1.0 / shortest:.4g} Hz)",
             keys=(rate_key,),
+        )
+    command_timeout = cfg["drivers"]["command_timeout_s"]
+    low, high = command_timeout_range_s()
+    if cfg["drivers"]["protocol"] == "native" and not low <= round(command_timeout, 3) <= high:
+        raise ConfigError(
+            f"{source}: drivers.command_timeout_s: {command_timeout!r} s is outside the "
+            f"{low:g}..{high:g} s the DBC's TorqueCommand CommandTimeout carries (1 ms steps)",
+            keys=("drivers.command_timeout_s",),
         )
     for section, name, meaning in PER_PERIOD_WINDOWS:
         window = cfg[section][name]

@@ -80,6 +80,11 @@ CASES: dict[str, Case] = {
         "controller.rate_hz",
         setup=_write("rate.yaml", "controller:\n  rate_hz: 1e9\n"),
     ),
+    "drive command timeout beyond the DBC's CommandTimeout": Case(
+        ("check-config", "{dir}/timeout.yaml"),
+        "drivers.command_timeout_s",
+        setup=_write("timeout.yaml", "drivers:\n  command_timeout_s: 0.3\n"),
+    ),
     "unknown bus interface": Case(("sim", "--bus", "nosuch:x"), "nosuch"),
     "report in an unwritable place": Case(("sim", "--report", "/proc/x.json"), "--report"),
     "report is a directory": Case(("sim", "--report", "{dir}"), "--report"),

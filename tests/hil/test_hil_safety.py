@@ -6,7 +6,8 @@ log and on candump's record of the bus.
   zero torque from the daemon, and the drive applies 0 N·m once the second sender stops;
 - the E-stop node heard, then silent → the daemon leaves RUNNING within the DBC's 0.3 s (plus
   the guest's slack) with zero torque;
-- the daemon stopped for 0.3 s (SIGSTOP) → FAULT ``loop_stall``; the explicit reset (SIGUSR1)
+- the daemon stopped (SIGSTOP) for twice the longer of ``safety.loop_stall_s`` and the drives'
+  command timeout → FAULT ``loop_stall``; the explicit reset (SIGUSR1)
   sends FaultReset, the drives clear their command-timeout fault and the daemon is RUNNING again,
   its torque ramping from zero once RUNNING again;
 - a frame flood while running (cangen, random payloads at the field report's ~6 700 frames/s):
@@ -54,7 +55,7 @@ pytestmark = pytest.mark.vcan
 
 SETTLE_S = 2.0  # of RUNNING before a fault is brought
 QUICK_SETTLE_S = 0.5  # for the one-frame faults: less exposure to the guest's own stalls
-STALL_S = 0.3  # SIGSTOP length: 3 drive command timeouts of hil.yaml
+STALL_FACTOR = 2.0  # SIGSTOP length: this times the longer of loop_stall_s and the drives' timeout
 ESTOP_FRAMES = 5
 ESTOP_PERIOD_S = 0.1  # the DBC's EStop cycle
 ESTOP_WATCH_S = 2.0  # keep running after leaving RUNNING (> the 1.5 s check window)
@@ -155,13 +156,15 @@ def test_a_silent_estop_node_stops_the_daemon(hil: HilRig) -> None:
 def test_a_stalled_daemon_faults_and_the_reset_clears_the_drives(hil: HilRig) -> None:
     config = hil.write_config("stall")
     cfg = load_config(config)
+    # long enough for LoopStall and for the drives' own command timeout (they fault on it)
+    stall_s = STALL_FACTOR * max(cfg["safety"]["loop_stall_s"], cfg["drivers"]["command_timeout_s"])
     dump = hil.start_candump()
     hil.start_plant(config)
     daemon = hil.start_daemon(config)
     running = daemon.wait_for_state("RUNNING", timeout_s=RUNNING_TIMEOUT_S)
     hil.run_for(SETTLE_S)
     os.kill(daemon.proc.pid, signal.SIGSTOP)
-    time.sleep(STALL_S)
+    time.sleep(stall_s)
     os.kill(daemon.proc.pid, signal.SIGCONT)
     fault = daemon.wait_for_state("FAULT", timeout_s=REACTION_TIMEOUT_S, after=running.index)
     assert fault.get("reason") == "loop_stall", fault.line
