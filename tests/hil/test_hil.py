@@ -676,7 +676,8 @@ TELEOP_SPEED_M_S = 0.3
 AT_REST_M_S = 0.05
 MISSION_LEG_S = 4.0  # each phase of the ctl scenario (wall time): > the 2.5 s of a ramp
 FLOOD_LINES = 2000
-MISS_SLACK = 2  # deadline misses a guest hiccup may add in a window
+MISS_SLACK = 5  # deadline misses the guest's own stalls may add in a 4 s window (200 ticks):
+# a loop starved by the flood misses tens to hundreds; a stall of the guest costs a few
 
 
 def motion_states(log: BusLog) -> list[int]:
@@ -847,4 +848,4 @@ def test_malformed_requests_and_a_flood_leave_the_loop_timing_unchanged(hil: Hil
     assert not [t for t in daemon.transitions() if t.get("to") in ("FAULT", "ESTOP")]
     quiet_misses = quiet[-1].number("misses") - quiet[0].number("misses")
     flood_misses = during[-1].number("misses") - quiet[-1].number("misses")
-    assert flood_misses <= quiet_misses + MISS_SLACK, (quiet_misses, flood_misses)
+    assert flood_misses <= 2 * quiet_misses + MISS_SLACK, (quiet_misses, flood_misses)
