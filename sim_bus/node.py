@@ -65,7 +65,13 @@ from hal.frame_port import FramePort
 from hal.packed import Frame, FrameEncoder, PackedCodec
 from hal.timestamps import KernelTimestamps
 from sim_bus.devices.emulated_drive import EmulatedDrive, status_encoder
-from sim_bus.devices.encoder_node import ENCODER_FIELDS, EncoderBoot, EncoderNode, boot_counters
+from sim_bus.devices.encoder_node import (
+    ENCODER_FIELDS,
+    EncoderBoot,
+    EncoderNode,
+    EncoderReading,
+    boot_counters,
+)
 from sim_bus.devices.localization import (
     POSE_FIELDS,
     POSE_FRAME,
@@ -245,7 +251,9 @@ class SimulatorNode:
         command_s = settings.driver.command_timeout_s
         limits = DriveLimits(torque_limit_nm, command_s, heartbeat_s, estop_s)
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
-        self._drive_outputs = tuple((d, status_encoder(codec, d)) for d in self.drivers)
+        self._drive_outputs = tuple(
+            (d, status_encoder(codec, d), d.name, d.sends_raw_frames) for d in self.drivers
+        )
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}
         for d in self.drivers:
@@ -533,19 +541,29 @@ class SimulatorNode:
         self._truth_ahead = None
         self._truth = truth
         now_s = self._time_s
-        cyclic = []
-        for output, angle in zip(self._encoder_outputs, truth.wheel_angle, strict=True):
-            due = output[0].advance(now_s, angle)
-            if due:
-                cyclic.append((output, due))
+        e1, e2, e3, e4 = self.encoders
+        a1, a2, a3, a4 = truth.wheel_angle
+        cyclic: tuple[Sequence[EncoderReading], ...] = ()  # the cyclic samples due, per node
+        if self._sample_on_sync:  # nothing is due here: the Sync's answers carry the samples
+            e1.advance(now_s, a1)
+            e2.advance(now_s, a2)
+            e3.advance(now_s, a3)
+            e4.advance(now_s, a4)
+        else:
+            cyclic = (
+                e1.advance(now_s, a1),
+                e2.advance(now_s, a2),
+                e3.advance(now_s, a3),
+                e4.advance(now_s, a4),
+            )
         injector = self.injector
         sim_us = round(now_s * 1e6)
         events = injector.on_sync(sim_us)
         now_us = self._device_now_us() if self._realtime else sim_us
-        left, right = drivers = self.drivers
-        for driver in drivers:
+        left, right = self.drivers
+        for driver, _, _, sends_raw in self._drive_outputs:
             driver.update(now_us)
-            if driver.sends_raw_frames:
+            if sends_raw:
                 self._flush(driver)
         for event in events:
             faulted = self._driver_by_name[event.node]
@@ -568,7 +586,7 @@ class SimulatorNode:
                     self._send(released)
             for babble in injector.babble():
                 self._send(babble)
-        for (_, encode, name), readings in cyclic:
+        for (_, encode, name), readings in zip(self._encoder_outputs, cyclic, strict=False):
             for reading in readings:
                 self._emit(encode, reading, name)
 
@@ -603,18 +621,17 @@ class SimulatorNode:
             pose, twist = self.localization.sample(truth)
             emit(self._pose_encoder, pose, name)
             emit(self._twist_encoder, twist, name)
-        for driver, encode in self._drive_outputs:
-            name = driver.name
+        for driver, encode, name, sends_raw in self._drive_outputs:
             if not deaf or name not in deaf or injector.hears(name, msg):
                 driver.on_sync(now_us)
-                if driver.sends_raw_frames:
+                if sends_raw:
                     self._flush(driver)
                 if encode is not None:
                     emit(encode, driver.status_values(), name)
 
     # ------------------------------------------------------------------ send
     def _send_statuses(self) -> None:
-        for driver, encode in self._drive_outputs:
+        for driver, encode, _, _ in self._drive_outputs:
             if encode is not None:
                 self._emit(encode, driver.status_values(), driver.name)
 
@@ -627,7 +644,8 @@ class SimulatorNode:
 
     def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
         """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
-        ``sender``; an encode error is counted, not raised."""
+        ``sender`` (straight to the port when no fault can act on it now: what
+        :meth:`FaultInjector.outgoing` would return); an encode error is counted, not raised."""
         try:
             frame = encode(*values)
         except EncodeError as exc:
@@ -638,8 +656,14 @@ class SimulatorNode:
         if touched and (frame[0] in touched or sender in touched):
             for out in self.injector.outgoing(frame, sender):
                 self._send(out)
-        else:  # no fault can act on it now: what outgoing() would return
-            self._send(frame)
+            return
+        try:
+            self._port_send(frame)
+        except BusError as exc:
+            self.send_errors += 1
+            self.last_error = str(exc)
+            return
+        self._sent_by_id[frame[0]] += 1
 
     def _send(self, frame: Frame) -> None:
         try:
