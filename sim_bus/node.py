@@ -64,21 +64,9 @@ from hal.errors import BusError, EncodeError
 from hal.frame_port import FramePort
 from hal.packed import Frame, FrameEncoder, PackedCodec
 from hal.timestamps import KernelTimestamps
-from sim_bus.devices.emulated_drive import EmulatedDrive, status_encoder
-from sim_bus.devices.encoder_node import (
-    ENCODER_FIELDS,
-    EncoderBoot,
-    EncoderNode,
-    EncoderReading,
-    boot_counters,
-)
-from sim_bus.devices.localization import (
-    POSE_FIELDS,
-    POSE_FRAME,
-    TWIST_FIELDS,
-    TWIST_FRAME,
-    LocalizationNode,
-)
+from sim_bus.devices.emulated_drive import EmulatedDrive
+from sim_bus.devices.encoder_node import ENCODER_FIELDS, EncoderBoot, EncoderNode, boot_counters
+from sim_bus.devices.localization import POSE_FRAME, TWIST_FRAME, LocalizationNode
 from sim_bus.devices.motor_driver import (
     DEFAULT_ESTOP_TIMEOUT_S,
     DEFAULT_HEARTBEAT_TIMEOUT_S,
@@ -87,6 +75,7 @@ from sim_bus.devices.motor_driver import (
 from sim_bus.faults import FaultInjector
 from sim_bus.plant.ideal import PlantTruth
 from sim_bus.settings import SimSettings, SimSettingsError
+from sim_bus.sync_answers import DriveAnswer, SampledFrame, build_sync_answers
 from sim_bus.truth_log import TruthLog
 from ssmp_config.schema import DriversSection
 
@@ -243,17 +232,15 @@ class SimulatorNode:
             for wheel, boot in zip((1, 2, 3, 4), boots, strict=True)
         )
         self._encoder_outputs = tuple(
-            (encoder, codec.ordered_encoder(encoder.frame_name, ENCODER_FIELDS), encoder.name)
-            for encoder in self.encoders
+            SampledFrame.of(codec, e.frame_name, ENCODER_FIELDS, e.sample, e.name)
+            for e in self.encoders
         )
         heartbeat_s = _timeout_from_dbc(codec, HEARTBEAT_FRAME, DEFAULT_HEARTBEAT_TIMEOUT_S)
         estop_s = _timeout_from_dbc(codec, ESTOP_FRAME, DEFAULT_ESTOP_TIMEOUT_S)
         command_s = settings.driver.command_timeout_s
         limits = DriveLimits(torque_limit_nm, command_s, heartbeat_s, estop_s)
         self.drivers = DriverPair(drive("L", limits, section), drive("R", limits, section))
-        self._drive_outputs = tuple(
-            (d, status_encoder(codec, d), d.name, d.sends_raw_frames) for d in self.drivers
-        )
+        self._drive_outputs = tuple(DriveAnswer.of(codec, d) for d in self.drivers)
         self._driver_by_name = {d.name: d for d in self.drivers}
         by_frame_id: dict[int, list[EmulatedDrive]] = {}
         for d in self.drivers:
@@ -268,8 +255,6 @@ class SimulatorNode:
         self.localization = LocalizationNode(
             settings.localization, np.random.default_rng([seed, LOCALIZATION_STREAM]), ranges
         )
-        self._pose_encoder = codec.ordered_encoder(POSE_FRAME, POSE_FIELDS)
-        self._twist_encoder = codec.ordered_encoder(TWIST_FRAME, TWIST_FIELDS)
         self.injector = FaultInjector(codec.catalog, settings.faults, seed=seed)
         self.truth_log = TruthLog(wheel_radius_m)
         if settings.truth_log is None:  # nobody will read it: keep memory bounded
@@ -295,6 +280,19 @@ class SimulatorNode:
         self._stamps = KernelTimestamps(clock.now, wall=stamp_clock)
         self._commanded: set[str] = set()  # drives with a command since the latest Sync
         self._truth_ahead: PlantTruth | None = None  # truth after the early step, if current
+        self._answer_sync = build_sync_answers(  # module doc, step 2
+            codec=codec,
+            encoders=self._encoder_outputs if self._sample_on_sync else (),
+            localization=self.localization,
+            drives=self._drive_outputs,
+            injector=self.injector,
+            port_send=self._port_send,
+            sent=self._sent_by_id,
+            send_one=self._send,
+            flush=self._flush,
+            encode_failed=self._encode_failed,
+            send_failed=self._send_failed,
+        )
         for driver in self.drivers:  # what the drives sent at power-on (CiA 402 boot-up)
             self._flush(driver)
 
@@ -490,8 +488,8 @@ class SimulatorNode:
         values = self._codec.decode(frame_id, frame[1])
         if values is None:
             return
-        if frame_id == self._sync_id:
-            self._on_delivered_sync(frame, now_us)
+        if frame_id == self._sync_id:  # module doc, step 2
+            self._answer_sync(frame, now_us, self._truth)
         elif frame_id == self._estop_id:
             for drive in self.drivers:
                 if drive.name not in deaf or injector.hears(drive.name, frame):
@@ -543,7 +541,7 @@ class SimulatorNode:
         now_s = self._time_s
         e1, e2, e3, e4 = self.encoders
         a1, a2, a3, a4 = truth.wheel_angle
-        cyclic: tuple[Sequence[EncoderReading], ...] = ()  # the cyclic samples due, per node
+        cyclic: tuple[Sequence[Sequence[int]], ...] = ()  # the cyclic samples due, per node
         if self._sample_on_sync:  # nothing is due here: the Sync's answers carry the samples
             e1.advance(now_s, a1)
             e2.advance(now_s, a2)
@@ -561,10 +559,10 @@ class SimulatorNode:
         events = injector.on_sync(sim_us)
         now_us = self._device_now_us() if self._realtime else sim_us
         left, right = self.drivers
-        for driver, _, _, sends_raw in self._drive_outputs:
-            driver.update(now_us)
-            if sends_raw:
-                self._flush(driver)
+        for answer in self._drive_outputs:
+            answer.drive.update(now_us)
+            if answer.sends_raw:
+                self._flush(answer.drive)
         for event in events:
             faulted = self._driver_by_name[event.node]
             faulted.inject_fault(event.fault, event.duration_s)
@@ -586,9 +584,9 @@ class SimulatorNode:
                     self._send(released)
             for babble in injector.babble():
                 self._send(babble)
-        for (_, encode, name), readings in zip(self._encoder_outputs, cyclic, strict=False):
+        for output, readings in zip(self._encoder_outputs, cyclic, strict=False):
             for reading in readings:
-                self._emit(encode, reading, name)
+                self._emit(output.encode, reading, output.sender)
 
     def _advance(self, step_s: float) -> None:
         """Real time: step the plant ``step_s`` s with the torques the drives apply now."""
@@ -605,35 +603,11 @@ class SimulatorNode:
         self._advance(ahead)
         self._truth_ahead = self._plant.truth()
 
-    def _on_delivered_sync(self, msg: Frame, now_us: int) -> None:
-        """The devices that hear this Sync sample and answer at ``now_us`` (module doc, step
-        2)."""
-        injector = self.injector
-        deaf = injector.deaf  # empty but in a bus-off window: then each device asks hears()
-        emit = self._emit
-        if self._sample_on_sync:
-            for encoder, encode, name in self._encoder_outputs:
-                if not deaf or name not in deaf or injector.hears(name, msg):
-                    emit(encode, encoder.sample(), name)
-        truth = self._truth
-        name = self.localization.name
-        if truth is not None and (not deaf or name not in deaf or injector.hears(name, msg)):
-            pose, twist = self.localization.sample(truth)
-            emit(self._pose_encoder, pose, name)
-            emit(self._twist_encoder, twist, name)
-        for driver, encode, name, sends_raw in self._drive_outputs:
-            if not deaf or name not in deaf or injector.hears(name, msg):
-                driver.on_sync(now_us)
-                if sends_raw:
-                    self._flush(driver)
-                if encode is not None:
-                    emit(encode, driver.status_values(), name)
-
     # ------------------------------------------------------------------ send
     def _send_statuses(self) -> None:
-        for driver, encode, _, _ in self._drive_outputs:
-            if encode is not None:
-                self._emit(encode, driver.status_values(), driver.name)
+        for answer in self._drive_outputs:
+            if answer.status is not None:
+                self._emit(answer.status.encode, answer.status.sample(), answer.sender)
 
     def _flush(self, driver: EmulatedDrive) -> None:
         """Send the raw frames ``driver`` produced (CiA 402: SDO answers, TPDOs, heartbeats,
@@ -644,32 +618,31 @@ class SimulatorNode:
 
     def _emit(self, encode: FrameEncoder, values: Sequence[int | float], sender: str) -> None:
         """Encode a device's payload ``values`` (its frame's positional encoder) and send it as
-        ``sender`` (straight to the port when no fault can act on it now: what
-        :meth:`FaultInjector.outgoing` would return); an encode error is counted, not raised."""
+        ``sender``; an encode error is counted, not raised."""
         try:
             frame = encode(*values)
         except EncodeError as exc:
-            self.encode_errors += 1
-            self.last_error = str(exc)
+            self._encode_failed(exc)
             return
         touched = self.injector.touched_tx
         if touched and (frame[0] in touched or sender in touched):
             for out in self.injector.outgoing(frame, sender):
                 self._send(out)
-            return
-        try:
-            self._port_send(frame)
-        except BusError as exc:
-            self.send_errors += 1
-            self.last_error = str(exc)
-            return
-        self._sent_by_id[frame[0]] += 1
+        else:  # no fault can act on it now: what outgoing() would return
+            self._send(frame)
 
     def _send(self, frame: Frame) -> None:
         try:
             self._port_send(frame)
         except BusError as exc:
-            self.send_errors += 1
-            self.last_error = str(exc)
+            self._send_failed(exc)
             return
         self._sent_by_id[frame[0]] += 1
+
+    def _encode_failed(self, exc: EncodeError) -> None:
+        self.encode_errors += 1
+        self.last_error = str(exc)
+
+    def _send_failed(self, exc: BusError) -> None:
+        self.send_errors += 1
+        self.last_error = str(exc)

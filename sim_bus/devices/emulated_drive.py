@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Protocol
 
-from hal.packed import Frame, FrameEncoder, PackedCodec
+from hal.packed import Frame, PackedCodec
 
 STATE_DISABLED = 0
 STATE_ENABLED = 1
@@ -110,10 +110,3 @@ class EmulatedDrive(Protocol):
     def take_outgoing(self) -> Sequence[Frame]:
         """The raw frames it produced since the last call, oldest first."""
         ...
-
-
-def status_encoder(codec: PackedCodec, drive: EmulatedDrive) -> FrameEncoder | None:
-    """The encoder of ``drive``'s status frame taking its :meth:`~EmulatedDrive.status_values`
-    (None: it has no status frame)."""
-    frame = drive.status_frame
-    return None if frame is None else codec.ordered_encoder(frame, drive.status_fields)
