@@ -118,13 +118,15 @@ def build_sync_answers(
     encode_failed: Callable[[EncodeError], None],
     send_failed: Callable[[BusError], None],
 ) -> SyncAnswers:
-    """The answer function of one node (module doc). ``encoders``: the nodes that sample on the
-    Sync, in order; ``localization.sample(truth)`` gives the LocalizationPose and
-    LocalizationTwist values (``codec`` encodes them, sent as ``localization.name``), sent
-    only while the answer's truth is not None;
-    ``drives`` in order. ``sent`` counts frames by id; ``send_one`` sends one frame the
-    injector handed back (counting it); ``flush(drive)`` sends a drive's raw frames;
-    ``encode_failed`` / ``send_failed`` count an error."""
+    """The answer function of one node (module doc).
+
+    ``encoders``: the nodes that sample on the Sync, in order (none in cyclic mode);
+    ``localization.sample(truth)`` gives the LocalizationPose and LocalizationTwist values,
+    encoded by ``codec`` and sent as ``localization.name`` while the answer's truth is not None;
+    ``drives`` in order. ``injector`` is the node's fault injector (``deaf``, ``touched_tx``,
+    ``hears``, ``outgoing``); ``port_send`` the port's send; ``sent`` counts frames by id;
+    ``send_one`` sends (and counts) one frame the injector handed back; ``flush(drive)`` sends a
+    drive's raw frames; ``encode_failed`` / ``send_failed`` count an error."""
     namespace: dict[str, Any] = {
         "injector": injector,
         "hears": injector.hears,
