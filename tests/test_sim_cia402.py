@@ -204,9 +204,11 @@ def test_a_sim_faults_driver_fault_latches_the_cia402_drive_and_is_in_the_truth_
 
 def test_the_drives_heartbeats_run_on_the_simulated_clock() -> None:
     frames: list[tuple[int, int]] = []
-    outcome = run_simulation(config("cia402", duration_s=2.0), node_hook=recording(frames))
+    cfg = config("cia402", duration_s=2.0)
+    outcome = run_simulation(cfg, node_hook=recording(frames))
     assert outcome.node is not None
-    period_s = 0.15 / 3  # drivers.heartbeat_timeout_s / 3, written to 0x1017 at start-up
+    # drivers.heartbeat_timeout_s / 3, written to 0x1017 at start-up (whole ms)
+    period_s = int(cfg["drivers"]["heartbeat_timeout_s"] * 1e3 / 3.0) * 1e-3
     simulated_s = outcome.node.time
     for node_id in NODE_IDS:
         sent = outcome.node.sent[f"0x{0x700 + node_id:03X}"]
