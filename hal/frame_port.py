@@ -24,6 +24,7 @@ from typing import Protocol
 import can
 
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, MAX_SEND_TIMEOUT_S, recv_queued, send
+from hal.frame_reads import OneFrameAtATime
 from hal.lockstep_bus import FrameEndpoint
 from hal.packed import ERROR_FLAG, EXTENDED_FLAG, ID_MASK, REMOTE_FLAG, Frame, to_message
 from hal.socketcan_port import SocketcanPort, socketcan_port
@@ -88,7 +89,7 @@ def frame_of(msg: can.Message) -> Frame:
     return frame_id, bytes(msg.data)
 
 
-class MessagePort:
+class MessagePort(OneFrameAtATime):
     """The real-bus edge: frames from ``source`` (default the bus itself, read past the frames
     its filters drop: :func:`hal.bus.recv_queued`), sent on ``bus`` with a bounded wait of
     ``send_timeout_s`` s and python-can's errors mapped (:func:`hal.bus.send`)."""
@@ -113,27 +114,13 @@ class MessagePort:
 
     def recv(self, timeout: float) -> Frame | None:
         if self._unread:
-            frame, self.timestamp = self._unread.pop()
-            return frame
+            return self._pop_unread()
         source = self._source
         msg = recv_queued(self._bus, timeout) if source is None else source.recv(timeout)
         if msg is None:
             return None
         self.timestamp = msg.timestamp
         return frame_of(msg)
-
-    def take(self, limit: int, timeout: float) -> list[Frame]:
-        """The next frame as a list of one (empty: none within ``timeout`` s): a real bus's
-        frames are read one at a time, so ``timestamp`` is always that frame's own stamp."""
-        del limit
-        frame = self.recv(timeout)
-        return [] if frame is None else [frame]
-
-    def unread(self, frames: list[Frame]) -> None:
-        """Put ``frames`` back (stamped as the latest), for the next :meth:`recv` or
-        :meth:`take` to return first."""
-        stamp = self.timestamp
-        self._unread.extend((frame, stamp) for frame in reversed(frames))
 
     def send(self, frame: Frame) -> None:
         send(self._bus, to_message(frame), self._send_timeout_s)

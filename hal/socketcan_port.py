@@ -36,6 +36,7 @@ import time
 import can
 
 from hal.bus import DEFAULT_SEND_TIMEOUT_S, MAX_SEND_TIMEOUT_S, send_failure
+from hal.frame_reads import OneFrameAtATime
 from hal.packed import REMOTE_FLAG, Frame
 
 __all__ = ["CAN_MTU", "SocketcanPort", "socketcan_port"]
@@ -50,7 +51,7 @@ _DONTWAIT = socket.MSG_DONTWAIT
 _SOL_SOCKET = socket.SOL_SOCKET
 
 
-class SocketcanPort:
+class SocketcanPort(OneFrameAtATime):
     """A :class:`hal.frame_port.FramePort` on a SocketCAN raw socket (module doc).
 
     ``sock``: a bound ``CAN_RAW`` socket with ``SO_TIMESTAMPNS`` on (python-can's bus sets it
@@ -104,8 +105,7 @@ class SocketcanPort:
     def recv(self, timeout: float) -> Frame | None:
         """The next frame, waiting at most ``timeout`` s for one; None if none came."""
         if self._unread:
-            frame, self.timestamp = self._unread.pop()
-            return frame
+            return self._pop_unread()
         frame = self._read()
         if frame is not None or not timeout > 0.0:
             return frame
@@ -116,19 +116,6 @@ class SocketcanPort:
             text = getattr(exc, "strerror", None) or str(exc)
             raise can.CanOperationError(f"Failed to receive: {text}", code) from exc
         return self._read() if ready else None
-
-    def take(self, limit: int, timeout: float) -> list[Frame]:
-        """The next frame as a list of one (empty: none within ``timeout`` s), so that
-        :attr:`timestamp` is always that frame's own kernel stamp."""
-        del limit
-        frame = self.recv(timeout)
-        return [] if frame is None else [frame]
-
-    def unread(self, frames: list[Frame]) -> None:
-        """Put ``frames`` back (stamped as the latest), for the next :meth:`recv` or
-        :meth:`take` to return first."""
-        stamp = self.timestamp
-        self._unread.extend((frame, stamp) for frame in reversed(frames))
 
     # -- send -------------------------------------------------------------------------------
     def send(self, frame: Frame) -> None:

@@ -36,6 +36,7 @@ import can
 
 from hal.bus import recv_queued
 from hal.frame_port import FramePort, frame_of
+from hal.frame_reads import OneFrameAtATime
 from hal.packed import Frame
 
 NOTIFIER_CYCLE_S = 0.05
@@ -107,7 +108,7 @@ class SynchronousFeed:
         return count
 
 
-class RuntimeThreadFeed:
+class RuntimeThreadFeed(OneFrameAtATime):
     """The runtime's frame port on a real bus once the drives are started: it reads ``port`` on
     the runtime's own thread, hands each of the network's frames (``consumed_ids``) to
     ``network.notify`` on the way and returns the rest (module doc of :func:`take_over_feed`).
@@ -130,15 +131,14 @@ class RuntimeThreadFeed:
         self._port = port
         self._notify = network.notify
         self._consumed = frozenset(consumed_ids)
-        self._pending: deque[tuple[Frame, float]] = deque(backlog)
+        self._unread = list(reversed(list(backlog)))  # the next frame last
         self._clock = clock
         self.notified = 0  # frames handed to the network (diagnostics, tests)
 
     def recv(self, timeout: float) -> Frame | None:
         """The next frame that is not the network's, waiting at most ``timeout`` s."""
-        if self._pending:
-            frame, self.timestamp = self._pending.popleft()
-            return frame
+        if self._unread:
+            return self._pop_unread()
         port, consumed = self._port, self._consumed
         deadline = None
         wait = timeout
@@ -155,17 +155,6 @@ class RuntimeThreadFeed:
                 if deadline is None:
                     deadline = self._clock() + wait  # (the first frame came just now)
                 wait = max(0.0, deadline - self._clock())
-
-    def take(self, limit: int, timeout: float) -> list[Frame]:
-        """The next frame as a list of one (empty: none within ``timeout`` s)."""
-        del limit
-        frame = self.recv(timeout)
-        return [] if frame is None else [frame]
-
-    def unread(self, frames: list[Frame]) -> None:
-        """Put ``frames`` back (stamped as the latest) in front, in their order."""
-        stamp = self.timestamp
-        self._pending.extendleft((frame, stamp) for frame in reversed(frames))
 
     def send(self, frame: Frame) -> None:
         self._port.send(frame)
