@@ -28,6 +28,17 @@ if TYPE_CHECKING:
 
 DEFAULT_SEND_TIMEOUT_S = 0.005  # s; a 1 Mbit/s bus moves ~37 frames in that time
 MAX_SEND_TIMEOUT_S = 1.0  # s; anything longer would stall a control loop
+
+
+def checked_send_timeout(send_timeout_s: float) -> float:
+    """``send_timeout_s`` (s) if it is in (0, :data:`MAX_SEND_TIMEOUT_S`]; else ValueError."""
+    if not 0.0 < send_timeout_s <= MAX_SEND_TIMEOUT_S:
+        raise ValueError(
+            f"send_timeout_s must be in (0, {MAX_SEND_TIMEOUT_S}] s, got {send_timeout_s!r}"
+        )
+    return send_timeout_s
+
+
 CAN_ERR_BUSOFF = 0x40  # SocketCAN error class bit (linux/can/error.h) in an error frame's id
 
 _REQUIRED_KEYS = ("interface", "channel")

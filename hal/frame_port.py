@@ -23,7 +23,7 @@ from typing import Protocol
 
 import can
 
-from hal.bus import DEFAULT_SEND_TIMEOUT_S, MAX_SEND_TIMEOUT_S, recv_queued, send
+from hal.bus import DEFAULT_SEND_TIMEOUT_S, checked_send_timeout, recv_queued, send
 from hal.frame_reads import OneFrameAtATime
 from hal.lockstep_bus import FrameEndpoint
 from hal.packed import ERROR_FLAG, EXTENDED_FLAG, ID_MASK, REMOTE_FLAG, Frame, to_message
@@ -101,14 +101,10 @@ class MessagePort(OneFrameAtATime):
         *,
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
     ) -> None:
-        if not 0.0 < send_timeout_s <= MAX_SEND_TIMEOUT_S:
-            raise ValueError(
-                f"send_timeout_s must be in (0, {MAX_SEND_TIMEOUT_S}] s, got {send_timeout_s!r}"
-            )
         self.bus: can.BusABC | None = bus
         self._bus = bus
         self._source = source
-        self._send_timeout_s = send_timeout_s
+        self._send_timeout_s = checked_send_timeout(send_timeout_s)
         self.timestamp = 0.0
         self._unread: list[tuple[Frame, float]] = []  # frames put back, with their stamps
 

@@ -35,7 +35,7 @@ import time
 
 import can
 
-from hal.bus import DEFAULT_SEND_TIMEOUT_S, MAX_SEND_TIMEOUT_S, send_failure
+from hal.bus import DEFAULT_SEND_TIMEOUT_S, checked_send_timeout, send_failure
 from hal.frame_reads import OneFrameAtATime
 from hal.packed import REMOTE_FLAG, Frame
 
@@ -68,15 +68,11 @@ class SocketcanPort(OneFrameAtATime):
         where: str = "socketcan",
         send_timeout_s: float = DEFAULT_SEND_TIMEOUT_S,
     ) -> None:
-        if not 0.0 < send_timeout_s <= MAX_SEND_TIMEOUT_S:
-            raise ValueError(
-                f"send_timeout_s must be in (0, {MAX_SEND_TIMEOUT_S}] s, got {send_timeout_s!r}"
-            )
         self.bus: can.BusABC | None = bus
         self.timestamp = 0.0
         self._sock = sock
         self._where = where
-        self._send_timeout_s = send_timeout_s
+        self._send_timeout_s = checked_send_timeout(send_timeout_s)
         self._unread: list[tuple[Frame, float]] = []  # frames put back, with their stamps
 
     # -- receive ----------------------------------------------------------------------------
