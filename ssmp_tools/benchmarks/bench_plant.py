@@ -190,23 +190,30 @@ def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
     apart as ``setup_and_report_s`` (``whole_run_*``: the same run with them). The
     simulator's share is the time spent in :meth:`SimulatorNode.handle` (the node answers
     inside the firmware's ``send``); the firmware's is the rest of the tick loop.
+
+    Each ``handle`` is timed with ``time.perf_counter`` only (0.1 µs a call here); the CPU
+    time (``time.process_time``, ~1.9 µs a call on this VM: a system call, not the vDSO) is
+    read around the whole tick loop and split in the proportion of the wall time. Timing each
+    of the ~3 calls per tick with both clocks cost ~13 µs per tick of the figures it reported
+    (before 2026-12-17).
     """
     from firmware_py.runtime.loop import FirmwareLoop
     from sim_bus.node import SimulatorNode
     from ssmp_tools import simulation
 
     cfg = load_config(None, {"sim": {"duration_s": duration_s, "plant": plant}})
-    simulator_s = [0.0, 0.0]  # wall, CPU
+    simulator_s = [0.0]  # wall
     loop_s = [0.0, 0.0]
     original_handle, original_run = SimulatorNode.handle, FirmwareLoop.run
 
+    clock = time.perf_counter
+
     def timed_handle(node: SimulatorNode, msg: Any) -> None:
-        start, start_cpu = time.perf_counter(), time.process_time()
+        start = clock()
         try:
             original_handle(node, msg)
         finally:
-            simulator_s[0] += time.perf_counter() - start
-            simulator_s[1] += time.process_time() - start_cpu
+            simulator_s[0] += clock() - start
 
     def timed_run(loop: FirmwareLoop, *args: Any, **kwargs: Any) -> Any:
         start, start_cpu = time.perf_counter(), time.process_time()
@@ -229,10 +236,10 @@ def lockstep_run(duration_s: float, plant: str = "physical") -> dict[str, Any]:
     ticks = duration_s * rate
     simulator_us = simulator_s[0] / ticks * 1e6
     firmware_us = loop_s[0] / ticks * 1e6 - simulator_us
-    simulator_cpu_us = simulator_s[1] / ticks * 1e6
+    simulator_cpu_us = simulator_us * (loop_s[1] / loop_s[0])  # the wall-time share of the CPU
     return {
         # CPU time: what the code costs on a machine shared with other jobs (wall time includes
-        # the time they took); the split is the same as the wall-time one below
+        # the time they took); split in the proportion of the wall-time split below
         "simulator_side_cpu_us_per_tick": simulator_cpu_us,
         "firmware_side_cpu_us_per_tick": loop_s[1] / ticks * 1e6 - simulator_cpu_us,
         "real_time_factor_cpu": duration_s / loop_s[1],
