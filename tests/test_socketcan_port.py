@@ -131,3 +131,11 @@ def test_only_a_classic_socketcan_bus_gets_the_raw_port_others_keep_python_can()
         assert isinstance(port, MessagePort) and port.bus is bus
     with pytest.raises(ValueError, match="send_timeout_s"):
         SocketcanPort(socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM), send_timeout_s=0.0)
+
+
+def test_the_id_flags_are_socketcans_own_bits() -> None:
+    from can.interfaces.socketcan import constants
+
+    assert EXTENDED_FLAG == constants.CAN_EFF_FLAG
+    assert REMOTE_FLAG == constants.CAN_RTR_FLAG
+    assert ERROR_FLAG == constants.CAN_ERR_FLAG

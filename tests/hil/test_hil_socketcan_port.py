@@ -14,7 +14,7 @@ import can
 import pytest
 
 from hal.errors import BusOff
-from hal.frame_port import ERROR_FLAG, EXTENDED_FLAG, MessagePort, bus_port, frame_of
+from hal.frame_port import MessagePort, bus_port, frame_of
 from hal.socketcan_port import SocketcanPort
 from tests.hil.conftest import set_link
 
@@ -116,8 +116,3 @@ def test_a_link_that_goes_down_fails_sends_as_bus_off(
     finally:
         set_link(mine.channel, up=True)
     port.send((0x080, bytes(8)))  # up again: sends go out
-
-
-def test_error_and_extended_flags_are_socketcans_own_bits() -> None:
-    assert EXTENDED_FLAG == can.interfaces.socketcan.constants.CAN_EFF_FLAG
-    assert ERROR_FLAG == can.interfaces.socketcan.constants.CAN_ERR_FLAG
