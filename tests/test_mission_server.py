@@ -211,9 +211,11 @@ def test_garbage_floods_cost_no_more_than_the_rate(served, socket_path) -> None:
 
 def test_too_many_clients_are_refused(served, socket_path) -> None:
     server, _ = served
-    held = [connect(socket_path) for _ in range(LIMITS.max_clients)]
+    held: list[socket.socket] = []
     try:
-        for sock in held:  # all accepted and answered
+        for _ in range(LIMITS.max_clients):  # each accepted and answered at once (a client idle
+            sock = connect(socket_path)  # for idle_timeout_s would be closed: a loaded machine)
+            held.append(sock)
             sock.sendall(b'{"verb": "status"}\n')
             assert read_lines(sock, 1)[0]["ok"]
         with connect(socket_path) as extra:
