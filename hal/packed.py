@@ -167,11 +167,14 @@ class PackedCodec:
         self._encoders: dict[str, FrameEncoder] = {}
         self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
+        # frame id -> (into(data, now), bind(sink)) of its decoder: the same state as decode
+        self._sink_decoders: dict[int, tuple[Callable[[bytes, float], Any], Callable]] = {}
         for spec in catalog.frames:
             code = catalog.generated(spec, _frame_code)
             self._encoders[spec.name] = self._compile_encoder(spec, code)
-            decoder, state = self._compile_decoder(code)
+            decoder, into, bind, state = self._compile_decoder(code)
             self._decoders[spec.frame_id], self._decoder_state[spec.name] = decoder, state
+            self._sink_decoders[spec.frame_id] = (into, bind)
 
     @property
     def accepted(self) -> Counter[str]:
@@ -332,6 +335,23 @@ class PackedCodec:
             raise EncodeError(f"no frame with id 0x{frame_id:03X} in the DBC")
         return decoder
 
+    def sink_decoder(
+        self, frame_id: int, sink: Callable[..., Any]
+    ) -> Callable[[bytes, float], Any]:
+        """The decoder of one frame id handing what it accepts to ``sink``:
+        ``into(data, now)`` checks ``data`` as :meth:`decoder` does (the same alive counter,
+        statistics and rejections: one decoder, two ways out), then returns
+        ``sink(now, *values)`` — the values of :meth:`decode`, in ``FrameSpec.signals`` order,
+        as separate arguments (no tuple per frame); None for a rejected frame. One sink per
+        frame id and codec: a second call replaces the first's.
+        """
+        entry = self._sink_decoders.get(frame_id)
+        if entry is None:
+            raise EncodeError(f"no frame with id 0x{frame_id:03X} in the DBC")
+        into, bind = entry
+        bind(sink)
+        return into
+
     def _reject(self, reason: RejectReason, frame: str) -> None:
         self.rejections[reason] += 1
         self.rejections_by_frame[(frame, reason)] += 1
@@ -360,10 +380,9 @@ class PackedCodec:
         self._reject(RejectReason.SKIPPED_COUNTER, name)
         return counter
 
-    def _compile_decoder(
-        self, code: _FrameCode
-    ) -> tuple[Callable[[bytes], Values | None], Callable[[bool, bool], int]]:
-        """(decoder, its state accessor ``state(forget_counter, zero_statistics) -> accepted``)."""
+    def _compile_decoder(self, code: _FrameCode) -> tuple[Callable[..., Any], ...]:
+        """(decoder, its sink form ``into``, ``bind(sink)`` of that form, their state accessor
+        ``state(forget_counter, zero_statistics) -> accepted``)."""
         namespace: dict[str, Any] = {
             **code.decoder_tables,
             "_T": CRC8_TABLE,
@@ -378,7 +397,7 @@ class PackedCodec:
             "_BAD_CRC": RejectReason.BAD_CRC,
             "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
         }
-        return _compile(code.decoder, "decode, state", namespace)
+        return _compile(code.decoder, "decode, into, bind, state", namespace)
 
     # ------------------------------------------------------------------------------ state
     def reset_receive_counters(self, name: str | None = None) -> None:

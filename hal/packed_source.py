@@ -557,8 +557,10 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
     the last accepted frame), ``accepted`` and ``before`` (its entry of the codec's
     ``lost_before``); ``decode(data)``, the checks in the order of
     :meth:`hal.codec.Codec.decode` (length, CRC, counter, ranges) and the values in DBC order;
-    and ``state(forget_counter, zero_statistics) -> accepted``. ``tables`` are the lookup tables
-    the source names (``_G*``: flag groups, ``_V*``: physical values)."""
+    ``into(data, now)``, the same checks on the same state, handing the values to
+    ``sink(now, *values)`` instead of building a tuple (its result, None if rejected);
+    ``bind(sink)``; and ``state(forget_counter, zero_statistics) -> accepted``. ``tables`` are
+    the lookup tables the source names (``_G*``: flag groups, ``_V*``: physical values)."""
     cells, signed = geometry.rx_cells, geometry.signed
     tables: dict[str, Any] = {}
     name, fid = repr(spec.name), spec.frame_id
@@ -566,11 +568,6 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
     counter_cell, counter_shift = _cell_of(cells, spec.signal("AliveCounter"))
     counter_bits = f"c{counter_cell} >> {counter_shift}" if counter_shift else f"c{counter_cell}"
     lines = [
-        f"last = {NO_COUNTER}  # the alive counter of the last accepted frame",
-        "accepted = 0  # frames accepted",
-        "before = 0  # the value of _LOST_BEFORE[frame id] (written only when it changes)",
-        "def decode(data):",
-        "    nonlocal last, accepted, before",
         "    try:",
         f"        {cell_names}, = _UNPACK(data)",
         "    except Exception as error:",
@@ -624,7 +621,24 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
         "    if lost or before:",
         f"        _LOST_BEFORE[{fid}] = before = lost",
         "    accepted += 1",
-        f"    return ({', '.join(values[sig.name] for sig in spec.signals)},)",
+    ]
+    decoded = ", ".join(values[sig.name] for sig in spec.signals)
+    lines = [
+        f"last = {NO_COUNTER}  # the alive counter of the last accepted frame",
+        "accepted = 0  # frames accepted",
+        "before = 0  # the value of _LOST_BEFORE[frame id] (written only when it changes)",
+        "sink = None  # what into() hands an accepted frame's values to (bind())",
+        "def decode(data):",
+        "    nonlocal last, accepted, before",
+        *lines,
+        f"    return ({decoded},)",
+        "def into(data, now):",
+        "    nonlocal last, accepted, before",
+        *lines,
+        f"    return sink(now, {decoded})",
+        "def bind(new_sink):",
+        "    nonlocal sink",
+        "    sink = new_sink",
         "def state(forget_counter, zero_statistics):",
         "    nonlocal last, accepted, before",
         "    if forget_counter:",

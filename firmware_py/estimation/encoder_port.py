@@ -225,13 +225,16 @@ class EncoderPort:
         except EncoderSampleError as exc:
             raise EncoderFrameError(f"{frame.name}: {exc}") from exc
 
-    def updater(self, wheel: int) -> Callable[..., FrameVerdict]:
+    def updater(self, wheel: int, *, checked: bool = True) -> Callable[..., FrameVerdict]:
         """The estimator update of ``wheel`` (1..4) on a frame's plain values, what
         :meth:`update` does for a decoded frame without building one:
         ``update(timestamp s, alive, count, edge_time, since, forward, reset, fault)``, the
         flags bool or 0/1 (:meth:`MTEstimator.update_fields`, bound once; it raises
-        ``EncoderSampleError`` on a bad field)."""
-        return self._estimators[self._index(wheel)].update_fields
+        ``EncoderSampleError`` on a bad field). ``checked=False``: for values already known
+        good (:meth:`MTEstimator.update_in_range`: a decoder whose ranges are the
+        estimator's)."""
+        estimator = self._estimators[self._index(wheel)]
+        return estimator.update_fields if checked else estimator.update_in_range
 
     def _index(self, wheel: int) -> int:
         if isinstance(wheel, bool) or not isinstance(wheel, int) or not 1 <= wheel <= WHEEL_COUNT:

@@ -252,6 +252,33 @@ class MTEstimator:
                 self._count_modulus,
                 self._time_modulus,
             )
+        return self.update_in_range(
+            host_time_s,
+            alive_counter,
+            edge_count,
+            edge_time,
+            since_edge_ms,
+            forward,
+            node_reset,
+            sensor_fault,
+        )
+
+    def update_in_range(
+        self,
+        host_time_s: float,
+        alive_counter: int,
+        edge_count: int,
+        edge_time: int,
+        since_edge_ms: int,
+        forward: bool,
+        node_reset: bool,
+        sensor_fault: bool,
+    ) -> FrameVerdict:
+        """:meth:`update_fields` without its checks, for values known good: a finite host
+        time (s), the four counts ints in range (alive ``0..14``, count and time below the
+        parameters' moduli, since ``0..255`` ms: what a DBC decoder whose signal ranges lie
+        inside those yields), the flags bool or 0/1. The per-frame hot path of
+        :class:`~firmware_py.runtime.io.FirmwareIO`; anything else is undefined here."""
         payload = (
             alive_counter,
             edge_count,

@@ -18,20 +18,20 @@ import contextlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from operator import itemgetter
 
 import can
 import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.estimation import EncoderSampleError
+from firmware_py.estimation import EncoderSampleError, MTParameters
 from firmware_py.estimation.encoder_port import (
     EncoderFrameError,
     EncoderPort,
     EncoderPortConfig,
     WheelColumns,
 )
+from firmware_py.estimation.sample import ALIVE_COUNTER_MODULUS, SINCE_EDGE_SATURATED
 from firmware_py.runtime.tick_safety import TickSafety
 from firmware_py.safety.encoder_condition import wheel_slips
 from firmware_py.safety.supervisor import Health, new_health
@@ -274,18 +274,19 @@ class FirmwareIO:
         for driver in drivers.drivers.values():
             driver_handlers.update(driver.frame_handlers())
         table: dict[int, RawHandler] = {}
+        sinks = {
+            **dict.fromkeys(ENCODER_FRAMES, self._encoder_sink),
+            "LocalizationPose": self._pose_sink,
+            "LocalizationTwist": self._twist_sink,
+            "EStop": self._estop_sink,
+        }
         for spec in codec.frames:
-            decoder = codec.decoder(spec.frame_id)
-            name = spec.name
-            if name in ENCODER_FRAMES:
-                table[spec.frame_id] = self._encoder_handler(decoder, name)
-            elif name == "LocalizationPose":
-                table[spec.frame_id] = self._pose_handler(decoder, name)
-            elif name == "LocalizationTwist":
-                table[spec.frame_id] = self._twist_handler(decoder, name)
-            elif name == "EStop":
-                table[spec.frame_id] = self._estop_handler(decoder, name)
+            sink_of = sinks.get(spec.name)
+            if sink_of is not None:  # the frame's decoder straight into its consumer
+                _check_signal_order(spec)
+                table[spec.frame_id] = codec.sink_decoder(spec.frame_id, sink_of(spec.name))
             else:
+                decoder = codec.decoder(spec.frame_id)
                 driver_handler = driver_handlers.get(spec.frame_id)
                 table[spec.frame_id] = self._other_handler(decoder, spec, driver_handler)
         if self.safety is not None:
@@ -295,83 +296,85 @@ class FirmwareIO:
             table[frame_id] = _skip
         return table
 
-    def _encoder_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at, bit = self.codec.signal_positions(name), _CYCLE_BIT[name]
-        # the estimator's argument order: alive, count, edge time, since, forward, reset, fault
-        fields = itemgetter(
-            *(at[signal] for signal in ("AliveCounter", "EdgeCount", "EdgeTime", "SinceEdge")),
-            *(at[flag] for flag in ("EdgeDirection", "NodeReset", "SensorFault")),  # 0/1
-        )
-        update = self.encoders.updater(ENCODER_FRAMES.index(name) + 1)
+    # Each sink takes ``now`` and the frame's signals in DBC order (checked against
+    # _SIGNAL_ORDER when the table is built): the decoder calls it with plain values, no tuple.
+    def _encoder_sink(self, name: str) -> Callable[..., None]:
+        bit, wheel = _CYCLE_BIT[name], ENCODER_FRAMES.index(name) + 1
+        encoders = self.encoders
+        checked = encoders.updater(wheel)
+        # the decoder's ranges within the estimator's: its values need no second check
+        fits = _fits_estimator(self.codec.frame(name), encoders.config.estimator)
+        update = encoders.updater(wheel, checked=not fits)
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
+        def sink(
+            now: float,
+            crc: int,
+            alive: int,
+            reset: int,
+            direction: int,
+            fault: int,
+            count: int,
+            edge_time: int,
+            since: int,
+        ) -> None:
             self.frames_in += 1
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            try:
-                update(now, *fields(values))
+            try:  # a time that is not finite: the checked update names it
+                (update if now - now == 0.0 else checked)(
+                    now, alive, count, edge_time, since, direction, reset, fault
+                )
             except EncoderSampleError as exc:
                 raise EncoderFrameError(f"{name}: {exc}") from exc
             self._wheels_at = math.nan
             self.last_encoder_time = now
 
-        return handle
+        return sink
 
-    def _pose_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at = self.codec.signal_positions(name)
-        x_at, y_at, valid_at = at["PositionX"], at["PositionY"], at["PoseValid"]
-        bit = _CYCLE_BIT[name]
-        loc = self.localization
+    def _pose_sink(self, name: str) -> Callable[..., None]:
+        bit, loc = _CYCLE_BIT[name], self.localization
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
+        def sink(
+            now: float, crc: int, alive: int, valid: int, reset: int, x: float, y: float
+        ) -> None:
             self.frames_in += 1
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            loc.x, loc.y = float(values[x_at]), float(values[y_at])
-            loc.pose_valid = bool(values[valid_at])
+            loc.x, loc.y = float(x), float(y)
+            loc.pose_valid = bool(valid)
             loc.pose_time = now
 
-        return handle
+        return sink
 
-    def _twist_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at = self.codec.signal_positions(name)
-        heading_at, vx_at, vy_at = at["Heading"], at["VelocityX"], at["VelocityY"]
-        rate_at = at["YawRate"]
-        bit = _CYCLE_BIT[name]
-        loc = self.localization
+    def _twist_sink(self, name: str) -> Callable[..., None]:
+        bit, loc = _CYCLE_BIT[name], self.localization
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
+        def sink(
+            now: float,
+            crc: int,
+            alive: int,
+            heading: float,
+            vx: float,
+            vy: float,
+            rate: float,
+        ) -> None:
             self.frames_in += 1
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            loc.phi = float(values[heading_at])
-            loc.vx, loc.vy = float(values[vx_at]), float(values[vy_at])
-            loc.omega = float(values[rate_at])
+            loc.phi = float(heading)
+            loc.vx, loc.vy = float(vx), float(vy)
+            loc.omega = float(rate)
             loc.twist_time = now
 
-        return handle
+        return sink
 
-    def _estop_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        active_at = self.codec.signal_positions(name)["Active"]
-
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
+    def _estop_sink(self, name: str) -> Callable[..., None]:
+        def sink(now: float, crc: int, alive: int, active: int, source: int) -> None:
             self.frames_in += 1
-            self.estop_active = bool(values[active_at])
+            self.estop_active = bool(active)
             self.estop_time = now
 
-        return handle
+        return sink
 
     def _other_handler(
         self,
@@ -594,6 +597,56 @@ class FirmwareIO:
 
     def close(self) -> None:
         self.driver_set.close()
+
+
+_SIGNAL_ORDER = {
+    **dict.fromkeys(
+        ENCODER_FRAMES,
+        (
+            "CRC",
+            "AliveCounter",
+            "NodeReset",
+            "EdgeDirection",
+            "SensorFault",
+            "EdgeCount",
+            "EdgeTime",
+            "SinceEdge",
+        ),
+    ),
+    "LocalizationPose": ("CRC", "AliveCounter", "PoseValid", "PoseReset", "PositionX", "PositionY"),
+    "LocalizationTwist": ("CRC", "AliveCounter", "Heading", "VelocityX", "VelocityY", "YawRate"),
+    "EStop": ("CRC", "AliveCounter", "Active", "Source"),
+}
+"""The signals, in order, of the frames whose sinks the IO builds (the sinks' parameters)."""
+
+
+def _check_signal_order(spec: FrameSpec) -> None:
+    signals = tuple(signal.name for signal in spec.signals)
+    if signals != _SIGNAL_ORDER[spec.name]:
+        raise ValueError(
+            f"DBC frame {spec.name}: signals {', '.join(signals)}; the firmware reads "
+            f"{', '.join(_SIGNAL_ORDER[spec.name])}, in that order"
+        )
+
+
+def _fits_estimator(spec: FrameSpec, params: MTParameters) -> bool:
+    """Every value the decoder of this WheelEncoder frame accepts is one the estimator takes
+    (plain ints inside its moduli): the decoder's checks are the estimator's."""
+    limits = {
+        "AliveCounter": ALIVE_COUNTER_MODULUS,
+        "EdgeCount": params.count_modulus,
+        "EdgeTime": params.time_modulus,
+        "SinceEdge": SINCE_EDGE_SATURATED + 1,
+    }
+    for signal in spec.signals:
+        limit = limits.get(signal.name)
+        if limit is not None:
+            if not signal.is_identity or signal.is_signed:
+                return False
+            low, high = signal.raw_range
+            if low < 0 or high >= limit:
+                return False
+    return True
 
 
 def _skip(data: bytes, now: float) -> None:
