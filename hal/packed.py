@@ -27,6 +27,8 @@ Not thread-safe: one instance per sender/receiver thread.
 from __future__ import annotations
 
 import functools
+import inspect
+import re
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -103,6 +105,22 @@ def from_message(msg: can.Message) -> Frame | None:
     if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
         return None
     return msg.arbitration_id, bytes(msg.data)
+
+
+def _snake_case(name: str) -> str:
+    """``AliveCounter`` -> ``alive_counter``, ``CRC`` -> ``crc``, ``YawRate`` -> ``yaw_rate``."""
+    return re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name).lower()
+
+
+def _parameter_names(sink: Callable[..., Any]) -> tuple[str, ...] | None:
+    """The names of ``sink``'s positional parameters after ``now`` (and ``self`` of a bound
+    method); None when it takes ``*values`` or is not a Python function."""
+    function = getattr(sink, "__func__", sink)
+    code = getattr(function, "__code__", None)
+    if code is None or code.co_flags & inspect.CO_VARARGS:
+        return None
+    skip = 2 if function is not sink else 1
+    return code.co_varnames[skip : code.co_argcount]
 
 
 class _FrameCode(NamedTuple):
@@ -337,17 +355,29 @@ class PackedCodec:
 
     def sink_decoder(
         self, frame_id: int, sink: Callable[..., Any]
-    ) -> Callable[[bytes, float], Any]:
+    ) -> Callable[[bytes, float], bool | None]:
         """The decoder of one frame id handing what it accepts to ``sink``:
         ``into(data, now)`` checks ``data`` as :meth:`decoder` does (the same alive counter,
-        statistics and rejections: one decoder, two ways out), then returns
+        statistics and rejections: one decoder, two ways out), then calls
         ``sink(now, *values)`` — the values of :meth:`decode`, in ``FrameSpec.signals`` order,
-        as separate arguments (no tuple per frame); None for a rejected frame. One sink per
-        frame id and codec: a second call replaces the first's.
+        as separate arguments (no tuple per frame) — and returns True; None for a rejected
+        frame. A sink with
+        named parameters must name them after the signals (``now, crc, alive_counter, ...``:
+        each signal's name in snake case; :class:`EncodeError` otherwise), so a sink cannot
+        read the values in another order than the DBC's; one taking ``*values`` takes any.
+        One sink per frame id and codec: a second call replaces the first's.
         """
         entry = self._sink_decoders.get(frame_id)
         if entry is None:
             raise EncodeError(f"no frame with id 0x{frame_id:03X} in the DBC")
+        spec = next(spec for spec in self.frames if spec.frame_id == frame_id)
+        parameters = _parameter_names(sink)
+        expected = tuple(_snake_case(signal.name) for signal in spec.signals)
+        if parameters is not None and parameters != expected:
+            raise EncodeError(
+                f"{spec.name}: the sink's parameters after now are ({', '.join(parameters)}), "
+                f"the frame's signals ({', '.join(expected)})"
+            )
         into, bind = entry
         bind(sink)
         return into

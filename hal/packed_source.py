@@ -558,7 +558,7 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
     ``lost_before``); ``decode(data)``, the checks in the order of
     :meth:`hal.codec.Codec.decode` (length, CRC, counter, ranges) and the values in DBC order;
     ``into(data, now)``, the same checks on the same state, handing the values to
-    ``sink(now, *values)`` instead of building a tuple (its result, None if rejected);
+    ``sink(now, *values)`` instead of building a tuple (True, or None if rejected);
     ``bind(sink)``; and ``state(forget_counter, zero_statistics) -> accepted``. ``tables`` are
     the lookup tables the source names (``_G*``: flag groups, ``_V*``: physical values)."""
     cells, signed = geometry.rx_cells, geometry.signed
@@ -635,7 +635,8 @@ def decoder_source(spec: FrameSpec, geometry: FrameGeometry) -> tuple[str, dict[
         "def into(data, now):",
         "    nonlocal last, accepted, before",
         *lines,
-        f"    return sink(now, {decoded})",
+        f"    sink(now, {decoded})",
+        "    return True",
         "def bind(new_sink):",
         "    nonlocal sink",
         "    sink = new_sink",

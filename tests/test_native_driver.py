@@ -93,7 +93,7 @@ class Host:
                 accepted += 1
                 handler = handlers.get(frame[0])
                 if handler is not None:
-                    handler(values, now)
+                    handler(now, *values)
         return accepted
 
 

@@ -60,9 +60,8 @@ def test_the_sink_decoder_gives_what_the_tuple_decoder_gives(seed: int) -> None:
     frames = _frames(reference, rng, 3000)
     received: list[tuple[float, tuple[Any, ...]]] = []
 
-    def sink(now: float, *values: Any) -> str:
+    def sink(now: float, *values: Any) -> None:
         received.append((now, values))
-        return "accepted"
 
     into = {spec.frame_id: sinking.sink_decoder(spec.frame_id, sink) for spec in sinking.frames}
     accepted = 0
@@ -79,7 +78,7 @@ def test_the_sink_decoder_gives_what_the_tuple_decoder_gives(seed: int) -> None:
                 assert got is None
             else:
                 accepted += 1
-                assert got == "accepted"
+                assert got is True
                 assert received[-1] == (now, expected)
         assert len(received) == accepted
         assert _statistics(sinking) == _statistics(reference)
@@ -106,3 +105,24 @@ def test_the_two_forms_share_one_alive_counter_and_one_count() -> None:
 def test_a_sink_decoder_of_an_unknown_id_is_refused_by_name() -> None:
     with pytest.raises(EncodeError, match="0x7FF"):
         PackedCodec.default().sink_decoder(0x7FF, print)
+
+
+def test_a_sink_must_name_its_parameters_after_the_frames_signals() -> None:
+    codec = PackedCodec.default()
+    pose = codec.frame("LocalizationPose").frame_id
+
+    def swapped(now, crc, alive_counter, pose_valid, pose_reset, position_y, position_x):
+        return None
+
+    with pytest.raises(EncodeError, match=r"position_y, position_x.*position_x, position_y"):
+        codec.sink_decoder(pose, swapped)
+
+    class Consumer:
+        def on_pose(self, now, crc, alive_counter, pose_valid, pose_reset, position_x, position_y):
+            self.seen = (now, position_x, position_y, pose_valid)
+
+    consumer = Consumer()
+    into = codec.sink_decoder(pose, consumer.on_pose)  # a bound method: self is not a signal
+    sender = PackedCodec.default()
+    assert into(sender.encoder("LocalizationPose")(1, 0, 1.5, -2.25)[1], 0.5) is True
+    assert consumer.seen == (0.5, 1.5, -2.25, 1)

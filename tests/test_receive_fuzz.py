@@ -17,7 +17,7 @@ from firmware_py.estimation import MTParameters
 from firmware_py.estimation.encoder_port import EncoderPort, EncoderPortConfig
 from hal.codec import Codec, DecodedFrame
 from hal.drivers.base import DriverSide
-from hal.drivers.native import status_parser
+from hal.drivers.native import NativeDriver
 from hal.e2e import frame_crc
 from hal.packed import PackedCodec
 
@@ -27,9 +27,21 @@ SLOWDOWN_LIMIT = 25.0  # a chunk of fuzz may cost at most this many times calibr
 
 
 PACKED = PackedCodec.default()
-STATUS_PARSERS = {
-    name: (status_parser(PACKED, name), tuple(sig.name for sig in PACKED.frame(name).signals))
-    for name in ("DriverStatusL", "DriverStatusR")
+
+
+class _NoPort:
+    """The drivers here only parse statuses: they never send."""
+
+    def send(self, frame: object) -> None:
+        raise AssertionError("a status parse sent a frame")
+
+
+STATUS_SINKS = {
+    name: (
+        NativeDriver(side, _NoPort(), PACKED, torque_limit_nm=10.0).on_status,
+        tuple(sig.name for sig in PACKED.frame(name).signals),
+    )
+    for name, side in (("DriverStatusL", DriverSide.LEFT), ("DriverStatusR", DriverSide.RIGHT))
 }
 
 
@@ -40,9 +52,8 @@ def dispatch(frame: DecodedFrame, port: EncoderPort) -> None:
         port.update(frame)
         port.readings(frame.timestamp)
     elif name.startswith("DriverStatus"):
-        side = DriverSide.LEFT if name.endswith("L") else DriverSide.RIGHT
-        parse, names = STATUS_PARSERS[name]
-        parse(side, tuple(s[n] for n in names), frame.timestamp)
+        sink, names = STATUS_SINKS[name]
+        sink(frame.timestamp, *(s[n] for n in names))
     elif name == "LocalizationPose":
         float(s["PositionX"]), float(s["PositionY"]), bool(s["PoseValid"])
     elif name == "LocalizationTwist":

@@ -11,7 +11,7 @@ positive when it drives the platform forward (per-wheel ``wheel_signs`` fix mirr
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -24,6 +24,7 @@ from firmware_py.estimation import (
     MTParameters,
     VelocityEstimate,
 )
+from firmware_py.estimation.sample import ALIVE_COUNTER_MODULUS, SINCE_EDGE_SATURATED
 from ssmp_config.schema import EstimatorSection
 
 WHEEL_COUNT = 4
@@ -154,6 +155,14 @@ def sample_from_frame(frame: EncoderFrame) -> EncoderSample:
     )
 
 
+def _within(signal: Any, limit: int | None) -> bool:
+    """Every value of ``signal`` decodes as a plain int in ``0..limit - 1``."""
+    if limit is None or not signal.is_identity or signal.is_signed:
+        return False
+    low, high = signal.raw_range
+    return low >= 0 and high < limit
+
+
 _INF = math.inf
 WheelColumns = tuple[tuple[float, ...], tuple[bool, ...], tuple[float, ...]]
 """Four wheels' ``(velocities rad/s, valid flags, ages s)`` (:meth:`EncoderPort.columns`)."""
@@ -235,6 +244,22 @@ class EncoderPort:
         estimator's)."""
         estimator = self._estimators[self._index(wheel)]
         return estimator.update_fields if checked else estimator.update_in_range
+
+    def frame_updater(self, wheel: int, signals: Iterable[Any]) -> Callable[..., FrameVerdict]:
+        """:meth:`updater` for the decoder of a WheelEncoder frame whose ``signals`` (the DBC's
+        signal specs: ``name``, ``is_identity``, ``is_signed``, ``raw_range``) are given: the
+        unchecked update when every value the decoder accepts is a plain int the estimator
+        takes (its ranges inside the estimator's moduli: the decoder's checks are the
+        estimator's), else the checked one."""
+        params = self._config.estimator
+        limits = {
+            "AliveCounter": ALIVE_COUNTER_MODULUS,
+            "EdgeCount": params.count_modulus,
+            "EdgeTime": params.time_modulus,
+            "SinceEdge": SINCE_EDGE_SATURATED + 1,
+        }
+        fits = {signal.name for signal in signals if _within(signal, limits.get(signal.name))}
+        return self.updater(wheel, checked=not fits.issuperset(limits))
 
     def _index(self, wheel: int) -> int:
         if isinstance(wheel, bool) or not isinstance(wheel, int) or not 1 <= wheel <= WHEEL_COUNT:

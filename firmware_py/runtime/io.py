@@ -24,14 +24,13 @@ import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
-from firmware_py.estimation import EncoderSampleError, MTParameters
+from firmware_py.estimation import EncoderSampleError
 from firmware_py.estimation.encoder_port import (
     EncoderFrameError,
     EncoderPort,
     EncoderPortConfig,
     WheelColumns,
 )
-from firmware_py.estimation.sample import ALIVE_COUNTER_MODULUS, SINCE_EDGE_SATURATED
 from firmware_py.runtime.tick_safety import TickSafety
 from firmware_py.safety.encoder_condition import wheel_slips
 from firmware_py.safety.supervisor import Health, new_health
@@ -56,8 +55,9 @@ FrameSubscriber = Callable[[DecodedFrame, float], None]
 """Called with a decoded frame (``signals`` by name) and its arrival time (s, loop clock) on the
 loop's thread."""
 _FLAGS = 0xE000_0000  # the kind flags of a received id (hal.packed: extended, remote, error)
-RawHandler = Callable[[bytes, float], None]
-"""One entry of the dispatch table: ``handler(data, arrival time s)``."""
+RawHandler = Callable[[bytes, float], bool | None]
+"""One entry of the dispatch table: ``handler(data, arrival time s)``; True: a frame accepted
+that the handler did not count in ``frames_in`` itself (a sink decoder's)."""
 # one of each per tick, never mutated: the supervisor's and the controller's inputs
 _new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
 _INF = math.inf
@@ -205,18 +205,19 @@ class FirmwareIO:
                 if clock_now >= deadline or clock_now - started >= max_time:
                     break  # out of time while the bus is idle: not a flood
                 continue
-            first = count
+            first = accepted = count
             try:  # each to its id's handler; arrival: the kernel stamp on the loop clock, else now
                 for frame_id, data in batch:
                     if budget_now and count != first and budget_now() - started >= max_time:
                         break  # out of time between two frames: as if read one by one
                     count += 1
-                    handler = handlers.get(frame_id)
-                    if handler is None:
+                    handle = handlers.get(frame_id)
+                    if handle is None:
                         self._unhandled(frame_id)
-                    else:
-                        handler(data, now if stamps is None else stamps.stamp(port.timestamp, now))
+                    elif handle(data, now if stamps is None else stamps.stamp(port.timestamp, now)):
+                        accepted += 1  # a sink decoder's accepted frame (True)
             finally:  # frames not handled (out of time, a handler raised) stay queued, in order
+                self.frames_in += accepted - first
                 if count - first < len(batch):
                     port.unread(batch[count - first :])
             if count - first < len(batch):  # out of time within the batch: not a flood
@@ -253,8 +254,8 @@ class FirmwareIO:
             handler, at = self._handlers.get(frame[0]), clock.now()  # as in receive
             if handler is None:
                 self._unhandled(frame[0])
-            else:
-                handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at))
+            elif handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at)):
+                self.frames_in += 1
 
     def _unhandled(self, frame_id: int) -> None:
         """A received id without a handler: rejected (unknown, remote or error frame: counted);
@@ -280,15 +281,13 @@ class FirmwareIO:
             "LocalizationTwist": self._twist_sink,
             "EStop": self._estop_sink,
         }
-        for spec in codec.frames:
-            sink_of = sinks.get(spec.name)
-            if sink_of is not None:  # the frame's decoder straight into its consumer
-                _check_signal_order(spec)
-                table[spec.frame_id] = codec.sink_decoder(spec.frame_id, sink_of(spec.name))
+        for spec in codec.frames:  # a frame's decoder straight into its consumer, if it has one
+            sink_of, frame_id = sinks.get(spec.name), spec.frame_id
+            sink = driver_handlers.get(frame_id) if sink_of is None else sink_of(spec.name)
+            if sink is not None:
+                table[frame_id] = codec.sink_decoder(frame_id, sink)
             else:
-                decoder = codec.decoder(spec.frame_id)
-                driver_handler = driver_handlers.get(spec.frame_id)
-                table[spec.frame_id] = self._other_handler(decoder, spec, driver_handler)
+                table[frame_id] = self._other_handler(codec.decoder(frame_id), spec)
         if self.safety is not None:
             for frame_id in self.safety.foreign.own_ids:
                 table[frame_id] = self._foreign_handler(frame_id, table.get(frame_id))
@@ -296,35 +295,39 @@ class FirmwareIO:
             table[frame_id] = _skip
         return table
 
-    # Each sink takes ``now`` and the frame's signals in DBC order (checked against
-    # _SIGNAL_ORDER when the table is built): the decoder calls it with plain values, no tuple.
+    # Each sink takes ``now`` and the frame's signals in DBC order, its parameters named after
+    # them (checked by sink_decoder): the decoder calls it with plain values, no tuple.
     def _encoder_sink(self, name: str) -> Callable[..., None]:
         bit, wheel = _CYCLE_BIT[name], ENCODER_FRAMES.index(name) + 1
-        encoders = self.encoders
-        checked = encoders.updater(wheel)
-        # the decoder's ranges within the estimator's: its values need no second check
-        fits = _fits_estimator(self.codec.frame(name), encoders.config.estimator)
-        update = encoders.updater(wheel, checked=not fits)
+        checked = self.encoders.updater(wheel)
+        update = self.encoders.frame_updater(wheel, self.codec.frame(name).signals)
 
         def sink(
             now: float,
             crc: int,
-            alive: int,
-            reset: int,
-            direction: int,
-            fault: int,
-            count: int,
+            alive_counter: int,
+            node_reset: int,
+            edge_direction: int,
+            sensor_fault: int,
+            edge_count: int,
             edge_time: int,
-            since: int,
+            since_edge: int,
         ) -> None:
-            self.frames_in += 1
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
             try:  # a time that is not finite: the checked update names it
                 (update if now - now == 0.0 else checked)(
-                    now, alive, count, edge_time, since, direction, reset, fault
+                    now,
+                    alive_counter,
+                    edge_count,
+                    edge_time,
+                    since_edge,
+                    edge_direction,
+                    node_reset,
+                    sensor_fault,
                 )
             except EncoderSampleError as exc:
+                self.frames_in += 1  # accepted by the decoder (receive counts it on return)
                 raise EncoderFrameError(f"{name}: {exc}") from exc
             self._wheels_at = math.nan
             self.last_encoder_time = now
@@ -335,13 +338,17 @@ class FirmwareIO:
         bit, loc = _CYCLE_BIT[name], self.localization
 
         def sink(
-            now: float, crc: int, alive: int, valid: int, reset: int, x: float, y: float
+            now: float,
+            crc: int,
+            alive_counter: int,
+            pose_valid: int,
+            pose_reset: int,
+            position_x: float,
+            position_y: float,
         ) -> None:
-            self.frames_in += 1
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            loc.x, loc.y = float(x), float(y)
-            loc.pose_valid = bool(valid)
+            loc.x, loc.y, loc.pose_valid = float(position_x), float(position_y), bool(pose_valid)
             loc.pose_time = now
 
         return sink
@@ -352,38 +359,29 @@ class FirmwareIO:
         def sink(
             now: float,
             crc: int,
-            alive: int,
+            alive_counter: int,
             heading: float,
-            vx: float,
-            vy: float,
-            rate: float,
+            velocity_x: float,
+            velocity_y: float,
+            yaw_rate: float,
         ) -> None:
-            self.frames_in += 1
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            loc.phi = float(heading)
-            loc.vx, loc.vy = float(vx), float(vy)
-            loc.omega = float(rate)
-            loc.twist_time = now
+            loc.phi, loc.vx, loc.vy = float(heading), float(velocity_x), float(velocity_y)
+            loc.omega, loc.twist_time = float(yaw_rate), now
 
         return sink
 
     def _estop_sink(self, name: str) -> Callable[..., None]:
-        def sink(now: float, crc: int, alive: int, active: int, source: int) -> None:
-            self.frames_in += 1
-            self.estop_active = bool(active)
-            self.estop_time = now
+        def sink(now: float, crc: int, alive_counter: int, active: int, source: int) -> None:
+            self.estop_active, self.estop_time = bool(active), now
 
         return sink
 
     def _other_handler(
-        self,
-        decoder: Callable[[bytes], Values | None],
-        spec: FrameSpec,
-        driver_handler: FrameHandler | None,
+        self, decoder: Callable[[bytes], Values | None], spec: FrameSpec
     ) -> RawHandler:
-        """A subscriber's frame (signals by name) or a drive's (its values), else accepted and
-        counted only."""
+        """A subscriber's frame (signals by name), else accepted and counted only."""
         frame_id, name = spec.frame_id, spec.name
         names = tuple(sig.name for sig in spec.signals)
         lost_before = self.codec.lost_before
@@ -398,8 +396,6 @@ class FirmwareIO:
             if subscriber is not None:
                 signals = dict(zip(names, values, strict=True))
                 subscriber(DecodedFrame(name, frame_id, signals, now, lost_before[frame_id]), now)
-            elif driver_handler is not None:
-                driver_handler(values, now)
 
         return handle
 
@@ -409,12 +405,11 @@ class FirmwareIO:
         foreign = self.safety.foreign  # type: ignore[union-attr]  # only built with safety
         reject = self.codec.reject_unknown
 
-        def handle(data: bytes, now: float) -> None:
+        def handle(data: bytes, now: float) -> bool | None:
             foreign.observe_id(frame_id)
             if decoded is None:
-                reject(frame_id)
-            else:
-                decoded(data, now)
+                return reject(frame_id)
+            return decoded(data, now)
 
         return handle
 
@@ -472,40 +467,40 @@ class FirmwareIO:
             since = clock.now() - sent
             tick_gap = since if tick_gap is None or since > tick_gap else tick_gap
         first, second, third, fourth = ages
-        return new_health(
-            now=now,
-            encoder_age=(
+        return new_health(  # by position, Health's field order (tests/test_io_health_order.py)
+            now,
+            (
                 None if first == _INF else first,
                 None if second == _INF else second,
                 None if third == _INF else third,
                 None if fourth == _INF else fourth,
             ),
-            encoder_valid=valid,
-            localization_age=localization_age,
-            driver_age=(
+            valid,
+            localization_age,
+            (
                 None if left_heard is None else now - left_heard,
                 None if right_heard is None else now - right_heard,
             ),
-            driver_fault=(left_state is _FAULT, right_state is _FAULT),
-            driver_enabled=(left_state is _ENABLED, right_state is _ENABLED),
-            rejected_frames=sum(self.codec.rejections.values()),
-            consecutive_misses=misses,
-            non_finite=non_finite,
-            bus_error=self.bus_error,
-            estop_active=self.estop_active,
-            driver_error=self.driver_error,
-            estop_age=None if self.estop_time is None else now - self.estop_time,
-            driver_disabled=(left_state is _DISABLED, right_state is _DISABLED),
-            encoder_condition=conditions,
-            encoder_gap=gaps,
-            driver_torque=(left_torque, right_torque),
-            commanded_torque=self._commanded,
-            foreign_frames=foreign_frames,
-            foreign_frame=foreign_frame,
-            tick_gap=tick_gap,
-            flood_ticks=self._flood_ticks,
-            wheel_slip=slips,
-            fault_reset_failure=reset_failure,
+            (left_state is _FAULT, right_state is _FAULT),
+            (left_state is _ENABLED, right_state is _ENABLED),
+            sum(self.codec.rejections.values()),
+            misses,
+            non_finite,
+            self.bus_error,
+            self.estop_active,
+            self.driver_error,
+            None if self.estop_time is None else now - self.estop_time,
+            (left_state is _DISABLED, right_state is _DISABLED),
+            conditions,
+            gaps,
+            (left_torque, right_torque),
+            self._commanded,
+            foreign_frames,
+            foreign_frame,
+            tick_gap,
+            self._flood_ticks,
+            slips,
+            reset_failure,
         )
 
     # -- send ---------------------------------------------------------------------------------
@@ -597,56 +592,6 @@ class FirmwareIO:
 
     def close(self) -> None:
         self.driver_set.close()
-
-
-_SIGNAL_ORDER = {
-    **dict.fromkeys(
-        ENCODER_FRAMES,
-        (
-            "CRC",
-            "AliveCounter",
-            "NodeReset",
-            "EdgeDirection",
-            "SensorFault",
-            "EdgeCount",
-            "EdgeTime",
-            "SinceEdge",
-        ),
-    ),
-    "LocalizationPose": ("CRC", "AliveCounter", "PoseValid", "PoseReset", "PositionX", "PositionY"),
-    "LocalizationTwist": ("CRC", "AliveCounter", "Heading", "VelocityX", "VelocityY", "YawRate"),
-    "EStop": ("CRC", "AliveCounter", "Active", "Source"),
-}
-"""The signals, in order, of the frames whose sinks the IO builds (the sinks' parameters)."""
-
-
-def _check_signal_order(spec: FrameSpec) -> None:
-    signals = tuple(signal.name for signal in spec.signals)
-    if signals != _SIGNAL_ORDER[spec.name]:
-        raise ValueError(
-            f"DBC frame {spec.name}: signals {', '.join(signals)}; the firmware reads "
-            f"{', '.join(_SIGNAL_ORDER[spec.name])}, in that order"
-        )
-
-
-def _fits_estimator(spec: FrameSpec, params: MTParameters) -> bool:
-    """Every value the decoder of this WheelEncoder frame accepts is one the estimator takes
-    (plain ints inside its moduli): the decoder's checks are the estimator's."""
-    limits = {
-        "AliveCounter": ALIVE_COUNTER_MODULUS,
-        "EdgeCount": params.count_modulus,
-        "EdgeTime": params.time_modulus,
-        "SinceEdge": SINCE_EDGE_SATURATED + 1,
-    }
-    for signal in spec.signals:
-        limit = limits.get(signal.name)
-        if limit is not None:
-            if not signal.is_identity or signal.is_signed:
-                return False
-            low, high = signal.raw_range
-            if low < 0 or high >= limit:
-                return False
-    return True
 
 
 def _skip(data: bytes, now: float) -> None:

@@ -97,9 +97,10 @@ def driver_status(
     return status  # type: ignore[return-value]
 
 
-FrameHandler = Callable[[tuple[int | float, ...], float], None]
-"""``handler(values, now)``: one frame's decoded values (:meth:`hal.packed.PackedCodec.decode`
-order) received at ``now`` (s, the runtime's clock)."""
+FrameHandler = Callable[..., None]
+"""``handler(now, *values)``: one frame's decoded values, received at ``now`` (s, the runtime's
+clock), as separate arguments in DBC order — the sink of the frame's decoder
+(:meth:`hal.packed.PackedCodec.sink_decoder`: its parameters named after the signals)."""
 
 
 class DriverError(RuntimeError):

@@ -26,8 +26,7 @@ further ahead is on another clock and does not.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
-from operator import itemgetter
+from collections.abc import Mapping
 from typing import Any
 
 from hal.drivers.base import (
@@ -43,7 +42,7 @@ from hal.drivers.base import (
 from hal.drivers.factory import DriverSet
 from hal.errors import BusError, EncodeError
 from hal.frame_port import FramePort
-from hal.packed import PackedCodec, Values
+from hal.packed import PackedCodec
 from ssmp_config.schema import DriversSection
 
 COMMAND_FRAMES = {DriverSide.LEFT: "TorqueCommandL", DriverSide.RIGHT: "TorqueCommandR"}
@@ -62,6 +61,8 @@ FAULT_SIGNALS = (
     ("FaultCommandRejected", DriverFault.COMMAND_REJECTED),
     ("FaultInternal", DriverFault.INTERNAL),
 )
+_STATE_OF, _UNKNOWN_STATE = STATE_BY_CODE.get, DriverState.UNKNOWN
+_NO_FAULT, _NO_BITS = DriverFault.NONE, (0,) * len(FAULT_SIGNALS)
 COMMAND_FIELDS = ("Enable", "FaultReset", "TorqueSetpoint", "CommandTimeout")
 """The order :meth:`NativeDriver._send` passes the TorqueCommand payload in."""
 
@@ -72,38 +73,6 @@ def _finite_positive(name: str, value: Any) -> float:
     if value <= 0:
         raise DriverError(f"{name} must be positive, got {value!r}")
     return float(value)
-
-
-def status_parser(
-    codec: PackedCodec, frame: str
-) -> Callable[[DriverSide, Values, float], DriverStatus]:
-    """``parse(side, values, timestamp)``: the :class:`DriverStatus` a ``DriverStatusL/R``
-    frame's decoded values (:meth:`PackedCodec.decode` order) report (FAULT without a bit:
-    INTERNAL); signal positions are resolved here, once, into one getter of the values used."""
-    at = codec.signal_positions(frame)
-    fields = itemgetter(at["State"], at["MeasuredTorque"], at["Temperature"], at["BusVoltage"])
-    bits_of = itemgetter(*(at[signal] for signal, _ in FAULT_SIGNALS))  # 7 signals: a tuple
-    no_bits = (0,) * len(FAULT_SIGNALS)
-    flags = tuple(flag for _, flag in FAULT_SIGNALS)
-    state_of, unknown, fault = STATE_BY_CODE.get, DriverState.UNKNOWN, DriverState.FAULT
-    no_fault = DriverFault.NONE
-
-    def parse(side: DriverSide, values: Values, timestamp: float) -> DriverStatus:
-        code, torque, temperature, voltage = fields(values)
-        state = state_of(code, unknown)
-        bits = bits_of(values)
-        faults = no_fault
-        if bits != no_bits:  # a fault bit set (they decode as 0 or 1)
-            for bit, flag in zip(bits, flags, strict=True):
-                if bit:
-                    faults |= flag
-        if state is fault and faults is no_fault:
-            faults = DriverFault.INTERNAL
-        return driver_status(
-            side, state, faults, float(torque), timestamp, float(temperature), float(voltage)
-        )
-
-    return parse
 
 
 class NativeDriver(MotorDriver):
@@ -140,7 +109,6 @@ class NativeDriver(MotorDriver):
             timeout_signal = command.signal("CommandTimeout")
             self._encode = codec.ordered_encoder(self._command_frame, COMMAND_FIELDS)
             self._status_id = codec.frame(self._status_frame).frame_id
-            self._parse_status = status_parser(codec, self._status_frame)
         except (EncodeError, KeyError) as exc:
             raise DriverError(f"{self._name}: the DBC lacks the native frames: {exc}") from exc
         self._torque_limit_nm = _finite_positive("torque_limit_nm", torque_limit_nm)
@@ -267,15 +235,57 @@ class NativeDriver(MotorDriver):
 
     # --- receive ----------------------------------------------------------------------------
     def frame_handlers(self) -> Mapping[int, FrameHandler]:
-        """This drive's ``DriverStatus`` id -> :meth:`on_status`."""
+        """This drive's ``DriverStatus`` id -> :meth:`on_status` (its decoder's sink)."""
         return {self._status_id: self.on_status}
 
-    def on_status(self, values: Values, now: float) -> None:
-        """This drive's ``DriverStatus`` frame, decoded (packed codec order), received at
-        ``now`` (s, the runtime's clock)."""
-        latest = self._latest = self._parse_status(self.side, values, now)
-        if latest.state is _FAULT_STATE:
+    def on_status(
+        self,
+        now: float,
+        crc: int,
+        alive_counter: int,
+        state: int,
+        fault_command_timeout: int,
+        fault_over_temperature: int,
+        fault_over_current: int,
+        fault_under_voltage: int,
+        fault_over_voltage: int,
+        fault_command_rejected: int,
+        fault_internal: int,
+        measured_torque: float,
+        temperature: float,
+        bus_voltage: float,
+    ) -> None:
+        """This drive's ``DriverStatus`` frame's values (the decoder's sink: DBC order, the
+        fault bits 0 or 1), received at ``now`` (s, the runtime's clock). FAULT without a
+        fault bit: INTERNAL."""
+        drive_state = _STATE_OF(state, _UNKNOWN_STATE)
+        faults = _NO_FAULT
+        bits = (
+            fault_command_timeout,
+            fault_over_temperature,
+            fault_over_current,
+            fault_under_voltage,
+            fault_over_voltage,
+            fault_command_rejected,
+            fault_internal,
+        )
+        if bits != _NO_BITS:
+            for bit, (_, flag) in zip(bits, FAULT_SIGNALS, strict=True):
+                if bit:
+                    faults |= flag
+        if drive_state is _FAULT_STATE:
             self._enabled = False  # a faulted drive is re-enabled only by an explicit enable()
+            if faults is _NO_FAULT:
+                faults = DriverFault.INTERNAL
+        self._latest = driver_status(
+            self.side,
+            drive_state,
+            faults,
+            float(measured_torque),
+            now,
+            float(temperature),
+            float(bus_voltage),
+        )
 
     # --- internals --------------------------------------------------------------------------
     def _send(self, enable: int, torque_nm: float, fault_reset: int) -> None:
