@@ -94,8 +94,9 @@ def test_a_subscriber_gets_the_signals_by_name(rig) -> None:
     io, bus, codec = rig
     got: list[tuple[DecodedFrame, float]] = []
     io.subscribe("MotionCommand", lambda frame, now: got.append((frame, now)))
-    with pytest.raises(ValueError, match="handled by the IO"):
-        io.subscribe("WheelEncoder1", lambda frame, now: None)
+    for taken in ("WheelEncoder1", "EStop", "DriverStatusL"):  # the IO's, the drive's own
+        with pytest.raises(ValueError, match=f"{taken} is handled by the IO"):
+            io.subscribe(taken, lambda frame, now: None)
     command = {"Mode": 1, "LinearVelocity": 0.5, "YawRate": -0.25}
     bus.send(codec.encode_signals("MotionCommand", command))
     io.receive(3.0)

@@ -128,12 +128,13 @@ class FirmwareIO:
         self._commanded = (0.0, 0.0)  # torque (N·m) last sent to each drive, left, right
         self._reset_pending = False
         self._subscribers: dict[str, FrameSubscriber] = {}
+        self._sunk: set[str] = set()  # frames decoded straight into the IO's or a drive's sink
         self._handlers = self._dispatch_table(drivers)
 
     def subscribe(self, frame_name: str, subscriber: FrameSubscriber) -> None:
         """Route every accepted ``frame_name`` frame to ``subscriber`` (one per frame name; the
-        frames the IO handles itself cannot be taken over)."""
-        if frame_name in CYCLE_FRAMES or frame_name == "EStop":
+        frames the IO or its drivers handle themselves cannot be taken over)."""
+        if frame_name in self._sunk:
             raise ValueError(f"FirmwareIO.subscribe: {frame_name} is handled by the IO itself")
         self._subscribers[frame_name] = subscriber
 
@@ -286,6 +287,7 @@ class FirmwareIO:
             sink = driver_handlers.get(frame_id) if sink_of is None else sink_of(spec.name)
             if sink is not None:
                 table[frame_id] = codec.sink_decoder(frame_id, sink)
+                self._sunk.add(spec.name)  # its consumer is fixed: no subscriber takes it over
             else:
                 table[frame_id] = self._other_handler(codec.decoder(frame_id), spec)
         if self.safety is not None:
