@@ -27,6 +27,8 @@ Not thread-safe: one instance per sender/receiver thread.
 from __future__ import annotations
 
 import functools
+import inspect
+import re
 import struct
 from collections import Counter
 from collections.abc import Callable, Collection, Mapping, Sequence
@@ -105,6 +107,22 @@ def from_message(msg: can.Message) -> Frame | None:
     return msg.arbitration_id, bytes(msg.data)
 
 
+def _snake_case(name: str) -> str:
+    """``AliveCounter`` -> ``alive_counter``, ``CRC`` -> ``crc``, ``YawRate`` -> ``yaw_rate``."""
+    return re.sub(r"(?<=[a-z0-9])(?=[A-Z])", "_", name).lower()
+
+
+def _parameter_names(sink: Callable[..., Any]) -> tuple[str, ...] | None:
+    """The names of ``sink``'s positional parameters after ``now`` (and ``self`` of a bound
+    method); None when it takes ``*values`` or is not a Python function."""
+    function = getattr(sink, "__func__", sink)
+    code = getattr(function, "__code__", None)
+    if code is None or code.co_flags & inspect.CO_VARARGS:
+        return None
+    skip = 2 if function is not sink else 1
+    return code.co_varnames[skip : code.co_argcount]
+
+
 class _FrameCode(NamedTuple):
     """The generated source of one frame's functions and the tables they name."""
 
@@ -167,11 +185,14 @@ class PackedCodec:
         self._encoders: dict[str, FrameEncoder] = {}
         self._payload_names = {f.name: f.payload_signals for f in catalog.frames}
         self._decoders: dict[int, Callable[[bytes], Values | None]] = {}
+        # frame id -> (into(data, now), bind(sink)) of its decoder: the same state as decode
+        self._sink_decoders: dict[int, tuple[Callable[[bytes, float], Any], Callable]] = {}
         for spec in catalog.frames:
             code = catalog.generated(spec, _frame_code)
             self._encoders[spec.name] = self._compile_encoder(spec, code)
-            decoder, state = self._compile_decoder(code)
+            decoder, into, bind, state = self._compile_decoder(code)
             self._decoders[spec.frame_id], self._decoder_state[spec.name] = decoder, state
+            self._sink_decoders[spec.frame_id] = (into, bind)
 
     @property
     def accepted(self) -> Counter[str]:
@@ -332,6 +353,35 @@ class PackedCodec:
             raise EncodeError(f"no frame with id 0x{frame_id:03X} in the DBC")
         return decoder
 
+    def sink_decoder(
+        self, frame_id: int, sink: Callable[..., Any]
+    ) -> Callable[[bytes, float], bool | None]:
+        """The decoder of one frame id handing what it accepts to ``sink``:
+        ``into(data, now)`` checks ``data`` as :meth:`decoder` does (the same alive counter,
+        statistics and rejections: one decoder, two ways out), then calls
+        ``sink(now, *values)`` — the values of :meth:`decode`, in ``FrameSpec.signals`` order,
+        as separate arguments (no tuple per frame) — and returns True; None for a rejected
+        frame. A sink with
+        named parameters must name them after the signals (``now, crc, alive_counter, ...``:
+        each signal's name in snake case; :class:`EncodeError` otherwise), so a sink cannot
+        read the values in another order than the DBC's; one taking ``*values`` takes any.
+        One sink per frame id and codec: a second call replaces the first's.
+        """
+        entry = self._sink_decoders.get(frame_id)
+        if entry is None:
+            raise EncodeError(f"no frame with id 0x{frame_id:03X} in the DBC")
+        spec = next(spec for spec in self.frames if spec.frame_id == frame_id)
+        parameters = _parameter_names(sink)
+        expected = tuple(_snake_case(signal.name) for signal in spec.signals)
+        if parameters is not None and parameters != expected:
+            raise EncodeError(
+                f"{spec.name}: the sink's parameters after now are ({', '.join(parameters)}), "
+                f"the frame's signals ({', '.join(expected)})"
+            )
+        into, bind = entry
+        bind(sink)
+        return into
+
     def _reject(self, reason: RejectReason, frame: str) -> None:
         self.rejections[reason] += 1
         self.rejections_by_frame[(frame, reason)] += 1
@@ -360,10 +410,9 @@ class PackedCodec:
         self._reject(RejectReason.SKIPPED_COUNTER, name)
         return counter
 
-    def _compile_decoder(
-        self, code: _FrameCode
-    ) -> tuple[Callable[[bytes], Values | None], Callable[[bool, bool], int]]:
-        """(decoder, its state accessor ``state(forget_counter, zero_statistics) -> accepted``)."""
+    def _compile_decoder(self, code: _FrameCode) -> tuple[Callable[..., Any], ...]:
+        """(decoder, its sink form ``into``, ``bind(sink)`` of that form, their state accessor
+        ``state(forget_counter, zero_statistics) -> accepted``)."""
         namespace: dict[str, Any] = {
             **code.decoder_tables,
             "_T": CRC8_TABLE,
@@ -378,7 +427,7 @@ class PackedCodec:
             "_BAD_CRC": RejectReason.BAD_CRC,
             "_OUT_OF_RANGE": RejectReason.OUT_OF_RANGE,
         }
-        return _compile(code.decoder, "decode, state", namespace)
+        return _compile(code.decoder, "decode, into, bind, state", namespace)
 
     # ------------------------------------------------------------------------------ state
     def reset_receive_counters(self, name: str | None = None) -> None:

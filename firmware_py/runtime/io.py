@@ -18,7 +18,6 @@ import contextlib
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from operator import itemgetter
 
 import can
 import numpy as np
@@ -56,8 +55,9 @@ FrameSubscriber = Callable[[DecodedFrame, float], None]
 """Called with a decoded frame (``signals`` by name) and its arrival time (s, loop clock) on the
 loop's thread."""
 _FLAGS = 0xE000_0000  # the kind flags of a received id (hal.packed: extended, remote, error)
-RawHandler = Callable[[bytes, float], None]
-"""One entry of the dispatch table: ``handler(data, arrival time s)``."""
+RawHandler = Callable[[bytes, float], bool | None]
+"""One entry of the dispatch table: ``handler(data, arrival time s)``; True: a frame accepted
+that the handler did not count in ``frames_in`` itself (a sink decoder's)."""
 # one of each per tick, never mutated: the supervisor's and the controller's inputs
 _new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
 _INF = math.inf
@@ -128,12 +128,13 @@ class FirmwareIO:
         self._commanded = (0.0, 0.0)  # torque (N·m) last sent to each drive, left, right
         self._reset_pending = False
         self._subscribers: dict[str, FrameSubscriber] = {}
+        self._sunk: set[str] = set()  # frames decoded straight into the IO's or a drive's sink
         self._handlers = self._dispatch_table(drivers)
 
     def subscribe(self, frame_name: str, subscriber: FrameSubscriber) -> None:
         """Route every accepted ``frame_name`` frame to ``subscriber`` (one per frame name; the
-        frames the IO handles itself cannot be taken over)."""
-        if frame_name in CYCLE_FRAMES or frame_name == "EStop":
+        frames the IO or its drivers handle themselves cannot be taken over)."""
+        if frame_name in self._sunk:
             raise ValueError(f"FirmwareIO.subscribe: {frame_name} is handled by the IO itself")
         self._subscribers[frame_name] = subscriber
 
@@ -205,18 +206,19 @@ class FirmwareIO:
                 if clock_now >= deadline or clock_now - started >= max_time:
                     break  # out of time while the bus is idle: not a flood
                 continue
-            first = count
+            first = accepted = count
             try:  # each to its id's handler; arrival: the kernel stamp on the loop clock, else now
                 for frame_id, data in batch:
                     if budget_now and count != first and budget_now() - started >= max_time:
                         break  # out of time between two frames: as if read one by one
                     count += 1
-                    handler = handlers.get(frame_id)
-                    if handler is None:
+                    handle = handlers.get(frame_id)
+                    if handle is None:
                         self._unhandled(frame_id)
-                    else:
-                        handler(data, now if stamps is None else stamps.stamp(port.timestamp, now))
+                    elif handle(data, now if stamps is None else stamps.stamp(port.timestamp, now)):
+                        accepted += 1  # a sink decoder's accepted frame (True)
             finally:  # frames not handled (out of time, a handler raised) stay queued, in order
+                self.frames_in += accepted - first
                 if count - first < len(batch):
                     port.unread(batch[count - first :])
             if count - first < len(batch):  # out of time within the batch: not a flood
@@ -253,8 +255,8 @@ class FirmwareIO:
             handler, at = self._handlers.get(frame[0]), clock.now()  # as in receive
             if handler is None:
                 self._unhandled(frame[0])
-            else:
-                handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at))
+            elif handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at)):
+                self.frames_in += 1
 
     def _unhandled(self, frame_id: int) -> None:
         """A received id without a handler: rejected (unknown, remote or error frame: counted);
@@ -274,20 +276,20 @@ class FirmwareIO:
         for driver in drivers.drivers.values():
             driver_handlers.update(driver.frame_handlers())
         table: dict[int, RawHandler] = {}
-        for spec in codec.frames:
-            decoder = codec.decoder(spec.frame_id)
-            name = spec.name
-            if name in ENCODER_FRAMES:
-                table[spec.frame_id] = self._encoder_handler(decoder, name)
-            elif name == "LocalizationPose":
-                table[spec.frame_id] = self._pose_handler(decoder, name)
-            elif name == "LocalizationTwist":
-                table[spec.frame_id] = self._twist_handler(decoder, name)
-            elif name == "EStop":
-                table[spec.frame_id] = self._estop_handler(decoder, name)
+        sinks = {
+            **dict.fromkeys(ENCODER_FRAMES, self._encoder_sink),
+            "LocalizationPose": self._pose_sink,
+            "LocalizationTwist": self._twist_sink,
+            "EStop": self._estop_sink,
+        }
+        for spec in codec.frames:  # a frame's decoder straight into its consumer, if it has one
+            sink_of, frame_id = sinks.get(spec.name), spec.frame_id
+            sink = driver_handlers.get(frame_id) if sink_of is None else sink_of(spec.name)
+            if sink is not None:
+                table[frame_id] = codec.sink_decoder(frame_id, sink)
+                self._sunk.add(spec.name)  # its consumer is fixed: no subscriber takes it over
             else:
-                driver_handler = driver_handlers.get(spec.frame_id)
-                table[spec.frame_id] = self._other_handler(decoder, spec, driver_handler)
+                table[frame_id] = self._other_handler(codec.decoder(frame_id), spec)
         if self.safety is not None:
             for frame_id in self.safety.foreign.own_ids:
                 table[frame_id] = self._foreign_handler(frame_id, table.get(frame_id))
@@ -295,92 +297,93 @@ class FirmwareIO:
             table[frame_id] = _skip
         return table
 
-    def _encoder_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at, bit = self.codec.signal_positions(name), _CYCLE_BIT[name]
-        # the estimator's argument order: alive, count, edge time, since, forward, reset, fault
-        fields = itemgetter(
-            *(at[signal] for signal in ("AliveCounter", "EdgeCount", "EdgeTime", "SinceEdge")),
-            *(at[flag] for flag in ("EdgeDirection", "NodeReset", "SensorFault")),  # 0/1
-        )
-        update = self.encoders.updater(ENCODER_FRAMES.index(name) + 1)
+    # Each sink takes ``now`` and the frame's signals in DBC order, its parameters named after
+    # them (checked by sink_decoder): the decoder calls it with plain values, no tuple.
+    def _encoder_sink(self, name: str) -> Callable[..., None]:
+        bit, wheel = _CYCLE_BIT[name], ENCODER_FRAMES.index(name) + 1
+        checked = self.encoders.updater(wheel)
+        update = self.encoders.frame_updater(wheel, self.codec.frame(name).signals)
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
-            self.frames_in += 1
+        def sink(
+            now: float,
+            crc: int,
+            alive_counter: int,
+            node_reset: int,
+            edge_direction: int,
+            sensor_fault: int,
+            edge_count: int,
+            edge_time: int,
+            since_edge: int,
+        ) -> None:
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            try:
-                update(now, *fields(values))
+            try:  # a time that is not finite: the checked update names it
+                (update if now - now == 0.0 else checked)(
+                    now,
+                    alive_counter,
+                    edge_count,
+                    edge_time,
+                    since_edge,
+                    edge_direction,
+                    node_reset,
+                    sensor_fault,
+                )
             except EncoderSampleError as exc:
+                self.frames_in += 1  # accepted by the decoder (receive counts it on return)
                 raise EncoderFrameError(f"{name}: {exc}") from exc
             self._wheels_at = math.nan
             self.last_encoder_time = now
 
-        return handle
+        return sink
 
-    def _pose_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at = self.codec.signal_positions(name)
-        x_at, y_at, valid_at = at["PositionX"], at["PositionY"], at["PoseValid"]
-        bit = _CYCLE_BIT[name]
-        loc = self.localization
+    def _pose_sink(self, name: str) -> Callable[..., None]:
+        bit, loc = _CYCLE_BIT[name], self.localization
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
-            self.frames_in += 1
+        def sink(
+            now: float,
+            crc: int,
+            alive_counter: int,
+            pose_valid: int,
+            pose_reset: int,
+            position_x: float,
+            position_y: float,
+        ) -> None:
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            loc.x, loc.y = float(values[x_at]), float(values[y_at])
-            loc.pose_valid = bool(values[valid_at])
+            loc.x, loc.y, loc.pose_valid = float(position_x), float(position_y), bool(pose_valid)
             loc.pose_time = now
 
-        return handle
+        return sink
 
-    def _twist_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        at = self.codec.signal_positions(name)
-        heading_at, vx_at, vy_at = at["Heading"], at["VelocityX"], at["VelocityY"]
-        rate_at = at["YawRate"]
-        bit = _CYCLE_BIT[name]
-        loc = self.localization
+    def _twist_sink(self, name: str) -> Callable[..., None]:
+        bit, loc = _CYCLE_BIT[name], self.localization
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
-            self.frames_in += 1
+        def sink(
+            now: float,
+            crc: int,
+            alive_counter: int,
+            heading: float,
+            velocity_x: float,
+            velocity_y: float,
+            yaw_rate: float,
+        ) -> None:
             if now >= self._cycle_start:
                 self._cycle_seen |= bit
-            loc.phi = float(values[heading_at])
-            loc.vx, loc.vy = float(values[vx_at]), float(values[vy_at])
-            loc.omega = float(values[rate_at])
-            loc.twist_time = now
+            loc.phi, loc.vx, loc.vy = float(heading), float(velocity_x), float(velocity_y)
+            loc.omega, loc.twist_time = float(yaw_rate), now
 
-        return handle
+        return sink
 
-    def _estop_handler(self, decoder: Callable[[bytes], Values | None], name: str) -> RawHandler:
-        active_at = self.codec.signal_positions(name)["Active"]
+    def _estop_sink(self, name: str) -> Callable[..., None]:
+        def sink(now: float, crc: int, alive_counter: int, active: int, source: int) -> None:
+            self.estop_active, self.estop_time = bool(active), now
 
-        def handle(data: bytes, now: float) -> None:
-            values = decoder(data)
-            if values is None:
-                return
-            self.frames_in += 1
-            self.estop_active = bool(values[active_at])
-            self.estop_time = now
-
-        return handle
+        return sink
 
     def _other_handler(
-        self,
-        decoder: Callable[[bytes], Values | None],
-        spec: FrameSpec,
-        driver_handler: FrameHandler | None,
+        self, decoder: Callable[[bytes], Values | None], spec: FrameSpec
     ) -> RawHandler:
-        """A subscriber's frame (signals by name) or a drive's (its values), else accepted and
-        counted only."""
+        """A subscriber's frame (signals by name), else accepted and counted only."""
         frame_id, name = spec.frame_id, spec.name
         names = tuple(sig.name for sig in spec.signals)
         lost_before = self.codec.lost_before
@@ -395,8 +398,6 @@ class FirmwareIO:
             if subscriber is not None:
                 signals = dict(zip(names, values, strict=True))
                 subscriber(DecodedFrame(name, frame_id, signals, now, lost_before[frame_id]), now)
-            elif driver_handler is not None:
-                driver_handler(values, now)
 
         return handle
 
@@ -406,12 +407,11 @@ class FirmwareIO:
         foreign = self.safety.foreign  # type: ignore[union-attr]  # only built with safety
         reject = self.codec.reject_unknown
 
-        def handle(data: bytes, now: float) -> None:
+        def handle(data: bytes, now: float) -> bool | None:
             foreign.observe_id(frame_id)
             if decoded is None:
-                reject(frame_id)
-            else:
-                decoded(data, now)
+                return reject(frame_id)
+            return decoded(data, now)
 
         return handle
 
@@ -469,40 +469,40 @@ class FirmwareIO:
             since = clock.now() - sent
             tick_gap = since if tick_gap is None or since > tick_gap else tick_gap
         first, second, third, fourth = ages
-        return new_health(
-            now=now,
-            encoder_age=(
+        return new_health(  # by position, Health's field order (tests/test_io_health_order.py)
+            now,
+            (
                 None if first == _INF else first,
                 None if second == _INF else second,
                 None if third == _INF else third,
                 None if fourth == _INF else fourth,
             ),
-            encoder_valid=valid,
-            localization_age=localization_age,
-            driver_age=(
+            valid,
+            localization_age,
+            (
                 None if left_heard is None else now - left_heard,
                 None if right_heard is None else now - right_heard,
             ),
-            driver_fault=(left_state is _FAULT, right_state is _FAULT),
-            driver_enabled=(left_state is _ENABLED, right_state is _ENABLED),
-            rejected_frames=sum(self.codec.rejections.values()),
-            consecutive_misses=misses,
-            non_finite=non_finite,
-            bus_error=self.bus_error,
-            estop_active=self.estop_active,
-            driver_error=self.driver_error,
-            estop_age=None if self.estop_time is None else now - self.estop_time,
-            driver_disabled=(left_state is _DISABLED, right_state is _DISABLED),
-            encoder_condition=conditions,
-            encoder_gap=gaps,
-            driver_torque=(left_torque, right_torque),
-            commanded_torque=self._commanded,
-            foreign_frames=foreign_frames,
-            foreign_frame=foreign_frame,
-            tick_gap=tick_gap,
-            flood_ticks=self._flood_ticks,
-            wheel_slip=slips,
-            fault_reset_failure=reset_failure,
+            (left_state is _FAULT, right_state is _FAULT),
+            (left_state is _ENABLED, right_state is _ENABLED),
+            sum(self.codec.rejections.values()),
+            misses,
+            non_finite,
+            self.bus_error,
+            self.estop_active,
+            self.driver_error,
+            None if self.estop_time is None else now - self.estop_time,
+            (left_state is _DISABLED, right_state is _DISABLED),
+            conditions,
+            gaps,
+            (left_torque, right_torque),
+            self._commanded,
+            foreign_frames,
+            foreign_frame,
+            tick_gap,
+            self._flood_ticks,
+            slips,
+            reset_failure,
         )
 
     # -- send ---------------------------------------------------------------------------------
