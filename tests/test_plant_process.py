@@ -9,6 +9,7 @@ import select
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,6 +21,8 @@ from hal.codec import Codec
 REPO = Path(__file__).resolve().parents[1]
 GROUP = "239.74.163.7"
 READY_TIMEOUT_S = 60.0  # Python start-up on a loaded CI machine
+ANSWER_TIMEOUT_S = 20.0  # READY -> the four encoder frames answering a Sync
+SYNC_RESEND_S = 1.0
 
 
 def _plant_answers_a_sync(
@@ -51,20 +54,35 @@ def _plant_answers_a_sync(
         assert ready, f"ssmp plant said nothing within {READY_TIMEOUT_S:g} s"
         line = plant.stdout.readline()
         codec = Codec.default()
-        firmware.send(
-            codec.encode("Sync", {"SyncCounter": 0, "ControllerTime": 0, "CyclePeriod": 2000})
-        )
         names: list[str] = []
+        deadline = time.monotonic() + ANSWER_TIMEOUT_S
+        counter = 0
+        # the plant's DriverStatus keeps coming on its own: wait for the encoders by the clock,
+        # and send the Sync again now and then (a node that has just joined may miss the first)
         while "WheelEncoder4" not in names:
-            msg = firmware.recv(timeout=5.0)
-            assert msg is not None, f"no answer to the Sync (heard {names})"
-            frame = codec.decode(msg)
-            if frame is not None:
-                names.append(frame.name)
+            assert time.monotonic() < deadline, f"no answer to {counter} Syncs (heard {names})"
+            firmware.send(
+                codec.encode(
+                    "Sync", {"SyncCounter": counter, "ControllerTime": 0, "CyclePeriod": 2000}
+                )
+            )
+            counter += 1
+            names = []
+            resend_at = time.monotonic() + SYNC_RESEND_S
+            while "WheelEncoder4" not in names and time.monotonic() < resend_at:
+                msg = firmware.recv(timeout=0.1)
+                frame = codec.decode(msg) if msg is not None else None
+                if frame is not None:
+                    names.append(frame.name)
         assert {"WheelEncoder1", "WheelEncoder2", "WheelEncoder3"} <= set(names)
     finally:
         plant.send_signal(signal.SIGTERM)
-        _, err = plant.communicate(timeout=20)
+        try:
+            _, err = plant.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            plant.kill()  # never leave it running past the test
+            _, err = plant.communicate()
+            err = f"ssmp plant ignored SIGTERM for 20 s; killed\n{err}"
     assert plant.returncode == 0, err
     return line.strip(), err
 
