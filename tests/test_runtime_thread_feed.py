@@ -100,3 +100,19 @@ def test_take_over_stops_the_notifier_and_hands_its_buffered_frames_to_the_runti
     other.send(can.Message(arbitration_id=TPDO, data=b"\x07", is_extended_id=False))
     assert feed.recv(0.05) is None
     assert [d for _, d, _ in network.notified] == [b"\x07"]  # read on the runtime's thread
+
+
+def test_a_malformed_frame_canopen_refuses_is_counted_not_raised(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    import canopen
+
+    mine, other = buses
+    network = canopen.Network()
+    network.add_node(canopen.RemoteNode(11, canopen.ObjectDictionary()))  # heartbeat 0x70B
+    feed = RuntimeThreadFeed(MessagePort(mine), network, {0x70B})
+    other.send(can.Message(arbitration_id=0x70B, data=b"", is_extended_id=False))  # no state
+    other.send(can.Message(arbitration_id=ENCODER, data=b"\x09", is_extended_id=False))
+    assert feed.recv(0.5) == (ENCODER, b"\x09")  # the loop reads on
+    assert feed.refused == 1 and feed.last_refusal is not None
+    assert feed.last_refusal.startswith("0x70B: ")

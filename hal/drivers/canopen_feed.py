@@ -134,6 +134,8 @@ class RuntimeThreadFeed(OneFrameAtATime):
         self._unread = list(reversed(list(backlog)))  # the next frame last
         self._clock = clock
         self.notified = 0  # frames handed to the network (diagnostics, tests)
+        self.refused = 0  # of those, frames canopen's handlers raised on (malformed)
+        self.last_refusal: str | None = None  # the latest of them: id and error, one line
 
     def recv(self, timeout: float) -> Frame | None:
         """The next frame that is not the network's, waiting at most ``timeout`` s."""
@@ -150,7 +152,11 @@ class RuntimeThreadFeed(OneFrameAtATime):
                 self.timestamp = port.timestamp
                 return frame
             self.notified += 1
-            self._notify(frame[0], frame[1], port.timestamp)
+            try:
+                self._notify(frame[0], frame[1], port.timestamp)
+            except Exception as exc:  # a malformed CANopen frame (a short heartbeat, EMCY)
+                self.refused += 1  # must not end the loop: the drive's data goes stale, and
+                self.last_refusal = f"0x{frame[0]:03X}: {exc}"  # the adapters fault on that
             if wait > 0.0:  # the rest of the wait, from when it began
                 if deadline is None:
                     deadline = self._clock() + wait  # (the first frame came just now)
