@@ -27,7 +27,6 @@ could only apply in software, any other interface) and the caller keeps ``Messag
 from __future__ import annotations
 
 import errno
-import math
 import select
 import socket
 import struct
@@ -170,7 +169,7 @@ def socketcan_port(bus: can.BusABC, *, send_timeout_s: float) -> SocketcanPort |
     if bus.filters and not getattr(bus, "_is_filtered", False):
         return None  # the kernel refused the filters: python-can filters in software
     sock = getattr(bus, "socket", None)
-    if not isinstance(sock, socket.socket) or not math.isfinite(send_timeout_s):
+    if not isinstance(sock, socket.socket):
         return None
     where = str(getattr(bus, "channel_info", "socketcan"))
     return SocketcanPort(sock, bus, where=where, send_timeout_s=send_timeout_s)
