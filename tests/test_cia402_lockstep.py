@@ -315,6 +315,14 @@ def test_build_drivers_on_a_lockstep_bus_feeds_the_network_without_a_notifier() 
         drive_bus.send(can.Message(arbitration_id=0x010, data=bytes(8), is_extended_id=False))
         other = drivers.frames.recv(0.0)  # a non-CANopen frame reaches the runtime
         assert other is not None and other[0] == 0x010
+        assert drivers.refused_frames == (0, None)
+        # a heartbeat without its state byte: canopen's handler raises; counted, not raised
+        drive_bus.send(can.Message(arbitration_id=0x701, data=b"", is_extended_id=False))
+        drive_bus.send(can.Message(arbitration_id=0x011, data=b"\x01", is_extended_id=False))
+        after = drivers.frames.recv(0.0)  # the loop reads on past it
+        assert after is not None and after[0] == 0x011
+        count, latest = drivers.refused_frames
+        assert count == 1 and latest is not None and latest.startswith("0x701: ")
     finally:
         drivers.close()
         for device in devices.values():

@@ -120,6 +120,16 @@ def test_sigterm_ends_in_safe_and_exit_0(daemon_config):
     assert not any("Traceback" in line for line in d.lines)
 
 
+def test_the_stats_line_counts_the_protocols_refused_frames(daemon_config):
+    """Native drives hand every frame to the runtime's decoders: none refused by a stack."""
+    d = Daemon(daemon_config)
+    line = d.wait_for(r"event=stats ")
+    assert re.search(r" rejected=0 protocol_refused=0 ", line), line
+    d.proc.send_signal(signal.SIGINT)
+    assert d.finish() == 0
+    assert not any("protocol_frames_refused" in line for line in d.lines)
+
+
 def test_startup_timeout_fault_then_explicit_reset(daemon_config):
     """Nothing answers on this bus: INIT times out to FAULT; SIGUSR1 is the explicit reset."""
     d = Daemon(daemon_config)

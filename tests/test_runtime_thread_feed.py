@@ -116,3 +116,4 @@ def test_a_malformed_frame_canopen_refuses_is_counted_not_raised(
     assert feed.recv(0.5) == (ENCODER, b"\x09")  # the loop reads on
     assert feed.refused == 1 and feed.last_refusal is not None
     assert feed.last_refusal.startswith("0x70B: ")
+    assert feed.notified == 1  # handed over, then refused by canopen

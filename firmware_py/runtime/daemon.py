@@ -176,10 +176,11 @@ def _serve(
     watchdog = WatchdogSchedule(interval) if interval else None
     seen_transitions = 0
     last_stats = -math.inf
-    last_rejected = 0
+    last_rejected = last_refused = 0
+    drivers = loop.io.driver_set  # type: ignore[attr-defined]
 
     def observe(result: TickResult) -> None:
-        nonlocal seen_transitions, last_stats, last_rejected
+        nonlocal seen_transitions, last_stats, last_rejected, last_refused
         for t in sup.transitions[seen_transitions:]:
             event(
                 logging.WARNING if t.target in (State.FAULT, State.ESTOP) else logging.INFO,
@@ -196,6 +197,12 @@ def _serve(
             telemetry.record(telemetry_row(result, loop, rejected - last_rejected, runtime))
         if now - last_stats >= STATS_PERIOD_S:
             last_stats = now
+            refused, latest_refusal = drivers.refused_frames  # malformed CANopen frames
+            if refused > last_refused:
+                event(
+                    logging.WARNING, "protocol_frames_refused", count=refused, latest=latest_refusal
+                )
+                last_refused = refused
             event(
                 logging.INFO,
                 "stats",
@@ -203,6 +210,7 @@ def _serve(
                 ticks=loop.stats.count,
                 misses=loop.stats.misses,
                 rejected=rejected,
+                protocol_refused=refused,
                 max_lateness_ms=round(loop.stats.max_lateness * 1e3, 3),
                 max_tick_ms=round(loop.stats.max_tick * 1e3, 3),
                 max_sync_gap_ms=round(loop.stats.max_sync_gap * 1e3, 3),

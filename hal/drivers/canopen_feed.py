@@ -45,7 +45,33 @@ that :func:`take_over_feed` stops it within this time."""
 NOTIFIER_STOP_TIMEOUT_S = 1.0  # s; the longest wait for that thread to end
 
 
-class SynchronousFeed:
+class NetworkHandOver:
+    """Hands CANopen frames to ``network.notify`` for both feeds and counts them: ``notified``
+    frames handed over, of those ``refused`` the ones canopen's handlers raised on (a malformed
+    frame: a heartbeat without its state byte, a short EMCY) with ``last_refusal`` the latest
+    (id and error, one line). A refused frame never reaches the control loop as an exception:
+    the drive's data goes stale and its adapter faults on that."""
+
+    notified: int
+    refused: int
+    last_refusal: str | None
+    _notify: Callable[[int, bytes, float], None]
+
+    def _start_hand_over(self, network: Any) -> None:
+        self._notify = network.notify
+        self.notified = self.refused = 0
+        self.last_refusal = None
+
+    def _hand_over(self, frame_id: int, data: bytes, timestamp: float) -> None:
+        self.notified += 1
+        try:
+            self._notify(frame_id, data, timestamp)
+        except Exception as exc:  # malformed: must not end the loop (class doc)
+            self.refused += 1
+            self.last_refusal = f"0x{frame_id:03X}: {exc}"
+
+
+class SynchronousFeed(NetworkHandOver):
     """The network's bus and the runtime's frame source on one lockstep ``bus`` (module doc).
 
     ``bus`` stays the caller's: :meth:`shutdown` (called by ``network.disconnect()``) releases
@@ -58,11 +84,13 @@ class SynchronousFeed:
         self._network: Any = None
         self._pending: deque[can.Message] = deque()
         self.channel_info = f"synchronous canopen feed on {bus.channel_info}"
-        self.notified = 0  # frames handed to the network (diagnostics, tests)
+        self.notified = self.refused = 0
+        self.last_refusal = None
 
     def attach(self, network: Any) -> None:
         """Become ``network``'s bus (instead of ``network.connect()``: no notifier thread)."""
         self._network = network
+        self._start_hand_over(network)
         network.bus = self
 
     # --- the network's bus --------------------------------------------------------------------
@@ -101,21 +129,22 @@ class SynchronousFeed:
                 and not (msg.is_error_frame or msg.is_remote_frame)
                 and msg.arbitration_id in self._consumed
             ):
-                self.notified += 1
-                network.notify(msg.arbitration_id, msg.data, msg.timestamp)
+                self._hand_over(msg.arbitration_id, msg.data, msg.timestamp)
             else:
                 self._pending.append(msg)
         return count
 
 
-class RuntimeThreadFeed(OneFrameAtATime):
+class RuntimeThreadFeed(OneFrameAtATime, NetworkHandOver):
     """The runtime's frame port on a real bus once the drives are started: it reads ``port`` on
     the runtime's own thread, hands each of the network's frames (``consumed_ids``) to
     ``network.notify`` on the way and returns the rest (module doc of :func:`take_over_feed`).
 
     ``backlog``: frames (with their stamps, wall-clock s) read before the take-over, returned
-    first. ``clock``: a monotonic clock (s), read once per wait, so that a wait interrupted by
-    the network's frames still ends ``timeout`` s after it began.
+    first. ``clock``: a monotonic clock (s), read only when the network's frames interrupt a
+    wait: the wait then ends ``timeout`` s after the first of them arrived, so at most
+    2 × ``timeout`` after it began (reading the clock before every wait would cost each read a
+    system call, tens of µs in the vcan guest; the runtime's receive budget bounds the tick).
     """
 
     def __init__(
@@ -129,13 +158,10 @@ class RuntimeThreadFeed(OneFrameAtATime):
         self.bus: can.BusABC | None = port.bus
         self.timestamp = 0.0
         self._port = port
-        self._notify = network.notify
+        self._start_hand_over(network)
         self._consumed = frozenset(consumed_ids)
         self._unread = list(reversed(list(backlog)))  # the next frame last
         self._clock = clock
-        self.notified = 0  # frames handed to the network (diagnostics, tests)
-        self.refused = 0  # of those, frames canopen's handlers raised on (malformed)
-        self.last_refusal: str | None = None  # the latest of them: id and error, one line
 
     def recv(self, timeout: float) -> Frame | None:
         """The next frame that is not the network's, waiting at most ``timeout`` s."""
@@ -151,12 +177,7 @@ class RuntimeThreadFeed(OneFrameAtATime):
             if frame[0] not in consumed:  # flagged ids (extended, remote, error) never are
                 self.timestamp = port.timestamp
                 return frame
-            self.notified += 1
-            try:
-                self._notify(frame[0], frame[1], port.timestamp)
-            except Exception as exc:  # a malformed CANopen frame (a short heartbeat, EMCY)
-                self.refused += 1  # must not end the loop: the drive's data goes stale, and
-                self.last_refusal = f"0x{frame[0]:03X}: {exc}"  # the adapters fault on that
+            self._hand_over(frame[0], frame[1], port.timestamp)
             if wait > 0.0:  # the rest of the wait, from when it began
                 if deadline is None:
                     deadline = self._clock() + wait  # (the first frame came just now)

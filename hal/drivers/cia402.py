@@ -57,7 +57,12 @@ from hal.drivers.base import (
     DriverStatus,
     MotorDriver,
 )
-from hal.drivers.canopen_feed import NOTIFIER_CYCLE_S, SynchronousFeed, take_over_feed
+from hal.drivers.canopen_feed import (
+    NOTIFIER_CYCLE_S,
+    NetworkHandOver,
+    SynchronousFeed,
+    take_over_feed,
+)
 from hal.drivers.cia402_od import Cia402State, Controlword
 from hal.drivers.factory import DriverSet
 from hal.frame_port import FramePort, MessagePort
@@ -678,10 +683,11 @@ def build_drivers(
     network = canopen.Network()
     frames: FramePort = port
     reader: can.BufferedReader | None = None
+    hand_over: NetworkHandOver | None = None
     if isinstance(bus, LockstepBus):
         feed = SynchronousFeed(bus, consumed)
         feed.attach(network)
-        frames = MessagePort(bus, feed)
+        frames, hand_over = MessagePort(bus, feed), feed
     else:
         network.bus = bus
         network.NOTIFIER_CYCLE = NOTIFIER_CYCLE_S  # so that take_over_feed stops it at once
@@ -703,7 +709,7 @@ def build_drivers(
             for side, node_id in zip((DriverSide.LEFT, DriverSide.RIGHT), node_ids, strict=True)
         }
         if reader is not None:  # started: the runtime's thread reads the bus from now on
-            frames = take_over_feed(network, reader, port, consumed)
+            frames = hand_over = take_over_feed(network, reader, port, consumed)
     except Exception:
         network.disconnect()
         raise
@@ -714,6 +720,7 @@ def build_drivers(
         network,
         consumed_ids=consumed,
         sent_ids=sent_cob_ids(node_ids),
+        refusals=hand_over,
     )
 
 

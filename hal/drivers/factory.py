@@ -20,7 +20,7 @@ import contextlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
-from typing import Any
+from typing import Any, Protocol
 
 from hal.drivers.base import DriverSide, MotorDriver
 from hal.frame_port import FramePort
@@ -28,6 +28,14 @@ from hal.packed import PackedCodec
 from ssmp_config.schema import DriversSection
 
 ENTRY_POINT_GROUP = "ssmp.drivers"
+
+
+class RefusedFrames(Protocol):
+    """What a protocol stack refused of its own frames (CiA 402: malformed CANopen frames
+    canopen's handlers raised on, :class:`hal.drivers.canopen_feed.NetworkHandOver`)."""
+
+    refused: int
+    last_refusal: str | None
 
 
 @dataclass
@@ -44,6 +52,14 @@ class DriverSet:
     _network: Any = field(default=None, repr=False)
     consumed_ids: frozenset[int] = frozenset()
     sent_ids: Mapping[int, str] = field(default_factory=dict)
+    refusals: RefusedFrames | None = None  # None: the protocol hands the runtime every frame
+
+    @property
+    def refused_frames(self) -> tuple[int, str | None]:
+        """(how many of the protocol's own frames its stack refused, the latest: id and
+        error) — (0, None) for a protocol whose frames the runtime decodes itself."""
+        refusals = self.refusals
+        return (0, None) if refusals is None else (refusals.refused, refusals.last_refusal)
 
     def close(self) -> None:
         """Release the adapters and, for CiA 402, stop the canopen notifier. Idempotent."""
