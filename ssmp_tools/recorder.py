@@ -3,12 +3,15 @@
 Columnar: each controlled tick is one row of float64 cells in preallocated chunks of
 :data:`CHUNK_ROWS` rows, so a long run costs its 8 bytes per cell (128 B per tick at S = 1234)
 and nothing per tick for Python objects (a list of tuples per quantity cost ~700 B per tick).
-:meth:`RunRecorder.record` joins the chunks once, at the end, one field at a time.
+A row is packed straight into its chunk's bytes by one precompiled ``struct`` (native float64,
+the layout numpy reads the chunk with): a third of the cost of assigning a tuple to a numpy
+row. :meth:`RunRecorder.record` joins the chunks once, at the end, one field at a time.
 """
 
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,26 +59,35 @@ class RunRecorder:
             raise ValueError(f"chunk_rows: {chunk_rows!r} must be at least 1")
         self._wheel_radius = wheel_radius
         self._chunk_rows = chunk_rows
-        self._chunks: list[np.ndarray] = []
-        self._row = chunk_rows  # index into the newest chunk: full, so the first add allocates
+        self._chunks: list[np.ndarray] = []  # float64 views of the chunks' bytes
+        self._chunk = bytearray()  # the newest chunk's bytes
+        self._offset = 0  # bytes of it used: full, so the first add allocates
         self._count = 0
         self._extra_dim: int | None = None
+        self._row_bytes = 0  # 8 B per cell, once the width is known (the first row)
+        self._pack_into = struct.Struct("=0d").pack_into  # the row's packer, likewise
 
     def add(self, t: float, truth: Any, desired: TrajectorySample, out: ControlOutput) -> None:
-        factitious = out.factitious
+        factitious = _floats(out.factitious)
         if self._extra_dim is None:
             self._extra_dim = len(factitious)
+            self._row_bytes = 8 * _width(self._extra_dim)
+            self._pack_into = struct.Struct(f"={_width(self._extra_dim)}d").pack_into
         elif len(factitious) != self._extra_dim:
             raise ValueError(
                 f"factitious: {len(factitious)} values, the first row had {self._extra_dim}"
             )
-        row = self._row
-        if row == self._chunk_rows:
-            width = _width(self._extra_dim)
-            self._chunks.append(np.empty((self._chunk_rows, width), dtype=np.float64))
-            row = 0
+        offset, chunk = self._offset, self._chunk
+        if offset == len(chunk):
+            chunk = self._chunk = bytearray(self._row_bytes * self._chunk_rows)
+            self._chunks.append(
+                np.frombuffer(chunk, dtype=np.float64).reshape(self._chunk_rows, -1)
+            )
+            offset = 0
         slip = out.lateral_slip_estimate
-        self._chunks[-1][row] = (
+        self._pack_into(
+            chunk,
+            offset,
             t,
             truth.x,
             truth.y,
@@ -84,7 +96,7 @@ class RunRecorder:
             desired.y,
             desired.phi,
             *_floats(out.torque),
-            *_floats(factitious),
+            *factitious,
             *_floats(out.eta_error),
             1.0 if out.saturated else 0.0,
             math.nan if slip is None else slip,
@@ -92,7 +104,7 @@ class RunRecorder:
             desired.t,
             self._wheel_slip(truth) if self._wheel_radius is not None else math.nan,
         )
-        self._row = row + 1
+        self._offset = offset + self._row_bytes
         self._count += 1
 
     def _wheel_slip(self, truth: Any) -> float:
@@ -118,7 +130,8 @@ class RunRecorder:
         if not self._chunks:
             return np.empty((0, stop - start), dtype=np.float64)
         parts = [chunk[:, start:stop] for chunk in self._chunks[:-1]]
-        parts.append(self._chunks[-1][: self._row, start:stop])
+        rows = self._offset // self._row_bytes
+        parts.append(self._chunks[-1][:rows, start:stop])
         return np.concatenate(parts)
 
     def record(self, faults: list[str], extra_dim: int) -> RunRecord:

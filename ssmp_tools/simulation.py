@@ -52,7 +52,7 @@ from firmware_py.runtime.io import CONTROLLER_NODE, FirmwareIO
 from firmware_py.runtime.loop import FirmwareLoop, TickResult
 from firmware_py.runtime.telemetry import FULL_COLUMN_NAMES, TelemetryWriter, config_digest
 from firmware_py.runtime.telemetry_rows import telemetry_row
-from firmware_py.safety.supervisor import State, Supervisor
+from firmware_py.safety.supervisor import FaultReason, State, Supervisor
 from firmware_py.trajectory import CommandReference, Trajectory, make_trajectory
 from hal.bus import open_bus
 from hal.clock import Clock, RealClock, SimClock
@@ -164,6 +164,25 @@ def fault_lines(sup: Supervisor, origin: float = 0.0) -> list[str]:
         for t in sup.transitions
         if t.target in (State.FAULT, State.ESTOP)
     ]
+
+
+def fault_summary(sup: Supervisor) -> dict[str, Any]:
+    """The supervisor's state, reason and transitions, for the report's ``supervisor``."""
+    return {
+        "state": sup.state.name,
+        "reason": FaultReason(sup.reason).name,
+        "detail": sup.detail,
+        "transitions": [
+            {
+                "t": t.time,
+                "from": t.source.name,
+                "to": t.target.name,
+                "reason": t.reason.name,
+                "detail": t.detail,
+            }
+            for t in sup.transitions
+        ],
+    }
 
 
 def run_simulation(
@@ -300,7 +319,7 @@ def run_simulation(
     report = (
         summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": record.faults}
     )
-    report["supervisor"] = loop.fault_summary()
+    report["supervisor"] = fault_summary(loop.supervisor)
     if link != "direct":
         report["rejected_frames"] = rejection_counts(loop.io.codec)
     if runtime is not None:
@@ -627,7 +646,7 @@ def run_realtime_simulation(
         else None
     )
     report = summarize(record, meta, geometry) if len(record.time) else {**meta, "faults": faults}
-    report["supervisor"] = loop.fault_summary()
+    report["supervisor"] = fault_summary(loop.supervisor)
     return SimulationOutcome(record, report, loop, node)
 
 

@@ -15,7 +15,7 @@ import traceback
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -23,6 +23,7 @@ from firmware_py.control.factory import Controller
 from firmware_py.control.governor import PathState
 from firmware_py.control.tracking import ControllerState, ControlOutput, Measurement
 from firmware_py.safety.supervisor import FaultReason, Health, State, Supervisor
+from firmware_py.slot_constructor import slot_constructor
 from firmware_py.trajectory import Trajectory, TrajectorySample
 from hal.clock import Clock
 
@@ -41,14 +42,17 @@ _isfinite = math.isfinite
 
 
 _READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attributes cost ~0.1 µs
+_NO_TORQUE = (0.0, 0.0)
 
 
-def _all_finite(values: np.ndarray | tuple[float, ...]) -> bool:
-    """True if every element of ``values`` (a float array or floats) is finite (no NaN, no ±inf);
-    on plain floats: for a tick's few elements numpy's isfinite + all costs more."""
+def _all_finite(values: np.ndarray | tuple[float, ...], *more: float) -> bool:
+    """True if every element of ``values`` (a float array or floats) and every float of ``more``
+    is finite (no NaN, no ±inf). A finite sum says so at once (an infinity or a NaN makes the
+    sum non-finite); only a non-finite sum, or one that overflowed, checks element by element."""
     if type(values) is np.ndarray:
         values = values.tolist() if values.ndim == 1 else values.ravel().tolist()
-    return all(map(_isfinite, values))
+    total = sum(values, sum(more, 0.0))
+    return total - total == 0.0 or (all(map(_isfinite, values)) and all(map(_isfinite, more)))
 
 
 class LoopIO(Protocol):
@@ -79,13 +83,14 @@ class LoopIO(Protocol):
 
 
 class TickStats:
-    """Per-tick figures in a fixed ring buffer plus running counters (no allocation per tick)."""
+    """Per-tick figures in a fixed ring of row tuples (a tenth of a numpy row's cost to store;
+    each replaces the one ``capacity`` ticks older) plus running counters."""
 
     FIELDS = ("time", "lateness", "compute", "frames_in", "frames_out", "io_latency", "state")
 
     def __init__(self, capacity: int) -> None:
         self.capacity = capacity
-        self.data = np.full((capacity, len(self.FIELDS)), np.nan)
+        self.data: list[tuple[float, ...] | None] = [None] * capacity  # the rows, FIELDS order
         self.count = 0
         self.misses = 0
         self.consecutive_misses = 0
@@ -96,8 +101,9 @@ class TickStats:
 
     def record_sync(self, at: float) -> None:
         """Note a Sync sent at ``at`` (s, loop clock) for :attr:`max_sync_gap`."""
-        if self.last_sync is not None:
-            self.max_sync_gap = max(self.max_sync_gap, at - self.last_sync)
+        last = self.last_sync
+        if last is not None and at - last > self.max_sync_gap:
+            self.max_sync_gap = at - last
         self.last_sync = at
 
     def record(self, row: tuple[float, ...]) -> None:
@@ -105,14 +111,10 @@ class TickStats:
         self.count += 1
 
     def recent(self) -> np.ndarray:
-        """The rows still held, oldest first."""
-        if self.count <= self.capacity:
-            return self.data[: self.count].copy()
-        start = self.count % self.capacity
-        return np.concatenate([self.data[start:], self.data[:start]])
-
-    def column(self, name: str) -> np.ndarray:
-        return self.recent()[:, self.FIELDS.index(name)]
+        """The rows still held, oldest first (float64, one column per field)."""
+        start = self.count % self.capacity if self.count > self.capacity else 0
+        rows = self.data[start:] + self.data[:start] if start else self.data[: self.count]
+        return np.array(rows, dtype=np.float64).reshape(len(rows), len(self.FIELDS))
 
 
 @dataclass(slots=True)
@@ -125,6 +127,8 @@ class TickResult:
     output: ControlOutput | None
     desired: TrajectorySample | None
 
+
+new_tick_result = slot_constructor(TickResult)  # a third of the dataclass __init__'s cost
 
 TickObserver = Callable[[TickResult], None]
 TickHook = Callable[[float, State, Measurement, ControlOutput | None], None]
@@ -148,14 +152,22 @@ def hook_failure(hook: TickHook, exc: Exception) -> str:
     return f"tick hook {name} raised {type(exc).__name__}: {message}{where}"
 
 
-@dataclass
+@dataclass(frozen=True)
 class LoopSettings:
+    """The loop's constants (frozen: what the tick derives from them is derived once, here)."""
+
     rate_hz: float
     collect_timeout_s: float = 0.0005
     collect_poll: bool = False  # poll the bus during the collect wait instead of blocking
     measurement: str = "current_cycle"  # or "previous_cycle": see FirmwareLoop.tick
     heartbeat_period_s: float = 0.01
     tick_history: int = 4096
+    previous_cycle: bool = field(init=False)  # measurement == "previous_cycle"
+    cycle_period_us: int = field(init=False)  # the Sync's CyclePeriod, round(period in µs)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "previous_cycle", self.measurement == "previous_cycle")
+        object.__setattr__(self, "cycle_period_us", round(self.period * 1e6))
 
     @property
     def period(self) -> float:
@@ -200,34 +212,33 @@ class FirmwareLoop:
     ) -> None:
         """Tick until ``duration_s`` of RUNNING have passed, ``stop()`` says so, or SAFE."""
         period = self.settings.period
-        idle_receive = self.settings.measurement == "previous_cycle"
-        self._next_deadline = self.clock.now()
+        idle_receive = self.settings.previous_cycle
+        clock, stats, sup, tick = self.clock, self.stats, self.supervisor, self.tick
+        now, sleep_until = clock.now, clock.sleep_until
+        until = math.inf if duration_s is None else duration_s - 0.5 * period  # s of RUNNING
+        deadline = self._next_deadline = now()
         while True:
-            deadline = self._next_deadline
             if idle_receive:
-                self.io.receive_until(deadline - IDLE_RECEIVE_GUARD_S, self.clock)
-            self.clock.sleep_until(deadline)
-            start = self.clock.now()
-            if (
-                duration_s is not None
-                and self.run_started_at is not None
-                and start - self.run_started_at >= duration_s - 0.5 * period
-            ):
+                self.io.receive_until(deadline - IDLE_RECEIVE_GUARD_S, clock)
+            sleep_until(deadline)
+            start = now()
+            started = self.run_started_at
+            if started is not None and start - started >= until:
                 return
             if stop is not None and stop():
-                self.supervisor.request_stop(start, "stop requested")
-            self.tick(start, lateness=start - deadline)
-            end = self.clock.now()
+                sup.request_stop(start, "stop requested")
+            tick(start, start - deadline)
+            end = now()
             nxt = deadline + period
             if end > nxt:
-                self.stats.misses += 1
-                self.stats.consecutive_misses += 1
+                stats.misses += 1
+                stats.consecutive_misses += 1
                 skipped = math.floor((end - deadline) / period)
                 nxt = deadline + (skipped + 1) * period
             else:
-                self.stats.consecutive_misses = 0
-            self._next_deadline = nxt
-            if self.supervisor.state is _SAFE:
+                stats.consecutive_misses = 0
+            deadline = self._next_deadline = nxt
+            if sup.state is _SAFE:
                 return
 
     # -- one tick -----------------------------------------------------------------------------
@@ -241,16 +252,14 @@ class FirmwareLoop:
         one period of measurement delay.
         """
         io, sup, stats, settings = self.io, self.supervisor, self.stats, self.settings
-        previous_cycle = settings.measurement == "previous_cycle"
+        previous_cycle = settings.previous_cycle
         k = self.tick_index
         self.tick_index = k + 1
         if previous_cycle:
             io.receive(now)
         io.begin_cycle(now)
         controller_time = int(now * 1e6) % CONTROLLER_TIME_MODULUS  # µs; SYNC_PAYLOAD order
-        io.send_frame(
-            "Sync", (controller_time, k % SYNC_COUNTER_MODULUS, round(settings.period * 1e6))
-        )
+        io.send_frame("Sync", (controller_time, k % SYNC_COUNTER_MODULUS, settings.cycle_period_us))
         stats.record_sync(now)
         if not previous_cycle:
             poll_clock = self.clock if settings.collect_poll else None
@@ -258,16 +267,13 @@ class FirmwareLoop:
         measurement = io.measurement(now)
         misses = stats.consecutive_misses
         pose = measurement.pose
-        non_finite = sup.state is _RUNNING and not (
-            _all_finite(measurement.body_velocity)
-            and _isfinite(pose.x)
-            and _isfinite(pose.y)
-            and _isfinite(pose.phi)
+        non_finite = sup.state is _RUNNING and not _all_finite(
+            measurement.body_velocity, pose.x, pose.y, pose.phi
         )
         state = sup.update(io.health(now, misses, non_finite))
         output: ControlOutput | None = None
         desired: TrajectorySample | None = None
-        torque = (0.0, 0.0)
+        torque = _NO_TORQUE
         if state is _RUNNING:
             if self.run_started_at is None:
                 self.run_started_at = now
@@ -281,7 +287,7 @@ class FirmwareLoop:
                 desired = governor.desired(trajectory, self._path)
             new_state, output = controller.step(self._controller_state, measurement, desired)
             tau1, tau4 = output.torque.tolist()
-            if _isfinite(tau1) and _isfinite(tau4) and _all_finite(output.factitious):
+            if _all_finite(output.factitious, tau1, tau4):
                 self._controller_state = new_state
                 if governor is not None:
                     self._path = governor.advance(
@@ -302,48 +308,34 @@ class FirmwareLoop:
                 sup.fault(now, FaultReason.TICK_HOOK_ERROR, hook_failure(self.tick_hook, exc))
                 if state in (_RUNNING, _READY):  # torque or Enable already went out
                     io.command(None, now, enable=False)
-                torque = (0.0, 0.0)
+                torque = _NO_TORQUE
         scheduled = now - lateness  # the tick's deadline: heartbeats keep the loop's cadence
         if scheduled - self._last_heartbeat >= settings.heartbeat_period_s - 1e-9:
             self._last_heartbeat = scheduled
             heartbeat = (int(sup.state), int(sup.reason), k % (1 << 32), self.motion_state)
             io.send_frame("ControllerHeartbeat", heartbeat)  # HEARTBEAT_PAYLOAD order
         end = self.clock.now()
+        took = end - now
         encoder_time = io.last_encoder_time
         frames_in, frames_out = io.frames_in, io.frames_out
-        stats.max_lateness = max(stats.max_lateness, lateness)
-        stats.max_tick = max(stats.max_tick, end - now)
+        if lateness > stats.max_lateness:  # max(stats.max_lateness, lateness), NaN included
+            stats.max_lateness = lateness
+        if took > stats.max_tick:
+            stats.max_tick = took
+        state = sup.state
         stats.record(
             (
                 now,
                 lateness,
-                end - now,
+                took,
                 frames_in - self._frames_in_mark,
                 frames_out - self._frames_out_mark,
                 end - encoder_time if encoder_time is not None else math.nan,
-                float(sup.state),
+                float(state),
             )
         )
         self._frames_in_mark, self._frames_out_mark = frames_in, frames_out
-        result = TickResult(now, sup.state, torque, output, desired)
+        result = new_tick_result(now, state, torque, output, desired)
         if self.observer is not None:
             self.observer(result)
         return result
-
-    def fault_summary(self) -> dict[str, Any]:
-        sup = self.supervisor
-        return {
-            "state": sup.state.name,
-            "reason": FaultReason(sup.reason).name,
-            "detail": sup.detail,
-            "transitions": [
-                {
-                    "t": t.time,
-                    "from": t.source.name,
-                    "to": t.target.name,
-                    "reason": t.reason.name,
-                    "detail": t.detail,
-                }
-                for t in sup.transitions
-            ],
-        }
