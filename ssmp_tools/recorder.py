@@ -114,10 +114,11 @@ class RunRecorder:
         radius = self._wheel_radius
         if radius is None or slip is None:
             return math.nan
-        rates = truth.wheel_rate
-        s1, s4 = float(slip[0]), float(slip[3])
-        first = abs(s1) / max(abs(s1 + radius * float(rates[0])), WHEEL_SLIP_SPEED_FLOOR)
-        second = abs(s4) / max(abs(s4 + radius * float(rates[3])), WHEEL_SLIP_SPEED_FLOOR)
+        rates, floor = truth.wheel_rate, WHEEL_SLIP_SPEED_FLOOR
+        s1, s4 = slip[0], slip[3]
+        c1, c4 = abs(s1 + radius * rates[0]), abs(s4 + radius * rates[3])  # |v_c|, m/s
+        first = abs(s1) / (floor if floor > c1 else c1)  # max(|v_c|, floor), NaN included
+        second = abs(s4) / (floor if floor > c4 else c4)
         worst = first if first > 0.0 else 0.0  # max(max(0.0, first), second), NaN included
         return second if second > worst else worst
 

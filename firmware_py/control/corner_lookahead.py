@@ -186,9 +186,10 @@ class CornerLookahead:
 
     def ratio_cap(self, trajectory: Trajectory, s: float) -> float:
         """The largest ṡ (-) allowed at path time ``s`` (s) so that every turn ahead is met."""
-        s = max(0.0, s)
-        first = math.floor(s / self.step_s)
-        last = math.floor((s + self.horizon_s) / self.step_s)
+        s = s if s > 0.0 else 0.0  # max(0.0, s) without the builtin's call, NaN included
+        step = self.step_s
+        first = math.floor(s / step)
+        last = math.floor((s + self.horizon_s) / step)
         if trajectory is not self._owner or s < self._last_s or first > self._scanned:
             self._restart(trajectory, first)
         self._last_s = s
@@ -203,6 +204,8 @@ class CornerLookahead:
         cap = a_first if a_first < 1.0 else 1.0
         if limited:
             j, a, _ = limited[0]
-            distance = max(0.0, j * self.step_s - s)
-            cap = min(cap, math.sqrt(a * a + 2.0 * self.braking * distance))
+            distance = j * step - s
+            distance = distance if distance > 0.0 else 0.0
+            braked = math.sqrt(a * a + 2.0 * self.braking * distance)
+            cap = braked if braked < cap else cap  # min(cap, braked)
         return cap

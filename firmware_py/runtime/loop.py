@@ -45,14 +45,18 @@ _READY, _RUNNING, _SAFE = State.READY, State.RUNNING, State.SAFE  # enum attribu
 _NO_TORQUE = (0.0, 0.0)
 
 
-def _all_finite(values: np.ndarray | tuple[float, ...], *more: float) -> bool:
-    """True if every element of ``values`` (a float array or floats) and every float of ``more``
-    is finite (no NaN, no ±inf). A finite sum says so at once (an infinity or a NaN makes the
-    sum non-finite); only a non-finite sum, or one that overflowed, checks element by element."""
+def _all_finite(
+    values: np.ndarray | tuple[float, ...], a: float = 0.0, b: float = 0.0, c: float = 0.0
+) -> bool:
+    """True if every element of ``values`` (a float array or floats) and ``a``, ``b``, ``c`` are
+    finite (no NaN, no ±inf). A finite sum says so at once (an infinity or a NaN makes the sum
+    non-finite); only a non-finite sum, or one that overflowed, checks element by element."""
     if type(values) is np.ndarray:
         values = values.tolist() if values.ndim == 1 else values.ravel().tolist()
-    total = sum(values, sum(more, 0.0))
-    return total - total == 0.0 or (all(map(_isfinite, values)) and all(map(_isfinite, more)))
+    total = sum(values, a + b + c)
+    return total - total == 0.0 or (
+        all(map(_isfinite, values)) and _isfinite(a) and _isfinite(b) and _isfinite(c)
+    )
 
 
 class LoopIO(Protocol):

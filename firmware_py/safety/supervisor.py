@@ -214,6 +214,16 @@ class Transition:
     detail: str
 
 
+def _within(values: tuple[float, ...], limit: float) -> bool:
+    """True if every value is in [-limit, limit] (a NaN is not); a loop of comparisons costs
+    half of ``max`` and ``min`` on a tick's four values."""
+    low = -limit
+    for value in values:  # noqa: SIM110 - all() over a generator costs twice the loop
+        if not low <= value <= limit:
+            return False
+    return True
+
+
 def _held_for(since: dict[int, float], key: int, active: bool, now: float) -> float | None:
     """How long (s) condition ``key`` has held without a break as of ``now`` (``since``: the
     start times of the conditions that hold); None while it does not hold, which forgets its
@@ -380,12 +390,10 @@ class Supervisor:
 
     def _encoder_fault(self, h: Health) -> tuple[FaultReason, str] | None:
         lim = self.limits
-        ages = h.encoder_age
-        if None in ages or not max(ages) <= lim.encoder_timeout_s:  # else none is silent
-            for wheel, age in enumerate(ages, start=1):
-                if age is not None and age > lim.encoder_timeout_s:
-                    detail = f"encoder {wheel} silent for {age * 1e3:.1f} ms"
-                    return FaultReason.ENCODER_SILENT, detail
+        timeout = lim.encoder_timeout_s
+        for wheel, age in enumerate(h.encoder_age, start=1):
+            if age is not None and age > timeout:
+                return FaultReason.ENCODER_SILENT, f"encoder {wheel} silent for {age * 1e3:.1f} ms"
         since = self._invalid_since
         if all(h.encoder_valid):  # the common tick: no invalid wheel, no window to keep
             if since:
@@ -428,8 +436,7 @@ class Supervisor:
             return None
         lim = self.limits
         limit = lim.spin_slip_m_s
-        slips = h.wheel_slip
-        if not slips or (max(slips) <= limit and min(slips) >= -limit):  # the common tick
+        if _within(h.wheel_slip, limit):  # the common tick: no wheel slips beyond the limit
             if self._spin_since:
                 self._spin_since.clear()
             return None
