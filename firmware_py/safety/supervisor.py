@@ -311,15 +311,7 @@ class Supervisor:
             return self.state
         if self._init_since is None:
             self._init_since = h.now
-        # the first fault of the checks, in this order, or None (every check runs each tick
-        # until one fires: the encoder, spin, torque and rejection checks keep time windows)
-        fault = (
-            self._machinery_fault(h)
-            or self._encoder_fault(h)
-            or self._localization_or_driver_fault(h)
-            or self._torque_fault(h)
-            or self._traffic_fault(h)
-        )
+        fault = self._first_fault(h)
         if self.state is _INIT:
             if fault is not None and fault[0] in _IMMEDIATE_IN_INIT:
                 self._go(h.now, _FAULT, fault[0], fault[1])
@@ -360,8 +352,13 @@ class Supervisor:
             and (self._estop_heard or not self.limits.estop_required)
         )
 
-    def _machinery_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        """The bus, the drive reset, the values, a second sender, the loop's own timing."""
+    def _first_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        """The first fault of the checks, in this order, or None: the machinery (the drive reset,
+        the bus, the values, a second sender, the loop's own timing), the encoders (silent,
+        invalid, a wheel spinning), localization, the drivers, torque plausibility, the traffic
+        (E2E rejections, deadline misses). Every check runs each tick until one fires: the
+        encoder, spin, torque and rejection checks keep time windows. One pass in one frame,
+        each check's common outcome first (the healthy tick costs its comparisons only)."""
         lim = self.limits
         if h.fault_reset_failure is not None:
             return FaultReason.FAULT_RESET_FAILED, h.fault_reset_failure
@@ -375,10 +372,11 @@ class Supervisor:
                 FaultReason.FOREIGN_SENDER,
                 f"{self._foreign_new} frame(s) on the daemon's own ids{what} from another sender",
             )
-        if h.tick_gap is not None and h.tick_gap > lim.loop_stall_s:
+        gap = h.tick_gap
+        if gap is not None and gap > lim.loop_stall_s:
             return (
                 FaultReason.LOOP_STALL,
-                f"loop stalled: no command to the drives for {h.tick_gap * 1e3:.1f} ms "
+                f"loop stalled: no command to the drives for {gap * 1e3:.1f} ms "
                 f"(> drive command timeout {lim.loop_stall_s * 1e3:.1f} ms)",
             )
         if h.flood_ticks >= lim.flood_ticks:
@@ -386,10 +384,7 @@ class Supervisor:
                 FaultReason.RECEIVE_FLOOD,
                 f"receive budget exhausted for {h.flood_ticks} ticks in a row (frame flood)",
             )
-        return None
-
-    def _encoder_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        lim = self.limits
+        # the encoders: silent, then invalid for too long, then a wheel spinning
         timeout = lim.encoder_timeout_s
         for wheel, age in enumerate(h.encoder_age, start=1):
             if age is not None and age > timeout:
@@ -398,17 +393,69 @@ class Supervisor:
         if all(h.encoder_valid):  # the common tick: no invalid wheel, no window to keep
             if since:
                 since.clear()
-            return self._spin_fault(h)
-        found: tuple[FaultReason, str] | None = None
-        for wheel, valid in enumerate(h.encoder_valid, start=1):
-            lasted = _held_for(since, wheel, not valid, h.now)
-            if lasted is None:
-                continue
-            if found is None and self.state is _RUNNING and lasted > lim.encoder_timeout_s:
-                found = self._invalid_reason(h, wheel, lasted)
-        if found is not None:
-            return found
-        return self._spin_fault(h)
+        else:
+            found: tuple[FaultReason, str] | None = None
+            for wheel, valid in enumerate(h.encoder_valid, start=1):
+                lasted = _held_for(since, wheel, not valid, h.now)
+                if lasted is None:
+                    continue
+                if found is None and self.state is _RUNNING and lasted > timeout:
+                    found = self._invalid_reason(h, wheel, lasted)
+            if found is not None:
+                return found
+        if h.wheel_slip is None or self.state is not _RUNNING:
+            self._spin_since.clear()
+        elif _within(h.wheel_slip, lim.spin_slip_m_s):  # the common tick: no wheel spins
+            if self._spin_since:
+                self._spin_since.clear()
+        else:
+            spin = self._spin_fault(h)
+            if spin is not None:
+                return spin
+        # localization and the drivers
+        age = h.localization_age
+        if age is not None and age > lim.localization_timeout_s:
+            return FaultReason.LOCALIZATION_SILENT, f"localization silent for {age * 1e3:.1f} ms"
+        timeout = lim.driver_timeout_s
+        (left_age, right_age), (left_fault, right_fault) = h.driver_age, h.driver_fault
+        if left_age is not None and left_age > timeout:
+            return FaultReason.DRIVER_SILENT, f"left driver silent for {left_age * 1e3:.1f} ms"
+        if right_age is not None and right_age > timeout:
+            return FaultReason.DRIVER_SILENT, f"right driver silent for {right_age * 1e3:.1f} ms"
+        if left_fault or right_fault:
+            side = "left" if left_fault else "right"
+            return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
+        if h.driver_error is not None:
+            return FaultReason.DRIVER_FAULT, h.driver_error
+        # torque plausibility
+        (measured_left, measured_right), (commanded_left, commanded_right) = (
+            h.driver_torque,
+            h.commanded_torque,
+        )
+        tolerance = lim.torque_tolerance_nm
+        if (measured_left is None or abs(measured_left - commanded_left) <= tolerance) and (
+            measured_right is None or abs(measured_right - commanded_right) <= tolerance
+        ):  # the common tick: both plausible, no window to keep
+            if self._implausible_since:
+                self._implausible_since.clear()
+        else:
+            implausible = self._torque_fault(h)
+            if implausible is not None:
+                return implausible
+        # the traffic
+        window = self._rejections
+        window.append((h.now, h.rejected_frames))
+        while window and h.now - window[0][0] > lim.e2e_reject_window_s:
+            window.popleft()
+        recent = h.rejected_frames - window[0][1]
+        if recent > lim.e2e_reject_limit:
+            return (
+                FaultReason.E2E_REJECTIONS,
+                f"{recent} rejected frames within {lim.e2e_reject_window_s:g} s",
+            )
+        if h.consecutive_misses >= lim.max_consecutive_misses:
+            return FaultReason.DEADLINE_MISSES, f"{h.consecutive_misses} deadline misses in a row"
+        return None
 
     def _invalid_reason(self, h: Health, wheel: int, lasted: float) -> tuple[FaultReason, str]:
         ms = lasted * 1e3
@@ -431,15 +478,10 @@ class Supervisor:
         return FaultReason.ENCODER_FAULT, detail
 
     def _spin_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        if h.wheel_slip is None or self.state is not _RUNNING:
-            self._spin_since.clear()
-            return None
+        """WheelSpin once a wheel with a valid reading has slipped beyond the limit for longer
+        than ``spin_time_s`` (RUNNING, slips known and one of them beyond the limit)."""
+        assert h.wheel_slip is not None
         lim = self.limits
-        limit = lim.spin_slip_m_s
-        if _within(h.wheel_slip, limit):  # the common tick: no wheel slips beyond the limit
-            if self._spin_since:
-                self._spin_since.clear()
-            return None
         for wheel, slip in enumerate(h.wheel_slip, start=1):
             spinning = abs(slip) > lim.spin_slip_m_s and h.encoder_valid[wheel - 1]
             lasted = _held_for(self._spin_since, wheel, spinning, h.now)
@@ -451,36 +493,10 @@ class Supervisor:
                 )
         return None
 
-    def _localization_or_driver_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        age = h.localization_age
-        if age is not None and age > self.limits.localization_timeout_s:
-            return FaultReason.LOCALIZATION_SILENT, f"localization silent for {age * 1e3:.1f} ms"
-        timeout = self.limits.driver_timeout_s
-        (left_age, right_age), (left_fault, right_fault) = h.driver_age, h.driver_fault
-        if left_age is not None and left_age > timeout:
-            return FaultReason.DRIVER_SILENT, f"left driver silent for {left_age * 1e3:.1f} ms"
-        if right_age is not None and right_age > timeout:
-            return FaultReason.DRIVER_SILENT, f"right driver silent for {right_age * 1e3:.1f} ms"
-        if left_fault or right_fault:
-            side = "left" if left_fault else "right"
-            return FaultReason.DRIVER_FAULT, f"{side} driver reports FAULT"
-        if h.driver_error is not None:
-            return FaultReason.DRIVER_FAULT, h.driver_error
-        return None
-
     def _torque_fault(self, h: Health) -> tuple[FaultReason, str] | None:
+        """TorqueImplausible once a drive's measured torque has been off its command by more
+        than the tolerance for longer than ``torque_implausible_s`` (one of them off now)."""
         lim = self.limits
-        (measured_left, measured_right), (commanded_left, commanded_right) = (
-            h.driver_torque,
-            h.commanded_torque,
-        )
-        tolerance = lim.torque_tolerance_nm
-        if (measured_left is None or abs(measured_left - commanded_left) <= tolerance) and (
-            measured_right is None or abs(measured_right - commanded_right) <= tolerance
-        ):  # the common tick: both plausible, no window to keep
-            if self._implausible_since:
-                self._implausible_since.clear()
-            return None
         pairs = zip(("left", "right"), h.driver_torque, h.commanded_torque, strict=True)
         for index, (side, measured, commanded) in enumerate(pairs):
             off = measured is not None and abs(measured - commanded) > lim.torque_tolerance_nm
@@ -491,22 +507,6 @@ class Supervisor:
                     f"{side} drive applies {measured:+.1f} N·m, commanded {commanded:+.1f} N·m "
                     f"for {lasted * 1e3:.0f} ms (tolerance {lim.torque_tolerance_nm:g})",
                 )
-        return None
-
-    def _traffic_fault(self, h: Health) -> tuple[FaultReason, str] | None:
-        lim = self.limits
-        window = self._rejections
-        window.append((h.now, h.rejected_frames))
-        while window and h.now - window[0][0] > lim.e2e_reject_window_s:
-            window.popleft()
-        recent = h.rejected_frames - window[0][1]
-        if recent > lim.e2e_reject_limit:
-            return (
-                FaultReason.E2E_REJECTIONS,
-                f"{recent} rejected frames within {lim.e2e_reject_window_s:g} s",
-            )
-        if h.consecutive_misses >= lim.max_consecutive_misses:
-            return FaultReason.DEADLINE_MISSES, f"{h.consecutive_misses} deadline misses in a row"
         return None
 
     def _go(self, now: float, target: State, reason: FaultReason, detail: str) -> None:
