@@ -110,10 +110,6 @@ class TickStats:
             self.max_sync_gap = at - last
         self.last_sync = at
 
-    def record(self, row: tuple[float, ...]) -> None:
-        self.data[self.count % self.capacity] = row
-        self.count += 1
-
     def recent(self) -> np.ndarray:
         """The rows still held, oldest first (float64, one column per field)."""
         start = self.count % self.capacity if self.count > self.capacity else 0
@@ -326,17 +322,16 @@ class FirmwareLoop:
             stats.max_lateness = lateness
         if took > stats.max_tick:
             stats.max_tick = took
-        state = sup.state
-        stats.record(
-            (
-                now,
-                lateness,
-                took,
-                frames_in - self._frames_in_mark,
-                frames_out - self._frames_out_mark,
-                end - encoder_time if encoder_time is not None else math.nan,
-                float(state),
-            )
+        state, count = sup.state, stats.count
+        stats.count = count + 1
+        stats.data[count % stats.capacity] = (  # the tick's row, TickStats.FIELDS order
+            now,
+            lateness,
+            took,
+            frames_in - self._frames_in_mark,
+            frames_out - self._frames_out_mark,
+            end - encoder_time if encoder_time is not None else math.nan,
+            float(state),
         )
         self._frames_in_mark, self._frames_out_mark = frames_in, frames_out
         result = new_tick_result(now, state, torque, output, desired)
