@@ -53,7 +53,8 @@ class SimClock:
         return self._now
 
     def sleep_until(self, deadline: float) -> None:
-        self._now = max(self._now, deadline)
+        if deadline > self._now:  # max(self._now, deadline) without the builtin's call
+            self._now = deadline
 
     def advance(self, seconds: float) -> None:
         """Let time pass inside a tick (e.g. to model compute time in a test)."""

@@ -14,8 +14,9 @@ import math
 import traceback
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -23,7 +24,6 @@ from firmware_py.control.factory import Controller
 from firmware_py.control.governor import PathState
 from firmware_py.control.tracking import ControllerState, ControlOutput, Measurement
 from firmware_py.safety.supervisor import FaultReason, Health, State, Supervisor
-from firmware_py.slot_constructor import slot_constructor
 from firmware_py.trajectory import Trajectory, TrajectorySample
 from hal.clock import Clock
 
@@ -117,8 +117,7 @@ class TickStats:
         return np.array(rows, dtype=np.float64).reshape(len(rows), len(self.FIELDS))
 
 
-@dataclass(slots=True)
-class TickResult:
+class TickResult(NamedTuple):
     """What one tick did (for simulation records and tests)."""
 
     time: float
@@ -128,7 +127,8 @@ class TickResult:
     desired: TrajectorySample | None
 
 
-new_tick_result = slot_constructor(TickResult)  # a third of the dataclass __init__'s cost
+_new_tick_result = partial(tuple.__new__, TickResult)  # TickResult(*fields), a third the cost
+
 
 TickObserver = Callable[[TickResult], None]
 TickHook = Callable[[float, State, Measurement, ControlOutput | None], None]
@@ -334,7 +334,7 @@ class FirmwareLoop:
             float(state),
         )
         self._frames_in_mark, self._frames_out_mark = frames_in, frames_out
-        result = new_tick_result(now, state, torque, output, desired)
+        result = _new_tick_result((now, state, torque, output, desired))
         if self.observer is not None:
             self.observer(result)
         return result
