@@ -6,6 +6,8 @@ import pytest
 
 from firmware_py.safety.torque_ramp import TorqueRamp
 
+INF, NAN = float("inf"), float("nan")
+
 
 def test_torque_starts_at_zero_on_enable_and_grows_linearly_to_the_command():
     ramp = TorqueRamp(full_nm=40.0, ramp_time_s=0.5)
@@ -52,7 +54,7 @@ def test_apply_clips_to_exactly_the_allowance_at_every_time(ramp_time):
     times = [0.999, 1.0, 1.0 + 1e-12, 1.1, 1.3, 1.5 - 1e-15, 1.5, 1.5 + 1e-15, 2.0, float("nan")]
     for now in times:
         limit = ramp.allowance(now)
-        for torque in (45.0, 39.0, 7.3, 0.0, -0.0, -7.3, -45.0):
+        for torque in (45.0, 39.0, 7.3, 0.0, -0.0, -7.3, -45.0, INF, -INF, NAN, 3):
             got = ramp.apply(torque, now, enabled=True)
             expected = min(max(torque, -limit), limit)
             assert repr(got) == repr(expected), (now, torque)

@@ -72,11 +72,12 @@ class ControllerSettings:
 class Measurement:
     """What the controller is told each tick.
 
-    ``pose``: world frame; ``body_velocity``: ν = (vx, vy, ω, θ̇1..θ̇4) in m/s, rad/s (body frame).
+    ``pose``: world frame; ``body_velocity``: ν = (vx, vy, ω, θ̇1..θ̇4) in m/s, rad/s (body frame),
+    a vector or a tuple of seven floats (what the firmware's IO gives).
     """
 
     pose: Pose
-    body_velocity: Vector
+    body_velocity: Vector | tuple[float, ...]
 
 
 @dataclass(frozen=True, slots=True)

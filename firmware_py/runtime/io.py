@@ -20,7 +20,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import can
-import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
@@ -130,6 +129,7 @@ class FirmwareIO:
         self._subscribers: dict[str, FrameSubscriber] = {}
         self._sunk: set[str] = set()  # frames decoded straight into the IO's or a drive's sink
         self._handlers = self._dispatch_table(drivers)
+        self._encoders = {spec.name: codec.encoder(spec.name) for spec in codec.frames}
 
     def subscribe(self, frame_name: str, subscriber: FrameSubscriber) -> None:
         """Route every accepted ``frame_name`` frame to ``subscriber`` (one per frame name; the
@@ -425,9 +425,10 @@ class FirmwareIO:
         return self._wheels
 
     def measurement(self, now: float) -> Measurement:
-        """Pose and ν = (vx, vy, ω, θ̇1..θ̇4) from localisation and the encoder port."""
+        """Pose (world frame) and ν = (vx, vy, ω, θ̇1..θ̇4) (m/s, rad/s, body frame; a tuple of
+        seven floats, no array) from localisation and the encoder port."""
         loc = self.localization
-        nu = np.array((loc.vx, loc.vy, loc.omega, *self._wheel_columns(now)[0]))
+        nu = (loc.vx, loc.vy, loc.omega) + self._wheel_columns(now)[0]
         return _new_measurement(_new_pose(loc.x, loc.y, loc.phi), nu)
 
     def health(self, now: float, misses: int, non_finite: bool) -> Health:
@@ -510,12 +511,8 @@ class FirmwareIO:
         """Encode frame ``name`` from its payload ``signals`` (by name, or a tuple in the DBC's
         payload order; EncodeError if they are wrong) and send it; a bus failure is latched in
         :attr:`bus_error`."""
-        codec = self.codec
-        frame = (
-            codec.encoder(name)(*signals)
-            if type(signals) is tuple
-            else codec.encode_signals(name, signals)
-        )
+        encode = self._encoders.get(name) if type(signals) is tuple else None
+        frame = self.codec.encode_signals(name, signals) if encode is None else encode(*signals)
         try:
             self.port.send(frame)
             self.frames_out += 1
@@ -534,15 +531,10 @@ class FirmwareIO:
         if safety is not None and (self._reset_pending or safety.fault_reset.active):
             levels = self._fault_reset_levels(safety, now)
         ramps = safety.ramps if safety is not None else None
-        commanded = [0.0, 0.0]
+        commanded, sent = [0.0, 0.0], 0
         for index, side, driver in self._sides:
             try:
-                if levels is not None:
-                    if levels[index]:
-                        driver.reset_fault(now)
-                    else:
-                        driver.disable(now)
-                elif torques is not None:
+                if levels is None and torques is not None:
                     torque = torques[index]
                     if ramps is not None:
                         status = driver.status(now)
@@ -550,11 +542,13 @@ class FirmwareIO:
                         torque = ramps[index].apply(torque, now, enabled)
                     driver.set_torque(torque, now)
                     commanded[index] = torque
-                elif enable:
+                elif levels is not None and levels[index]:
+                    driver.reset_fault(now)
+                elif enable and levels is None:
                     driver.enable(now)
                 else:
                     driver.disable(now)
-                self.frames_out += 1
+                sent += 1
             except Exception as exc:  # any driver failure must end in zero torque
                 # the adapter refused (drive not enabled, bad value): a driver fault; else bus
                 what = f"{side.value} driver: {exc}"
@@ -566,6 +560,7 @@ class FirmwareIO:
                     driver.disable(now)
             if torques is None and ramps is not None:
                 ramps[index].apply(0.0, now, False)
+        self.frames_out += sent
         self._commanded = (commanded[0], commanded[1])
         self._last_command_sent = self.clock.now() if self.clock is not None else now
 

@@ -52,4 +52,7 @@ class TorqueRamp:
             limit = self.full_nm
         else:  # allowance(now), inline: the loop calls this twice per tick
             limit = self.full_nm * min(max((now - start) / ramp, 0.0), 1.0)
-        return min(max(torque_nm, -limit), limit)
+        # min(max(torque_nm, -limit), limit) without the two calls (a NaN passes as there)
+        if torque_nm > limit:
+            return limit
+        return -limit if torque_nm < -limit else torque_nm

@@ -162,9 +162,9 @@ def compare(revision: str, pairs: int, ticks: list[Tick]) -> dict[str, dict[str,
                 order = ("old", "new") if index % 2 == 0 else ("new", "old")
                 results = {side: replay(build[side], ticks, whole) for side in order}
                 old, new = results["old"], results["new"]
-                same_measurement = old[2].pose == new[2].pose and bool(
-                    (old[2].body_velocity == new[2].body_velocity).all()
-                )
+                same_measurement = old[2].pose == new[2].pose and tuple(
+                    old[2].body_velocity
+                ) == tuple(new[2].body_velocity)
                 if old[1] != new[1] or not same_measurement:
                     raise RuntimeError(f"{revision} and this tree disagree on the replay")
                 for side in order:
