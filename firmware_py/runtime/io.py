@@ -59,7 +59,7 @@ RawHandler = Callable[[bytes, float], bool | None]
 that the handler did not count in ``frames_in`` itself (a sink decoder's)."""
 # one of each per tick, never mutated: the supervisor's and the controller's inputs
 _new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
-_INF = math.inf
+_INF, _NAN = math.inf, math.nan
 _UNBOUNDED = 1 << 62  # the frame limit of a drain without a receive budget
 _FAULT, _ENABLED, _DISABLED = DriverState.FAULT, DriverState.ENABLED, DriverState.DISABLED
 
@@ -118,7 +118,7 @@ class FirmwareIO:
         self._cycle_seen = 0  # bits (_CYCLE_BIT) of the cycle frames seen since begin_cycle
         self._cycle_start = -math.inf
         self._wheels: WheelColumns = ((), (), ())
-        self._wheels_at = math.nan  # the ``now`` _wheels was computed for (nan: recompute)
+        self._wheels_at = _NAN  # the ``now`` _wheels was computed for (nan: after a receive)
         self.estop_time: float | None = None  # receive time (s) of the latest valid EStop
         self._previous_cycle_start: float | None = None
         self._tick_gap: float | None = None
@@ -219,6 +219,7 @@ class FirmwareIO:
                         accepted += 1  # a sink decoder's accepted frame (True)
             finally:  # frames not handled (out of time, a handler raised) stay queued, in order
                 self.frames_in += accepted - first
+                self._wheels_at = _NAN  # encoder frames may have come: columns computed anew
                 if count - first < len(batch):
                     port.unread(batch[count - first :])
             if count - first < len(batch):  # out of time within the batch: not a flood
@@ -253,6 +254,7 @@ class FirmwareIO:
                 return count
             count += 1
             handler, at = self._handlers.get(frame[0]), clock.now()  # as in receive
+            self._wheels_at = _NAN
             if handler is None:
                 self._unhandled(frame[0])
             elif handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at)):
@@ -331,7 +333,6 @@ class FirmwareIO:
             except EncoderSampleError as exc:
                 self.frames_in += 1  # accepted by the decoder (receive counts it on return)
                 raise EncoderFrameError(f"{name}: {exc}") from exc
-            self._wheels_at = math.nan
             self.last_encoder_time = now
 
         return sink

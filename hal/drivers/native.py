@@ -62,7 +62,7 @@ FAULT_SIGNALS = (
     ("FaultInternal", DriverFault.INTERNAL),
 )
 _STATE_OF, _UNKNOWN_STATE = STATE_BY_CODE.get, DriverState.UNKNOWN
-_NO_FAULT, _NO_BITS = DriverFault.NONE, (0,) * len(FAULT_SIGNALS)
+_NO_FAULT = DriverFault.NONE
 COMMAND_FIELDS = ("Enable", "FaultReset", "TorqueSetpoint", "CommandTimeout")
 """The order :meth:`NativeDriver._send` passes the TorqueCommand payload in."""
 
@@ -260,16 +260,24 @@ class NativeDriver(MotorDriver):
         fault bit: INTERNAL."""
         drive_state = _STATE_OF(state, _UNKNOWN_STATE)
         faults = _NO_FAULT
-        bits = (
-            fault_command_timeout,
-            fault_over_temperature,
-            fault_over_current,
-            fault_under_voltage,
-            fault_over_voltage,
-            fault_command_rejected,
-            fault_internal,
-        )
-        if bits != _NO_BITS:
+        if (  # the decoder's bits are ints 0/1: any set, then which
+            fault_command_timeout
+            | fault_over_temperature
+            | fault_over_current
+            | fault_under_voltage
+            | fault_over_voltage
+            | fault_command_rejected
+            | fault_internal
+        ):
+            bits = (
+                fault_command_timeout,
+                fault_over_temperature,
+                fault_over_current,
+                fault_under_voltage,
+                fault_over_voltage,
+                fault_command_rejected,
+                fault_internal,
+            )
             for bit, (_, flag) in zip(bits, FAULT_SIGNALS, strict=True):
                 if bit:
                     faults |= flag
