@@ -183,3 +183,51 @@ def test_a_wheel_spinning_in_place_has_its_slip_and_the_others_none():
     slips = wheel_slips([0.0, 10.0, 0.0, 0.0], 0.0, 0.0, r, b)
     assert slips == pytest.approx((0.0, 2.54, 0.0, 0.0))
     assert not any(math.isnan(s) for s in slips)
+
+
+def test_gaps_and_conditions_follow_the_per_wheel_rule_on_random_ticks():
+    """The tracker's four wheels, computed together, against the rule for one wheel at a time:
+    a finite receive time ``now - age`` that differs from the last one is a new frame, and its
+    gap is measured from the last finite one; other ages (inf, NaN) change nothing."""
+    rng = np.random.default_rng(8)
+    stale = 0.05
+    tracker = EncoderConditionTracker(stale)
+    last = [math.nan] * 4
+    gaps: list[float | None] = [None] * 4
+    counts = [(0, 0, 0)] * 4
+    now = 0.0
+    for _ in range(3000):
+        now += float(rng.choice([0.002, 0.0, 0.03]))
+        ages = tuple(
+            float(rng.choice([0.0, 0.001, 0.002, 0.07, math.inf, math.nan])) for _ in range(4)
+        )
+        valid = tuple(bool(v) for v in rng.random(4) < 0.8)
+        counts = [tuple(c + int(rng.random() < 0.05) for c in wheel) for wheel in counts]
+        conditions = tracker.classify(now, valid, ages, counts)
+        for index, age in enumerate(ages):
+            frame_time = now - age
+            if math.isfinite(frame_time) and frame_time != last[index]:
+                if math.isfinite(last[index]):
+                    gaps[index] = frame_time - last[index]
+                last[index] = frame_time
+        assert tracker.gaps == tuple(gaps)
+        assert len(conditions) == 4
+        for ok, condition in zip(valid, conditions, strict=True):
+            assert (condition is EncoderCondition.OK) == ok
+
+
+def test_wheel_slips_are_the_lateral_sign_formula_to_the_last_bit():
+    """``r·θ̇ − (vx − ω·s·b)`` with s = +1 for wheels 1, 2 and −1 for 3, 4, computed as written,
+    gives the same floats (signed zeros, infinities and NaN included)."""
+    rng = np.random.default_rng(16)
+    specials = [0.0, -0.0, math.inf, -math.inf, math.nan, 1e-300, -3.5]
+    for _ in range(5000):
+        rates = [float(v) for v in rng.normal(0.0, 20.0, 4)]
+        vx, omega = float(rng.normal(0.0, 2.0)), float(rng.normal(0.0, 3.0))
+        if rng.random() < 0.3:
+            vx, omega = float(rng.choice(specials)), float(rng.choice(specials))
+        r, b = 0.0825, float(rng.uniform(0.1, 0.5))
+        expected = tuple(
+            r * w - (vx - omega * s * b) for w, s in zip(rates, (1.0, 1.0, -1.0, -1.0), strict=True)
+        )
+        assert repr(wheel_slips(rates, vx, omega, r, b)) == repr(expected)

@@ -26,9 +26,6 @@ from dataclasses import dataclass, field
 
 from firmware_py.safety.supervisor import EncoderCondition
 
-WHEEL_LATERAL_SIGN = (1.0, 1.0, -1.0, -1.0)  # wheels 1, 2 on the left (+y), 3, 4 on the right
-
-
 _OK, _LATE = EncoderCondition.OK, EncoderCondition.LATE
 _FAULT, _REINIT = EncoderCondition.SENSOR_FAULT, EncoderCondition.REINITIALISING
 _ALL_VALID, _ALL_OK = (True,) * 4, (_OK,) * 4
@@ -39,10 +36,11 @@ class EncoderConditionTracker:
     """Classifies the four wheels tick by tick (see the module doc)."""
 
     stale_after_s: float
-    _counts: list[tuple[int, int, int] | None] = field(default_factory=lambda: [None] * 4)
-    _cause: list[EncoderCondition] = field(default_factory=lambda: [EncoderCondition.OK] * 4)
-    _frame_time: list[float] = field(default_factory=lambda: [math.nan] * 4)
-    _gap: list[float | None] = field(default_factory=lambda: [None] * 4)
+    _counts: tuple[tuple[int, int, int] | None, ...] = (None,) * 4
+    _cause: tuple[EncoderCondition, ...] = _ALL_OK
+    _frame_time: tuple[float, ...] = (math.nan,) * 4
+    gaps: tuple[float | None, ...] = field(default=(None,) * 4, init=False)
+    """The latest gap (s) between two frames of each wheel (``Health.encoder_gap``)."""
 
     def classify(
         self,
@@ -58,27 +56,37 @@ class EncoderConditionTracker:
         if not len(valid) == len(ages) == len(counts) == 4:
             sizes = f"{len(valid)} valid flags, {len(ages)} ages, {len(counts)} counts"
             raise ValueError(f"wheels: expected 4 of each, got {sizes}")
-        frame_times, gaps = self._frame_time, self._gap
-        for index, age in enumerate(ages):
-            if age - age == 0.0:  # a frame behind the reading: its receive time
-                frame_time, last_time = now - age, frame_times[index]
-                if frame_time != last_time and frame_time - frame_time == 0.0:
-                    if last_time - last_time == 0.0:
-                        gaps[index] = frame_time - last_time
-                    frame_times[index] = frame_time
-        previous_counts, causes = self._counts, self._cause
+        # each wheel's frame behind its reading, received at now - age (kept when that is not
+        # finite: no frame yet); a new one gives the gap since the one before
+        first, second, third, fourth = ages
+        frame_times = l1, l2, l3, l4 = self._frame_time
+        t1, t2, t3, t4 = now - first, now - second, now - third, now - fourth
+        times = (
+            t1 if t1 - t1 == 0.0 else l1,
+            t2 if t2 - t2 == 0.0 else l2,
+            t3 if t3 - t3 == 0.0 else l3,
+            t4 if t4 - t4 == 0.0 else l4,
+        )
+        if times != frame_times:
+            t1, t2, t3, t4 = times
+            g1, g2, g3, g4 = self.gaps
+            self.gaps = (
+                t1 - l1 if t1 != l1 and l1 - l1 == 0.0 else g1,
+                t2 - l2 if t2 != l2 and l2 - l2 == 0.0 else g2,
+                t3 - l3 if t3 != l3 and l3 - l3 == 0.0 else g3,
+                t4 - l4 if t4 != l4 and l4 - l4 == 0.0 else g4,
+            )
+            self._frame_time = times
+        previous_counts = self._counts
+        self._counts = counts = tuple(counts)
         if valid == _ALL_VALID:  # the common tick
-            previous_counts[:] = counts
-            causes[:] = _ALL_OK
+            self._cause = _ALL_OK
             return _ALL_OK
-        stale = self.stale_after_s
+        stale, causes = self.stale_after_s, self._cause
         conditions: list[EncoderCondition] = []
         for index in range(4):
-            before = previous_counts[index]
-            current = previous_counts[index] = counts[index]
-            age = ages[index]
+            before, current, age = previous_counts[index], counts[index], ages[index]
             if valid[index]:
-                causes[index] = _OK
                 conditions.append(_OK)
                 continue
             cause = None
@@ -94,14 +102,9 @@ class EncoderConditionTracker:
             if cause is None:
                 previous = causes[index]
                 cause = _REINIT if previous is _OK else previous
-            causes[index] = cause
             conditions.append(cause)
-        return tuple(conditions)
-
-    @property
-    def gaps(self) -> tuple[float | None, ...]:
-        """The latest gap (s) between two frames of each wheel (``Health.encoder_gap``)."""
-        return tuple(self._gap)
+        self._cause = result = tuple(conditions)
+        return result
 
 
 def wheel_slips(
@@ -117,10 +120,8 @@ def wheel_slips(
     if len(wheel_rates_rad_s) != 4:
         raise ValueError(f"wheel_rates_rad_s: expected 4 rates, got {len(wheel_rates_rad_s)}")
     r, (w1, w2, w3, w4) = wheel_radius_m, wheel_rates_rad_s
-    s1, s2, s3, s4 = WHEEL_LATERAL_SIGN
-    return (
-        r * w1 - (vx_m_s - yaw_rate_rad_s * s1 * half_width_m),
-        r * w2 - (vx_m_s - yaw_rate_rad_s * s2 * half_width_m),
-        r * w3 - (vx_m_s - yaw_rate_rad_s * s3 * half_width_m),
-        r * w4 - (vx_m_s - yaw_rate_rad_s * s4 * half_width_m),
-    )
+    # the contacts' forward speed vx − ω·y: y = +b on the left (wheels 1, 2), −b on the right
+    # (3, 4); ω·(−b) is exactly −(ω·b), so each side is one subtraction or addition
+    turn = yaw_rate_rad_s * half_width_m
+    left, right = vx_m_s - turn, vx_m_s + turn
+    return (r * w1 - left, r * w2 - left, r * w3 - right, r * w4 - right)
