@@ -20,7 +20,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import can
-import numpy as np
 
 from firmware_py.control.samson import Pose
 from firmware_py.control.tracking import Measurement
@@ -60,7 +59,7 @@ RawHandler = Callable[[bytes, float], bool | None]
 that the handler did not count in ``frames_in`` itself (a sink decoder's)."""
 # one of each per tick, never mutated: the supervisor's and the controller's inputs
 _new_pose, _new_measurement = slot_constructor(Pose), slot_constructor(Measurement)
-_INF = math.inf
+_INF, _NAN = math.inf, math.nan
 _UNBOUNDED = 1 << 62  # the frame limit of a drain without a receive budget
 _FAULT, _ENABLED, _DISABLED = DriverState.FAULT, DriverState.ENABLED, DriverState.DISABLED
 
@@ -119,7 +118,7 @@ class FirmwareIO:
         self._cycle_seen = 0  # bits (_CYCLE_BIT) of the cycle frames seen since begin_cycle
         self._cycle_start = -math.inf
         self._wheels: WheelColumns = ((), (), ())
-        self._wheels_at = math.nan  # the ``now`` _wheels was computed for (nan: recompute)
+        self._wheels_at = _NAN  # the ``now`` _wheels was computed for (nan: after a receive)
         self.estop_time: float | None = None  # receive time (s) of the latest valid EStop
         self._previous_cycle_start: float | None = None
         self._tick_gap: float | None = None
@@ -130,6 +129,7 @@ class FirmwareIO:
         self._subscribers: dict[str, FrameSubscriber] = {}
         self._sunk: set[str] = set()  # frames decoded straight into the IO's or a drive's sink
         self._handlers = self._dispatch_table(drivers)
+        self._encoders = {spec.name: codec.encoder(spec.name) for spec in codec.frames}
 
     def subscribe(self, frame_name: str, subscriber: FrameSubscriber) -> None:
         """Route every accepted ``frame_name`` frame to ``subscriber`` (one per frame name; the
@@ -219,6 +219,7 @@ class FirmwareIO:
                         accepted += 1  # a sink decoder's accepted frame (True)
             finally:  # frames not handled (out of time, a handler raised) stay queued, in order
                 self.frames_in += accepted - first
+                self._wheels_at = _NAN  # encoder frames may have come: columns computed anew
                 if count - first < len(batch):
                     port.unread(batch[count - first :])
             if count - first < len(batch):  # out of time within the batch: not a flood
@@ -253,6 +254,7 @@ class FirmwareIO:
                 return count
             count += 1
             handler, at = self._handlers.get(frame[0]), clock.now()  # as in receive
+            self._wheels_at = _NAN
             if handler is None:
                 self._unhandled(frame[0])
             elif handler(frame[1], at if stamps is None else stamps.stamp(port.timestamp, at)):
@@ -331,7 +333,6 @@ class FirmwareIO:
             except EncoderSampleError as exc:
                 self.frames_in += 1  # accepted by the decoder (receive counts it on return)
                 raise EncoderFrameError(f"{name}: {exc}") from exc
-            self._wheels_at = math.nan
             self.last_encoder_time = now
 
         return sink
@@ -425,9 +426,10 @@ class FirmwareIO:
         return self._wheels
 
     def measurement(self, now: float) -> Measurement:
-        """Pose and ν = (vx, vy, ω, θ̇1..θ̇4) from localisation and the encoder port."""
+        """Pose (world frame) and ν = (vx, vy, ω, θ̇1..θ̇4) (m/s, rad/s, body frame; a tuple of
+        seven floats, no array) from localisation and the encoder port."""
         loc = self.localization
-        nu = np.array((loc.vx, loc.vy, loc.omega, *self._wheel_columns(now)[0]))
+        nu = (loc.vx, loc.vy, loc.omega) + self._wheel_columns(now)[0]
         return _new_measurement(_new_pose(loc.x, loc.y, loc.phi), nu)
 
     def health(self, now: float, misses: int, non_finite: bool) -> Health:
@@ -510,12 +512,8 @@ class FirmwareIO:
         """Encode frame ``name`` from its payload ``signals`` (by name, or a tuple in the DBC's
         payload order; EncodeError if they are wrong) and send it; a bus failure is latched in
         :attr:`bus_error`."""
-        codec = self.codec
-        frame = (
-            codec.encoder(name)(*signals)
-            if type(signals) is tuple
-            else codec.encode_signals(name, signals)
-        )
+        encode = self._encoders.get(name) if type(signals) is tuple else None
+        frame = self.codec.encode_signals(name, signals) if encode is None else encode(*signals)
         try:
             self.port.send(frame)
             self.frames_out += 1
@@ -534,15 +532,10 @@ class FirmwareIO:
         if safety is not None and (self._reset_pending or safety.fault_reset.active):
             levels = self._fault_reset_levels(safety, now)
         ramps = safety.ramps if safety is not None else None
-        commanded = [0.0, 0.0]
+        commanded, sent = [0.0, 0.0], 0
         for index, side, driver in self._sides:
             try:
-                if levels is not None:
-                    if levels[index]:
-                        driver.reset_fault(now)
-                    else:
-                        driver.disable(now)
-                elif torques is not None:
+                if levels is None and torques is not None:
                     torque = torques[index]
                     if ramps is not None:
                         status = driver.status(now)
@@ -550,11 +543,13 @@ class FirmwareIO:
                         torque = ramps[index].apply(torque, now, enabled)
                     driver.set_torque(torque, now)
                     commanded[index] = torque
-                elif enable:
+                elif levels is not None and levels[index]:
+                    driver.reset_fault(now)
+                elif enable and levels is None:
                     driver.enable(now)
                 else:
                     driver.disable(now)
-                self.frames_out += 1
+                sent += 1
             except Exception as exc:  # any driver failure must end in zero torque
                 # the adapter refused (drive not enabled, bad value): a driver fault; else bus
                 what = f"{side.value} driver: {exc}"
@@ -566,6 +561,7 @@ class FirmwareIO:
                     driver.disable(now)
             if torques is None and ramps is not None:
                 ramps[index].apply(0.0, now, False)
+        self.frames_out += sent
         self._commanded = (commanded[0], commanded[1])
         self._last_command_sent = self.clock.now() if self.clock is not None else now
 
