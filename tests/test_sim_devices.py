@@ -467,6 +467,9 @@ def test_localization_clips_to_the_dbc_range_instead_of_failing():
     codec.encode("LocalizationTwist", dict(zip(TWIST_FIELDS, sample.twist, strict=True)))
     invalid = node.sample(_truth(x=math.nan))
     assert invalid.pose.pose_valid == 0 and invalid.pose.position_x == 0.0
+    for phi in (math.inf, -math.inf, math.nan):  # a diverged heading: "no fix", never a raise
+        diverged = node.sample(_truth(x=1.0, phi=phi))
+        assert diverged.pose.pose_valid == 0 and diverged.twist.heading == 0.0
 
 
 def test_localization_noise_is_seeded_with_the_configured_spread():

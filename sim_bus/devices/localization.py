@@ -54,7 +54,10 @@ class PoseTruth(Protocol):
 
 
 def wrap_angle(angle_rad: float) -> float:
-    """``angle_rad`` wrapped to (−π, π]."""
+    """``angle_rad`` wrapped to (−π, π]; NaN for a non-finite angle (``math.remainder`` raises
+    on ±inf, and a diverged plant must end in "no fix", not in an exception in the node)."""
+    if angle_rad - angle_rad != 0.0:  # ±inf or NaN
+        return math.nan
     wrapped = math.remainder(angle_rad, 2.0 * math.pi)
     return math.pi if wrapped <= -math.pi else wrapped
 
