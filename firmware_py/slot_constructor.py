@@ -19,10 +19,15 @@ from typing import Any, TypeVar
 T = TypeVar("T")
 
 
+def _layout(cls: type) -> tuple[str, ...]:
+    """The slots of ``cls``'s instances, the bases' first (a subclass may add none)."""
+    return tuple(name for k in reversed(cls.__mro__) for name in k.__dict__.get("__slots__", ()))
+
+
 def _twin(cls: type) -> type | None:
     """A plain class whose instances may become ``cls`` instances by ``__class__`` assignment
     (the same slots, in the same order, on ``object``), or None if CPython refuses the layout."""
-    twin = type(f"_{cls.__name__}Builder", (), {"__slots__": cls.__slots__})  # type: ignore[attr-defined]
+    twin = type(f"_{cls.__name__}Builder", (), {"__slots__": _layout(cls)})
     try:
         twin().__class__ = cls
     except TypeError:
@@ -40,7 +45,7 @@ def slot_constructor(cls: type[T]) -> Callable[..., T]:
     fields = cls.__dataclass_fields__  # type: ignore[attr-defined]
     if hasattr(cls, "__post_init__"):
         raise TypeError(f"{cls.__name__} has a __post_init__: use its own constructor")
-    twin = _twin(cls) if tuple(fields) == tuple(cls.__slots__) else None  # type: ignore[attr-defined]
+    twin = _twin(cls) if tuple(fields) == _layout(cls) else None
     namespace: dict[str, Any] = {"new": object.__new__, "cls": cls, "twin": twin}
     parameters = []
     for name, spec in fields.items():

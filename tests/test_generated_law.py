@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import itertools
 import math
+import pickle
 import re
 from collections.abc import Callable
-from dataclasses import fields, replace
+from dataclasses import FrozenInstanceError, fields, replace
 from typing import Any
 
 import numpy as np
@@ -342,11 +343,39 @@ def test_the_generated_objects_follow_the_dataclass_fields() -> None:
     assert _construct("make", SamsonGains, {"k1": "a", "k2": "b", "k3": "c"}) == "make(a, b, c)"
     with pytest.raises(ValueError, match="SamsonGains"):
         _construct("make", SamsonGains, {"k1": "a", "k2": "b"})
-    output = GeneratedTrackingController(BASE, _settings("1234", (False,) * 6)).step(
-        ControllerState(), *_gentle_tick(np.random.default_rng(1))
-    )[1]
-    assert output.torque.base is output.eta.base  # one buffer for the tick's vectors
-    assert output.torque.flags.writeable
+
+
+@pytest.mark.parametrize("label", ["1234", "14"])
+def test_the_vectors_made_when_read_are_the_general_laws(label: str) -> None:
+    """η, ηr and the dynamic command wait until read: then they are float64 vectors equal to the
+    general law's, the command shares the output's own vectors, and the output pickles, copies
+    and compares like a ControlOutput (the waiting floats never show)."""
+    settings = _settings(label, (True, True, True, True, True, True))
+    general = TrackingController(BASE, settings)
+    fast = GeneratedTrackingController(BASE, settings)
+    measurement, desired = _gentle_tick(np.random.default_rng(1))
+    _, out_g = general.step(ControllerState(), measurement, desired)
+    _, first = fast.step(ControllerState(), measurement, desired)
+    _, second = fast.step(ControllerState(), measurement, desired)
+    assert isinstance(first, ControlOutput)
+    assert type(ControlOutput.eta.__get__(first)) is tuple  # not made yet
+    command = first.dynamic  # made on this read, with η and ηr
+    assert command is first.dynamic and command.eta_ref is first.eta_ref
+    assert command.torque is first.torque and command.eta_error is first.eta_error
+    for f in fields(ControlOutput):
+        value = getattr(first, f.name)
+        assert not isinstance(value, tuple) or f.name == "ground_estimate", f.name
+        if isinstance(value, np.ndarray):
+            assert value.dtype == np.float64 and value.ndim == 1 and value.flags.writeable
+    _compare(out_g, first)
+    assert second.eta.tolist() == first.eta.tolist()  # η read first makes the others too
+    assert type(ControlOutput.dynamic.__get__(second)) is type(command)
+    restored = pickle.loads(pickle.dumps(second))
+    assert type(restored) is type(second)
+    assert restored.dynamic.eta_ref_dot.tolist() == command.eta_ref_dot.tolist()
+    assert repr(replace(second, sideslip=0.0)).startswith("GeneratedControlOutput(torque=array(")
+    with pytest.raises(FrozenInstanceError):
+        first.eta = first.eta  # type: ignore[misc]
 
 
 @pytest.mark.parametrize("slip_compensation", [False, True])

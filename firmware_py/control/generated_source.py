@@ -16,26 +16,25 @@ fold the constants into ``LOAD_CONST`` and skip the zero entries altogether — 
 module exists for.  :func:`~firmware_py.control.generated_tick.compile_controller` compiles it
 together with the step around it and keeps the source (``ControllerCode.source``).
 
-Two functions are generated:
+Two pieces are generated:
 
-* ``auxiliary(nu)`` — η (rad/s) from the body quasi-velocities ν = (vx, vy, ω, θ̇1..θ̇4)
-  (m/s, rad/s; body frame), a tuple of m floats;
-* ``law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4, b1, b4)`` —
-  one tick of the kinematic law (Samson's, with the gains as literals; on the course φ + β when
-  slip compensation is generated in) and the dynamic law: ``nu`` as above, ``x, y, phi`` the
-  world-frame pose (m, rad), ``desired`` the trajectory sample, ``extra_ref`` ηx,r (m − 2
-  floats), ``beta, beta_rate`` the sideslip β (rad) and β̇ (rad/s) fed forward, ``theta`` the
-  ground estimate (θ_lat, c_rr) or None (the model's own D*), ``lim1, lim4`` the torque bounds
-  (N·m, the motor limit already applied), ``b1, b4`` the traction limiter's bounds (N·m; read
-  only when the limiter is generated in).  With the limiter, a torque asked above its bound
-  takes the general controller's second solve: the same ue (nothing before the clip depends on
-  the bounds, so the general law's second solve recomputes the same floats), clipped by the
-  direction-keeping bounds.  Returns ``(values, kinematic, clipped, theta_next, limited)``:
-  ``values`` one flat tuple of floats laid out as :func:`value_layout` says, ``kinematic`` the
-  :class:`~firmware_py.control.samson.UnicycleReference`, ``clipped`` a bool, ``theta_next``
-  the ground estimate one period later (the estimator's update, generated in; None when
-  ``theta`` is None), ``limited`` whether the traction bound took the second solve.  One flat
-  tuple lets the caller make all its output vectors from one numpy array.
+* ``auxiliary(nu)`` (:func:`auxiliary_source`) — η (rad/s) from the body quasi-velocities
+  ν = (vx, vy, ω, θ̇1..θ̇4) (m/s, rad/s; body frame), a tuple of m floats;
+* the law (:func:`law_lines`) — lines of one tick of the kinematic law (Samson's, with the gains
+  as literals; on the course φ + β when slip compensation is generated in) and the dynamic law,
+  written into the body of ``step`` (no call, no tuple of results built only to be unpacked
+  again).  They read the locals ``nu0..nu6`` (ν), ``x, y, phi`` (the world-frame pose, m, rad),
+  ``desired`` (the trajectory sample), ``x0..`` (ηx,r, m − 2 floats), ``beta, beta_rate`` (the
+  sideslip β, rad, and β̇, rad/s, fed forward), ``th0, th1`` (the ground estimate, when the
+  estimator is generated in; else the model's own D*), ``lim1, lim4`` (the torque bounds, N·m,
+  the motor limit already applied) and ``b1, b4`` (the traction limiter's bounds, N·m; read only
+  when the limiter is generated in).  With the limiter, a torque asked above its bound takes the
+  general controller's second solve: the same ue (nothing before the clip depends on the bounds,
+  so the general law's second solve recomputes the same floats), clipped by the
+  direction-keeping bounds.  They set the locals :func:`law_names` lists (the output's vectors
+  entry by entry), the kinematic law's ``kv, kw, kv_dot, kw_dot, kex, key, kephi`` (see
+  :func:`_kinematic_lines`), ``clipped`` (bool), ``limited`` (the traction bound took the
+  second solve) and, with the ground estimator, ``nt0, nt1`` (θ̂ one period later).
 """
 
 from __future__ import annotations
@@ -57,26 +56,21 @@ from firmware_py.trajectory.base import TWO_PI
 Matrix = NDArray[np.float64]
 
 
-def value_layout(m: int) -> dict[str, slice]:
-    """Where each vector sits in the flat ``values`` tuple of ``law`` for m auxiliary velocities:
-    torque (τ1, τ4) and its unclipped value (N·m), the factitious inputs u_v, ηr (rad/s), η̇r
-    (rad/s²), eη = η − ηr (rad/s), ηx,r one period later (rad/s) and η (rad/s)."""
+def law_names(m: int) -> dict[str, list[str]]:
+    """The locals the law sets for each vector of the output, for m auxiliary velocities: torque
+    (τ1, τ4) and its unclipped value (N·m), the factitious inputs u_v, ηr (rad/s), η̇r (rad/s²),
+    eη = η − ηr (rad/s), ηx,r one period later (rad/s) and η (rad/s)."""
     k = m - N_KINEMATIC
-    sizes = (
-        ("torque", 2),
-        ("torque_unclipped", 2),
-        ("factitious", k),
-        ("eta_ref", m),
-        ("eta_ref_dot", m),
-        ("eta_error", m),
-        ("next_extra", k),
-        ("eta", m),
-    )
-    layout, start = {}, 0
-    for name, size in sizes:
-        layout[name] = slice(start, start + size)
-        start += size
-    return layout
+    return {
+        "torque": ["tau1", "tau4"],
+        "torque_unclipped": ["u0", "u1"],
+        "factitious": _names("u", m)[N_KINEMATIC:],
+        "eta_ref": ["vr", "wr", *_names("x", k)],
+        "eta_ref_dot": ["vr_dot", "wr_dot", *_names("xd", k)],
+        "eta_error": _names("er", m),
+        "next_extra": _names("nx", k),
+        "eta": _names("e", m),
+    }
 
 
 def _literal(value: float) -> str:
@@ -103,7 +97,8 @@ def _names(prefix: str, count: int) -> list[str]:
     return [f"{prefix}{i}" for i in range(count)]
 
 
-def _tuple(names: Sequence[str]) -> str:
+def tuple_literal(names: Sequence[str]) -> str:
+    """Source of a tuple of the names (a one-name tuple has its comma)."""
     return "(" + ", ".join(names) + ("," if len(names) == 1 else "") + ")"
 
 
@@ -273,17 +268,27 @@ def _ground_update_lines(ground: GroundEstimator, m: int, zeros: set[str]) -> li
     return lines
 
 
-def law_source(
+def auxiliary_source(dynamic: FactitiousForceController) -> str:
+    """The source of ``auxiliary(nu)`` (see module doc) for the general law ``dynamic``."""
+    nu = _names("nu", 7)
+    etas = [_dot(row, nu) for row in dynamic.model._eta_from_body]
+    return "\n".join(
+        ["def auxiliary(nu):", f"    {', '.join(nu)} = nu", "    return " + tuple_literal(etas), ""]
+    )
+
+
+def law_lines(
     dynamic: FactitiousForceController,
     gains: SamsonGains,
     slip_compensation: bool,
     ground: GroundEstimator | None,
     traction: TractionLimiter | None = None,
-) -> str:
-    """The source of ``auxiliary`` and ``law`` for the general law ``dynamic`` (see module doc).
+) -> list[str]:
+    """The lines of the law for the general law ``dynamic`` (see module doc), indented for the
+    body of ``step``.
 
     ``gains``, ``slip_compensation``: the kinematic law's; ``ground``: the online ground
-    estimator (D* = Y(η)·θ with θ passed in, and θ's update generated in), or None for the
+    estimator (D* = Y(η)·θ with θ = (th0, th1), and θ's update generated in), or None for the
     model's own D*(η); ``traction``: the traction limiter whose second solve is generated in
     (None: no limiter).
     """
@@ -297,24 +302,12 @@ def law_source(
     err = _names("er", m)
     r = _literal(dynamic._r)
     etas = [_dot(row, nu) for row in model._eta_from_body]
-    lines = [
-        "def auxiliary(nu):",
-        f"    {', '.join(nu)} = nu",
-        "    return " + _tuple(etas),
-        "",
-        "",
-        "def law(nu, x, y, phi, desired, extra_ref, beta, beta_rate, theta, lim1, lim4, b1, b4):",
-        f"    {', '.join(nu)} = nu",
-        *(f"    {eta[i]} = {etas[i]}" for i in range(m)),
-        f"    {', '.join(_names('x', k))}, = extra_ref",
-    ]
+    lines = [f"    {eta[i]} = {etas[i]}" for i in range(m)]
     lines += _kinematic_lines(gains, slip_compensation)
     lines += [
         f"    vr, wr = kv / {r}, kw / {r}",
         f"    vr_dot, wr_dot = kv_dot / {r}, kw_dot / {r}",
     ]
-    if with_ground_estimate:
-        lines.append("    th0, th1 = theta")
     lines += [f"    {err[i]} = {eta[i]} - {ref[i]}" for i in range(m)]
     zeros: set[str] = set()  # regressor entries that are exactly 0.0
     lines += _resistance_lines(dynamic, with_ground_estimate, zeros)
@@ -349,11 +342,11 @@ def law_source(
     # min(lim, max(-lim, u)) as conditional expressions (the builtins' values, no calls)
     lines += [
         "    low1, low4 = -lim1, -lim4",
-        f"    c1 = {larger('low1', 'u0')}",
-        f"    c1 = {smaller('lim1', 'c1')}",
-        f"    c4 = {larger('low4', 'u1')}",
-        f"    c4 = {smaller('lim4', 'c4')}",
-        "    clipped = (c1 != u0) or (c4 != u1)",
+        f"    tau1 = {larger('low1', 'u0')}",
+        f"    tau1 = {smaller('lim1', 'tau1')}",
+        f"    tau4 = {larger('low4', 'u1')}",
+        f"    tau4 = {smaller('lim4', 'tau4')}",
+        "    clipped = (tau1 != u0) or (tau4 != u1)",
     ]
     if dynamic.clip_feedback:
         # η̇r,eff = Q*⁻¹ (B* τc − h_rest): only its extra rows are used.
@@ -361,29 +354,11 @@ def law_source(
         lines.append("    if clipped:")
         for j in range(k):
             row = N_KINEMATIC + j
-            applied = _dot(dynamic._q_inv_b[row], ["c1", "c4"])
+            applied = _dot(dynamic._q_inv_b[row], ["tau1", "tau4"])
             rest = _dot(dynamic._q_inv[row], hr)
             lines.append(f"        xd{j} = ({applied}) - ({rest})")
     for j in range(k):
-        lines.append(f"    n{j} = x{j} + ({_dot(dynamic._step_matrix[j], xd)})")
-    next_theta = "None"
+        lines.append(f"    nx{j} = x{j} + ({_dot(dynamic._step_matrix[j], xd)})")
     if ground is not None:
         lines += _ground_update_lines(ground, m, zeros)
-        next_theta = "(nt0, nt1)"
-    values = [
-        "c1",
-        "c4",
-        "u0",
-        "u1",
-        *_names("u", m)[N_KINEMATIC:],
-        *ref,
-        "vr_dot",
-        "wr_dot",
-        *xd,
-        *err,
-        *_names("n", k),
-        *eta,
-    ]
-    kinematic = "_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)"
-    lines.append(f"    return {_tuple(values)}, {kinematic}, clipped, {next_theta}, limited")
-    return "\n".join(lines) + "\n"
+    return lines
