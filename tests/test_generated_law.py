@@ -347,9 +347,9 @@ def test_the_generated_objects_follow_the_dataclass_fields() -> None:
 
 @pytest.mark.parametrize("label", ["1234", "14"])
 def test_the_vectors_made_when_read_are_the_general_laws(label: str) -> None:
-    """η, ηr and the dynamic command wait until read: then they are float64 vectors equal to the
-    general law's, the command shares the output's own vectors, and the output pickles, copies
-    and compares like a ControlOutput (the waiting floats never show)."""
+    """η, ηr, the dynamic command and the kinematic reference wait until read: then they are
+    the general law's (float64 vectors), the command shares the output's own vectors, and the
+    output pickles, copies and compares like a ControlOutput (the waiting floats never show)."""
     settings = _settings(label, (True, True, True, True, True, True))
     general = TrackingController(BASE, settings)
     fast = GeneratedTrackingController(BASE, settings)
@@ -362,6 +362,7 @@ def test_the_vectors_made_when_read_are_the_general_laws(label: str) -> None:
     command = first.dynamic  # made on this read, with η and ηr
     assert command is first.dynamic and command.eta_ref is first.eta_ref
     assert command.torque is first.torque and command.eta_error is first.eta_error
+    assert type(ControlOutput.kinematic.__get__(first)) is type(out_g.kinematic)  # made too
     for f in fields(ControlOutput):
         value = getattr(first, f.name)
         assert not isinstance(value, tuple) or f.name == "ground_estimate", f.name

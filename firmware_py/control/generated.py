@@ -14,7 +14,8 @@ every constraint set the config accepts and every switch of ``ControllerSettings
 
 Pure, like the general controller: :meth:`step` maps (state, measurement, desired) to (next
 state, output); the output holds the same fields (numpy vectors, body-frame units as there;
-the vectors of one output are views into one buffer).  The state holds tuples of floats where
+:mod:`~firmware_py.control.generated_output`: the fields no tick's consumer reads are made when
+first read).  The state holds tuples of floats where
 the general law's holds vectors (ηx,r, the traction bounds, θ̂); either kind is accepted, and
 so is a tuple of floats for the measurement's ν.
 One difference by construction: a term whose coefficient is exactly zero is not evaluated, so a
@@ -45,9 +46,11 @@ class GeneratedTrackingController(TrackingController):
     def __init__(self, params: PlatformParameters, settings: ControllerSettings) -> None:
         super().__init__(params, settings)
         self.code: ControllerCode = compile_controller(self)
-        self._step = self.code.step
+        # the instance's step is the generated function itself (no method frame around it)
+        self.step = self.code.step  # type: ignore[method-assign]
 
     def step(
         self, state: ControllerState, measurement: Measurement, desired: TrajectorySample
     ) -> tuple[ControllerState, ControlOutput]:
-        return self._step(state, measurement, desired)
+        """The generated step (what the instance's ``step`` is; see the module doc)."""
+        return self.code.step(state, measurement, desired)

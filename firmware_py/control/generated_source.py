@@ -32,7 +32,7 @@ Two pieces are generated:
   general controller's second solve: the same ue (nothing before the clip depends on the bounds,
   so the general law's second solve recomputes the same floats), clipped by the
   direction-keeping bounds.  They set the locals :func:`law_names` lists (the output's vectors
-  entry by entry), the kinematic law's ``kv, kw, kv_dot, kw_dot, kex, key, kephi`` (see
+  entry by entry), the kinematic law's :func:`kinematic_inputs` (see
   :func:`_kinematic_lines`), ``clipped`` (bool), ``limited`` (the traction bound took the
   second solve) and, with the ground estimator, ``nt0, nt1`` (θ̂ one period later).
 """
@@ -174,16 +174,23 @@ def _resistance_lines(
     return lines
 
 
-def _tracking_error_lines(heading: str, out: str, offsets: bool = True) -> list[str]:
-    """(ex, ey, eφ) of :func:`~firmware_py.control.samson.tracking_errors` for the heading
-    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi`` (the same expressions);
-    ``offsets``: compute the world-frame offsets ``dx, dy`` (False: already computed)."""
+def _offset_lines(heading: str, out: str, offsets: bool = True) -> list[str]:
+    """(ex, ey) of :func:`~firmware_py.control.samson.tracking_errors` for the heading variable
+    ``heading``, into ``{out}ex, {out}ey`` (the same expressions); ``offsets``: compute the
+    world-frame offsets ``dx, dy`` (False: already computed)."""
     return [
         f"    c = cos({heading})",
         f"    s = sin({heading})",
         *(["    dx, dy = desired.x - x, desired.y - y"] if offsets else []),
         f"    {out}ex = c * dx + s * dy",
         f"    {out}ey = -s * dx + c * dy",
+    ]
+
+
+def _heading_error_lines(heading: str, out: str) -> list[str]:
+    """eφ of :func:`~firmware_py.control.samson.tracking_errors` for the heading variable
+    ``heading``, into ``{out}ephi`` (the same expressions)."""
+    return [
         # wrap_angle inlined: the same IEEE remainder and fix-up; a non-finite angle still
         # goes to wrap_angle, which raises
         f"    {out}ephi = desired.phi - {heading}",
@@ -195,11 +202,33 @@ def _tracking_error_lines(heading: str, out: str, offsets: bool = True) -> list[
     ]
 
 
+def _tracking_error_lines(heading: str, out: str) -> list[str]:
+    """(ex, ey, eφ) of :func:`~firmware_py.control.samson.tracking_errors` for the heading
+    variable ``heading``, into ``{out}ex, {out}ey, {out}ephi``, and the offsets ``dx, dy``."""
+    return [*_offset_lines(heading, out), *_heading_error_lines(heading, out)]
+
+
+def kinematic_inputs(slip_compensation: bool) -> list[str]:
+    """The locals of the step from which :func:`kinematic_offset_lines` and the
+    :class:`~firmware_py.control.samson.UnicycleReference` are made when the output's
+    ``kinematic`` is first read."""
+    errors = ["dx", "dy", "phi", "kephi"] if slip_compensation else ["kex", "key", "kephi"]
+    return ["kv", "kw", "kv_dot", "kw_dot", *errors]
+
+
+def kinematic_offset_lines(slip_compensation: bool) -> list[str]:
+    """Lines that set ``kex, key`` (m, the tracking errors with the heading φ; body frame) from
+    :func:`kinematic_inputs`: with slip compensation the law ran on the course φ + β, so they are
+    computed here, else they are the law's own."""
+    return _offset_lines("phi", "k", offsets=False) if slip_compensation else []
+
+
 def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
     """Samson's law (:func:`~firmware_py.control.samson.samson_law`, or its slip-compensated form
     on the course ψ = φ + β) with the gains as literals, written as the same expressions in the
     same order, so the floats are those of the general law.  Sets ``kv, kw, kv_dot, kw_dot,
-    kex, key, kephi`` (m/s, rad/s, m/s², rad/s², m, m, rad)."""
+    kephi`` (m/s, rad/s, m/s², rad/s², rad) and, without slip compensation, ``kex, key`` (m):
+    :func:`kinematic_inputs`."""
     k1, k2, k3 = (_literal(g) for g in (gains.k1, gains.k2, gains.k3))
     # k1·e as e when k1 = 1 (the same float: 1.0·e = e for every e)
     k1_ex, k1_ex_dot = ("ex", "ex_dot") if gains.k1 == 1.0 else (f"{k1} * ex", f"{k1} * ex_dot")
@@ -238,7 +267,8 @@ def _kinematic_lines(gains: SamsonGains, slip_compensation: bool) -> list[str]:
     ]
     if slip_compensation:
         lines += ["    kv, kw, kv_dot = kv * cb, kw - beta_rate, kv_dot * cb"]
-        lines += _tracking_error_lines("phi", "k", offsets=False)
+        # eφ with the heading φ; ex, ey with φ are made when read (kinematic_offset_lines)
+        lines += _heading_error_lines("phi", "k")
     else:
         lines += ["    kex, key, kephi = ex, ey, ephi"]
     return lines

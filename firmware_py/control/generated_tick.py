@@ -32,9 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from firmware_py.control.generated_output import GeneratedControlOutput
+from firmware_py.control.factitious import DynamicCommand
+from firmware_py.control.generated_output import SLOTS, GeneratedControlOutput
 from firmware_py.control.generated_source import (
     auxiliary_source,
+    kinematic_inputs,
+    kinematic_offset_lines,
     law_lines,
     law_names,
     tuple_literal,
@@ -209,15 +212,11 @@ def step_source(controller: TrackingController) -> str:
     lines += _usage_lines(controller)
     names = law_names(controller.model.m)
     vectors = {name: f"array({tuple_literal(names[name])})" for name in ("torque", "factitious")}
-    pending = ", ".join(
-        tuple_literal(names[name]) for name in ("eta", "eta_ref", "torque_unclipped", "eta_ref_dot")
-    )
     lines += [
-        # the vectors every tick's consumers read; the others wait in `pending` (generated_output)
+        # the vectors every tick's consumers read; the other fields wait (generated_output)
         f"    torque, factitious = {vectors['torque']}, {vectors['factitious']}",
         f"    eta_error = array({tuple_literal(names['eta_error'])})",
-        f"    pending = ({pending})",
-        "    kinematic = make_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi)",
+        f"    pending = (complete, {', '.join(_pending_names(controller))})",
         "    output = "
         + _construct(
             "make_output",
@@ -229,7 +228,7 @@ def step_source(controller: TrackingController) -> str:
                 "eta": "pending",
                 "eta_ref": "pending",
                 "eta_error": "eta_error",
-                "kinematic": "kinematic",
+                "kinematic": "pending",
                 "lateral_slip_estimate": "slip_estimate",
                 "sideslip": "beta",
                 "dynamic": "pending",
@@ -256,9 +255,55 @@ def step_source(controller: TrackingController) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _pending_names(controller: TrackingController) -> list[str]:
+    """The step's locals that ``complete`` makes the waiting fields from (in its order)."""
+    names = law_names(controller.model.m)
+    vectors = ("eta", "eta_ref", "torque_unclipped", "eta_ref_dot")
+    return [
+        *(name for vector in vectors for name in names[vector]),
+        *kinematic_inputs(controller.settings.slip_compensation),
+    ]
+
+
+def complete_source(controller: TrackingController) -> str:
+    """The source of ``complete(output, pending)``: the fields of a
+    :class:`~firmware_py.control.generated_output.GeneratedControlOutput` that wait until read
+    (η, ηr, the dynamic command, the kinematic reference), made from the floats the step left in
+    ``pending`` and stored in their slots."""
+    names = law_names(controller.model.m)
+    vector = {name: f"array({tuple_literal(names[name])})" for name in names}
+    command = _construct(
+        "make_command",
+        DynamicCommand,
+        {
+            "torque": "output.torque",
+            "torque_unclipped": vector["torque_unclipped"],
+            "saturated": "output.saturated",
+            "factitious": "output.factitious",
+            "eta_ref": "eta_ref",
+            "eta_ref_dot": vector["eta_ref_dot"],
+            "eta_error": "output.eta_error",
+        },
+    )
+    lines = [
+        "def complete(output, pending):",
+        f"    _, {', '.join(_pending_names(controller))} = pending",
+        f"    eta_ref = {vector['eta_ref']}",
+        f"    set_eta(output, {vector['eta']})",
+        "    set_eta_ref(output, eta_ref)",
+        f"    set_dynamic(output, {command})",
+        *kinematic_offset_lines(controller.settings.slip_compensation),
+        "    set_kinematic(output, make_kinematic(kv, kw, kv_dot, kw_dot, kex, key, kephi))",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def compile_controller(controller: TrackingController) -> ControllerCode:
-    """Generate and compile ``auxiliary`` and ``step`` for ``controller``'s settings."""
-    source = auxiliary_source(controller.dynamic) + "\n\n" + step_source(controller)
+    """Generate and compile ``auxiliary``, ``step`` and ``complete`` for ``controller``'s
+    settings."""
+    source = "\n\n".join(
+        (auxiliary_source(controller.dynamic), step_source(controller), complete_source(controller))
+    )
     label = controller.model.constraint_set.label
     namespace: dict[str, Any] = {
         "cos": math.cos,
@@ -272,8 +317,10 @@ def compile_controller(controller: TrackingController) -> ControllerCode:
         "wrap_angle": wrap_angle,
         "array": np.array,
         "make_kinematic": slot_constructor(UnicycleReference),
+        "make_command": slot_constructor(DynamicCommand),
         "make_output": slot_constructor(GeneratedControlOutput),
         "make_state": slot_constructor(ControllerState),
+        **{f"set_{name}": slot.__set__ for name, slot in SLOTS.items()},
     }
     exec(compile(source, f"<controller, set {label}>", "exec"), namespace)
     return ControllerCode(source, namespace["auxiliary"], namespace["step"])
