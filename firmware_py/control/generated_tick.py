@@ -13,10 +13,10 @@ call instead of a few dozen:
   solve with the direction-keeping bounds is in the law's lines, as a second clip of the same
   ue (what the general law's second solve recomputes);
 * the governor's limit usage ρ — transcribes ``TrackingController._limit_usage``;
-* the output objects: ``torque``, ``factitious`` and ``eta_error`` one small array each, the
-  other vectors and the dynamic command made when first read
-  (:mod:`~firmware_py.control.generated_output`); the state keeps plain tuples (ηx,r, the
-  traction bounds, θ̂), which the next step reads without converting.
+* the output objects: ``torque``, ``factitious`` and ``eta_error`` one small array each; the
+  other vectors, the dynamic command and the kinematic reference made when first read, by the
+  generated ``complete`` (:mod:`~firmware_py.control.generated_output`); the state keeps plain
+  tuples (ηx,r, the traction bounds, θ̂), which the next step reads without converting.
 
 ``step(state, measurement, desired)`` has the signature, the arguments and the result of
 :meth:`TrackingController.step` (it is :meth:`GeneratedTrackingController.step
