@@ -386,9 +386,17 @@ class Supervisor:
             )
         # the encoders: silent, then invalid for too long, then a wheel spinning
         timeout = lim.encoder_timeout_s
-        for wheel, age in enumerate(h.encoder_age, start=1):
-            if age is not None and age > timeout:
-                return FaultReason.ENCODER_SILENT, f"encoder {wheel} silent for {age * 1e3:.1f} ms"
+        first, second, third, fourth = h.encoder_age
+        if not (  # the common tick: every age unknown or within the timeout, no loop
+            (first is None or first <= timeout)
+            and (second is None or second <= timeout)
+            and (third is None or third <= timeout)
+            and (fourth is None or fourth <= timeout)
+        ):
+            for wheel, age in enumerate(h.encoder_age, start=1):
+                if age is not None and age > timeout:
+                    detail = f"encoder {wheel} silent for {age * 1e3:.1f} ms"
+                    return FaultReason.ENCODER_SILENT, detail
         since = self._invalid_since
         if all(h.encoder_valid):  # the common tick: no invalid wheel, no window to keep
             if since:
