@@ -286,19 +286,29 @@ class Supervisor:
         # FAULT are not reported again after the reset, new ones are
         self._foreign_new = h.foreign_frames - self._foreign_seen
         self._foreign_seen = h.foreign_frames
-        if self.state is _SAFE:
-            return self.state
+        state = self.state
+        if state is _SAFE:
+            return state
         if h.estop_active:
-            if self.state is not _ESTOP:
+            if state is not _ESTOP:
                 self._go(h.now, _ESTOP, FaultReason.ESTOP, "E-stop frame active")
             return self.state
-        if h.estop_age is not None:
+        estop_age = h.estop_age
+        if estop_age is not None:
             self._estop_heard = True
-            timed_out = h.estop_age > self.limits.estop_timeout_s
-            if timed_out or self._drives_stopped_on_estop(h):
-                if self.state is not _ESTOP:
-                    silent = f"E-stop node silent for {h.estop_age * 1e3:.0f} ms"
-                    timeout_ms = f"{self.limits.estop_timeout_s * 1e3:.0f} ms"
+            estop_timeout = self.limits.estop_timeout_s
+            timed_out = estop_age > estop_timeout
+            # a drive that faulted or disabled itself once the E-stop node has missed
+            # ESTOP_CYCLES_BEFORE_BLAME of its cycles: the drives supervise the E-stop with the
+            # same DBC rule and, checking it on their own timer, may stop one control period
+            # before this tick does; the cause to report is then the silent E-stop node
+            if timed_out or (
+                estop_age > estop_timeout * ESTOP_CYCLES_BEFORE_BLAME / ESTOP_DBC_CYCLES
+                and (any(h.driver_fault) or any(h.driver_disabled))
+            ):
+                if state is not _ESTOP:
+                    silent = f"E-stop node silent for {estop_age * 1e3:.0f} ms"
+                    timeout_ms = f"{estop_timeout * 1e3:.0f} ms"
                     detail = (
                         f"{silent} (> {timeout_ms}): stop treated as active"
                         if timed_out
@@ -307,12 +317,12 @@ class Supervisor:
                     )
                     self._go(h.now, _ESTOP, FaultReason.ESTOP_SILENT, detail)
                 return self.state
-        if self.state in (_FAULT, _ESTOP):
-            return self.state
+        if state is _FAULT or state is _ESTOP:
+            return state
         if self._init_since is None:
             self._init_since = h.now
-        fault = self._first_fault(h)
-        if self.state is _INIT:
+        fault = self._first_fault(h)  # the checks change no state
+        if state is _INIT:
             if fault is not None and fault[0] in _IMMEDIATE_IN_INIT:
                 self._go(h.now, _FAULT, fault[0], fault[1])
             elif fault is None and self._inputs_present(h):
@@ -324,25 +334,17 @@ class Supervisor:
         if fault is not None:
             self._go(h.now, _FAULT, fault[0], fault[1])
             return self.state
-        if self.state is _RUNNING and any(h.driver_disabled):
-            side = "left" if h.driver_disabled[0] else "right"
+        left_disabled, right_disabled = h.driver_disabled
+        if state is _RUNNING and (left_disabled or right_disabled):
+            side = "left" if left_disabled else "right"
             detail = f"{side} drive not enabled while RUNNING (it disabled itself)"
             self._go(h.now, _FAULT, FaultReason.DRIVER_DISABLED, detail)
             return self.state
-        if self.state is _READY and self._start_requested and all(h.driver_enabled):
+        if state is _READY and self._start_requested and all(h.driver_enabled):
             self._go(h.now, _RUNNING, FaultReason.NONE, "drivers enabled")
         return self.state
 
     # -- checks -------------------------------------------------------------------------------
-    def _drives_stopped_on_estop(self, h: Health) -> bool:
-        """A drive that faulted or disabled itself while the E-stop node has missed
-        :data:`ESTOP_CYCLES_BEFORE_BLAME` of its cycles: the drives supervise the E-stop with the
-        same DBC rule and, checking it on their own timer, may stop one control period before this
-        tick does; the cause to report is then the silent E-stop node, not the drive."""
-        assert h.estop_age is not None
-        threshold = self.limits.estop_timeout_s * ESTOP_CYCLES_BEFORE_BLAME / ESTOP_DBC_CYCLES
-        return h.estop_age > threshold and (any(h.driver_fault) or any(h.driver_disabled))
-
     def _inputs_present(self, h: Health) -> bool:
         return (
             all(a is not None for a in h.encoder_age)
