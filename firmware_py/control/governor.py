@@ -235,23 +235,18 @@ class SpeedGovernor:
             s_dot, s_ddot = scale * s_dot, scale_rate * s_dot + scale * s_ddot
         s = path.s
         p = trajectory.sample(s if s > 0.0 else 0.0)  # max(0.0, s)
-        sample = _chain_rule(p, s_dot, s_ddot)
-        if self.heading_shaper is None:
-            return sample
-        offset = _absorb_jump(path, p.phi, p.omega)
-        self._seen = (trajectory, path, p.phi, p.omega, offset)
-        if offset == 0.0 and path.heading_rate == 0.0:
-            return sample
-        return new_sample(
-            sample.t,
-            sample.x,
-            sample.y,
-            math.remainder(sample.phi + offset, 2.0 * math.pi),
-            sample.v,
-            sample.omega + path.heading_rate,
-            sample.v_dot,
-            sample.omega_dot + path.heading_accel,
-        )
+        v, omega, s_dot_sq = p.v, p.omega, s_dot * s_dot
+        phi, v_ref, omega_ref = p.phi, s_dot * v, s_dot * omega  # the chain rule (_chain_rule)
+        v_dot_ref = s_ddot * v + s_dot_sq * p.v_dot
+        omega_dot_ref = s_ddot * omega + s_dot_sq * p.omega_dot
+        if self.heading_shaper is not None:
+            offset = _absorb_jump(path, phi, omega)
+            self._seen = (trajectory, path, phi, omega, offset)
+            if offset != 0.0 or path.heading_rate != 0.0:
+                phi = math.remainder(phi + offset, 2.0 * math.pi)
+                omega_ref = omega_ref + path.heading_rate
+                omega_dot_ref = omega_dot_ref + path.heading_accel
+        return new_sample(p.t, p.x, p.y, phi, v_ref, omega_ref, v_dot_ref, omega_dot_ref)
 
     def advance(
         self,

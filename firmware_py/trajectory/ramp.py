@@ -9,6 +9,7 @@ after the ramp the path runs ``ramp_s/2`` seconds behind the original.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from firmware_py.trajectory.base import (
@@ -57,8 +58,13 @@ class RampedStart:
         return s, rate, accel
 
     def sample(self, t: float) -> TrajectorySample:
-        t = check_sample_time("RampedStart", t)
-        s, rate, accel = self.progress(t)
+        if t.__class__ is not float or not 0.0 <= t < math.inf:  # the per-tick case skips it
+            t = check_sample_time("RampedStart", t)
+        ramp = self.ramp_s
+        if t >= ramp:  # after the ramp (progress's first case, without the call)
+            s, rate, accel = t - 0.5 * ramp, 1.0, 0.0
+        else:
+            s, rate, accel = self.progress(t)
         b = self.base.sample(s)
         v, omega = b.v, b.omega
         return new_sample(  # t, x, y, phi, v, omega, v_dot, omega_dot
