@@ -591,3 +591,38 @@ def test_factory_wraps_with_start_ramp_and_rejects_negative():
     assert not isinstance(trajectory_of({"kind": "circle", "start_ramp_s": 0.0}), RampedStart)
     with pytest.raises(ConfigError, match=r"^trajectory\.start_ramp_s: must be >= 0"):
         trajectory_of({"kind": "circle", "start_ramp_s": -1})
+
+
+@pytest.mark.parametrize("t", [0.0, 1.25, 2.0, 3.999, 4.0, 4.5, 37.0, 5, 1e6])
+def test_the_ramped_circle_is_the_time_warp_of_the_circle_to_the_last_digit(t):
+    """Before, at and after the ramp's end, for float and int times: the sample is the circle's
+    at progress(t) with v, ω and their derivatives chained through ṡ and s̈."""
+    from firmware_py.trajectory import Circle, RampedStart
+
+    circle = Circle(radius=7.0, angular_rate=0.3, direction=-1, start_angle=1.0)
+    ramped = RampedStart(circle, 4.0)
+    s, rate, accel = ramped.progress(float(t))
+    b = circle.sample(s)
+    got = ramped.sample(t)
+    assert repr(got) == repr(
+        type(got)(
+            float(t),
+            b.x,
+            b.y,
+            b.phi,
+            b.v * rate,
+            b.omega * rate,
+            b.v_dot * rate * rate + b.v * accel,
+            b.omega_dot * rate * rate + b.omega * accel,
+        )
+    )
+    assert -math.pi < got.phi <= math.pi
+
+
+@pytest.mark.parametrize("t", [math.nan, -1e-9, math.inf, True, "1.0"])
+def test_the_circle_and_the_ramp_refuse_a_bad_time_in_one_line(t):
+    from firmware_py.trajectory import Circle, RampedStart
+
+    for trajectory, owner in ((Circle(), "Circle"), (RampedStart(Circle(), 2.0), "RampedStart")):
+        with pytest.raises(TrajectoryError, match=rf"^{owner}\.sample: t must be a finite time"):
+            trajectory.sample(t)
