@@ -184,6 +184,10 @@ def test_a_flood_is_served_no_faster_than_the_rate_limit(served, socket_path) ->
             latencies[-1] = time.monotonic() - latencies[-1]
         replies = read_lines(sock, flood)
         elapsed = time.monotonic() - started
+    # a reader slowed by a loaded machine may get the idle close in the same chunk as the last
+    # reply: that line is the server's, not a 61st answer
+    replies, closing = replies[:flood], replies[flood:]
+    assert all("idle for" in line["error"] for line in closing), closing
     assert len(replies) == flood and all(r["ok"] is False for r in replies)  # refused: READY
     rate = LIMITS.max_requests_per_s
     assert elapsed >= 0.9 * (flood - rate) / rate  # the excess waited for its tokens
