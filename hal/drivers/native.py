@@ -201,15 +201,7 @@ class NativeDriver(MotorDriver):
                     f"{self._name}: torque {torque_nm:.4g} N·m commanded while not enabled"
                 )
             torque_nm = float(torque_nm)
-        if self._closed:  # _send's steps, inline: this is the per-tick command
-            raise DriverError(f"{self._name}: adapter is closed")
-        try:
-            self._port.send(
-                self._encode(1 if enabled else 0, 0, torque_nm, self._command_timeout_ms)
-            )
-        except (BusError, EncodeError) as exc:
-            raise DriverError(f"{self._name}: command not sent: {exc}") from exc
-        self.sent_commands += 1
+        self._send(1 if enabled else 0, torque_nm, 0)
 
     def reset_fault(self, now: float) -> None:
         """Send FaultReset = 1 with Enable = 0 and zero torque; the drive reports DISABLED if
