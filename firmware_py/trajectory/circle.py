@@ -7,13 +7,13 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from firmware_py.trajectory.base import (
-    TWO_PI,
     TrajectorySample,
     check_sample_time,
     direction_parameter,
     new_sample,
     point_parameter,
     real_parameter,
+    wrap_angle,
 )
 
 
@@ -64,18 +64,16 @@ class Circle:
     def sample(self, t: float) -> TrajectorySample:
         """Desired state at ``t`` (s): pose on the circle, constant v and omega."""
         if t.__class__ is not float or not 0.0 <= t < math.inf:  # the per-tick case skips it
-            t = check_sample_time("Circle", t)
+            t = check_sample_time(type(self).__name__, t)
         direction, rate = self.direction, self.angular_rate
         yaw_rate = direction * rate
         polar = self.start_angle + math.fmod(yaw_rate * t, math.tau)
         radius, (centre_x, centre_y) = self.radius, self.centre
-        # wrap_angle of the tangent heading, spelled out: it is finite, as t and the fields are
-        phi = math.remainder(polar + direction * math.pi / 2.0, TWO_PI)
         return new_sample(  # t, x, y, phi, v, omega, v_dot, omega_dot
             t,
             centre_x + radius * math.cos(polar),
             centre_y + radius * math.sin(polar),
-            phi + TWO_PI if phi <= -math.pi else phi,
+            wrap_angle(polar + direction * math.pi / 2.0),
             radius * rate,
             yaw_rate,
             0.0,
