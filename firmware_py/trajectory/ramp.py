@@ -60,11 +60,7 @@ class RampedStart:
     def sample(self, t: float) -> TrajectorySample:
         if t.__class__ is not float or not 0.0 <= t < math.inf:  # the per-tick case skips it
             t = check_sample_time("RampedStart", t)
-        ramp = self.ramp_s
-        if t >= ramp:  # after the ramp (progress's first case, without the call)
-            s, rate, accel = t - 0.5 * ramp, 1.0, 0.0
-        else:
-            s, rate, accel = self.progress(t)
+        s, rate, accel = self.progress(t)
         b = self.base.sample(s)
         v, omega = b.v, b.omega
         return new_sample(  # t, x, y, phi, v, omega, v_dot, omega_dot
